@@ -1,0 +1,985 @@
+//! The FMI 2.0 C functions, generic over a [`Model`]. The `export_fmu!` macro emits one thin
+//! `#[no_mangle] extern "C"` shim per function that forwards here. Every function:
+//! 1. checks its arguments and the state machine ([`crate::state`]) before touching the model,
+//! 2. runs inside `catch_unwind`: a panic becomes fmi2Fatal with a log message, never an abort,
+//! 3. logs every error through the importer's logger with a "%s" format.
+//!
+//! This module and `export_fmu!` are the only `unsafe` code of an FMU.
+use crate::model::{Causality, Model, ModelError, VarType, Variability, Variable};
+use crate::state::{self as st, Func, StateSet};
+use crate::types::*;
+use crate::Status;
+use std::ffi::{CStr, CString};
+use std::os::raw::{c_char, c_void};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::PathBuf;
+
+const MAGIC: u64 = 0x5a45_5046_4d55_3230; // "ZEPFMU20": catches a stale or foreign pointer
+const SNAPSHOT_MAGIC: &[u8; 8] = b"PZFMUST1";
+
+/// Log categories every FMU declares (LogCategories in modelDescription.xml).
+pub const LOG_CATEGORIES: [(&str, &str); 4] = [
+    ("logStatusWarning", "Log messages with status fmi2Warning"),
+    ("logStatusError", "Log messages with status fmi2Error (and fmi2Discard)"),
+    ("logStatusFatal", "Log messages with status fmi2Fatal"),
+    ("logCalls", "Log every FMI function call"),
+];
+const CAT_WARNING: u32 = 1 << 0;
+const CAT_ERROR: u32 = 1 << 1;
+const CAT_FATAL: u32 = 1 << 2;
+const CAT_CALLS: u32 = 1 << 3;
+const CAT_ALL: u32 = (1 << LOG_CATEGORIES.len()) - 1;
+/// Without fmi2SetDebugLogging, problems are still reported (an fmi2Error without a message is a known
+/// import failure); only the per-call trace waits for loggingOn.
+const CAT_DEFAULT: u32 = CAT_WARNING | CAT_ERROR | CAT_FATAL;
+
+type Logger = unsafe extern "C" fn(
+    fmi2ComponentEnvironment,
+    fmi2String,
+    fmi2Status,
+    fmi2String,
+    fmi2String,
+    ...
+);
+
+/// Everything the FMU keeps between calls besides the model itself.
+#[derive(Clone, Copy, serde::Serialize, serde::Deserialize)]
+struct Clock {
+    state: StateSet,
+    time: f64,
+    start_time: f64,
+    stop_time: Option<f64>,
+}
+
+pub struct Instance<M: Model> {
+    magic: u64,
+    model: M,
+    /// The just-instantiated model (start values applied): fmi2Reset restores it.
+    pristine: M,
+    clock: Clock,
+    name: CString,
+    logger: Logger,
+    env: fmi2ComponentEnvironment,
+    categories: u32,
+    /// value reference -> index into `M::INFO.variables` (vrs are small, dense integers).
+    index: Vec<u32>,
+}
+
+/// A saved FMU state (fmi2GetFMUstate): the model and the clock.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
+struct Snapshot<M> {
+    guid: String,
+    clock: Clock,
+    model: M,
+}
+
+fn status_of(s: Status) -> fmi2Status {
+    match s {
+        Status::Ok => fmi2Status::OK,
+        Status::Warning => fmi2Status::Warning,
+        Status::Discard => fmi2Status::Discard,
+        Status::Error => fmi2Status::Error,
+        Status::Fatal => fmi2Status::Fatal,
+    }
+}
+
+fn c_string(s: &str) -> CString {
+    CString::new(s.replace('\0', " ")).unwrap_or_default()
+}
+
+impl<M: Model> Instance<M> {
+    fn log(&self, status: fmi2Status, category: usize, msg: &str) {
+        if self.categories & (1 << category) == 0 {
+            return;
+        }
+        let cat = c_string(LOG_CATEGORIES[category].0);
+        let msg = c_string(msg);
+        // SAFETY: the logger was checked non-null at instantiation; "%s" consumes exactly one C string.
+        unsafe {
+            (self.logger)(
+                self.env,
+                self.name.as_ptr(),
+                status,
+                cat.as_ptr(),
+                c"%s".as_ptr(),
+                msg.as_ptr(),
+            )
+        };
+    }
+
+    fn fail(&mut self, status: fmi2Status, msg: &str) -> fmi2Status {
+        match status {
+            fmi2Status::Fatal => {
+                self.clock.state = st::FATAL;
+                self.log(status, 2, msg);
+            }
+            fmi2Status::Error => {
+                self.clock.state = st::ERROR;
+                self.log(status, 1, msg);
+            }
+            fmi2Status::Discard => self.log(status, 1, msg),
+            _ => self.log(status, 0, msg),
+        }
+        status
+    }
+
+    fn error(&mut self, func: Func, msg: impl AsRef<str>) -> fmi2Status {
+        let msg = format!("{}: {}", func.name, msg.as_ref());
+        self.fail(fmi2Status::Error, &msg)
+    }
+
+    fn model_error(&mut self, func: Func, e: ModelError) -> fmi2Status {
+        let msg = format!("{}: {}", func.name, e.message);
+        self.fail(status_of(e.status), &msg)
+    }
+
+    fn lookup(&self, vr: fmi2ValueReference, ty: VarType) -> Option<&'static Variable> {
+        let i = *self.index.get(vr as usize)?;
+        let vars: &'static [Variable] = M::INFO.variables;
+        let v = vars.get(i as usize)?;
+        crate::model::same_kind(v.ty, ty).then_some(v)
+    }
+
+    /// May `v` be set in the current state? (FMI 2.0 section 2.2.7, the variability/causality table.)
+    fn check_settable(&self, v: &Variable) -> Result<(), String> {
+        let state = self.clock.state;
+        let ok = match (v.causality, v.variability) {
+            (_, Variability::Constant) => false,
+            (Causality::Input, _) => true,
+            (Causality::Parameter, Variability::Tunable) => true,
+            (Causality::Parameter, _) => state & (st::INSTANTIATED | st::INITIALIZATION_MODE) != 0,
+            _ => false,
+        };
+        if ok {
+            Ok(())
+        } else if v.is_settable() {
+            Err(format!(
+                "variable '{}' ({:?} {:?}) cannot be set in state {}",
+                v.name,
+                v.variability,
+                v.causality,
+                st::describe(state)
+            ))
+        } else {
+            Err(format!(
+                "variable '{}' is {:?} {:?}: it cannot be set",
+                v.name, v.variability, v.causality
+            ))
+        }
+    }
+
+    fn set_value(&mut self, v: &'static Variable, value: f64) -> Result<(), ModelError> {
+        self.check_settable(v).map_err(ModelError::error)?;
+        if !value.is_finite() {
+            return Err(ModelError::error(format!("value {value} for '{}' rejected: not finite", v.name)));
+        }
+        if v.min.is_some_and(|m| value < m) || v.max.is_some_and(|m| value > m) {
+            return Err(ModelError::error(format!(
+                "value {value} for '{}' outside [{}, {}]",
+                v.name,
+                v.min.unwrap_or(f64::NEG_INFINITY),
+                v.max.unwrap_or(f64::INFINITY)
+            )));
+        }
+        match v.ty {
+            VarType::Real => self.model.set_real(v.vr, value),
+            VarType::Integer => self.model.set_integer(v.vr, value as i32),
+            VarType::Enumeration(name) => {
+                let ok = M::INFO
+                    .enumerations
+                    .iter()
+                    .find(|e| e.name == name)
+                    .is_some_and(|e| e.items.iter().any(|it| it.1 as f64 == value));
+                if !ok {
+                    return Err(ModelError::error(format!("{value} is not an item of {name} ('{}')", v.name)));
+                }
+                self.model.set_integer(v.vr, value as i32)
+            }
+            VarType::Boolean => self.model.set_boolean(v.vr, value != 0.0),
+        }
+    }
+
+    /// Apply `name = value` lines from `resources/start_values.txt` (written by `harness package
+    /// --params`): so a packaged FMU carries identified parameters as its defaults.
+    fn apply_start_values(&mut self, text: &str) -> Result<(), ModelError> {
+        for (n, line) in text.lines().enumerate() {
+            let line = line.split('#').next().unwrap_or("").trim();
+            if line.is_empty() {
+                continue;
+            }
+            let bad = || ModelError::error(format!("start_values.txt line {}: cannot read '{line}'", n + 1));
+            let (name, value) = line.split_once('=').ok_or_else(bad)?;
+            let value: f64 = match value.trim() {
+                "true" => 1.0,
+                "false" => 0.0,
+                s => s.parse().map_err(|_| bad())?,
+            };
+            let v = M::INFO.by_name(name.trim()).ok_or_else(|| {
+                ModelError::error(format!("start_values.txt line {}: unknown variable '{}'", n + 1, name.trim()))
+            })?;
+            self.set_value(v, value)?;
+        }
+        Ok(())
+    }
+}
+
+fn build_index(vars: &[Variable]) -> Vec<u32> {
+    let max = vars.iter().map(|v| v.vr).max().unwrap_or(0) as usize;
+    let mut index = vec![u32::MAX; max + 1];
+    for (i, v) in vars.iter().enumerate() {
+        index[v.vr as usize] = i as u32;
+    }
+    index
+}
+
+fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into())
+}
+
+/// The common prologue: pointer and state checks, the call trace, and the panic boundary.
+unsafe fn guard<M: Model>(
+    c: fmi2Component,
+    func: Func,
+    body: impl FnOnce(&mut Instance<M>) -> fmi2Status,
+) -> fmi2Status {
+    if c.is_null() {
+        return fmi2Status::Error;
+    }
+    let p = c as *mut Instance<M>;
+    // SAFETY: non-null and created by fmi2Instantiate; the magic number catches most foreign pointers.
+    if unsafe { (*p).magic } != MAGIC {
+        return fmi2Status::Error;
+    }
+    let inst = unsafe { &mut *p };
+    if inst.clock.state & func.allowed == 0 {
+        let msg = format!(
+            "{}: illegal call in state {} (allowed in {})",
+            func.name,
+            st::describe(inst.clock.state),
+            st::describe(func.allowed)
+        );
+        if inst.clock.state == st::FATAL {
+            inst.log(fmi2Status::Error, 1, &msg);
+            return fmi2Status::Error;
+        }
+        return inst.fail(fmi2Status::Error, &msg);
+    }
+    if inst.categories & CAT_CALLS != 0 {
+        inst.log(fmi2Status::OK, 3, func.name);
+    }
+    match catch_unwind(AssertUnwindSafe(|| body(unsafe { &mut *p }))) {
+        Ok(s) => s,
+        Err(payload) => {
+            let inst = unsafe { &mut *p };
+            let msg = format!("{}: internal error (panic: {})", func.name, panic_message(&*payload));
+            inst.fail(fmi2Status::Fatal, &msg)
+        }
+    }
+}
+
+/// Checks the `(vr, nvr, values)` triple of a get/set call.
+fn arrays_ok<T>(vr: *const fmi2ValueReference, nvr: usize, values: *const T) -> bool {
+    nvr == 0 || (!vr.is_null() && !values.is_null())
+}
+
+unsafe fn slices<'a, T>(vr: *const fmi2ValueReference, nvr: usize, values: *const T) -> (&'a [u32], *const T) {
+    if nvr == 0 {
+        (&[], values)
+    } else {
+        // SAFETY: checked non-null by arrays_ok; the caller promises nvr elements.
+        (unsafe { std::slice::from_raw_parts(vr, nvr) }, values)
+    }
+}
+
+fn resource_dir(location: fmi2String) -> Option<PathBuf> {
+    if location.is_null() {
+        return None;
+    }
+    let s = unsafe { CStr::from_ptr(location) }.to_str().ok()?;
+    let rest = s.strip_prefix("file://").or_else(|| s.strip_prefix("file:"))?;
+    let rest = rest.strip_prefix("localhost").unwrap_or(rest);
+    let path = percent_decode(rest);
+    let path = PathBuf::from(path);
+    path.is_dir().then_some(path)
+}
+
+fn percent_decode(s: &str) -> String {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' && i + 2 < b.len() {
+            if let Ok(v) = u8::from_str_radix(&s[i + 1..i + 3], 16) {
+                out.push(v);
+                i += 3;
+                continue;
+            }
+        }
+        out.push(b[i]);
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Common functions
+
+pub fn get_types_platform() -> *const c_char {
+    c"default".as_ptr()
+}
+
+pub fn get_version() -> *const c_char {
+    c"2.0".as_ptr()
+}
+
+/// # Safety
+/// Arguments as in the FMI 2.0 standard.
+pub unsafe fn instantiate<M: Model>(
+    instance_name: fmi2String,
+    fmu_type: fmi2Type,
+    guid: fmi2String,
+    resource_location: fmi2String,
+    functions: *const fmi2CallbackFunctions,
+    _visible: fmi2Boolean,
+    logging_on: fmi2Boolean,
+) -> fmi2Component {
+    if functions.is_null() {
+        return std::ptr::null_mut();
+    }
+    let functions = unsafe { *functions };
+    let Some(logger) = functions.logger else {
+        return std::ptr::null_mut();
+    };
+    let env = functions.component_environment;
+    let result = catch_unwind(AssertUnwindSafe(|| {
+        let name = if instance_name.is_null() {
+            CString::new(M::INFO.model_identifier).unwrap_or_default()
+        } else {
+            unsafe { CStr::from_ptr(instance_name) }.to_owned()
+        };
+        let report = |msg: String| {
+            let msg = c_string(&format!("fmi2Instantiate: {msg}"));
+            unsafe {
+                logger(
+                    env,
+                    name.as_ptr(),
+                    fmi2Status::Error,
+                    c"logStatusError".as_ptr(),
+                    c"%s".as_ptr(),
+                    msg.as_ptr(),
+                )
+            };
+            std::ptr::null_mut()
+        };
+        if fmu_type as i32 != fmi2Type::CoSimulation as i32 {
+            return report(format!("{} supports Co-Simulation only, not Model Exchange", M::INFO.model_identifier));
+        }
+        let given = if guid.is_null() { None } else { unsafe { CStr::from_ptr(guid) }.to_str().ok() };
+        if given != Some(M::INFO.guid) {
+            return report(format!("GUID mismatch: got {:?}, this binary is {}", given, M::INFO.guid));
+        }
+        let resources = resource_dir(resource_location);
+        let model = match M::instantiate(resources.as_deref()) {
+            Ok(m) => m,
+            Err(e) => return report(e.message),
+        };
+        let mut inst = Box::new(Instance {
+            magic: MAGIC,
+            pristine: model.clone(),
+            model,
+            clock: Clock { state: st::INSTANTIATED, time: 0.0, start_time: 0.0, stop_time: None },
+            name: name.clone(),
+            logger,
+            env,
+            categories: if logging_on != 0 { CAT_ALL } else { CAT_DEFAULT },
+            index: build_index(M::INFO.variables),
+        });
+        if let Some(text) = resources.and_then(|r| std::fs::read_to_string(r.join("start_values.txt")).ok()) {
+            if let Err(e) = inst.apply_start_values(&text) {
+                return report(e.message);
+            }
+            inst.pristine = inst.model.clone();
+        }
+        Box::into_raw(inst) as fmi2Component
+    }));
+    result.unwrap_or(std::ptr::null_mut())
+}
+
+/// # Safety
+/// `c` from fmi2Instantiate (or null).
+pub unsafe fn free_instance<M: Model>(c: fmi2Component) {
+    if c.is_null() || unsafe { (*(c as *mut Instance<M>)).magic } != MAGIC {
+        return;
+    }
+    let _ = catch_unwind(AssertUnwindSafe(|| {
+        let mut inst = unsafe { Box::from_raw(c as *mut Instance<M>) };
+        inst.magic = 0;
+        drop(inst);
+    }));
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn set_debug_logging<M: Model>(
+    c: fmi2Component,
+    logging_on: fmi2Boolean,
+    n: usize,
+    categories: *const fmi2String,
+) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::SET_DEBUG_LOGGING, |inst| {
+            if n == 0 {
+                inst.categories = if logging_on != 0 { CAT_ALL } else { 0 };
+                return fmi2Status::OK;
+            }
+            if categories.is_null() {
+                return inst.error(st::SET_DEBUG_LOGGING, format!("nCategories = {n} but categories is NULL"));
+            }
+            let cats = std::slice::from_raw_parts(categories, n);
+            for &cat in cats {
+                if cat.is_null() {
+                    return inst.error(st::SET_DEBUG_LOGGING, "a category is NULL");
+                }
+                let name = CStr::from_ptr(cat).to_string_lossy();
+                let Some(i) = LOG_CATEGORIES.iter().position(|(c, _)| *c == name) else {
+                    let known: Vec<&str> = LOG_CATEGORIES.iter().map(|c| c.0).collect();
+                    return inst.error(
+                        st::SET_DEBUG_LOGGING,
+                        format!("unknown log category '{name}' (known: {})", known.join(", ")),
+                    );
+                };
+                if logging_on != 0 {
+                    inst.categories |= 1 << i;
+                } else {
+                    inst.categories &= !(1 << i);
+                }
+            }
+            fmi2Status::OK
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn setup_experiment<M: Model>(
+    c: fmi2Component,
+    _tolerance_defined: fmi2Boolean,
+    _tolerance: fmi2Real,
+    start_time: fmi2Real,
+    stop_time_defined: fmi2Boolean,
+    stop_time: fmi2Real,
+) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::SETUP_EXPERIMENT, |inst| {
+            if !start_time.is_finite() {
+                return inst.error(st::SETUP_EXPERIMENT, format!("startTime {start_time} is not finite"));
+            }
+            if stop_time_defined != 0 && !(stop_time.is_finite() && stop_time >= start_time) {
+                return inst.error(
+                    st::SETUP_EXPERIMENT,
+                    format!("stopTime {stop_time} must be finite and >= startTime {start_time}"),
+                );
+            }
+            inst.clock.start_time = start_time;
+            inst.clock.time = start_time;
+            inst.clock.stop_time = (stop_time_defined != 0).then_some(stop_time);
+            fmi2Status::OK
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn enter_initialization_mode<M: Model>(c: fmi2Component) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::ENTER_INITIALIZATION_MODE, |inst| {
+            inst.clock.state = st::INITIALIZATION_MODE;
+            fmi2Status::OK
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn exit_initialization_mode<M: Model>(c: fmi2Component) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::EXIT_INITIALIZATION_MODE, |inst| match inst.model.initialize(inst.clock.start_time) {
+            Ok(()) => {
+                inst.clock.state = st::STEP_COMPLETE;
+                fmi2Status::OK
+            }
+            Err(e) => inst.model_error(st::EXIT_INITIALIZATION_MODE, e),
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn terminate<M: Model>(c: fmi2Component) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::TERMINATE, |inst| {
+            inst.clock.state = st::TERMINATED;
+            fmi2Status::OK
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn reset<M: Model>(c: fmi2Component) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::RESET, |inst| {
+            inst.model = inst.pristine.clone();
+            inst.clock = Clock { state: st::INSTANTIATED, time: 0.0, start_time: 0.0, stop_time: None };
+            fmi2Status::OK
+        })
+    }
+}
+
+/// Get values of one type: `read` maps a variable to the C value.
+unsafe fn get_values<M: Model, T>(
+    c: fmi2Component,
+    func: Func,
+    ty: VarType,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    values: *mut T,
+    read: impl Fn(&M, u32) -> Result<T, String>,
+) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, func, |inst| {
+            if !arrays_ok(vr, nvr, values) {
+                return inst.error(func, format!("nvr = {nvr} but vr or value is NULL"));
+            }
+            let (vrs, _) = slices(vr, nvr, values as *const T);
+            for (i, &r) in vrs.iter().enumerate() {
+                if inst.lookup(r, ty).is_none() {
+                    return inst.error(func, format!("unknown value reference {r} (no {ty:?} variable)"));
+                }
+                match read(&inst.model, r) {
+                    Ok(v) => *values.add(i) = v,
+                    Err(msg) => return inst.error(func, msg),
+                }
+            }
+            fmi2Status::OK
+        })
+    }
+}
+
+/// Set values of one type, converted to f64 for the common checks.
+unsafe fn set_values<M: Model, T: Copy>(
+    c: fmi2Component,
+    func: Func,
+    ty: VarType,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    values: *const T,
+    to_f64: impl Fn(T) -> f64,
+) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, func, |inst| {
+            if !arrays_ok(vr, nvr, values) {
+                return inst.error(func, format!("nvr = {nvr} but vr or value is NULL"));
+            }
+            let (vrs, values) = slices(vr, nvr, values);
+            for (i, &r) in vrs.iter().enumerate() {
+                let Some(v) = inst.lookup(r, ty) else {
+                    return inst.error(func, format!("unknown value reference {r} (no {ty:?} variable)"));
+                };
+                if let Err(e) = inst.set_value(v, to_f64(*values.add(i))) {
+                    return inst.model_error(func, e);
+                }
+            }
+            fmi2Status::OK
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut f64) -> fmi2Status {
+    unsafe {
+        get_values::<M, f64>(c, st::GET_REAL, VarType::Real, vr, nvr, value, |m, r| {
+            let v = m.get_real(r);
+            // Outputs are never NaN: a non-finite value is a model bug, reported rather than passed on.
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(format!("value reference {r} evaluates to {v}"))
+            }
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn get_integer<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut i32) -> fmi2Status {
+    unsafe { get_values::<M, i32>(c, st::GET_INTEGER, VarType::Integer, vr, nvr, value, |m, r| Ok(m.get_integer(r))) }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn get_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut i32) -> fmi2Status {
+    unsafe {
+        get_values::<M, i32>(c, st::GET_BOOLEAN, VarType::Boolean, vr, nvr, value, |m, r| {
+            Ok(m.get_boolean(r) as i32)
+        })
+    }
+}
+
+/// No String variables: only the empty call succeeds.
+///
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn get_string<M: Model>(
+    c: fmi2Component,
+    vr: *const u32,
+    nvr: usize,
+    value: *mut fmi2String,
+) -> fmi2Status {
+    unsafe { strings::<M>(c, st::GET_STRING, vr, nvr, value as *const fmi2String) }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn set_string<M: Model>(
+    c: fmi2Component,
+    vr: *const u32,
+    nvr: usize,
+    value: *const fmi2String,
+) -> fmi2Status {
+    unsafe { strings::<M>(c, st::SET_STRING, vr, nvr, value) }
+}
+
+unsafe fn strings<M: Model>(c: fmi2Component, func: Func, vr: *const u32, nvr: usize, value: *const fmi2String) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, func, |inst| {
+            if !arrays_ok(vr, nvr, value) {
+                return inst.error(func, format!("nvr = {nvr} but vr or value is NULL"));
+            }
+            match slices(vr, nvr, value).0.first() {
+                None => fmi2Status::OK,
+                Some(r) => inst.error(func, format!("unknown value reference {r} (this model has no String variables)")),
+            }
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const f64) -> fmi2Status {
+    unsafe { set_values::<M, f64>(c, st::SET_REAL, VarType::Real, vr, nvr, value, |v| v) }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn set_integer<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const i32) -> fmi2Status {
+    unsafe { set_values::<M, i32>(c, st::SET_INTEGER, VarType::Integer, vr, nvr, value, |v| v as f64) }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn set_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const i32) -> fmi2Status {
+    unsafe {
+        set_values::<M, i32>(c, st::SET_BOOLEAN, VarType::Boolean, vr, nvr, value, |v| (v != 0) as i32 as f64)
+    }
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// FMU state
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::GET_FMU_STATE, |inst| {
+            if state.is_null() {
+                return inst.error(st::GET_FMU_STATE, "FMUstate pointer is NULL");
+            }
+            let snap = Snapshot { guid: M::INFO.guid.to_string(), clock: inst.clock, model: inst.model.clone() };
+            if (*state).is_null() {
+                *state = Box::into_raw(Box::new(snap)) as fmi2FMUstate;
+            } else {
+                // Overwrite the caller's earlier snapshot in place, as the standard allows.
+                *((*state) as *mut Snapshot<M>) = snap;
+            }
+            fmi2Status::OK
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn set_fmu_state<M: Model>(c: fmi2Component, state: fmi2FMUstate) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::SET_FMU_STATE, |inst| {
+            if state.is_null() {
+                return inst.error(st::SET_FMU_STATE, "FMUstate is NULL");
+            }
+            let snap = &*(state as *const Snapshot<M>);
+            inst.model = snap.model.clone();
+            inst.clock = snap.clock;
+            fmi2Status::OK
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn free_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::FREE_FMU_STATE, |inst| {
+            if state.is_null() {
+                return inst.error(st::FREE_FMU_STATE, "FMUstate pointer is NULL");
+            }
+            if !(*state).is_null() {
+                drop(Box::from_raw(*state as *mut Snapshot<M>));
+                *state = std::ptr::null_mut();
+            }
+            fmi2Status::OK
+        })
+    }
+}
+
+/// Layout: magic (8) | payload length (u64 LE) | FNV-1a 64 of payload (u64 LE) | JSON payload.
+fn serialize_snapshot<M: Model>(snap: &Snapshot<M>) -> Result<Vec<u8>, String> {
+    let payload = serde_json::to_vec(snap).map_err(|e| format!("cannot serialize state: {e}"))?;
+    let mut out = Vec::with_capacity(payload.len() + 24);
+    out.extend_from_slice(SNAPSHOT_MAGIC);
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&fnv1a(&payload).to_le_bytes());
+    out.extend_from_slice(&payload);
+    Ok(out)
+}
+
+fn deserialize_snapshot<M: Model>(bytes: &[u8]) -> Result<Snapshot<M>, String> {
+    if bytes.len() < 24 || &bytes[..8] != SNAPSHOT_MAGIC {
+        return Err("not a serialized state of this FMU (bad header)".into());
+    }
+    let len = u64::from_le_bytes(bytes[8..16].try_into().unwrap_or_default()) as usize;
+    let sum = u64::from_le_bytes(bytes[16..24].try_into().unwrap_or_default());
+    let payload = &bytes[24..];
+    if payload.len() != len {
+        return Err(format!("serialized state truncated or padded: {} payload bytes, header says {len}", payload.len()));
+    }
+    if fnv1a(payload) != sum {
+        return Err("serialized state corrupt (checksum mismatch)".into());
+    }
+    let snap: Snapshot<M> = serde_json::from_slice(payload).map_err(|e| format!("serialized state unreadable: {e}"))?;
+    if snap.guid != M::INFO.guid {
+        return Err(format!("serialized state belongs to GUID {}, not {}", snap.guid, M::INFO.guid));
+    }
+    Ok(snap)
+}
+
+fn fnv1a(data: &[u8]) -> u64 {
+    data.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn serialized_fmu_state_size<M: Model>(c: fmi2Component, state: fmi2FMUstate, size: *mut usize) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::SERIALIZED_FMU_STATE_SIZE, |inst| {
+            if state.is_null() || size.is_null() {
+                return inst.error(st::SERIALIZED_FMU_STATE_SIZE, "FMUstate or size is NULL");
+            }
+            match serialize_snapshot(&*(state as *const Snapshot<M>)) {
+                Ok(b) => {
+                    *size = b.len();
+                    fmi2Status::OK
+                }
+                Err(e) => inst.error(st::SERIALIZED_FMU_STATE_SIZE, e),
+            }
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn serialize_fmu_state<M: Model>(
+    c: fmi2Component,
+    state: fmi2FMUstate,
+    buf: *mut fmi2Byte,
+    size: usize,
+) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::SERIALIZE_FMU_STATE, |inst| {
+            if state.is_null() || (buf.is_null() && size > 0) {
+                return inst.error(st::SERIALIZE_FMU_STATE, "FMUstate or buffer is NULL");
+            }
+            match serialize_snapshot(&*(state as *const Snapshot<M>)) {
+                Ok(b) if b.len() <= size => {
+                    std::ptr::copy_nonoverlapping(b.as_ptr(), buf as *mut u8, b.len());
+                    fmi2Status::OK
+                }
+                Ok(b) => inst.error(
+                    st::SERIALIZE_FMU_STATE,
+                    format!("buffer of {size} bytes too small, {} needed", b.len()),
+                ),
+                Err(e) => inst.error(st::SERIALIZE_FMU_STATE, e),
+            }
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn deserialize_fmu_state<M: Model>(
+    c: fmi2Component,
+    buf: *const fmi2Byte,
+    size: usize,
+    state: *mut fmi2FMUstate,
+) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::DESERIALIZE_FMU_STATE, |inst| {
+            if state.is_null() || (buf.is_null() && size > 0) {
+                return inst.error(st::DESERIALIZE_FMU_STATE, "buffer or FMUstate pointer is NULL");
+            }
+            let bytes = if size == 0 { &[][..] } else { std::slice::from_raw_parts(buf as *const u8, size) };
+            match deserialize_snapshot::<M>(bytes) {
+                Ok(snap) => {
+                    if (*state).is_null() {
+                        *state = Box::into_raw(Box::new(snap)) as fmi2FMUstate;
+                    } else {
+                        *((*state) as *mut Snapshot<M>) = snap;
+                    }
+                    fmi2Status::OK
+                }
+                Err(e) => inst.error(st::DESERIALIZE_FMU_STATE, e),
+            }
+        })
+    }
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// What these FMUs do not support: fmi2Error with a message naming the function.
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn unsupported<M: Model>(c: fmi2Component, func: Func) -> fmi2Status {
+    unsafe { guard::<M>(c, func, |inst| inst.error(func, "not supported by this FMU (see modelDescription.xml)")) }
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Co-simulation
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_set_prior: fmi2Boolean) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::DO_STEP, |inst| {
+            if !(h.is_finite() && h > 0.0) {
+                return inst.error(st::DO_STEP, format!("communicationStepSize {h} must be positive and finite"));
+            }
+            // Masters compute t_k = t0 + k*h and pass e.g. 0.10000000000000003: compare with a tolerance.
+            let now = inst.clock.time;
+            if !t.is_finite() || (t - now).abs() > 1e-9 * now.abs().max(h) {
+                return inst.error(
+                    st::DO_STEP,
+                    format!("currentCommunicationPoint {t} does not match the FMU's time {now}"),
+                );
+            }
+            if let Some(stop) = inst.clock.stop_time {
+                if t + h > stop + 1e-9 * stop.abs().max(h) {
+                    return inst.error(st::DO_STEP, format!("step to {} goes past stopTime {stop}", t + h));
+                }
+            }
+            match inst.model.do_step(t, h) {
+                Ok(()) => {
+                    inst.clock.time = t + h;
+                    fmi2Status::OK
+                }
+                Err(e) => {
+                    if e.status == Status::Discard {
+                        inst.clock.state = st::STEP_FAILED;
+                    }
+                    inst.model_error(st::DO_STEP, e)
+                }
+            }
+        })
+    }
+}
+
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn get_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value: *mut fmi2Status) -> fmi2Status {
+    let _ = (kind, value);
+    unsafe { unsupported::<M>(c, st::GET_STATUS) }
+}
+
+/// fmi2LastSuccessfulTime is the time reached by the last completed step.
+///
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn get_real_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value: *mut f64) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::GET_REAL_STATUS, |inst| {
+            if value.is_null() {
+                return inst.error(st::GET_REAL_STATUS, "value is NULL");
+            }
+            if kind as i32 != fmi2StatusKind::LastSuccessfulTime as i32 {
+                return inst.error(st::GET_REAL_STATUS, "only fmi2LastSuccessfulTime is available");
+            }
+            *value = inst.clock.time;
+            fmi2Status::OK
+        })
+    }
+}
+
+/// fmi2Terminated: these FMUs never ask to stop early.
+///
+/// # Safety
+/// FMI 2.0 arguments.
+pub unsafe fn get_boolean_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value: *mut i32) -> fmi2Status {
+    unsafe {
+        guard::<M>(c, st::GET_BOOLEAN_STATUS, |inst| {
+            if value.is_null() {
+                return inst.error(st::GET_BOOLEAN_STATUS, "value is NULL");
+            }
+            if kind as i32 != fmi2StatusKind::Terminated as i32 {
+                return inst.error(st::GET_BOOLEAN_STATUS, "only fmi2Terminated is available");
+            }
+            *value = FMI2_FALSE;
+            fmi2Status::OK
+        })
+    }
+}
+
+/// The model description generated from the variable table, with start-value overrides: the non-standard
+/// symbol `fmi_export_model_description` lets `harness package` write modelDescription.xml from the very
+/// binary it packages. Writes at most `len` bytes to `buf` and returns the full length, or -(length of an
+/// error message written to `buf`) when an override is rejected.
+///
+/// # Safety
+/// `overrides` a C string or null; `buf` writable for `len` bytes or null with `len` 0.
+pub unsafe fn model_description_into<M: Model>(overrides: *const c_char, buf: *mut c_char, len: usize) -> isize {
+    let result = catch_unwind(AssertUnwindSafe(|| {
+        let text = if overrides.is_null() {
+            String::new()
+        } else {
+            unsafe { CStr::from_ptr(overrides) }.to_string_lossy().into_owned()
+        };
+        crate::xml::model_description_with::<M>(&text)
+    }));
+    let (out, ok) = match result {
+        Ok(Ok(xml)) => (xml, true),
+        Ok(Err(e)) => (e, false),
+        Err(_) => ("panic while generating modelDescription.xml".to_string(), false),
+    };
+    if !buf.is_null() {
+        let n = out.len().min(len);
+        unsafe { std::ptr::copy_nonoverlapping(out.as_ptr(), buf as *mut u8, n) };
+    }
+    if ok {
+        out.len() as isize
+    } else {
+        -(out.len() as isize)
+    }
+}
+
+#[doc(hidden)]
+pub fn _unused(_: *mut c_void) {}

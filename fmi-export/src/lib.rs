@@ -1,0 +1,280 @@
+//! FMI 2.0 Co-Simulation export layer shared by every FMU of this workspace (after Reference-FMUs: one
+//! wrapper for all models, the state machine as data, a model is physics plus its variable table).
+//!
+//! A model implements [`Model`] in plain safe Rust and calls [`export_fmu!`] once in its cdylib crate.
+//! Unsafe code lives in [`abi`] and the macro's shims only.
+pub mod abi;
+pub mod model;
+pub mod state;
+pub mod types;
+pub mod xml;
+
+pub use model::{
+    Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability, Variable,
+};
+
+/// The status a model returns with an error (subset of fmi2Status a model may choose).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Status {
+    Ok,
+    Warning,
+    Discard,
+    Error,
+    Fatal,
+}
+
+/// The unit definitions most models here use.
+pub mod units {
+    use crate::Unit;
+    pub const S: Unit = Unit::new("s", 0, 0, 1, 0, 1.0);
+    pub const HZ: Unit = Unit::new("Hz", 0, 0, -1, 0, 1.0);
+    pub const PER_S: Unit = Unit::new("1/s", 0, 0, -1, 0, 1.0);
+    pub const V: Unit = Unit::new("V", 1, 2, -3, -1, 1.0);
+    pub const PER_V: Unit = Unit::new("1/V", -1, -2, 3, 1, 1.0);
+    pub const V_PER_S: Unit = Unit::new("V/s", 1, 2, -4, -1, 1.0);
+    pub const UM: Unit = Unit::new("um", 0, 1, 0, 0, 1e-6);
+    pub const NM: Unit = Unit::new("nm", 0, 1, 0, 0, 1e-9);
+    pub const UM_PER_S: Unit = Unit::new("um/s", 0, 1, -1, 0, 1e-6);
+    pub const UM_PER_VS: Unit = Unit::new("um/(V.s)", -1, -1, 2, 1, 1e-6);
+    pub const KG: Unit = Unit::new("kg", 1, 0, 0, 0, 1.0);
+    pub const RAD_PER_S: Unit = Unit::new("rad/s", 0, 0, -1, 0, 1.0);
+}
+
+/// Emits the 34 FMI 2.0 functions (25 common, 9 co-simulation) for one model type, plus
+/// `fmi_export_model_description` used by `harness package`.
+#[macro_export]
+macro_rules! export_fmu {
+    ($model:ty) => {
+        mod __fmi2_exports {
+            #![allow(non_snake_case, clippy::missing_safety_doc)]
+            use super::*;
+            use $crate::abi;
+            use $crate::state as st;
+            use $crate::types::*;
+            use std::os::raw::c_char;
+            type M = $model;
+
+            #[no_mangle]
+            pub extern "C" fn fmi2GetTypesPlatform() -> *const c_char {
+                abi::get_types_platform()
+            }
+            #[no_mangle]
+            pub extern "C" fn fmi2GetVersion() -> *const c_char {
+                abi::get_version()
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetDebugLogging(
+                c: fmi2Component,
+                on: fmi2Boolean,
+                n: usize,
+                cats: *const fmi2String,
+            ) -> fmi2Status {
+                abi::set_debug_logging::<M>(c, on, n, cats)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2Instantiate(
+                name: fmi2String,
+                ty: fmi2Type,
+                guid: fmi2String,
+                res: fmi2String,
+                f: *const fmi2CallbackFunctions,
+                visible: fmi2Boolean,
+                logging: fmi2Boolean,
+            ) -> fmi2Component {
+                abi::instantiate::<M>(name, ty, guid, res, f, visible, logging)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2FreeInstance(c: fmi2Component) {
+                abi::free_instance::<M>(c)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetupExperiment(
+                c: fmi2Component,
+                tol_def: fmi2Boolean,
+                tol: fmi2Real,
+                t0: fmi2Real,
+                stop_def: fmi2Boolean,
+                stop: fmi2Real,
+            ) -> fmi2Status {
+                abi::setup_experiment::<M>(c, tol_def, tol, t0, stop_def, stop)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2EnterInitializationMode(c: fmi2Component) -> fmi2Status {
+                abi::enter_initialization_mode::<M>(c)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Status {
+                abi::exit_initialization_mode::<M>(c)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2Terminate(c: fmi2Component) -> fmi2Status {
+                abi::terminate::<M>(c)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2Reset(c: fmi2Component) -> fmi2Status {
+                abi::reset::<M>(c)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetReal(c: fmi2Component, vr: *const u32, n: usize, v: *mut f64) -> fmi2Status {
+                abi::get_real::<M>(c, vr, n, v)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetInteger(c: fmi2Component, vr: *const u32, n: usize, v: *mut i32) -> fmi2Status {
+                abi::get_integer::<M>(c, vr, n, v)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetBoolean(c: fmi2Component, vr: *const u32, n: usize, v: *mut i32) -> fmi2Status {
+                abi::get_boolean::<M>(c, vr, n, v)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetString(
+                c: fmi2Component,
+                vr: *const u32,
+                n: usize,
+                v: *mut fmi2String,
+            ) -> fmi2Status {
+                abi::get_string::<M>(c, vr, n, v)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetReal(c: fmi2Component, vr: *const u32, n: usize, v: *const f64) -> fmi2Status {
+                abi::set_real::<M>(c, vr, n, v)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetInteger(c: fmi2Component, vr: *const u32, n: usize, v: *const i32) -> fmi2Status {
+                abi::set_integer::<M>(c, vr, n, v)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetBoolean(c: fmi2Component, vr: *const u32, n: usize, v: *const i32) -> fmi2Status {
+                abi::set_boolean::<M>(c, vr, n, v)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetString(
+                c: fmi2Component,
+                vr: *const u32,
+                n: usize,
+                v: *const fmi2String,
+            ) -> fmi2Status {
+                abi::set_string::<M>(c, vr, n, v)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status {
+                abi::get_fmu_state::<M>(c, s)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetFMUstate(c: fmi2Component, s: fmi2FMUstate) -> fmi2Status {
+                abi::set_fmu_state::<M>(c, s)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2FreeFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status {
+                abi::free_fmu_state::<M>(c, s)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SerializedFMUstateSize(
+                c: fmi2Component,
+                s: fmi2FMUstate,
+                size: *mut usize,
+            ) -> fmi2Status {
+                abi::serialized_fmu_state_size::<M>(c, s, size)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SerializeFMUstate(
+                c: fmi2Component,
+                s: fmi2FMUstate,
+                buf: *mut fmi2Byte,
+                size: usize,
+            ) -> fmi2Status {
+                abi::serialize_fmu_state::<M>(c, s, buf, size)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2DeSerializeFMUstate(
+                c: fmi2Component,
+                buf: *const fmi2Byte,
+                size: usize,
+                s: *mut fmi2FMUstate,
+            ) -> fmi2Status {
+                abi::deserialize_fmu_state::<M>(c, buf, size, s)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetDirectionalDerivative(
+                c: fmi2Component,
+                _u: *const u32,
+                _nu: usize,
+                _z: *const u32,
+                _nz: usize,
+                _dv: *const f64,
+                _dz: *mut f64,
+            ) -> fmi2Status {
+                abi::unsupported::<M>(c, st::GET_DIRECTIONAL_DERIVATIVE)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetRealInputDerivatives(
+                c: fmi2Component,
+                _vr: *const u32,
+                _n: usize,
+                _order: *const i32,
+                _v: *const f64,
+            ) -> fmi2Status {
+                abi::unsupported::<M>(c, st::SET_REAL_INPUT_DERIVATIVES)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetRealOutputDerivatives(
+                c: fmi2Component,
+                _vr: *const u32,
+                _n: usize,
+                _order: *const i32,
+                _v: *mut f64,
+            ) -> fmi2Status {
+                abi::unsupported::<M>(c, st::GET_REAL_OUTPUT_DERIVATIVES)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2DoStep(
+                c: fmi2Component,
+                t: fmi2Real,
+                h: fmi2Real,
+                no_prior: fmi2Boolean,
+            ) -> fmi2Status {
+                abi::do_step::<M>(c, t, h, no_prior)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2CancelStep(c: fmi2Component) -> fmi2Status {
+                abi::unsupported::<M>(c, st::CANCEL_STEP)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetStatus(
+                c: fmi2Component,
+                k: fmi2StatusKind,
+                v: *mut fmi2Status,
+            ) -> fmi2Status {
+                abi::get_status::<M>(c, k, v)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetRealStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut f64) -> fmi2Status {
+                abi::get_real_status::<M>(c, k, v)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetIntegerStatus(c: fmi2Component, _k: fmi2StatusKind, _v: *mut i32) -> fmi2Status {
+                abi::unsupported::<M>(c, st::GET_INTEGER_STATUS)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetBooleanStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut i32) -> fmi2Status {
+                abi::get_boolean_status::<M>(c, k, v)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetStringStatus(
+                c: fmi2Component,
+                _k: fmi2StatusKind,
+                _v: *mut fmi2String,
+            ) -> fmi2Status {
+                abi::unsupported::<M>(c, st::GET_STRING_STATUS)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi_export_model_description(
+                overrides: *const c_char,
+                buf: *mut c_char,
+                len: usize,
+            ) -> isize {
+                abi::model_description_into::<M>(overrides, buf, len)
+            }
+        }
+    };
+}

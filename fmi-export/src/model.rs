@@ -1,0 +1,241 @@
+//! What a model provides: its variable table (the one source of truth from which modelDescription.xml is
+//! generated) and the [`Model`] trait of plain, safe Rust that the C shims in [`crate::abi`] call.
+use serde::{de::DeserializeOwned, Serialize};
+use std::path::Path;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VarType {
+    Real,
+    Integer,
+    Boolean,
+    /// An Enumeration of the named type in [`ModelInfo::enumerations`]; values travel as fmi2Integer.
+    Enumeration(&'static str),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Causality {
+    Parameter,
+    CalculatedParameter,
+    Input,
+    Output,
+    Local,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Variability {
+    Constant,
+    Fixed,
+    Tunable,
+    Discrete,
+    Continuous,
+}
+
+/// One row of a model's variable table.
+#[derive(Clone, Copy, Debug)]
+pub struct Variable {
+    pub name: &'static str,
+    pub vr: u32,
+    pub ty: VarType,
+    pub causality: Causality,
+    pub variability: Variability,
+    /// Start value (Booleans as 0/1, Integers and Enumerations as whole numbers). None for calculated
+    /// variables: the standard forbids a start on `initial="calculated"`.
+    pub start: Option<f64>,
+    pub min: Option<f64>,
+    pub max: Option<f64>,
+    pub unit: Option<&'static str>,
+    pub description: &'static str,
+    /// For outputs: the inputs this output depends on directly. `Some(&[])` declares `dependencies=""`
+    /// (no direct feedthrough), which keeps importers from seeing a false algebraic loop (NOTES.md section 3).
+    pub dependencies: Option<&'static [&'static str]>,
+}
+
+impl Variable {
+    const fn base(name: &'static str, vr: u32, ty: VarType, causality: Causality, variability: Variability) -> Self {
+        Variable {
+            name,
+            vr,
+            ty,
+            causality,
+            variability,
+            start: None,
+            min: None,
+            max: None,
+            unit: None,
+            description: "",
+            dependencies: None,
+        }
+    }
+    /// A tunable Real parameter.
+    pub const fn parameter(name: &'static str, vr: u32, start: f64) -> Self {
+        let mut v = Self::base(name, vr, VarType::Real, Causality::Parameter, Variability::Tunable);
+        v.start = Some(start);
+        v
+    }
+    /// A fixed (set before initialisation only) parameter of any type.
+    pub const fn fixed(name: &'static str, vr: u32, ty: VarType, start: f64) -> Self {
+        let mut v = Self::base(name, vr, ty, Causality::Parameter, Variability::Fixed);
+        v.start = Some(start);
+        v
+    }
+    pub const fn input(name: &'static str, vr: u32, start: f64) -> Self {
+        let mut v = Self::base(name, vr, VarType::Real, Causality::Input, Variability::Continuous);
+        v.start = Some(start);
+        v
+    }
+    /// A continuous Real output, `initial="calculated"` (no start).
+    pub const fn output(name: &'static str, vr: u32) -> Self {
+        Self::base(name, vr, VarType::Real, Causality::Output, Variability::Continuous)
+    }
+    pub const fn ty(mut self, ty: VarType) -> Self {
+        self.ty = ty;
+        self
+    }
+    pub const fn variability(mut self, v: Variability) -> Self {
+        self.variability = v;
+        self
+    }
+    pub const fn unit(mut self, unit: &'static str) -> Self {
+        self.unit = Some(unit);
+        self
+    }
+    pub const fn describe(mut self, d: &'static str) -> Self {
+        self.description = d;
+        self
+    }
+    pub const fn min(mut self, m: f64) -> Self {
+        self.min = Some(m);
+        self
+    }
+    pub const fn max(mut self, m: f64) -> Self {
+        self.max = Some(m);
+        self
+    }
+    pub const fn depends_on(mut self, inputs: &'static [&'static str]) -> Self {
+        self.dependencies = Some(inputs);
+        self
+    }
+    /// Output with no direct feedthrough: `dependencies=""`.
+    pub const fn no_feedthrough(self) -> Self {
+        self.depends_on(&[])
+    }
+    pub fn is_settable(&self) -> bool {
+        matches!(self.causality, Causality::Parameter | Causality::Input)
+            && self.variability != Variability::Constant
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct Unit {
+    pub name: &'static str,
+    /// SI base-unit exponents (kg, m, s, A, K, mol, cd, rad) and factor, as in `<BaseUnit>`.
+    pub kg: i32,
+    pub m: i32,
+    pub s: i32,
+    pub a: i32,
+    pub factor: f64,
+}
+
+impl Unit {
+    pub const fn new(name: &'static str, kg: i32, m: i32, s: i32, a: i32, factor: f64) -> Self {
+        Unit { name, kg, m, s, a, factor }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct EnumType {
+    pub name: &'static str,
+    /// (item name, value, description)
+    pub items: &'static [(&'static str, i32, &'static str)],
+}
+
+/// Everything modelDescription.xml says about a model, as data.
+#[derive(Clone, Copy, Debug)]
+pub struct ModelInfo {
+    pub model_name: &'static str,
+    pub model_identifier: &'static str,
+    pub guid: &'static str,
+    pub description: &'static str,
+    pub version: &'static str,
+    pub units: &'static [Unit],
+    pub enumerations: &'static [EnumType],
+    /// (name, description); the export layer adds its own `logStatusError`, `logStatusWarning`, `logCalls`.
+    pub log_categories: &'static [(&'static str, &'static str)],
+    pub variables: &'static [Variable],
+    /// (startTime, stopTime, stepSize) for `<DefaultExperiment>`.
+    pub default_experiment: (f64, f64, f64),
+}
+
+impl ModelInfo {
+    pub fn variable(&self, vr: u32, ty: VarType) -> Option<&'static Variable> {
+        let vars: &'static [Variable] = self.variables;
+        vars.iter().find(|v| v.vr == vr && same_kind(v.ty, ty))
+    }
+    pub fn by_name(&self, name: &str) -> Option<&'static Variable> {
+        let vars: &'static [Variable] = self.variables;
+        vars.iter().find(|v| v.name == name)
+    }
+}
+
+/// Enumerations travel through the Integer functions.
+pub fn same_kind(a: VarType, b: VarType) -> bool {
+    let int_like = |t| matches!(t, VarType::Integer | VarType::Enumeration(_));
+    a == b || (int_like(a) && int_like(b))
+}
+
+/// An error a model reports; the export layer logs `message` and returns `status`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelError {
+    pub status: crate::Status,
+    pub message: String,
+}
+
+impl ModelError {
+    pub fn error(message: impl Into<String>) -> Self {
+        ModelError { status: crate::Status::Error, message: message.into() }
+    }
+    pub fn discard(message: impl Into<String>) -> Self {
+        ModelError { status: crate::Status::Discard, message: message.into() }
+    }
+}
+
+impl From<String> for ModelError {
+    fn from(message: String) -> Self {
+        ModelError::error(message)
+    }
+}
+
+pub type ModelResult<T = ()> = Result<T, ModelError>;
+
+/// A co-simulation model: physics behind a variable table. Every method is ordinary safe Rust; the
+/// export layer has already checked the FMI state, the value reference, its type and causality, and that a
+/// Real is finite, before it calls `set_*`.
+///
+/// `Clone` gives fmi2GetFMUstate, serde gives fmi2SerializeFMUstate: keep every bit of state in the struct.
+pub trait Model: Clone + Serialize + DeserializeOwned + 'static {
+    const INFO: ModelInfo;
+
+    /// A model with every variable at its start value. `resources` is the unpacked FMU's resources folder.
+    fn instantiate(resources: Option<&Path>) -> ModelResult<Self>;
+
+    fn get_real(&self, vr: u32) -> f64;
+    fn set_real(&mut self, vr: u32, value: f64) -> ModelResult;
+    fn get_integer(&self, _vr: u32) -> i32 {
+        0
+    }
+    fn set_integer(&mut self, vr: u32, _value: i32) -> ModelResult {
+        Err(ModelError::error(format!("no Integer variable with value reference {vr}")))
+    }
+    fn get_boolean(&self, _vr: u32) -> bool {
+        false
+    }
+    fn set_boolean(&mut self, vr: u32, _value: bool) -> ModelResult {
+        Err(ModelError::error(format!("no Boolean variable with value reference {vr}")))
+    }
+
+    /// fmi2ExitInitializationMode: check the parameters together and compute initial outputs.
+    fn initialize(&mut self, start_time: f64) -> ModelResult;
+
+    /// Advance from `t` to `t + h`. Inputs were set for this step; outputs must be valid afterwards.
+    fn do_step(&mut self, t: f64, h: f64) -> ModelResult;
+}

@@ -1,0 +1,7 @@
+//! `harness excite` (placeholder until implemented).
+#[derive(clap::Args, Debug)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("`excite` is not implemented yet")
+}

@@ -1,0 +1,7 @@
+//! `harness run` (placeholder until implemented).
+#[derive(clap::Args, Debug)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("`run` is not implemented yet")
+}

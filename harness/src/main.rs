@@ -1,0 +1,51 @@
+//! `harness`: the command a user runs first. Each subcommand lives in `harness::cli::<name>`.
+use clap::{Parser, Subcommand};
+use harness::cli;
+
+#[derive(Parser)]
+#[command(name = "harness", version, about = "FMI 2.0 co-simulation master for the piezo stage FMUs")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Build the FMU cdylibs and write target/fmu/*.fmu
+    Package(cli::package::Args),
+    /// Simulate one FMU alone in co-simulation (like `fmpy simulate`)
+    Simulate(cli::simulate::Args),
+    /// Run one scenario file (TOML)
+    Run(cli::run::Args),
+    /// Run the paper's experiments (Table 2, triangle, loads) and write the report
+    Paper(cli::paper::Args),
+    /// Closed-loop benchmark: through the FMUs vs the Rust models directly
+    Bench(cli::bench::Args),
+    /// Write a self-contained SSP for the paper's 1 Hz FOSMC run
+    ExportSsp(cli::export_ssp::Args),
+    /// Emulated DAQ card: the plant FMU behind emulated converters, over shared memory
+    DaqEmulator(cli::daq_emulator::Args),
+    /// Identify the Duhem model from measured data
+    Identify(cli::identify::Args),
+    /// Play an identification excitation through a plant endpoint and record it
+    Excite(cli::excite::Args),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Package(a) => cli::package::run(a),
+        Command::Simulate(a) => cli::simulate::run(a),
+        Command::Run(a) => cli::run::run(a),
+        Command::Paper(a) => cli::paper::run(a),
+        Command::Bench(a) => cli::bench::run(a),
+        Command::ExportSsp(a) => cli::export_ssp::run(a),
+        Command::DaqEmulator(a) => cli::daq_emulator::run(a),
+        Command::Identify(a) => cli::identify::run(a),
+        Command::Excite(a) => cli::excite::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,506 @@
+//! The Duhem hysteresis model of the paper (eq. 7) under a zero-order-hold input (NOTES.md section 2).
+//!
+//! ```text
+//! dx/dt = a0 x + a1 u + a2 h + phi
+//! dh/dt = alpha |du/dt| (f(u) - h) + du/dt g(u)
+//! ```
+//!
+//! With u held between samples, du/dt = 0 there, so h only changes across the input's jumps and the
+//! model is rate-independent: across a jump u0 -> u1 (sign s), h solves the u-domain ODE
+//! `dh/du = s alpha (f(u) - h) + g(u)` ([`hysteresis_jump`]). Between jumps u and h are constant and x
+//! is advanced exactly ([`LinearStep`]).
+
+use serde::{Deserialize, Serialize};
+
+/// Maximum number of polynomial coefficients of f and g (orders p, q <= MAX_COEFFS - 1).
+pub const MAX_COEFFS: usize = 8;
+
+/// Parameters of eq. 7. `f[0..=p]` are f0..fp of f(u) = sum f_i u^i, `g[0..=q]` likewise (eq. 6);
+/// coefficients above the order are ignored.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DuhemParams {
+    /// 1/s
+    pub a0: f64,
+    /// µm/(V s)
+    pub a1: f64,
+    /// µm/(V s) (h is in V)
+    pub a2: f64,
+    /// 1/V
+    pub alpha: f64,
+    pub f: [f64; MAX_COEFFS],
+    pub g: [f64; MAX_COEFFS],
+    pub p: usize,
+    pub q: usize,
+}
+
+impl Default for DuhemParams {
+    fn default() -> Self {
+        Self::nominal()
+    }
+}
+
+/// Horner evaluation of `c[0..=n]`.
+#[inline(always)]
+fn horner(c: &[f64; MAX_COEFFS], n: usize, u: f64) -> f64 {
+    let mut acc = c[n];
+    let mut i = n;
+    while i > 0 {
+        i -= 1;
+        acc = acc.mul_add(u, c[i]);
+    }
+    acc
+}
+
+impl DuhemParams {
+    /// The nominal 36 µm stage of NOTES.md section 2 (p = 3, q = 2).
+    pub fn nominal() -> Self {
+        let mut f = [0.0; MAX_COEFFS];
+        f[..4].copy_from_slice(&[-1.975, 0.92, 0.012, -0.0002]);
+        let mut g = [0.0; MAX_COEFFS];
+        g[..3].copy_from_slice(&[0.28, 0.010, -0.0010]);
+        Self {
+            a0: -2000.0,
+            a1: 6140.0,
+            a2: 3380.0,
+            alpha: 0.30,
+            f,
+            g,
+            p: 3,
+            q: 2,
+        }
+    }
+
+    /// f(u) = sum_{i<=p} f_i u^i (eq. 6).
+    #[inline]
+    pub fn f(&self, u: f64) -> f64 {
+        horner(&self.f, self.p.min(MAX_COEFFS - 1), u)
+    }
+
+    /// g(u) = sum_{j<=q} g_j u^j (eq. 6).
+    #[inline]
+    pub fn g(&self, u: f64) -> f64 {
+        horner(&self.g, self.q.min(MAX_COEFFS - 1), u)
+    }
+
+    /// Static (DC) map of the linear part at rest: x = -(a1 u + a2 h)/a0 (None if a0 = 0).
+    pub fn static_x(&self, u: f64, h: f64) -> Option<f64> {
+        (self.a0 != 0.0).then(|| -(self.a1 * u + self.a2 * h) / self.a0)
+    }
+
+    /// Checks the parameters; the message names the offending one.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("a0", self.a0),
+            ("a1", self.a1),
+            ("a2", self.a2),
+            ("alpha", self.alpha),
+        ] {
+            if !v.is_finite() {
+                return Err(format!("Duhem parameter {name} must be finite, got {v}"));
+            }
+        }
+        if self.a1 == 0.0 {
+            // The controllers divide by a1 (eq. 19-21; NOTES.md item 2).
+            return Err("Duhem parameter a1 must be non-zero".into());
+        }
+        if self.alpha < 0.0 {
+            return Err(format!(
+                "Duhem parameter alpha must be >= 0, got {}",
+                self.alpha
+            ));
+        }
+        if self.p >= MAX_COEFFS {
+            return Err(format!(
+                "Duhem order p = {} exceeds the maximum {}",
+                self.p,
+                MAX_COEFFS - 1
+            ));
+        }
+        if self.q >= MAX_COEFFS {
+            return Err(format!(
+                "Duhem order q = {} exceeds the maximum {}",
+                self.q,
+                MAX_COEFFS - 1
+            ));
+        }
+        for (i, v) in self.f[..=self.p].iter().enumerate() {
+            if !v.is_finite() {
+                return Err(format!("Duhem coefficient f{i} must be finite, got {v}"));
+            }
+        }
+        for (j, v) in self.g[..=self.q].iter().enumerate() {
+            if !v.is_finite() {
+                return Err(format!("Duhem coefficient g{j} must be finite, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Core of the exact jump. Returns (h1, r(u1)) where r = c f + g, c = s alpha.
+///
+/// Variation of constants for h' + c h = r(u) from u0 with d = u1 - u0, z = -c d:
+/// h1 = e^z h0 + d sum_k t_k d^k Phi_k(z), where t_k are the Taylor coefficients of r at u0 and
+/// Phi_k(z) = int_0^1 e^{z(1-th)} (k+1) th^k dth / (k+1) = k! phi_{k+1}(z), the exponential-integrator
+/// functions (Phi_0 = (e^z - 1)/z, Phi_{k-1} = (1 + z Phi_k)/k). This equals the polynomial-particular-solution
+/// form P(u1) + (h0 - P(u0)) e^z of the brief, but stays exact as alpha -> 0 (where P's coefficients
+/// ~ 1/alpha^(n+1) would cancel catastrophically) and needs no exp for the small per-sample jumps.
+#[inline(always)]
+fn jump_core(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
+    let d = u1 - u0;
+    let s = if d >= 0.0 { 1.0 } else { -1.0 };
+    let c = s * p.alpha;
+    let pn = p.p.min(MAX_COEFFS - 1);
+    let qn = p.q.min(MAX_COEFFS - 1);
+    let n = pn.max(qn);
+
+    // Monomial coefficients of r, then an in-place Taylor shift to u0 (repeated synthetic division).
+    let mut t = [0.0; MAX_COEFFS];
+    for (i, ti) in t.iter_mut().enumerate().take(n + 1) {
+        let fi = if i <= pn { p.f[i] } else { 0.0 };
+        let gi = if i <= qn { p.g[i] } else { 0.0 };
+        *ti = c.mul_add(fi, gi);
+    }
+    for k in 0..n {
+        let mut i = n;
+        while i > k {
+            i -= 1;
+            t[i] = t[i + 1].mul_add(u0, t[i]);
+        }
+    }
+
+    let z = -c * d;
+    let mut phi = [0.0; MAX_COEFFS];
+    if z.abs() <= 2.0 {
+        // Series for Phi_n = sum_j z^j n!/(j+n+1)!, then the stable backward recurrence.
+        let mut term = 1.0 / (n as f64 + 1.0);
+        let mut sum = term;
+        let mut j = 0.0;
+        loop {
+            j += 1.0;
+            term *= z / (j + n as f64 + 1.0);
+            let next = sum + term;
+            if next == sum {
+                break;
+            }
+            sum = next;
+        }
+        phi[n] = sum;
+        let mut k = n;
+        while k > 0 {
+            phi[k - 1] = z.mul_add(phi[k], 1.0) / k as f64;
+            k -= 1;
+        }
+    } else {
+        // |z| > 2: the forward recurrence Phi_k = (k Phi_{k-1} - 1)/z amplifies errors by k/|z| < 4.
+        phi[0] = z.exp_m1() / z;
+        for k in 1..=n {
+            phi[k] = (k as f64).mul_add(phi[k - 1], -1.0) / z;
+        }
+    }
+
+    // h1 = h0 + d (-c h0 Phi_0 + sum_k t_k d^k Phi_k): increment form, no cancellation for small d.
+    let mut acc = t[n] * phi[n];
+    let mut r1 = t[n];
+    let mut k = n;
+    while k > 0 {
+        k -= 1;
+        acc = acc.mul_add(d, t[k] * phi[k]);
+        r1 = r1.mul_add(d, t[k]);
+    }
+    let h1 = d.mul_add((-c * h0).mul_add(phi[0], acc), h0);
+    (h1, r1)
+}
+
+/// Exact h after the input jumps from u0 to u1 with h = h0 before it (eq. 7 under a ZOH input):
+/// the solution at u1 of dh/du = s alpha (f(u) - h) + g(u), s = sign(u1 - u0), h(u0) = h0.
+/// alpha = 0 gives h0 + the integral of g. Exact to rounding for any jump size.
+#[inline]
+pub fn hysteresis_jump(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> f64 {
+    if u1 == u0 {
+        return h0;
+    }
+    jump_core(p, u0, u1, h0).0
+}
+
+/// [`hysteresis_jump`] and dh1/du1 = s alpha (f(u1) - h1) + g(u1) (the u-domain ODE at u1), for the
+/// Newton solve of the observer loop (NOTES.md item 5). At u1 == u0 the derivative is one-sided; the
+/// increasing branch (s = +1) is returned.
+#[inline]
+pub fn hysteresis_jump_with_derivative(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
+    let (h1, r1) = jump_core(p, u0, u1, h0);
+    let c = if u1 >= u0 { p.alpha } else { -p.alpha };
+    (h1, (-c).mul_add(h1, r1))
+}
+
+/// Exact advance of dx/dt = a0 x + drive over a fixed step h with the drive held constant
+/// (drive = a1 u + a2 h + phi, all constant under ZOH): x(t+h) = e^(a0 h) x + (e^(a0 h) - 1)/a0 drive.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LinearStep {
+    pub a0: f64,
+    pub h: f64,
+    /// e^(a0 h)
+    pub decay: f64,
+    /// (e^(a0 h) - 1)/a0, -> h as a0 -> 0
+    pub gain: f64,
+}
+
+impl LinearStep {
+    pub fn new(a0: f64, h: f64) -> Self {
+        let x = a0 * h;
+        let gain = if x == 0.0 {
+            h
+        } else {
+            // expm1 keeps the gain accurate for |a0 h| << 1.
+            x.exp_m1() / a0
+        };
+        Self {
+            a0,
+            h,
+            decay: x.exp(),
+            gain,
+        }
+    }
+
+    #[inline(always)]
+    pub fn advance(&self, x: f64, drive: f64) -> f64 {
+        self.decay.mul_add(x, self.gain * drive)
+    }
+}
+
+/// State of eq. 7 between samples: x (µm), h (V), and the held input u (V) that h belongs to.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DuhemState {
+    pub x: f64,
+    pub h: f64,
+    pub u: f64,
+}
+
+impl DuhemState {
+    /// One ZOH sample: u held over [t, t+ts), phi the disturbance (µm/s).
+    #[inline]
+    pub fn step(&mut self, p: &DuhemParams, lin: &LinearStep, u: f64, phi: f64) {
+        self.h = hysteresis_jump(p, self.u, u, self.h);
+        self.u = u;
+        let drive = p.a1.mul_add(u, p.a2.mul_add(self.h, phi));
+        self.x = lin.advance(self.x, drive);
+    }
+}
+
+/// Simulates eq. 7 with `u[k]` held over [k ts, (k+1) ts) from `init` (init.u is the input held
+/// before t = 0). Returns x(k ts) for each k, i.e. `out[0] = init.x` and `out[k]` is the response
+/// to u[0..k] -- the convention of a recording where each row holds the input applied at that
+/// instant and the output measured at that instant.
+pub fn simulate_zoh(p: &DuhemParams, u: &[f64], ts: f64, init: DuhemState) -> Vec<f64> {
+    let lin = LinearStep::new(p.a0, ts);
+    let mut st = init;
+    let mut out = Vec::with_capacity(u.len());
+    for &uk in u {
+        out.push(st.x);
+        st.step(p, &lin, uk, 0.0);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Fine RK4 of dh/du = s alpha (f - h) + g in u.
+    fn rk4(p: &DuhemParams, u0: f64, u1: f64, h0: f64, n: usize) -> f64 {
+        let s = if u1 >= u0 { 1.0 } else { -1.0 };
+        let rhs = |u: f64, h: f64| s * p.alpha * (p.f(u) - h) + p.g(u);
+        let du = (u1 - u0) / n as f64;
+        let mut h = h0;
+        for i in 0..n {
+            let u = u0 + du * i as f64;
+            let k1 = rhs(u, h);
+            let k2 = rhs(u + du / 2.0, h + du / 2.0 * k1);
+            let k3 = rhs(u + du / 2.0, h + du / 2.0 * k2);
+            let k4 = rhs(u + du, h + du * k3);
+            h += du / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        }
+        h
+    }
+
+    fn with_alpha(alpha: f64) -> DuhemParams {
+        DuhemParams {
+            alpha,
+            ..DuhemParams::nominal()
+        }
+    }
+
+    #[test]
+    fn jump_matches_rk4() {
+        // Tolerance 1e-10 V: RK4 with 20000 steps over <= 10 V has a global error ~1e-13.
+        let jumps = [
+            (0.0, 9.0, 0.0),
+            (9.0, 0.0, 4.0),
+            (2.0, 2.001, 0.3),
+            (5.0, 4.9999, -1.0),
+            (-3.0, 8.0, 2.0),
+            (7.0, 1.0, -2.0),
+        ];
+        for alpha in [0.0, 1e-9, 0.3, 1.0, 5.0] {
+            let p = with_alpha(alpha);
+            for &(u0, u1, h0) in &jumps {
+                let exact = hysteresis_jump(&p, u0, u1, h0);
+                let reference = rk4(&p, u0, u1, h0, 20_000);
+                assert!(
+                    (exact - reference).abs() < 1e-10,
+                    "alpha {alpha}, {u0}->{u1}, h0 {h0}: {exact} vs rk4 {reference}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn alpha_zero_is_integral_of_g() {
+        let p = with_alpha(0.0);
+        let big_g = |u: f64| 0.28 * u + 0.010 * u * u / 2.0 - 0.0010 * u * u * u / 3.0;
+        for (u0, u1) in [(0.0, 9.0), (9.0, 1.0), (3.0, 3.5)] {
+            let h = hysteresis_jump(&p, u0, u1, 0.5);
+            assert!((h - (0.5 + big_g(u1) - big_g(u0))).abs() < 1e-13);
+        }
+    }
+
+    #[test]
+    fn matches_polynomial_particular_solution() {
+        // The brief's form: P' + c P = c f + g, h1 = P(u1) + (h0 - P(u0)) e^{-c (u1-u0)}.
+        let p = DuhemParams::nominal();
+        for (u0, u1, h0) in [(0.0, 9.0, 0.0), (9.0, 2.0, 3.0)] {
+            let s: f64 = if u1 > u0 { 1.0 } else { -1.0 };
+            let c = s * p.alpha;
+            // P = sum_k (-1)^k r^(k)/c^(k+1); derivatives by the closed-form polynomial coefficients.
+            let mut coeff = [0.0; 4];
+            for (i, ci) in coeff.iter_mut().enumerate() {
+                *ci = c * p.f[i] + p.g[i];
+            }
+            let deriv = |u: f64, k: usize| -> f64 {
+                (k..4)
+                    .map(|i| {
+                        let fall: f64 = ((i - k + 1)..=i).map(|m| m as f64).product();
+                        coeff[i] * fall * u.powi((i - k) as i32)
+                    })
+                    .sum()
+            };
+            let big_p = |u: f64| -> f64 {
+                (0..4)
+                    .map(|k| (-1f64).powi(k as i32) * deriv(u, k) / c.powi(k as i32 + 1))
+                    .sum()
+            };
+            let closed = big_p(u1) + (h0 - big_p(u0)) * (-c * (u1 - u0)).exp();
+            assert!((hysteresis_jump(&p, u0, u1, h0) - closed).abs() < 1e-11);
+        }
+    }
+
+    #[test]
+    fn derivative_matches_finite_difference() {
+        for alpha in [0.0, 0.3, 2.0] {
+            let p = with_alpha(alpha);
+            for &(u0, u1, h0) in &[(0.0, 4.0, 0.0), (8.0, 3.0, 2.5), (1.0, 1.2, -0.4)] {
+                let (h1, d) = hysteresis_jump_with_derivative(&p, u0, u1, h0);
+                assert_eq!(h1, hysteresis_jump(&p, u0, u1, h0));
+                let e = 1e-6;
+                let fd = (hysteresis_jump(&p, u0, u1 + e, h0) - hysteresis_jump(&p, u0, u1 - e, h0))
+                    / (2.0 * e);
+                assert!((d - fd).abs() < 1e-7, "alpha {alpha}: {d} vs fd {fd}");
+            }
+        }
+        // At u1 == u0: the increasing branch.
+        let p = DuhemParams::nominal();
+        let (h1, d) = hysteresis_jump_with_derivative(&p, 2.0, 2.0, 0.7);
+        assert_eq!(h1, 0.7);
+        assert!((d - (p.alpha * (p.f(2.0) - 0.7) + p.g(2.0))).abs() < 1e-14);
+    }
+
+    #[test]
+    fn linear_step_matches_analytic() {
+        for (a0, h) in [(-2000.0, 1e-4), (-2000.0, 0.37), (5.0, 0.01), (0.0, 0.2), (-1e-12, 1e-4)] {
+            let ls = LinearStep::new(a0, h);
+            let (x0, d) = (1.7, 9.3);
+            // For |a0 h| << 1 the textbook form cancels; use its series instead.
+            let analytic = if (a0 * h).abs() < 1e-8 {
+                x0 * (a0 * h).exp() + d * h * (1.0 + a0 * h / 2.0)
+            } else {
+                (x0 + d / a0) * (a0 * h).exp() - d / a0
+            };
+            let got = ls.advance(x0, d);
+            assert!(
+                (got - analytic).abs() <= 1e-12 * analytic.abs().max(1.0),
+                "a0 {a0} h {h}: {got} vs {analytic}"
+            );
+        }
+        // Two half steps compose to one full step.
+        let full = LinearStep::new(-2000.0, 2e-4);
+        let half = LinearStep::new(-2000.0, 1e-4);
+        let x2 = half.advance(half.advance(3.0, 100.0), 100.0);
+        assert!((x2 - full.advance(3.0, 100.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn static_map_sanity() {
+        // 1 Hz sine 0..9 V at 10 kHz: x spans about 0..36 µm (NOTES.md section 2).
+        let p = DuhemParams::nominal();
+        let ts = 1e-4;
+        let n = 30_000;
+        let u: Vec<f64> = (0..n)
+            .map(|k| 4.5 - 4.5 * (2.0 * std::f64::consts::PI * k as f64 * ts).cos())
+            .collect();
+        let x = simulate_zoh(&p, &u, ts, DuhemState::default());
+        let last = &x[20_000..];
+        let max = last.iter().cloned().fold(f64::MIN, f64::max);
+        let min = last.iter().cloned().fold(f64::MAX, f64::min);
+        assert!((max - 36.0).abs() < 1.5, "max {max}");
+        assert!(min.abs() < 1.0, "min {min}");
+        assert_eq!(x[0], 0.0);
+    }
+
+    #[test]
+    fn validate_rejects_bad_input() {
+        assert!(DuhemParams::nominal().validate().is_ok());
+        let mut p = DuhemParams::nominal();
+        p.a1 = 0.0;
+        assert!(p.validate().unwrap_err().contains("a1"));
+        let mut p = DuhemParams::nominal();
+        p.alpha = -0.1;
+        assert!(p.validate().unwrap_err().contains("alpha"));
+        let mut p = DuhemParams::nominal();
+        p.a0 = f64::NAN;
+        assert!(p.validate().unwrap_err().contains("a0"));
+        let mut p = DuhemParams::nominal();
+        p.p = MAX_COEFFS;
+        assert!(p.validate().unwrap_err().contains("p ="));
+        let mut p = DuhemParams::nominal();
+        p.g[1] = f64::INFINITY;
+        assert!(p.validate().unwrap_err().contains("g1"));
+    }
+
+    proptest! {
+        #[test]
+        fn jump_composition(u0 in -2.0f64..10.0, a in 0.0f64..1.0, b in 0.0f64..1.0,
+                            h0 in -3.0f64..3.0, up in any::<bool>(), alpha in 0.0f64..3.0) {
+            let p = with_alpha(alpha);
+            let sgn = if up { 1.0 } else { -1.0 };
+            let u1 = u0 + sgn * 6.0 * a;
+            let u2 = u1 + sgn * 6.0 * b;
+            let two = hysteresis_jump(&p, u1, u2, hysteresis_jump(&p, u0, u1, h0));
+            let one = hysteresis_jump(&p, u0, u2, h0);
+            prop_assert!((two - one).abs() < 1e-11 * (1.0 + one.abs()), "{} vs {}", two, one);
+        }
+
+        #[test]
+        fn many_small_jumps_equal_one(u0 in 0.0f64..9.0, du in -9.0f64..9.0, h0 in -2.0f64..2.0) {
+            let p = DuhemParams::nominal();
+            let n = 1000;
+            let mut h = h0;
+            for i in 0..n {
+                let a = u0 + du * i as f64 / n as f64;
+                let b = u0 + du * (i + 1) as f64 / n as f64;
+                h = hysteresis_jump(&p, a, b, h);
+            }
+            prop_assert!((h - hysteresis_jump(&p, u0, u0 + du, h0)).abs() < 1e-11);
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Root package: hosts the workspace-level integration tests in `tests/`.
