@@ -20,7 +20,10 @@ const SNAPSHOT_MAGIC: &[u8; 8] = b"PZFMUST1";
 /// Log categories every FMU declares (LogCategories in modelDescription.xml).
 pub const LOG_CATEGORIES: [(&str, &str); 4] = [
     ("logStatusWarning", "Log messages with status fmi2Warning"),
-    ("logStatusError", "Log messages with status fmi2Error (and fmi2Discard)"),
+    (
+        "logStatusError",
+        "Log messages with status fmi2Error (and fmi2Discard)",
+    ),
     ("logStatusFatal", "Log messages with status fmi2Fatal"),
     ("logCalls", "Log every FMI function call"),
 ];
@@ -171,7 +174,10 @@ impl<M: Model> Instance<M> {
     fn set_value(&mut self, v: &'static Variable, value: f64) -> Result<(), ModelError> {
         self.check_settable(v).map_err(ModelError::error)?;
         if !value.is_finite() {
-            return Err(ModelError::error(format!("value {value} for '{}' rejected: not finite", v.name)));
+            return Err(ModelError::error(format!(
+                "value {value} for '{}' rejected: not finite",
+                v.name
+            )));
         }
         if v.min.is_some_and(|m| value < m) || v.max.is_some_and(|m| value > m) {
             return Err(ModelError::error(format!(
@@ -179,6 +185,15 @@ impl<M: Model> Instance<M> {
                 v.name,
                 v.min.unwrap_or(f64::NEG_INFINITY),
                 v.max.unwrap_or(f64::INFINITY)
+            )));
+        }
+        // start_values.txt reaches here with any f64: an Integer must not be truncated silently.
+        let int_like = matches!(v.ty, VarType::Integer | VarType::Enumeration(_));
+        if int_like && (value.fract() != 0.0 || value < i32::MIN as f64 || value > i32::MAX as f64)
+        {
+            return Err(ModelError::error(format!(
+                "value {value} for '{}' is not a 32-bit integer",
+                v.name
             )));
         }
         match v.ty {
@@ -191,7 +206,10 @@ impl<M: Model> Instance<M> {
                     .find(|e| e.name == name)
                     .is_some_and(|e| e.items.iter().any(|it| it.1 as f64 == value));
                 if !ok {
-                    return Err(ModelError::error(format!("{value} is not an item of {name} ('{}')", v.name)));
+                    return Err(ModelError::error(format!(
+                        "{value} is not an item of {name} ('{}')",
+                        v.name
+                    )));
                 }
                 self.model.set_integer(v.vr, value as i32)
             }
@@ -207,7 +225,12 @@ impl<M: Model> Instance<M> {
             if line.is_empty() {
                 continue;
             }
-            let bad = || ModelError::error(format!("start_values.txt line {}: cannot read '{line}'", n + 1));
+            let bad = || {
+                ModelError::error(format!(
+                    "start_values.txt line {}: cannot read '{line}'",
+                    n + 1
+                ))
+            };
             let (name, value) = line.split_once('=').ok_or_else(bad)?;
             let value: f64 = match value.trim() {
                 "true" => 1.0,
@@ -215,7 +238,11 @@ impl<M: Model> Instance<M> {
                 s => s.parse().map_err(|_| bad())?,
             };
             let v = M::INFO.by_name(name.trim()).ok_or_else(|| {
-                ModelError::error(format!("start_values.txt line {}: unknown variable '{}'", n + 1, name.trim()))
+                ModelError::error(format!(
+                    "start_values.txt line {}: unknown variable '{}'",
+                    n + 1,
+                    name.trim()
+                ))
             })?;
             self.set_value(v, value)?;
         }
@@ -274,7 +301,11 @@ unsafe fn guard<M: Model>(
         Ok(s) => s,
         Err(payload) => {
             let inst = unsafe { &mut *p };
-            let msg = format!("{}: internal error (panic: {})", func.name, panic_message(&*payload));
+            let msg = format!(
+                "{}: internal error (panic: {})",
+                func.name,
+                panic_message(&*payload)
+            );
             inst.fail(fmi2Status::Fatal, &msg)
         }
     }
@@ -285,7 +316,11 @@ fn arrays_ok<T>(vr: *const fmi2ValueReference, nvr: usize, values: *const T) -> 
     nvr == 0 || (!vr.is_null() && !values.is_null())
 }
 
-unsafe fn slices<'a, T>(vr: *const fmi2ValueReference, nvr: usize, values: *const T) -> (&'a [u32], *const T) {
+unsafe fn slices<'a, T>(
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    values: *const T,
+) -> (&'a [u32], *const T) {
     if nvr == 0 {
         (&[], values)
     } else {
@@ -299,7 +334,9 @@ fn resource_dir(location: fmi2String) -> Option<PathBuf> {
         return None;
     }
     let s = unsafe { CStr::from_ptr(location) }.to_str().ok()?;
-    let rest = s.strip_prefix("file://").or_else(|| s.strip_prefix("file:"))?;
+    let rest = s
+        .strip_prefix("file://")
+        .or_else(|| s.strip_prefix("file:"))?;
     let rest = rest.strip_prefix("localhost").unwrap_or(rest);
     let path = percent_decode(rest);
     let path = PathBuf::from(path);
@@ -312,7 +349,9 @@ fn percent_decode(s: &str) -> String {
     let mut i = 0;
     while i < b.len() {
         if b[i] == b'%' && i + 2 < b.len() {
-            if let Ok(v) = u8::from_str_radix(&s[i + 1..i + 3], 16) {
+            // On bytes: slicing the &str could split a multi-byte character ("%aé") and panic.
+            let hex = std::str::from_utf8(&b[i + 1..i + 3]).unwrap_or("");
+            if let Ok(v) = u8::from_str_radix(hex, 16) {
                 out.push(v);
                 i += 3;
                 continue;
@@ -339,7 +378,7 @@ pub fn get_version() -> *const c_char {
 /// Arguments as in the FMI 2.0 standard.
 pub unsafe fn instantiate<M: Model>(
     instance_name: fmi2String,
-    fmu_type: fmi2Type,
+    fmu_type: std::os::raw::c_int,
     guid: fmi2String,
     resource_location: fmi2String,
     functions: *const fmi2CallbackFunctions,
@@ -374,12 +413,23 @@ pub unsafe fn instantiate<M: Model>(
             };
             std::ptr::null_mut()
         };
-        if fmu_type as i32 != fmi2Type::CoSimulation as i32 {
-            return report(format!("{} supports Co-Simulation only, not Model Exchange", M::INFO.model_identifier));
+        if fmu_type != fmi2Type::CoSimulation as i32 {
+            return report(format!(
+                "{} supports Co-Simulation only, not Model Exchange",
+                M::INFO.model_identifier
+            ));
         }
-        let given = if guid.is_null() { None } else { unsafe { CStr::from_ptr(guid) }.to_str().ok() };
+        let given = if guid.is_null() {
+            None
+        } else {
+            unsafe { CStr::from_ptr(guid) }.to_str().ok()
+        };
         if given != Some(M::INFO.guid) {
-            return report(format!("GUID mismatch: got {:?}, this binary is {}", given, M::INFO.guid));
+            return report(format!(
+                "GUID mismatch: got {:?}, this binary is {}",
+                given,
+                M::INFO.guid
+            ));
         }
         let resources = resource_dir(resource_location);
         let model = match M::instantiate(resources.as_deref()) {
@@ -390,14 +440,25 @@ pub unsafe fn instantiate<M: Model>(
             magic: MAGIC,
             pristine: model.clone(),
             model,
-            clock: Clock { state: st::INSTANTIATED, time: 0.0, start_time: 0.0, stop_time: None },
+            clock: Clock {
+                state: st::INSTANTIATED,
+                time: 0.0,
+                start_time: 0.0,
+                stop_time: None,
+            },
             name: name.clone(),
             logger,
             env,
-            categories: if logging_on != 0 { CAT_ALL } else { CAT_DEFAULT },
+            categories: if logging_on != 0 {
+                CAT_ALL
+            } else {
+                CAT_DEFAULT
+            },
             index: build_index(M::INFO.variables),
         });
-        if let Some(text) = resources.and_then(|r| std::fs::read_to_string(r.join("start_values.txt")).ok()) {
+        if let Some(text) =
+            resources.and_then(|r| std::fs::read_to_string(r.join("start_values.txt")).ok())
+        {
             if let Err(e) = inst.apply_start_values(&text) {
                 return report(e.message);
             }
@@ -405,7 +466,29 @@ pub unsafe fn instantiate<M: Model>(
         }
         Box::into_raw(inst) as fmi2Component
     }));
-    result.unwrap_or(std::ptr::null_mut())
+    result.unwrap_or_else(|payload| {
+        // A panic in the model's instantiate: NULL, and the importer is told why (never a silent NULL).
+        let name = if instance_name.is_null() {
+            c"?"
+        } else {
+            unsafe { CStr::from_ptr(instance_name) }
+        };
+        let msg = c_string(&format!(
+            "fmi2Instantiate: internal error (panic: {})",
+            panic_message(&*payload)
+        ));
+        unsafe {
+            logger(
+                env,
+                name.as_ptr(),
+                fmi2Status::Fatal,
+                c"logStatusFatal".as_ptr(),
+                c"%s".as_ptr(),
+                msg.as_ptr(),
+            )
+        };
+        std::ptr::null_mut()
+    })
 }
 
 /// # Safety
@@ -436,7 +519,10 @@ pub unsafe fn set_debug_logging<M: Model>(
                 return fmi2Status::OK;
             }
             if categories.is_null() {
-                return inst.error(st::SET_DEBUG_LOGGING, format!("nCategories = {n} but categories is NULL"));
+                return inst.error(
+                    st::SET_DEBUG_LOGGING,
+                    format!("nCategories = {n} but categories is NULL"),
+                );
             }
             let cats = std::slice::from_raw_parts(categories, n);
             for &cat in cats {
@@ -444,17 +530,27 @@ pub unsafe fn set_debug_logging<M: Model>(
                     return inst.error(st::SET_DEBUG_LOGGING, "a category is NULL");
                 }
                 let name = CStr::from_ptr(cat).to_string_lossy();
-                let Some(i) = LOG_CATEGORIES.iter().position(|(c, _)| *c == name) else {
-                    let known: Vec<&str> = LOG_CATEGORIES.iter().map(|c| c.0).collect();
+                // The layer's own categories, then the model's (both are in LogCategories of the XML).
+                let mut all = LOG_CATEGORIES.iter().chain(M::INFO.log_categories);
+                let Some(i) = all.position(|(c, _)| *c == name) else {
+                    let known: Vec<&str> = LOG_CATEGORIES
+                        .iter()
+                        .chain(M::INFO.log_categories)
+                        .map(|c| c.0)
+                        .collect();
                     return inst.error(
                         st::SET_DEBUG_LOGGING,
-                        format!("unknown log category '{name}' (known: {})", known.join(", ")),
+                        format!(
+                            "unknown log category '{name}' (known: {})",
+                            known.join(", ")
+                        ),
                     );
                 };
+                let bit = 1u32.checked_shl(i as u32).unwrap_or(0);
                 if logging_on != 0 {
-                    inst.categories |= 1 << i;
+                    inst.categories |= bit;
                 } else {
-                    inst.categories &= !(1 << i);
+                    inst.categories &= !bit;
                 }
             }
             fmi2Status::OK
@@ -475,7 +571,10 @@ pub unsafe fn setup_experiment<M: Model>(
     unsafe {
         guard::<M>(c, st::SETUP_EXPERIMENT, |inst| {
             if !start_time.is_finite() {
-                return inst.error(st::SETUP_EXPERIMENT, format!("startTime {start_time} is not finite"));
+                return inst.error(
+                    st::SETUP_EXPERIMENT,
+                    format!("startTime {start_time} is not finite"),
+                );
             }
             if stop_time_defined != 0 && !(stop_time.is_finite() && stop_time >= start_time) {
                 return inst.error(
@@ -506,12 +605,20 @@ pub unsafe fn enter_initialization_mode<M: Model>(c: fmi2Component) -> fmi2Statu
 /// FMI 2.0 arguments.
 pub unsafe fn exit_initialization_mode<M: Model>(c: fmi2Component) -> fmi2Status {
     unsafe {
-        guard::<M>(c, st::EXIT_INITIALIZATION_MODE, |inst| match inst.model.initialize(inst.clock.start_time) {
-            Ok(()) => {
-                inst.clock.state = st::STEP_COMPLETE;
-                fmi2Status::OK
+        guard::<M>(c, st::EXIT_INITIALIZATION_MODE, |inst| {
+            match inst.model.initialize(inst.clock.start_time) {
+                Ok(()) => {
+                    inst.clock.state = st::STEP_COMPLETE;
+                    fmi2Status::OK
+                }
+                Err(e) => {
+                    // fmi2Warning: initialised, with a remark.
+                    if matches!(e.status, Status::Ok | Status::Warning) {
+                        inst.clock.state = st::STEP_COMPLETE;
+                    }
+                    inst.model_error(st::EXIT_INITIALIZATION_MODE, e)
+                }
             }
-            Err(e) => inst.model_error(st::EXIT_INITIALIZATION_MODE, e),
         })
     }
 }
@@ -533,7 +640,12 @@ pub unsafe fn reset<M: Model>(c: fmi2Component) -> fmi2Status {
     unsafe {
         guard::<M>(c, st::RESET, |inst| {
             inst.model = inst.pristine.clone();
-            inst.clock = Clock { state: st::INSTANTIATED, time: 0.0, start_time: 0.0, stop_time: None };
+            inst.clock = Clock {
+                state: st::INSTANTIATED,
+                time: 0.0,
+                start_time: 0.0,
+                stop_time: None,
+            };
             fmi2Status::OK
         })
     }
@@ -557,7 +669,10 @@ unsafe fn get_values<M: Model, T>(
             let (vrs, _) = slices(vr, nvr, values as *const T);
             for (i, &r) in vrs.iter().enumerate() {
                 if inst.lookup(r, ty).is_none() {
-                    return inst.error(func, format!("unknown value reference {r} (no {ty:?} variable)"));
+                    return inst.error(
+                        func,
+                        format!("unknown value reference {r} (no {ty:?} variable)"),
+                    );
                 }
                 match read(&inst.model, r) {
                     Ok(v) => *values.add(i) = v,
@@ -587,7 +702,10 @@ unsafe fn set_values<M: Model, T: Copy>(
             let (vrs, values) = slices(vr, nvr, values);
             for (i, &r) in vrs.iter().enumerate() {
                 let Some(v) = inst.lookup(r, ty) else {
-                    return inst.error(func, format!("unknown value reference {r} (no {ty:?} variable)"));
+                    return inst.error(
+                        func,
+                        format!("unknown value reference {r} (no {ty:?} variable)"),
+                    );
                 };
                 if let Err(e) = inst.set_value(v, to_f64(*values.add(i))) {
                     return inst.model_error(func, e);
@@ -600,7 +718,12 @@ unsafe fn set_values<M: Model, T: Copy>(
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut f64) -> fmi2Status {
+pub unsafe fn get_real<M: Model>(
+    c: fmi2Component,
+    vr: *const u32,
+    nvr: usize,
+    value: *mut f64,
+) -> fmi2Status {
     unsafe {
         get_values::<M, f64>(c, st::GET_REAL, VarType::Real, vr, nvr, value, |m, r| {
             let v = m.get_real(r);
@@ -616,17 +739,43 @@ pub unsafe fn get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, v
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_integer<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut i32) -> fmi2Status {
-    unsafe { get_values::<M, i32>(c, st::GET_INTEGER, VarType::Integer, vr, nvr, value, |m, r| Ok(m.get_integer(r))) }
+pub unsafe fn get_integer<M: Model>(
+    c: fmi2Component,
+    vr: *const u32,
+    nvr: usize,
+    value: *mut i32,
+) -> fmi2Status {
+    unsafe {
+        get_values::<M, i32>(
+            c,
+            st::GET_INTEGER,
+            VarType::Integer,
+            vr,
+            nvr,
+            value,
+            |m, r| Ok(m.get_integer(r)),
+        )
+    }
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut i32) -> fmi2Status {
+pub unsafe fn get_boolean<M: Model>(
+    c: fmi2Component,
+    vr: *const u32,
+    nvr: usize,
+    value: *mut i32,
+) -> fmi2Status {
     unsafe {
-        get_values::<M, i32>(c, st::GET_BOOLEAN, VarType::Boolean, vr, nvr, value, |m, r| {
-            Ok(m.get_boolean(r) as i32)
-        })
+        get_values::<M, i32>(
+            c,
+            st::GET_BOOLEAN,
+            VarType::Boolean,
+            vr,
+            nvr,
+            value,
+            |m, r| Ok(m.get_boolean(r) as i32),
+        )
     }
 }
 
@@ -654,7 +803,13 @@ pub unsafe fn set_string<M: Model>(
     unsafe { strings::<M>(c, st::SET_STRING, vr, nvr, value) }
 }
 
-unsafe fn strings<M: Model>(c: fmi2Component, func: Func, vr: *const u32, nvr: usize, value: *const fmi2String) -> fmi2Status {
+unsafe fn strings<M: Model>(
+    c: fmi2Component,
+    func: Func,
+    vr: *const u32,
+    nvr: usize,
+    value: *const fmi2String,
+) -> fmi2Status {
     unsafe {
         guard::<M>(c, func, |inst| {
             if !arrays_ok(vr, nvr, value) {
@@ -662,7 +817,10 @@ unsafe fn strings<M: Model>(c: fmi2Component, func: Func, vr: *const u32, nvr: u
             }
             match slices(vr, nvr, value).0.first() {
                 None => fmi2Status::OK,
-                Some(r) => inst.error(func, format!("unknown value reference {r} (this model has no String variables)")),
+                Some(r) => inst.error(
+                    func,
+                    format!("unknown value reference {r} (this model has no String variables)"),
+                ),
             }
         })
     }
@@ -670,21 +828,42 @@ unsafe fn strings<M: Model>(c: fmi2Component, func: Func, vr: *const u32, nvr: u
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const f64) -> fmi2Status {
+pub unsafe fn set_real<M: Model>(
+    c: fmi2Component,
+    vr: *const u32,
+    nvr: usize,
+    value: *const f64,
+) -> fmi2Status {
     unsafe { set_values::<M, f64>(c, st::SET_REAL, VarType::Real, vr, nvr, value, |v| v) }
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn set_integer<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const i32) -> fmi2Status {
-    unsafe { set_values::<M, i32>(c, st::SET_INTEGER, VarType::Integer, vr, nvr, value, |v| v as f64) }
+pub unsafe fn set_integer<M: Model>(
+    c: fmi2Component,
+    vr: *const u32,
+    nvr: usize,
+    value: *const i32,
+) -> fmi2Status {
+    unsafe {
+        set_values::<M, i32>(c, st::SET_INTEGER, VarType::Integer, vr, nvr, value, |v| {
+            v as f64
+        })
+    }
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn set_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const i32) -> fmi2Status {
+pub unsafe fn set_boolean<M: Model>(
+    c: fmi2Component,
+    vr: *const u32,
+    nvr: usize,
+    value: *const i32,
+) -> fmi2Status {
     unsafe {
-        set_values::<M, i32>(c, st::SET_BOOLEAN, VarType::Boolean, vr, nvr, value, |v| (v != 0) as i32 as f64)
+        set_values::<M, i32>(c, st::SET_BOOLEAN, VarType::Boolean, vr, nvr, value, |v| {
+            (v != 0) as i32 as f64
+        })
     }
 }
 
@@ -699,7 +878,11 @@ pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate
             if state.is_null() {
                 return inst.error(st::GET_FMU_STATE, "FMUstate pointer is NULL");
             }
-            let snap = Snapshot { guid: M::INFO.guid.to_string(), clock: inst.clock, model: inst.model.clone() };
+            let snap = Snapshot {
+                guid: M::INFO.guid.to_string(),
+                clock: inst.clock,
+                model: inst.model.clone(),
+            };
             if (*state).is_null() {
                 *state = Box::into_raw(Box::new(snap)) as fmi2FMUstate;
             } else {
@@ -747,6 +930,13 @@ pub unsafe fn free_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstat
 /// Layout: magic (8) | payload length (u64 LE) | FNV-1a 64 of payload (u64 LE) | JSON payload.
 fn serialize_snapshot<M: Model>(snap: &Snapshot<M>) -> Result<Vec<u8>, String> {
     let payload = serde_json::to_vec(snap).map_err(|e| format!("cannot serialize state: {e}"))?;
+    // JSON writes a NaN or infinite f64 as null, which does not read back: refuse now rather than hand
+    // out a state that fmi2DeSerializeFMUstate will reject later.
+    if let Err(e) = serde_json::from_slice::<Snapshot<M>>(&payload) {
+        return Err(format!(
+            "cannot serialize state: it does not read back ({e}); a NaN or infinite value?"
+        ));
+    }
     let mut out = Vec::with_capacity(payload.len() + 24);
     out.extend_from_slice(SNAPSHOT_MAGIC);
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
@@ -763,25 +953,49 @@ fn deserialize_snapshot<M: Model>(bytes: &[u8]) -> Result<Snapshot<M>, String> {
     let sum = u64::from_le_bytes(bytes[16..24].try_into().unwrap_or_default());
     let payload = &bytes[24..];
     if payload.len() != len {
-        return Err(format!("serialized state truncated or padded: {} payload bytes, header says {len}", payload.len()));
+        return Err(format!(
+            "serialized state truncated or padded: {} payload bytes, header says {len}",
+            payload.len()
+        ));
     }
     if fnv1a(payload) != sum {
         return Err("serialized state corrupt (checksum mismatch)".into());
     }
-    let snap: Snapshot<M> = serde_json::from_slice(payload).map_err(|e| format!("serialized state unreadable: {e}"))?;
+    let snap: Snapshot<M> =
+        serde_json::from_slice(payload).map_err(|e| format!("serialized state unreadable: {e}"))?;
     if snap.guid != M::INFO.guid {
-        return Err(format!("serialized state belongs to GUID {}, not {}", snap.guid, M::INFO.guid));
+        return Err(format!(
+            "serialized state belongs to GUID {}, not {}",
+            snap.guid,
+            M::INFO.guid
+        ));
+    }
+    // One state of the machine, and not Fatal (which no fmi2GetFMUstate can have recorded).
+    if !snap.clock.state.is_power_of_two()
+        || snap.clock.state >= st::FATAL
+        || !snap.clock.time.is_finite()
+    {
+        return Err(format!(
+            "serialized state has an impossible clock (state {:#x})",
+            snap.clock.state
+        ));
     }
     Ok(snap)
 }
 
 fn fnv1a(data: &[u8]) -> u64 {
-    data.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+    data.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn serialized_fmu_state_size<M: Model>(c: fmi2Component, state: fmi2FMUstate, size: *mut usize) -> fmi2Status {
+pub unsafe fn serialized_fmu_state_size<M: Model>(
+    c: fmi2Component,
+    state: fmi2FMUstate,
+    size: *mut usize,
+) -> fmi2Status {
     unsafe {
         guard::<M>(c, st::SERIALIZED_FMU_STATE_SIZE, |inst| {
             if state.is_null() || size.is_null() {
@@ -837,9 +1051,16 @@ pub unsafe fn deserialize_fmu_state<M: Model>(
     unsafe {
         guard::<M>(c, st::DESERIALIZE_FMU_STATE, |inst| {
             if state.is_null() || (buf.is_null() && size > 0) {
-                return inst.error(st::DESERIALIZE_FMU_STATE, "buffer or FMUstate pointer is NULL");
+                return inst.error(
+                    st::DESERIALIZE_FMU_STATE,
+                    "buffer or FMUstate pointer is NULL",
+                );
             }
-            let bytes = if size == 0 { &[][..] } else { std::slice::from_raw_parts(buf as *const u8, size) };
+            let bytes = if size == 0 {
+                &[][..]
+            } else {
+                std::slice::from_raw_parts(buf as *const u8, size)
+            };
             match deserialize_snapshot::<M>(bytes) {
                 Ok(snap) => {
                     if (*state).is_null() {
@@ -861,7 +1082,11 @@ pub unsafe fn deserialize_fmu_state<M: Model>(
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn unsupported<M: Model>(c: fmi2Component, func: Func) -> fmi2Status {
-    unsafe { guard::<M>(c, func, |inst| inst.error(func, "not supported by this FMU (see modelDescription.xml)")) }
+    unsafe {
+        guard::<M>(c, func, |inst| {
+            inst.error(func, "not supported by this FMU (see modelDescription.xml)")
+        })
+    }
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -869,11 +1094,19 @@ pub unsafe fn unsupported<M: Model>(c: fmi2Component, func: Func) -> fmi2Status 
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_set_prior: fmi2Boolean) -> fmi2Status {
+pub unsafe fn do_step<M: Model>(
+    c: fmi2Component,
+    t: fmi2Real,
+    h: fmi2Real,
+    _no_set_prior: fmi2Boolean,
+) -> fmi2Status {
     unsafe {
         guard::<M>(c, st::DO_STEP, |inst| {
             if !(h.is_finite() && h > 0.0) {
-                return inst.error(st::DO_STEP, format!("communicationStepSize {h} must be positive and finite"));
+                return inst.error(
+                    st::DO_STEP,
+                    format!("communicationStepSize {h} must be positive and finite"),
+                );
             }
             // Masters compute t_k = t0 + k*h and pass e.g. 0.10000000000000003: compare with a tolerance.
             let now = inst.clock.time;
@@ -885,7 +1118,10 @@ pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_
             }
             if let Some(stop) = inst.clock.stop_time {
                 if t + h > stop + 1e-9 * stop.abs().max(h) {
-                    return inst.error(st::DO_STEP, format!("step to {} goes past stopTime {stop}", t + h));
+                    return inst.error(
+                        st::DO_STEP,
+                        format!("step to {} goes past stopTime {stop}", t + h),
+                    );
                 }
             }
             match inst.model.do_step(t, h) {
@@ -894,8 +1130,11 @@ pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_
                     fmi2Status::OK
                 }
                 Err(e) => {
-                    if e.status == Status::Discard {
-                        inst.clock.state = st::STEP_FAILED;
+                    match e.status {
+                        Status::Discard => inst.clock.state = st::STEP_FAILED,
+                        // fmi2Warning (or OK) means the step was taken: the model has advanced.
+                        Status::Ok | Status::Warning => inst.clock.time = t + h,
+                        Status::Error | Status::Fatal => {}
                     }
                     inst.model_error(st::DO_STEP, e)
                 }
@@ -906,7 +1145,11 @@ pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value: *mut fmi2Status) -> fmi2Status {
+pub unsafe fn get_status<M: Model>(
+    c: fmi2Component,
+    kind: std::os::raw::c_int,
+    value: *mut fmi2Status,
+) -> fmi2Status {
     let _ = (kind, value);
     unsafe { unsupported::<M>(c, st::GET_STATUS) }
 }
@@ -915,14 +1158,21 @@ pub unsafe fn get_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value
 ///
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_real_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value: *mut f64) -> fmi2Status {
+pub unsafe fn get_real_status<M: Model>(
+    c: fmi2Component,
+    kind: std::os::raw::c_int,
+    value: *mut f64,
+) -> fmi2Status {
     unsafe {
         guard::<M>(c, st::GET_REAL_STATUS, |inst| {
             if value.is_null() {
                 return inst.error(st::GET_REAL_STATUS, "value is NULL");
             }
-            if kind as i32 != fmi2StatusKind::LastSuccessfulTime as i32 {
-                return inst.error(st::GET_REAL_STATUS, "only fmi2LastSuccessfulTime is available");
+            if kind != fmi2StatusKind::LastSuccessfulTime as i32 {
+                return inst.error(
+                    st::GET_REAL_STATUS,
+                    "only fmi2LastSuccessfulTime is available",
+                );
             }
             *value = inst.clock.time;
             fmi2Status::OK
@@ -934,13 +1184,17 @@ pub unsafe fn get_real_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, 
 ///
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_boolean_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value: *mut i32) -> fmi2Status {
+pub unsafe fn get_boolean_status<M: Model>(
+    c: fmi2Component,
+    kind: std::os::raw::c_int,
+    value: *mut i32,
+) -> fmi2Status {
     unsafe {
         guard::<M>(c, st::GET_BOOLEAN_STATUS, |inst| {
             if value.is_null() {
                 return inst.error(st::GET_BOOLEAN_STATUS, "value is NULL");
             }
-            if kind as i32 != fmi2StatusKind::Terminated as i32 {
+            if kind != fmi2StatusKind::Terminated as i32 {
                 return inst.error(st::GET_BOOLEAN_STATUS, "only fmi2Terminated is available");
             }
             *value = FMI2_FALSE;
@@ -956,19 +1210,28 @@ pub unsafe fn get_boolean_status<M: Model>(c: fmi2Component, kind: fmi2StatusKin
 ///
 /// # Safety
 /// `overrides` a C string or null; `buf` writable for `len` bytes or null with `len` 0.
-pub unsafe fn model_description_into<M: Model>(overrides: *const c_char, buf: *mut c_char, len: usize) -> isize {
+pub unsafe fn model_description_into<M: Model>(
+    overrides: *const c_char,
+    buf: *mut c_char,
+    len: usize,
+) -> isize {
     let result = catch_unwind(AssertUnwindSafe(|| {
         let text = if overrides.is_null() {
             String::new()
         } else {
-            unsafe { CStr::from_ptr(overrides) }.to_string_lossy().into_owned()
+            unsafe { CStr::from_ptr(overrides) }
+                .to_string_lossy()
+                .into_owned()
         };
         crate::xml::model_description_with::<M>(&text)
     }));
     let (out, ok) = match result {
         Ok(Ok(xml)) => (xml, true),
         Ok(Err(e)) => (e, false),
-        Err(_) => ("panic while generating modelDescription.xml".to_string(), false),
+        Err(_) => (
+            "panic while generating modelDescription.xml".to_string(),
+            false,
+        ),
     };
     if !buf.is_null() {
         let n = out.len().min(len);
@@ -979,6 +1242,19 @@ pub unsafe fn model_description_into<M: Model>(overrides: *const c_char, buf: *m
     } else {
         -(out.len() as isize)
     }
+}
+
+/// documentation/index.html, same calling convention as [`model_description_into`].
+///
+/// # Safety
+/// `buf` writable for `len` bytes or null with `len` 0.
+pub unsafe fn documentation_into<M: Model>(buf: *mut c_char, len: usize) -> isize {
+    let out = catch_unwind(crate::xml::documentation_html::<M>).unwrap_or_default();
+    if !buf.is_null() {
+        let n = out.len().min(len);
+        unsafe { std::ptr::copy_nonoverlapping(out.as_ptr(), buf as *mut u8, n) };
+    }
+    out.len() as isize
 }
 
 #[doc(hidden)]

@@ -10,7 +10,8 @@ pub mod types;
 pub mod xml;
 
 pub use model::{
-    Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability, Variable,
+    Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability,
+    Variable,
 };
 
 /// The status a model returns with an error (subset of fmi2Status a model may choose).
@@ -41,17 +42,17 @@ pub mod units {
 }
 
 /// Emits the 34 FMI 2.0 functions (25 common, 9 co-simulation) for one model type, plus
-/// `fmi_export_model_description` used by `harness package`.
+/// `fmi_export_model_description` and `fmi_export_documentation` used by `harness package`.
 #[macro_export]
 macro_rules! export_fmu {
     ($model:ty) => {
         mod __fmi2_exports {
             #![allow(non_snake_case, clippy::missing_safety_doc)]
             use super::*;
+            use std::os::raw::c_char;
             use $crate::abi;
             use $crate::state as st;
             use $crate::types::*;
-            use std::os::raw::c_char;
             type M = $model;
 
             #[no_mangle]
@@ -74,7 +75,7 @@ macro_rules! export_fmu {
             #[no_mangle]
             pub unsafe extern "C" fn fmi2Instantiate(
                 name: fmi2String,
-                ty: fmi2Type,
+                ty: std::os::raw::c_int,
                 guid: fmi2String,
                 res: fmi2String,
                 f: *const fmi2CallbackFunctions,
@@ -115,15 +116,30 @@ macro_rules! export_fmu {
                 abi::reset::<M>(c)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetReal(c: fmi2Component, vr: *const u32, n: usize, v: *mut f64) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2GetReal(
+                c: fmi2Component,
+                vr: *const u32,
+                n: usize,
+                v: *mut f64,
+            ) -> fmi2Status {
                 abi::get_real::<M>(c, vr, n, v)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetInteger(c: fmi2Component, vr: *const u32, n: usize, v: *mut i32) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2GetInteger(
+                c: fmi2Component,
+                vr: *const u32,
+                n: usize,
+                v: *mut i32,
+            ) -> fmi2Status {
                 abi::get_integer::<M>(c, vr, n, v)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetBoolean(c: fmi2Component, vr: *const u32, n: usize, v: *mut i32) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2GetBoolean(
+                c: fmi2Component,
+                vr: *const u32,
+                n: usize,
+                v: *mut i32,
+            ) -> fmi2Status {
                 abi::get_boolean::<M>(c, vr, n, v)
             }
             #[no_mangle]
@@ -136,15 +152,30 @@ macro_rules! export_fmu {
                 abi::get_string::<M>(c, vr, n, v)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetReal(c: fmi2Component, vr: *const u32, n: usize, v: *const f64) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2SetReal(
+                c: fmi2Component,
+                vr: *const u32,
+                n: usize,
+                v: *const f64,
+            ) -> fmi2Status {
                 abi::set_real::<M>(c, vr, n, v)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetInteger(c: fmi2Component, vr: *const u32, n: usize, v: *const i32) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2SetInteger(
+                c: fmi2Component,
+                vr: *const u32,
+                n: usize,
+                v: *const i32,
+            ) -> fmi2Status {
                 abi::set_integer::<M>(c, vr, n, v)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetBoolean(c: fmi2Component, vr: *const u32, n: usize, v: *const i32) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2SetBoolean(
+                c: fmi2Component,
+                vr: *const u32,
+                n: usize,
+                v: *const i32,
+            ) -> fmi2Status {
                 abi::set_boolean::<M>(c, vr, n, v)
             }
             #[no_mangle]
@@ -157,15 +188,24 @@ macro_rules! export_fmu {
                 abi::set_string::<M>(c, vr, n, v)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2GetFMUstate(
+                c: fmi2Component,
+                s: *mut fmi2FMUstate,
+            ) -> fmi2Status {
                 abi::get_fmu_state::<M>(c, s)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetFMUstate(c: fmi2Component, s: fmi2FMUstate) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2SetFMUstate(
+                c: fmi2Component,
+                s: fmi2FMUstate,
+            ) -> fmi2Status {
                 abi::set_fmu_state::<M>(c, s)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2FreeFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2FreeFMUstate(
+                c: fmi2Component,
+                s: *mut fmi2FMUstate,
+            ) -> fmi2Status {
                 abi::free_fmu_state::<M>(c, s)
             }
             #[no_mangle]
@@ -242,27 +282,39 @@ macro_rules! export_fmu {
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetStatus(
                 c: fmi2Component,
-                k: fmi2StatusKind,
+                k: std::os::raw::c_int,
                 v: *mut fmi2Status,
             ) -> fmi2Status {
                 abi::get_status::<M>(c, k, v)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetRealStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut f64) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2GetRealStatus(
+                c: fmi2Component,
+                k: std::os::raw::c_int,
+                v: *mut f64,
+            ) -> fmi2Status {
                 abi::get_real_status::<M>(c, k, v)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetIntegerStatus(c: fmi2Component, _k: fmi2StatusKind, _v: *mut i32) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2GetIntegerStatus(
+                c: fmi2Component,
+                _k: std::os::raw::c_int,
+                _v: *mut i32,
+            ) -> fmi2Status {
                 abi::unsupported::<M>(c, st::GET_INTEGER_STATUS)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetBooleanStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut i32) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2GetBooleanStatus(
+                c: fmi2Component,
+                k: std::os::raw::c_int,
+                v: *mut i32,
+            ) -> fmi2Status {
                 abi::get_boolean_status::<M>(c, k, v)
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetStringStatus(
                 c: fmi2Component,
-                _k: fmi2StatusKind,
+                _k: std::os::raw::c_int,
                 _v: *mut fmi2String,
             ) -> fmi2Status {
                 abi::unsupported::<M>(c, st::GET_STRING_STATUS)
@@ -274,6 +326,13 @@ macro_rules! export_fmu {
                 len: usize,
             ) -> isize {
                 abi::model_description_into::<M>(overrides, buf, len)
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi_export_documentation(
+                buf: *mut c_char,
+                len: usize,
+            ) -> isize {
+                abi::documentation_into::<M>(buf, len)
             }
         }
     };

@@ -51,7 +51,13 @@ pub struct Variable {
 }
 
 impl Variable {
-    const fn base(name: &'static str, vr: u32, ty: VarType, causality: Causality, variability: Variability) -> Self {
+    const fn base(
+        name: &'static str,
+        vr: u32,
+        ty: VarType,
+        causality: Causality,
+        variability: Variability,
+    ) -> Self {
         Variable {
             name,
             vr,
@@ -68,7 +74,13 @@ impl Variable {
     }
     /// A tunable Real parameter.
     pub const fn parameter(name: &'static str, vr: u32, start: f64) -> Self {
-        let mut v = Self::base(name, vr, VarType::Real, Causality::Parameter, Variability::Tunable);
+        let mut v = Self::base(
+            name,
+            vr,
+            VarType::Real,
+            Causality::Parameter,
+            Variability::Tunable,
+        );
         v.start = Some(start);
         v
     }
@@ -79,13 +91,25 @@ impl Variable {
         v
     }
     pub const fn input(name: &'static str, vr: u32, start: f64) -> Self {
-        let mut v = Self::base(name, vr, VarType::Real, Causality::Input, Variability::Continuous);
+        let mut v = Self::base(
+            name,
+            vr,
+            VarType::Real,
+            Causality::Input,
+            Variability::Continuous,
+        );
         v.start = Some(start);
         v
     }
     /// A continuous Real output, `initial="calculated"` (no start).
     pub const fn output(name: &'static str, vr: u32) -> Self {
-        Self::base(name, vr, VarType::Real, Causality::Output, Variability::Continuous)
+        Self::base(
+            name,
+            vr,
+            VarType::Real,
+            Causality::Output,
+            Variability::Continuous,
+        )
     }
     pub const fn ty(mut self, ty: VarType) -> Self {
         self.ty = ty;
@@ -138,7 +162,14 @@ pub struct Unit {
 
 impl Unit {
     pub const fn new(name: &'static str, kg: i32, m: i32, s: i32, a: i32, factor: f64) -> Self {
-        Unit { name, kg, m, s, a, factor }
+        Unit {
+            name,
+            kg,
+            m,
+            s,
+            a,
+            factor,
+        }
     }
 }
 
@@ -164,6 +195,8 @@ pub struct ModelInfo {
     pub variables: &'static [Variable],
     /// (startTime, stopTime, stepSize) for `<DefaultExperiment>`.
     pub default_experiment: (f64, f64, f64),
+    /// HTML fragment (equations, conventions) for documentation/index.html; the variable table is added.
+    pub documentation: &'static str,
 }
 
 impl ModelInfo {
@@ -192,10 +225,16 @@ pub struct ModelError {
 
 impl ModelError {
     pub fn error(message: impl Into<String>) -> Self {
-        ModelError { status: crate::Status::Error, message: message.into() }
+        ModelError {
+            status: crate::Status::Error,
+            message: message.into(),
+        }
     }
     pub fn discard(message: impl Into<String>) -> Self {
-        ModelError { status: crate::Status::Discard, message: message.into() }
+        ModelError {
+            status: crate::Status::Discard,
+            message: message.into(),
+        }
     }
 }
 
@@ -224,13 +263,17 @@ pub trait Model: Clone + Serialize + DeserializeOwned + 'static {
         0
     }
     fn set_integer(&mut self, vr: u32, _value: i32) -> ModelResult {
-        Err(ModelError::error(format!("no Integer variable with value reference {vr}")))
+        Err(ModelError::error(format!(
+            "no Integer variable with value reference {vr}"
+        )))
     }
     fn get_boolean(&self, _vr: u32) -> bool {
         false
     }
     fn set_boolean(&mut self, vr: u32, _value: bool) -> ModelResult {
-        Err(ModelError::error(format!("no Boolean variable with value reference {vr}")))
+        Err(ModelError::error(format!(
+            "no Boolean variable with value reference {vr}"
+        )))
     }
 
     /// fmi2ExitInitializationMode: check the parameters together and compute initial outputs.

@@ -84,6 +84,10 @@ pub fn describe(set: StateSet) -> String {
         (ERROR, "Error"),
         (FATAL, "Fatal"),
     ];
-    let names: Vec<&str> = NAMES.iter().filter(|(s, _)| set & s != 0).map(|(_, n)| *n).collect();
+    let names: Vec<&str> = NAMES
+        .iter()
+        .filter(|(s, _)| set & s != 0)
+        .map(|(_, n)| *n)
+        .collect();
     names.join("|")
 }

@@ -46,7 +46,7 @@ fn horner(c: &[f64; MAX_COEFFS], n: usize, u: f64) -> f64 {
     let mut i = n;
     while i > 0 {
         i -= 1;
-        acc = acc.mul_add(u, c[i]);
+        acc = acc * u + c[i];
     }
     acc
 }
@@ -137,78 +137,109 @@ impl DuhemParams {
     }
 }
 
+/// 1/k for k < 64 (INV[0] unused).
+const INV: [f64; 64] = {
+    let mut t = [0.0; 64];
+    let mut k = 1;
+    while k < 64 {
+        t[k] = 1.0 / k as f64;
+        k += 1;
+    }
+    t
+};
+
 /// Core of the exact jump. Returns (h1, r(u1)) where r = c f + g, c = s alpha.
 ///
 /// Variation of constants for h' + c h = r(u) from u0 with d = u1 - u0, z = -c d:
 /// h1 = e^z h0 + d sum_k t_k d^k Phi_k(z), where t_k are the Taylor coefficients of r at u0 and
-/// Phi_k(z) = int_0^1 e^{z(1-th)} (k+1) th^k dth / (k+1) = k! phi_{k+1}(z), the exponential-integrator
-/// functions (Phi_0 = (e^z - 1)/z, Phi_{k-1} = (1 + z Phi_k)/k). This equals the polynomial-particular-solution
-/// form P(u1) + (h0 - P(u0)) e^z of the brief, but stays exact as alpha -> 0 (where P's coefficients
+/// Phi_k(z) = int_0^1 e^{z(1-th)} th^k dth = k! phi_{k+1}(z), the exponential-integrator functions
+/// (Phi_0 = (e^z - 1)/z, Phi_{k-1} = (1 + z Phi_k)/k). This equals the brief's polynomial form
+/// P(u1) + (h0 - P(u0)) e^z (P' + c P = r), but stays exact as alpha -> 0 (where P's coefficients
 /// ~ 1/alpha^(n+1) would cancel catastrophically) and needs no exp for the small per-sample jumps.
 #[inline(always)]
 fn jump_core(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
-    let d = u1 - u0;
-    let s = if d >= 0.0 { 1.0 } else { -1.0 };
-    let c = s * p.alpha;
     let pn = p.p.min(MAX_COEFFS - 1);
     let qn = p.q.min(MAX_COEFFS - 1);
-    let n = pn.max(qn);
+    // Monomorphised per degree so the loops unroll (the nominal p = 3, q = 2 runs jump_n::<3>).
+    match pn.max(qn) {
+        0 => jump_n::<0>(p, pn, qn, u0, u1, h0),
+        1 => jump_n::<1>(p, pn, qn, u0, u1, h0),
+        2 => jump_n::<2>(p, pn, qn, u0, u1, h0),
+        3 => jump_n::<3>(p, pn, qn, u0, u1, h0),
+        4 => jump_n::<4>(p, pn, qn, u0, u1, h0),
+        5 => jump_n::<5>(p, pn, qn, u0, u1, h0),
+        6 => jump_n::<6>(p, pn, qn, u0, u1, h0),
+        _ => jump_n::<7>(p, pn, qn, u0, u1, h0),
+    }
+}
+
+#[inline(always)]
+fn jump_n<const N: usize>(
+    p: &DuhemParams,
+    pn: usize,
+    qn: usize,
+    u0: f64,
+    u1: f64,
+    h0: f64,
+) -> (f64, f64) {
+    let d = u1 - u0;
+    let c = if d >= 0.0 { p.alpha } else { -p.alpha };
 
     // Monomial coefficients of r, then an in-place Taylor shift to u0 (repeated synthetic division).
     let mut t = [0.0; MAX_COEFFS];
-    for (i, ti) in t.iter_mut().enumerate().take(n + 1) {
+    for (i, ti) in t.iter_mut().enumerate().take(N + 1) {
         let fi = if i <= pn { p.f[i] } else { 0.0 };
         let gi = if i <= qn { p.g[i] } else { 0.0 };
-        *ti = c.mul_add(fi, gi);
+        *ti = c * fi + gi;
     }
-    for k in 0..n {
-        let mut i = n;
+    for k in 0..N {
+        let mut i = N;
         while i > k {
             i -= 1;
-            t[i] = t[i + 1].mul_add(u0, t[i]);
+            t[i] += t[i + 1] * u0;
         }
     }
 
     let z = -c * d;
     let mut phi = [0.0; MAX_COEFFS];
     if z.abs() <= 2.0 {
-        // Series for Phi_n = sum_j z^j n!/(j+n+1)!, then the stable backward recurrence.
-        let mut term = 1.0 / (n as f64 + 1.0);
+        // Series for Phi_N = sum_j z^j N!/(j+N+1)!, then the stable backward recurrence.
+        // Multiplying by reciprocals (no divides) keeps the per-sample jump cheap; |z| <= 2 converges
+        // to rounding in fewer than 40 terms.
+        let mut term = INV[N + 1];
         let mut sum = term;
-        let mut j = 0.0;
-        loop {
-            j += 1.0;
-            term *= z / (j + n as f64 + 1.0);
+        for inv in &INV[N + 2..] {
+            term *= z * inv;
             let next = sum + term;
             if next == sum {
                 break;
             }
             sum = next;
         }
-        phi[n] = sum;
-        let mut k = n;
+        phi[N] = sum;
+        let mut k = N;
         while k > 0 {
-            phi[k - 1] = z.mul_add(phi[k], 1.0) / k as f64;
+            phi[k - 1] = (z * phi[k] + 1.0) * INV[k];
             k -= 1;
         }
     } else {
         // |z| > 2: the forward recurrence Phi_k = (k Phi_{k-1} - 1)/z amplifies errors by k/|z| < 4.
         phi[0] = z.exp_m1() / z;
-        for k in 1..=n {
-            phi[k] = (k as f64).mul_add(phi[k - 1], -1.0) / z;
+        for k in 1..=N {
+            phi[k] = (k as f64 * phi[k - 1] - 1.0) / z;
         }
     }
 
     // h1 = h0 + d (-c h0 Phi_0 + sum_k t_k d^k Phi_k): increment form, no cancellation for small d.
-    let mut acc = t[n] * phi[n];
-    let mut r1 = t[n];
-    let mut k = n;
+    let mut acc = t[N] * phi[N];
+    let mut r1 = t[N];
+    let mut k = N;
     while k > 0 {
         k -= 1;
-        acc = acc.mul_add(d, t[k] * phi[k]);
-        r1 = r1.mul_add(d, t[k]);
+        acc = acc * d + t[k] * phi[k];
+        r1 = r1 * d + t[k];
     }
-    let h1 = d.mul_add((-c * h0).mul_add(phi[0], acc), h0);
+    let h1 = d * (acc - c * h0 * phi[0]) + h0;
     (h1, r1)
 }
 
@@ -230,7 +261,7 @@ pub fn hysteresis_jump(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> f64 {
 pub fn hysteresis_jump_with_derivative(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
     let (h1, r1) = jump_core(p, u0, u1, h0);
     let c = if u1 >= u0 { p.alpha } else { -p.alpha };
-    (h1, (-c).mul_add(h1, r1))
+    (h1, r1 - c * h1)
 }
 
 /// Exact advance of dx/dt = a0 x + drive over a fixed step h with the drive held constant
@@ -264,7 +295,7 @@ impl LinearStep {
 
     #[inline(always)]
     pub fn advance(&self, x: f64, drive: f64) -> f64 {
-        self.decay.mul_add(x, self.gain * drive)
+        self.decay * x + self.gain * drive
     }
 }
 
@@ -282,7 +313,7 @@ impl DuhemState {
     pub fn step(&mut self, p: &DuhemParams, lin: &LinearStep, u: f64, phi: f64) {
         self.h = hysteresis_jump(p, self.u, u, self.h);
         self.u = u;
-        let drive = p.a1.mul_add(u, p.a2.mul_add(self.h, phi));
+        let drive = p.a1 * u + (p.a2 * self.h + phi);
         self.x = lin.advance(self.x, drive);
     }
 }
@@ -403,7 +434,8 @@ mod tests {
                 let (h1, d) = hysteresis_jump_with_derivative(&p, u0, u1, h0);
                 assert_eq!(h1, hysteresis_jump(&p, u0, u1, h0));
                 let e = 1e-6;
-                let fd = (hysteresis_jump(&p, u0, u1 + e, h0) - hysteresis_jump(&p, u0, u1 - e, h0))
+                let fd = (hysteresis_jump(&p, u0, u1 + e, h0)
+                    - hysteresis_jump(&p, u0, u1 - e, h0))
                     / (2.0 * e);
                 assert!((d - fd).abs() < 1e-7, "alpha {alpha}: {d} vs fd {fd}");
             }
@@ -417,7 +449,13 @@ mod tests {
 
     #[test]
     fn linear_step_matches_analytic() {
-        for (a0, h) in [(-2000.0, 1e-4), (-2000.0, 0.37), (5.0, 0.01), (0.0, 0.2), (-1e-12, 1e-4)] {
+        for (a0, h) in [
+            (-2000.0, 1e-4),
+            (-2000.0, 0.37),
+            (5.0, 0.01),
+            (0.0, 0.2),
+            (-1e-12, 1e-4),
+        ] {
             let ls = LinearStep::new(a0, h);
             let (x0, d) = (1.7, 9.3);
             // For |a0 h| << 1 the textbook form cancels; use its series instead.

@@ -18,6 +18,9 @@
 //! physical parameters here. [`ElectromechParams::from_duhem`] picks physical parameters that reduce
 //! exactly to a given a0, a1, so that both models share their static map and slow pole.
 
+// Negated comparisons are deliberate: they also reject NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use crate::duhem::DuhemParams;
 use serde::{Deserialize, Serialize};
 
@@ -81,7 +84,9 @@ impl ElectromechParams {
             }
         }
         if !(zeta_mech.is_finite() && zeta_mech >= 0.0) {
-            return Err(format!("zeta_mech must be finite and >= 0, got {zeta_mech}"));
+            return Err(format!(
+                "zeta_mech must be finite and >= 0, got {zeta_mech}"
+            ));
         }
         let w = 2.0 * std::f64::consts::PI * f_mech_hz;
         let m = k_n_per_m / (w * w);
@@ -188,16 +193,22 @@ mod tests {
     #[test]
     fn from_duhem_rejects_bad_input() {
         let mut d = DuhemParams::nominal();
-        assert!(ElectromechParams::from_duhem(&d, 15.0, -1.0, 3.6e-6, 1500.0, 0.3)
-            .unwrap_err()
-            .contains('k'));
+        assert!(
+            ElectromechParams::from_duhem(&d, 15.0, -1.0, 3.6e-6, 1500.0, 0.3)
+                .unwrap_err()
+                .contains('k')
+        );
         // Huge damping: no positive R0.
-        assert!(ElectromechParams::from_duhem(&d, 15.0, 4.44e7, 3.6e-6, 1500.0, 50.0)
-            .unwrap_err()
-            .contains("R0"));
+        assert!(
+            ElectromechParams::from_duhem(&d, 15.0, 4.44e7, 3.6e-6, 1500.0, 50.0)
+                .unwrap_err()
+                .contains("R0")
+        );
         d.a0 = 1.0;
-        assert!(ElectromechParams::from_duhem(&d, 15.0, 4.44e7, 3.6e-6, 1500.0, 0.3)
-            .unwrap_err()
-            .contains("a0"));
+        assert!(
+            ElectromechParams::from_duhem(&d, 15.0, 4.44e7, 3.6e-6, 1500.0, 0.3)
+                .unwrap_err()
+                .contains("a0")
+        );
     }
 }

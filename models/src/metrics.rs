@@ -1,1 +1,107 @@
-//! metrics
+//! Error metrics of the paper (eqs. 41-43) and a chattering figure.
+
+// Negated comparisons are deliberate: they also reject NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use serde::{Deserialize, Serialize};
+
+/// RMS (eq. 41), MAX (eq. 42) as a percentage of the range and in µm, MA (eq. 43).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    pub rms_um: f64,
+    /// max|e| / range * 100 (NOTES.md item 10: range = 36 µm for the paper's stage).
+    pub max_pct: f64,
+    pub ma_um: f64,
+    pub max_um: f64,
+}
+
+/// Metrics of an error sequence (µm) over the window the caller passes (e.g. without the first period
+/// of the reference, NOTES.md item 10). An empty slice gives NaN everywhere; a range <= 0 or not
+/// finite gives max_pct = NaN.
+pub fn metrics(err: &[f64], range_um: f64) -> Metrics {
+    if err.is_empty() {
+        return Metrics {
+            rms_um: f64::NAN,
+            max_pct: f64::NAN,
+            ma_um: f64::NAN,
+            max_um: f64::NAN,
+        };
+    }
+    let n = err.len() as f64;
+    let (mut sq, mut abs, mut max) = (0.0, 0.0, 0.0f64);
+    for &e in err {
+        sq += e * e;
+        abs += e.abs();
+        // NaN propagates (f64::max would drop it).
+        max = if e.abs() > max || e.is_nan() {
+            e.abs()
+        } else {
+            max
+        };
+    }
+    let max_pct = if range_um.is_finite() && range_um > 0.0 {
+        100.0 * max / range_um
+    } else {
+        f64::NAN
+    };
+    Metrics {
+        rms_um: (sq / n).sqrt(),
+        max_pct,
+        ma_um: abs / n,
+        max_um: max,
+    }
+}
+
+/// Total variation of u per second, sum |u[k+1] - u[k]| / ((len - 1) ts): a chattering figure
+/// (V/s for u in V). Fewer than two samples or ts <= 0 give 0.
+pub fn total_variation_per_s(u: &[f64], ts: f64) -> f64 {
+    if u.len() < 2 || !(ts > 0.0) {
+        return 0.0;
+    }
+    let tv: f64 = u.windows(2).map(|w| (w[1] - w[0]).abs()).sum();
+    tv / ((u.len() - 1) as f64 * ts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn closed_forms() {
+        let m = metrics(&[3.0, -4.0, 0.0, 1.0], 36.0);
+        assert!((m.rms_um - (26.0f64 / 4.0).sqrt()).abs() < 1e-15);
+        assert_eq!(m.ma_um, 2.0);
+        assert_eq!(m.max_um, 4.0);
+        assert!((m.max_pct - 400.0 / 36.0).abs() < 1e-12);
+        // A sine of amplitude A: RMS A/sqrt 2, MA 2A/pi.
+        let a = 0.3;
+        let e: Vec<f64> = (0..100_000)
+            .map(|k| a * (2.0 * std::f64::consts::PI * k as f64 / 100_000.0).sin())
+            .collect();
+        let m = metrics(&e, 36.0);
+        assert!((m.rms_um - a / 2f64.sqrt()).abs() < 1e-9);
+        assert!((m.ma_um - 2.0 * a / std::f64::consts::PI).abs() < 1e-6);
+        assert!((m.max_um - a).abs() < 1e-9);
+    }
+
+    #[test]
+    fn degenerate_inputs() {
+        assert!(metrics(&[], 36.0).rms_um.is_nan());
+        assert!(metrics(&[1.0], 0.0).max_pct.is_nan());
+        assert!(metrics(&[1.0, f64::NAN], 36.0).max_um.is_nan());
+        assert_eq!(total_variation_per_s(&[1.0], 1e-4), 0.0);
+        assert_eq!(total_variation_per_s(&[1.0, 2.0], 0.0), 0.0);
+    }
+
+    #[test]
+    fn total_variation() {
+        // Alternating +-1 every sample at 1e-4 s: 2 V per 1e-4 s = 2e4 V/s.
+        let u: Vec<f64> = (0..101)
+            .map(|k| if k % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
+        assert!((total_variation_per_s(&u, 1e-4) - 2e4).abs() < 1e-9);
+        // A monotone ramp's TV is its rise.
+        let r: Vec<f64> = (0..=1000).map(|k| k as f64 * 0.01).collect();
+        assert!((total_variation_per_s(&r, 1e-3) - 10.0).abs() < 1e-9);
+    }
+}

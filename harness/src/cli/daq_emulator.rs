@@ -1,7 +1,204 @@
-//! `harness daq_emulator` (placeholder until implemented).
-#[derive(clap::Args, Debug)]
-pub struct Args {}
+//! `harness daq-emulator`: the emulated DAQ card (the plant behind emulated converters, served over
+//! a shared-memory mailbox), and `--soak`: a wall-clock run of the closed loop against it that
+//! prints the latency table.
+//!
+//! By hand: `harness daq-emulator --shm /dev/shm/stage --profile pci1716 --fault noise_nm=4`, then
+//! `harness run SCENARIO --plant emulated:/dev/shm/stage`. Started by `--plant emulated`, it gets
+//! the whole configuration as `--config-json` and exits with its parent.
+use std::path::PathBuf;
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`daq_emulator` is not implemented yet")
+use anyhow::{bail, Context};
+
+use crate::closed_loop::{run_closed_loop, ControllerStep, LoopConfig};
+use crate::endpoint::ClockMode;
+use crate::hil::emulator::{serve, EmulatedEndpoint, EmulatorConfig};
+use crate::hil::fmu_adapter::{
+    instantiate_initialized, open_plant, FmuController, ModelController,
+};
+use crate::hil::shm::Shm;
+use crate::hil::{apply_overrides, HilConfig, PlantKind, ProfileSpec};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Mailbox file to serve (created when it does not exist)
+    #[arg(long, value_name = "PATH")]
+    pub shm: Option<PathBuf>,
+    /// The emulator's whole configuration as JSON (what `--plant emulated` passes)
+    #[arg(long, value_name = "JSON")]
+    pub config_json: Option<String>,
+    /// Scenario TOML whose [hil] table gives profile, scaling, faults and clock
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Converter profile: pci1710 (12 bit) or pci1716 / 16bit
+    #[arg(long)]
+    pub profile: Option<String>,
+    /// lock-step or wall
+    #[arg(long)]
+    pub clock: Option<ClockMode>,
+    /// Fault or option NAME=VALUE (keys of [hil.faults]: noise_nm, latency_samples,
+    /// jitter_samples, drop_probability, drop_at, drop_count, stuck_at, out_of_range_at,
+    /// stall_at, seed); repeatable
+    #[arg(long = "fault", value_name = "NAME=VALUE")]
+    pub faults: Vec<String>,
+    /// Plant FMU to run (default: target/fmu/PiezoStage.fmu if present, else the pure model)
+    #[arg(long, value_name = "FMU")]
+    pub plant_fmu: Option<PathBuf>,
+    /// Exit when this process is no longer the parent (set by `--plant emulated`)
+    #[arg(long, hide = true)]
+    pub parent_pid: Option<u32>,
+    /// Soak benchmark: run the closed loop for this many seconds against a child emulator on the
+    /// wall clock and print the latency table
+    #[arg(long, value_name = "SECONDS")]
+    pub soak: Option<f64>,
+    /// Sample rate of the soak, Hz
+    #[arg(long, default_value_t = 10_000.0)]
+    pub rate: f64,
+    /// Soak without SCHED_FIFO, mlockall and affinity
+    #[arg(long)]
+    pub no_rt: bool,
+    /// Controller FMU for the soak (default: target/fmu/StageController.fmu if present, else the
+    /// pure FOSMC controller)
+    #[arg(long, value_name = "FMU")]
+    pub controller_fmu: Option<PathBuf>,
+    /// Write the soak's trace and report into this directory
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+fn default_fmu(name: &str) -> Option<PathBuf> {
+    let p = PathBuf::from("target/fmu").join(name);
+    p.is_file().then_some(p)
+}
+
+fn hil_config(args: &Args) -> anyhow::Result<HilConfig> {
+    let mut cfg = match &args.scenario {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            HilConfig::from_toml_str(&text).with_context(|| format!("in {}", p.display()))?
+        }
+        None => HilConfig::default(),
+    };
+    if let Some(p) = &args.profile {
+        cfg.profile = ProfileSpec::Name(p.clone());
+    }
+    if let Some(c) = args.clock {
+        cfg.clock = c;
+    }
+    cfg.faults = apply_overrides(&cfg.faults, &args.faults).context("in --fault")?;
+    if let Some(f) = &args.plant_fmu {
+        cfg.emulator.plant_fmu = Some(f.clone());
+    } else if cfg.emulator.plant_fmu.is_none() {
+        cfg.emulator.plant_fmu = default_fmu("PiezoStage.fmu");
+    }
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(seconds) = args.soak {
+        return soak(&args, seconds);
+    }
+    let Some(path) = args.shm.clone() else {
+        bail!("daq-emulator needs --shm PATH (the mailbox to serve) or --soak SECONDS");
+    };
+    let ecfg = match &args.config_json {
+        Some(j) => serde_json::from_str::<EmulatorConfig>(j).context("parsing --config-json")?,
+        None => EmulatorConfig::from_hil(&hil_config(&args)?)?,
+    };
+    let shm = if path.exists() {
+        Shm::open(&path)?
+    } else {
+        Shm::create(&path)?
+    };
+    let mut plant = open_plant(ecfg.plant_fmu.as_deref(), 0.0)?;
+    let by_hand = args.parent_pid.is_none();
+    if by_hand {
+        eprintln!(
+            "daq-emulator: serving {} ({}, {:?} clock, plant {}); connect with --plant emulated:{}",
+            path.display(),
+            ecfg.profile.name,
+            ecfg.clock,
+            ecfg.plant_fmu
+                .as_ref()
+                .map_or("pure model".to_string(), |p| p.display().to_string()),
+            path.display()
+        );
+    }
+    let parent = args.parent_pid;
+    // SAFETY: getppid has no preconditions.
+    let alive = move || parent.is_none_or(|p| unsafe { libc::getppid() } as u32 == p);
+    let summary = serve(&shm, ecfg, plant.as_mut(), &alive)?;
+    if by_hand {
+        eprintln!(
+            "daq-emulator: {} samples answered, {} plant steps, {} dropped{}",
+            summary.samples_answered,
+            summary.plant_steps,
+            summary.dropped,
+            summary
+                .stalled_at
+                .map_or(String::new(), |k| format!(", stalled at sample {k}"))
+        );
+    }
+    Ok(())
+}
+
+/// The wall-clock soak: closed loop at `rate` Hz for `seconds` against a child emulator.
+fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
+    if !(seconds.is_finite() && seconds > 0.0 && args.rate.is_finite() && args.rate > 0.0) {
+        bail!("--soak and --rate must be > 0");
+    }
+    let mut cfg = hil_config(args)?;
+    cfg.plant = PlantKind::Emulated;
+    cfg.clock = ClockMode::Wall;
+    cfg.device = None;
+    if args.no_rt {
+        cfg.rt = crate::hil::rt::RtConfig::disabled();
+    }
+    let ts = 1.0 / args.rate;
+    let n = (seconds * args.rate).round() as u64;
+    let mut ctrl: Box<dyn ControllerStep> = match args
+        .controller_fmu
+        .clone()
+        .or_else(|| default_fmu("StageController.fmu"))
+    {
+        Some(p) => {
+            eprintln!("controller: {}", p.display());
+            Box::new(FmuController::new(instantiate_initialized(
+                &p,
+                "controller",
+                &[],
+                0.0,
+            )?)?)
+        }
+        None => {
+            eprintln!("controller: pure FOSMC model (no StageController.fmu found)");
+            Box::new(ModelController(
+                piezo_models::control::Controller::new(Default::default(), ts)
+                    .map_err(anyhow::Error::msg)?,
+            ))
+        }
+    };
+    let mut ep = EmulatedEndpoint::connect(&cfg, None)?;
+    let traj = piezo_models::trajectory::Trajectory::paper_sine(1.0);
+    let reference = |t: f64| traj.eval(t);
+    let mut lc = LoopConfig::new(0.0, ts, n);
+    lc.safety = cfg.safety.clone();
+    // A soak measures the machine: a host stall must not end it.
+    lc.safety.max_consecutive_misses = u64::MAX;
+    lc.rt = cfg.rt.clone();
+    let report = run_closed_loop(&mut ep, ctrl.as_mut(), &reference, &lc)?;
+    println!(
+        "soak: {seconds} s at {} Hz against the emulated DAQ ({} profile)",
+        args.rate,
+        cfg.profile.resolve().map_err(anyhow::Error::msg)?.name
+    );
+    print!("{}", report.summary());
+    if let Some(dir) = &args.out {
+        report.write(dir, "soak")?;
+    }
+    if let Some(f) = &report.fault {
+        bail!("the soak ended early: {f}");
+    }
+    Ok(())
 }

@@ -1,7 +1,108 @@
-//! `harness identify` (placeholder until implemented).
-#[derive(clap::Args, Debug)]
-pub struct Args {}
+//! `harness identify DATA.csv --out PARAMS.toml`: fit eq. 7 to a measured record (issue 4).
+use std::path::PathBuf;
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`identify` is not implemented yet")
+use anyhow::{Context, Result};
+
+use crate::identify::{self, Columns, FitOptions, ReadOptions};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Record to fit: CSV with a header, columns time (s), u (V at the DAC), x (µm)
+    pub data: PathBuf,
+    /// PARAMS.toml to write ([duhem] and the [fit] report)
+    #[arg(long, value_name = "PARAMS.toml")]
+    pub out: PathBuf,
+    /// Order of f(u) (eq. 6)
+    #[arg(long = "p", default_value_t = 3)]
+    pub p: usize,
+    /// Order of g(u) (eq. 6)
+    #[arg(long = "q", default_value_t = 2)]
+    pub q: usize,
+    /// Name of the time column
+    #[arg(long, default_value = "time")]
+    pub time_col: String,
+    /// Name of the input column (V)
+    #[arg(long, default_value = "u")]
+    pub u_col: String,
+    /// Name of the output column (µm)
+    #[arg(long, default_value = "x")]
+    pub x_col: String,
+    /// Write a figure like the paper's Fig. 6 (SVG)
+    #[arg(long, value_name = "FILE.svg")]
+    pub figure: Option<PathBuf>,
+    /// Range for MAX % (eq. 42), µm
+    #[arg(long, default_value_t = 36.0)]
+    pub range_um: f64,
+    /// Largest allowed deviation of a time step from the mean step, as a fraction of it
+    #[arg(long, default_value_t = 0.01)]
+    pub dt_tol: f64,
+    /// Treat rows as consecutive samples at the mean step (time stamps with jitter)
+    #[arg(long)]
+    pub assume_uniform: bool,
+    /// A second record (different excitation) on which to report the model's prediction error
+    #[arg(long, value_name = "DATA.csv")]
+    pub holdout: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let cols = Columns { time: args.time_col.clone(), u: args.u_col.clone(), x: args.x_col.clone() };
+    let ropts = ReadOptions { dt_tol: args.dt_tol, assume_uniform: args.assume_uniform };
+    let rec = identify::read_csv(&args.data, &cols, &ropts)?;
+    let opts = FitOptions { p: args.p, q: args.q, range_um: args.range_um, ..FitOptions::default() };
+    let fit = identify::identify(&rec, &opts).with_context(|| format!("identifying {}", args.data.display()))?;
+    let m = &fit.metrics;
+    let p = &fit.params;
+    println!(
+        "identify: {} samples at ts = {} s, p = {}, q = {}: {} parameters (normalisation {})",
+        fit.n_samples,
+        rec.ts,
+        p.p,
+        p.q,
+        fit.n_params,
+        if p.p >= 1 { "a2 = a1, f1 = 0" } else { "a2 = a1" }
+    );
+    println!(
+        "  fit error: RMS {:.5} µm, MAX {:.4} % of {} µm ({:.5} µm), MA {:.5} µm (initial guess RMS {:.5} µm)",
+        m.rms_um, m.max_pct, args.range_um, m.max_um, m.ma_um, fit.initial_rms_um
+    );
+    let s = &fit.sigma;
+    println!("  a0    = {:>14.6} +- {:.3e} 1/s", p.a0, s.a0);
+    println!("  a1=a2 = {:>14.6} +- {:.3e} µm/(V s)", p.a1, s.a1);
+    println!("  alpha = {:>14.8} +- {:.3e} 1/V", p.alpha, s.alpha);
+    for i in 0..=p.p {
+        println!("  f{i}    = {:>14.8e} +- {:.3e}", p.f[i], s.f[i]);
+    }
+    for j in 0..=p.q {
+        println!("  g{j}    = {:>14.8e} +- {:.3e}", p.g[j], s.g[j]);
+    }
+    println!(
+        "  optimiser: {} LM evaluations, {}; {:.3} s in all ({:.3} s initial guess)",
+        fit.evaluations, fit.termination, fit.seconds, fit.seconds_initial
+    );
+    let mut sp = identify::stage_params(&fit, args.range_um);
+    if let Some(h) = &args.holdout {
+        let hold = identify::read_csv(h, &cols, &ropts)?;
+        identify::check_record(&hold, 1)?;
+        // Its initial state was not measured: fit x0 and h0 alone (least squares), the model fixed.
+        let init = identify::fit::initial_state(p, &hold.u, &hold.x, hold.ts);
+        let xm = identify::predict(p, &hold.u, hold.ts, init);
+        let err: Vec<f64> = hold.x.iter().zip(&xm).map(|(x, m)| x - m).collect();
+        let hm = piezo_models::metrics::metrics(&err, args.range_um);
+        println!("  held-out {}: RMS {:.5} µm, MAX {:.4} %, MA {:.5} µm", h.display(), hm.rms_um, hm.max_pct, hm.ma_um);
+        if let Some(toml::Value::Table(t)) = sp.extra.get_mut("fit") {
+            let mut ht = toml::Table::new();
+            ht.insert("file".into(), toml::Value::String(h.display().to_string()));
+            ht.insert("rms_um".into(), toml::Value::Float(hm.rms_um));
+            ht.insert("max_pct".into(), toml::Value::Float(hm.max_pct));
+            ht.insert("ma_um".into(), toml::Value::Float(hm.ma_um));
+            t.insert("holdout".into(), toml::Value::Table(ht));
+        }
+    }
+    sp.save(&args.out)?;
+    println!("  wrote {}", args.out.display());
+    if let Some(fig) = &args.figure {
+        identify::write_figure(fig, &rec, &fit)?;
+        println!("  wrote {}", fig.display());
+    }
+    Ok(())
 }

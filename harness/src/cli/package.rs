@@ -1,7 +1,157 @@
-//! `harness package` (placeholder until implemented).
-#[derive(clap::Args, Debug)]
-pub struct Args {}
+//! `harness package [--params PARAMS.toml]`: build the FMU cdylibs and write target/fmu/<id>.fmu.
+//!
+//! modelDescription.xml and documentation/index.html come from the very binary being packaged (its
+//! `fmi_export_model_description` symbol renders the variable table), so an FMU cannot ship a description
+//! that disagrees with its code. With `--params`, the identified values become the start values in the XML
+//! and `resources/start_values.txt`, which the FMU applies at fmi2Instantiate.
+use crate::params::StageParams;
+use crate::util::{workspace_root, write_atomic};
+use anyhow::{bail, Context, Result};
+use std::io::Write;
+use std::path::{Path, PathBuf};
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`package` is not implemented yet")
+/// The FMUs of this workspace: (modelIdentifier, cargo package).
+pub const FMUS: [(&str, &str); 3] = [
+    ("PiezoStage", "fmu-plant"),
+    ("StageController", "fmu-controller"),
+    ("TrajectoryGenerator", "fmu-trajectory"),
+];
+
+#[derive(clap::Args, Debug, Default)]
+pub struct Args {
+    /// Identified stage parameters: both FMUs carry them as defaults
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Output directory (default: <target>/fmu)
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Build in debug mode instead of release
+    #[arg(long)]
+    pub debug: bool,
+    /// Do not run cargo; package the libraries already built
+    #[arg(long)]
+    pub no_build: bool,
+}
+
+pub fn target_dir() -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| workspace_root().join("target"))
+}
+
+/// Where `harness package` puts the FMUs by default.
+pub fn default_fmu_dir() -> PathBuf {
+    target_dir().join("fmu")
+}
+
+pub fn run(args: Args) -> Result<()> {
+    for path in package(&args)? {
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// Build (unless `no_build`) and package every FMU; returns the written paths.
+pub fn package(args: &Args) -> Result<Vec<PathBuf>> {
+    let overrides = match &args.params {
+        Some(p) => StageParams::load(p)?.duhem.overrides_text(),
+        None => String::new(),
+    };
+    if !args.no_build {
+        build(args.debug)?;
+    }
+    let lib_dir = target_dir().join(if args.debug { "debug" } else { "release" });
+    let out_dir = args.out_dir.clone().unwrap_or_else(default_fmu_dir);
+    let mut written = Vec::new();
+    for (id, krate) in FMUS {
+        let lib = lib_dir.join(format!("lib{id}.so"));
+        let extra = extra_resources(krate);
+        let path = out_dir.join(format!("{id}.fmu"));
+        package_one(id, &lib, &overrides, &extra, &path).with_context(|| format!("packaging {id}"))?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+fn build(debug: bool) -> Result<()> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let mut cmd = std::process::Command::new(cargo);
+    cmd.current_dir(workspace_root()).arg("build");
+    if !debug {
+        cmd.arg("--release");
+    }
+    for (_, krate) in FMUS {
+        cmd.args(["-p", krate]);
+    }
+    let status = cmd.status().context("cannot run cargo to build the FMU libraries")?;
+    if !status.success() {
+        bail!("cargo build of the FMU libraries failed ({status})");
+    }
+    Ok(())
+}
+
+/// Files a crate ships in the FMU's resources/ folder (fmu-<x>/resources/*).
+fn extra_resources(krate: &str) -> Vec<(String, Vec<u8>)> {
+    let dir = workspace_root().join(krate).join("resources");
+    let mut out = Vec::new();
+    if let Ok(entries) = std::fs::read_dir(&dir) {
+        for e in entries.flatten() {
+            if e.path().is_file() {
+                if let Ok(bytes) = std::fs::read(e.path()) {
+                    out.push((e.file_name().to_string_lossy().into_owned(), bytes));
+                }
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+type DescribeFn = unsafe extern "C" fn(*const std::os::raw::c_char, *mut std::os::raw::c_char, usize) -> isize;
+type DocFn = unsafe extern "C" fn(*mut std::os::raw::c_char, usize) -> isize;
+
+/// Ask the library for its modelDescription.xml (with start-value overrides) and documentation.
+pub fn describe_library(lib_path: &Path, overrides: &str) -> Result<(String, String)> {
+    // SAFETY: loading our own FMU library, whose initialisers do nothing.
+    let lib = unsafe { libloading::Library::new(lib_path) }
+        .with_context(|| format!("cannot load {} (build it first: cargo build --release)", lib_path.display()))?;
+    let ov = std::ffi::CString::new(overrides).context("overrides contain a NUL byte")?;
+    unsafe {
+        let describe: libloading::Symbol<DescribeFn> = lib
+            .get(b"fmi_export_model_description")
+            .with_context(|| format!("{} lacks fmi_export_model_description", lib_path.display()))?;
+        let n = describe(ov.as_ptr(), std::ptr::null_mut(), 0);
+        let mut buf = vec![0u8; n.unsigned_abs()];
+        describe(ov.as_ptr(), buf.as_mut_ptr() as *mut _, buf.len());
+        let text = String::from_utf8(buf).context("model description is not UTF-8")?;
+        if n < 0 {
+            bail!("parameters rejected: {text}");
+        }
+        let doc: libloading::Symbol<DocFn> = lib.get(b"fmi_export_documentation")?;
+        let m = doc(std::ptr::null_mut(), 0);
+        let mut dbuf = vec![0u8; m.max(0) as usize];
+        doc(dbuf.as_mut_ptr() as *mut _, dbuf.len());
+        Ok((text, String::from_utf8_lossy(&dbuf).into_owned()))
+    }
+}
+
+fn package_one(id: &str, lib: &Path, overrides: &str, extra: &[(String, Vec<u8>)], out: &Path) -> Result<()> {
+    let (xml, doc) = describe_library(lib, overrides)?;
+    let binary = std::fs::read(lib).with_context(|| format!("cannot read {}", lib.display()))?;
+    let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+    let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+    let mut add = |name: &str, bytes: &[u8]| -> Result<()> {
+        zip.start_file(name, opts)?;
+        zip.write_all(bytes)?;
+        Ok(())
+    };
+    add("modelDescription.xml", xml.as_bytes())?;
+    add(&format!("binaries/linux64/{id}.so"), &binary)?;
+    add("documentation/index.html", doc.as_bytes())?;
+    for (name, bytes) in extra {
+        add(&format!("resources/{name}"), bytes)?;
+    }
+    if !overrides.is_empty() {
+        add("resources/start_values.txt", overrides.as_bytes())?;
+    }
+    let bytes = zip.finish()?.into_inner();
+    write_atomic(out, &bytes)
 }

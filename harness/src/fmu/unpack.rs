@@ -25,8 +25,8 @@ pub struct UnpackLimits {
 impl Default for UnpackLimits {
     fn default() -> Self {
         Self {
-            max_total_bytes: 1 << 30,       // 1 GiB
-            max_entry_bytes: 512 << 20,     // 512 MiB
+            max_total_bytes: 1 << 30,        // 1 GiB
+            max_entry_bytes: 512 << 20,      // 512 MiB
             max_description_bytes: 64 << 20, // 64 MiB
             max_entries: 100_000,
         }
@@ -43,7 +43,10 @@ pub fn unpack(
     description: &str,
 ) -> Result<tempfile::TempDir, FmuError> {
     let file = archive_path.to_path_buf();
-    let err = |problem: String| FmuError::Archive { file: file.clone(), problem };
+    let err = |problem: String| FmuError::Archive {
+        file: file.clone(),
+        problem,
+    };
 
     let reader = fs::File::open(archive_path).map_err(|e| FmuError::Io {
         file: file.clone(),
@@ -66,7 +69,11 @@ pub fn unpack(
         Some(p) => builder.tempdir_in(p),
         None => builder.tempdir(),
     }
-    .map_err(|e| FmuError::Io { file: file.clone(), action: "create a temporary directory for", source: e })?;
+    .map_err(|e| FmuError::Io {
+        file: file.clone(),
+        action: "create a temporary directory for",
+        source: e,
+    })?;
 
     // `dir` is dropped (and removed) on every early return below.
     let mut total: u64 = 0;
@@ -75,7 +82,8 @@ pub fn unpack(
             .by_index(i)
             .map_err(|e| err(format!("entry #{i} is unreadable ({e})")))?;
         let raw_name = String::from_utf8_lossy(entry.name_raw()).into_owned();
-        let rel = safe_relative_path(&raw_name).map_err(|p| err(format!("entry '{raw_name}': {p}")))?;
+        let rel =
+            safe_relative_path(&raw_name).map_err(|p| err(format!("entry '{raw_name}': {p}")))?;
         if entry.is_symlink() {
             return Err(err(format!("entry '{raw_name}' is a symbolic link")));
         }
@@ -149,7 +157,7 @@ fn copy_bounded(src: &mut impl Read, dst: &mut impl Write, max: u64) -> io::Resu
 
 /// The entry name as a relative path inside the archive root, or why it is refused.
 /// `Ok(None)` is the root itself (an entry named "./" for example).
-fn safe_relative_path(name: &str) -> Result<Option<PathBuf>, &'static str> {
+pub(crate) fn safe_relative_path(name: &str) -> Result<Option<PathBuf>, &'static str> {
     if name.contains('\0') {
         return Err("name contains a NUL byte");
     }
@@ -176,7 +184,11 @@ fn safe_relative_path(name: &str) -> Result<Option<PathBuf>, &'static str> {
             }
         }
     }
-    Ok(if out.as_os_str().is_empty() { None } else { Some(out) })
+    Ok(if out.as_os_str().is_empty() {
+        None
+    } else {
+        Some(out)
+    })
 }
 
 #[cfg(test)]
@@ -186,7 +198,10 @@ mod tests {
 
     #[test]
     fn entry_names() {
-        assert_eq!(safe_relative_path("a/b.txt"), Ok(Some(PathBuf::from("a/b.txt"))));
+        assert_eq!(
+            safe_relative_path("a/b.txt"),
+            Ok(Some(PathBuf::from("a/b.txt")))
+        );
         assert_eq!(safe_relative_path("./a//b"), Ok(Some(PathBuf::from("a/b"))));
         assert_eq!(safe_relative_path("a\\b"), Ok(Some(PathBuf::from("a/b"))));
         assert_eq!(safe_relative_path("./"), Ok(None));

@@ -1,0 +1,302 @@
+//! The shared-memory mailbox between the harness and the emulated DAQ card: a file in /dev/shm
+//! mapped by both processes, holding only atomics (NOTES.md section 5: a round trip costs about
+//! 0.35 µs here, against 47 µs for loopback UDP).
+//!
+//! Lock-step: the harness writes the DAC register, then a request "sample k" (req_k, then req_seq
+//! with Release); the emulator advances its plant to sample k holding the DAC register over each
+//! step, converts x(t_k) and answers (resp_*, then resp_seq = req_seq with Release).
+//! Wall clock: the emulator publishes each sample through a seqlock (adc_*) on its own clock and
+//! reads the DAC register whenever it steps; the harness reads the newest sample without waiting.
+use std::fs::{File, OpenOptions};
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{fence, AtomicU32, AtomicU64, Ordering};
+
+use anyhow::{bail, Context};
+
+pub const MAGIC: u64 = 0x3158_4f42_4c4c_4948; // "HILLBOX1" little-endian
+pub const VERSION: u32 = 1;
+
+/// Status of a reading.
+pub const ST_OK: u32 = 0;
+pub const ST_DROPPED: u32 = 1;
+
+/// Emulator states.
+pub const EMU_STARTING: u32 = 0;
+pub const EMU_READY: u32 = 1;
+pub const EMU_RUNNING: u32 = 2;
+pub const EMU_EXITED: u32 = 3;
+pub const EMU_FAILED: u32 = 4;
+
+/// Harness commands.
+pub const CMD_NONE: u32 = 0;
+pub const CMD_START: u32 = 1;
+pub const CMD_STOP: u32 = 2;
+
+/// The mailbox layout (`repr(C)`, atomics only, so both processes see one consistent layout).
+#[repr(C, align(64))]
+pub struct Mailbox {
+    pub magic: AtomicU64,
+    pub version: AtomicU32,
+    pub emulator_state: AtomicU32,
+    pub emulator_pid: AtomicU32,
+    pub clock_mode: AtomicU32, // 0 lock-step, 1 wall
+    // Converter tables, published by the emulator before EMU_READY (f64 bits).
+    pub ai_maxdata: AtomicU32,
+    pub ao_maxdata: AtomicU32,
+    pub ai_min: AtomicU64,
+    pub ai_max: AtomicU64,
+    pub ao_min: AtomicU64,
+    pub ao_max: AtomicU64,
+    // Harness command and the run's grid.
+    pub cmd: AtomicU32,
+    pub _pad0: AtomicU32,
+    pub ts_ns: AtomicU64,
+    pub t0_bits: AtomicU64,
+    pub grid_origin_ns: AtomicU64,
+    pub n_samples: AtomicU64,
+    // DAC register: what the card outputs until the next write.
+    pub dac_code: AtomicU32,
+    pub dac_writes: AtomicU32,
+    // Lock-step request/answer.
+    pub req_seq: AtomicU64,
+    pub req_k: AtomicU64,
+    pub resp_seq: AtomicU64,
+    pub resp_k: AtomicU64,
+    pub resp_code: AtomicU32,
+    pub resp_status: AtomicU32,
+    // Wall-clock sample, seqlock-protected.
+    pub adc_seq: AtomicU64,
+    pub adc_k: AtomicU64,
+    pub adc_code: AtomicU32,
+    pub adc_status: AtomicU32,
+    /// Emulator loop counter (liveness).
+    pub heartbeat: AtomicU64,
+    /// Samples the emulator stepped its plant with the DAC register (for the report).
+    pub plant_steps: AtomicU64,
+}
+
+pub const SIZE: usize = std::mem::size_of::<Mailbox>();
+
+/// A mapped mailbox. The creator removes the file when dropped.
+pub struct Shm {
+    ptr: *mut Mailbox,
+    path: PathBuf,
+    owner: bool,
+    _file: File,
+}
+
+// SAFETY: the mapping holds only atomics; it is shared by design.
+unsafe impl Send for Shm {}
+unsafe impl Sync for Shm {}
+
+impl Shm {
+    /// A fresh mailbox path under /dev/shm (the temp dir where /dev/shm is missing).
+    pub fn unique_path() -> PathBuf {
+        static N: AtomicU64 = AtomicU64::new(0);
+        let dir = if Path::new("/dev/shm").is_dir() {
+            PathBuf::from("/dev/shm")
+        } else {
+            std::env::temp_dir()
+        };
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        let nanos = super::rt::now_ns();
+        dir.join(format!(
+            "harness-hil-{}-{}-{}",
+            std::process::id(),
+            n,
+            nanos % 1_000_000
+        ))
+    }
+
+    /// Create a new zeroed mailbox file (fails if it exists).
+    pub fn create(path: &Path) -> anyhow::Result<Shm> {
+        let file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(path)
+            .with_context(|| format!("creating the DAQ mailbox {}", path.display()))?;
+        file.set_len(SIZE as u64)
+            .with_context(|| format!("sizing {}", path.display()))?;
+        let shm = Self::map(file, path, true)?;
+        shm.mb().version.store(VERSION, Ordering::Relaxed);
+        shm.mb().magic.store(MAGIC, Ordering::Release);
+        Ok(shm)
+    }
+
+    /// Map an existing mailbox created by the other side.
+    pub fn open(path: &Path) -> anyhow::Result<Shm> {
+        let file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(path)
+            .with_context(|| {
+                format!(
+                    "opening the DAQ mailbox {} (is the emulator running?)",
+                    path.display()
+                )
+            })?;
+        let len = file.metadata()?.len();
+        if len < SIZE as u64 {
+            bail!(
+                "{} is {} bytes, not a DAQ mailbox ({} bytes)",
+                path.display(),
+                len,
+                SIZE
+            );
+        }
+        let shm = Self::map(file, path, false)?;
+        let magic = shm.mb().magic.load(Ordering::Acquire);
+        let version = shm.mb().version.load(Ordering::Relaxed);
+        if magic != MAGIC || version != VERSION {
+            bail!(
+                "{} is not a harness DAQ mailbox of version {VERSION}",
+                path.display()
+            );
+        }
+        Ok(shm)
+    }
+
+    fn map(file: File, path: &Path, owner: bool) -> anyhow::Result<Shm> {
+        use std::os::fd::AsRawFd;
+        // SAFETY: mapping SIZE bytes of a file at least that long, shared, read/write.
+        let p = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                SIZE,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            bail!(
+                "mmap of {} failed: {}",
+                path.display(),
+                std::io::Error::last_os_error()
+            );
+        }
+        Ok(Shm {
+            ptr: p as *mut Mailbox,
+            path: path.to_path_buf(),
+            owner,
+            _file: file,
+        })
+    }
+
+    #[inline]
+    pub fn mb(&self) -> &Mailbox {
+        // SAFETY: ptr is a live mapping of SIZE bytes, page-aligned, all-atomic content.
+        unsafe { &*self.ptr }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for Shm {
+    fn drop(&mut self) {
+        // SAFETY: unmapping the mapping made in `map`.
+        unsafe { libc::munmap(self.ptr as *mut libc::c_void, SIZE) };
+        if self.owner {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
+impl Mailbox {
+    /// Seqlock write of one wall-clock sample (single writer: the emulator).
+    #[inline]
+    pub fn publish_sample(&self, k: u64, code: u32, status: u32) {
+        let s = self.adc_seq.load(Ordering::Relaxed);
+        self.adc_seq.store(s.wrapping_add(1), Ordering::Relaxed);
+        fence(Ordering::Release);
+        self.adc_k.store(k, Ordering::Relaxed);
+        self.adc_code.store(code, Ordering::Relaxed);
+        self.adc_status.store(status, Ordering::Relaxed);
+        self.adc_seq.store(s.wrapping_add(2), Ordering::Release);
+    }
+
+    /// Seqlock read of the newest sample: (k, code, status), or None before the first one.
+    #[inline]
+    pub fn read_sample(&self) -> Option<(u64, u32, u32)> {
+        loop {
+            let s1 = self.adc_seq.load(Ordering::Acquire);
+            if s1 & 1 == 1 {
+                std::hint::spin_loop();
+                continue;
+            }
+            let k = self.adc_k.load(Ordering::Relaxed);
+            let code = self.adc_code.load(Ordering::Relaxed);
+            let status = self.adc_status.load(Ordering::Relaxed);
+            fence(Ordering::Acquire);
+            if self.adc_seq.load(Ordering::Relaxed) == s1 {
+                return (s1 != 0).then_some((k, code, status));
+            }
+        }
+    }
+}
+
+/// Spin briefly, then yield, then nap: both sides share 2 cores with everything else.
+pub struct Backoff {
+    n: u32,
+}
+
+impl Backoff {
+    pub fn new() -> Self {
+        Backoff { n: 0 }
+    }
+    #[inline]
+    pub fn wait(&mut self) {
+        self.n = self.n.saturating_add(1);
+        if self.n < 64 {
+            std::hint::spin_loop();
+        } else if self.n < 2000 {
+            std::thread::yield_now();
+        } else {
+            std::thread::sleep(std::time::Duration::from_micros(50));
+        }
+    }
+}
+
+impl Default for Backoff {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn create_open_share_and_remove() {
+        let p = Shm::unique_path();
+        let a = Shm::create(&p).unwrap();
+        let b = Shm::open(&p).unwrap();
+        assert!(b.mb().read_sample().is_none());
+        a.mb().publish_sample(7, 1234, ST_OK);
+        assert_eq!(b.mb().read_sample(), Some((7, 1234, ST_OK)));
+        drop(b);
+        drop(a);
+        assert!(!p.exists(), "creator must remove the mailbox file");
+    }
+
+    #[test]
+    fn open_rejects_foreign_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x");
+        std::fs::write(&p, vec![0u8; SIZE]).unwrap();
+        let e = Shm::open(&p).err().unwrap().to_string();
+        assert!(e.contains("not a harness DAQ mailbox"), "{e}");
+        let e = Shm::open(&dir.path().join("missing"))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("is the emulator running"), "{e}");
+    }
+}

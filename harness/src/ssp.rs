@@ -1,0 +1,919 @@
+//! SSP 1.0 system descriptions (`SystemStructure.ssd` in a `.ssp` zip with `resources/*.fmu`).
+//!
+//! The writer emits what OMSimulator runs (NOTES.md section 7): the literal prefixes `ssd:`,
+//! `ssc:`, `ssv:` and `oms:`, the `org.openmodelica` annotation with `FixedStepMaster stepSize` as
+//! the first annotation of the system, a typed connector for every connected or bound variable,
+//! inline `ssv:ParameterSet`s, names matching `[a-zA-Z][a-zA-Z0-9_]*`, Reals written with full
+//! precision. The reader is namespace-aware (any prefix), accepts version 1.0 and 2.0 (what
+//! OMSimulator exports), ignores unknown annotations and String connectors, and reads parameter
+//! values inline or from `.ssv` files in the archive.
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use crate::fmu::{unpack, Causality, Fmu, FmuError, LoadOptions, Value, VarType};
+use crate::master::{Component, Connection, Experiment, System};
+
+const NS_SSD: &str = "http://ssp-standard.org/SSP1/SystemStructureDescription";
+const NS_SSC: &str = "http://ssp-standard.org/SSP1/SystemStructureCommon";
+const NS_SSV: &str = "http://ssp-standard.org/SSP1/SystemStructureParameterValues";
+const NS_OMS: &str =
+    "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd";
+/// The description file inside an .ssp archive.
+pub const SSD_NAME: &str = "SystemStructure.ssd";
+
+#[derive(Debug, thiserror::Error)]
+pub enum SspError {
+    #[error("{}: {problem}", file.display())]
+    Invalid { file: PathBuf, problem: String },
+    #[error("{}: {source}", file.display())]
+    Io {
+        file: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Fmu(#[from] FmuError),
+}
+
+/// Connector kind (SSP `kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConnectorKind {
+    Input,
+    Output,
+    Parameter,
+    CalculatedParameter,
+    Inout,
+    Unspecified,
+}
+
+impl ConnectorKind {
+    fn as_str(self) -> &'static str {
+        match self {
+            ConnectorKind::Input => "input",
+            ConnectorKind::Output => "output",
+            ConnectorKind::Parameter => "parameter",
+            ConnectorKind::CalculatedParameter => "calculatedParameter",
+            ConnectorKind::Inout => "inout",
+            ConnectorKind::Unspecified => "unspecified",
+        }
+    }
+    fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "input" => ConnectorKind::Input,
+            "output" => ConnectorKind::Output,
+            "parameter" => ConnectorKind::Parameter,
+            "calculatedParameter" => ConnectorKind::CalculatedParameter,
+            "inout" => ConnectorKind::Inout,
+            "unspecified" => ConnectorKind::Unspecified,
+            _ => return None,
+        })
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Connector {
+    pub name: String,
+    pub kind: ConnectorKind,
+    /// Real, Integer, Boolean or Enumeration (String connectors are skipped when reading).
+    pub ty: VarType,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SspComponent {
+    pub name: String,
+    /// Path of the FMU inside the archive, e.g. `resources/PiezoStage.fmu`.
+    pub source: String,
+    pub connectors: Vec<Connector>,
+    /// Parameter (and start) values bound to this component.
+    pub parameters: Vec<(String, Value)>,
+}
+
+/// The content of a SystemStructure.ssd.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ssd {
+    /// SystemStructureDescription name.
+    pub name: String,
+    /// The `version` attribute ("1.0" when written here).
+    pub version: String,
+    /// The system element's name.
+    pub system_name: String,
+    pub components: Vec<SspComponent>,
+    pub connections: Vec<Connection>,
+    pub start_time: Option<f64>,
+    pub stop_time: Option<f64>,
+    /// FixedStepMaster stepSize of the org.openmodelica annotation.
+    pub step_size: Option<f64>,
+}
+
+fn valid_name(s: &str) -> bool {
+    let mut c = s.chars();
+    matches!(c.next(), Some(f) if f.is_ascii_alphabetic())
+        && c.all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+        .replace('\'', "&apos;")
+}
+
+fn type_tag(ty: VarType) -> &'static str {
+    match ty {
+        VarType::Real => "Real",
+        VarType::Integer => "Integer",
+        VarType::Boolean => "Boolean",
+        VarType::Enumeration => "Enumeration",
+        VarType::String => "String",
+    }
+}
+
+fn fmt_real(v: f64) -> String {
+    // Shortest round-trip text; SSP/XSD doubles accept the exponent form.
+    format!("{v:?}")
+}
+
+impl Ssd {
+    /// Serialize to OMSimulator-compatible SSD text. Errors on names OMSimulator would reject,
+    /// on String connectors, and on a missing step size (OMSimulator hangs without one).
+    pub fn to_xml(&self) -> Result<String, String> {
+        let step = self
+            .step_size
+            .ok_or("the SSD needs a step size (OMSimulator's FixedStepMaster stepSize)")?;
+        if !(step.is_finite() && step > 0.0) {
+            return Err(format!("step size must be positive, got {step}"));
+        }
+        for n in [&self.name, &self.system_name] {
+            if !valid_name(n) {
+                return Err(format!("name '{n}' does not match [a-zA-Z][a-zA-Z0-9_]*"));
+            }
+        }
+        let mut x = String::new();
+        x.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+        x.push_str(&format!(
+            "<ssd:SystemStructureDescription xmlns:ssc=\"{NS_SSC}\" xmlns:ssd=\"{NS_SSD}\" xmlns:ssv=\"{NS_SSV}\" xmlns:oms=\"{NS_OMS}\" name=\"{}\" version=\"1.0\">\n",
+            esc(&self.name)
+        ));
+        x.push_str(&format!(
+            "  <ssd:System name=\"{}\">\n",
+            esc(&self.system_name)
+        ));
+        x.push_str("    <ssd:Elements>\n");
+        for c in &self.components {
+            if !valid_name(&c.name) {
+                return Err(format!(
+                    "component name '{}' does not match [a-zA-Z][a-zA-Z0-9_]*",
+                    c.name
+                ));
+            }
+            x.push_str(&format!(
+                "      <ssd:Component name=\"{}\" type=\"application/x-fmu-sharedlibrary\" source=\"{}\">\n",
+                esc(&c.name),
+                esc(&c.source)
+            ));
+            x.push_str("        <ssd:Connectors>\n");
+            for k in &c.connectors {
+                if k.ty == VarType::String {
+                    return Err(format!(
+                        "{}.{}: OMSimulator rejects String connectors",
+                        c.name, k.name
+                    ));
+                }
+                x.push_str(&format!(
+                    "          <ssd:Connector name=\"{}\" kind=\"{}\"><ssc:{}/></ssd:Connector>\n",
+                    esc(&k.name),
+                    k.kind.as_str(),
+                    type_tag(k.ty)
+                ));
+            }
+            x.push_str("        </ssd:Connectors>\n");
+            if !c.parameters.is_empty() {
+                x.push_str("        <ssd:ParameterBindings>\n          <ssd:ParameterBinding>\n            <ssd:ParameterValues>\n");
+                x.push_str(&format!(
+                    "              <ssv:ParameterSet version=\"1.0\" name=\"{}_parameters\">\n                <ssv:Parameters>\n",
+                    esc(&c.name)
+                ));
+                for (n, v) in &c.parameters {
+                    let value = match v {
+                        Value::Real(r) => format!("<ssv:Real value=\"{}\"/>", fmt_real(*r)),
+                        Value::Integer(i) => format!("<ssv:Integer value=\"{i}\"/>"),
+                        Value::Boolean(b) => format!("<ssv:Boolean value=\"{b}\"/>"),
+                    };
+                    x.push_str(&format!(
+                        "                  <ssv:Parameter name=\"{}\">{value}</ssv:Parameter>\n",
+                        esc(n)
+                    ));
+                }
+                x.push_str(
+                    "                </ssv:Parameters>\n              </ssv:ParameterSet>\n",
+                );
+                x.push_str("            </ssd:ParameterValues>\n          </ssd:ParameterBinding>\n        </ssd:ParameterBindings>\n");
+            }
+            x.push_str("      </ssd:Component>\n");
+        }
+        x.push_str("    </ssd:Elements>\n    <ssd:Connections>\n");
+        for c in &self.connections {
+            x.push_str(&format!(
+                "      <ssd:Connection startElement=\"{}\" startConnector=\"{}\" endElement=\"{}\" endConnector=\"{}\"/>\n",
+                esc(&c.from.0),
+                esc(&c.from.1),
+                esc(&c.to.0),
+                esc(&c.to.1)
+            ));
+        }
+        x.push_str("    </ssd:Connections>\n");
+        // OMSimulator needs this as the first annotation of the system (NOTES.md section 7).
+        x.push_str("    <ssd:Annotations>\n      <ssc:Annotation type=\"org.openmodelica\">\n        <oms:Annotations>\n          <oms:SimulationInformation>\n");
+        x.push_str(&format!(
+            "            <oms:FixedStepMaster description=\"oms-ma\" stepSize=\"{}\"/>\n",
+            fmt_real(step)
+        ));
+        x.push_str("          </oms:SimulationInformation>\n        </oms:Annotations>\n      </ssc:Annotation>\n    </ssd:Annotations>\n");
+        x.push_str("  </ssd:System>\n");
+        if self.start_time.is_some() || self.stop_time.is_some() {
+            x.push_str("  <ssd:DefaultExperiment");
+            if let Some(t) = self.start_time {
+                x.push_str(&format!(" startTime=\"{}\"", fmt_real(t)));
+            }
+            if let Some(t) = self.stop_time {
+                x.push_str(&format!(" stopTime=\"{}\"", fmt_real(t)));
+            }
+            x.push_str("/>\n");
+        }
+        x.push_str("</ssd:SystemStructureDescription>\n");
+        Ok(x)
+    }
+
+    /// Parse SSD text. `file` names the source in errors; `read_resource` returns the text of a
+    /// referenced `.ssv` file (relative path inside the archive).
+    pub fn from_xml(
+        xml: &str,
+        file: &Path,
+        read_resource: &dyn Fn(&str) -> Result<String, SspError>,
+    ) -> Result<Ssd, SspError> {
+        let bad = |problem: String| SspError::Invalid {
+            file: file.to_owned(),
+            problem,
+        };
+        let doc =
+            roxmltree::Document::parse(xml).map_err(|e| bad(format!("malformed XML ({e})")))?;
+        let root = doc.root_element();
+        if !is(root, NS_SSD, "SystemStructureDescription") {
+            return Err(bad(format!(
+                "root element is <{}>, not ssd:SystemStructureDescription",
+                root.tag_name().name()
+            )));
+        }
+        let version = root.attribute("version").unwrap_or("").to_owned();
+        if !matches!(version.as_str(), "1.0" | "2.0") {
+            return Err(bad(format!(
+                "SSP version \"{version}\" is not supported (1.0 or 2.0)"
+            )));
+        }
+        let system =
+            kid(root, NS_SSD, "System").ok_or_else(|| bad("no ssd:System element".into()))?;
+        let mut components = Vec::new();
+        let mut system_params: Vec<(String, Value)> = Vec::new();
+        if let Some(pb) = kid(system, NS_SSD, "ParameterBindings") {
+            system_params = read_bindings(pb, file, read_resource)?;
+        }
+        if let Some(elements) = kid(system, NS_SSD, "Elements") {
+            for el in elements.children().filter(|n| n.is_element()) {
+                if is(el, NS_SSD, "System") {
+                    return Err(bad(format!(
+                        "nested system '{}' is not supported",
+                        el.attribute("name").unwrap_or("?")
+                    )));
+                }
+                if !is(el, NS_SSD, "Component") {
+                    continue; // ssd:SignalDictionaryReference and the like carry no FMU
+                }
+                let name = el
+                    .attribute("name")
+                    .ok_or_else(|| bad("a component without a name".into()))?
+                    .to_owned();
+                if let Some(t) = el.attribute("type") {
+                    if t != "application/x-fmu-sharedlibrary" {
+                        return Err(bad(format!("component '{name}': type '{t}' is not an FMU")));
+                    }
+                }
+                let source = el
+                    .attribute("source")
+                    .ok_or_else(|| bad(format!("component '{name}' has no source")))?
+                    .to_owned();
+                let mut connectors = Vec::new();
+                if let Some(cs) = kid(el, NS_SSD, "Connectors") {
+                    for c in cs.children().filter(|n| is(*n, NS_SSD, "Connector")) {
+                        let cname = c.attribute("name").unwrap_or_default().to_owned();
+                        let kind = c
+                            .attribute("kind")
+                            .and_then(ConnectorKind::parse)
+                            .ok_or_else(|| {
+                                bad(format!("connector {name}.{cname}: missing or unknown kind"))
+                            })?;
+                        let ty = c.children().filter(|n| n.is_element()).find_map(|t| {
+                            match t.tag_name().name() {
+                                "Real" => Some(VarType::Real),
+                                "Integer" => Some(VarType::Integer),
+                                "Boolean" => Some(VarType::Boolean),
+                                "Enumeration" => Some(VarType::Enumeration),
+                                "String" => Some(VarType::String),
+                                _ => None,
+                            }
+                        });
+                        match ty {
+                            Some(VarType::String) => continue, // OMSimulator exports these; we do not use them
+                            Some(ty) => connectors.push(Connector {
+                                name: cname,
+                                kind,
+                                ty,
+                            }),
+                            None => connectors.push(Connector {
+                                name: cname,
+                                kind,
+                                ty: VarType::Real,
+                            }),
+                        }
+                    }
+                }
+                let mut parameters = Vec::new();
+                if let Some(pb) = kid(el, NS_SSD, "ParameterBindings") {
+                    parameters = read_bindings(pb, file, read_resource)?;
+                }
+                components.push(SspComponent {
+                    name,
+                    source,
+                    connectors,
+                    parameters,
+                });
+            }
+        }
+        // System-level bindings name "component.variable".
+        for (n, v) in system_params {
+            let (c, var) = n.split_once('.').ok_or_else(|| {
+                bad(format!(
+                    "system parameter '{n}' does not name a component ('component.variable')"
+                ))
+            })?;
+            let comp = components
+                .iter_mut()
+                .find(|x| x.name == c)
+                .ok_or_else(|| bad(format!("system parameter '{n}': no component '{c}'")))?;
+            comp.parameters.push((var.to_owned(), v));
+        }
+        let mut connections = Vec::new();
+        if let Some(cs) = kid(system, NS_SSD, "Connections") {
+            for c in cs.children().filter(|n| is(*n, NS_SSD, "Connection")) {
+                let get = |a: &str| c.attribute(a).map(str::to_owned);
+                let (Some(sc), Some(ec)) = (get("startConnector"), get("endConnector")) else {
+                    return Err(bad(
+                        "a connection without startConnector/endConnector".into()
+                    ));
+                };
+                let (Some(se), Some(ee)) = (get("startElement"), get("endElement")) else {
+                    return Err(bad(format!("connection {sc} -> {ec}: connections to the system's own connectors are not supported")));
+                };
+                connections.push(Connection {
+                    from: (se, sc),
+                    to: (ee, ec),
+                });
+            }
+        }
+        let de = kid(root, NS_SSD, "DefaultExperiment");
+        let num = |n: Option<roxmltree::Node<'_, '_>>, a: &str| -> Result<Option<f64>, SspError> {
+            match n.and_then(|n| n.attribute(a)) {
+                None => Ok(None),
+                Some(s) => s
+                    .trim()
+                    .parse::<f64>()
+                    .map(Some)
+                    .map_err(|_| bad(format!("{a}=\"{s}\" is not a number"))),
+            }
+        };
+        let (start_time, stop_time) = (num(de, "startTime")?, num(de, "stopTime")?);
+        // The step size: OMSimulator's annotation, wherever in the system's annotations it is.
+        let fixed = kid(system, NS_SSD, "Annotations").and_then(|a| {
+            a.children()
+                .filter(|n| {
+                    is(*n, NS_SSC, "Annotation") && n.attribute("type") == Some("org.openmodelica")
+                })
+                .flat_map(|n| n.descendants())
+                .find(|n| n.tag_name().name() == "FixedStepMaster")
+        });
+        let step_size = num(fixed, "stepSize")?;
+        Ok(Ssd {
+            name: root.attribute("name").unwrap_or_default().to_owned(),
+            version,
+            system_name: system.attribute("name").unwrap_or_default().to_owned(),
+            components,
+            connections,
+            start_time,
+            stop_time,
+            step_size,
+        })
+    }
+}
+
+fn is(n: roxmltree::Node<'_, '_>, ns: &str, local: &str) -> bool {
+    n.is_element()
+        && n.tag_name().name() == local
+        && n.tag_name().namespace().is_none_or(|u| u == ns)
+}
+
+fn kid<'a, 'i>(
+    n: roxmltree::Node<'a, 'i>,
+    ns: &str,
+    local: &str,
+) -> Option<roxmltree::Node<'a, 'i>> {
+    n.children().find(|c| is(*c, ns, local))
+}
+
+fn read_bindings(
+    pb: roxmltree::Node<'_, '_>,
+    file: &Path,
+    read_resource: &dyn Fn(&str) -> Result<String, SspError>,
+) -> Result<Vec<(String, Value)>, SspError> {
+    let bad = |problem: String| SspError::Invalid {
+        file: file.to_owned(),
+        problem,
+    };
+    let mut out = Vec::new();
+    for b in pb.children().filter(|n| is(*n, NS_SSD, "ParameterBinding")) {
+        let prefix = b.attribute("prefix").unwrap_or("");
+        let sets: Vec<(String, Vec<(String, Value)>)> = if let Some(src) = b.attribute("source") {
+            let text = read_resource(src)?;
+            let doc = roxmltree::Document::parse(&text)
+                .map_err(|e| bad(format!("{src}: malformed XML ({e})")))?;
+            vec![(
+                src.to_owned(),
+                read_parameter_set(doc.root_element(), file)?,
+            )]
+        } else if let Some(vals) = kid(b, NS_SSD, "ParameterValues") {
+            vals.children()
+                .filter(|n| is(*n, NS_SSV, "ParameterSet"))
+                .map(|s| read_parameter_set(s, file).map(|p| (String::new(), p)))
+                .collect::<Result<_, _>>()?
+        } else {
+            Vec::new()
+        };
+        for (_, params) in sets {
+            out.extend(params.into_iter().map(|(n, v)| (format!("{prefix}{n}"), v)));
+        }
+    }
+    Ok(out)
+}
+
+fn read_parameter_set(
+    set: roxmltree::Node<'_, '_>,
+    file: &Path,
+) -> Result<Vec<(String, Value)>, SspError> {
+    let bad = |problem: String| SspError::Invalid {
+        file: file.to_owned(),
+        problem,
+    };
+    if !is(set, NS_SSV, "ParameterSet") {
+        return Err(bad(format!(
+            "<{}> is not an ssv:ParameterSet",
+            set.tag_name().name()
+        )));
+    }
+    let mut out = Vec::new();
+    let Some(params) = kid(set, NS_SSV, "Parameters") else {
+        return Ok(out);
+    };
+    for p in params.children().filter(|n| is(*n, NS_SSV, "Parameter")) {
+        let name = p
+            .attribute("name")
+            .ok_or_else(|| bad("a parameter without a name".into()))?
+            .to_owned();
+        let Some(v) = p.children().find(|n| n.is_element()) else {
+            return Err(bad(format!("parameter '{name}' has no value")));
+        };
+        let text = v
+            .attribute("value")
+            .ok_or_else(|| bad(format!("parameter '{name}' has no value attribute")))?;
+        let value = match v.tag_name().name() {
+            "Real" => text.trim().parse::<f64>().map(Value::Real).ok(),
+            "Integer" => text.trim().parse::<i32>().map(Value::Integer).ok(),
+            "Boolean" => match text.trim() {
+                "true" | "1" => Some(Value::Boolean(true)),
+                "false" | "0" => Some(Value::Boolean(false)),
+                _ => None,
+            },
+            "Enumeration" => match text.trim().parse::<i32>() {
+                Ok(i) => Some(Value::Integer(i)),
+                Err(_) => {
+                    return Err(bad(format!(
+                        "parameter '{name}': Enumeration by item name ('{text}') is not supported; give its integer value"
+                    )))
+                }
+            },
+            "String" => continue,
+            other => return Err(bad(format!("parameter '{name}': unknown value type ssv:{other}"))),
+        }
+        .ok_or_else(|| bad(format!("parameter '{name}': '{text}' is not a valid {}", v.tag_name().name())))?;
+        out.push((name, value));
+    }
+    Ok(out)
+}
+
+/// A component of a system to write: a name, the FMU file and parameter values.
+#[derive(Debug, Clone)]
+pub struct WriteComponent {
+    pub name: String,
+    pub fmu: Fmu,
+    pub parameters: Vec<(String, Value)>,
+}
+
+/// Build the SSD for a system: connectors for every connected variable and every bound
+/// parameter, typed from the FMUs; each FMU stored as `resources/<modelIdentifier>.fmu`.
+pub fn describe(
+    name: &str,
+    components: &[WriteComponent],
+    connections: &[Connection],
+    exp: &Experiment,
+) -> Result<Ssd, SspError> {
+    let bad = |problem: String| SspError::Invalid {
+        file: PathBuf::from(name),
+        problem,
+    };
+    let mut out = Vec::new();
+    for c in components {
+        let mut connectors: Vec<Connector> = Vec::new();
+        let mut add = |var: &str| -> Result<(), SspError> {
+            if connectors.iter().any(|k| k.name == var) {
+                return Ok(());
+            }
+            let v = c.fmu.variable(var)?;
+            let kind = match v.causality {
+                Causality::Input => ConnectorKind::Input,
+                Causality::Output => ConnectorKind::Output,
+                Causality::Parameter => ConnectorKind::Parameter,
+                Causality::CalculatedParameter => ConnectorKind::CalculatedParameter,
+                _ => ConnectorKind::Unspecified,
+            };
+            connectors.push(Connector {
+                name: v.name.clone(),
+                kind,
+                ty: v.ty,
+            });
+            Ok(())
+        };
+        for k in connections {
+            if k.from.0 == c.name {
+                add(&k.from.1)?;
+            }
+            if k.to.0 == c.name {
+                add(&k.to.1)?;
+            }
+        }
+        for (p, _) in &c.parameters {
+            add(p)?;
+        }
+        out.push(SspComponent {
+            name: c.name.clone(),
+            source: format!("resources/{}.fmu", c.fmu.model_identifier()),
+            connectors,
+            parameters: c.parameters.clone(),
+        });
+    }
+    for k in connections {
+        for e in [&k.from.0, &k.to.0] {
+            if !components.iter().any(|c| &c.name == e) {
+                return Err(bad(format!("connection refers to unknown component '{e}'")));
+            }
+        }
+    }
+    Ok(Ssd {
+        name: name.to_owned(),
+        version: "1.0".into(),
+        system_name: "root".into(),
+        components: out,
+        connections: connections.to_vec(),
+        start_time: Some(exp.start_time),
+        stop_time: Some(exp.stop_time),
+        step_size: Some(exp.step),
+    })
+}
+
+/// Write a self-contained .ssp: the SSD and every component's FMU file under resources/.
+pub fn write_ssp(path: &Path, ssd: &Ssd, fmus: &[(&str, &Path)]) -> Result<(), SspError> {
+    let invalid = |problem: String| SspError::Invalid {
+        file: path.to_owned(),
+        problem,
+    };
+    let io = |source: std::io::Error| SspError::Io {
+        file: path.to_owned(),
+        source,
+    };
+    let xml = ssd.to_xml().map_err(invalid)?;
+    for c in &ssd.components {
+        if !fmus.iter().any(|(s, _)| *s == c.source) {
+            return Err(invalid(format!("no FMU file given for {}", c.source)));
+        }
+    }
+    let f = std::fs::File::create(path).map_err(io)?;
+    let mut z = zip::ZipWriter::new(f);
+    let deflate = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Deflated);
+    let stored =
+        zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
+    let zerr = |e: zip::result::ZipError| invalid(format!("cannot write the archive ({e})"));
+    z.start_file(SSD_NAME, deflate).map_err(zerr)?;
+    z.write_all(xml.as_bytes()).map_err(io)?;
+    let mut written: Vec<&str> = Vec::new();
+    for (source, file) in fmus {
+        if written.contains(source) {
+            continue;
+        }
+        unpack::safe_relative_path(source)
+            .ok()
+            .flatten()
+            .ok_or_else(|| {
+                invalid(format!(
+                    "resource path '{source}' is not a safe relative path"
+                ))
+            })?;
+        let bytes = std::fs::read(file).map_err(|source| SspError::Io {
+            file: file.to_path_buf(),
+            source,
+        })?;
+        z.start_file(*source, stored).map_err(zerr)?;
+        z.write_all(&bytes).map_err(io)?;
+        written.push(source);
+    }
+    z.finish().map_err(zerr)?;
+    Ok(())
+}
+
+/// An unpacked .ssp: its description and its files (removed on drop).
+pub struct SspPackage {
+    pub ssd: Ssd,
+    path: PathBuf,
+    dir: tempfile::TempDir,
+}
+
+impl SspPackage {
+    /// Unpack safely (same rules as FMUs) and parse SystemStructure.ssd.
+    pub fn open(path: impl AsRef<Path>, options: &LoadOptions) -> Result<SspPackage, SspError> {
+        let path = path.as_ref();
+        let dir = unpack::unpack(
+            path,
+            options.temp_parent.as_deref(),
+            &options.limits,
+            SSD_NAME,
+        )?;
+        let ssd_path = dir.path().join(SSD_NAME);
+        let xml = std::fs::read_to_string(&ssd_path).map_err(|e| SspError::Invalid {
+            file: path.to_owned(),
+            problem: format!("cannot read {SSD_NAME} from the archive ({e})"),
+        })?;
+        let root = dir.path().to_path_buf();
+        let read = |rel: &str| -> Result<String, SspError> {
+            let p = resolve(&root, rel, path)?;
+            std::fs::read_to_string(&p).map_err(|source| SspError::Io {
+                file: path.join(rel),
+                source,
+            })
+        };
+        let ssd = Ssd::from_xml(&xml, path, &read)?;
+        Ok(SspPackage {
+            ssd,
+            path: path.to_owned(),
+            dir,
+        })
+    }
+
+    /// The unpacked location of a component's FMU.
+    pub fn fmu_path(&self, component: &SspComponent) -> Result<PathBuf, SspError> {
+        resolve(self.dir.path(), &component.source, &self.path)
+    }
+
+    /// Load every FMU and build the system (parameters become start values).
+    pub fn system(&self, options: &LoadOptions) -> Result<System, SspError> {
+        let mut components = Vec::new();
+        for c in &self.ssd.components {
+            let fmu = Fmu::load(self.fmu_path(c)?, options)?;
+            components.push(Component {
+                name: c.name.clone(),
+                fmu,
+                start_values: c.parameters.clone(),
+            });
+        }
+        Ok(System {
+            components,
+            connections: self.ssd.connections.clone(),
+        })
+    }
+
+    /// The experiment the SSD describes (start 0 and stop 1 when absent), if it has a step size.
+    pub fn experiment(&self) -> Option<Experiment> {
+        let step = self.ssd.step_size?;
+        Some(Experiment::new(
+            self.ssd.start_time.unwrap_or(0.0),
+            self.ssd.stop_time.unwrap_or(1.0),
+            step,
+        ))
+    }
+}
+
+/// A source path relative to the archive root (`resources/x.fmu`, `./resources/x.fmu`, or a
+/// `file:` URI relative to it), refusing escapes.
+fn resolve(root: &Path, source: &str, archive: &Path) -> Result<PathBuf, SspError> {
+    let s = source.strip_prefix("file:").unwrap_or(source);
+    match unpack::safe_relative_path(s) {
+        Ok(Some(rel)) => {
+            let p = root.join(rel);
+            if p.is_file() {
+                Ok(p)
+            } else {
+                Err(SspError::Invalid {
+                    file: archive.to_owned(),
+                    problem: format!("'{source}' is not in the archive"),
+                })
+            }
+        }
+        Ok(None) | Err(_) => Err(SspError::Invalid {
+            file: archive.to_owned(),
+            problem: format!("source '{source}' is not a relative path inside the archive"),
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> Ssd {
+        Ssd {
+            name: "closed_loop".into(),
+            version: "1.0".into(),
+            system_name: "root".into(),
+            components: vec![
+                SspComponent {
+                    name: "controller".into(),
+                    source: "resources/StageController.fmu".into(),
+                    connectors: vec![
+                        Connector {
+                            name: "x_meas".into(),
+                            kind: ConnectorKind::Input,
+                            ty: VarType::Real,
+                        },
+                        Connector {
+                            name: "u".into(),
+                            kind: ConnectorKind::Output,
+                            ty: VarType::Real,
+                        },
+                        Connector {
+                            name: "algorithm".into(),
+                            kind: ConnectorKind::Parameter,
+                            ty: VarType::Enumeration,
+                        },
+                    ],
+                    parameters: vec![
+                        ("algorithm".into(), Value::Integer(3)),
+                        ("lambda".into(), Value::Real(0.1 + 0.2)),
+                    ],
+                },
+                SspComponent {
+                    name: "plant".into(),
+                    source: "resources/PiezoStage.fmu".into(),
+                    connectors: vec![
+                        Connector {
+                            name: "u".into(),
+                            kind: ConnectorKind::Input,
+                            ty: VarType::Real,
+                        },
+                        Connector {
+                            name: "x".into(),
+                            kind: ConnectorKind::Output,
+                            ty: VarType::Real,
+                        },
+                        Connector {
+                            name: "noise_on".into(),
+                            kind: ConnectorKind::Parameter,
+                            ty: VarType::Boolean,
+                        },
+                    ],
+                    parameters: vec![
+                        ("noise_on".into(), Value::Boolean(false)),
+                        ("a0".into(), Value::Real(-2000.0)),
+                    ],
+                },
+            ],
+            connections: vec![
+                Connection::new("controller", "u", "plant", "u"),
+                Connection::new("plant", "x", "controller", "x_meas"),
+            ],
+            start_time: Some(0.0),
+            stop_time: Some(2.0),
+            step_size: Some(1e-4),
+        }
+    }
+
+    fn no_resources(_: &str) -> Result<String, SspError> {
+        Err(SspError::Invalid {
+            file: "x".into(),
+            problem: "no resources".into(),
+        })
+    }
+
+    #[test]
+    fn write_read_round_trip() {
+        let s = sample();
+        let xml = s.to_xml().unwrap();
+        assert!(xml.contains("<ssd:SystemStructureDescription xmlns:ssc="));
+        assert!(xml.contains("<oms:FixedStepMaster description=\"oms-ma\" stepSize=\"0.0001\"/>"));
+        assert!(xml.contains("<ssv:Real value=\"0.30000000000000004\"/>"));
+        let back = Ssd::from_xml(&xml, Path::new("t.ssd"), &no_resources).unwrap();
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn reader_tolerates_other_prefixes_versions_annotations_and_string_connectors() {
+        let xml = r#"<?xml version="1.0"?>
+<a:SystemStructureDescription xmlns:a="http://ssp-standard.org/SSP1/SystemStructureDescription"
+   xmlns:c="http://ssp-standard.org/SSP1/SystemStructureCommon"
+   xmlns:v="http://ssp-standard.org/SSP1/SystemStructureParameterValues" name="m" version="2.0">
+  <a:System name="sys">
+    <a:Annotations>
+      <c:Annotation type="com.example.other"><anything xmlns="urn:x"><FixedStepMaster stepSize="9"/></anything></c:Annotation>
+      <c:Annotation type="org.openmodelica"><oms:Annotations xmlns:oms="urn:oms"><oms:SimulationInformation>
+        <oms:FixedStepMaster description="oms-ma" stepSize="0.001"/></oms:SimulationInformation></oms:Annotations></c:Annotation>
+    </a:Annotations>
+    <a:ParameterBindings><a:ParameterBinding><a:ParameterValues>
+      <v:ParameterSet version="1.0" name="top"><v:Parameters>
+        <v:Parameter name="p.k"><v:Real value="2.5"/></v:Parameter>
+      </v:Parameters></v:ParameterSet></a:ParameterValues></a:ParameterBinding></a:ParameterBindings>
+    <a:Elements>
+      <a:Component name="p" source="resources/P.fmu">
+        <a:Connectors>
+          <a:Connector name="y" kind="output"><c:Real/></a:Connector>
+          <a:Connector name="label" kind="output"><c:String/></a:Connector>
+        </a:Connectors>
+        <a:ParameterBindings><a:ParameterBinding prefix="" source="resources/p.ssv"/></a:ParameterBindings>
+      </a:Component>
+    </a:Elements>
+  </a:System>
+  <a:DefaultExperiment startTime="0.5"/>
+</a:SystemStructureDescription>"#;
+        let ssv = r#"<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" name="p">
+  <ssv:Parameters><ssv:Parameter name="n"><ssv:Integer value="4"/></ssv:Parameter>
+  <ssv:Parameter name="mode"><ssv:Enumeration value="2"/></ssv:Parameter></ssv:Parameters></ssv:ParameterSet>"#;
+        let read = |rel: &str| -> Result<String, SspError> {
+            assert_eq!(rel, "resources/p.ssv");
+            Ok(ssv.to_owned())
+        };
+        let s = Ssd::from_xml(xml, Path::new("m.ssd"), &read).unwrap();
+        assert_eq!(s.version, "2.0");
+        assert_eq!(s.step_size, Some(0.001));
+        assert_eq!(s.start_time, Some(0.5));
+        assert_eq!(s.stop_time, None);
+        let p = &s.components[0];
+        assert_eq!(p.connectors.len(), 1, "String connector skipped");
+        assert_eq!(
+            p.parameters,
+            vec![
+                ("n".into(), Value::Integer(4)),
+                ("mode".into(), Value::Integer(2)),
+                ("k".into(), Value::Real(2.5))
+            ]
+        );
+    }
+
+    #[test]
+    fn reader_errors_name_the_problem() {
+        let f = Path::new("bad.ssd");
+        let e = Ssd::from_xml("<x/>", f, &no_resources)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("bad.ssd") && e.contains("not ssd:SystemStructureDescription"),
+            "{e}"
+        );
+        let mut s = sample().to_xml().unwrap();
+        s = s.replace(
+            "version=\"1.0\">\n  <ssd:System",
+            "version=\"3.1\">\n  <ssd:System",
+        );
+        let e = Ssd::from_xml(&s, f, &no_resources).unwrap_err().to_string();
+        assert!(e.contains("\"3.1\""), "{e}");
+        let e = Ssd::from_xml("<ssd:Sys", f, &no_resources)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("malformed XML"), "{e}");
+    }
+
+    #[test]
+    fn writer_refuses_what_omsimulator_rejects() {
+        let mut s = sample();
+        s.components[0].name = "bad name".into();
+        assert!(s.to_xml().unwrap_err().contains("bad name"));
+        let mut s = sample();
+        s.step_size = None;
+        assert!(s.to_xml().unwrap_err().contains("step size"));
+        let mut s = sample();
+        s.components[1].connectors[0].ty = VarType::String;
+        assert!(s.to_xml().unwrap_err().contains("String"));
+    }
+}

@@ -1,0 +1,123 @@
+//! Test support: third-party-like FMUs compiled from C by the tests, and zip archives built
+//! entry by entry (hostile ones included).
+#![allow(dead_code)]
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+pub const GUID: &str = "{harness-test-fmu}";
+
+/// The modelDescription.xml of test_fmu.c.
+pub fn test_model_description(model_identifier: &str, guid: &str) -> String {
+    format!(
+        r#"<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="{mi}" guid="{guid}" generationTool="harness tests" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="{mi}" canHandleVariableCommunicationStepSize="true" canGetAndSetFMUstate="true"/>
+  <TypeDefinitions>
+    <SimpleType name="Mode"><Enumeration><Item name="integrate" value="1"/><Item name="hold" value="2"/></Enumeration></SimpleType>
+  </TypeDefinitions>
+  <DefaultExperiment startTime="0" stopTime="1" stepSize="0.01"/>
+  <ModelVariables>
+    <ScalarVariable name="u" valueReference="0" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="k" valueReference="1" causality="parameter" variability="fixed" initial="exact"><Real start="1"/></ScalarVariable>
+    <ScalarVariable name="x0" valueReference="2" causality="parameter" variability="fixed" initial="exact"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="y" valueReference="3" causality="output" variability="continuous" initial="calculated"><Real/></ScalarVariable>
+    <ScalarVariable name="ku" valueReference="4" causality="output" variability="continuous" initial="calculated"><Real/></ScalarVariable>
+    <ScalarVariable name="count" valueReference="5" causality="output" variability="discrete" initial="calculated"><Integer/></ScalarVariable>
+    <ScalarVariable name="positive" valueReference="6" causality="output" variability="discrete" initial="calculated"><Boolean/></ScalarVariable>
+    <ScalarVariable name="enable" valueReference="7" causality="input" variability="discrete"><Boolean start="true"/></ScalarVariable>
+    <ScalarVariable name="mode" valueReference="8" causality="parameter" variability="fixed" initial="exact"><Enumeration declaredType="Mode" start="1"/></ScalarVariable>
+    <ScalarVariable name="offset" valueReference="9" causality="parameter" variability="fixed" initial="exact"><Integer start="0"/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure>
+    <Outputs>
+      <Unknown index="4" dependencies=""/>
+      <Unknown index="5" dependencies="1"/>
+      <Unknown index="6" dependencies=""/>
+      <Unknown index="7" dependencies=""/>
+    </Outputs>
+    <InitialUnknowns>
+      <Unknown index="4" dependencies="3"/>
+      <Unknown index="5" dependencies="1 2"/>
+      <Unknown index="6" dependencies="10"/>
+      <Unknown index="7" dependencies="3"/>
+    </InitialUnknowns>
+  </ModelStructure>
+</fmiModelDescription>
+"#,
+        mi = model_identifier,
+        guid = guid
+    )
+}
+
+/// Compile test_fmu.c with the given `-D` defines into a shared library.
+pub fn compile_test_library(out: &Path, defines: &[&str]) -> PathBuf {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/common/test_fmu.c");
+    let mut cmd = Command::new("gcc");
+    cmd.args(["-shared", "-fPIC", "-O1", "-Wall", "-o"])
+        .arg(out)
+        .arg(&src);
+    cmd.arg(format!("-I{}", src.parent().unwrap().display()));
+    for d in defines {
+        cmd.arg(format!("-D{d}"));
+    }
+    cmd.arg("-lm");
+    let status = cmd.status().expect("gcc runs (the machine has gcc)");
+    assert!(status.success(), "gcc failed for {defines:?}");
+    out.to_path_buf()
+}
+
+/// A zip entry for `write_zip`.
+pub enum Entry<'a> {
+    File(&'a str, Vec<u8>),
+    Dir(&'a str),
+    Symlink(&'a str, &'a str),
+}
+
+pub fn write_zip(path: &Path, entries: &[Entry<'_>]) {
+    let f = std::fs::File::create(path).unwrap();
+    let mut z = zip::ZipWriter::new(f);
+    let opts = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Deflated);
+    for e in entries {
+        match e {
+            Entry::File(name, data) => {
+                z.start_file(*name, opts).unwrap();
+                z.write_all(data).unwrap();
+            }
+            Entry::Dir(name) => z.add_directory(*name, opts).unwrap(),
+            Entry::Symlink(name, target) => z.add_symlink(*name, *target, opts).unwrap(),
+        }
+    }
+    z.finish().unwrap();
+}
+
+/// Build a test FMU (`<dir>/<name>.fmu`) from test_fmu.c with the given defines.
+pub fn build_test_fmu(dir: &Path, model_identifier: &str, defines: &[&str]) -> PathBuf {
+    let lib = compile_test_library(&dir.join(format!("{model_identifier}.so")), defines);
+    let so = std::fs::read(&lib).unwrap();
+    let fmu = dir.join(format!("{model_identifier}.fmu"));
+    let md = test_model_description(model_identifier, GUID);
+    let bin = format!("binaries/linux64/{model_identifier}.so");
+    write_zip(
+        &fmu,
+        &[
+            Entry::File("modelDescription.xml", md.into_bytes()),
+            Entry::Dir("binaries/"),
+            Entry::Dir("binaries/linux64/"),
+            Entry::File(&bin, so),
+            Entry::File("resources/readme.txt", b"test resource".to_vec()),
+        ],
+    );
+    fmu
+}
+
+/// Entries of the system temp dir / a directory (to check nothing is left behind).
+pub fn list_dir(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}

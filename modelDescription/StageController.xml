@@ -1,0 +1,287 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="StageController" guid="{3f9d1c27-8a4e-4b6f-a2d5-7e0c9b1f6a38}" description="Tracking controller for a piezo nanopositioning stage: PID, SMC or fractional-order SMC (Xu et al.)" version="0.1.0" generationTool="fmi-export (piezo-nanopositioning) 0.1.0" variableNamingConvention="flat" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="StageController" needsExecutionTool="false" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="true" providesDirectionalDerivative="false"/>
+  <UnitDefinitions>
+    <Unit name="V"><BaseUnit kg="1" m="2" s="-3" A="-1"/></Unit>
+    <Unit name="um"><BaseUnit m="1" factor="1e-6"/></Unit>
+    <Unit name="um/s"><BaseUnit m="1" s="-1" factor="1e-6"/></Unit>
+    <Unit name="1/s"><BaseUnit s="-1"/></Unit>
+    <Unit name="um/(V.s)"><BaseUnit kg="-1" m="-1" s="2" A="1" factor="1e-6"/></Unit>
+    <Unit name="1/V"><BaseUnit kg="-1" m="-2" s="3" A="1"/></Unit>
+    <Unit name="rad/s"><BaseUnit s="-1"/></Unit>
+    <Unit name="V/um"><BaseUnit kg="1" m="1" s="-3" A="-1" factor="1000000.0"/></Unit>
+    <Unit name="1/V2"><BaseUnit kg="-2" m="-4" s="6" A="2"/></Unit>
+    <Unit name="1/V3"><BaseUnit kg="-3" m="-6" s="9" A="3"/></Unit>
+    <Unit name="1/V4"><BaseUnit kg="-4" m="-8" s="12" A="4"/></Unit>
+    <Unit name="1/V5"><BaseUnit kg="-5" m="-10" s="15" A="5"/></Unit>
+    <Unit name="1/V6"><BaseUnit kg="-6" m="-12" s="18" A="6"/></Unit>
+    <Unit name="1/V7"><BaseUnit kg="-7" m="-14" s="21" A="7"/></Unit>
+    <Unit name="1"><BaseUnit/></Unit>
+  </UnitDefinitions>
+  <TypeDefinitions>
+    <SimpleType name="Algorithm">
+      <Enumeration>
+        <Item name="PID" value="1" description="eq. 44"/>
+        <Item name="SMC" value="2" description="eq. 45"/>
+        <Item name="FOSMC" value="3" description="eqs. 19-22"/>
+      </Enumeration>
+    </SimpleType>
+    <SimpleType name="PidForm">
+      <Enumeration>
+        <Item name="PerSample" value="1" description="u = kp e + ki sum e + kd (e - e_prev): Table 1 gains per sample"/>
+        <Item name="Continuous" value="2" description="u = kp e + ki Ts sum e + kd (e - e_prev)/Ts"/>
+      </Enumeration>
+    </SimpleType>
+    <SimpleType name="OustaloupGain">
+      <Enumeration>
+        <Item name="Paper" value="1" description="eq. 13 literally: (sqrt(wL wH)/wH)^r"/>
+        <Item name="Standard" value="2" description="matches |jw|^r at the band centre (FOMCON)"/>
+      </Enumeration>
+    </SimpleType>
+    <SimpleType name="Surface">
+      <Enumeration>
+        <Item name="Literal" value="1" description="sigma = e + lambda D^r e, term lambda D^(r+1) e (eq. 8, 20)"/>
+        <Item name="FractionalPi" value="2" description="sigma = e + lambda D^(r-1) e, term lambda D^r e"/>
+      </Enumeration>
+    </SimpleType>
+  </TypeDefinitions>
+  <LogCategories>
+    <Category name="logStatusWarning" description="Log messages with status fmi2Warning"/>
+    <Category name="logStatusError" description="Log messages with status fmi2Error (and fmi2Discard)"/>
+    <Category name="logStatusFatal" description="Log messages with status fmi2Fatal"/>
+    <Category name="logCalls" description="Log every FMI function call"/>
+  </LogCategories>
+  <DefaultExperiment startTime="0.0" stopTime="1.0" stepSize="0.0001"/>
+  <ModelVariables>
+    <!-- index 1 -->
+    <ScalarVariable name="x_ref" valueReference="1" description="Reference position x_d" causality="input" variability="continuous">
+      <Real unit="um" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 2 -->
+    <ScalarVariable name="dx_ref" valueReference="2" description="Reference velocity dx_d/dt" causality="input" variability="continuous">
+      <Real unit="um/s" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 3 -->
+    <ScalarVariable name="x_meas" valueReference="3" description="Measured position x" causality="input" variability="continuous">
+      <Real unit="um" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 4 -->
+    <ScalarVariable name="u" valueReference="10" description="Control voltage at the DAC, clamped to [u_min, u_max], held over the step" causality="output" variability="continuous" initial="calculated">
+      <Real unit="V"/>
+    </ScalarVariable>
+    <!-- index 5 -->
+    <ScalarVariable name="e" valueReference="11" description="Tracking error e = x_d - x at the step's start" causality="output" variability="continuous" initial="calculated">
+      <Real unit="um"/>
+    </ScalarVariable>
+    <!-- index 6 -->
+    <ScalarVariable name="sigma" valueReference="12" description="Sliding surface (SMC: e + lambda int e; FOSMC: eq. 8 or its fractional-PI form); 0 for PID" causality="output" variability="continuous" initial="calculated">
+      <Real unit="um"/>
+    </ScalarVariable>
+    <!-- index 7 -->
+    <ScalarVariable name="h_hat" valueReference="13" description="Internal Duhem observer state at the applied u" causality="output" variability="continuous" initial="calculated">
+      <Real unit="V"/>
+    </ScalarVariable>
+    <!-- index 8 -->
+    <ScalarVariable name="u1" valueReference="14" description="FOSMC: u1 of eq. 20; SMC: the bracket of eq. 45; PID: P+I part (V)" causality="output" variability="continuous" initial="calculated">
+      <Real unit="um/s"/>
+    </ScalarVariable>
+    <!-- index 9 -->
+    <ScalarVariable name="u2" valueReference="15" description="FOSMC: reaching law u2 of eq. 21; SMC: a1 eta sgn(sigma); PID: D part (V)" causality="output" variability="continuous" initial="calculated">
+      <Real unit="um/s"/>
+    </ScalarVariable>
+    <!-- index 10 -->
+    <ScalarVariable name="algorithm" valueReference="20" description="Control law: PID (eq. 44), SMC (eq. 45), FOSMC (eqs. 19-22)" causality="parameter" variability="fixed">
+      <Enumeration declaredType="Algorithm" start="3"/>
+    </ScalarVariable>
+    <!-- index 11 -->
+    <ScalarVariable name="u_min" valueReference="21" description="Lower output limit" causality="parameter" variability="fixed">
+      <Real unit="V" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 12 -->
+    <ScalarVariable name="u_max" valueReference="22" description="Upper output limit" causality="parameter" variability="fixed">
+      <Real unit="V" start="10.0"/>
+    </ScalarVariable>
+    <!-- index 13 -->
+    <ScalarVariable name="kp" valueReference="30" description="PID proportional gain (Table 1)" causality="parameter" variability="fixed">
+      <Real unit="V/um" start="0.503"/>
+    </ScalarVariable>
+    <!-- index 14 -->
+    <ScalarVariable name="ki" valueReference="31" description="PID integral gain (Table 1; per sample in the PerSample form, 1/s x V/um in Continuous)" causality="parameter" variability="fixed">
+      <Real unit="V/um" start="1.1358"/>
+    </ScalarVariable>
+    <!-- index 15 -->
+    <ScalarVariable name="kd" valueReference="32" description="PID derivative gain (Table 1; per sample in the PerSample form, s x V/um in Continuous)" causality="parameter" variability="fixed">
+      <Real unit="V/um" start="0.0015"/>
+    </ScalarVariable>
+    <!-- index 16 -->
+    <ScalarVariable name="pid_form" valueReference="33" description="Discretisation of eq. 44 (NOTES.md item 11)" causality="parameter" variability="fixed">
+      <Enumeration declaredType="PidForm" start="1"/>
+    </ScalarVariable>
+    <!-- index 17 -->
+    <ScalarVariable name="smc_lambda" valueReference="40" description="SMC lambda, sigma = e + lambda int e (Table 1)" causality="parameter" variability="fixed">
+      <Real unit="1/s" start="2500.0"/>
+    </ScalarVariable>
+    <!-- index 18 -->
+    <ScalarVariable name="smc_eta" valueReference="41" description="SMC switching gain eta (Table 1)" causality="parameter" variability="fixed">
+      <Real unit="V" start="0.225"/>
+    </ScalarVariable>
+    <!-- index 19 -->
+    <ScalarVariable name="lambda" valueReference="50" description="FOSMC lambda. Default 10 with the fractional-PI surface; Table 1's 2000 diverges with the literal surface (NOTES.md item 8)" causality="parameter" variability="fixed">
+      <Real unit="1" start="10.0"/>
+    </ScalarVariable>
+    <!-- index 20 -->
+    <ScalarVariable name="r" valueReference="51" description="Fractional order r, 0 &lt; r &lt; 1 (Table 1)" causality="parameter" variability="fixed">
+      <Real unit="1" start="0.6"/>
+    </ScalarVariable>
+    <!-- index 21 -->
+    <ScalarVariable name="eps1" valueReference="52" description="Two-power reaching law exponent eps1 &gt; 1 (Table 1)" causality="parameter" variability="fixed">
+      <Real unit="1" start="2.1"/>
+    </ScalarVariable>
+    <!-- index 22 -->
+    <ScalarVariable name="eps2" valueReference="53" description="Two-power reaching law exponent 0 &lt; eps2 &lt; 1 (Table 1)" causality="parameter" variability="fixed">
+      <Real unit="1" start="0.9"/>
+    </ScalarVariable>
+    <!-- index 23 -->
+    <ScalarVariable name="delta1" valueReference="54" description="Fal boundary layer of the eps1 term (Table 1)" causality="parameter" variability="fixed">
+      <Real unit="um" start="0.1"/>
+    </ScalarVariable>
+    <!-- index 24 -->
+    <ScalarVariable name="delta2" valueReference="55" description="Fal boundary layer of the eps2 term (Table 1)" causality="parameter" variability="fixed">
+      <Real unit="um" start="0.01"/>
+    </ScalarVariable>
+    <!-- index 25 -->
+    <ScalarVariable name="k1" valueReference="56" description="Reaching law gain k1 (Table 1)" causality="parameter" variability="fixed">
+      <Real unit="um/s" start="400.0"/>
+    </ScalarVariable>
+    <!-- index 26 -->
+    <ScalarVariable name="k2" valueReference="57" description="Reaching law gain k2 (Table 1)" causality="parameter" variability="fixed">
+      <Real unit="um/s" start="300.0"/>
+    </ScalarVariable>
+    <!-- index 27 -->
+    <ScalarVariable name="wL" valueReference="58" description="Oustaloup lower band edge (eq. 14)" causality="parameter" variability="fixed">
+      <Real unit="rad/s" start="1.0"/>
+    </ScalarVariable>
+    <!-- index 28 -->
+    <ScalarVariable name="wH" valueReference="59" description="Oustaloup upper band edge (eq. 14)" causality="parameter" variability="fixed">
+      <Real unit="rad/s" start="1000.0"/>
+    </ScalarVariable>
+    <!-- index 29 -->
+    <ScalarVariable name="N" valueReference="60" description="Oustaloup order: 2N+1 pole-zero pairs (eq. 13)" causality="parameter" variability="fixed">
+      <Integer min="1" max="20" start="1"/>
+    </ScalarVariable>
+    <!-- index 30 -->
+    <ScalarVariable name="gain_convention" valueReference="61" description="Constant of eq. 13 (NOTES.md item 7)" causality="parameter" variability="fixed">
+      <Enumeration declaredType="OustaloupGain" start="2"/>
+    </ScalarVariable>
+    <!-- index 31 -->
+    <ScalarVariable name="surface" valueReference="62" description="FOSMC sliding surface (NOTES.md item 8)" causality="parameter" variability="fixed">
+      <Enumeration declaredType="Surface" start="2"/>
+    </ScalarVariable>
+    <!-- index 32 -->
+    <ScalarVariable name="a0" valueReference="70" description="Internal model a0 (eq. 7)" causality="parameter" variability="fixed">
+      <Real unit="1/s" start="-2000.0"/>
+    </ScalarVariable>
+    <!-- index 33 -->
+    <ScalarVariable name="a1" valueReference="71" description="Internal model a1 (eq. 7; non-zero)" causality="parameter" variability="fixed">
+      <Real unit="um/(V.s)" start="6140.0"/>
+    </ScalarVariable>
+    <!-- index 34 -->
+    <ScalarVariable name="a2" valueReference="72" description="Internal model a2 (eq. 7)" causality="parameter" variability="fixed">
+      <Real unit="um/(V.s)" start="3380.0"/>
+    </ScalarVariable>
+    <!-- index 35 -->
+    <ScalarVariable name="alpha" valueReference="73" description="Internal model alpha (eq. 7)" causality="parameter" variability="fixed">
+      <Real unit="1/V" start="0.3"/>
+    </ScalarVariable>
+    <!-- index 36 -->
+    <ScalarVariable name="f0" valueReference="80" description="Internal model f0 (eq. 6)" causality="parameter" variability="fixed">
+      <Real unit="V" start="-1.975"/>
+    </ScalarVariable>
+    <!-- index 37 -->
+    <ScalarVariable name="f1" valueReference="81" description="f1" causality="parameter" variability="fixed">
+      <Real unit="1" start="0.92"/>
+    </ScalarVariable>
+    <!-- index 38 -->
+    <ScalarVariable name="f2" valueReference="82" description="f2" causality="parameter" variability="fixed">
+      <Real unit="1/V" start="0.012"/>
+    </ScalarVariable>
+    <!-- index 39 -->
+    <ScalarVariable name="f3" valueReference="83" description="f3" causality="parameter" variability="fixed">
+      <Real unit="1/V2" start="-0.0002"/>
+    </ScalarVariable>
+    <!-- index 40 -->
+    <ScalarVariable name="f4" valueReference="84" description="f4" causality="parameter" variability="fixed">
+      <Real unit="1/V3" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 41 -->
+    <ScalarVariable name="f5" valueReference="85" description="f5" causality="parameter" variability="fixed">
+      <Real unit="1/V4" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 42 -->
+    <ScalarVariable name="f6" valueReference="86" description="f6" causality="parameter" variability="fixed">
+      <Real unit="1/V5" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 43 -->
+    <ScalarVariable name="f7" valueReference="87" description="f7" causality="parameter" variability="fixed">
+      <Real unit="1/V6" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 44 -->
+    <ScalarVariable name="g0" valueReference="90" description="Internal model g0 (eq. 6)" causality="parameter" variability="fixed">
+      <Real unit="1" start="0.28"/>
+    </ScalarVariable>
+    <!-- index 45 -->
+    <ScalarVariable name="g1" valueReference="91" description="g1" causality="parameter" variability="fixed">
+      <Real unit="1/V" start="0.01"/>
+    </ScalarVariable>
+    <!-- index 46 -->
+    <ScalarVariable name="g2" valueReference="92" description="g2" causality="parameter" variability="fixed">
+      <Real unit="1/V2" start="-0.001"/>
+    </ScalarVariable>
+    <!-- index 47 -->
+    <ScalarVariable name="g3" valueReference="93" description="g3" causality="parameter" variability="fixed">
+      <Real unit="1/V3" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 48 -->
+    <ScalarVariable name="g4" valueReference="94" description="g4" causality="parameter" variability="fixed">
+      <Real unit="1/V4" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 49 -->
+    <ScalarVariable name="g5" valueReference="95" description="g5" causality="parameter" variability="fixed">
+      <Real unit="1/V5" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 50 -->
+    <ScalarVariable name="g6" valueReference="96" description="g6" causality="parameter" variability="fixed">
+      <Real unit="1/V6" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 51 -->
+    <ScalarVariable name="g7" valueReference="97" description="g7" causality="parameter" variability="fixed">
+      <Real unit="1/V7" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 52 -->
+    <ScalarVariable name="u_init" valueReference="100" description="Observer: input held before the start" causality="parameter" variability="fixed">
+      <Real unit="V" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 53 -->
+    <ScalarVariable name="h_init" valueReference="101" description="Observer: initial hysteresis state" causality="parameter" variability="fixed">
+      <Real unit="V" start="0.0"/>
+    </ScalarVariable>
+  </ModelVariables>
+  <ModelStructure>
+    <Outputs>
+      <Unknown index="4" dependencies=""/>
+      <Unknown index="5" dependencies=""/>
+      <Unknown index="6" dependencies=""/>
+      <Unknown index="7" dependencies=""/>
+      <Unknown index="8" dependencies=""/>
+      <Unknown index="9" dependencies=""/>
+    </Outputs>
+    <InitialUnknowns>
+      <Unknown index="4" dependencies=""/>
+      <Unknown index="5" dependencies=""/>
+      <Unknown index="6" dependencies=""/>
+      <Unknown index="7" dependencies=""/>
+      <Unknown index="8" dependencies=""/>
+      <Unknown index="9" dependencies=""/>
+    </InitialUnknowns>
+  </ModelStructure>
+</fmiModelDescription>
