@@ -306,6 +306,12 @@ impl LoopReport {
             self.ts
         );
         let _ = writeln!(s, "stopped: {}", self.stop_reason());
+        let e: Vec<f64> = self.trace.e.iter().copied().filter(|e| e.is_finite()).collect();
+        if !e.is_empty() {
+            let rms = (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt();
+            let max = e.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let _ = writeln!(s, "tracking error over the recorded samples: RMS {rms:.4} µm, max {max:.4} µm");
+        }
         let ss = &self.safe_state;
         if !ss.u.is_empty() {
             let _ = writeln!(

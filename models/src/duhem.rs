@@ -27,10 +27,36 @@ pub struct DuhemParams {
     pub a2: f64,
     /// 1/V
     pub alpha: f64,
+    /// Serialised as all MAX_COEFFS entries; a shorter list (e.g. `f = [f0, f1, f2, f3]` in TOML)
+    /// deserialises with the rest zero.
+    #[serde(with = "coeffs")]
     pub f: [f64; MAX_COEFFS],
+    #[serde(with = "coeffs")]
     pub g: [f64; MAX_COEFFS],
     pub p: usize,
     pub q: usize,
+}
+
+mod coeffs {
+    use super::MAX_COEFFS;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(c: &[f64; MAX_COEFFS], s: S) -> Result<S::Ok, S::Error> {
+        c.serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; MAX_COEFFS], D::Error> {
+        let v = Vec::<f64>::deserialize(d)?;
+        if v.len() > MAX_COEFFS {
+            return Err(serde::de::Error::custom(format!(
+                "at most {MAX_COEFFS} polynomial coefficients, got {}",
+                v.len()
+            )));
+        }
+        let mut c = [0.0; MAX_COEFFS];
+        c[..v.len()].copy_from_slice(&v);
+        Ok(c)
+    }
 }
 
 impl Default for DuhemParams {
@@ -58,16 +84,7 @@ impl DuhemParams {
         f[..4].copy_from_slice(&[-1.975, 0.92, 0.012, -0.0002]);
         let mut g = [0.0; MAX_COEFFS];
         g[..3].copy_from_slice(&[0.28, 0.010, -0.0010]);
-        Self {
-            a0: -2000.0,
-            a1: 6140.0,
-            a2: 3380.0,
-            alpha: 0.30,
-            f,
-            g,
-            p: 3,
-            q: 2,
-        }
+        Self { a0: -2000.0, a1: 6140.0, a2: 3380.0, alpha: 0.30, f, g, p: 3, q: 2 }
     }
 
     /// f(u) = sum_{i<=p} f_i u^i (eq. 6).
@@ -89,12 +106,7 @@ impl DuhemParams {
 
     /// Checks the parameters; the message names the offending one.
     pub fn validate(&self) -> Result<(), String> {
-        for (name, v) in [
-            ("a0", self.a0),
-            ("a1", self.a1),
-            ("a2", self.a2),
-            ("alpha", self.alpha),
-        ] {
+        for (name, v) in [("a0", self.a0), ("a1", self.a1), ("a2", self.a2), ("alpha", self.alpha)] {
             if !v.is_finite() {
                 return Err(format!("Duhem parameter {name} must be finite, got {v}"));
             }
@@ -104,24 +116,13 @@ impl DuhemParams {
             return Err("Duhem parameter a1 must be non-zero".into());
         }
         if self.alpha < 0.0 {
-            return Err(format!(
-                "Duhem parameter alpha must be >= 0, got {}",
-                self.alpha
-            ));
+            return Err(format!("Duhem parameter alpha must be >= 0, got {}", self.alpha));
         }
         if self.p >= MAX_COEFFS {
-            return Err(format!(
-                "Duhem order p = {} exceeds the maximum {}",
-                self.p,
-                MAX_COEFFS - 1
-            ));
+            return Err(format!("Duhem order p = {} exceeds the maximum {}", self.p, MAX_COEFFS - 1));
         }
         if self.q >= MAX_COEFFS {
-            return Err(format!(
-                "Duhem order q = {} exceeds the maximum {}",
-                self.q,
-                MAX_COEFFS - 1
-            ));
+            return Err(format!("Duhem order q = {} exceeds the maximum {}", self.q, MAX_COEFFS - 1));
         }
         for (i, v) in self.f[..=self.p].iter().enumerate() {
             if !v.is_finite() {
@@ -174,14 +175,7 @@ fn jump_core(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
 }
 
 #[inline(always)]
-fn jump_n<const N: usize>(
-    p: &DuhemParams,
-    pn: usize,
-    qn: usize,
-    u0: f64,
-    u1: f64,
-    h0: f64,
-) -> (f64, f64) {
+fn jump_n<const N: usize>(p: &DuhemParams, pn: usize, qn: usize, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
     let d = u1 - u0;
     let c = if d >= 0.0 { p.alpha } else { -p.alpha };
 
@@ -285,12 +279,7 @@ impl LinearStep {
             // expm1 keeps the gain accurate for |a0 h| << 1.
             x.exp_m1() / a0
         };
-        Self {
-            a0,
-            h,
-            decay: x.exp(),
-            gain,
-        }
+        Self { a0, h, decay: x.exp(), gain }
     }
 
     #[inline(always)]
@@ -356,10 +345,7 @@ mod tests {
     }
 
     fn with_alpha(alpha: f64) -> DuhemParams {
-        DuhemParams {
-            alpha,
-            ..DuhemParams::nominal()
-        }
+        DuhemParams { alpha, ..DuhemParams::nominal() }
     }
 
     #[test]
@@ -416,11 +402,8 @@ mod tests {
                     })
                     .sum()
             };
-            let big_p = |u: f64| -> f64 {
-                (0..4)
-                    .map(|k| (-1f64).powi(k as i32) * deriv(u, k) / c.powi(k as i32 + 1))
-                    .sum()
-            };
+            let big_p =
+                |u: f64| -> f64 { (0..4).map(|k| (-1f64).powi(k as i32) * deriv(u, k) / c.powi(k as i32 + 1)).sum() };
             let closed = big_p(u1) + (h0 - big_p(u0)) * (-c * (u1 - u0)).exp();
             assert!((hysteresis_jump(&p, u0, u1, h0) - closed).abs() < 1e-11);
         }
@@ -434,9 +417,7 @@ mod tests {
                 let (h1, d) = hysteresis_jump_with_derivative(&p, u0, u1, h0);
                 assert_eq!(h1, hysteresis_jump(&p, u0, u1, h0));
                 let e = 1e-6;
-                let fd = (hysteresis_jump(&p, u0, u1 + e, h0)
-                    - hysteresis_jump(&p, u0, u1 - e, h0))
-                    / (2.0 * e);
+                let fd = (hysteresis_jump(&p, u0, u1 + e, h0) - hysteresis_jump(&p, u0, u1 - e, h0)) / (2.0 * e);
                 assert!((d - fd).abs() < 1e-7, "alpha {alpha}: {d} vs fd {fd}");
             }
         }
@@ -449,13 +430,7 @@ mod tests {
 
     #[test]
     fn linear_step_matches_analytic() {
-        for (a0, h) in [
-            (-2000.0, 1e-4),
-            (-2000.0, 0.37),
-            (5.0, 0.01),
-            (0.0, 0.2),
-            (-1e-12, 1e-4),
-        ] {
+        for (a0, h) in [(-2000.0, 1e-4), (-2000.0, 0.37), (5.0, 0.01), (0.0, 0.2), (-1e-12, 1e-4)] {
             let ls = LinearStep::new(a0, h);
             let (x0, d) = (1.7, 9.3);
             // For |a0 h| << 1 the textbook form cancels; use its series instead.
@@ -465,10 +440,7 @@ mod tests {
                 (x0 + d / a0) * (a0 * h).exp() - d / a0
             };
             let got = ls.advance(x0, d);
-            assert!(
-                (got - analytic).abs() <= 1e-12 * analytic.abs().max(1.0),
-                "a0 {a0} h {h}: {got} vs {analytic}"
-            );
+            assert!((got - analytic).abs() <= 1e-12 * analytic.abs().max(1.0), "a0 {a0} h {h}: {got} vs {analytic}");
         }
         // Two half steps compose to one full step.
         let full = LinearStep::new(-2000.0, 2e-4);
@@ -483,9 +455,7 @@ mod tests {
         let p = DuhemParams::nominal();
         let ts = 1e-4;
         let n = 30_000;
-        let u: Vec<f64> = (0..n)
-            .map(|k| 4.5 - 4.5 * (2.0 * std::f64::consts::PI * k as f64 * ts).cos())
-            .collect();
+        let u: Vec<f64> = (0..n).map(|k| 4.5 - 4.5 * (2.0 * std::f64::consts::PI * k as f64 * ts).cos()).collect();
         let x = simulate_zoh(&p, &u, ts, DuhemState::default());
         let last = &x[20_000..];
         let max = last.iter().cloned().fold(f64::MIN, f64::max);
@@ -513,6 +483,19 @@ mod tests {
         let mut p = DuhemParams::nominal();
         p.g[1] = f64::INFINITY;
         assert!(p.validate().unwrap_err().contains("g1"));
+    }
+
+    #[test]
+    fn serde_short_coefficient_lists() {
+        let p = DuhemParams::nominal();
+        let json = serde_json::to_string(&p).unwrap();
+        assert_eq!(serde_json::from_str::<DuhemParams>(&json).unwrap(), p);
+        let short = r#"{"a0": -2000.0, "a1": 6140.0, "a2": 3380.0, "alpha": 0.3,
+            "f": [-1.975, 0.92, 0.012, -0.0002], "g": [0.28, 0.010, -0.0010], "p": 3, "q": 2}"#;
+        assert_eq!(serde_json::from_str::<DuhemParams>(short).unwrap(), p);
+        let long = short.replace("[0.28,", "[0, 0, 0, 0, 0, 0, 0, 0, 0.28,");
+        let e = serde_json::from_str::<DuhemParams>(&long).unwrap_err();
+        assert!(e.to_string().contains("at most 8"), "{e}");
     }
 
     proptest! {

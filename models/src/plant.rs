@@ -26,7 +26,7 @@
 // Small dense matrix code reads best with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
-use crate::duhem::{hysteresis_jump, DuhemParams, LinearStep};
+use crate::duhem::{hysteresis_jump, DuhemParams, DuhemState, LinearStep};
 use crate::electromech::ElectromechParams;
 use crate::rng::Rng;
 use serde::{Deserialize, Serialize};
@@ -539,6 +539,12 @@ impl Plant {
         &self.cfg
     }
 
+    /// Eq. 7's state: x (the actuator's x before the flexure), h, and the effective input u_eff =
+    /// v_amp/gain that h belongs to.
+    pub fn duhem_state(&self) -> DuhemState {
+        DuhemState { x: self.z[0], h: self.h, u: self.u_eff }
+    }
+
     /// Current outputs (after the last step, or the initial ones).
     pub fn outputs(&self) -> PlantOutputs {
         self.out
@@ -676,7 +682,7 @@ impl Plant {
 #[allow(clippy::field_reassign_with_default)]
 mod tests {
     use super::*;
-    use crate::duhem::{simulate_zoh, DuhemState};
+    use crate::duhem::simulate_zoh;
 
     fn sine_u(k: usize, ts: f64, f: f64) -> f64 {
         4.5 - 4.5 * (2.0 * std::f64::consts::PI * f * k as f64 * ts).cos()
