@@ -33,25 +33,11 @@ pub struct ControllerOutput {
 /// A controller stepped once per sample: set x_ref, dx_ref, x_meas, do_step(t, ts), get u and the
 /// diagnostics. Implemented by the controller FMU instance (and by pure-Rust controllers in tests).
 pub trait ControllerStep {
-    fn step(
-        &mut self,
-        t: f64,
-        ts: f64,
-        x_ref: f64,
-        dx_ref: f64,
-        x_meas: f64,
-    ) -> Result<ControllerOutput, String>;
+    fn step(&mut self, t: f64, ts: f64, x_ref: f64, dx_ref: f64, x_meas: f64) -> Result<ControllerOutput, String>;
 }
 
 impl<C: ControllerStep + ?Sized> ControllerStep for Box<C> {
-    fn step(
-        &mut self,
-        t: f64,
-        ts: f64,
-        x_ref: f64,
-        dx_ref: f64,
-        x_meas: f64,
-    ) -> Result<ControllerOutput, String> {
+    fn step(&mut self, t: f64, ts: f64, x_ref: f64, dx_ref: f64, x_meas: f64) -> Result<ControllerOutput, String> {
         (**self).step(t, ts, x_ref, dx_ref, x_meas)
     }
 }
@@ -96,11 +82,7 @@ impl LoopConfig {
 
     /// The grid plus the scenario's `[hil.safety]` and `[hil.rt]`.
     pub fn from_hil(t0: f64, ts: f64, n_samples: u64, hil: &crate::hil::HilConfig) -> Self {
-        LoopConfig {
-            safety: hil.safety.clone(),
-            rt: hil.rt.clone(),
-            ..LoopConfig::new(t0, ts, n_samples)
-        }
+        LoopConfig { safety: hil.safety.clone(), rt: hil.rt.clone(), ..LoopConfig::new(t0, ts, n_samples) }
     }
 
     pub fn validate(&self) -> Result<(), String> {
@@ -111,10 +93,7 @@ impl LoopConfig {
             return Err(format!("start time must be finite, got {}", self.t0));
         }
         if self.n_samples == 0 || self.n_samples > 2_000_000_000 {
-            return Err(format!(
-                "number of samples must be 1..=2e9, got {}",
-                self.n_samples
-            ));
+            return Err(format!("number of samples must be 1..=2e9, got {}", self.n_samples));
         }
         self.safety.validate()
     }
@@ -161,9 +140,8 @@ impl Trace {
     pub fn is_empty(&self) -> bool {
         self.time.is_empty()
     }
-    pub const COLUMNS: [&'static str; 11] = [
-        "time", "x_ref", "dx_ref", "x_meas", "u_ctrl", "u", "e", "sigma", "h_hat", "u1", "u2",
-    ];
+    pub const COLUMNS: [&'static str; 11] =
+        ["time", "x_ref", "dx_ref", "x_meas", "u_ctrl", "u", "e", "sigma", "h_hat", "u1", "u2"];
 
     fn columns(&self) -> [&Vec<f64>; 11] {
         [
@@ -183,8 +161,7 @@ impl Trace {
 
     /// CSV with `time` first (fmpy's result layout).
     pub fn write_csv(&self, path: &Path) -> anyhow::Result<()> {
-        let f =
-            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
         let mut w = std::io::BufWriter::new(f);
         writeln!(w, "{}", Self::COLUMNS.join(","))?;
         let cols = self.columns();
@@ -197,8 +174,7 @@ impl Trace {
             }
             w.write_all(b"\n")?;
         }
-        w.flush()
-            .with_context(|| format!("writing {}", path.display()))?;
+        w.flush().with_context(|| format!("writing {}", path.display()))?;
         Ok(())
     }
 }
@@ -280,16 +256,8 @@ impl LoopReport {
             t.missed_deadlines,
             t.max_consecutive_misses,
             t.controller_overruns,
-            if t.rt_applied.is_empty() {
-                "none".to_string()
-            } else {
-                t.rt_applied.join(", ")
-            },
-            if t.rt_warnings.is_empty() {
-                String::new()
-            } else {
-                format!(" (warnings: {})", t.rt_warnings.join("; "))
-            }
+            if t.rt_applied.is_empty() { "none".to_string() } else { t.rt_applied.join(", ") },
+            if t.rt_warnings.is_empty() { String::new() } else { format!(" (warnings: {})", t.rt_warnings.join("; ")) }
         );
         s
     }
@@ -298,13 +266,7 @@ impl LoopReport {
     pub fn summary(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(s, "plant: {}", self.endpoint);
-        let _ = writeln!(
-            s,
-            "samples recorded: {} of {} (ts = {} s)",
-            self.trace.len(),
-            self.n_planned,
-            self.ts
-        );
+        let _ = writeln!(s, "samples recorded: {} of {} (ts = {} s)", self.trace.len(), self.n_planned, self.ts);
         let _ = writeln!(s, "stopped: {}", self.stop_reason());
         let e: Vec<f64> = self.trace.e.iter().copied().filter(|e| e.is_finite()).collect();
         if !e.is_empty() {
@@ -323,7 +285,11 @@ impl LoopReport {
                 ss.u.len() as u64 - ss.hold_samples.min(ss.u.len() as u64),
                 ss.final_u,
                 if ss.write_errors > 0 {
-                    format!(" ({} write errors, first: {})", ss.write_errors, ss.first_write_error.as_deref().unwrap_or(""))
+                    format!(
+                        " ({} write errors, first: {})",
+                        ss.write_errors,
+                        ss.first_write_error.as_deref().unwrap_or("")
+                    )
                 } else {
                     String::new()
                 }
@@ -342,8 +308,7 @@ impl LoopReport {
     /// Write `PREFIX_trace.csv`, `PREFIX_safe_state.csv` and `PREFIX_report.json` into `dir`.
     pub fn write(&self, dir: &Path, prefix: &str) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        self.trace
-            .write_csv(&dir.join(format!("{prefix}_trace.csv")))?;
+        self.trace.write_csv(&dir.join(format!("{prefix}_trace.csv")))?;
         let mut ss = String::from("k,u\n");
         for (i, u) in self.safe_state.u.iter().enumerate() {
             let _ = writeln!(ss, "{},{u}", self.safe_state.start_k + i as u64);
@@ -361,10 +326,7 @@ impl LoopReport {
             "timing": self.timing,
             "endpoint_stats": self.endpoint_stats.iter().cloned().collect::<std::collections::BTreeMap<_, _>>(),
         });
-        std::fs::write(
-            dir.join(format!("{prefix}_report.json")),
-            serde_json::to_string_pretty(&json)?,
-        )?;
+        std::fs::write(dir.join(format!("{prefix}_report.json")), serde_json::to_string_pretty(&json)?)?;
         Ok(())
     }
 }
@@ -395,12 +357,7 @@ pub fn run_closed_loop(
     let rt = wall.then(|| RtGuard::apply(&cfg.rt));
 
     let origin = if wall { now_ns() + 2_000_000 } else { 0 };
-    let info = StartInfo {
-        t0: cfg.t0,
-        ts,
-        n_samples: cfg.n_samples,
-        grid_origin_ns: origin,
-    };
+    let info = StartInfo { t0: cfg.t0, ts, n_samples: cfg.n_samples, grid_origin_ns: origin };
     let mut fault = ep.start(&info).err();
     let mut u_prev = ep.last_output();
     let (mut missed, mut consecutive, mut max_consecutive, mut overruns) = (0u64, 0u64, 0u64, 0u64);
@@ -432,12 +389,7 @@ pub fn run_closed_loop(
                 }
             };
             if let Some((samples, du_v)) = stuck.check(k, x, u_prev) {
-                fault = Some(PlantFault::StuckSensor {
-                    k,
-                    x_um: x,
-                    samples,
-                    du_v,
-                });
+                fault = Some(PlantFault::StuckSensor { k, x_um: x, samples, du_v });
                 break;
             }
             let t = cfg.t0 + k as f64 * ts;
@@ -495,11 +447,7 @@ pub fn run_closed_loop(
     let safe_state = if fault.is_some() || cfg.ramp_at_end {
         safe_ramp(ep, sf, ts, wall, k_end)
     } else {
-        SafeStateLog {
-            start_k: k_end,
-            final_u: ep.last_output(),
-            ..Default::default()
-        }
+        SafeStateLog { start_k: k_end, final_u: ep.last_output(), ..Default::default() }
     };
     let stop_error = ep.stop().err().map(|e| e.to_string());
     let (rt_applied, rt_warnings) = match &rt {
@@ -534,13 +482,7 @@ pub fn run_closed_loop(
 /// Hold the endpoint's last output for `hold_s`, then ramp to 0 V at `ramp_v_per_s`, one write per
 /// sample period. Wall-clock endpoints get a fresh grid starting now, so a late loop cannot turn
 /// the ramp into a burst of catch-up writes.
-fn safe_ramp(
-    ep: &mut dyn PlantEndpoint,
-    sf: &SafetyConfig,
-    ts: f64,
-    wall: bool,
-    start_k: u64,
-) -> SafeStateLog {
+fn safe_ramp(ep: &mut dyn PlantEndpoint, sf: &SafetyConfig, ts: f64, wall: bool, start_k: u64) -> SafeStateLog {
     let hold = (sf.hold_s / ts).round() as u64;
     let du = sf.ramp_v_per_s * ts;
     let mut u = ep.last_output();
@@ -572,11 +514,7 @@ fn safe_ramp(
         write(&mut log, u);
     }
     loop {
-        u = if u > 0.0 {
-            (u - du).max(0.0)
-        } else {
-            (u + du).min(0.0)
-        };
+        u = if u > 0.0 { (u - du).max(0.0) } else { (u + du).min(0.0) };
         write(&mut log, u);
         if u == 0.0 {
             break;

@@ -28,9 +28,7 @@ impl std::str::FromStr for ClockMode {
         match s.to_ascii_lowercase().as_str() {
             "lock-step" | "lockstep" => Ok(ClockMode::LockStep),
             "wall" | "wall-clock" | "wallclock" => Ok(ClockMode::Wall),
-            other => Err(format!(
-                "unknown clock mode `{other}` (expected lock-step or wall)"
-            )),
+            other => Err(format!("unknown clock mode `{other}` (expected lock-step or wall)")),
         }
     }
 }
@@ -46,21 +44,11 @@ pub enum PlantFault {
         "sensor fault at sample {k}: reading stuck at {x_um} µm for {samples} samples while the \
          output moved {du_v:.3} V"
     )]
-    StuckSensor {
-        k: u64,
-        x_um: f64,
-        samples: u64,
-        du_v: f64,
-    },
+    StuckSensor { k: u64, x_um: f64, samples: u64, du_v: f64 },
     #[error("sensor fault at sample {k}: no answer ({what})")]
     NoAnswer { k: u64, what: String },
     #[error("DAQ error at sample {k} in {call}: {message} (comedi errno {errno})")]
-    Daq {
-        k: u64,
-        call: &'static str,
-        errno: i32,
-        message: String,
-    },
+    Daq { k: u64, call: &'static str, errno: i32, message: String },
     #[error("plant FMU error at sample {k}: {message}")]
     PlantFmu { k: u64, message: String },
     #[error("controller FMU error at sample {k}: {message}")]
@@ -160,12 +148,7 @@ pub struct Scaling {
 
 impl Default for Scaling {
     fn default() -> Self {
-        Scaling {
-            sensor_gain_um_per_v: 4.0,
-            sensor_offset_um: 0.0,
-            dac_gain: 1.0,
-            dac_offset_v: 0.0,
-        }
+        Scaling { sensor_gain_um_per_v: 4.0, sensor_offset_um: 0.0, dac_gain: 1.0, dac_offset_v: 0.0 }
     }
 }
 
@@ -179,10 +162,7 @@ impl Scaling {
             ));
         }
         if !ok(self.dac_gain) || self.dac_gain == 0.0 {
-            return Err(format!(
-                "scaling.dac_gain must be finite and non-zero, got {}",
-                self.dac_gain
-            ));
+            return Err(format!("scaling.dac_gain must be finite and non-zero, got {}", self.dac_gain));
         }
         if !ok(self.sensor_offset_um) || !ok(self.dac_offset_v) {
             return Err("scaling offsets must be finite".into());
@@ -239,15 +219,7 @@ pub struct SimEndpoint<P: PlantSim> {
 
 impl<P: PlantSim> SimEndpoint<P> {
     pub fn new(plant: P, name: impl Into<String>) -> Self {
-        SimEndpoint {
-            plant,
-            name: name.into(),
-            t0: 0.0,
-            ts: 0.0,
-            k_plant: 0,
-            last_u: 0.0,
-            failed: false,
-        }
+        SimEndpoint { plant, name: name.into(), t0: 0.0, ts: 0.0, k_plant: 0, last_u: 0.0, failed: false }
     }
     pub fn into_inner(self) -> P {
         self.plant

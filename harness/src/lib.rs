@@ -12,3 +12,6 @@ pub mod hil;
 pub mod identify;
 pub mod excite;
 pub mod ssp;
+pub mod scenario;
+pub mod paper;
+pub mod bench;

@@ -44,10 +44,7 @@ pub struct Connection {
 
 impl Connection {
     pub fn new(from_comp: &str, from_var: &str, to_comp: &str, to_var: &str) -> Self {
-        Self {
-            from: (from_comp.into(), from_var.into()),
-            to: (to_comp.into(), to_var.into()),
-        }
+        Self { from: (from_comp.into(), from_var.into()), to: (to_comp.into(), to_var.into()) }
     }
 }
 
@@ -60,14 +57,7 @@ pub struct System {
 impl System {
     /// A system of one FMU alone (as `harness simulate` runs it).
     pub fn single(name: &str, fmu: Fmu, start_values: Vec<(String, Value)>) -> Self {
-        Self {
-            components: vec![Component {
-                name: name.into(),
-                fmu,
-                start_values,
-            }],
-            connections: vec![],
-        }
+        Self { components: vec![Component { name: name.into(), fmu, start_values }], connections: vec![] }
     }
 }
 
@@ -86,13 +76,7 @@ pub struct Experiment {
 
 impl Experiment {
     pub fn new(start_time: f64, stop_time: f64, step: f64) -> Self {
-        Self {
-            start_time,
-            stop_time,
-            step,
-            tolerance: None,
-            record_every: 1,
-        }
+        Self { start_time, stop_time, step, tolerance: None, record_every: 1 }
     }
 
     /// Number of steps: the largest n with t0 + n*h <= stop (within 1e-9 relative, as fmpy's
@@ -100,14 +84,10 @@ impl Experiment {
     pub fn steps(&self) -> Result<u64, MasterError> {
         let (t0, t1, h) = (self.start_time, self.stop_time, self.step);
         if !(h.is_finite() && h > 0.0) {
-            return Err(MasterError::Config(format!(
-                "step size must be positive and finite, got {h}"
-            )));
+            return Err(MasterError::Config(format!("step size must be positive and finite, got {h}")));
         }
         if !(t0.is_finite() && t1.is_finite() && t1 >= t0) {
-            return Err(MasterError::Config(format!(
-                "need finite start <= stop time, got {t0} .. {t1}"
-            )));
+            return Err(MasterError::Config(format!("need finite start <= stop time, got {t0} .. {t1}")));
         }
         let n = ((t1 - t0) / h).round();
         if n > 1e15 {
@@ -135,11 +115,7 @@ pub enum MasterError {
     #[error("component '{component}': {source}")]
     Setup { component: String, source: Box<FmuError> },
     #[error("component '{component}' at t = {time}: {source}")]
-    Step {
-        component: String,
-        time: f64,
-        source: Box<FmuError>,
-    },
+    Step { component: String, time: f64, source: Box<FmuError> },
 }
 
 /// How a run ended.
@@ -149,11 +125,7 @@ pub enum Outcome {
     Completed,
     /// A component returned fmi2Discard and asked to terminate (fmi2Terminated status): the run
     /// ends at the last completed communication point, as fmpy does.
-    TerminatedByFmu {
-        component: String,
-        time: f64,
-        log: Vec<String>,
-    },
+    TerminatedByFmu { component: String, time: f64, log: Vec<String> },
 }
 
 /// Which variable to record: `(component, variable)`; the CSV column is `component.variable`, or
@@ -232,22 +204,14 @@ impl Master {
         let mut index = HashMap::new();
         for (i, c) in system.components.iter().enumerate() {
             if index.insert(c.name.as_str(), i).is_some() {
-                return Err(MasterError::Config(format!(
-                    "two components are named '{}'",
-                    c.name
-                )));
+                return Err(MasterError::Config(format!("two components are named '{}'", c.name)));
             }
         }
         let comp = |name: &str| {
             index.get(name).copied().ok_or_else(|| {
                 MasterError::Config(format!(
                     "no component named '{name}' (components: {})",
-                    system
-                        .components
-                        .iter()
-                        .map(|c| c.name.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", ")
+                    system.components.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ")
                 ))
             })
         };
@@ -256,11 +220,7 @@ impl Master {
             source: Box::new(source),
         };
         let var = |i: usize, name: &str| -> Result<Variable, MasterError> {
-            system.components[i]
-                .fmu
-                .variable(name)
-                .cloned()
-                .map_err(|e| setup(i, e))
+            system.components[i].fmu.variable(name).cloned().map_err(|e| setup(i, e))
         };
 
         // Resolve connections and the dependency graph.
@@ -315,21 +275,14 @@ impl Master {
         let mut recorded: Vec<(usize, Variable)> = Vec::new();
         if record_request.is_empty() {
             for (i, c) in system.components.iter().enumerate() {
-                recorded.extend(
-                    c.fmu
-                        .outputs()
-                        .filter(|v| v.ty != VarType::String)
-                        .map(|v| (i, v.clone())),
-                );
+                recorded.extend(c.fmu.outputs().filter(|v| v.ty != VarType::String).map(|v| (i, v.clone())));
             }
         } else {
             for (cn, vn) in record_request {
                 let i = comp(cn)?;
                 let v = var(i, vn)?;
                 if v.ty == VarType::String {
-                    return Err(MasterError::Config(format!(
-                        "cannot record String variable {cn}.{vn}"
-                    )));
+                    return Err(MasterError::Config(format!("cannot record String variable {cn}.{vn}")));
                 }
                 recorded.push((i, v));
             }
@@ -401,10 +354,8 @@ impl Master {
                 }
             }
         }
-        let record_slots: Vec<Slot> = recorded
-            .iter()
-            .map(|(i, v)| slot_of[&(*i, buf_of(v.ty).expect("checked"), v.vr)])
-            .collect();
+        let record_slots: Vec<Slot> =
+            recorded.iter().map(|(i, v)| slot_of[&(*i, buf_of(v.ty).expect("checked"), v.vr)]).collect();
         let columns: Vec<Column> = recorded
             .iter()
             .map(|(i, v)| Column {
@@ -491,26 +442,21 @@ impl Master {
         let t0 = exp.start_time;
         for i in 0..self.instances.len() {
             let inst = &mut self.instances[i];
-            let err = |source| MasterError::Step {
-                component: self.names[i].clone(),
-                time: t0,
-                source: Box::new(source),
-            };
+            let err =
+                |source| MasterError::Step { component: self.names[i].clone(), time: t0, source: Box::new(source) };
             // No stop time, as fmpy: an FMU must not depend on it.
-            inst.setup_experiment(exp.tolerance, t0, None)
-                .map_err(err)?;
+            inst.setup_experiment(exp.tolerance, t0, None).map_err(err)?;
             for (v, value) in &self.start_values[i] {
                 inst.set_value(v.vr, *value).map_err(err)?;
             }
         }
         for i in 0..self.instances.len() {
             let inst = &mut self.instances[i];
-            inst.enter_initialization_mode()
-                .map_err(|source| MasterError::Step {
-                    component: self.names[i].clone(),
-                    time: t0,
-                    source: Box::new(source),
-                })?;
+            inst.enter_initialization_mode().map_err(|source| MasterError::Step {
+                component: self.names[i].clone(),
+                time: t0,
+                source: Box::new(source),
+            })?;
         }
         // Initial values of every source first, then inputs in execution order.
         for i in 0..self.instances.len() {
@@ -522,23 +468,16 @@ impl Master {
         }
         for k in 0..self.order.len() {
             let c = self.order[k];
-            self.set_inputs(c)
-                .and_then(|_| self.fetch(c))
-                .map_err(|source| MasterError::Step {
-                    component: self.names[c].clone(),
-                    time: t0,
-                    source: Box::new(source),
-                })?;
+            self.set_inputs(c).and_then(|_| self.fetch(c)).map_err(|source| MasterError::Step {
+                component: self.names[c].clone(),
+                time: t0,
+                source: Box::new(source),
+            })?;
         }
         for i in 0..self.instances.len() {
-            self.instances[i]
-                .exit_initialization_mode()
-                .and_then(|_| self.fetch(i))
-                .map_err(|source| MasterError::Step {
-                    component: self.names[i].clone(),
-                    time: t0,
-                    source: Box::new(source),
-                })?;
+            self.instances[i].exit_initialization_mode().and_then(|_| self.fetch(i)).map_err(|source| {
+                MasterError::Step { component: self.names[i].clone(), time: t0, source: Box::new(source) }
+            })?;
         }
         Ok(())
     }
@@ -602,12 +541,11 @@ impl Master {
 
     /// One communication step from t to t + h.
     pub fn step(&mut self, t: f64, h: f64) -> Result<(), MasterError> {
-        self.step_raw(t, h)
-            .map_err(|(c, source)| MasterError::Step {
-                component: self.names[c].clone(),
-                time: t,
-                source: Box::new(source),
-            })
+        self.step_raw(t, h).map_err(|(c, source)| MasterError::Step {
+            component: self.names[c].clone(),
+            time: t,
+            source: Box::new(source),
+        })
     }
 
     /// The recorded values as of the last step, in column order.
@@ -636,25 +574,15 @@ impl Master {
         for k in 0..n {
             let t = exp.time(k);
             if let Err((c, e)) = self.step_raw(t, exp.step) {
-                if e.status() == Some(Status::Discard)
-                    && self.instances[c].wants_to_terminate().unwrap_or(false)
-                {
+                if e.status() == Some(Status::Discard) && self.instances[c].wants_to_terminate().unwrap_or(false) {
                     let log = match &e {
                         FmuError::Call(ce) => ce.log.iter().map(|m| m.to_string()).collect(),
                         _ => Vec::new(),
                     };
-                    outcome = Outcome::TerminatedByFmu {
-                        component: self.names[c].clone(),
-                        time: t,
-                        log,
-                    };
+                    outcome = Outcome::TerminatedByFmu { component: self.names[c].clone(), time: t, log };
                     break;
                 }
-                return Err(MasterError::Step {
-                    component: self.names[c].clone(),
-                    time: t,
-                    source: Box::new(e),
-                });
+                return Err(MasterError::Step { component: self.names[c].clone(), time: t, source: Box::new(e) });
             }
             if (k + 1) % every == 0 || k + 1 == n {
                 let t1 = exp.time(k + 1);
@@ -682,11 +610,7 @@ impl Master {
 }
 
 /// Build, run and drop a master: the whole simulation in one call.
-pub fn simulate(
-    system: &System,
-    exp: &Experiment,
-    record: &[VarRef],
-) -> Result<(Recording, Outcome), MasterError> {
+pub fn simulate(system: &System, exp: &Experiment, record: &[VarRef]) -> Result<(Recording, Outcome), MasterError> {
     let mut m = Master::new(system, record)?;
     m.run(exp)
 }
@@ -696,9 +620,7 @@ fn coerce(v: &Variable, value: Value) -> Option<Value> {
         (VarType::Real, Value::Real(_)) => Some(value),
         (VarType::Real, Value::Integer(i)) => Some(Value::Real(i as f64)),
         (VarType::Integer | VarType::Enumeration, Value::Integer(_)) => Some(value),
-        (VarType::Integer | VarType::Enumeration, Value::Real(r))
-            if r.fract() == 0.0 && r.abs() < 2.2e9 =>
-        {
+        (VarType::Integer | VarType::Enumeration, Value::Real(r)) if r.fract() == 0.0 && r.abs() < 2.2e9 => {
             Some(Value::Integer(r as i32))
         }
         (VarType::Boolean, Value::Boolean(_)) => Some(value),

@@ -33,25 +33,15 @@ pub struct Recording {
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     #[error("{}: {source}", file.display())]
-    Io {
-        file: std::path::PathBuf,
-        source: io::Error,
-    },
+    Io { file: std::path::PathBuf, source: io::Error },
     #[error("{}: line {line}: {problem}", file.display())]
-    Parse {
-        file: std::path::PathBuf,
-        line: usize,
-        problem: String,
-    },
+    Parse { file: std::path::PathBuf, line: usize, problem: String },
 }
 
 impl Recording {
     /// A recording with these value columns (time is implicit and first).
     pub fn new(columns: Vec<Column>) -> Self {
-        Self {
-            columns,
-            data: Vec::new(),
-        }
+        Self { columns, data: Vec::new() }
     }
 
     /// Reserve room for `rows` rows (so recording in a loop does not reallocate).
@@ -129,10 +119,7 @@ impl Recording {
     /// Write the CSV file (created or truncated).
     pub fn write_csv(&self, path: impl AsRef<Path>) -> Result<(), RecordError> {
         let path = path.as_ref();
-        let io_err = |source| RecordError::Io {
-            file: path.to_owned(),
-            source,
-        };
+        let io_err = |source| RecordError::Io { file: path.to_owned(), source };
         let f = std::fs::File::create(path).map_err(io_err)?;
         self.write_csv_to(f).map_err(io_err)
     }
@@ -141,52 +128,25 @@ impl Recording {
     /// Every column reads back as Real.
     pub fn read_csv(path: impl AsRef<Path>) -> Result<Recording, RecordError> {
         let path = path.as_ref();
-        let perr = |line: usize, problem: String| RecordError::Parse {
-            file: path.to_owned(),
-            line,
-            problem,
-        };
-        let f = std::fs::File::open(path).map_err(|source| RecordError::Io {
-            file: path.to_owned(),
-            source,
-        })?;
+        let perr = |line: usize, problem: String| RecordError::Parse { file: path.to_owned(), line, problem };
+        let f = std::fs::File::open(path).map_err(|source| RecordError::Io { file: path.to_owned(), source })?;
         let mut lines = io::BufReader::new(f).lines();
         let header = match lines.next() {
             Some(Ok(h)) => h,
-            Some(Err(source)) => {
-                return Err(RecordError::Io {
-                    file: path.to_owned(),
-                    source,
-                })
-            }
+            Some(Err(source)) => return Err(RecordError::Io { file: path.to_owned(), source }),
             None => return Err(perr(1, "empty file (no header)".into())),
         };
-        let names: Vec<String> = header
-            .split(',')
-            .map(|s| s.trim().trim_matches('"').replace("\"\"", "\""))
-            .collect();
+        let names: Vec<String> = header.split(',').map(|s| s.trim().trim_matches('"').replace("\"\"", "\"")).collect();
         if names.first().map(String::as_str) != Some("time") {
             return Err(perr(
                 1,
-                format!(
-                    "first column is '{}', not 'time'",
-                    names.first().cloned().unwrap_or_default()
-                ),
+                format!("first column is '{}', not 'time'", names.first().cloned().unwrap_or_default()),
             ));
         }
-        let columns = names[1..]
-            .iter()
-            .map(|n| Column {
-                name: n.clone(),
-                kind: ColumnKind::Real,
-            })
-            .collect();
+        let columns = names[1..].iter().map(|n| Column { name: n.clone(), kind: ColumnKind::Real }).collect();
         let mut rec = Recording::new(columns);
         for (i, line) in lines.enumerate() {
-            let line = line.map_err(|source| RecordError::Io {
-                file: path.to_owned(),
-                source,
-            })?;
+            let line = line.map_err(|source| RecordError::Io { file: path.to_owned(), source })?;
             if line.trim().is_empty() {
                 continue;
             }
@@ -196,10 +156,7 @@ impl Recording {
                 .collect::<Result<_, _>>()
                 .map_err(|e| perr(i + 2, format!("not a number ({e})")))?;
             if vals.len() != names.len() {
-                return Err(perr(
-                    i + 2,
-                    format!("{} values for {} columns", vals.len(), names.len()),
-                ));
+                return Err(perr(i + 2, format!("{} values for {} columns", vals.len(), names.len())));
             }
             rec.data.extend_from_slice(&vals);
         }
@@ -225,18 +182,9 @@ mod tests {
 
     fn sample() -> Recording {
         let mut r = Recording::new(vec![
-            Column {
-                name: "x".into(),
-                kind: ColumnKind::Real,
-            },
-            Column {
-                name: "n".into(),
-                kind: ColumnKind::Integer,
-            },
-            Column {
-                name: "on".into(),
-                kind: ColumnKind::Boolean,
-            },
+            Column { name: "x".into(), kind: ColumnKind::Real },
+            Column { name: "n".into(), kind: ColumnKind::Integer },
+            Column { name: "on".into(), kind: ColumnKind::Boolean },
         ]);
         r.push_row(0.0, &[0.1 + 0.2, 3.0, 1.0]);
         r.push_row(1e-4, &[-1.0e-300, -7.0, 0.0]);
@@ -268,14 +216,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("bad.csv");
         std::fs::write(&p, "\"t\",\"x\"\n0,1\n").unwrap();
-        assert!(Recording::read_csv(&p)
-            .unwrap_err()
-            .to_string()
-            .contains("not 'time'"));
+        assert!(Recording::read_csv(&p).unwrap_err().to_string().contains("not 'time'"));
         std::fs::write(&p, "\"time\",\"x\"\n0,abc\n").unwrap();
-        assert!(Recording::read_csv(&p)
-            .unwrap_err()
-            .to_string()
-            .contains("line 2"));
+        assert!(Recording::read_csv(&p).unwrap_err().to_string().contains("line 2"));
     }
 }

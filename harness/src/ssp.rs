@@ -16,8 +16,7 @@ use crate::master::{Component, Connection, Experiment, System};
 const NS_SSD: &str = "http://ssp-standard.org/SSP1/SystemStructureDescription";
 const NS_SSC: &str = "http://ssp-standard.org/SSP1/SystemStructureCommon";
 const NS_SSV: &str = "http://ssp-standard.org/SSP1/SystemStructureParameterValues";
-const NS_OMS: &str =
-    "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd";
+const NS_OMS: &str = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd";
 /// The description file inside an .ssp archive.
 pub const SSD_NAME: &str = "SystemStructure.ssd";
 
@@ -26,10 +25,7 @@ pub enum SspError {
     #[error("{}: {problem}", file.display())]
     Invalid { file: PathBuf, problem: String },
     #[error("{}: {source}", file.display())]
-    Io {
-        file: PathBuf,
-        source: std::io::Error,
-    },
+    Io { file: PathBuf, source: std::io::Error },
     #[error(transparent)]
     Fmu(#[from] FmuError),
 }
@@ -106,16 +102,11 @@ pub struct Ssd {
 
 fn valid_name(s: &str) -> bool {
     let mut c = s.chars();
-    matches!(c.next(), Some(f) if f.is_ascii_alphabetic())
-        && c.all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
+    matches!(c.next(), Some(f) if f.is_ascii_alphabetic()) && c.all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
 }
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-        .replace('\'', "&apos;")
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;").replace('\'', "&apos;")
 }
 
 fn type_tag(ty: VarType) -> &'static str {
@@ -137,9 +128,7 @@ impl Ssd {
     /// Serialize to OMSimulator-compatible SSD text. Errors on names OMSimulator would reject,
     /// on String connectors, and on a missing step size (OMSimulator hangs without one).
     pub fn to_xml(&self) -> Result<String, String> {
-        let step = self
-            .step_size
-            .ok_or("the SSD needs a step size (OMSimulator's FixedStepMaster stepSize)")?;
+        let step = self.step_size.ok_or("the SSD needs a step size (OMSimulator's FixedStepMaster stepSize)")?;
         if !(step.is_finite() && step > 0.0) {
             return Err(format!("step size must be positive, got {step}"));
         }
@@ -154,17 +143,11 @@ impl Ssd {
             "<ssd:SystemStructureDescription xmlns:ssc=\"{NS_SSC}\" xmlns:ssd=\"{NS_SSD}\" xmlns:ssv=\"{NS_SSV}\" xmlns:oms=\"{NS_OMS}\" name=\"{}\" version=\"1.0\">\n",
             esc(&self.name)
         ));
-        x.push_str(&format!(
-            "  <ssd:System name=\"{}\">\n",
-            esc(&self.system_name)
-        ));
+        x.push_str(&format!("  <ssd:System name=\"{}\">\n", esc(&self.system_name)));
         x.push_str("    <ssd:Elements>\n");
         for c in &self.components {
             if !valid_name(&c.name) {
-                return Err(format!(
-                    "component name '{}' does not match [a-zA-Z][a-zA-Z0-9_]*",
-                    c.name
-                ));
+                return Err(format!("component name '{}' does not match [a-zA-Z][a-zA-Z0-9_]*", c.name));
             }
             x.push_str(&format!(
                 "      <ssd:Component name=\"{}\" type=\"application/x-fmu-sharedlibrary\" source=\"{}\">\n",
@@ -174,10 +157,7 @@ impl Ssd {
             x.push_str("        <ssd:Connectors>\n");
             for k in &c.connectors {
                 if k.ty == VarType::String {
-                    return Err(format!(
-                        "{}.{}: OMSimulator rejects String connectors",
-                        c.name, k.name
-                    ));
+                    return Err(format!("{}.{}: OMSimulator rejects String connectors", c.name, k.name));
                 }
                 x.push_str(&format!(
                     "          <ssd:Connector name=\"{}\" kind=\"{}\"><ssc:{}/></ssd:Connector>\n",
@@ -204,9 +184,7 @@ impl Ssd {
                         esc(n)
                     ));
                 }
-                x.push_str(
-                    "                </ssv:Parameters>\n              </ssv:ParameterSet>\n",
-                );
+                x.push_str("                </ssv:Parameters>\n              </ssv:ParameterSet>\n");
                 x.push_str("            </ssd:ParameterValues>\n          </ssd:ParameterBinding>\n        </ssd:ParameterBindings>\n");
             }
             x.push_str("      </ssd:Component>\n");
@@ -251,12 +229,8 @@ impl Ssd {
         file: &Path,
         read_resource: &dyn Fn(&str) -> Result<String, SspError>,
     ) -> Result<Ssd, SspError> {
-        let bad = |problem: String| SspError::Invalid {
-            file: file.to_owned(),
-            problem,
-        };
-        let doc =
-            roxmltree::Document::parse(xml).map_err(|e| bad(format!("malformed XML ({e})")))?;
+        let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
+        let doc = roxmltree::Document::parse(xml).map_err(|e| bad(format!("malformed XML ({e})")))?;
         let root = doc.root_element();
         if !is(root, NS_SSD, "SystemStructureDescription") {
             return Err(bad(format!(
@@ -266,12 +240,9 @@ impl Ssd {
         }
         let version = root.attribute("version").unwrap_or("").to_owned();
         if !matches!(version.as_str(), "1.0" | "2.0") {
-            return Err(bad(format!(
-                "SSP version \"{version}\" is not supported (1.0 or 2.0)"
-            )));
+            return Err(bad(format!("SSP version \"{version}\" is not supported (1.0 or 2.0)")));
         }
-        let system =
-            kid(root, NS_SSD, "System").ok_or_else(|| bad("no ssd:System element".into()))?;
+        let system = kid(root, NS_SSD, "System").ok_or_else(|| bad("no ssd:System element".into()))?;
         let mut components = Vec::new();
         let mut system_params: Vec<(String, Value)> = Vec::new();
         if let Some(pb) = kid(system, NS_SSD, "ParameterBindings") {
@@ -288,19 +259,14 @@ impl Ssd {
                 if !is(el, NS_SSD, "Component") {
                     continue; // ssd:SignalDictionaryReference and the like carry no FMU
                 }
-                let name = el
-                    .attribute("name")
-                    .ok_or_else(|| bad("a component without a name".into()))?
-                    .to_owned();
+                let name = el.attribute("name").ok_or_else(|| bad("a component without a name".into()))?.to_owned();
                 if let Some(t) = el.attribute("type") {
                     if t != "application/x-fmu-sharedlibrary" {
                         return Err(bad(format!("component '{name}': type '{t}' is not an FMU")));
                     }
                 }
-                let source = el
-                    .attribute("source")
-                    .ok_or_else(|| bad(format!("component '{name}' has no source")))?
-                    .to_owned();
+                let source =
+                    el.attribute("source").ok_or_else(|| bad(format!("component '{name}' has no source")))?.to_owned();
                 let mut connectors = Vec::new();
                 if let Some(cs) = kid(el, NS_SSD, "Connectors") {
                     for c in cs.children().filter(|n| is(*n, NS_SSD, "Connector")) {
@@ -308,31 +274,19 @@ impl Ssd {
                         let kind = c
                             .attribute("kind")
                             .and_then(ConnectorKind::parse)
-                            .ok_or_else(|| {
-                                bad(format!("connector {name}.{cname}: missing or unknown kind"))
-                            })?;
-                        let ty = c.children().filter(|n| n.is_element()).find_map(|t| {
-                            match t.tag_name().name() {
-                                "Real" => Some(VarType::Real),
-                                "Integer" => Some(VarType::Integer),
-                                "Boolean" => Some(VarType::Boolean),
-                                "Enumeration" => Some(VarType::Enumeration),
-                                "String" => Some(VarType::String),
-                                _ => None,
-                            }
+                            .ok_or_else(|| bad(format!("connector {name}.{cname}: missing or unknown kind")))?;
+                        let ty = c.children().filter(|n| n.is_element()).find_map(|t| match t.tag_name().name() {
+                            "Real" => Some(VarType::Real),
+                            "Integer" => Some(VarType::Integer),
+                            "Boolean" => Some(VarType::Boolean),
+                            "Enumeration" => Some(VarType::Enumeration),
+                            "String" => Some(VarType::String),
+                            _ => None,
                         });
                         match ty {
                             Some(VarType::String) => continue, // OMSimulator exports these; we do not use them
-                            Some(ty) => connectors.push(Connector {
-                                name: cname,
-                                kind,
-                                ty,
-                            }),
-                            None => connectors.push(Connector {
-                                name: cname,
-                                kind,
-                                ty: VarType::Real,
-                            }),
+                            Some(ty) => connectors.push(Connector { name: cname, kind, ty }),
+                            None => connectors.push(Connector { name: cname, kind, ty: VarType::Real }),
                         }
                     }
                 }
@@ -340,20 +294,13 @@ impl Ssd {
                 if let Some(pb) = kid(el, NS_SSD, "ParameterBindings") {
                     parameters = read_bindings(pb, file, read_resource)?;
                 }
-                components.push(SspComponent {
-                    name,
-                    source,
-                    connectors,
-                    parameters,
-                });
+                components.push(SspComponent { name, source, connectors, parameters });
             }
         }
         // System-level bindings name "component.variable".
         for (n, v) in system_params {
             let (c, var) = n.split_once('.').ok_or_else(|| {
-                bad(format!(
-                    "system parameter '{n}' does not name a component ('component.variable')"
-                ))
+                bad(format!("system parameter '{n}' does not name a component ('component.variable')"))
             })?;
             let comp = components
                 .iter_mut()
@@ -366,37 +313,28 @@ impl Ssd {
             for c in cs.children().filter(|n| is(*n, NS_SSD, "Connection")) {
                 let get = |a: &str| c.attribute(a).map(str::to_owned);
                 let (Some(sc), Some(ec)) = (get("startConnector"), get("endConnector")) else {
-                    return Err(bad(
-                        "a connection without startConnector/endConnector".into()
-                    ));
+                    return Err(bad("a connection without startConnector/endConnector".into()));
                 };
                 let (Some(se), Some(ee)) = (get("startElement"), get("endElement")) else {
-                    return Err(bad(format!("connection {sc} -> {ec}: connections to the system's own connectors are not supported")));
+                    return Err(bad(format!(
+                        "connection {sc} -> {ec}: connections to the system's own connectors are not supported"
+                    )));
                 };
-                connections.push(Connection {
-                    from: (se, sc),
-                    to: (ee, ec),
-                });
+                connections.push(Connection { from: (se, sc), to: (ee, ec) });
             }
         }
         let de = kid(root, NS_SSD, "DefaultExperiment");
         let num = |n: Option<roxmltree::Node<'_, '_>>, a: &str| -> Result<Option<f64>, SspError> {
             match n.and_then(|n| n.attribute(a)) {
                 None => Ok(None),
-                Some(s) => s
-                    .trim()
-                    .parse::<f64>()
-                    .map(Some)
-                    .map_err(|_| bad(format!("{a}=\"{s}\" is not a number"))),
+                Some(s) => s.trim().parse::<f64>().map(Some).map_err(|_| bad(format!("{a}=\"{s}\" is not a number"))),
             }
         };
         let (start_time, stop_time) = (num(de, "startTime")?, num(de, "stopTime")?);
         // The step size: OMSimulator's annotation, wherever in the system's annotations it is.
         let fixed = kid(system, NS_SSD, "Annotations").and_then(|a| {
             a.children()
-                .filter(|n| {
-                    is(*n, NS_SSC, "Annotation") && n.attribute("type") == Some("org.openmodelica")
-                })
+                .filter(|n| is(*n, NS_SSC, "Annotation") && n.attribute("type") == Some("org.openmodelica"))
                 .flat_map(|n| n.descendants())
                 .find(|n| n.tag_name().name() == "FixedStepMaster")
         });
@@ -415,16 +353,10 @@ impl Ssd {
 }
 
 fn is(n: roxmltree::Node<'_, '_>, ns: &str, local: &str) -> bool {
-    n.is_element()
-        && n.tag_name().name() == local
-        && n.tag_name().namespace().is_none_or(|u| u == ns)
+    n.is_element() && n.tag_name().name() == local && n.tag_name().namespace().is_none_or(|u| u == ns)
 }
 
-fn kid<'a, 'i>(
-    n: roxmltree::Node<'a, 'i>,
-    ns: &str,
-    local: &str,
-) -> Option<roxmltree::Node<'a, 'i>> {
+fn kid<'a, 'i>(n: roxmltree::Node<'a, 'i>, ns: &str, local: &str) -> Option<roxmltree::Node<'a, 'i>> {
     n.children().find(|c| is(*c, ns, local))
 }
 
@@ -433,21 +365,14 @@ fn read_bindings(
     file: &Path,
     read_resource: &dyn Fn(&str) -> Result<String, SspError>,
 ) -> Result<Vec<(String, Value)>, SspError> {
-    let bad = |problem: String| SspError::Invalid {
-        file: file.to_owned(),
-        problem,
-    };
+    let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
     let mut out = Vec::new();
     for b in pb.children().filter(|n| is(*n, NS_SSD, "ParameterBinding")) {
         let prefix = b.attribute("prefix").unwrap_or("");
         let sets: Vec<(String, Vec<(String, Value)>)> = if let Some(src) = b.attribute("source") {
             let text = read_resource(src)?;
-            let doc = roxmltree::Document::parse(&text)
-                .map_err(|e| bad(format!("{src}: malformed XML ({e})")))?;
-            vec![(
-                src.to_owned(),
-                read_parameter_set(doc.root_element(), file)?,
-            )]
+            let doc = roxmltree::Document::parse(&text).map_err(|e| bad(format!("{src}: malformed XML ({e})")))?;
+            vec![(src.to_owned(), read_parameter_set(doc.root_element(), file)?)]
         } else if let Some(vals) = kid(b, NS_SSD, "ParameterValues") {
             vals.children()
                 .filter(|n| is(*n, NS_SSV, "ParameterSet"))
@@ -463,35 +388,21 @@ fn read_bindings(
     Ok(out)
 }
 
-fn read_parameter_set(
-    set: roxmltree::Node<'_, '_>,
-    file: &Path,
-) -> Result<Vec<(String, Value)>, SspError> {
-    let bad = |problem: String| SspError::Invalid {
-        file: file.to_owned(),
-        problem,
-    };
+fn read_parameter_set(set: roxmltree::Node<'_, '_>, file: &Path) -> Result<Vec<(String, Value)>, SspError> {
+    let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
     if !is(set, NS_SSV, "ParameterSet") {
-        return Err(bad(format!(
-            "<{}> is not an ssv:ParameterSet",
-            set.tag_name().name()
-        )));
+        return Err(bad(format!("<{}> is not an ssv:ParameterSet", set.tag_name().name())));
     }
     let mut out = Vec::new();
     let Some(params) = kid(set, NS_SSV, "Parameters") else {
         return Ok(out);
     };
     for p in params.children().filter(|n| is(*n, NS_SSV, "Parameter")) {
-        let name = p
-            .attribute("name")
-            .ok_or_else(|| bad("a parameter without a name".into()))?
-            .to_owned();
+        let name = p.attribute("name").ok_or_else(|| bad("a parameter without a name".into()))?.to_owned();
         let Some(v) = p.children().find(|n| n.is_element()) else {
             return Err(bad(format!("parameter '{name}' has no value")));
         };
-        let text = v
-            .attribute("value")
-            .ok_or_else(|| bad(format!("parameter '{name}' has no value attribute")))?;
+        let text = v.attribute("value").ok_or_else(|| bad(format!("parameter '{name}' has no value attribute")))?;
         let value = match v.tag_name().name() {
             "Real" => text.trim().parse::<f64>().map(Value::Real).ok(),
             "Integer" => text.trim().parse::<i32>().map(Value::Integer).ok(),
@@ -502,11 +413,9 @@ fn read_parameter_set(
             },
             "Enumeration" => match text.trim().parse::<i32>() {
                 Ok(i) => Some(Value::Integer(i)),
-                Err(_) => {
-                    return Err(bad(format!(
-                        "parameter '{name}': Enumeration by item name ('{text}') is not supported; give its integer value"
-                    )))
-                }
+                Err(_) => return Err(bad(format!(
+                    "parameter '{name}': Enumeration by item name ('{text}') is not supported; give its integer value"
+                ))),
             },
             "String" => continue,
             other => return Err(bad(format!("parameter '{name}': unknown value type ssv:{other}"))),
@@ -533,10 +442,7 @@ pub fn describe(
     connections: &[Connection],
     exp: &Experiment,
 ) -> Result<Ssd, SspError> {
-    let bad = |problem: String| SspError::Invalid {
-        file: PathBuf::from(name),
-        problem,
-    };
+    let bad = |problem: String| SspError::Invalid { file: PathBuf::from(name), problem };
     let mut out = Vec::new();
     for c in components {
         let mut connectors: Vec<Connector> = Vec::new();
@@ -552,11 +458,7 @@ pub fn describe(
                 Causality::CalculatedParameter => ConnectorKind::CalculatedParameter,
                 _ => ConnectorKind::Unspecified,
             };
-            connectors.push(Connector {
-                name: v.name.clone(),
-                kind,
-                ty: v.ty,
-            });
+            connectors.push(Connector { name: v.name.clone(), kind, ty: v.ty });
             Ok(())
         };
         for k in connections {
@@ -598,14 +500,8 @@ pub fn describe(
 
 /// Write a self-contained .ssp: the SSD and every component's FMU file under resources/.
 pub fn write_ssp(path: &Path, ssd: &Ssd, fmus: &[(&str, &Path)]) -> Result<(), SspError> {
-    let invalid = |problem: String| SspError::Invalid {
-        file: path.to_owned(),
-        problem,
-    };
-    let io = |source: std::io::Error| SspError::Io {
-        file: path.to_owned(),
-        source,
-    };
+    let invalid = |problem: String| SspError::Invalid { file: path.to_owned(), problem };
+    let io = |source: std::io::Error| SspError::Io { file: path.to_owned(), source };
     let xml = ssd.to_xml().map_err(invalid)?;
     for c in &ssd.components {
         if !fmus.iter().any(|(s, _)| *s == c.source) {
@@ -614,10 +510,8 @@ pub fn write_ssp(path: &Path, ssd: &Ssd, fmus: &[(&str, &Path)]) -> Result<(), S
     }
     let f = std::fs::File::create(path).map_err(io)?;
     let mut z = zip::ZipWriter::new(f);
-    let deflate = zip::write::SimpleFileOptions::default()
-        .compression_method(zip::CompressionMethod::Deflated);
-    let stored =
-        zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
+    let deflate = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+    let stored = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
     let zerr = |e: zip::result::ZipError| invalid(format!("cannot write the archive ({e})"));
     z.start_file(SSD_NAME, deflate).map_err(zerr)?;
     z.write_all(xml.as_bytes()).map_err(io)?;
@@ -629,15 +523,8 @@ pub fn write_ssp(path: &Path, ssd: &Ssd, fmus: &[(&str, &Path)]) -> Result<(), S
         unpack::safe_relative_path(source)
             .ok()
             .flatten()
-            .ok_or_else(|| {
-                invalid(format!(
-                    "resource path '{source}' is not a safe relative path"
-                ))
-            })?;
-        let bytes = std::fs::read(file).map_err(|source| SspError::Io {
-            file: file.to_path_buf(),
-            source,
-        })?;
+            .ok_or_else(|| invalid(format!("resource path '{source}' is not a safe relative path")))?;
+        let bytes = std::fs::read(file).map_err(|source| SspError::Io { file: file.to_path_buf(), source })?;
         z.start_file(*source, stored).map_err(zerr)?;
         z.write_all(&bytes).map_err(io)?;
         written.push(source);
@@ -657,12 +544,7 @@ impl SspPackage {
     /// Unpack safely (same rules as FMUs) and parse SystemStructure.ssd.
     pub fn open(path: impl AsRef<Path>, options: &LoadOptions) -> Result<SspPackage, SspError> {
         let path = path.as_ref();
-        let dir = unpack::unpack(
-            path,
-            options.temp_parent.as_deref(),
-            &options.limits,
-            SSD_NAME,
-        )?;
+        let dir = unpack::unpack(path, options.temp_parent.as_deref(), &options.limits, SSD_NAME)?;
         let ssd_path = dir.path().join(SSD_NAME);
         let xml = std::fs::read_to_string(&ssd_path).map_err(|e| SspError::Invalid {
             file: path.to_owned(),
@@ -671,17 +553,10 @@ impl SspPackage {
         let root = dir.path().to_path_buf();
         let read = |rel: &str| -> Result<String, SspError> {
             let p = resolve(&root, rel, path)?;
-            std::fs::read_to_string(&p).map_err(|source| SspError::Io {
-                file: path.join(rel),
-                source,
-            })
+            std::fs::read_to_string(&p).map_err(|source| SspError::Io { file: path.join(rel), source })
         };
         let ssd = Ssd::from_xml(&xml, path, &read)?;
-        Ok(SspPackage {
-            ssd,
-            path: path.to_owned(),
-            dir,
-        })
+        Ok(SspPackage { ssd, path: path.to_owned(), dir })
     }
 
     /// The unpacked location of a component's FMU.
@@ -694,26 +569,15 @@ impl SspPackage {
         let mut components = Vec::new();
         for c in &self.ssd.components {
             let fmu = Fmu::load(self.fmu_path(c)?, options)?;
-            components.push(Component {
-                name: c.name.clone(),
-                fmu,
-                start_values: c.parameters.clone(),
-            });
+            components.push(Component { name: c.name.clone(), fmu, start_values: c.parameters.clone() });
         }
-        Ok(System {
-            components,
-            connections: self.ssd.connections.clone(),
-        })
+        Ok(System { components, connections: self.ssd.connections.clone() })
     }
 
     /// The experiment the SSD describes (start 0 and stop 1 when absent), if it has a step size.
     pub fn experiment(&self) -> Option<Experiment> {
         let step = self.ssd.step_size?;
-        Some(Experiment::new(
-            self.ssd.start_time.unwrap_or(0.0),
-            self.ssd.stop_time.unwrap_or(1.0),
-            step,
-        ))
+        Some(Experiment::new(self.ssd.start_time.unwrap_or(0.0), self.ssd.stop_time.unwrap_or(1.0), step))
     }
 }
 
@@ -754,16 +618,8 @@ mod tests {
                     name: "controller".into(),
                     source: "resources/StageController.fmu".into(),
                     connectors: vec![
-                        Connector {
-                            name: "x_meas".into(),
-                            kind: ConnectorKind::Input,
-                            ty: VarType::Real,
-                        },
-                        Connector {
-                            name: "u".into(),
-                            kind: ConnectorKind::Output,
-                            ty: VarType::Real,
-                        },
+                        Connector { name: "x_meas".into(), kind: ConnectorKind::Input, ty: VarType::Real },
+                        Connector { name: "u".into(), kind: ConnectorKind::Output, ty: VarType::Real },
                         Connector {
                             name: "algorithm".into(),
                             kind: ConnectorKind::Parameter,
@@ -779,26 +635,11 @@ mod tests {
                     name: "plant".into(),
                     source: "resources/PiezoStage.fmu".into(),
                     connectors: vec![
-                        Connector {
-                            name: "u".into(),
-                            kind: ConnectorKind::Input,
-                            ty: VarType::Real,
-                        },
-                        Connector {
-                            name: "x".into(),
-                            kind: ConnectorKind::Output,
-                            ty: VarType::Real,
-                        },
-                        Connector {
-                            name: "noise_on".into(),
-                            kind: ConnectorKind::Parameter,
-                            ty: VarType::Boolean,
-                        },
+                        Connector { name: "u".into(), kind: ConnectorKind::Input, ty: VarType::Real },
+                        Connector { name: "x".into(), kind: ConnectorKind::Output, ty: VarType::Real },
+                        Connector { name: "noise_on".into(), kind: ConnectorKind::Parameter, ty: VarType::Boolean },
                     ],
-                    parameters: vec![
-                        ("noise_on".into(), Value::Boolean(false)),
-                        ("a0".into(), Value::Real(-2000.0)),
-                    ],
+                    parameters: vec![("noise_on".into(), Value::Boolean(false)), ("a0".into(), Value::Real(-2000.0))],
                 },
             ],
             connections: vec![
@@ -812,10 +653,7 @@ mod tests {
     }
 
     fn no_resources(_: &str) -> Result<String, SspError> {
-        Err(SspError::Invalid {
-            file: "x".into(),
-            problem: "no resources".into(),
-        })
+        Err(SspError::Invalid { file: "x".into(), problem: "no resources".into() })
     }
 
     #[test]
@@ -873,34 +711,20 @@ mod tests {
         assert_eq!(p.connectors.len(), 1, "String connector skipped");
         assert_eq!(
             p.parameters,
-            vec![
-                ("n".into(), Value::Integer(4)),
-                ("mode".into(), Value::Integer(2)),
-                ("k".into(), Value::Real(2.5))
-            ]
+            vec![("n".into(), Value::Integer(4)), ("mode".into(), Value::Integer(2)), ("k".into(), Value::Real(2.5))]
         );
     }
 
     #[test]
     fn reader_errors_name_the_problem() {
         let f = Path::new("bad.ssd");
-        let e = Ssd::from_xml("<x/>", f, &no_resources)
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("bad.ssd") && e.contains("not ssd:SystemStructureDescription"),
-            "{e}"
-        );
+        let e = Ssd::from_xml("<x/>", f, &no_resources).unwrap_err().to_string();
+        assert!(e.contains("bad.ssd") && e.contains("not ssd:SystemStructureDescription"), "{e}");
         let mut s = sample().to_xml().unwrap();
-        s = s.replace(
-            "version=\"1.0\">\n  <ssd:System",
-            "version=\"3.1\">\n  <ssd:System",
-        );
+        s = s.replace("version=\"1.0\">\n  <ssd:System", "version=\"3.1\">\n  <ssd:System");
         let e = Ssd::from_xml(&s, f, &no_resources).unwrap_err().to_string();
         assert!(e.contains("\"3.1\""), "{e}");
-        let e = Ssd::from_xml("<ssd:Sys", f, &no_resources)
-            .unwrap_err()
-            .to_string();
+        let e = Ssd::from_xml("<ssd:Sys", f, &no_resources).unwrap_err().to_string();
         assert!(e.contains("malformed XML"), "{e}");
     }
 

@@ -8,10 +8,7 @@ use common::*;
 use harness::fmu::{Causality, Fmu, FmuError, LoadOptions, Status, UnpackLimits, Value, VarType};
 
 fn opts(tmp: &Path) -> LoadOptions {
-    LoadOptions {
-        temp_parent: Some(tmp.to_path_buf()),
-        ..Default::default()
-    }
+    LoadOptions { temp_parent: Some(tmp.to_path_buf()), ..Default::default() }
 }
 
 /// Load `fmu` with the temp parent `tmp`, expect an error containing every `needles`, and
@@ -20,10 +17,7 @@ fn expect_error(fmu: &Path, tmp: &Path, needles: &[&str]) -> FmuError {
     let before = list_dir(tmp);
     let err = Fmu::load(fmu, &opts(tmp)).expect_err("load must fail");
     let msg = err.to_string();
-    assert!(
-        msg.contains(&fmu.display().to_string()),
-        "message names the file: {msg}"
-    );
+    assert!(msg.contains(&fmu.display().to_string()), "message names the file: {msg}");
     for n in needles {
         assert!(msg.contains(n), "message {msg:?} should contain {n:?}");
     }
@@ -42,11 +36,7 @@ fn setup() -> Setup {
     let root = dir.path().to_path_buf();
     let tmp = root.join("tmp");
     std::fs::create_dir(&tmp).unwrap();
-    Setup {
-        _dir: dir,
-        root,
-        tmp,
-    }
+    Setup { _dir: dir, root, tmp }
 }
 
 fn md() -> Vec<u8> {
@@ -57,13 +47,7 @@ fn md() -> Vec<u8> {
 fn zip_slip_entry_is_rejected() {
     let s = setup();
     let f = s.root.join("slip.fmu");
-    write_zip(
-        &f,
-        &[
-            Entry::File("modelDescription.xml", md()),
-            Entry::File("resources/../../evil.txt", b"x".to_vec()),
-        ],
-    );
+    write_zip(&f, &[Entry::File("modelDescription.xml", md()), Entry::File("resources/../../evil.txt", b"x".to_vec())]);
     expect_error(&f, &s.tmp, &["'..'", "resources/../../evil.txt"]);
     assert!(!s.root.join("evil.txt").exists() && !s.tmp.join("evil.txt").exists());
 }
@@ -74,13 +58,7 @@ fn absolute_path_entry_is_rejected() {
     let f = s.root.join("abs.fmu");
     let target = s.root.join("absolute-evil.txt");
     let name = target.display().to_string();
-    write_zip(
-        &f,
-        &[
-            Entry::File("modelDescription.xml", md()),
-            Entry::File(&name, b"x".to_vec()),
-        ],
-    );
+    write_zip(&f, &[Entry::File("modelDescription.xml", md()), Entry::File(&name, b"x".to_vec())]);
     expect_error(&f, &s.tmp, &["absolute path"]);
     assert!(!target.exists());
 }
@@ -89,13 +67,7 @@ fn absolute_path_entry_is_rejected() {
 fn symlink_entry_is_rejected() {
     let s = setup();
     let f = s.root.join("link.fmu");
-    write_zip(
-        &f,
-        &[
-            Entry::File("modelDescription.xml", md()),
-            Entry::Symlink("resources/passwd", "/etc/passwd"),
-        ],
-    );
+    write_zip(&f, &[Entry::File("modelDescription.xml", md()), Entry::Symlink("resources/passwd", "/etc/passwd")]);
     expect_error(&f, &s.tmp, &["symbolic link", "resources/passwd"]);
 }
 
@@ -132,13 +104,7 @@ fn missing_model_description_is_rejected() {
 fn malformed_xml_is_rejected() {
     let s = setup();
     let f = s.root.join("badxml.fmu");
-    write_zip(
-        &f,
-        &[Entry::File(
-            "modelDescription.xml",
-            b"<fmiModelDescription fmiVersion=\"2.0\"><CoSim".to_vec(),
-        )],
-    );
+    write_zip(&f, &[Entry::File("modelDescription.xml", b"<fmiModelDescription fmiVersion=\"2.0\"><CoSim".to_vec())]);
     expect_error(&f, &s.tmp, &["malformed XML"]);
 }
 
@@ -147,10 +113,7 @@ fn fmi3_description_is_rejected() {
     let s = setup();
     let f = s.root.join("fmi3.fmu");
     let xml = r#"<?xml version="1.0"?><fmiModelDescription fmiVersion="3.0" modelName="M" instantiationToken="{x}"><CoSimulation modelIdentifier="M"/><ModelVariables/><ModelStructure/></fmiModelDescription>"#;
-    write_zip(
-        &f,
-        &[Entry::File("modelDescription.xml", xml.as_bytes().to_vec())],
-    );
+    write_zip(&f, &[Entry::File("modelDescription.xml", xml.as_bytes().to_vec())]);
     let e = expect_error(&f, &s.tmp, &["\"3.0\"", "not supported"]);
     assert!(matches!(e, FmuError::UnsupportedVersion { .. }));
 }
@@ -161,29 +124,15 @@ fn model_exchange_only_is_rejected() {
     let f = s.root.join("me.fmu");
     let xml = test_model_description("M", GUID).replace("<CoSimulation modelIdentifier=\"M\" canHandleVariableCommunicationStepSize=\"true\" canGetAndSetFMUstate=\"true\"/>", "<ModelExchange modelIdentifier=\"M\"/>");
     write_zip(&f, &[Entry::File("modelDescription.xml", xml.into_bytes())]);
-    expect_error(
-        &f,
-        &s.tmp,
-        &["not a Co-Simulation FMU", "Model Exchange only"],
-    );
+    expect_error(&f, &s.tmp, &["not a Co-Simulation FMU", "Model Exchange only"]);
 }
 
 #[test]
 fn missing_linux64_binary_is_rejected() {
     let s = setup();
     let f = s.root.join("nobin.fmu");
-    write_zip(
-        &f,
-        &[
-            Entry::File("modelDescription.xml", md()),
-            Entry::File("binaries/win64/M.dll", b"MZ".to_vec()),
-        ],
-    );
-    expect_error(
-        &f,
-        &s.tmp,
-        &["binaries/linux64/M.so", "no binary for this platform"],
-    );
+    write_zip(&f, &[Entry::File("modelDescription.xml", md()), Entry::File("binaries/win64/M.dll", b"MZ".to_vec())]);
+    expect_error(&f, &s.tmp, &["binaries/linux64/M.so", "no binary for this platform"]);
 }
 
 #[test]
@@ -197,11 +146,7 @@ fn decompression_bomb_is_stopped_at_the_limit() {
     };
     let load = |f: &Path| {
         let before = list_dir(&s.tmp);
-        let o = LoadOptions {
-            temp_parent: Some(s.tmp.clone()),
-            limits,
-            ..Default::default()
-        };
+        let o = LoadOptions { temp_parent: Some(s.tmp.clone()), limits, ..Default::default() };
         let e = Fmu::load(f, &o).unwrap_err().to_string();
         assert_eq!(list_dir(&s.tmp), before);
         e
@@ -210,27 +155,18 @@ fn decompression_bomb_is_stopped_at_the_limit() {
     let f = s.root.join("bomb.fmu");
     write_zip(
         &f,
-        &[
-            Entry::File("modelDescription.xml", md()),
-            Entry::File("resources/zeros.bin", vec![0u8; 64 << 20]),
-        ],
+        &[Entry::File("modelDescription.xml", md()), Entry::File("resources/zeros.bin", vec![0u8; 64 << 20])],
     );
     assert!(std::fs::metadata(&f).unwrap().len() < 1 << 20);
     let e = load(&f);
-    assert!(
-        e.contains("resources/zeros.bin") && e.contains("decompression bomb"),
-        "{e}"
-    );
+    assert!(e.contains("resources/zeros.bin") && e.contains("decompression bomb"), "{e}");
     // The same in the model description (a tighter bound).
     let mut xml = md();
     xml.extend(std::iter::repeat_n(b' ', 1 << 20));
     let f = s.root.join("xmlbomb.fmu");
     write_zip(&f, &[Entry::File("modelDescription.xml", xml)]);
     let e = load(&f);
-    assert!(
-        e.contains("modelDescription.xml") && e.contains(&(64u64 << 10).to_string()),
-        "{e}"
-    );
+    assert!(e.contains("modelDescription.xml") && e.contains(&(64u64 << 10).to_string()), "{e}");
     // Many entries each under the per-entry bound but over the total.
     let f = s.root.join("total.fmu");
     let chunk = vec![0u8; 900 << 10];
@@ -246,11 +182,7 @@ fn decompression_bomb_is_stopped_at_the_limit() {
 fn missing_functions_are_all_named() {
     let s = setup();
     let f = build_test_fmu(&s.root, "Partial", &["OMIT_SOME"]);
-    let e = expect_error(
-        &f,
-        &s.tmp,
-        &["fmi2CancelStep", "fmi2GetStringStatus", "2 required"],
-    );
+    let e = expect_error(&f, &s.tmp, &["fmi2CancelStep", "fmi2GetStringStatus", "2 required"]);
     assert!(matches!(e, FmuError::MissingFunctions { ref missing, .. } if missing.len() == 2));
 }
 
@@ -264,24 +196,15 @@ fn wrong_guid_is_rejected_at_instantiate_with_the_fmu_log() {
     write_zip(
         &f,
         &[
-            Entry::File(
-                "modelDescription.xml",
-                test_model_description("G", "{another-guid}").into_bytes(),
-            ),
+            Entry::File("modelDescription.xml", test_model_description("G", "{another-guid}").into_bytes()),
             Entry::File("binaries/linux64/G.so", std::fs::read(lib).unwrap()),
         ],
     );
     let fmu = Fmu::load(&f, &opts(&s.tmp)).unwrap();
     let e = fmu.instantiate("g1").unwrap_err().to_string();
-    assert!(
-        e.contains("fmi2Instantiate returned NULL") && e.contains("wrong GUID {another-guid}"),
-        "{e}"
-    );
+    assert!(e.contains("fmi2Instantiate returned NULL") && e.contains("wrong GUID {another-guid}"), "{e}");
     drop(fmu);
-    assert!(
-        list_dir(&s.tmp).is_empty(),
-        "unpack dir removed with the last handle"
-    );
+    assert!(list_dir(&s.tmp).is_empty(), "unpack dir removed with the last handle");
 }
 
 #[test]
@@ -293,23 +216,14 @@ fn variables_instance_calls_and_cleanup() {
     assert!(fmu.unpacked_dir().join("resources/readme.txt").is_file());
     assert_eq!(fmu.model_identifier(), "Good");
     let y = fmu.variable("y").unwrap();
-    assert_eq!(
-        (y.vr, y.ty, y.causality),
-        (3, VarType::Real, Causality::Output)
-    );
+    assert_eq!((y.vr, y.ty, y.causality), (3, VarType::Real, Causality::Output));
     assert!(y.has_no_feedthrough());
     assert!(!fmu.variable("ku").unwrap().has_no_feedthrough());
     assert_eq!(fmu.variable("mode").unwrap().ty, VarType::Enumeration);
     assert_eq!(fmu.variable("mode").unwrap().start, Some(Value::Integer(1)));
-    assert_eq!(
-        fmu.variable("enable").unwrap().start,
-        Some(Value::Boolean(true))
-    );
+    assert_eq!(fmu.variable("enable").unwrap().start, Some(Value::Boolean(true)));
     let e = fmu.variable("ky").unwrap_err().to_string();
-    assert!(
-        e.contains("no variable named 'ky'") && e.contains("'ku'"),
-        "{e}"
-    );
+    assert!(e.contains("no variable named 'ky'") && e.contains("'ku'"), "{e}");
     assert_eq!(fmu.outputs().count(), 4);
 
     let mut a = fmu.instantiate("a").unwrap();
@@ -340,10 +254,7 @@ fn variables_instance_calls_and_cleanup() {
     // A bad value reference: fmi2Error with the FMU's message.
     let e = a.get_real(&[77], &mut r[..1]).unwrap_err();
     assert_eq!(e.status(), Some(Status::Error));
-    assert!(
-        e.to_string().contains("no Real with value reference 77"),
-        "{e}"
-    );
+    assert!(e.to_string().contains("no Real with value reference 77"), "{e}");
     // Length mismatch is caught before the call.
     assert!(a.set_real(&[0, 1], &[1.0]).is_err());
     drop(a);
@@ -365,10 +276,7 @@ fn discard_and_error_carry_the_fmu_log() {
     let e = a.do_step(0.2, 0.1).unwrap_err();
     assert_eq!(e.status(), Some(Status::Discard));
     // The printf-style message went through the variadic logger ('%%' and '%s' expanded).
-    assert!(
-        e.to_string().contains("cannot go on at t=0.2 (100% sure)"),
-        "{e}"
-    );
+    assert!(e.to_string().contains("cannot go on at t=0.2 (100% sure)"), "{e}");
     assert!(a.wants_to_terminate().unwrap());
 
     let f = build_test_fmu(&s.root, "Err", &["ERROR_AT_STEP=1"]);

@@ -17,53 +17,27 @@ struct Stub {
 impl Stub {
     fn load(path: &Path) -> Stub {
         // SAFETY: our own test library.
-        Stub {
-            lib: unsafe { libloading::Library::new(path) }.unwrap(),
-        }
+        Stub { lib: unsafe { libloading::Library::new(path) }.unwrap() }
     }
     fn count(&self, which: i32) -> i32 {
-        unsafe {
-            self.lib
-                .get::<unsafe extern "C" fn(i32) -> i32>(b"stub_count\0")
-                .unwrap()(which)
-        }
+        unsafe { self.lib.get::<unsafe extern "C" fn(i32) -> i32>(b"stub_count\0").unwrap()(which) }
     }
     fn ao_code(&self) -> u32 {
-        unsafe {
-            self.lib
-                .get::<unsafe extern "C" fn(u32) -> u32>(b"stub_ao_code\0")
-                .unwrap()(0)
-        }
+        unsafe { self.lib.get::<unsafe extern "C" fn(u32) -> u32>(b"stub_ao_code\0").unwrap()(0) }
     }
     fn force_ai_code(&self, c: i64) {
-        unsafe {
-            self.lib
-                .get::<unsafe extern "C" fn(i64)>(b"stub_force_ai_code\0")
-                .unwrap()(c)
-        }
+        unsafe { self.lib.get::<unsafe extern "C" fn(i64)>(b"stub_force_ai_code\0").unwrap()(c) }
     }
     fn fail_read_after(&self, n: i64) {
-        unsafe {
-            self.lib
-                .get::<unsafe extern "C" fn(i64)>(b"stub_fail_read_after\0")
-                .unwrap()(n)
-        }
+        unsafe { self.lib.get::<unsafe extern "C" fn(i64)>(b"stub_fail_read_after\0").unwrap()(n) }
     }
     fn fail_write(&self, on: i32) {
-        unsafe {
-            self.lib
-                .get::<unsafe extern "C" fn(i32)>(b"stub_fail_write\0")
-                .unwrap()(on)
-        }
+        unsafe { self.lib.get::<unsafe extern "C" fn(i32)>(b"stub_fail_write\0").unwrap()(on) }
     }
 }
 
 fn cfg(lib: &Path) -> HilConfig {
-    let mut c = HilConfig {
-        plant: PlantKind::Comedi,
-        device: Some("/dev/comedi_stub0".into()),
-        ..Default::default()
-    };
+    let mut c = HilConfig { plant: PlantKind::Comedi, device: Some("/dev/comedi_stub0".into()), ..Default::default() };
     c.comedi.library = Some(lib.to_path_buf());
     c
 }
@@ -77,9 +51,7 @@ fn err_text<T>(r: anyhow::Result<T>) -> String {
 
 #[test]
 fn missing_library_says_what_to_install() {
-    let e = err_text(ComediEndpoint::open(&cfg(Path::new(
-        "/nonexistent/libcomedi.so.0",
-    ))));
+    let e = err_text(ComediEndpoint::open(&cfg(Path::new("/nonexistent/libcomedi.so.0"))));
     assert!(e.contains("needs comedilib"), "{e}");
     assert!(e.contains("libcomedi0"), "{e}");
     assert!(e.contains("/nonexistent/libcomedi.so.0"), "{e}");
@@ -100,10 +72,7 @@ fn nonexistent_device_is_a_clear_error() {
     let mut c = cfg(&lib);
     c.device = Some("/dev/comedi_missing7".into());
     let e = err_text(ComediEndpoint::open(&c));
-    assert!(
-        e.contains("cannot open Comedi device /dev/comedi_missing7"),
-        "{e}"
-    );
+    assert!(e.contains("cannot open Comedi device /dev/comedi_missing7"), "{e}");
     assert!(e.contains("No such file or directory"), "{e}");
     assert!(e.contains("does not exist"), "{e}");
 }
@@ -114,9 +83,7 @@ fn bad_subdevice_channel_and_range_are_named() {
     let lib = build_stub(dir.path(), &[]);
     let mut c = cfg(&lib);
     c.comedi.ai_subdevice = Some(1);
-    assert!(
-        err_text(ComediEndpoint::open(&c)).contains("subdevice 1 is not an analog-input subdevice")
-    );
+    assert!(err_text(ComediEndpoint::open(&c)).contains("subdevice 1 is not an analog-input subdevice"));
     let mut c = cfg(&lib);
     c.comedi.ai_channel = 20;
     assert!(err_text(ComediEndpoint::open(&c)).contains("channel 20 does not exist"));
@@ -131,26 +98,15 @@ fn subdevices_by_type_ranges_and_conversions() {
     let lib = build_stub(dir.path(), &[]);
     let stub = Stub::load(&lib);
     let mut c = cfg(&lib);
-    c.scaling = Scaling {
-        sensor_gain_um_per_v: 2.0,
-        sensor_offset_um: 1.0,
-        ..Default::default()
-    };
+    c.scaling = Scaling { sensor_gain_um_per_v: 2.0, sensor_offset_um: 1.0, ..Default::default() };
     {
         let mut ep = ComediEndpoint::open(&c).unwrap();
         // PCI-1710 profile: AI found on subdevice 0 with range 4 = +-10 V, AO on 1 with range 1 = 0-10 V.
-        assert_eq!(
-            (ep.ai().subdevice, ep.ai().range, ep.ai().maxdata),
-            (0, 4, 4095)
-        );
+        assert_eq!((ep.ai().subdevice, ep.ai().range, ep.ai().maxdata), (0, 4, 4095));
         assert_eq!((ep.ai().table.min, ep.ai().table.max), (-10.0, 10.0));
         assert_eq!((ep.ao().subdevice, ep.ao().range), (1, 1));
         assert_eq!((ep.ao().table.min, ep.ao().table.max), (0.0, 10.0));
-        assert_eq!(
-            stub.count(4),
-            1,
-            "OOR behaviour must be set to COMEDI_OOR_NAN"
-        );
+        assert_eq!(stub.count(4), 1, "OOR behaviour must be set to COMEDI_OOR_NAN");
         assert_eq!(stub.count(0), 1);
         // Opening wrote 0 V.
         assert_eq!(stub.ao_code(), 0);
@@ -176,11 +132,7 @@ fn subdevices_by_type_ranges_and_conversions() {
         ep.actuate(2, -3.0).unwrap();
         assert_eq!(stub.ao_code(), 0);
     }
-    assert_eq!(
-        stub.count(1),
-        1,
-        "the device is closed when the endpoint drops"
-    );
+    assert_eq!(stub.count(1), 1, "the device is closed when the endpoint drops");
 }
 
 #[test]
@@ -190,29 +142,14 @@ fn out_of_range_codes_and_daq_errors_are_faults() {
     let stub = Stub::load(&lib);
     let mut ep = ComediEndpoint::open(&cfg(&lib)).unwrap();
     stub.force_ai_code(4095);
-    assert!(matches!(
-        ep.measure(3),
-        Err(PlantFault::OutOfRange {
-            k: 3,
-            code: 4095,
-            maxdata: 4095
-        })
-    ));
+    assert!(matches!(ep.measure(3), Err(PlantFault::OutOfRange { k: 3, code: 4095, maxdata: 4095 })));
     stub.force_ai_code(0);
-    assert!(matches!(
-        ep.measure(4),
-        Err(PlantFault::OutOfRange { k: 4, code: 0, .. })
-    ));
+    assert!(matches!(ep.measure(4), Err(PlantFault::OutOfRange { k: 4, code: 0, .. })));
     stub.force_ai_code(2047);
     assert!(ep.measure(5).unwrap().abs() < 0.01);
     stub.fail_read_after(0);
     match ep.measure(6) {
-        Err(PlantFault::Daq {
-            k: 6,
-            call: "comedi_data_read",
-            errno,
-            message,
-        }) => {
+        Err(PlantFault::Daq { k: 6, call: "comedi_data_read", errno, message }) => {
             assert_eq!(errno, libc::EIO);
             assert_eq!(message, "Input/output error");
         }
@@ -262,10 +199,7 @@ fn closed_loop_through_stub_ends_safe_on_daq_error() {
     }
     assert!(rep.summary().contains("daq_error"));
     assert!(rep.timing.wall_clock);
-    assert_eq!(
-        rep.timing.wake_latency.count, 301,
-        "samples 0..=300 woke up; 300 failed to read"
-    );
+    assert_eq!(rep.timing.wake_latency.count, 301, "samples 0..=300 woke up; 300 failed to read");
     let out = dir.path().join("out");
     rep.write(&out, "hil").unwrap();
     let (h, rows) = read_csv(&out.join("hil_trace.csv"));

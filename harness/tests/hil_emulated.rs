@@ -29,10 +29,7 @@ fn emu_cfg(profile: &str, faults: FaultConfig) -> HilConfig {
 
 /// The loop with the scenario's safety settings (no real-time requests, no signal handlers).
 fn hil_loop_cfg(cfg: &HilConfig) -> LoopConfig {
-    LoopConfig {
-        safety: cfg.safety.clone(),
-        ..loop_cfg(TS, N)
-    }
+    LoopConfig { safety: cfg.safety.clone(), ..loop_cfg(TS, N) }
 }
 
 fn exe() -> &'static Path {
@@ -53,10 +50,7 @@ fn run_emulated(cfg: &HilConfig) -> (LoopReport, f64) {
 }
 
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max)
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
 }
 
 #[test]
@@ -75,9 +69,7 @@ fn lockstep_16bit_reproduces_pure_cosimulation() {
     let q = adc_lsb_um + dac_lsb_um;
     let dx = max_abs_diff(&hil.trace.x_meas, &pure.trace.x_meas);
     let du = max_abs_diff(&hil.trace.u, &pure.trace.u);
-    let e_rms = |r: &LoopReport| {
-        (r.trace.e.iter().map(|e| e * e).sum::<f64>() / r.trace.len() as f64).sqrt()
-    };
+    let e_rms = |r: &LoopReport| (r.trace.e.iter().map(|e| e * e).sum::<f64>() / r.trace.len() as f64).sqrt();
     println!(
         "lock-step 16-bit vs pure: max |dx| = {:.3} nm ({:.2} quantisation steps of {:.3} nm), max |du| = {:.3} mV, \
          RMS e pure {:.4} µm, HIL {:.4} µm",
@@ -89,18 +81,12 @@ fn lockstep_16bit_reproduces_pure_cosimulation() {
         e_rms(&hil)
     );
     // The loop's response to quantisation: within two steps of ADC + DAC, no drift.
-    assert!(
-        dx < 2.0 * q,
-        "max |dx| {dx} µm exceeds 2 quantisation steps ({q} µm)"
-    );
+    assert!(dx < 2.0 * q, "max |dx| {dx} µm exceeds 2 quantisation steps ({q} µm)");
     assert!((e_rms(&hil) - e_rms(&pure)).abs() < 2.0 * q);
     // And the converters are really there: the readings are on the ADC's grid.
     let x0 = hil.trace.x_meas[1000];
     let code = (s.um_to_adc_volts(x0) - p.ai_min_v) / p.ai().lsb();
-    assert!(
-        (code - code.round()).abs() < 1e-6,
-        "reading {x0} is not on the ADC grid"
-    );
+    assert!((code - code.round()).abs() < 1e-6, "reading {x0} is not on the ADC grid");
 }
 
 #[test]
@@ -111,17 +97,9 @@ fn lockstep_12bit_is_worse_than_16bit_but_close() {
     let dx12 = max_abs_diff(&h12.trace.x_meas, &pure.trace.x_meas);
     let p = ConverterProfile::pci1710();
     let q = p.ai().lsb() * 4.0 + p.ao().lsb() * 3.07;
-    println!(
-        "lock-step 12-bit vs pure: max |dx| = {:.1} nm ({:.2} steps of {:.1} nm)",
-        dx12 * 1e3,
-        dx12 / q,
-        q * 1e3
-    );
+    println!("lock-step 12-bit vs pure: max |dx| = {:.1} nm ({:.2} steps of {:.1} nm)", dx12 * 1e3, dx12 / q, q * 1e3);
     assert!(dx12 < 2.0 * q);
-    assert!(
-        dx12 > 0.1 * q,
-        "12-bit readings cannot equal the unquantised ones"
-    );
+    assert!(dx12 > 0.1 * q, "12-bit readings cannot equal the unquantised ones");
 }
 
 /// One fault: the run ends in the safe state, the fault is named with its sample, every sample
@@ -129,21 +107,10 @@ fn lockstep_12bit_is_worse_than_16bit_but_close() {
 fn check_fault(faults: FaultConfig, name: &str, k: std::ops::RangeInclusive<u64>) -> LoopReport {
     let cfg = emu_cfg("pci1710", faults);
     let (rep, dac) = run_emulated(&cfg);
-    let f = rep
-        .fault
-        .clone()
-        .unwrap_or_else(|| panic!("no fault; expected {name}\n{}", rep.summary()));
+    let f = rep.fault.clone().unwrap_or_else(|| panic!("no fault; expected {name}\n{}", rep.summary()));
     assert_eq!(f.name(), name, "{}", rep.summary());
-    assert!(
-        k.contains(&f.sample()),
-        "fault at {} not in {k:?}: {f}",
-        f.sample()
-    );
-    assert_eq!(
-        rep.trace.len() as u64,
-        f.sample(),
-        "every sample before the fault is kept"
-    );
+    assert!(k.contains(&f.sample()), "fault at {} not in {k:?}: {f}", f.sample());
+    assert_eq!(rep.trace.len() as u64, f.sample(), "every sample before the fault is kept");
     assert!(rep.summary().contains(name));
     assert!(rep.summary().contains(&format!("at sample {}", f.sample())));
     let ss = &rep.safe_state;
@@ -161,8 +128,7 @@ fn check_fault(faults: FaultConfig, name: &str, k: std::ops::RangeInclusive<u64>
     let (_, rows) = read_csv(&dir.path().join("hil_trace.csv"));
     assert_eq!(rows.len(), rep.trace.len());
     let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("hil_report.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("hil_report.json")).unwrap()).unwrap();
     assert_eq!(json["fault"]["name"], name);
     assert_eq!(json["fault"]["sample"], f.sample());
     rep
@@ -170,59 +136,30 @@ fn check_fault(faults: FaultConfig, name: &str, k: std::ops::RangeInclusive<u64>
 
 #[test]
 fn stalled_emulator_is_no_answer() {
-    let rep = check_fault(
-        FaultConfig {
-            stall_at: Some(2500),
-            ..Default::default()
-        },
-        "no_answer",
-        2500..=2500,
-    );
+    let rep = check_fault(FaultConfig { stall_at: Some(2500), ..Default::default() }, "no_answer", 2500..=2500);
     assert!(rep.fault.unwrap().to_string().contains("did not answer"));
 }
 
 #[test]
 fn stuck_sensor_is_detected() {
     // Window 200 samples; the output moves on a 1 Hz sine, so the reading must move too.
-    check_fault(
-        FaultConfig {
-            stuck_at: Some(2000),
-            ..Default::default()
-        },
-        "stuck_sensor",
-        2000..=2400,
-    );
+    check_fault(FaultConfig { stuck_at: Some(2000), ..Default::default() }, "stuck_sensor", 2000..=2400);
 }
 
 #[test]
 fn out_of_range_reading_is_a_sensor_fault() {
-    check_fault(
-        FaultConfig {
-            out_of_range_at: Some(3000),
-            ..Default::default()
-        },
-        "out_of_range",
-        3000..=3000,
-    );
+    check_fault(FaultConfig { out_of_range_at: Some(3000), ..Default::default() }, "out_of_range", 3000..=3000);
 }
 
 #[test]
 fn burst_of_dropped_samples_is_no_answer() {
     // Three consecutive drops are bridged (max_consecutive_drops = 3), the fourth is a fault.
     let rep = check_fault(
-        FaultConfig {
-            drop_at: Some(1500),
-            drop_count: 10,
-            ..Default::default()
-        },
+        FaultConfig { drop_at: Some(1500), drop_count: 10, ..Default::default() },
         "no_answer",
         1503..=1503,
     );
-    assert!(rep
-        .fault
-        .unwrap()
-        .to_string()
-        .contains("4 consecutive dropped samples"));
+    assert!(rep.fault.unwrap().to_string().contains("4 consecutive dropped samples"));
 }
 
 #[test]
@@ -239,31 +176,17 @@ fn isolated_drops_latency_and_noise_are_bridged_not_faults() {
     );
     let (rep, _) = run_emulated(&cfg);
     assert!(rep.fault.is_none(), "{}", rep.summary());
-    let bridged = rep
-        .endpoint_stats
-        .iter()
-        .find(|(k, _)| k == "dropped_samples_bridged")
-        .unwrap()
-        .1;
+    let bridged = rep.endpoint_stats.iter().find(|(k, _)| k == "dropped_samples_bridged").unwrap().1;
     // About 1 % of 6000 samples.
     assert!((20..=120).contains(&bridged), "bridged {bridged}");
     // Still tracking: the delay and noise degrade it, they do not break it.
-    let e_max = rep
-        .trace
-        .e
-        .iter()
-        .skip(2000)
-        .fold(0.0f64, |m, e| m.max(e.abs()));
+    let e_max = rep.trace.e.iter().skip(2000).fold(0.0f64, |m, e| m.max(e.abs()));
     assert!(e_max < 1.0, "max |e| {e_max} µm");
 }
 
 #[test]
 fn noise_is_seeded_and_repeatable() {
-    let f = FaultConfig {
-        noise_nm: 5.0,
-        seed: 7,
-        ..Default::default()
-    };
+    let f = FaultConfig { noise_nm: 5.0, seed: 7, ..Default::default() };
     let (a, _) = run_emulated(&emu_cfg("16bit", f.clone()));
     let (b, _) = run_emulated(&emu_cfg("16bit", f.clone()));
     assert_eq!(a.trace.x_meas, b.trace.x_meas, "same seed, same run");
@@ -272,13 +195,7 @@ fn noise_is_seeded_and_repeatable() {
     // The reading's noise: the difference to a noise-free run in the first samples (stage at rest,
     // u = 0 until the controller reacts) has about the injected RMS.
     let (clean, _) = run_emulated(&emu_cfg("16bit", FaultConfig::default()));
-    let d: Vec<f64> = a
-        .trace
-        .x_meas
-        .iter()
-        .zip(&clean.trace.x_meas)
-        .map(|(x, y)| x - y)
-        .collect();
+    let d: Vec<f64> = a.trace.x_meas.iter().zip(&clean.trace.x_meas).map(|(x, y)| x - y).collect();
     let rms = (d.iter().map(|v| v * v).sum::<f64>() / d.len() as f64).sqrt() * 1e3;
     println!("noise 5 nm RMS injected: reading differs from the noise-free run by {rms:.2} nm RMS");
     assert!((2.5..15.0).contains(&rms), "rms {rms} nm");
@@ -309,13 +226,8 @@ fn emulator_child_is_reaped_when_the_endpoint_drops_early() {
 #[test]
 fn missing_emulator_executable_is_a_clear_error() {
     let cfg = emu_cfg("pci1710", FaultConfig::default());
-    let e = EmulatedEndpoint::connect(&cfg, Some(Path::new("/nonexistent/harness")))
-        .err()
-        .unwrap();
-    assert!(
-        format!("{e:#}").contains("starting the DAQ emulator"),
-        "{e:#}"
-    );
+    let e = EmulatedEndpoint::connect(&cfg, Some(Path::new("/nonexistent/harness"))).err().unwrap();
+    assert!(format!("{e:#}").contains("starting the DAQ emulator"), "{e:#}");
 }
 
 #[test]
@@ -323,8 +235,33 @@ fn attaching_to_a_missing_mailbox_is_a_clear_error() {
     let mut cfg = emu_cfg("pci1710", FaultConfig::default());
     cfg.device = Some("/dev/shm/harness-no-such-mailbox".into());
     let e = EmulatedEndpoint::connect(&cfg, None).err().unwrap();
-    assert!(
-        format!("{e:#}").contains("is the emulator running"),
-        "{e:#}"
-    );
+    assert!(format!("{e:#}").contains("is the emulator running"), "{e:#}");
+}
+
+#[test]
+fn emulator_started_by_hand_is_attached_by_mailbox_path() {
+    let path = harness::hil::shm::Shm::unique_path();
+    let mut child = std::process::Command::new(exe())
+        .args(["daq-emulator", "--profile", "16bit", "--shm"])
+        .arg(&path)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for the emulator to create its mailbox.
+    for _ in 0..500 {
+        if path.exists() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let mut cfg = emu_cfg("pci1710", FaultConfig::default()); // the emulator's own profile wins
+    cfg.device = Some(path.to_string_lossy().into_owned());
+    let mut ep = EmulatedEndpoint::connect(&cfg, None).unwrap();
+    assert_eq!(ep.ranges().0.maxdata, 65535);
+    let rep = run_closed_loop(&mut ep, &mut fosmc(TS), &sine, &LoopConfig { ..loop_cfg(TS, 2000) }).unwrap();
+    assert!(rep.fault.is_none(), "{}", rep.summary());
+    assert_eq!(rep.trace.len(), 2000);
+    let st = child.wait().unwrap();
+    assert!(st.success(), "the emulator exits cleanly after the run: {st}");
+    assert!(!path.exists(), "the emulator removes the mailbox it created");
 }

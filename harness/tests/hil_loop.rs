@@ -18,13 +18,8 @@ fn pure_loop_tracks_the_paper_sine() {
     assert_eq!(rep.trace.len(), 20_000);
     // t_k = t0 + k ts exactly, no accumulated drift.
     assert_eq!(rep.trace.time[19_999], 19_999.0 * TS);
-    let e_max = rep.trace.e[10_000..]
-        .iter()
-        .fold(0.0f64, |m, e| m.max(e.abs()));
-    assert!(
-        e_max < 0.5,
-        "FOSMC max |e| over the second period {e_max} µm"
-    );
+    let e_max = rep.trace.e[10_000..].iter().fold(0.0f64, |m, e| m.max(e.abs()));
+    assert!(e_max < 0.5, "FOSMC max |e| over the second period {e_max} µm");
     assert!(!rep.timing.wall_clock);
     assert_eq!(rep.timing.controller_step.count, 20_000);
     // The end-of-run ramp brought the output to 0 V.
@@ -35,11 +30,7 @@ fn pure_loop_tracks_the_paper_sine() {
 #[test]
 fn controller_fmu_error_ends_in_safe_state() {
     let mut ep = SimEndpoint::new(nominal_plant(), "pure");
-    let mut c = FailingController {
-        inner: fosmc(TS),
-        at: 1234,
-        k: 0,
-    };
+    let mut c = FailingController { inner: fosmc(TS), at: 1234, k: 0 };
     let rep = run_closed_loop(&mut ep, &mut c, &sine, &loop_cfg(TS, 5000)).unwrap();
     let f = rep.fault.clone().unwrap();
     assert_eq!(f.name(), "controller_fmu_error");
@@ -53,14 +44,7 @@ fn controller_fmu_error_ends_in_safe_state() {
 
 #[test]
 fn plant_fmu_error_ends_in_safe_state() {
-    let mut ep = SimEndpoint::new(
-        FailingPlant {
-            inner: nominal_plant(),
-            at: 777,
-            k: 0,
-        },
-        "failing plant",
-    );
+    let mut ep = SimEndpoint::new(FailingPlant { inner: nominal_plant(), at: 777, k: 0 }, "failing plant");
     let rep = run_closed_loop(&mut ep, &mut fosmc(TS), &sine, &loop_cfg(TS, 5000)).unwrap();
     let f = rep.fault.clone().unwrap();
     assert_eq!(f.name(), "plant_fmu_error");
@@ -110,23 +94,14 @@ impl PlantEndpoint for SlowEndpoint {
 
 #[test]
 fn consecutive_missed_deadlines_end_the_run() {
-    let mut ep = SlowEndpoint {
-        u: 0.0,
-        writes: Vec::new(),
-    };
+    let mut ep = SlowEndpoint { u: 0.0, writes: Vec::new() };
     let mut lc = loop_cfg(1e-3, 100);
     lc.safety.max_consecutive_misses = 5;
     lc.safety.ramp_v_per_s = 1000.0;
     let mut c = Integral { u: 0.0, g: 0.1 };
     let rep = run_closed_loop(&mut ep, &mut c, &|_t: f64| (10.0, 0.0), &lc).unwrap();
     let f = rep.fault.clone().unwrap();
-    assert_eq!(
-        f,
-        PlantFault::DeadlineMisses {
-            k: 4,
-            consecutive: 5
-        }
-    );
+    assert_eq!(f, PlantFault::DeadlineMisses { k: 4, consecutive: 5 });
     assert_eq!(rep.trace.len(), 5);
     assert_eq!(rep.timing.missed_deadlines, 5);
     assert_eq!(*ep.writes.last().unwrap(), 0.0);
@@ -143,15 +118,8 @@ fn output_is_clamped_and_slew_limited() {
     let mut c = Integral { u: 0.0, g: 100.0 }; // wildly aggressive
     let rep = run_closed_loop(&mut ep, &mut c, &|_t: f64| (30.0, 0.0), &lc).unwrap();
     assert!(rep.trace.u.iter().all(|&u| (0.0..=5.0).contains(&u)));
-    assert!(rep
-        .trace
-        .u
-        .windows(2)
-        .all(|w| (w[1] - w[0]).abs() <= 0.1 + 1e-12));
-    assert!(
-        rep.trace.u_ctrl.iter().any(|&u| u > 5.0),
-        "the controller asked for more"
-    );
+    assert!(rep.trace.u.windows(2).all(|w| (w[1] - w[0]).abs() <= 0.1 + 1e-12));
+    assert!(rep.trace.u_ctrl.iter().any(|&u| u > 5.0), "the controller asked for more");
     assert_eq!(rep.trace.u[399], 5.0);
 }
 
@@ -210,10 +178,7 @@ fn plant_args_override_the_scenario() {
         "--no-rt",
     ])
     .unwrap();
-    assert_eq!(
-        cli.plant.plant,
-        Some(PlantSpec::Comedi("/dev/comedi3".into()))
-    );
+    assert_eq!(cli.plant.plant, Some(PlantSpec::Comedi("/dev/comedi3".into())));
     let c = cli.plant.apply(&HilConfig::default()).unwrap();
     assert_eq!(c.plant, PlantKind::Comedi);
     assert_eq!(c.device.as_deref(), Some("/dev/comedi3"));
@@ -229,14 +194,7 @@ fn plant_args_override_the_scenario() {
     let e = cli.plant.apply(&HilConfig::default()).unwrap_err();
     assert!(format!("{e:#}").contains("nois_nm"), "{e:#}");
     let cli = Cli::try_parse_from(["x", "--plant", "emulated:/dev/shm/x"]).unwrap();
-    assert_eq!(
-        cli.plant
-            .apply(&HilConfig::default())
-            .unwrap()
-            .device
-            .as_deref(),
-        Some("/dev/shm/x")
-    );
+    assert_eq!(cli.plant.apply(&HilConfig::default()).unwrap().device.as_deref(), Some("/dev/shm/x"));
 }
 
 #[test]
@@ -245,25 +203,14 @@ fn build_endpoint_fmu_uses_the_given_plant_and_comedi_reports_missing_library() 
     let ep = build_endpoint(
         &args,
         &HilConfig::default(),
-        EndpointContext {
-            plant_sim: Some(Box::new(nominal_plant())),
-            ..Default::default()
-        },
+        EndpointContext { plant_sim: Some(Box::new(nominal_plant())), ..Default::default() },
     )
     .unwrap();
     assert_eq!(ep.clock(), ClockMode::LockStep);
-    let e = build_endpoint(&args, &HilConfig::default(), EndpointContext::default())
-        .err()
-        .unwrap();
+    let e = build_endpoint(&args, &HilConfig::default(), EndpointContext::default()).err().unwrap();
     assert!(format!("{e:#}").contains("plant FMU"));
-    let mut h = HilConfig {
-        plant: PlantKind::Comedi,
-        device: Some("/dev/comedi0".into()),
-        ..Default::default()
-    };
+    let mut h = HilConfig { plant: PlantKind::Comedi, device: Some("/dev/comedi0".into()), ..Default::default() };
     h.comedi.library = Some("/nonexistent/libcomedi.so.0".into());
-    let e = build_endpoint(&args, &h, EndpointContext::default())
-        .err()
-        .unwrap();
+    let e = build_endpoint(&args, &h, EndpointContext::default()).err().unwrap();
     assert!(format!("{e:#}").contains("libcomedi0"), "{e:#}");
 }

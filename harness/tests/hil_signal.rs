@@ -14,14 +14,7 @@ struct Raiser<C> {
 }
 
 impl<C: ControllerStep> ControllerStep for Raiser<C> {
-    fn step(
-        &mut self,
-        t: f64,
-        ts: f64,
-        r: f64,
-        dr: f64,
-        x: f64,
-    ) -> Result<ControllerOutput, String> {
+    fn step(&mut self, t: f64, ts: f64, r: f64, dr: f64, x: f64) -> Result<ControllerOutput, String> {
         if self.k == self.at {
             // SAFETY: raise has no preconditions; the loop installed a flag-setting handler.
             unsafe { libc::raise(libc::SIGTERM) };
@@ -35,11 +28,7 @@ impl<C: ControllerStep> ControllerStep for Raiser<C> {
 fn sigterm_ends_in_safe_state() {
     let ts = 1e-4;
     let mut ep = SimEndpoint::new(nominal_plant(), "pure");
-    let mut c = Raiser {
-        inner: fosmc(ts),
-        k: 0,
-        at: 3000,
-    };
+    let mut c = Raiser { inner: fosmc(ts), k: 0, at: 3000 };
     let mut lc = loop_cfg(ts, 10_000);
     lc.handle_signals = true;
     let rep = run_closed_loop(&mut ep, &mut c, &sine, &lc).unwrap();

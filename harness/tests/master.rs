@@ -8,9 +8,7 @@ use std::process::Command;
 
 use common::*;
 use harness::fmu::{Fmu, LoadOptions, Value};
-use harness::master::{
-    simulate, Component, Connection, Experiment, Master, MasterError, Outcome, System,
-};
+use harness::master::{simulate, Component, Connection, Experiment, Master, MasterError, Outcome, System};
 use harness::record::Recording;
 
 struct Env {
@@ -24,22 +22,11 @@ fn env() -> Env {
     let root = dir.path().to_path_buf();
     let tmp = root.join("tmp");
     std::fs::create_dir(&tmp).unwrap();
-    Env {
-        _dir: dir,
-        root,
-        tmp,
-    }
+    Env { _dir: dir, root, tmp }
 }
 
 fn load(e: &Env, f: &Path) -> Fmu {
-    Fmu::load(
-        f,
-        &LoadOptions {
-            temp_parent: Some(e.tmp.clone()),
-            ..Default::default()
-        },
-    )
-    .unwrap()
+    Fmu::load(f, &LoadOptions { temp_parent: Some(e.tmp.clone()), ..Default::default() }).unwrap()
 }
 
 fn comp(name: &str, fmu: &Fmu, starts: &[(&str, Value)]) -> Component {
@@ -57,11 +44,7 @@ fn single_fmu_integrates_with_start_values() {
     let sys = System::single(
         "Int",
         fmu,
-        vec![
-            ("u".into(), Value::Real(2.0)),
-            ("k".into(), Value::Real(0.5)),
-            ("offset".into(), Value::Integer(100)),
-        ],
+        vec![("u".into(), Value::Real(2.0)), ("k".into(), Value::Real(0.5)), ("offset".into(), Value::Integer(100))],
     );
     let exp = Experiment::new(0.0, 1.0, 0.1);
     let (rec, outcome) = simulate(&sys, &exp, &[]).unwrap();
@@ -75,15 +58,9 @@ fn single_fmu_integrates_with_start_values() {
     }
     let y = rec.column("y").unwrap();
     for (k, yk) in y.iter().enumerate() {
-        assert!(
-            (yk - 0.5 * 2.0 * 0.1 * k as f64).abs() < 1e-12,
-            "y[{k}] = {yk}"
-        );
+        assert!((yk - 0.5 * 2.0 * 0.1 * k as f64).abs() < 1e-12, "y[{k}] = {yk}");
     }
-    assert_eq!(
-        rec.column("count").unwrap(),
-        (100..=110).map(|c| c as f64).collect::<Vec<_>>()
-    );
+    assert_eq!(rec.column("count").unwrap(), (100..=110).map(|c| c as f64).collect::<Vec<_>>());
     let pos = rec.column("positive").unwrap();
     assert_eq!(pos[0], 0.0);
     assert!(pos[1..].iter().all(|&p| p == 1.0));
@@ -101,16 +78,9 @@ fn closed_loop_runs_controller_before_plant() {
             comp("plant", &fmu, &[("x0", Value::Real(1.0))]),
             comp("ctrl", &fmu, &[("k", Value::Real(-1.0))]),
         ],
-        connections: vec![
-            Connection::new("plant", "y", "ctrl", "u"),
-            Connection::new("ctrl", "ku", "plant", "u"),
-        ],
+        connections: vec![Connection::new("plant", "y", "ctrl", "u"), Connection::new("ctrl", "ku", "plant", "u")],
     };
-    let mut m = Master::new(
-        &sys,
-        &[("plant".into(), "y".into()), ("ctrl".into(), "ku".into())],
-    )
-    .unwrap();
+    let mut m = Master::new(&sys, &[("plant".into(), "y".into()), ("ctrl".into(), "ku".into())]).unwrap();
     assert_eq!(m.order(), ["ctrl", "plant"]);
     assert!(m.warnings().is_empty());
     let h = 0.01;
@@ -134,11 +104,7 @@ fn boolean_connection_and_algebraic_loop_warning() {
     // a.positive (Boolean, no feedthrough) gates b's integration.
     let sys = System {
         components: vec![
-            comp(
-                "b",
-                &fmu,
-                &[("u", Value::Real(1.0)), ("enable", Value::Boolean(false))],
-            ),
+            comp("b", &fmu, &[("u", Value::Real(1.0)), ("enable", Value::Boolean(false))]),
             comp("a", &fmu, &[("u", Value::Real(1.0))]),
         ],
         connections: vec![Connection::new("a", "positive", "b", "enable")],
@@ -152,24 +118,20 @@ fn boolean_connection_and_algebraic_loop_warning() {
     // a is positive after its first step, which b (run after a) sees in the same step.
     let by = rec.column("b.y").unwrap();
     assert_eq!(rec.column("a.positive").unwrap(), [0.0, 1.0, 1.0, 1.0]);
-    assert!(by[0] == 0.0 && (by[1] - 0.1).abs() < 1e-15 && (by[2] - 0.2).abs() < 1e-15 && (by[3] - 0.3).abs() < 1e-12, "{by:?}");
+    assert!(
+        by[0] == 0.0 && (by[1] - 0.1).abs() < 1e-15 && (by[2] - 0.2).abs() < 1e-15 && (by[3] - 0.3).abs() < 1e-12,
+        "{by:?}"
+    );
     drop(m);
 
     // Feedthrough both ways: a loop, broken in declaration order with a warning.
     let sys = System {
         components: vec![comp("p", &fmu, &[]), comp("q", &fmu, &[])],
-        connections: vec![
-            Connection::new("p", "ku", "q", "u"),
-            Connection::new("q", "ku", "p", "u"),
-        ],
+        connections: vec![Connection::new("p", "ku", "q", "u"), Connection::new("q", "ku", "p", "u")],
     };
     let m = Master::new(&sys, &[]).unwrap();
     assert_eq!(m.order(), ["p", "q"]);
-    assert!(
-        m.warnings()[0].contains("algebraic loop among p, q"),
-        "{:?}",
-        m.warnings()
-    );
+    assert!(m.warnings()[0].contains("algebraic loop among p, q"), "{:?}", m.warnings());
 }
 
 #[test]
@@ -188,21 +150,10 @@ fn configuration_errors_are_clear() {
     let m = err(&two(vec![Connection::new("a", "y", "c", "u")]));
     assert!(m.contains("no component named 'c'"), "{m}");
     let m = err(&two(vec![Connection::new("a", "yy", "b", "u")]));
-    assert!(
-        m.contains("no variable named 'yy'") && m.contains("Cfg.fmu"),
-        "{m}"
-    );
-    let m = err(&System::single(
-        "a",
-        fmu.clone(),
-        vec![("y".into(), Value::Real(1.0))],
-    ));
+    assert!(m.contains("no variable named 'yy'") && m.contains("Cfg.fmu"), "{m}");
+    let m = err(&System::single("a", fmu.clone(), vec![("y".into(), Value::Real(1.0))]));
     assert!(m.contains("a.y cannot be given a start value"), "{m}");
-    let m = err(&System::single(
-        "a",
-        fmu.clone(),
-        vec![("enable".into(), Value::Real(1.5))],
-    ));
+    let m = err(&System::single("a", fmu.clone(), vec![("enable".into(), Value::Real(1.5))]));
     assert!(m.contains("Boolean variable cannot take"), "{m}");
 }
 
@@ -210,18 +161,9 @@ fn configuration_errors_are_clear() {
 fn discard_with_terminate_ends_the_run_early() {
     let e = env();
     let fmu = load(&e, &build_test_fmu(&e.root, "Disc", &["DISCARD_AT_STEP=4"]));
-    let (rec, outcome) = simulate(
-        &System::single("d", fmu, vec![]),
-        &Experiment::new(0.0, 1.0, 0.1),
-        &[],
-    )
-    .unwrap();
+    let (rec, outcome) = simulate(&System::single("d", fmu, vec![]), &Experiment::new(0.0, 1.0, 0.1), &[]).unwrap();
     match outcome {
-        Outcome::TerminatedByFmu {
-            component,
-            time,
-            log,
-        } => {
+        Outcome::TerminatedByFmu { component, time, log } => {
             assert_eq!(component, "d");
             assert!((time - 0.3).abs() < 1e-12);
             assert!(log.iter().any(|l| l.contains("cannot go on")), "{log:?}");
@@ -235,14 +177,8 @@ fn discard_with_terminate_ends_the_run_early() {
 fn error_names_component_time_and_log() {
     let e = env();
     let fmu = load(&e, &build_test_fmu(&e.root, "Boom", &["ERROR_AT_STEP=3"]));
-    let r = simulate(
-        &System::single("boom", fmu, vec![]),
-        &Experiment::new(0.0, 1.0, 0.25),
-        &[],
-    );
-    let Err(err @ MasterError::Step { .. }) = r else {
-        panic!("expected a step error")
-    };
+    let r = simulate(&System::single("boom", fmu, vec![]), &Experiment::new(0.0, 1.0, 0.25), &[]);
+    let Err(err @ MasterError::Step { .. }) = r else { panic!("expected a step error") };
     let m = err.to_string();
     assert!(
         m.contains("component 'boom' at t = 0.5")
@@ -251,10 +187,7 @@ fn error_names_component_time_and_log() {
         "{m}"
     );
     drop(err);
-    assert!(
-        list_dir(&e.tmp).is_empty(),
-        "instance freed and FMU unloaded after the error"
-    );
+    assert!(list_dir(&e.tmp).is_empty(), "instance freed and FMU unloaded after the error");
 }
 
 #[test]
@@ -264,9 +197,7 @@ fn fixed_internal_step_fmu() {
     let sys = System::single("f", fmu, vec![("u".into(), Value::Real(1.0))]);
     let (rec, _) = simulate(&sys, &Experiment::new(0.0, 0.1, 0.01), &[]).unwrap();
     assert!((rec.column("y").unwrap()[10] - 0.1).abs() < 1e-12);
-    let m = simulate(&sys, &Experiment::new(0.0, 0.1, 0.0015), &[])
-        .unwrap_err()
-        .to_string();
+    let m = simulate(&sys, &Experiment::new(0.0, 0.1, 0.0015), &[]).unwrap_err().to_string();
     assert!(m.contains("not a multiple of the internal step"), "{m}");
 }
 
@@ -302,46 +233,26 @@ fn simulate_command_writes_fmpy_layout_csv() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(&out).unwrap();
-    assert_eq!(
-        text.lines().next().unwrap(),
-        r#""time","y","ku","count","positive""#
-    );
+    assert_eq!(text.lines().next().unwrap(), r#""time","y","ku","count","positive""#);
     let rec = Recording::read_csv(&out).unwrap();
     assert_eq!(rec.len(), 6);
     assert!((rec.column("y").unwrap()[5] - 1.5).abs() < 1e-12);
     assert!(list_dir(&e.tmp).is_empty());
 
     // Default output name in the working directory; a bad start value is a clear error.
-    let o = harness_bin()
-        .current_dir(&e.root)
-        .arg("simulate")
-        .arg(&f)
-        .args(["--step", "0.5"])
-        .output()
-        .unwrap();
+    let o = harness_bin().current_dir(&e.root).arg("simulate").arg(&f).args(["--step", "0.5"]).output().unwrap();
     assert!(o.status.success());
     assert!(e.root.join("Cli_out.csv").is_file());
-    let o = harness_bin()
-        .arg("simulate")
-        .arg(&f)
-        .args(["--step", "0.5", "--start", "enable=maybe"])
-        .output()
-        .unwrap();
+    let o = harness_bin().arg("simulate").arg(&f).args(["--step", "0.5", "--start", "enable=maybe"]).output().unwrap();
     assert!(!o.status.success());
     let msg = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        msg.contains("'maybe' given for a Boolean variable") && msg.contains("Cli.fmu"),
-        "{msg}"
-    );
+    assert!(msg.contains("'maybe' given for a Boolean variable") && msg.contains("Cli.fmu"), "{msg}");
 }
 
 #[test]
 fn a_crashing_fmu_is_named_with_its_call() {
     let e = env();
-    for (name, def, sig) in [
-        ("Segv", "CRASH_AT_STEP=2", "SIGSEGV"),
-        ("Abrt", "ABORT_AT_STEP=3", "SIGABRT"),
-    ] {
+    for (name, def, sig) in [("Segv", "CRASH_AT_STEP=2", "SIGSEGV"), ("Abrt", "ABORT_AT_STEP=3", "SIGABRT")] {
         let f = build_test_fmu(&e.root, name, &[def]);
         let o = harness_bin()
             .arg("simulate")
@@ -372,14 +283,8 @@ fn a_hanging_call_is_ended_by_the_timeout() {
         .unwrap();
     assert_eq!(o.status.code(), Some(harness::fmu::TIMEOUT_EXIT_CODE));
     let msg = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        msg.contains("FMU 'Hang' (instance 'Hang') timed out in fmi2DoStep"),
-        "stderr: {msg}"
-    );
-    assert!(
-        list_dir(&e.tmp).is_empty(),
-        "the unpack directory is removed before exiting"
-    );
+    assert!(msg.contains("FMU 'Hang' (instance 'Hang') timed out in fmi2DoStep"), "stderr: {msg}");
+    assert!(list_dir(&e.tmp).is_empty(), "the unpack directory is removed before exiting");
 }
 
 #[test]
@@ -389,68 +294,41 @@ fn ssp_write_read_runs_the_same_closed_loop() {
     let fpath = build_test_fmu(&e.root, "Loop", &[]);
     let fmu = load(&e, &fpath);
     let comps = vec![
-        WriteComponent {
-            name: "ctrl".into(),
-            fmu: fmu.clone(),
-            parameters: vec![("k".into(), Value::Real(-1.0))],
-        },
+        WriteComponent { name: "ctrl".into(), fmu: fmu.clone(), parameters: vec![("k".into(), Value::Real(-1.0))] },
         WriteComponent {
             name: "plant".into(),
             fmu: fmu.clone(),
-            parameters: vec![
-                ("x0".into(), Value::Real(1.0)),
-                ("mode".into(), Value::Integer(1)),
-            ],
+            parameters: vec![("x0".into(), Value::Real(1.0)), ("mode".into(), Value::Integer(1))],
         },
     ];
-    let conns = vec![
-        Connection::new("plant", "y", "ctrl", "u"),
-        Connection::new("ctrl", "ku", "plant", "u"),
-    ];
+    let conns = vec![Connection::new("plant", "y", "ctrl", "u"), Connection::new("ctrl", "ku", "plant", "u")];
     let exp = Experiment::new(0.0, 0.5, 0.01);
     let ssd = describe("closed_loop", &comps, &conns, &exp).unwrap();
     let ssp = e.root.join("closed_loop.ssp");
     write_ssp(&ssp, &ssd, &[("resources/Loop.fmu", fpath.as_path())]).unwrap();
 
-    let opts = LoadOptions {
-        temp_parent: Some(e.tmp.clone()),
-        ..Default::default()
-    };
+    let opts = LoadOptions { temp_parent: Some(e.tmp.clone()), ..Default::default() };
     let pkg = SspPackage::open(&ssp, &opts).unwrap();
     assert_eq!(pkg.ssd, ssd);
     let sys = pkg.system(&opts).unwrap();
     let exp2 = pkg.experiment().unwrap();
     assert_eq!(exp2, exp);
-    let rec_ssp = simulate(&sys, &exp2, &[("plant".into(), "y".into())])
-        .unwrap()
-        .0;
+    let rec_ssp = simulate(&sys, &exp2, &[("plant".into(), "y".into())]).unwrap().0;
     let direct = System {
         components: comps
             .iter()
-            .map(|c| Component {
-                name: c.name.clone(),
-                fmu: c.fmu.clone(),
-                start_values: c.parameters.clone(),
-            })
+            .map(|c| Component { name: c.name.clone(), fmu: c.fmu.clone(), start_values: c.parameters.clone() })
             .collect(),
         connections: conns,
     };
-    let rec_direct = simulate(&direct, &exp, &[("plant".into(), "y".into())])
-        .unwrap()
-        .0;
+    let rec_direct = simulate(&direct, &exp, &[("plant".into(), "y".into())]).unwrap().0;
     assert_eq!(rec_ssp, rec_direct);
     drop((sys, pkg, direct, comps, fmu));
     assert!(list_dir(&e.tmp).is_empty());
 
     // A hostile .ssp gets the FMU archive checks too.
     let bad = e.root.join("slip.ssp");
-    write_zip(
-        &bad,
-        &[
-            Entry::File("SystemStructure.ssd", b"<x/>".to_vec()),
-            Entry::File("../up.txt", b"x".to_vec()),
-        ],
-    );
+    write_zip(&bad, &[Entry::File("SystemStructure.ssd", b"<x/>".to_vec()), Entry::File("../up.txt", b"x".to_vec())]);
     let err = SspPackage::open(&bad, &opts).err().unwrap().to_string();
     assert!(err.contains("'..'") && err.contains("slip.ssp"), "{err}");
     assert!(list_dir(&e.tmp).is_empty());

@@ -66,27 +66,15 @@ impl ElectromechParams {
         zeta_mech: f64,
     ) -> Result<Self, String> {
         if !(d.a0 < 0.0) {
-            return Err(format!(
-                "third-order model needs a stable a0 < 0, got {}",
-                d.a0
-            ));
+            return Err(format!("third-order model needs a stable a0 < 0, got {}", d.a0));
         }
-        for (name, v) in [
-            ("kv", kv),
-            ("k", k_n_per_m),
-            ("C", c_farad),
-            ("f_mech", f_mech_hz),
-        ] {
+        for (name, v) in [("kv", kv), ("k", k_n_per_m), ("C", c_farad), ("f_mech", f_mech_hz)] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!(
-                    "electromechanical parameter {name} must be finite and > 0, got {v}"
-                ));
+                return Err(format!("electromechanical parameter {name} must be finite and > 0, got {v}"));
             }
         }
         if !(zeta_mech.is_finite() && zeta_mech >= 0.0) {
-            return Err(format!(
-                "zeta_mech must be finite and >= 0, got {zeta_mech}"
-            ));
+            return Err(format!("zeta_mech must be finite and >= 0, got {zeta_mech}"));
         }
         let w = 2.0 * std::f64::consts::PI * f_mech_hz;
         let m = k_n_per_m / (w * w);
@@ -100,15 +88,7 @@ impl ElectromechParams {
                 d.a0
             ));
         }
-        Ok(Self {
-            m_kg: m,
-            b_ns_per_m: b,
-            k_n_per_m,
-            c_farad,
-            r0_ohm: r0,
-            gem_n_per_v: gem,
-            kv,
-        })
+        Ok(Self { m_kg: m, b_ns_per_m: b, k_n_per_m, c_farad, r0_ohm: r0, gem_n_per_v: gem, kv })
     }
 
     /// D = b + k C R0 + Gem^2 R0 (N s/m).
@@ -141,9 +121,7 @@ impl ElectromechParams {
             ("kv", self.kv),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!(
-                    "electromechanical parameter {name} must be finite and > 0, got {v}"
-                ));
+                return Err(format!("electromechanical parameter {name} must be finite and > 0, got {v}"));
             }
         }
         if !(self.b_ns_per_m.is_finite() && self.b_ns_per_m >= 0.0) {
@@ -160,14 +138,7 @@ impl ElectromechParams {
     /// (Routh-Hurwitz).
     pub fn companion(&self, a0: f64) -> ([[f64; 3]; 3], [f64; 3]) {
         let (t2, t3) = self.taus();
-        (
-            [
-                [0.0, 1.0, 0.0],
-                [0.0, 0.0, 1.0],
-                [a0 / t3, -1.0 / t3, -t2 / t3],
-            ],
-            [0.0, 0.0, 1.0 / t3],
-        )
+        ([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [a0 / t3, -1.0 / t3, -t2 / t3]], [0.0, 0.0, 1.0 / t3])
     }
 }
 
@@ -193,22 +164,10 @@ mod tests {
     #[test]
     fn from_duhem_rejects_bad_input() {
         let mut d = DuhemParams::nominal();
-        assert!(
-            ElectromechParams::from_duhem(&d, 15.0, -1.0, 3.6e-6, 1500.0, 0.3)
-                .unwrap_err()
-                .contains('k')
-        );
+        assert!(ElectromechParams::from_duhem(&d, 15.0, -1.0, 3.6e-6, 1500.0, 0.3).unwrap_err().contains('k'));
         // Huge damping: no positive R0.
-        assert!(
-            ElectromechParams::from_duhem(&d, 15.0, 4.44e7, 3.6e-6, 1500.0, 50.0)
-                .unwrap_err()
-                .contains("R0")
-        );
+        assert!(ElectromechParams::from_duhem(&d, 15.0, 4.44e7, 3.6e-6, 1500.0, 50.0).unwrap_err().contains("R0"));
         d.a0 = 1.0;
-        assert!(
-            ElectromechParams::from_duhem(&d, 15.0, 4.44e7, 3.6e-6, 1500.0, 0.3)
-                .unwrap_err()
-                .contains("a0")
-        );
+        assert!(ElectromechParams::from_duhem(&d, 15.0, 4.44e7, 3.6e-6, 1500.0, 0.3).unwrap_err().contains("a0"));
     }
 }

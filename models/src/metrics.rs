@@ -20,12 +20,7 @@ pub struct Metrics {
 /// finite gives max_pct = NaN.
 pub fn metrics(err: &[f64], range_um: f64) -> Metrics {
     if err.is_empty() {
-        return Metrics {
-            rms_um: f64::NAN,
-            max_pct: f64::NAN,
-            ma_um: f64::NAN,
-            max_um: f64::NAN,
-        };
+        return Metrics { rms_um: f64::NAN, max_pct: f64::NAN, ma_um: f64::NAN, max_um: f64::NAN };
     }
     let n = err.len() as f64;
     let (mut sq, mut abs, mut max) = (0.0, 0.0, 0.0f64);
@@ -33,23 +28,10 @@ pub fn metrics(err: &[f64], range_um: f64) -> Metrics {
         sq += e * e;
         abs += e.abs();
         // NaN propagates (f64::max would drop it).
-        max = if e.abs() > max || e.is_nan() {
-            e.abs()
-        } else {
-            max
-        };
+        max = if e.abs() > max || e.is_nan() { e.abs() } else { max };
     }
-    let max_pct = if range_um.is_finite() && range_um > 0.0 {
-        100.0 * max / range_um
-    } else {
-        f64::NAN
-    };
-    Metrics {
-        rms_um: (sq / n).sqrt(),
-        max_pct,
-        ma_um: abs / n,
-        max_um: max,
-    }
+    let max_pct = if range_um.is_finite() && range_um > 0.0 { 100.0 * max / range_um } else { f64::NAN };
+    Metrics { rms_um: (sq / n).sqrt(), max_pct, ma_um: abs / n, max_um: max }
 }
 
 /// Total variation of u per second, sum |u[k+1] - u[k]| / ((len - 1) ts): a chattering figure
@@ -75,9 +57,7 @@ mod tests {
         assert!((m.max_pct - 400.0 / 36.0).abs() < 1e-12);
         // A sine of amplitude A: RMS A/sqrt 2, MA 2A/pi.
         let a = 0.3;
-        let e: Vec<f64> = (0..100_000)
-            .map(|k| a * (2.0 * std::f64::consts::PI * k as f64 / 100_000.0).sin())
-            .collect();
+        let e: Vec<f64> = (0..100_000).map(|k| a * (2.0 * std::f64::consts::PI * k as f64 / 100_000.0).sin()).collect();
         let m = metrics(&e, 36.0);
         assert!((m.rms_um - a / 2f64.sqrt()).abs() < 1e-9);
         assert!((m.ma_um - 2.0 * a / std::f64::consts::PI).abs() < 1e-6);
@@ -96,9 +76,7 @@ mod tests {
     #[test]
     fn total_variation() {
         // Alternating +-1 every sample at 1e-4 s: 2 V per 1e-4 s = 2e4 V/s.
-        let u: Vec<f64> = (0..101)
-            .map(|k| if k % 2 == 0 { 1.0 } else { -1.0 })
-            .collect();
+        let u: Vec<f64> = (0..101).map(|k| if k % 2 == 0 { 1.0 } else { -1.0 }).collect();
         assert!((total_variation_per_s(&u, 1e-4) - 2e4).abs() < 1e-9);
         // A monotone ramp's TV is its rise.
         let r: Vec<f64> = (0..=1000).map(|k| k as f64 * 0.01).collect();

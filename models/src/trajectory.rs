@@ -22,10 +22,7 @@ pub struct ComplexTriangle {
 
 impl Default for ComplexTriangle {
     fn default() -> Self {
-        Self {
-            vertices_um: vec![0.0, 20.0, 8.0, 36.0, 14.0, 28.0, 4.0, 16.0],
-            segment_s: 0.2,
-        }
+        Self { vertices_um: vec![0.0, 20.0, 8.0, 36.0, 14.0, 28.0, 4.0, 16.0], segment_s: 0.2 }
     }
 }
 
@@ -73,12 +70,7 @@ impl Default for Trajectory {
 impl Trajectory {
     /// The paper's reference (section 5.1): 18 sin(2 pi f t - pi/2) + 18 µm, 0-36 µm from 0 at t = 0.
     pub fn paper_sine(frequency_hz: f64) -> Self {
-        Self::Sine {
-            amplitude: 18.0,
-            frequency_hz,
-            phase: -std::f64::consts::FRAC_PI_2,
-            offset: 18.0,
-        }
+        Self::Sine { amplitude: 18.0, frequency_hz, phase: -std::f64::consts::FRAC_PI_2, offset: 18.0 }
     }
 
     /// The complex triangular wave with its default shape ([`ComplexTriangle`]).
@@ -89,18 +81,10 @@ impl Trajectory {
     /// Checks the parameters; the message names the problem.
     pub fn validate(&self) -> Result<(), String> {
         match self {
-            Self::Sine {
-                amplitude,
-                frequency_hz,
-                phase,
-                offset,
-            } => {
-                for (name, v) in [
-                    ("amplitude", amplitude),
-                    ("frequency_hz", frequency_hz),
-                    ("phase", phase),
-                    ("offset", offset),
-                ] {
+            Self::Sine { amplitude, frequency_hz, phase, offset } => {
+                for (name, v) in
+                    [("amplitude", amplitude), ("frequency_hz", frequency_hz), ("phase", phase), ("offset", offset)]
+                {
                     if !v.is_finite() {
                         return Err(format!("sine {name} must be finite, got {v}"));
                     }
@@ -115,10 +99,7 @@ impl Trajectory {
                     return Err(format!("triangle vertex must be finite, got {v}"));
                 }
                 if !(tr.segment_s.is_finite() && tr.segment_s > 0.0) {
-                    return Err(format!(
-                        "triangle segment_s must be > 0, got {}",
-                        tr.segment_s
-                    ));
+                    return Err(format!("triangle segment_s must be > 0, got {}", tr.segment_s));
                 }
                 Ok(())
             }
@@ -131,12 +112,7 @@ impl Trajectory {
     /// parameters (empty tables, zero segment) give NaN here rather than a panic.
     pub fn eval(&self, t: f64) -> (f64, f64) {
         match self {
-            Self::Sine {
-                amplitude,
-                frequency_hz,
-                phase,
-                offset,
-            } => {
+            Self::Sine { amplitude, frequency_hz, phase, offset } => {
                 let w = 2.0 * std::f64::consts::PI * frequency_hz;
                 let (s, c) = (w * t + phase).sin_cos();
                 (amplitude * s + offset, amplitude * w * c)
@@ -230,10 +206,7 @@ mod tests {
             let e = 1e-7;
             let fd = (tr.eval(t + e).0 - tr.eval(t - e).0) / (2.0 * e);
             let d = tr.eval(t).1;
-            assert!(
-                (d - fd).abs() < 1e-5 * (1.0 + d.abs()),
-                "t {t}: {d} vs fd {fd}"
-            );
+            assert!((d - fd).abs() < 1e-5 * (1.0 + d.abs()), "t {t}: {d} vs fd {fd}");
         }
     }
 
@@ -292,28 +265,17 @@ mod tests {
     #[test]
     fn csv_and_validation() {
         let tr = Trajectory::table_from_csv("time,x\n0,0\n# comment\n0.5, 3\n1,4,extra\n").unwrap();
-        assert_eq!(
-            tr,
-            Trajectory::Table(vec![(0.0, 0.0), (0.5, 3.0), (1.0, 4.0)])
-        );
+        assert_eq!(tr, Trajectory::Table(vec![(0.0, 0.0), (0.5, 3.0), (1.0, 4.0)]));
         let e = Trajectory::table_from_csv("0,0\n0.5,abc\n").unwrap_err();
         assert!(e.contains("line 2"), "{e}");
         let e = Trajectory::table_from_csv("0,0\n0,1\n").unwrap_err();
         assert!(e.contains("increase"), "{e}");
-        assert!(Trajectory::table_from_csv("")
-            .unwrap_err()
-            .contains("at least"));
-        assert!(Trajectory::Triangle(ComplexTriangle {
-            vertices_um: vec![1.0, 2.0],
-            segment_s: 0.0
-        })
-        .validate()
-        .is_err());
+        assert!(Trajectory::table_from_csv("").unwrap_err().contains("at least"));
+        assert!(Trajectory::Triangle(ComplexTriangle { vertices_um: vec![1.0, 2.0], segment_s: 0.0 })
+            .validate()
+            .is_err());
         assert!(Trajectory::Table(vec![]).eval(1.0).0.is_nan());
         let json = serde_json::to_string(&Trajectory::paper_triangle()).unwrap();
-        assert_eq!(
-            serde_json::from_str::<Trajectory>(&json).unwrap(),
-            Trajectory::paper_triangle()
-        );
+        assert_eq!(serde_json::from_str::<Trajectory>(&json).unwrap(), Trajectory::paper_triangle());
     }
 }

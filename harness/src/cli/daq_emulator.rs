@@ -12,9 +12,7 @@ use anyhow::{bail, Context};
 use crate::closed_loop::{run_closed_loop, ControllerStep, LoopConfig};
 use crate::endpoint::ClockMode;
 use crate::hil::emulator::{serve, EmulatedEndpoint, EmulatorConfig};
-use crate::hil::fmu_adapter::{
-    instantiate_initialized, open_plant, FmuController, ModelController,
-};
+use crate::hil::fmu_adapter::{instantiate_initialized, open_plant, FmuController, ModelController};
 use crate::hil::shm::Shm;
 use crate::hil::{apply_overrides, HilConfig, PlantKind, ProfileSpec};
 
@@ -73,8 +71,7 @@ fn default_fmu(name: &str) -> Option<PathBuf> {
 fn hil_config(args: &Args) -> anyhow::Result<HilConfig> {
     let mut cfg = match &args.scenario {
         Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             HilConfig::from_toml_str(&text).with_context(|| format!("in {}", p.display()))?
         }
         None => HilConfig::default(),
@@ -106,11 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(j) => serde_json::from_str::<EmulatorConfig>(j).context("parsing --config-json")?,
         None => EmulatorConfig::from_hil(&hil_config(&args)?)?,
     };
-    let shm = if path.exists() {
-        Shm::open(&path)?
-    } else {
-        Shm::create(&path)?
-    };
+    let shm = if path.exists() { Shm::open(&path)? } else { Shm::create(&path)? };
     let mut plant = open_plant(ecfg.plant_fmu.as_deref(), 0.0)?;
     let by_hand = args.parent_pid.is_none();
     if by_hand {
@@ -119,9 +112,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             path.display(),
             ecfg.profile.name,
             ecfg.clock,
-            ecfg.plant_fmu
-                .as_ref()
-                .map_or("pure model".to_string(), |p| p.display().to_string()),
+            ecfg.plant_fmu.as_ref().map_or("pure model".to_string(), |p| p.display().to_string()),
             path.display()
         );
     }
@@ -135,9 +126,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             summary.samples_answered,
             summary.plant_steps,
             summary.dropped,
-            summary
-                .stalled_at
-                .map_or(String::new(), |k| format!(", stalled at sample {k}"))
+            summary.stalled_at.map_or(String::new(), |k| format!(", stalled at sample {k}"))
         );
     }
     Ok(())
@@ -157,28 +146,19 @@ fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
     }
     let ts = 1.0 / args.rate;
     let n = (seconds * args.rate).round() as u64;
-    let mut ctrl: Box<dyn ControllerStep> = match args
-        .controller_fmu
-        .clone()
-        .or_else(|| default_fmu("StageController.fmu"))
-    {
-        Some(p) => {
-            eprintln!("controller: {}", p.display());
-            Box::new(FmuController::new(instantiate_initialized(
-                &p,
-                "controller",
-                &[],
-                0.0,
-            )?)?)
-        }
-        None => {
-            eprintln!("controller: pure FOSMC model (no StageController.fmu found)");
-            Box::new(ModelController(
-                piezo_models::control::Controller::new(Default::default(), ts)
-                    .map_err(anyhow::Error::msg)?,
-            ))
-        }
-    };
+    let mut ctrl: Box<dyn ControllerStep> =
+        match args.controller_fmu.clone().or_else(|| default_fmu("StageController.fmu")) {
+            Some(p) => {
+                eprintln!("controller: {}", p.display());
+                Box::new(FmuController::new(instantiate_initialized(&p, "controller", &[], 0.0)?)?)
+            }
+            None => {
+                eprintln!("controller: pure FOSMC model (no StageController.fmu found)");
+                Box::new(ModelController(
+                    piezo_models::control::Controller::new(Default::default(), ts).map_err(anyhow::Error::msg)?,
+                ))
+            }
+        };
     let mut ep = EmulatedEndpoint::connect(&cfg, None)?;
     let traj = piezo_models::trajectory::Trajectory::paper_sine(1.0);
     let reference = |t: f64| traj.eval(t);

@@ -1,7 +1,9 @@
 //! `harness identify DATA.csv --out PARAMS.toml`: fit eq. 7 to a measured record (issue 4).
+// Negated comparisons are deliberate: they also reject NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 
 use crate::identify::{self, Columns, FitOptions, ReadOptions};
 
@@ -45,6 +47,17 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    if !(args.range_um.is_finite() && args.range_um > 0.0) {
+        bail!("--range-um must be a positive number of µm, got {}", args.range_um);
+    }
+    if !(args.dt_tol.is_finite() && args.dt_tol >= 0.0) {
+        bail!("--dt-tol must be >= 0, got {}", args.dt_tol);
+    }
+    if let Some(fig) = &args.figure {
+        if !fig.extension().is_some_and(|e| e.eq_ignore_ascii_case("svg")) {
+            bail!("--figure {}: only SVG is written; name the file *.svg", fig.display());
+        }
+    }
     let cols = Columns { time: args.time_col.clone(), u: args.u_col.clone(), x: args.x_col.clone() };
     let ropts = ReadOptions { dt_tol: args.dt_tol, assume_uniform: args.assume_uniform };
     let rec = identify::read_csv(&args.data, &cols, &ropts)?;

@@ -68,10 +68,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let start_time = args.start_time.or(de.start_time).unwrap_or(0.0);
     let stop_time = args.stop_time.or(de.stop_time).unwrap_or(1.0);
     let Some(step) = args.step.or(de.step_size) else {
-        bail!(
-            "{}: no --step given and the FMU's DefaultExperiment has no stepSize",
-            args.fmu.display()
-        );
+        bail!("{}: no --step given and the FMU's DefaultExperiment has no stepSize", args.fmu.display());
     };
 
     let mut start_values = Vec::new();
@@ -83,44 +80,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         start_values.push((name.to_owned(), fmu.parse_value(name, value)?));
     }
     let component = fmu.model_identifier().to_owned();
-    let record: Vec<(String, String)> = args
-        .record
-        .iter()
-        .map(|v| (component.clone(), v.clone()))
-        .collect();
-    let output = args
-        .output
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("{component}_out.csv")));
+    let record: Vec<(String, String)> = args.record.iter().map(|v| (component.clone(), v.clone())).collect();
+    let output = args.output.clone().unwrap_or_else(|| PathBuf::from(format!("{component}_out.csv")));
 
     let system = System::single(&component, fmu.clone(), start_values);
     let mut exp = Experiment::new(start_time, stop_time, step);
     exp.tolerance = args.tolerance;
-    let mut master = Master::new(&system, &record)
-        .with_context(|| format!("setting up {}", args.fmu.display()))?;
-    let (rec, outcome) = master
-        .run(&exp)
-        .with_context(|| format!("simulating {}", args.fmu.display()))?;
+    let mut master = Master::new(&system, &record).with_context(|| format!("setting up {}", args.fmu.display()))?;
+    let (rec, outcome) = master.run(&exp).with_context(|| format!("simulating {}", args.fmu.display()))?;
     drop(master);
 
     rec.write_csv(&output)?;
-    if let Outcome::TerminatedByFmu {
-        component,
-        time,
-        log,
-    } = &outcome
-    {
+    if let Outcome::TerminatedByFmu { component, time, log } = &outcome {
         eprintln!("warning: {component} asked to terminate at t = {time} (fmi2Discard); results end there");
         for l in log {
             eprintln!("  {l}");
         }
     }
-    eprintln!(
-        "{}: {} rows x {} variables -> {}",
-        args.fmu.display(),
-        rec.len(),
-        rec.columns().len(),
-        output.display()
-    );
+    eprintln!("{}: {} rows x {} variables -> {}", args.fmu.display(), rec.len(), rec.columns().len(), output.display());
     Ok(())
 }

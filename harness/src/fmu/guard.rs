@@ -86,8 +86,7 @@ unsafe impl Sync for CallSlot {}
 impl CallSlot {
     #[inline(always)]
     pub fn enter(&self, seq: u64, call: Call) {
-        self.state
-            .store((seq << 8) | call as u64, Ordering::Relaxed);
+        self.state.store((seq << 8) | call as u64, Ordering::Relaxed);
     }
     #[inline(always)]
     pub fn leave(&self) {
@@ -100,8 +99,7 @@ impl CallSlot {
     }
 }
 
-static REGISTRY: [AtomicPtr<CallSlot>; REGISTRY_SIZE] =
-    [const { AtomicPtr::new(std::ptr::null_mut()) }; REGISTRY_SIZE];
+static REGISTRY: [AtomicPtr<CallSlot>; REGISTRY_SIZE] = [const { AtomicPtr::new(std::ptr::null_mut()) }; REGISTRY_SIZE];
 
 /// Take a slot for a new instance. `label` names the FMU and instance in messages.
 pub fn acquire(label: &str, timeout: Option<Duration>) -> &'static CallSlot {
@@ -113,9 +111,7 @@ pub fn acquire(label: &str, timeout: Option<Duration>) -> &'static CallSlot {
     // SAFETY: the slot is ours (in_use) and idle: nobody reads the label.
     unsafe { (&mut *slot.label.get())[..n].copy_from_slice(&bytes[..n]) };
     slot.label_len.store(n, Ordering::Release);
-    let ns = timeout
-        .map(|t| t.as_nanos().clamp(1, u64::MAX as u128) as u64)
-        .unwrap_or(0);
+    let ns = timeout.map(|t| t.as_nanos().clamp(1, u64::MAX as u128) as u64).unwrap_or(0);
     slot.timeout_ns.store(ns, Ordering::Relaxed);
     if ns > 0 {
         start_watchdog();
@@ -148,20 +144,14 @@ fn find_free_slot() -> &'static CallSlot {
         }
         // SAFETY: registered slots are leaked, so valid forever.
         let s = unsafe { &*p };
-        if s.in_use
-            .compare_exchange(false, true, Ordering::AcqRel, Ordering::Relaxed)
-            .is_ok()
-        {
+        if s.in_use.compare_exchange(false, true, Ordering::AcqRel, Ordering::Relaxed).is_ok() {
             return s;
         }
     }
     let s = new_slot();
     let p = s as *const CallSlot as *mut CallSlot;
     for entry in REGISTRY.iter() {
-        if entry
-            .compare_exchange(std::ptr::null_mut(), p, Ordering::AcqRel, Ordering::Acquire)
-            .is_ok()
-        {
+        if entry.compare_exchange(std::ptr::null_mut(), p, Ordering::AcqRel, Ordering::Acquire).is_ok() {
             return s;
         }
     }
@@ -179,20 +169,13 @@ fn registered() -> impl Iterator<Item = &'static CallSlot> {
 
 // ---- signal handlers -------------------------------------------------------------------------
 
-const SIGNALS: [libc::c_int; 5] = [
-    libc::SIGSEGV,
-    libc::SIGBUS,
-    libc::SIGILL,
-    libc::SIGFPE,
-    libc::SIGABRT,
-];
+const SIGNALS: [libc::c_int; 5] = [libc::SIGSEGV, libc::SIGBUS, libc::SIGILL, libc::SIGFPE, libc::SIGABRT];
 
 struct OldActions(UnsafeCell<[std::mem::MaybeUninit<libc::sigaction>; SIGNALS.len()]>);
 // Written once under `Once` before the handlers are installed, read only by the handler.
 unsafe impl Sync for OldActions {}
-static OLD_ACTIONS: OldActions = OldActions(UnsafeCell::new(
-    [const { std::mem::MaybeUninit::uninit() }; SIGNALS.len()],
-));
+static OLD_ACTIONS: OldActions =
+    OldActions(UnsafeCell::new([const { std::mem::MaybeUninit::uninit() }; SIGNALS.len()]));
 
 fn install_signal_handlers() {
     static ONCE: Once = Once::new();
@@ -226,11 +209,7 @@ fn signal_name(sig: libc::c_int) -> &'static str {
     }
 }
 
-extern "C" fn on_fatal_signal(
-    sig: libc::c_int,
-    _info: *mut libc::siginfo_t,
-    _ctx: *mut libc::c_void,
-) {
+extern "C" fn on_fatal_signal(sig: libc::c_int, _info: *mut libc::siginfo_t, _ctx: *mut libc::c_void) {
     for slot in registered() {
         let state = slot.state.load(Ordering::Relaxed);
         if state == 0 || !slot.in_use.load(Ordering::Relaxed) {
@@ -261,13 +240,9 @@ extern "C" fn on_fatal_signal(
 fn start_watchdog() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
-        let spawned = std::thread::Builder::new()
-            .name("fmi-call-watchdog".into())
-            .spawn(watchdog_loop);
+        let spawned = std::thread::Builder::new().name("fmi-call-watchdog".into()).spawn(watchdog_loop);
         if let Err(e) = spawned {
-            eprintln!(
-                "harness: warning: cannot start the FMI call watchdog ({e}); call timeouts are off"
-            );
+            eprintln!("harness: warning: cannot start the FMI call watchdog ({e}); call timeouts are off");
         }
     });
 }
@@ -304,8 +279,7 @@ fn watchdog_loop() {
         let poll = if min_timeout == u64::MAX {
             Duration::from_millis(50)
         } else {
-            Duration::from_nanos(min_timeout / 8)
-                .clamp(Duration::from_millis(1), Duration::from_millis(250))
+            Duration::from_nanos(min_timeout / 8).clamp(Duration::from_millis(1), Duration::from_millis(250))
         };
         std::thread::sleep(poll);
     }

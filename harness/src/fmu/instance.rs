@@ -49,14 +49,11 @@ impl Instance {
     pub(super) fn new(fmu: Fmu, name: &str) -> Result<Instance, FmuError> {
         let inner = &fmu.inner;
         let file = inner.path.clone();
-        let bad_string = |what: &str| FmuError::Unsupported {
-            file: file.clone(),
-            what: format!("{what} contains a NUL byte"),
-        };
+        let bad_string =
+            |what: &str| FmuError::Unsupported { file: file.clone(), what: format!("{what} contains a NUL byte") };
         let c_name = CString::new(name).map_err(|_| bad_string("the instance name"))?;
         let c_guid = CString::new(inner.guid.as_str()).map_err(|_| bad_string("the GUID"))?;
-        let c_res = CString::new(inner.resource_uri.as_str())
-            .map_err(|_| bad_string("the resource path"))?;
+        let c_res = CString::new(inner.resource_uri.as_str()).map_err(|_| bad_string("the resource path"))?;
         let label = format!("'{}' (instance '{}')", inner.model_identifier, name);
         let sink = Box::new(LogSink::new(label.clone(), inner.options.echo_log));
         let callbacks = Box::new(b::fmi2CallbackFunctions {
@@ -162,11 +159,7 @@ impl Instance {
             label: self.sink.label.clone(),
             call: call.name(),
             status: Status::Error,
-            log: vec![LogMessage {
-                status: "Error",
-                category: "harness".into(),
-                message: what.to_owned(),
-            }],
+            log: vec![LogMessage { status: "Error", category: "harness".into(), message: what.to_owned() }],
         }))
     }
 
@@ -258,14 +251,10 @@ impl Instance {
     #[inline]
     pub fn get_real(&mut self, vrs: &[u32], values: &mut [f64]) -> Result<(), FmuError> {
         if vrs.len() != values.len() {
-            return Err(self.precondition(
-                Call::GetReal,
-                "value references and values differ in length",
-            ));
+            return Err(self.precondition(Call::GetReal, "value references and values differ in length"));
         }
         self.enter(Call::GetReal);
-        let s =
-            unsafe { (self.fns.get_real)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()) };
+        let s = unsafe { (self.fns.get_real)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()) };
         self.check(Call::GetReal, s)
     }
 
@@ -273,10 +262,7 @@ impl Instance {
     #[inline]
     pub fn set_real(&mut self, vrs: &[u32], values: &[f64]) -> Result<(), FmuError> {
         if vrs.len() != values.len() {
-            return Err(self.precondition(
-                Call::SetReal,
-                "value references and values differ in length",
-            ));
+            return Err(self.precondition(Call::SetReal, "value references and values differ in length"));
         }
         self.enter(Call::SetReal);
         let s = unsafe { (self.fns.set_real)(self.comp, vrs.as_ptr(), vrs.len(), values.as_ptr()) };
@@ -287,15 +273,10 @@ impl Instance {
     #[inline]
     pub fn get_integer(&mut self, vrs: &[u32], values: &mut [i32]) -> Result<(), FmuError> {
         if vrs.len() != values.len() {
-            return Err(self.precondition(
-                Call::GetInteger,
-                "value references and values differ in length",
-            ));
+            return Err(self.precondition(Call::GetInteger, "value references and values differ in length"));
         }
         self.enter(Call::GetInteger);
-        let s = unsafe {
-            (self.fns.get_integer)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr())
-        };
+        let s = unsafe { (self.fns.get_integer)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()) };
         self.check(Call::GetInteger, s)
     }
 
@@ -303,14 +284,10 @@ impl Instance {
     #[inline]
     pub fn set_integer(&mut self, vrs: &[u32], values: &[i32]) -> Result<(), FmuError> {
         if vrs.len() != values.len() {
-            return Err(self.precondition(
-                Call::SetInteger,
-                "value references and values differ in length",
-            ));
+            return Err(self.precondition(Call::SetInteger, "value references and values differ in length"));
         }
         self.enter(Call::SetInteger);
-        let s =
-            unsafe { (self.fns.set_integer)(self.comp, vrs.as_ptr(), vrs.len(), values.as_ptr()) };
+        let s = unsafe { (self.fns.set_integer)(self.comp, vrs.as_ptr(), vrs.len(), values.as_ptr()) };
         self.check(Call::SetInteger, s)
     }
 
@@ -318,15 +295,10 @@ impl Instance {
     #[inline]
     pub fn get_boolean(&mut self, vrs: &[u32], values: &mut [i32]) -> Result<(), FmuError> {
         if vrs.len() != values.len() {
-            return Err(self.precondition(
-                Call::GetBoolean,
-                "value references and values differ in length",
-            ));
+            return Err(self.precondition(Call::GetBoolean, "value references and values differ in length"));
         }
         self.enter(Call::GetBoolean);
-        let s = unsafe {
-            (self.fns.get_boolean)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr())
-        };
+        let s = unsafe { (self.fns.get_boolean)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()) };
         self.check(Call::GetBoolean, s)
     }
 
@@ -334,14 +306,10 @@ impl Instance {
     #[inline]
     pub fn set_boolean(&mut self, vrs: &[u32], values: &[i32]) -> Result<(), FmuError> {
         if vrs.len() != values.len() {
-            return Err(self.precondition(
-                Call::SetBoolean,
-                "value references and values differ in length",
-            ));
+            return Err(self.precondition(Call::SetBoolean, "value references and values differ in length"));
         }
         self.enter(Call::SetBoolean);
-        let s =
-            unsafe { (self.fns.set_boolean)(self.comp, vrs.as_ptr(), vrs.len(), values.as_ptr()) };
+        let s = unsafe { (self.fns.set_boolean)(self.comp, vrs.as_ptr(), vrs.len(), values.as_ptr()) };
         self.check(Call::SetBoolean, s)
     }
 
@@ -364,17 +332,13 @@ impl Instance {
             }
             VarType::Integer | VarType::Enumeration => {
                 let mut v = [0];
-                self.get_integer(&[vr], &mut v)
-                    .map(|_| Value::Integer(v[0]))
+                self.get_integer(&[vr], &mut v).map(|_| Value::Integer(v[0]))
             }
             VarType::Boolean => {
                 let mut v = [0];
-                self.get_boolean(&[vr], &mut v)
-                    .map(|_| Value::Boolean(v[0] != 0))
+                self.get_boolean(&[vr], &mut v).map(|_| Value::Boolean(v[0] != 0))
             }
-            VarType::String => {
-                Err(self.precondition(Call::GetString, "String variables are not supported"))
-            }
+            VarType::String => Err(self.precondition(Call::GetString, "String variables are not supported")),
         }
     }
 
@@ -383,9 +347,7 @@ impl Instance {
         self.guard_fatal(Call::GetRealStatus)?;
         let mut t = f64::NAN;
         self.enter(Call::GetRealStatus);
-        let s = unsafe {
-            (self.fns.get_real_status)(self.comp, b::fmi2StatusKind_fmi2LastSuccessfulTime, &mut t)
-        };
+        let s = unsafe { (self.fns.get_real_status)(self.comp, b::fmi2StatusKind_fmi2LastSuccessfulTime, &mut t) };
         self.check(Call::GetRealStatus, s).map(|_| t)
     }
 
@@ -394,9 +356,7 @@ impl Instance {
         self.guard_fatal(Call::GetBooleanStatus)?;
         let mut v: b::fmi2Boolean = 0;
         self.enter(Call::GetBooleanStatus);
-        let s = unsafe {
-            (self.fns.get_boolean_status)(self.comp, b::fmi2StatusKind_fmi2Terminated, &mut v)
-        };
+        let s = unsafe { (self.fns.get_boolean_status)(self.comp, b::fmi2StatusKind_fmi2Terminated, &mut v) };
         self.check(Call::GetBooleanStatus, s).map(|_| v != 0)
     }
 
@@ -405,10 +365,7 @@ impl Instance {
         if self.fmu.can_get_and_set_fmu_state() {
             Ok(())
         } else {
-            Err(self.precondition(
-                call,
-                "not called: the FMU does not declare canGetAndSetFMUstate",
-            ))
+            Err(self.precondition(call, "not called: the FMU does not declare canGetAndSetFMUstate"))
         }
     }
 
@@ -430,10 +387,7 @@ impl Instance {
     pub fn set_fmu_state(&mut self, state: &FmuState) -> Result<(), FmuError> {
         self.require_state_capability(Call::SetFmuState)?;
         if !self.states.contains(&state.ptr) {
-            return Err(self.precondition(
-                Call::SetFmuState,
-                "the state does not belong to this instance",
-            ));
+            return Err(self.precondition(Call::SetFmuState, "the state does not belong to this instance"));
         }
         self.enter(Call::SetFmuState);
         let s = unsafe { (self.fns.set_fmu_state)(self.comp, state.ptr) };
@@ -443,10 +397,7 @@ impl Instance {
     /// fmi2FreeFMUstate.
     pub fn free_fmu_state(&mut self, state: FmuState) -> Result<(), FmuError> {
         let Some(i) = self.states.iter().position(|p| *p == state.ptr) else {
-            return Err(self.precondition(
-                Call::FreeFmuState,
-                "the state does not belong to this instance",
-            ));
+            return Err(self.precondition(Call::FreeFmuState, "the state does not belong to this instance"));
         };
         let mut p = self.states.swap_remove(i);
         self.guard_fatal(Call::FreeFmuState)?;
@@ -458,10 +409,7 @@ impl Instance {
 
 impl std::fmt::Debug for Instance {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Instance")
-            .field("label", &self.sink.label)
-            .field("phase", &self.phase)
-            .finish_non_exhaustive()
+        f.debug_struct("Instance").field("label", &self.sink.label).field("phase", &self.phase).finish_non_exhaustive()
     }
 }
 

@@ -33,11 +33,7 @@ pub(crate) struct LogSink {
 
 impl LogSink {
     pub fn new(label: String, echo: bool) -> Self {
-        Self {
-            label,
-            echo,
-            inner: Mutex::new((VecDeque::new(), 0)),
-        }
+        Self { label, echo, inner: Mutex::new((VecDeque::new(), 0)) }
     }
 
     fn push(&self, m: LogMessage) {

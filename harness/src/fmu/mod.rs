@@ -49,11 +49,7 @@ pub struct LoadOptions {
 #[derive(Debug, thiserror::Error)]
 pub enum FmuError {
     #[error("{}: cannot {action} the file: {source}", file.display())]
-    Io {
-        file: PathBuf,
-        action: &'static str,
-        source: std::io::Error,
-    },
+    Io { file: PathBuf, action: &'static str, source: std::io::Error },
     #[error("{}: rejected archive: {problem}", file.display())]
     Archive { file: PathBuf, problem: String },
     #[error("{}: modelDescription.xml: {problem}", file.display())]
@@ -65,44 +61,17 @@ pub enum FmuError {
     #[error("{}: no binary for this platform: {} is missing from the archive", file.display(), expected.display())]
     MissingBinary { file: PathBuf, expected: PathBuf },
     #[error("{}: cannot load {}: {message}", file.display(), library.display())]
-    Dlopen {
-        file: PathBuf,
-        library: PathBuf,
-        message: String,
-    },
+    Dlopen { file: PathBuf, library: PathBuf, message: String },
     #[error("{}: {} does not export {} required FMI 2.0 function(s): {}", file.display(), library.display(), missing.len(), missing.join(", "))]
-    MissingFunctions {
-        file: PathBuf,
-        library: PathBuf,
-        missing: Vec<&'static str>,
-    },
+    MissingFunctions { file: PathBuf, library: PathBuf, missing: Vec<&'static str> },
     #[error("{}: {call} returned \"{got}\", expected \"{expected}\"", file.display())]
-    BadPlatform {
-        file: PathBuf,
-        call: &'static str,
-        got: String,
-        expected: &'static str,
-    },
+    BadPlatform { file: PathBuf, call: &'static str, got: String, expected: &'static str },
     #[error("{}: fmi2Instantiate returned NULL for instance '{instance}' (GUID {guid} not accepted, or the FMU failed to start){}", file.display(), fmt_log(log))]
-    Instantiate {
-        file: PathBuf,
-        instance: String,
-        guid: String,
-        log: Vec<LogMessage>,
-    },
+    Instantiate { file: PathBuf, instance: String, guid: String, log: Vec<LogMessage> },
     #[error("{}: no variable named '{name}'{}", file.display(), fmt_suggestions(suggestions))]
-    UnknownVariable {
-        file: PathBuf,
-        name: String,
-        suggestions: Vec<String>,
-    },
+    UnknownVariable { file: PathBuf, name: String, suggestions: Vec<String> },
     #[error("{}: variable '{name}' is {actual}, not {expected}", file.display())]
-    TypeMismatch {
-        file: PathBuf,
-        name: String,
-        expected: String,
-        actual: String,
-    },
+    TypeMismatch { file: PathBuf, name: String, expected: String, actual: String },
     #[error("{}: {what}", file.display())]
     Unsupported { file: PathBuf, what: String },
     #[error(transparent)]
@@ -166,13 +135,7 @@ fn fmt_suggestions(s: &[String]) -> String {
     if s.is_empty() {
         String::new()
     } else {
-        format!(
-            " (did you mean {}?)",
-            s.iter()
-                .map(|x| format!("'{x}'"))
-                .collect::<Vec<_>>()
-                .join(" or ")
-        )
+        format!(" (did you mean {}?)", s.iter().map(|x| format!("'{x}'")).collect::<Vec<_>>().join(" or "))
     }
 }
 
@@ -281,8 +244,7 @@ impl Variable {
     /// variables and inputs there too).
     pub fn settable_in_init(&self) -> bool {
         self.variability != Variability::Constant
-            && (self.causality == Causality::Input
-                || self.effective_initial() == Some(Initial::Exact))
+            && (self.causality == Causality::Input || self.effective_initial() == Some(Initial::Exact))
     }
 
     /// Whether it may be set between steps: inputs, and tunable parameters.
@@ -315,14 +277,10 @@ pub struct DefaultExperiment {
 }
 
 type Fn0 = unsafe extern "C" fn(b::fmi2Component) -> b::fmi2Status;
-type FnGetReal =
-    unsafe extern "C" fn(b::fmi2Component, *const u32, usize, *mut f64) -> b::fmi2Status;
-type FnSetReal =
-    unsafe extern "C" fn(b::fmi2Component, *const u32, usize, *const f64) -> b::fmi2Status;
-type FnGetInt =
-    unsafe extern "C" fn(b::fmi2Component, *const u32, usize, *mut i32) -> b::fmi2Status;
-type FnSetInt =
-    unsafe extern "C" fn(b::fmi2Component, *const u32, usize, *const i32) -> b::fmi2Status;
+type FnGetReal = unsafe extern "C" fn(b::fmi2Component, *const u32, usize, *mut f64) -> b::fmi2Status;
+type FnSetReal = unsafe extern "C" fn(b::fmi2Component, *const u32, usize, *const f64) -> b::fmi2Status;
+type FnGetInt = unsafe extern "C" fn(b::fmi2Component, *const u32, usize, *mut i32) -> b::fmi2Status;
+type FnSetInt = unsafe extern "C" fn(b::fmi2Component, *const u32, usize, *const i32) -> b::fmi2Status;
 
 /// The raw function pointers an instance calls (copied out of the `fmi` crate's binding, whose
 /// accessors would check a `Result` and panic on a missing symbol).
@@ -340,14 +298,8 @@ pub(crate) struct Fns {
         b::fmi2Boolean,
     ) -> b::fmi2Component,
     pub free_instance: unsafe extern "C" fn(b::fmi2Component),
-    pub setup_experiment: unsafe extern "C" fn(
-        b::fmi2Component,
-        b::fmi2Boolean,
-        f64,
-        f64,
-        b::fmi2Boolean,
-        f64,
-    ) -> b::fmi2Status,
+    pub setup_experiment:
+        unsafe extern "C" fn(b::fmi2Component, b::fmi2Boolean, f64, f64, b::fmi2Boolean, f64) -> b::fmi2Status,
     pub enter_initialization_mode: Fn0,
     pub exit_initialization_mode: Fn0,
     pub terminate: Fn0,
@@ -358,20 +310,14 @@ pub(crate) struct Fns {
     pub set_real: FnSetReal,
     pub set_integer: FnSetInt,
     pub set_boolean: FnSetInt,
-    pub get_fmu_state:
-        unsafe extern "C" fn(b::fmi2Component, *mut b::fmi2FMUstate) -> b::fmi2Status,
+    pub get_fmu_state: unsafe extern "C" fn(b::fmi2Component, *mut b::fmi2FMUstate) -> b::fmi2Status,
     pub set_fmu_state: unsafe extern "C" fn(b::fmi2Component, b::fmi2FMUstate) -> b::fmi2Status,
-    pub free_fmu_state:
-        unsafe extern "C" fn(b::fmi2Component, *mut b::fmi2FMUstate) -> b::fmi2Status,
+    pub free_fmu_state: unsafe extern "C" fn(b::fmi2Component, *mut b::fmi2FMUstate) -> b::fmi2Status,
     pub do_step: unsafe extern "C" fn(b::fmi2Component, f64, f64, b::fmi2Boolean) -> b::fmi2Status,
     pub cancel_step: Fn0,
-    pub get_real_status:
-        unsafe extern "C" fn(b::fmi2Component, b::fmi2StatusKind, *mut f64) -> b::fmi2Status,
-    pub get_boolean_status: unsafe extern "C" fn(
-        b::fmi2Component,
-        b::fmi2StatusKind,
-        *mut b::fmi2Boolean,
-    ) -> b::fmi2Status,
+    pub get_real_status: unsafe extern "C" fn(b::fmi2Component, b::fmi2StatusKind, *mut f64) -> b::fmi2Status,
+    pub get_boolean_status:
+        unsafe extern "C" fn(b::fmi2Component, b::fmi2StatusKind, *mut b::fmi2Boolean) -> b::fmi2Status,
 }
 
 pub(crate) struct FmuInner {
@@ -426,21 +372,14 @@ impl std::fmt::Debug for Fmu {
     }
 }
 
-fn catch<T>(
-    file: &Path,
-    what: &str,
-    f: impl FnOnce() -> Result<T, FmuError>,
-) -> Result<T, FmuError> {
+fn catch<T>(file: &Path, what: &str, f: impl FnOnce() -> Result<T, FmuError>) -> Result<T, FmuError> {
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|p| {
         let msg = p
             .downcast_ref::<&str>()
             .map(|s| s.to_string())
             .or_else(|| p.downcast_ref::<String>().cloned())
             .unwrap_or_default();
-        Err(FmuError::Description {
-            file: file.to_owned(),
-            problem: format!("{what} failed ({msg})"),
-        })
+        Err(FmuError::Description { file: file.to_owned(), problem: format!("{what} failed ({msg})") })
     })
 }
 
@@ -449,25 +388,15 @@ impl Fmu {
     pub fn load(path: impl AsRef<Path>, options: &LoadOptions) -> Result<Fmu, FmuError> {
         let path = path.as_ref();
         let file = path.to_path_buf();
-        let dir = unpack::unpack(
-            path,
-            options.temp_parent.as_deref(),
-            &options.limits,
-            "modelDescription.xml",
-        )?;
-        let desc_err = |problem: String| FmuError::Description {
-            file: file.clone(),
-            problem,
-        };
+        let dir = unpack::unpack(path, options.temp_parent.as_deref(), &options.limits, "modelDescription.xml")?;
+        let desc_err = |problem: String| FmuError::Description { file: file.clone(), problem };
 
         let xml_path = dir.path().join("modelDescription.xml");
         if !xml_path.is_file() {
-            return Err(desc_err(
-                "missing: the archive has no modelDescription.xml at its root".into(),
-            ));
+            return Err(desc_err("missing: the archive has no modelDescription.xml at its root".into()));
         }
-        let xml = std::fs::read_to_string(&xml_path)
-            .map_err(|e| desc_err(format!("cannot be read as UTF-8 text ({e})")))?;
+        let xml =
+            std::fs::read_to_string(&xml_path).map_err(|e| desc_err(format!("cannot be read as UTF-8 text ({e})")))?;
 
         // Our own pre-check gives clear messages for what the schema parse would only call a
         // mismatch, and reads what fmi-schema drops (absent vs. empty `dependencies`,
@@ -475,52 +404,35 @@ impl Fmu {
         let extra = catch(path, "parsing", || description_extras(&file, &xml))?;
 
         let import: Fmi2Import = catch(path, "parsing", || {
-            Fmi2Import::new(dir, &xml)
-                .map_err(|e| desc_err(format!("does not match the FMI 2.0 schema: {e}")))
+            Fmi2Import::new(dir, &xml).map_err(|e| desc_err(format!("does not match the FMI 2.0 schema: {e}")))
         })?;
         let md = import.model_description();
         let cs = md
             .co_simulation
             .as_ref()
-            .ok_or_else(|| FmuError::NotCoSimulation {
-                file: file.clone(),
-                me_only: md.model_exchange.is_some(),
-            })?;
+            .ok_or_else(|| FmuError::NotCoSimulation { file: file.clone(), me_only: md.model_exchange.is_some() })?;
         let model_identifier = cs.model_identifier.clone();
-        if model_identifier.is_empty()
-            || !model_identifier
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_')
-        {
-            return Err(desc_err(format!(
-                "modelIdentifier '{model_identifier}' is not a valid C identifier"
-            )));
+        if model_identifier.is_empty() || !model_identifier.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+            return Err(desc_err(format!("modelIdentifier '{model_identifier}' is not a valid C identifier")));
         }
 
-        let rel = import
-            .shared_lib_path(&model_identifier)
-            .map_err(|e| FmuError::Unsupported {
-                file: file.clone(),
-                what: format!("this platform has no FMI 2.0 binary folder ({e})"),
-            })?;
+        let rel = import.shared_lib_path(&model_identifier).map_err(|e| FmuError::Unsupported {
+            file: file.clone(),
+            what: format!("this platform has no FMI 2.0 binary folder ({e})"),
+        })?;
         let library = import.archive_path().join(&rel);
         if !library.is_file() {
-            return Err(FmuError::MissingBinary {
-                file: file.clone(),
-                expected: rel,
-            });
+            return Err(FmuError::MissingBinary { file: file.clone(), expected: rel });
         }
 
         let variables = build_variables(&file, md, &extra)?;
         let resource_uri = file_uri(&import.archive_path().join("resources"));
 
-        let binding = import
-            .binding(&model_identifier)
-            .map_err(|e| FmuError::Dlopen {
-                file: file.clone(),
-                library: rel.clone(),
-                message: e.to_string(),
-            })?;
+        let binding = import.binding(&model_identifier).map_err(|e| FmuError::Dlopen {
+            file: file.clone(),
+            library: rel.clone(),
+            message: e.to_string(),
+        })?;
         let fns = bind_all(&binding).map_err(|missing| FmuError::MissingFunctions {
             file: file.clone(),
             library: rel.clone(),
@@ -534,9 +446,7 @@ impl Fmu {
             model_name: md.model_name.clone(),
             guid: md.guid.clone(),
             can_get_set_state: cs.can_get_and_set_fmu_state.unwrap_or(false),
-            can_handle_variable_step: cs
-                .can_handle_variable_communication_step_size
-                .unwrap_or(false),
+            can_handle_variable_step: cs.can_handle_variable_communication_step_size.unwrap_or(false),
             default_experiment: DefaultExperiment {
                 start_time: de.and_then(|d| d.start_time),
                 stop_time: de.and_then(|d| d.stop_time),
@@ -550,13 +460,8 @@ impl Fmu {
             _binding: binding,
             _import: import,
         };
-        let fmu = Fmu {
-            inner: Arc::new(inner),
-        };
-        LIVE_DIRS
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .push(fmu.unpacked_dir().to_path_buf());
+        let fmu = Fmu { inner: Arc::new(inner) };
+        LIVE_DIRS.lock().unwrap_or_else(|p| p.into_inner()).push(fmu.unpacked_dir().to_path_buf());
         fmu.check_platform()?;
         Ok(fmu)
     }
@@ -573,9 +478,7 @@ impl Fmu {
             if p.is_null() {
                 "(null)".to_owned()
             } else {
-                unsafe { std::ffi::CStr::from_ptr(p) }
-                    .to_string_lossy()
-                    .into_owned()
+                unsafe { std::ffi::CStr::from_ptr(p) }.to_string_lossy().into_owned()
             }
         };
         let version = read(Call::GetVersion, fns.get_version);
@@ -583,12 +486,7 @@ impl Fmu {
         guard::release(slot);
         let file = self.inner.path.clone();
         if version != "2.0" {
-            return Err(FmuError::BadPlatform {
-                file,
-                call: "fmi2GetVersion",
-                got: version,
-                expected: "2.0",
-            });
+            return Err(FmuError::BadPlatform { file, call: "fmi2GetVersion", got: version, expected: "2.0" });
         }
         if platform != "default" {
             return Err(FmuError::BadPlatform {
@@ -629,10 +527,7 @@ impl Fmu {
     }
     /// The outputs, in ModelVariables order.
     pub fn outputs(&self) -> impl Iterator<Item = &Variable> {
-        self.inner
-            .variables
-            .iter()
-            .filter(|v| v.causality == Causality::Output)
+        self.inner.variables.iter().filter(|v| v.causality == Causality::Output)
     }
     pub fn default_experiment(&self) -> DefaultExperiment {
         self.inner.default_experiment
@@ -646,34 +541,21 @@ impl Fmu {
 
     /// Look a variable up by name (an error naming the FMU file and close names when unknown).
     pub fn variable(&self, name: &str) -> Result<&Variable, FmuError> {
-        self.inner
-            .variables
-            .iter()
-            .find(|v| v.name == name)
-            .ok_or_else(|| {
-                let mut close: Vec<(usize, &str)> = self
-                    .inner
-                    .variables
-                    .iter()
-                    .map(|v| {
-                        (
-                            edit_distance(&v.name.to_lowercase(), &name.to_lowercase()),
-                            v.name.as_str(),
-                        )
-                    })
-                    .filter(|(d, _)| *d <= 1.max(name.len() / 3))
-                    .collect();
-                close.sort();
-                FmuError::UnknownVariable {
-                    file: self.inner.path.clone(),
-                    name: name.to_owned(),
-                    suggestions: close
-                        .into_iter()
-                        .take(3)
-                        .map(|(_, n)| n.to_owned())
-                        .collect(),
-                }
-            })
+        self.inner.variables.iter().find(|v| v.name == name).ok_or_else(|| {
+            let mut close: Vec<(usize, &str)> = self
+                .inner
+                .variables
+                .iter()
+                .map(|v| (edit_distance(&v.name.to_lowercase(), &name.to_lowercase()), v.name.as_str()))
+                .filter(|(d, _)| *d <= 1.max(name.len() / 3))
+                .collect();
+            close.sort();
+            FmuError::UnknownVariable {
+                file: self.inner.path.clone(),
+                name: name.to_owned(),
+                suggestions: close.into_iter().take(3).map(|(_, n)| n.to_owned()).collect(),
+            }
+        })
     }
 
     /// A variable by name that must have the given type class (Enumeration counts as Integer).
@@ -707,10 +589,7 @@ impl Fmu {
         let t = text.trim();
         match v.ty {
             VarType::Real => t.parse::<f64>().map(Value::Real).map_err(|_| bad("Real")),
-            VarType::Integer | VarType::Enumeration => t
-                .parse::<i32>()
-                .map(Value::Integer)
-                .map_err(|_| bad("Integer")),
+            VarType::Integer | VarType::Enumeration => t.parse::<i32>().map(Value::Integer).map_err(|_| bad("Integer")),
             VarType::Boolean => match t {
                 "true" | "1" => Ok(Value::Boolean(true)),
                 "false" | "0" => Ok(Value::Boolean(false)),
@@ -730,9 +609,7 @@ fn edit_distance(a: &str, b: &str) -> usize {
     for (i, ca) in a.chars().enumerate() {
         let mut cur = vec![i + 1; b.len() + 1];
         for (j, cb) in b.iter().enumerate() {
-            cur[j + 1] = (prev[j] + (ca != *cb) as usize)
-                .min(prev[j + 1] + 1)
-                .min(cur[j] + 1);
+            cur[j + 1] = (prev[j] + (ca != *cb) as usize).min(prev[j + 1] + 1).min(cur[j] + 1);
         }
         prev = cur;
     }
@@ -767,24 +644,15 @@ fn child<'a, 'i>(n: roxmltree::Node<'a, 'i>, tag: &str) -> Option<roxmltree::Nod
 }
 
 fn description_extras(file: &Path, xml: &str) -> Result<Extras, FmuError> {
-    let err = |problem: String| FmuError::Description {
-        file: file.to_owned(),
-        problem,
-    };
+    let err = |problem: String| FmuError::Description { file: file.to_owned(), problem };
     let doc = roxmltree::Document::parse(xml).map_err(|e| err(format!("malformed XML ({e})")))?;
     let root = doc.root_element();
     if root.tag_name().name() != "fmiModelDescription" {
-        return Err(err(format!(
-            "root element is <{}>, not <fmiModelDescription>",
-            root.tag_name().name()
-        )));
+        return Err(err(format!("root element is <{}>, not <fmiModelDescription>", root.tag_name().name())));
     }
     let version = root.attribute("fmiVersion").unwrap_or("");
     if version != "2.0" && !version.starts_with("2.0.") {
-        return Err(FmuError::UnsupportedVersion {
-            file: file.to_owned(),
-            version: version.to_owned(),
-        });
+        return Err(FmuError::UnsupportedVersion { file: file.to_owned(), version: version.to_owned() });
     }
     if child(root, "CoSimulation").is_none() {
         return Err(FmuError::NotCoSimulation {
@@ -795,16 +663,14 @@ fn description_extras(file: &Path, xml: &str) -> Result<Extras, FmuError> {
     let mut enum_start = Vec::new();
     if let Some(mv) = child(root, "ModelVariables") {
         for sv in mv.children().filter(|c| c.has_tag_name("ScalarVariable")) {
-            let start = child(sv, "Enumeration")
-                .and_then(|e| e.attribute("start"))
-                .map(|s| {
-                    s.trim().parse::<i32>().map_err(|_| {
-                        err(format!(
-                            "variable '{}': Enumeration start '{s}' is not an integer",
-                            sv.attribute("name").unwrap_or("?")
-                        ))
-                    })
-                });
+            let start = child(sv, "Enumeration").and_then(|e| e.attribute("start")).map(|s| {
+                s.trim().parse::<i32>().map_err(|_| {
+                    err(format!(
+                        "variable '{}': Enumeration start '{s}' is not an integer",
+                        sv.attribute("name").unwrap_or("?")
+                    ))
+                })
+            });
             enum_start.push(start.transpose()?);
         }
     }
@@ -814,55 +680,32 @@ fn description_extras(file: &Path, xml: &str) -> Result<Extras, FmuError> {
             let idx = u
                 .attribute("index")
                 .and_then(|s| s.trim().parse::<usize>().ok())
-                .ok_or_else(
-                    || err("ModelStructure/Outputs/Unknown without a valid index".into()),
-                )?;
+                .ok_or_else(|| err("ModelStructure/Outputs/Unknown without a valid index".into()))?;
             let deps = match u.attribute("dependencies") {
                 None => None,
                 Some(s) => Some(
                     s.split_whitespace()
                         .map(|d| d.parse::<usize>())
                         .collect::<Result<Vec<_>, _>>()
-                        .map_err(|_| {
-                            err(format!(
-                                "Outputs/Unknown index={idx}: bad dependencies '{s}'"
-                            ))
-                        })?,
+                        .map_err(|_| err(format!("Outputs/Unknown index={idx}: bad dependencies '{s}'")))?,
                 ),
             };
             output_deps.push((idx, deps));
         }
     }
-    Ok(Extras {
-        enum_start,
-        output_deps,
-    })
+    Ok(Extras { enum_start, output_deps })
 }
 
-fn build_variables(
-    file: &Path,
-    md: &schema::Fmi2ModelDescription,
-    extra: &Extras,
-) -> Result<Vec<Variable>, FmuError> {
+fn build_variables(file: &Path, md: &schema::Fmi2ModelDescription, extra: &Extras) -> Result<Vec<Variable>, FmuError> {
     let mut vars = Vec::with_capacity(md.model_variables.variables.len());
     for (i, sv) in md.model_variables.variables.iter().enumerate() {
         let (ty, start) = match &sv.elem {
             schema::ScalarVariableElement::Real(r) => (VarType::Real, r.start.map(Value::Real)),
-            schema::ScalarVariableElement::Integer(r) => {
-                (VarType::Integer, r.start.map(Value::Integer))
+            schema::ScalarVariableElement::Integer(r) => (VarType::Integer, r.start.map(Value::Integer)),
+            schema::ScalarVariableElement::Boolean(r) => (VarType::Boolean, r.start.map(Value::Boolean)),
+            schema::ScalarVariableElement::Enumeration => {
+                (VarType::Enumeration, extra.enum_start.get(i).copied().flatten().map(Value::Integer))
             }
-            schema::ScalarVariableElement::Boolean(r) => {
-                (VarType::Boolean, r.start.map(Value::Boolean))
-            }
-            schema::ScalarVariableElement::Enumeration => (
-                VarType::Enumeration,
-                extra
-                    .enum_start
-                    .get(i)
-                    .copied()
-                    .flatten()
-                    .map(Value::Integer),
-            ),
             schema::ScalarVariableElement::String => (VarType::String, None),
         };
         vars.push(Variable {
@@ -896,14 +739,10 @@ fn build_variables(
         });
     }
     for (idx, deps) in &extra.output_deps {
-        let v = vars
-            .get_mut(idx.wrapping_sub(1))
-            .ok_or_else(|| FmuError::Description {
-                file: file.to_owned(),
-                problem: format!(
-                    "ModelStructure/Outputs refers to variable index {idx}, which does not exist"
-                ),
-            })?;
+        let v = vars.get_mut(idx.wrapping_sub(1)).ok_or_else(|| FmuError::Description {
+            file: file.to_owned(),
+            problem: format!("ModelStructure/Outputs refers to variable index {idx}, which does not exist"),
+        })?;
         v.dependencies = deps.clone();
     }
     Ok(vars)

@@ -43,24 +43,14 @@ pub fn unpack(
     description: &str,
 ) -> Result<tempfile::TempDir, FmuError> {
     let file = archive_path.to_path_buf();
-    let err = |problem: String| FmuError::Archive {
-        file: file.clone(),
-        problem,
-    };
+    let err = |problem: String| FmuError::Archive { file: file.clone(), problem };
 
-    let reader = fs::File::open(archive_path).map_err(|e| FmuError::Io {
-        file: file.clone(),
-        action: "open",
-        source: e,
-    })?;
+    let reader =
+        fs::File::open(archive_path).map_err(|e| FmuError::Io { file: file.clone(), action: "open", source: e })?;
     let mut archive = zip::ZipArchive::new(io::BufReader::new(reader))
         .map_err(|e| err(format!("not a readable zip archive ({e})")))?;
     if archive.len() > limits.max_entries {
-        return Err(err(format!(
-            "{} entries, more than the limit of {}",
-            archive.len(),
-            limits.max_entries
-        )));
+        return Err(err(format!("{} entries, more than the limit of {}", archive.len(), limits.max_entries)));
     }
 
     let mut builder = tempfile::Builder::new();
@@ -69,21 +59,14 @@ pub fn unpack(
         Some(p) => builder.tempdir_in(p),
         None => builder.tempdir(),
     }
-    .map_err(|e| FmuError::Io {
-        file: file.clone(),
-        action: "create a temporary directory for",
-        source: e,
-    })?;
+    .map_err(|e| FmuError::Io { file: file.clone(), action: "create a temporary directory for", source: e })?;
 
     // `dir` is dropped (and removed) on every early return below.
     let mut total: u64 = 0;
     for i in 0..archive.len() {
-        let mut entry = archive
-            .by_index(i)
-            .map_err(|e| err(format!("entry #{i} is unreadable ({e})")))?;
+        let mut entry = archive.by_index(i).map_err(|e| err(format!("entry #{i} is unreadable ({e})")))?;
         let raw_name = String::from_utf8_lossy(entry.name_raw()).into_owned();
-        let rel =
-            safe_relative_path(&raw_name).map_err(|p| err(format!("entry '{raw_name}': {p}")))?;
+        let rel = safe_relative_path(&raw_name).map_err(|p| err(format!("entry '{raw_name}': {p}")))?;
         if entry.is_symlink() {
             return Err(err(format!("entry '{raw_name}' is a symbolic link")));
         }
@@ -105,31 +88,22 @@ pub fn unpack(
             limits.max_entry_bytes
         };
         let limit = entry_limit.min(limits.max_total_bytes.saturating_sub(total));
-        let mut out = OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&target)
-            .map_err(|e| {
-                if e.kind() == io::ErrorKind::AlreadyExists {
-                    err(format!("entry '{raw_name}' appears twice"))
-                } else {
-                    err(format!("entry '{raw_name}': cannot write ({e})"))
-                }
-            })?;
+        let mut out = OpenOptions::new().write(true).create_new(true).open(&target).map_err(|e| {
+            if e.kind() == io::ErrorKind::AlreadyExists {
+                err(format!("entry '{raw_name}' appears twice"))
+            } else {
+                err(format!("entry '{raw_name}': cannot write ({e})"))
+            }
+        })?;
         // Read one byte past the limit: reaching it proves the entry is too large, whatever
         // size its header claims.
         let written = copy_bounded(&mut entry, &mut out, limit.saturating_add(1))
             .map_err(|e| err(format!("entry '{raw_name}' is corrupt or truncated ({e})")))?;
         if written > limit {
             let what = if written > entry_limit || limit == entry_limit {
-                format!(
-                    "entry '{raw_name}' inflates to more than {entry_limit} bytes (decompression bomb?)"
-                )
+                format!("entry '{raw_name}' inflates to more than {entry_limit} bytes (decompression bomb?)")
             } else {
-                format!(
-                    "archive inflates to more than {} bytes in total (decompression bomb?)",
-                    limits.max_total_bytes
-                )
+                format!("archive inflates to more than {} bytes in total (decompression bomb?)", limits.max_total_bytes)
             };
             return Err(err(what));
         }
@@ -184,11 +158,7 @@ pub(crate) fn safe_relative_path(name: &str) -> Result<Option<PathBuf>, &'static
             }
         }
     }
-    Ok(if out.as_os_str().is_empty() {
-        None
-    } else {
-        Some(out)
-    })
+    Ok(if out.as_os_str().is_empty() { None } else { Some(out) })
 }
 
 #[cfg(test)]
@@ -198,10 +168,7 @@ mod tests {
 
     #[test]
     fn entry_names() {
-        assert_eq!(
-            safe_relative_path("a/b.txt"),
-            Ok(Some(PathBuf::from("a/b.txt")))
-        );
+        assert_eq!(safe_relative_path("a/b.txt"), Ok(Some(PathBuf::from("a/b.txt"))));
         assert_eq!(safe_relative_path("./a//b"), Ok(Some(PathBuf::from("a/b"))));
         assert_eq!(safe_relative_path("a\\b"), Ok(Some(PathBuf::from("a/b"))));
         assert_eq!(safe_relative_path("./"), Ok(None));

@@ -81,11 +81,7 @@ impl Comedi {
             ($name:literal) => {{
                 // SAFETY: the type is comedilib.h's prototype for this symbol.
                 let s = unsafe { lib.get(concat!($name, "\0").as_bytes()) }.map_err(|e| {
-                    anyhow::anyhow!(
-                        "`{}` is not a usable comedilib: it lacks {} ({e})",
-                        path.display(),
-                        $name
-                    )
+                    anyhow::anyhow!("`{}` is not a usable comedilib: it lacks {} ({e})", path.display(), $name)
                 })?;
                 *s
             }};
@@ -121,11 +117,7 @@ impl Comedi {
         unsafe {
             let e = (self.errno)();
             let p = (self.strerror)(e);
-            let msg = if p.is_null() {
-                format!("error {e}")
-            } else {
-                CStr::from_ptr(p).to_string_lossy().into_owned()
-            };
+            let msg = if p.is_null() { format!("error {e}") } else { CStr::from_ptr(p).to_string_lossy().into_owned() };
             (e, msg)
         }
     }
@@ -138,8 +130,7 @@ impl Comedi {
 
     /// Open a device file.
     pub fn open(self: &Arc<Self>, device: &str) -> anyhow::Result<Device> {
-        let c = CString::new(device)
-            .with_context(|| format!("device name `{device}` contains a NUL"))?;
+        let c = CString::new(device).with_context(|| format!("device name `{device}` contains a NUL"))?;
         // SAFETY: valid C string.
         let dev = unsafe { (self.open)(c.as_ptr()) };
         if dev.is_null() {
@@ -151,11 +142,7 @@ impl Comedi {
             };
             bail!("cannot open Comedi device {device}: {msg} (comedi errno {e}); {hint}");
         }
-        Ok(Device {
-            lib: Arc::clone(self),
-            dev,
-            name: device.to_string(),
-        })
+        Ok(Device { lib: Arc::clone(self), dev, name: device.to_string() })
     }
 }
 
@@ -179,11 +166,7 @@ pub struct Channel {
 
 impl Channel {
     pub fn as_range(&self) -> Range {
-        Range {
-            min: self.table.min,
-            max: self.table.max,
-            maxdata: self.maxdata,
-        }
+        Range { min: self.table.min, max: self.table.max, maxdata: self.maxdata }
     }
 }
 
@@ -202,11 +185,7 @@ impl Device {
         range: u32,
         aref: u32,
     ) -> anyhow::Result<Channel> {
-        let what = if ty == SUBD_AI {
-            "analog-input"
-        } else {
-            "analog-output"
-        };
+        let what = if ty == SUBD_AI { "analog-input" } else { "analog-output" };
         let l = &*self.lib;
         // SAFETY: all calls take the open device handle and plain integers.
         unsafe {
@@ -218,11 +197,7 @@ impl Device {
                         bail!(
                             "{}: subdevice {s} is not an {what} subdevice (type {t}{})",
                             self.name,
-                            if t < 0 {
-                                format!(": {msg}")
-                            } else {
-                                String::new()
-                            }
+                            if t < 0 { format!(": {msg}") } else { String::new() }
                         );
                     }
                     s
@@ -241,34 +216,22 @@ impl Device {
             }
             let n_r = (l.get_n_ranges)(self.dev, sub, channel);
             if n_r < 0 || range >= n_r as u32 {
-                bail!("{}: {what} subdevice {sub} channel {channel} has {n_r} ranges, range {range} does not exist", self.name);
+                bail!(
+                    "{}: {what} subdevice {sub} channel {channel} has {n_r} ranges, range {range} does not exist",
+                    self.name
+                );
             }
             let maxdata = (l.get_maxdata)(self.dev, sub, channel);
             let rp = (l.get_range)(self.dev, sub, channel, range);
             if rp.is_null() || maxdata == 0 {
                 let (e, msg) = l.last_error();
-                bail!(
-                    "{}: cannot read the range table of subdevice {sub}: {msg} (comedi errno {e})",
-                    self.name
-                );
+                bail!("{}: cannot read the range table of subdevice {sub}: {msg} (comedi errno {e})", self.name);
             }
             let table = *rp;
             if !(table.min.is_finite() && table.max.is_finite() && table.min < table.max) {
-                bail!(
-                    "{}: subdevice {sub} range {range} is [{}, {}]",
-                    self.name,
-                    table.min,
-                    table.max
-                );
+                bail!("{}: subdevice {sub} range {range} is [{}, {}]", self.name, table.min, table.max);
             }
-            Ok(Channel {
-                subdevice: sub,
-                channel,
-                range,
-                aref,
-                maxdata,
-                table,
-            })
+            Ok(Channel { subdevice: sub, channel, range, aref, maxdata, table })
         }
     }
 
@@ -277,16 +240,7 @@ impl Device {
     pub fn read(&self, ch: &Channel) -> Result<u32, (i32, String)> {
         let mut code: c_uint = 0;
         // SAFETY: open device, a valid out pointer.
-        let r = unsafe {
-            (self.lib.data_read)(
-                self.dev,
-                ch.subdevice,
-                ch.channel,
-                ch.range,
-                ch.aref,
-                &mut code,
-            )
-        };
+        let r = unsafe { (self.lib.data_read)(self.dev, ch.subdevice, ch.channel, ch.range, ch.aref, &mut code) };
         if r < 0 {
             return Err(self.lib.last_error());
         }
@@ -297,9 +251,7 @@ impl Device {
     #[inline]
     pub fn write(&self, ch: &Channel, code: u32) -> Result<(), (i32, String)> {
         // SAFETY: open device, plain integers.
-        let r = unsafe {
-            (self.lib.data_write)(self.dev, ch.subdevice, ch.channel, ch.range, ch.aref, code)
-        };
+        let r = unsafe { (self.lib.data_write)(self.dev, ch.subdevice, ch.channel, ch.range, ch.aref, code) };
         if r < 0 {
             return Err(self.lib.last_error());
         }
@@ -351,17 +303,9 @@ impl ComediEndpoint {
         let dev = lib.open(device)?;
         let ai = dev.channel(SUBD_AI, c.ai_subdevice, c.ai_channel, c.ai_range, c.aref)?;
         let ao = dev.channel(SUBD_AO, c.ao_subdevice, c.ao_channel, c.ao_range, c.aref)?;
-        let mut ep = ComediEndpoint {
-            dev,
-            ai,
-            ao,
-            scaling: cfg.scaling,
-            last_u: 0.0,
-            last_k: 0,
-            errors_in_safe_state: 0,
-        };
-        ep.write_u(0, 0.0, "comedi_data_write (initial 0 V)")
-            .map_err(|f| anyhow::anyhow!("{device}: {f}"))?;
+        let mut ep =
+            ComediEndpoint { dev, ai, ao, scaling: cfg.scaling, last_u: 0.0, last_k: 0, errors_in_safe_state: 0 };
+        ep.write_u(0, 0.0, "comedi_data_write (initial 0 V)").map_err(|f| anyhow::anyhow!("{device}: {f}"))?;
         Ok(ep)
     }
 
@@ -379,14 +323,7 @@ impl ComediEndpoint {
         let r = self.ao.as_range();
         let v = self.scaling.controller_to_dac_volts(u).clamp(r.min, r.max);
         let code = self.dev.from_phys(&self.ao, v);
-        self.dev
-            .write(&self.ao, code)
-            .map_err(|(errno, msg)| PlantFault::Daq {
-                k,
-                call,
-                errno,
-                message: msg,
-            })?;
+        self.dev.write(&self.ao, code).map_err(|(errno, msg)| PlantFault::Daq { k, call, errno, message: msg })?;
         self.last_u = self.scaling.dac_volts_to_controller(r.code_volts(code));
         Ok(())
     }
@@ -417,21 +354,14 @@ impl PlantEndpoint for ComediEndpoint {
     }
     fn measure(&mut self, k: u64) -> Result<f64, PlantFault> {
         self.last_k = k;
-        let code = self
-            .dev
-            .read(&self.ai)
-            .map_err(|(errno, msg)| PlantFault::Daq {
-                k,
-                call: "comedi_data_read",
-                errno,
-                message: msg,
-            })?;
+        let code = self.dev.read(&self.ai).map_err(|(errno, msg)| PlantFault::Daq {
+            k,
+            call: "comedi_data_read",
+            errno,
+            message: msg,
+        })?;
         if code == 0 || code >= self.ai.maxdata {
-            return Err(PlantFault::OutOfRange {
-                k,
-                code,
-                maxdata: self.ai.maxdata,
-            });
+            return Err(PlantFault::OutOfRange { k, code, maxdata: self.ai.maxdata });
         }
         let v = self.dev.to_phys(&self.ai, code);
         if v.is_nan() {
@@ -457,9 +387,6 @@ impl PlantEndpoint for ComediEndpoint {
         Ok(())
     }
     fn stats(&self) -> Vec<(String, u64)> {
-        vec![(
-            "write_errors_in_safe_state".into(),
-            self.errors_in_safe_state,
-        )]
+        vec![("write_errors_in_safe_state".into(), self.errors_in_safe_state)]
     }
 }

@@ -34,57 +34,33 @@ impl ConverterProfile {
     }
     /// PCI-1716: the 16-bit part (AI +-10 V, AO 0-10 V).
     pub fn pci1716() -> Self {
-        ConverterProfile {
-            name: "pci1716".into(),
-            ai_bits: 16,
-            ao_bits: 16,
-            ..Self::pci1710()
-        }
+        ConverterProfile { name: "pci1716".into(), ai_bits: 16, ao_bits: 16, ..Self::pci1710() }
     }
     pub fn by_name(name: &str) -> Result<Self, String> {
         match name.to_ascii_lowercase().as_str() {
             "pci1710" | "pci-1710" | "12bit" => Ok(Self::pci1710()),
             "pci1716" | "pci-1716" | "16bit" => Ok(Self::pci1716()),
-            other => Err(format!(
-                "unknown DAQ profile `{other}` (expected pci1710, pci1716 or 16bit)"
-            )),
+            other => Err(format!("unknown DAQ profile `{other}` (expected pci1710, pci1716 or 16bit)")),
         }
     }
     pub fn validate(&self) -> Result<(), String> {
         for (what, bits) in [("ai_bits", self.ai_bits), ("ao_bits", self.ao_bits)] {
             if !(2..=24).contains(&bits) {
-                return Err(format!(
-                    "profile {}: {what} must be 2..=24, got {bits}",
-                    self.name
-                ));
+                return Err(format!("profile {}: {what} must be 2..=24, got {bits}", self.name));
             }
         }
-        for (what, lo, hi) in [
-            ("ai", self.ai_min_v, self.ai_max_v),
-            ("ao", self.ao_min_v, self.ao_max_v),
-        ] {
+        for (what, lo, hi) in [("ai", self.ai_min_v, self.ai_max_v), ("ao", self.ao_min_v, self.ao_max_v)] {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(format!(
-                    "profile {}: {what} range [{lo}, {hi}] V is empty",
-                    self.name
-                ));
+                return Err(format!("profile {}: {what} range [{lo}, {hi}] V is empty", self.name));
             }
         }
         Ok(())
     }
     pub fn ai(&self) -> Range {
-        Range {
-            min: self.ai_min_v,
-            max: self.ai_max_v,
-            maxdata: (1u32 << self.ai_bits) - 1,
-        }
+        Range { min: self.ai_min_v, max: self.ai_max_v, maxdata: (1u32 << self.ai_bits) - 1 }
     }
     pub fn ao(&self) -> Range {
-        Range {
-            min: self.ao_min_v,
-            max: self.ao_max_v,
-            maxdata: (1u32 << self.ao_bits) - 1,
-        }
+        Range { min: self.ao_min_v, max: self.ao_max_v, maxdata: (1u32 << self.ao_bits) - 1 }
     }
 }
 
@@ -158,13 +134,8 @@ mod tests {
 
     #[test]
     fn bad_profiles_are_named() {
-        assert!(ConverterProfile::by_name("pci9999")
-            .unwrap_err()
-            .contains("pci9999"));
-        let p = ConverterProfile {
-            ai_bits: 40,
-            ..ConverterProfile::pci1710()
-        };
+        assert!(ConverterProfile::by_name("pci9999").unwrap_err().contains("pci9999"));
+        let p = ConverterProfile { ai_bits: 40, ..ConverterProfile::pci1710() };
         assert!(p.validate().unwrap_err().contains("ai_bits"));
     }
 }

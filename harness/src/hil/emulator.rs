@@ -162,15 +162,10 @@ impl<'p> Card<'p> {
             return Reading::Stalled;
         }
         // Draw every random number every sample, so one fault's setting does not shift another's.
-        let jitter = if f.jitter_samples > 0 {
-            self.rng.next_u64() % (f.jitter_samples as u64 + 1)
-        } else {
-            0
-        };
+        let jitter = if f.jitter_samples > 0 { self.rng.next_u64() % (f.jitter_samples as u64 + 1) } else { 0 };
         let noise = self.rng.normal();
         let drop_draw = self.rng.uniform();
-        let dropped = drop_draw < f.drop_probability
-            || f.drop_at.is_some_and(|d| k >= d && k < d + f.drop_count);
+        let dropped = drop_draw < f.drop_probability || f.drop_at.is_some_and(|d| k >= d && k < d + f.drop_count);
         if dropped {
             self.summary.dropped += 1;
             return Reading::Dropped;
@@ -215,8 +210,7 @@ pub fn serve(
     mb.ai_max.store(ai.max.to_bits(), Ordering::Relaxed);
     mb.ao_min.store(ao.min.to_bits(), Ordering::Relaxed);
     mb.ao_max.store(ao.max.to_bits(), Ordering::Relaxed);
-    mb.clock_mode
-        .store((cfg.clock == ClockMode::Wall) as u32, Ordering::Relaxed);
+    mb.clock_mode.store((cfg.clock == ClockMode::Wall) as u32, Ordering::Relaxed);
     mb.emulator_pid.store(std::process::id(), Ordering::Relaxed);
     mb.emulator_state.store(shm::EMU_READY, Ordering::Release);
 
@@ -240,23 +234,15 @@ pub fn serve(
     }
     let ts = mb.ts_ns.load(Ordering::Relaxed) as f64 * 1e-9;
     let t0 = f64::from_bits(mb.t0_bits.load(Ordering::Relaxed));
-    let result = card
-        .start(t0, ts)
-        .map_err(anyhow::Error::msg)
-        .and_then(|()| {
-            mb.emulator_state.store(shm::EMU_RUNNING, Ordering::Release);
-            match cfg.clock {
-                ClockMode::LockStep => serve_lockstep(mb, &mut card, alive),
-                ClockMode::Wall => serve_wall(mb, &mut card, alive),
-            }
-        });
-    mb.plant_steps
-        .store(card.summary.plant_steps, Ordering::Relaxed);
-    let state = if result.is_ok() {
-        shm::EMU_EXITED
-    } else {
-        shm::EMU_FAILED
-    };
+    let result = card.start(t0, ts).map_err(anyhow::Error::msg).and_then(|()| {
+        mb.emulator_state.store(shm::EMU_RUNNING, Ordering::Release);
+        match cfg.clock {
+            ClockMode::LockStep => serve_lockstep(mb, &mut card, alive),
+            ClockMode::Wall => serve_wall(mb, &mut card, alive),
+        }
+    });
+    mb.plant_steps.store(card.summary.plant_steps, Ordering::Relaxed);
+    let state = if result.is_ok() { shm::EMU_EXITED } else { shm::EMU_FAILED };
     mb.emulator_state.store(state, Ordering::Release);
     result.map(|()| card.summary)
 }
@@ -265,11 +251,7 @@ fn stop_requested(mb: &shm::Mailbox) -> bool {
     mb.cmd.load(Ordering::Acquire) == shm::CMD_STOP
 }
 
-fn serve_lockstep(
-    mb: &shm::Mailbox,
-    card: &mut Card,
-    alive: &dyn Fn() -> bool,
-) -> anyhow::Result<()> {
+fn serve_lockstep(mb: &shm::Mailbox, card: &mut Card, alive: &dyn Fn() -> bool) -> anyhow::Result<()> {
     // The harness numbers its requests from 1 in a fresh mailbox; one posted before this loop
     // started must still be answered.
     let mut seen = 0u64;
@@ -298,8 +280,7 @@ fn serve_lockstep(
         let k = mb.req_k.load(Ordering::Relaxed);
         while card.k_plant < k {
             let code = mb.dac_code.load(Ordering::Acquire);
-            card.step_plant(code)
-                .map_err(|e| anyhow::anyhow!("plant failed at sample {}: {e}", card.k_plant))?;
+            card.step_plant(code).map_err(|e| anyhow::anyhow!("plant failed at sample {}: {e}", card.k_plant))?;
         }
         let (code, status) = match card.read(k) {
             Reading::Code(c) => (c, shm::ST_OK),
@@ -340,8 +321,7 @@ fn serve_wall(mb: &shm::Mailbox, card: &mut Card, alive: &dyn Fn() -> bool) -> a
         }
         mb.heartbeat.fetch_add(1, Ordering::Relaxed);
         let code = mb.dac_code.load(Ordering::Acquire);
-        card.step_plant(code)
-            .map_err(|e| anyhow::anyhow!("plant failed at sample {}: {e}", card.k_plant))?;
+        card.step_plant(code).map_err(|e| anyhow::anyhow!("plant failed at sample {}: {e}", card.k_plant))?;
         match card.read(j) {
             Reading::Code(c) => mb.publish_sample(j, c, shm::ST_OK),
             Reading::Dropped => mb.publish_sample(j, 0, shm::ST_DROPPED),
@@ -399,13 +379,9 @@ impl EmulatedEndpoint {
             return Self::attach(shm, Host::External, cfg);
         }
         let ecfg = EmulatorConfig::from_hil(cfg)?;
-        let exe = match exe
-            .map(Path::to_path_buf)
-            .or_else(|| cfg.emulator.exe.clone())
-        {
+        let exe = match exe.map(Path::to_path_buf).or_else(|| cfg.emulator.exe.clone()) {
             Some(e) => e,
-            None => std::env::current_exe()
-                .context("finding the harness executable to start the emulator")?,
+            None => std::env::current_exe().context("finding the harness executable to start the emulator")?,
         };
         let path = Shm::unique_path();
         let shm = Shm::create(&path)?;
@@ -422,17 +398,12 @@ impl EmulatedEndpoint {
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
             .spawn()
-            .with_context(|| {
-                format!("starting the DAQ emulator `{} daq-emulator`", exe.display())
-            })?;
+            .with_context(|| format!("starting the DAQ emulator `{} daq-emulator`", exe.display()))?;
         Self::attach(shm, Host::Process(child), cfg)
     }
 
     /// Run the emulator in a thread of this process on `plant` (tests, and `harness excite`).
-    pub fn spawn_thread(
-        cfg: &HilConfig,
-        mut plant: Box<dyn PlantSim + Send>,
-    ) -> anyhow::Result<EmulatedEndpoint> {
+    pub fn spawn_thread(cfg: &HilConfig, mut plant: Box<dyn PlantSim + Send>) -> anyhow::Result<EmulatedEndpoint> {
         let ecfg = EmulatorConfig::from_hil(cfg)?;
         let path = Shm::unique_path();
         let shm = Shm::create(&path)?;
@@ -479,11 +450,7 @@ impl EmulatedEndpoint {
             max: f64::from_bits(mb.ao_max.load(Ordering::Relaxed)),
             maxdata: mb.ao_maxdata.load(Ordering::Relaxed),
         };
-        let clock = if mb.clock_mode.load(Ordering::Relaxed) == 1 {
-            ClockMode::Wall
-        } else {
-            ClockMode::LockStep
-        };
+        let clock = if mb.clock_mode.load(Ordering::Relaxed) == 1 { ClockMode::Wall } else { ClockMode::LockStep };
         let bits = 32 - ai.maxdata.leading_zeros();
         let mut ep = EmulatedEndpoint {
             shm,
@@ -518,8 +485,7 @@ impl EmulatedEndpoint {
 
     /// The DAC register, in DAC volts (what the card outputs now).
     pub fn dac_volts(&self) -> f64 {
-        self.ao
-            .code_volts(self.shm.mb().dac_code.load(Ordering::Acquire))
+        self.ao.code_volts(self.shm.mb().dac_code.load(Ordering::Acquire))
     }
 
     pub fn mailbox_path(&self) -> &Path {
@@ -541,9 +507,7 @@ impl EmulatedEndpoint {
         let mb = self.shm.mb();
         mb.dac_code.store(code, Ordering::Release);
         mb.dac_writes.fetch_add(1, Ordering::Relaxed);
-        self.last_u = self
-            .scaling
-            .dac_volts_to_controller(self.ao.code_volts(code));
+        self.last_u = self.scaling.dac_volts_to_controller(self.ao.code_volts(code));
     }
 
     fn emulator_gone(&self) -> Option<&'static str> {
@@ -557,10 +521,7 @@ impl EmulatedEndpoint {
     /// One lock-step request: (code, status), or the fault.
     fn request(&mut self, k: u64) -> Result<(u32, u32), PlantFault> {
         if self.dead {
-            return Err(PlantFault::NoAnswer {
-                k,
-                what: "the emulator stopped answering earlier".into(),
-            });
+            return Err(PlantFault::NoAnswer { k, what: "the emulator stopped answering earlier".into() });
         }
         let mb = self.shm.mb();
         self.seq += 1;
@@ -572,10 +533,7 @@ impl EmulatedEndpoint {
         let mut polls = 0u32;
         loop {
             if mb.resp_seq.load(Ordering::Acquire) == self.seq {
-                return Ok((
-                    mb.resp_code.load(Ordering::Relaxed),
-                    mb.resp_status.load(Ordering::Relaxed),
-                ));
+                return Ok((mb.resp_code.load(Ordering::Relaxed), mb.resp_status.load(Ordering::Relaxed)));
             }
             polls = polls.wrapping_add(1);
             if polls.is_multiple_of(256) {
@@ -585,10 +543,7 @@ impl EmulatedEndpoint {
                 }
                 if let Some(why) = self.emulator_gone() {
                     self.dead = true;
-                    return Err(PlantFault::NoAnswer {
-                        k,
-                        what: why.into(),
-                    });
+                    return Err(PlantFault::NoAnswer { k, what: why.into() });
                 }
                 if now - t_start > self.answer_timeout_ns {
                     self.dead = true;
@@ -629,11 +584,7 @@ impl EmulatedEndpoint {
 #[inline]
 pub fn code_to_um(ai: &Range, scaling: &Scaling, k: u64, code: u32) -> Result<f64, PlantFault> {
     if code == 0 || code >= ai.maxdata {
-        return Err(PlantFault::OutOfRange {
-            k,
-            code,
-            maxdata: ai.maxdata,
-        });
+        return Err(PlantFault::OutOfRange { k, code, maxdata: ai.maxdata });
     }
     let v = ai.to_phys(code);
     if v.is_nan() {
@@ -651,23 +602,16 @@ fn kill_host(host: &mut Host) {
 
 impl PlantEndpoint for EmulatedEndpoint {
     fn describe(&self) -> String {
-        format!(
-            "emulated DAQ ({}, {:?}, mailbox {})",
-            self.profile,
-            self.clock,
-            self.shm.path().display()
-        )
+        format!("emulated DAQ ({}, {:?}, mailbox {})", self.profile, self.clock, self.shm.path().display())
     }
     fn clock(&self) -> ClockMode {
         self.clock
     }
     fn start(&mut self, info: &StartInfo) -> Result<(), PlantFault> {
         let mb = self.shm.mb();
-        mb.ts_ns
-            .store((info.ts * 1e9).round() as u64, Ordering::Relaxed);
+        mb.ts_ns.store((info.ts * 1e9).round() as u64, Ordering::Relaxed);
         mb.t0_bits.store(info.t0.to_bits(), Ordering::Relaxed);
-        mb.grid_origin_ns
-            .store(info.grid_origin_ns, Ordering::Relaxed);
+        mb.grid_origin_ns.store(info.grid_origin_ns, Ordering::Relaxed);
         mb.n_samples.store(info.n_samples, Ordering::Relaxed);
         mb.cmd.store(shm::CMD_START, Ordering::Release);
         self.started = true;
@@ -691,10 +635,7 @@ impl PlantEndpoint for EmulatedEndpoint {
                     _ => {
                         self.stale_reads += 1;
                         if let Some(why) = self.emulator_gone() {
-                            return Err(PlantFault::NoAnswer {
-                                k,
-                                what: why.into(),
-                            });
+                            return Err(PlantFault::NoAnswer { k, what: why.into() });
                         }
                         if now.saturating_sub(self.last_fresh_ns) > self.answer_timeout_ns {
                             return Err(PlantFault::NoAnswer {
@@ -706,10 +647,7 @@ impl PlantEndpoint for EmulatedEndpoint {
                             });
                         }
                         if self.last_x.is_nan() {
-                            return Err(PlantFault::NoAnswer {
-                                k,
-                                what: "no first sample".into(),
-                            });
+                            return Err(PlantFault::NoAnswer { k, what: "no first sample".into() });
                         }
                         Ok(self.last_x)
                     }
@@ -745,9 +683,7 @@ impl PlantEndpoint for EmulatedEndpoint {
                 loop {
                     match c.try_wait() {
                         Ok(Some(_)) => break,
-                        Ok(None) if now_ns() < t_end => {
-                            std::thread::sleep(std::time::Duration::from_millis(2))
-                        }
+                        Ok(None) if now_ns() < t_end => std::thread::sleep(std::time::Duration::from_millis(2)),
                         _ => {
                             let _ = c.kill();
                             let _ = c.wait();
@@ -771,14 +707,8 @@ impl PlantEndpoint for EmulatedEndpoint {
         vec![
             ("dropped_samples_bridged".into(), self.drops_bridged),
             ("stale_reads".into(), self.stale_reads),
-            (
-                "dac_writes".into(),
-                mb.dac_writes.load(Ordering::Relaxed) as u64,
-            ),
-            (
-                "emulator_plant_steps".into(),
-                mb.plant_steps.load(Ordering::Relaxed),
-            ),
+            ("dac_writes".into(), mb.dac_writes.load(Ordering::Relaxed) as u64),
+            ("emulator_plant_steps".into(), mb.plant_steps.load(Ordering::Relaxed)),
         ]
     }
 }

@@ -11,34 +11,22 @@ use crate::endpoint::PlantSim;
 use crate::fmu::{Fmu, Instance, LoadOptions, Value};
 
 fn vr(fmu: &Fmu, name: &str) -> anyhow::Result<u32> {
-    Ok(fmu
-        .variable(name)
-        .with_context(|| format!("{}: needs a variable `{name}`", fmu.path().display()))?
-        .vr)
+    Ok(fmu.variable(name).with_context(|| format!("{}: needs a variable `{name}`", fmu.path().display()))?.vr)
 }
 
 /// Load, instantiate and initialise an FMU with parameter overrides (name, value).
-pub fn instantiate_initialized(
-    path: &Path,
-    name: &str,
-    params: &[(String, f64)],
-    t0: f64,
-) -> anyhow::Result<Instance> {
-    let fmu = Fmu::load(path, &LoadOptions::default())
-        .with_context(|| format!("loading {}", path.display()))?;
+pub fn instantiate_initialized(path: &Path, name: &str, params: &[(String, f64)], t0: f64) -> anyhow::Result<Instance> {
+    let fmu = Fmu::load(path, &LoadOptions::default()).with_context(|| format!("loading {}", path.display()))?;
     let mut inst = fmu.instantiate(name)?;
     inst.setup_experiment(None, t0, None)?;
     for (n, v) in params {
         let var = fmu.variable(n)?;
         let value = match var.ty {
-            crate::fmu::VarType::Integer | crate::fmu::VarType::Enumeration => {
-                Value::Integer(*v as i32)
-            }
+            crate::fmu::VarType::Integer | crate::fmu::VarType::Enumeration => Value::Integer(*v as i32),
             crate::fmu::VarType::Boolean => Value::Boolean(*v != 0.0),
             _ => Value::Real(*v),
         };
-        inst.set_value(var.vr, value)
-            .with_context(|| format!("setting {n} = {v}"))?;
+        inst.set_value(var.vr, value).with_context(|| format!("setting {n} = {v}"))?;
     }
     inst.enter_initialization_mode()?;
     inst.exit_initialization_mode()?;
@@ -57,11 +45,7 @@ impl FmuPlant {
     pub fn new(inst: Instance) -> anyhow::Result<FmuPlant> {
         let vr_u = vr(inst.fmu(), "u")?;
         let vr_x = vr(inst.fmu(), "x")?;
-        Ok(FmuPlant {
-            inst,
-            vr_u: [vr_u],
-            vr_x: [vr_x],
-        })
+        Ok(FmuPlant { inst, vr_u: [vr_u], vr_x: [vr_x] })
     }
     pub fn instance_mut(&mut self) -> &mut Instance {
         &mut self.inst
@@ -71,15 +55,11 @@ impl FmuPlant {
 impl PlantSim for FmuPlant {
     fn x(&mut self) -> Result<f64, String> {
         let mut x = [0.0];
-        self.inst
-            .get_real(&self.vr_x, &mut x)
-            .map_err(|e| e.to_string())?;
+        self.inst.get_real(&self.vr_x, &mut x).map_err(|e| e.to_string())?;
         Ok(x[0])
     }
     fn step(&mut self, t: f64, h: f64, u: f64) -> Result<(), String> {
-        self.inst
-            .set_real(&self.vr_u, &[u])
-            .map_err(|e| e.to_string())?;
+        self.inst.set_real(&self.vr_u, &[u]).map_err(|e| e.to_string())?;
         self.inst.do_step(t, h).map_err(|e| e.to_string())
     }
 }
@@ -114,13 +94,7 @@ impl FmuController {
             }
         }
         let buf = vec![0.0; vr_out.len()];
-        Ok(FmuController {
-            inst,
-            vr_in,
-            vr_out,
-            slots,
-            buf,
-        })
+        Ok(FmuController { inst, vr_in, vr_out, slots, buf })
     }
     pub fn instance_mut(&mut self) -> &mut Instance {
         &mut self.inst
@@ -128,33 +102,15 @@ impl FmuController {
 }
 
 impl ControllerStep for FmuController {
-    fn step(
-        &mut self,
-        t: f64,
-        ts: f64,
-        x_ref: f64,
-        dx_ref: f64,
-        x_meas: f64,
-    ) -> Result<ControllerOutput, String> {
-        self.inst
-            .set_real(&self.vr_in, &[x_ref, dx_ref, x_meas])
-            .map_err(|e| e.to_string())?;
+    fn step(&mut self, t: f64, ts: f64, x_ref: f64, dx_ref: f64, x_meas: f64) -> Result<ControllerOutput, String> {
+        self.inst.set_real(&self.vr_in, &[x_ref, dx_ref, x_meas]).map_err(|e| e.to_string())?;
         self.inst.do_step(t, ts).map_err(|e| e.to_string())?;
-        self.inst
-            .get_real(&self.vr_out, &mut self.buf)
-            .map_err(|e| e.to_string())?;
+        self.inst.get_real(&self.vr_out, &mut self.buf).map_err(|e| e.to_string())?;
         let mut o = [f64::NAN; 6];
         for (s, v) in self.slots.iter().zip(&self.buf) {
             o[*s] = *v;
         }
-        Ok(ControllerOutput {
-            u: o[0],
-            e: o[1],
-            sigma: o[2],
-            h_hat: o[3],
-            u1: o[4],
-            u2: o[5],
-        })
+        Ok(ControllerOutput { u: o[0], e: o[1], sigma: o[2], h_hat: o[3], u1: o[4], u2: o[5] })
     }
 }
 
@@ -168,27 +124,9 @@ impl Drop for FmuController {
 pub struct ModelController(pub piezo_models::control::Controller);
 
 impl ControllerStep for ModelController {
-    fn step(
-        &mut self,
-        _t: f64,
-        _ts: f64,
-        x_ref: f64,
-        dx_ref: f64,
-        x_meas: f64,
-    ) -> Result<ControllerOutput, String> {
-        let o = self.0.step(&piezo_models::control::ControllerInputs {
-            x_ref,
-            dx_ref,
-            x_meas,
-        });
-        Ok(ControllerOutput {
-            u: o.u,
-            e: o.e,
-            sigma: o.sigma,
-            h_hat: o.h_hat,
-            u1: o.u1,
-            u2: o.u2,
-        })
+    fn step(&mut self, _t: f64, _ts: f64, x_ref: f64, dx_ref: f64, x_meas: f64) -> Result<ControllerOutput, String> {
+        let o = self.0.step(&piezo_models::control::ControllerInputs { x_ref, dx_ref, x_meas });
+        Ok(ControllerOutput { u: o.u, e: o.e, sigma: o.sigma, h_hat: o.h_hat, u1: o.u1, u2: o.u2 })
     }
 }
 
@@ -198,15 +136,9 @@ pub use super::emulator::ModelPlant;
 /// Open the plant for the emulator: the plant FMU if given, else the pure nominal model.
 pub fn open_plant(fmu: Option<&Path>, t0: f64) -> anyhow::Result<Box<dyn PlantSim + Send>> {
     match fmu {
-        Some(p) => Ok(Box::new(FmuPlant::new(instantiate_initialized(
-            p,
-            "plant",
-            &[],
-            t0,
-        )?)?)),
+        Some(p) => Ok(Box::new(FmuPlant::new(instantiate_initialized(p, "plant", &[], t0)?)?)),
         None => Ok(Box::new(ModelPlant(
-            piezo_models::plant::Plant::new(piezo_models::plant::PlantConfig::default())
-                .map_err(anyhow::Error::msg)?,
+            piezo_models::plant::Plant::new(piezo_models::plant::PlantConfig::default()).map_err(anyhow::Error::msg)?,
         ))),
     }
 }

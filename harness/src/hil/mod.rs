@@ -131,16 +131,10 @@ impl Default for FaultConfig {
 impl FaultConfig {
     pub fn validate(&self) -> Result<(), String> {
         if !(self.noise_nm.is_finite() && self.noise_nm >= 0.0) {
-            return Err(format!(
-                "faults.noise_nm must be >= 0, got {}",
-                self.noise_nm
-            ));
+            return Err(format!("faults.noise_nm must be >= 0, got {}", self.noise_nm));
         }
         if !(0.0..=1.0).contains(&self.drop_probability) {
-            return Err(format!(
-                "faults.drop_probability must be in [0, 1], got {}",
-                self.drop_probability
-            ));
+            return Err(format!("faults.drop_probability must be in [0, 1], got {}", self.drop_probability));
         }
         if self.latency_samples + self.jitter_samples > 10_000 {
             return Err("faults.latency_samples + jitter_samples must be at most 10000".into());
@@ -215,10 +209,7 @@ impl Default for HilConfig {
             faults: FaultConfig::default(),
             safety: SafetyConfig::default(),
             rt: rt::RtConfig::default(),
-            emulator: EmulatorOptions {
-                answer_timeout_s: 2.0,
-                ..Default::default()
-            },
+            emulator: EmulatorOptions { answer_timeout_s: 2.0, ..Default::default() },
         }
     }
 }
@@ -231,10 +222,7 @@ impl HilConfig {
         self.safety.validate().map_err(anyhow::Error::msg)?;
         self.profile.resolve().map_err(anyhow::Error::msg)?;
         if !(self.emulator.answer_timeout_s.is_finite() && self.emulator.answer_timeout_s > 0.0) {
-            bail!(
-                "hil.emulator.answer_timeout_s must be > 0, got {}",
-                self.emulator.answer_timeout_s
-            );
+            bail!("hil.emulator.answer_timeout_s must be > 0, got {}", self.emulator.answer_timeout_s);
         }
         if self.plant == PlantKind::Comedi && self.device.is_none() {
             bail!("hil.plant = \"comedi\" needs hil.device (for example \"/dev/comedi0\")");
@@ -250,9 +238,7 @@ impl HilConfig {
         }
         let w: Wrapper = toml::from_str(text).context("parsing the scenario TOML")?;
         let cfg = match w.hil {
-            Some(v) => v
-                .try_into::<HilConfig>()
-                .context("in the scenario's [hil] table")?,
+            Some(v) => v.try_into::<HilConfig>().context("in the scenario's [hil] table")?,
             None => HilConfig::default(),
         };
         cfg.validate()?;
@@ -407,15 +393,11 @@ pub fn apply_overrides<T: Serialize + serde::de::DeserializeOwned>(
             bail!("`{o}` is not NAME=VALUE");
         };
         let name = name.trim();
-        let parsed: toml::Table =
-            toml::from_str(&format!("v = {}", value.trim())).with_context(|| {
-                format!("value of `{name}` (`{value}`) is not a number, boolean or quoted string")
-            })?;
+        let parsed: toml::Table = toml::from_str(&format!("v = {}", value.trim()))
+            .with_context(|| format!("value of `{name}` (`{value}`) is not a number, boolean or quoted string"))?;
         table.insert(name.to_string(), parsed["v"].clone());
     }
-    toml::Value::Table(table)
-        .try_into()
-        .map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))
+    toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))
 }
 
 /// What the endpoint builder needs besides the configuration.
@@ -452,10 +434,7 @@ pub fn build_endpoint_from_config<'a>(
             };
             Box::new(SimEndpoint::new(sim, "plant FMU"))
         }
-        PlantKind::Emulated => Box::new(emulator::EmulatedEndpoint::connect(
-            cfg,
-            ctx.emulator_exe.as_deref(),
-        )?),
+        PlantKind::Emulated => Box::new(emulator::EmulatedEndpoint::connect(cfg, ctx.emulator_exe.as_deref())?),
         PlantKind::Comedi => Box::new(comedi::ComediEndpoint::open(cfg)?),
     })
 }

@@ -17,33 +17,20 @@ pub struct RtConfig {
 
 impl Default for RtConfig {
     fn default() -> Self {
-        RtConfig {
-            sched_fifo: true,
-            priority: 80,
-            mlockall: true,
-            cpu: None,
-        }
+        RtConfig { sched_fifo: true, priority: 80, mlockall: true, cpu: None }
     }
 }
 
 impl RtConfig {
     pub fn disabled() -> Self {
-        RtConfig {
-            sched_fifo: false,
-            priority: 0,
-            mlockall: false,
-            cpu: None,
-        }
+        RtConfig { sched_fifo: false, priority: 0, mlockall: false, cpu: None }
     }
 }
 
 /// CLOCK_MONOTONIC in ns.
 #[inline]
 pub fn now_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
     // SAFETY: clock_gettime writes one timespec we own.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
@@ -53,20 +40,11 @@ pub fn now_ns() -> u64 {
 /// does not drift with the work done in each period); returns at once if it is past.
 #[inline]
 pub fn sleep_until_ns(t: u64) {
-    let ts = libc::timespec {
-        tv_sec: (t / 1_000_000_000) as libc::time_t,
-        tv_nsec: (t % 1_000_000_000) as libc::c_long,
-    };
+    let ts =
+        libc::timespec { tv_sec: (t / 1_000_000_000) as libc::time_t, tv_nsec: (t % 1_000_000_000) as libc::c_long };
     loop {
         // SAFETY: plain syscall with a valid timespec; the remainder pointer may be null.
-        let r = unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &ts,
-                std::ptr::null_mut(),
-            )
-        };
+        let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
         if r != libc::EINTR {
             break;
         }
@@ -98,19 +76,14 @@ impl RtGuard {
                 g.locked = true;
                 g.applied.push("mlockall".into());
             } else {
-                g.warnings.push(format!(
-                    "mlockall not permitted ({}); memory may page",
-                    errno_text()
-                ));
+                g.warnings.push(format!("mlockall not permitted ({}); memory may page", errno_text()));
             }
         }
         if let Some(cpu) = cfg.cpu {
             // SAFETY: cpu_set_t is plain data; the calls get valid pointers and sizes.
             unsafe {
                 let mut old: libc::cpu_set_t = std::mem::zeroed();
-                let have_old =
-                    libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut old)
-                        == 0;
+                let have_old = libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut old) == 0;
                 let mut set: libc::cpu_set_t = std::mem::zeroed();
                 libc::CPU_SET(cpu, &mut set);
                 if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
@@ -119,10 +92,7 @@ impl RtGuard {
                     }
                     g.applied.push(format!("affinity cpu {cpu}"));
                 } else {
-                    g.warnings.push(format!(
-                        "CPU affinity to cpu {cpu} not permitted ({})",
-                        errno_text()
-                    ));
+                    g.warnings.push(format!("CPU affinity to cpu {cpu} not permitted ({})", errno_text()));
                 }
             }
         }
@@ -136,17 +106,12 @@ impl RtGuard {
                     libc::sched_get_priority_min(libc::SCHED_FIFO),
                     libc::sched_get_priority_max(libc::SCHED_FIFO),
                 );
-                let param = libc::sched_param {
-                    sched_priority: prio,
-                };
+                let param = libc::sched_param { sched_priority: prio };
                 if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 {
                     g.prev_policy = Some((old_policy, old_param));
                     g.applied.push(format!("SCHED_FIFO {prio}"));
                 } else {
-                    g.warnings.push(format!(
-                        "SCHED_FIFO not permitted ({}); running as a plain loop",
-                        errno_text()
-                    ));
+                    g.warnings.push(format!("SCHED_FIFO not permitted ({}); running as a plain loop", errno_text()));
                 }
             }
         }

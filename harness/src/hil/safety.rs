@@ -51,10 +51,7 @@ impl Default for SafetyConfig {
 impl SafetyConfig {
     pub fn validate(&self) -> Result<(), String> {
         if !(self.u_min.is_finite() && self.u_max.is_finite() && self.u_min < self.u_max) {
-            return Err(format!(
-                "safety: u_min {} must be below u_max {}",
-                self.u_min, self.u_max
-            ));
+            return Err(format!("safety: u_min {} must be below u_max {}", self.u_min, self.u_max));
         }
         if !(self.u_min <= 0.0 && 0.0 <= self.u_max) {
             return Err(format!(
@@ -62,10 +59,7 @@ impl SafetyConfig {
                 self.u_min, self.u_max
             ));
         }
-        for (name, v) in [
-            ("slew_v_per_s", self.slew_v_per_s),
-            ("ramp_v_per_s", self.ramp_v_per_s),
-        ] {
+        for (name, v) in [("slew_v_per_s", self.slew_v_per_s), ("ramp_v_per_s", self.ramp_v_per_s)] {
             if v.is_nan() || v <= 0.0 {
                 return Err(format!("safety.{name} must be > 0, got {v}"));
             }
@@ -74,10 +68,7 @@ impl SafetyConfig {
             return Err(format!("safety.hold_s must be >= 0, got {}", self.hold_s));
         }
         if !(self.overrun_fraction > 0.0 && self.overrun_fraction.is_finite()) {
-            return Err(format!(
-                "safety.overrun_fraction must be > 0, got {}",
-                self.overrun_fraction
-            ));
+            return Err(format!("safety.overrun_fraction must be > 0, got {}", self.overrun_fraction));
         }
         if self.max_consecutive_misses == 0 {
             return Err("safety.max_consecutive_misses must be >= 1".into());
@@ -197,10 +188,7 @@ mod tests {
 
     #[test]
     fn limit_clamps_and_slews() {
-        let c = SafetyConfig {
-            slew_v_per_s: 1000.0,
-            ..Default::default()
-        };
+        let c = SafetyConfig { slew_v_per_s: 1000.0, ..Default::default() };
         assert_eq!(c.limit(20.0, 9.95, 1e-4), 10.0);
         assert_eq!(c.limit(5.0, 0.0, 1e-4), 0.1);
         assert_eq!(c.limit(-5.0, 0.05, 1e-4), 0.0);
@@ -209,11 +197,7 @@ mod tests {
 
     #[test]
     fn stuck_needs_window_and_output_motion() {
-        let c = SafetyConfig {
-            stuck_window: 10,
-            stuck_min_du_v: 0.05,
-            ..Default::default()
-        };
+        let c = SafetyConfig { stuck_window: 10, stuck_min_du_v: 0.05, ..Default::default() };
         let mut m = StuckMonitor::new(&c);
         // Constant reading with a constant output is a stage at rest, not a fault.
         for k in 0..50 {
@@ -235,15 +219,9 @@ mod tests {
 
     #[test]
     fn bad_safety_config_is_named() {
-        let c = SafetyConfig {
-            u_min: 1.0,
-            ..Default::default()
-        };
+        let c = SafetyConfig { u_min: 1.0, ..Default::default() };
         assert!(c.validate().unwrap_err().contains("0 V"));
-        let c = SafetyConfig {
-            ramp_v_per_s: 0.0,
-            ..Default::default()
-        };
+        let c = SafetyConfig { ramp_v_per_s: 0.0, ..Default::default() };
         assert!(c.validate().unwrap_err().contains("ramp_v_per_s"));
     }
 }

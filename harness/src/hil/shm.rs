@@ -94,35 +94,47 @@ impl Shm {
     /// A fresh mailbox path under /dev/shm (the temp dir where /dev/shm is missing).
     pub fn unique_path() -> PathBuf {
         static N: AtomicU64 = AtomicU64::new(0);
-        let dir = if Path::new("/dev/shm").is_dir() {
-            PathBuf::from("/dev/shm")
-        } else {
-            std::env::temp_dir()
-        };
+        let dir = if Path::new("/dev/shm").is_dir() { PathBuf::from("/dev/shm") } else { std::env::temp_dir() };
         let n = N.fetch_add(1, Ordering::Relaxed);
         let nanos = super::rt::now_ns();
-        dir.join(format!(
-            "harness-hil-{}-{}-{}",
-            std::process::id(),
-            n,
-            nanos % 1_000_000
-        ))
+        dir.join(format!("harness-hil-{}-{}-{}", std::process::id(), n, nanos % 1_000_000))
     }
 
-    /// Create a new zeroed mailbox file (fails if it exists).
+    /// Create a new zeroed mailbox file (fails if it exists). It is initialised under a temporary
+    /// name and renamed into place, so the other side never maps a half-made mailbox.
     pub fn create(path: &Path) -> anyhow::Result<Shm> {
+        if path.exists() {
+            bail!("the DAQ mailbox {} exists already", path.display());
+        }
+        let tmp = path.with_file_name(format!(
+            ".{}.{}.tmp",
+            path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+            std::process::id()
+        ));
         let file = OpenOptions::new()
             .read(true)
             .write(true)
             .create_new(true)
             .mode(0o600)
-            .open(path)
-            .with_context(|| format!("creating the DAQ mailbox {}", path.display()))?;
-        file.set_len(SIZE as u64)
-            .with_context(|| format!("sizing {}", path.display()))?;
-        let shm = Self::map(file, path, true)?;
+            .open(&tmp)
+            .with_context(|| format!("creating the DAQ mailbox {}", tmp.display()))?;
+        let made = file
+            .set_len(SIZE as u64)
+            .with_context(|| format!("sizing {}", tmp.display()))
+            .and_then(|()| Self::map(file, path, true));
+        let shm = match made {
+            Ok(s) => s,
+            Err(e) => {
+                let _ = std::fs::remove_file(&tmp);
+                return Err(e);
+            }
+        };
         shm.mb().version.store(VERSION, Ordering::Relaxed);
         shm.mb().magic.store(MAGIC, Ordering::Release);
+        if let Err(e) = std::fs::rename(&tmp, path) {
+            let _ = std::fs::remove_file(&tmp);
+            bail!("publishing the DAQ mailbox {}: {e}", path.display());
+        }
         Ok(shm)
     }
 
@@ -132,29 +144,16 @@ impl Shm {
             .read(true)
             .write(true)
             .open(path)
-            .with_context(|| {
-                format!(
-                    "opening the DAQ mailbox {} (is the emulator running?)",
-                    path.display()
-                )
-            })?;
+            .with_context(|| format!("opening the DAQ mailbox {} (is the emulator running?)", path.display()))?;
         let len = file.metadata()?.len();
         if len < SIZE as u64 {
-            bail!(
-                "{} is {} bytes, not a DAQ mailbox ({} bytes)",
-                path.display(),
-                len,
-                SIZE
-            );
+            bail!("{} is {} bytes, not a DAQ mailbox ({} bytes)", path.display(), len, SIZE);
         }
         let shm = Self::map(file, path, false)?;
         let magic = shm.mb().magic.load(Ordering::Acquire);
         let version = shm.mb().version.load(Ordering::Relaxed);
         if magic != MAGIC || version != VERSION {
-            bail!(
-                "{} is not a harness DAQ mailbox of version {VERSION}",
-                path.display()
-            );
+            bail!("{} is not a harness DAQ mailbox of version {VERSION}", path.display());
         }
         Ok(shm)
     }
@@ -173,18 +172,9 @@ impl Shm {
             )
         };
         if p == libc::MAP_FAILED {
-            bail!(
-                "mmap of {} failed: {}",
-                path.display(),
-                std::io::Error::last_os_error()
-            );
+            bail!("mmap of {} failed: {}", path.display(), std::io::Error::last_os_error());
         }
-        Ok(Shm {
-            ptr: p as *mut Mailbox,
-            path: path.to_path_buf(),
-            owner,
-            _file: file,
-        })
+        Ok(Shm { ptr: p as *mut Mailbox, path: path.to_path_buf(), owner, _file: file })
     }
 
     #[inline]
@@ -293,10 +283,7 @@ mod tests {
         std::fs::write(&p, vec![0u8; SIZE]).unwrap();
         let e = Shm::open(&p).err().unwrap().to_string();
         assert!(e.contains("not a harness DAQ mailbox"), "{e}");
-        let e = Shm::open(&dir.path().join("missing"))
-            .err()
-            .unwrap()
-            .to_string();
+        let e = Shm::open(&dir.path().join("missing")).err().unwrap().to_string();
         assert!(e.contains("is the emulator running"), "{e}");
     }
 }

@@ -88,6 +88,8 @@ pub enum DataError {
          if the rows are consecutive samples with jittery time stamps)"
     )]
     NonUniform { file: String, line: u64, dt: f64, ts: f64, tol_pct: f64 },
+    #[error("{file}: {n} data row(s): a record needs many samples (a header line, then one row per sample)")]
+    NoData { file: String, n: usize },
     #[error("{file}: too short: {n} samples, the fit of {n_params} parameters needs at least {min}")]
     TooShort { file: String, n: usize, n_params: usize, min: usize },
     #[error("{file}: column `{column}` is constant ({value}): {why}")]
@@ -153,7 +155,7 @@ pub fn read_csv(path: &Path, cols: &Columns, opts: &ReadOptions) -> Result<Recor
         lines.push(line);
     }
     if t.len() < 2 {
-        return Err(DataError::TooShort { file, n: t.len(), n_params: 0, min: 2 });
+        return Err(DataError::NoData { file, n: t.len() });
     }
     for k in 1..t.len() {
         if !(t[k] > t[k - 1]) {

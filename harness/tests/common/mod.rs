@@ -54,9 +54,7 @@ pub fn test_model_description(model_identifier: &str, guid: &str) -> String {
 pub fn compile_test_library(out: &Path, defines: &[&str]) -> PathBuf {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/common/test_fmu.c");
     let mut cmd = Command::new("gcc");
-    cmd.args(["-shared", "-fPIC", "-O1", "-Wall", "-o"])
-        .arg(out)
-        .arg(&src);
+    cmd.args(["-shared", "-fPIC", "-O1", "-Wall", "-o"]).arg(out).arg(&src);
     cmd.arg(format!("-I{}", src.parent().unwrap().display()));
     for d in defines {
         cmd.arg(format!("-D{d}"));
@@ -77,8 +75,7 @@ pub enum Entry<'a> {
 pub fn write_zip(path: &Path, entries: &[Entry<'_>]) {
     let f = std::fs::File::create(path).unwrap();
     let mut z = zip::ZipWriter::new(f);
-    let opts = zip::write::SimpleFileOptions::default()
-        .compression_method(zip::CompressionMethod::Deflated);
+    let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
     for e in entries {
         match e {
             Entry::File(name, data) => {
@@ -114,10 +111,8 @@ pub fn build_test_fmu(dir: &Path, model_identifier: &str, defines: &[&str]) -> P
 
 /// Entries of the system temp dir / a directory (to check nothing is left behind).
 pub fn list_dir(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
+    let mut v: Vec<String> =
+        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     v.sort();
     v
 }
