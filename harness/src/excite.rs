@@ -141,8 +141,7 @@ pub fn excitation(cfg: &ExciteConfig) -> Result<Vec<f64>> {
     cfg.validate()?;
     let n = cfg.n_samples();
     let segs = cfg.segments()?;
-    let t = segs.last().map_or(cfg.ramp_s, |(t0, len, _)| t0 + len);
-    let t_end = t;
+    let t_end = segs.last().map_or(cfg.ramp_s, |(t0, len, _)| t0 + len);
     let ramp = |from: f64, to: f64, s: f64| from + (to - from) * 0.5 * (1.0 - (PI * s.clamp(0.0, 1.0)).cos());
     let mut u = Vec::with_capacity(n);
     for k in 0..n {

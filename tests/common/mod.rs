@@ -1,7 +1,7 @@
 //! Shared by the end-to-end tests: where the venv, the FMUs and the cdylibs are, and running the
 //! Python scripts of tests/python (one JSON document on stdout each).
 #![allow(dead_code)]
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 
 pub const SETUP_HINT: &str =
@@ -77,7 +77,12 @@ fn head(s: &str) -> &str {
 pub fn num(v: &serde_json::Value, path: &[&str]) -> f64 {
     let mut cur = v;
     for p in path {
-        cur = cur.get(p).unwrap_or_else(|| panic!("JSON has no {path:?} (at {p:?}): {}", short(v)));
+        // An array is indexed by a number written as a string ("0").
+        let next = match cur {
+            serde_json::Value::Array(a) => p.parse::<usize>().ok().and_then(|i| a.get(i)),
+            _ => cur.get(p),
+        };
+        cur = next.unwrap_or_else(|| panic!("JSON has no {path:?} (at {p:?}): {}", short(v)));
     }
     cur.as_f64().unwrap_or_else(|| panic!("JSON {path:?} is not a number: {cur}"))
 }
@@ -85,8 +90,4 @@ pub fn num(v: &serde_json::Value, path: &[&str]) -> f64 {
 pub fn short(v: &serde_json::Value) -> String {
     let s = v.to_string();
     head(&s).to_string()
-}
-
-pub fn file_exists(p: &Path) -> bool {
-    p.is_file()
 }

@@ -25,7 +25,7 @@ import sys
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from fmutest import emit, fmu_path, metrics, variables
+from fmutest import emit, fmu_path, metrics, start_values, variables
 
 ALGORITHMS = {"PID": 1, "SMC": 2, "FOSMC": 3}
 
@@ -138,7 +138,8 @@ def main():
             ctl_unit.close()
             plant_unit.close()
     if args.json:
-        emit({"runs": runs, "fmpy_messages": messages.getvalue()})
+        params = {"plant": start_values(plant_unit.md), "controller": start_values(ctl_unit.md)}
+        emit({"runs": runs, "params": params, "fmpy_messages": messages.getvalue()})
         return
     sys.stdout.write(messages.getvalue())
     print(f"fmpy closed loop, h = {args.h:g} s, x_ref = 18 sin(2 pi f t - pi/2) + 18 um, "

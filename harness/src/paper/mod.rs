@@ -366,16 +366,16 @@ pub fn write_outputs(r: &SuiteResults) -> Result<Vec<PathBuf>> {
     let dir = &r.options.out;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut written = Vec::new();
-    let mut put = |name: &str, text: &str| -> Result<()> {
+    let put = |written: &mut Vec<PathBuf>, name: &str, text: &str| -> Result<()> {
         let p = dir.join(name);
         crate::util::write_atomic(&p, text.as_bytes())?;
         written.push(p);
         Ok(())
     };
-    put("table2.csv", &table2_csv(r))?;
-    put("triangle.csv", &triangle_csv(r))?;
-    put("loads.csv", &loads_csv(r))?;
-    put("chattering.csv", &chattering_csv(r))?;
+    put(&mut written, "table2.csv", &table2_csv(r))?;
+    put(&mut written, "triangle.csv", &triangle_csv(r))?;
+    put(&mut written, "loads.csv", &loads_csv(r))?;
+    put(&mut written, "chattering.csv", &chattering_csv(r))?;
     let runs: Vec<serde_json::Value> = r
         .runs
         .iter()
@@ -389,7 +389,7 @@ pub fn write_outputs(r: &SuiteResults) -> Result<Vec<PathBuf>> {
         .collect();
     let json = serde_json::json!({ "stage": r.options.stage, "quick": r.options.quick,
         "endpoint": r.endpoint, "runs": runs });
-    put("runs.json", &serde_json::to_string_pretty(&json)?)?;
+    put(&mut written, "runs.json", &serde_json::to_string_pretty(&json)?)?;
     if r.options.traces {
         let tdir = dir.join("traces");
         std::fs::create_dir_all(&tdir).with_context(|| format!("creating {}", tdir.display()))?;
@@ -400,7 +400,7 @@ pub fn write_outputs(r: &SuiteResults) -> Result<Vec<PathBuf>> {
         }
         written.extend(plot::write_figures(r, dir)?);
     }
-    put("report.md", &report::report(r))?;
+    put(&mut written, "report.md", &report::report(r))?;
     Ok(written)
 }
 

@@ -1,0 +1,292 @@
+//! Figures like the paper's Figs. 7-12, as SVG (plotters' SVG backend: text is SVG text, no fonts
+//! are needed to write them).
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::{Group, SuiteResults, SuiteRun, CONTROLLERS, FREQUENCIES, PAYLOADS_G};
+use crate::closed_loop::Trace;
+
+const REF: RGBColor = RGBColor(0, 0, 0);
+
+fn color(controller: &str) -> RGBColor {
+    match controller {
+        "PID" => RGBColor(0x1f, 0x77, 0xb4),
+        "SMC" => RGBColor(0xd6, 0x27, 0x28),
+        _ => RGBColor(0x2c, 0xa0, 0x2c),
+    }
+}
+
+/// Min/max decimation to about `bins` columns, so every peak of a long trace stays visible.
+pub fn decimate(pts: &[(f64, f64)], bins: usize) -> Vec<(f64, f64)> {
+    if pts.len() <= 2 * bins {
+        return pts.to_vec();
+    }
+    let per = pts.len().div_ceil(bins);
+    let mut out = Vec::with_capacity(2 * bins + 2);
+    for ch in pts.chunks(per) {
+        let (mut lo, mut hi) = (0, 0);
+        for (i, p) in ch.iter().enumerate() {
+            if p.1 < ch[lo].1 {
+                lo = i;
+            }
+            if p.1 > ch[hi].1 {
+                hi = i;
+            }
+        }
+        let (a, b) = if lo <= hi { (lo, hi) } else { (hi, lo) };
+        out.push(ch[a]);
+        if b != a {
+            out.push(ch[b]);
+        }
+    }
+    out
+}
+
+fn bounds<'a>(series: impl Iterator<Item = &'a [(f64, f64)]>) -> (f64, f64) {
+    let (lo, hi) = series
+        .flat_map(|s| s.iter())
+        .filter(|p| p.1.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let pad = 0.05 * (hi - lo).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+/// A line series with its legend entry.
+pub struct Series {
+    pub label: String,
+    pub color: RGBColor,
+    pub points: Vec<(f64, f64)>,
+}
+
+/// One panel of lines.
+fn lines(area: &DrawingArea<SVGBackend, Shift>, caption: &str, x_desc: &str, y_desc: &str, series: &[Series]) -> Result<()> {
+    let (x0, x1) = series
+        .iter()
+        .flat_map(|s| s.points.iter())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let (x0, x1) = if x0 < x1 { (x0, x1) } else { (0.0, 1.0) };
+    let (y0, y1) = bounds(series.iter().map(|s| s.points.as_slice()));
+    let mut ch = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(34)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    ch.configure_mesh().x_desc(x_desc).y_desc(y_desc).light_line_style(WHITE).draw()?;
+    for s in series {
+        let c = s.color;
+        ch.draw_series(LineSeries::new(decimate(&s.points, 1200), c.stroke_width(1)))?
+            .label(s.label.as_str())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    if series.len() > 1 {
+        ch.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+    }
+    Ok(())
+}
+
+/// Samples of a trace column within [a, b].
+fn pick(tr: &Trace, col: &[f64], a: f64, b: f64) -> Vec<(f64, f64)> {
+    tr.time.iter().zip(col).filter(|(t, _)| **t >= a && **t <= b).map(|(t, v)| (*t, *v)).collect()
+}
+
+fn err(tr: &Trace, a: f64, b: f64) -> Vec<(f64, f64)> {
+    (0..tr.len())
+        .filter(|&i| tr.time[i] >= a && tr.time[i] <= b)
+        .map(|i| (tr.time[i], tr.x_ref[i] - tr.x_meas[i]))
+        .collect()
+}
+
+fn finish(path: &Path, svg: String) -> Result<PathBuf> {
+    crate::util::write_atomic(path, svg.as_bytes()).with_context(|| format!("writing the figure {}", path.display()))?;
+    Ok(path.to_path_buf())
+}
+
+/// Figs. 7-9: tracking, error, control action and a zoom on it, for the three controllers.
+fn sine_figure(runs: &[&SuiteRun], f: f64, fig: u32, path: &Path) -> Result<PathBuf> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 1200)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((4, 1));
+        let s0 = runs[0].summary();
+        // At most three periods of the metric window, so a 100 Hz sine stays readable.
+        let (a, b) = (s0.window_start_s, s0.window_end_s.min(s0.window_start_s + 3.0 / f));
+        let tr0 = &runs[0].output.report.trace;
+        let mut track = vec![Series { label: "x_d".into(), color: REF, points: pick(tr0, &tr0.x_ref, a, b) }];
+        let mut errs = Vec::new();
+        let mut us = Vec::new();
+        let mut zoom = Vec::new();
+        // The zoom: 5 ms from a quarter period into the window (steepest part of the sine).
+        let za = a + 0.25 / f;
+        for r in runs {
+            let tr = &r.output.report.trace;
+            let c = color(r.spec.controller);
+            let l = r.spec.controller.to_string();
+            track.push(Series { label: l.clone(), color: c, points: pick(tr, &tr.x_meas, a, b) });
+            errs.push(Series { label: l.clone(), color: c, points: err(tr, a, b) });
+            us.push(Series { label: l.clone(), color: c, points: pick(tr, &tr.u, a, b) });
+            zoom.push(Series { label: l, color: c, points: pick(tr, &tr.u, za, za + 0.005) });
+        }
+        lines(&panels[0], &format!("Fig. {fig}(a) tracking, {f} Hz"), "time (s)", "x (µm)", &track)?;
+        lines(&panels[1], &format!("Fig. {fig}(b) error e = x_d - x"), "time (s)", "e (µm)", &errs)?;
+        lines(&panels[2], &format!("Fig. {fig}(c) control action"), "time (s)", "u (V)", &us)?;
+        lines(&panels[3], &format!("Fig. {fig}(c) zoom: 5 ms of u (chattering)"), "time (s)", "u (V)", &zoom)?;
+        root.present()?;
+    }
+    finish(path, svg)
+}
+
+/// Fig. 10: RMS and MAX % bars, grouped by frequency.
+fn bars_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 700)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((2, 1));
+        for (k, (title, unit)) in [("Fig. 10(a) RMS error", "RMS (µm)"), ("Fig. 10(b) MAX error", "MAX (%)")].iter().enumerate() {
+            let val = |c: &str, f: f64| {
+                r.find(Group::Table2, c, Some(f), 0.0)
+                    .map_or(0.0, |x| if k == 0 { x.summary().metrics.rms_um } else { x.summary().metrics.max_pct })
+            };
+            let top = FREQUENCIES
+                .iter()
+                .flat_map(|f| CONTROLLERS.iter().map(move |c| (c, *f)))
+                .map(|(c, f)| val(c, f))
+                .filter(|v| v.is_finite())
+                .fold(0.0, f64::max)
+                .max(1e-6)
+                * 1.15;
+            let mut ch = ChartBuilder::on(&panels[k])
+                .caption(*title, ("sans-serif", 18))
+                .margin(10)
+                .x_label_area_size(34)
+                .y_label_area_size(64)
+                .build_cartesian_2d(0.0..3.0, 0.0..top)?;
+            ch.configure_mesh()
+                .disable_x_mesh()
+                .x_labels(7)
+                .x_label_formatter(&|x: &f64| {
+                    let x = *x;
+                    let i = (x - 0.5).round();
+                    if (x - 0.5 - i).abs() < 1e-6 && (0.0..3.0).contains(&i) {
+                        format!("{} Hz", FREQUENCIES[i as usize])
+                    } else {
+                        String::new()
+                    }
+                })
+                .y_desc(*unit)
+                .draw()?;
+            for (j, c) in CONTROLLERS.iter().enumerate() {
+                let col = color(c);
+                let bars: Vec<Rectangle<(f64, f64)>> = FREQUENCIES
+                    .iter()
+                    .enumerate()
+                    .map(|(i, f)| {
+                        let x = i as f64 + 0.2 + 0.2 * j as f64;
+                        let v = val(c, *f);
+                        Rectangle::new([(x, 0.0), (x + 0.18, if v.is_finite() { v } else { 0.0 })], col.filled())
+                    })
+                    .collect();
+                ch.draw_series(bars)?
+                    .label(*c)
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], col.filled()));
+            }
+            ch.configure_series_labels().position(SeriesLabelPosition::UpperLeft).border_style(BLACK).draw()?;
+        }
+        root.present()?;
+    }
+    finish(path, svg)
+}
+
+/// Fig. 11: the complex triangular wave, SMC and FOSMC.
+fn triangle_figure(r: &SuiteResults, path: &Path) -> Result<Option<PathBuf>> {
+    let runs: Vec<&SuiteRun> = ["SMC", "FOSMC"].iter().filter_map(|c| r.find(Group::Triangle, c, None, 0.0)).collect();
+    let Some(first) = runs.first() else { return Ok(None) };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 900)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((3, 1));
+        let s0 = first.summary();
+        let (a, b) = (s0.window_start_s, s0.window_end_s);
+        let tr0 = &first.output.report.trace;
+        let mut track = vec![Series { label: "x_d".into(), color: REF, points: pick(tr0, &tr0.x_ref, a, b) }];
+        let (mut errs, mut sig) = (Vec::new(), Vec::new());
+        for x in &runs {
+            let tr = &x.output.report.trace;
+            let c = color(x.spec.controller);
+            let l = x.spec.controller.to_string();
+            track.push(Series { label: l.clone(), color: c, points: pick(tr, &tr.x_meas, a, b) });
+            errs.push(Series { label: l.clone(), color: c, points: err(tr, a, b) });
+            sig.push(Series { label: l, color: c, points: pick(tr, &tr.sigma, a, b) });
+        }
+        lines(&panels[0], "Fig. 11(a) complex triangular wave: tracking", "time (s)", "x (µm)", &track)?;
+        lines(&panels[1], "Fig. 11(b) errors", "time (s)", "e (µm)", &errs)?;
+        lines(&panels[2], "Fig. 11(c) sliding surfaces", "time (s)", "sigma (µm)", &sig)?;
+        root.present()?;
+    }
+    finish(path, svg).map(Some)
+}
+
+/// Fig. 12: RMS and MA against the payload, one panel per frequency.
+fn loads_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 900)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((3, 1));
+        for (k, f) in FREQUENCIES.iter().enumerate() {
+            let col = |pick: fn(&piezo_models::metrics::Metrics) -> f64| -> Vec<(f64, f64)> {
+                PAYLOADS_G
+                    .iter()
+                    .filter_map(|m| r.find(Group::Load, "FOSMC", Some(*f), *m).map(|x| (*m, pick(&x.summary().metrics))))
+                    .collect()
+            };
+            let series = [
+                Series { label: "RMS".into(), color: RGBColor(0xd6, 0x27, 0x28), points: col(|m| m.rms_um) },
+                Series { label: "MA".into(), color: RGBColor(0x1f, 0x77, 0xb4), points: col(|m| m.ma_um) },
+            ];
+            let (y0, y1) = bounds(series.iter().map(|s| s.points.as_slice()));
+            let (y0, y1) = (y0.min(0.0), y1.max(1e-6) * 1.1);
+            let mut ch = ChartBuilder::on(&panels[k])
+                .caption(format!("Fig. 12({}) FOSMC under payloads, {f} Hz", ["a", "b", "c"][k]), ("sans-serif", 18))
+                .margin(10)
+                .x_label_area_size(34)
+                .y_label_area_size(64)
+                .build_cartesian_2d(-20.0..520.0, y0..y1)?;
+            ch.configure_mesh().x_desc("payload (g)").y_desc("error (µm)").draw()?;
+            for s in &series {
+                let c = s.color;
+                ch.draw_series(LineSeries::new(s.points.clone(), c.stroke_width(2)))?
+                    .label(s.label.as_str())
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
+                ch.draw_series(s.points.iter().map(|p| Circle::new(*p, 4, c.filled())))?;
+            }
+            ch.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+        }
+        root.present()?;
+    }
+    finish(path, svg)
+}
+
+/// Write every figure into `dir`.
+pub fn write_figures(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for (fig, f) in [(7, 1.0), (8, 50.0), (9, 100.0)] {
+        let runs: Vec<&SuiteRun> = CONTROLLERS.iter().filter_map(|c| r.find(Group::Table2, c, Some(f), 0.0)).collect();
+        if !runs.is_empty() {
+            out.push(sine_figure(&runs, f, fig, &dir.join(format!("fig{fig}_sine_{f}hz.svg")))?);
+        }
+    }
+    out.push(bars_figure(r, &dir.join("fig10_rms_max.svg"))?);
+    out.extend(triangle_figure(r, &dir.join("fig11_triangle.svg"))?);
+    out.push(loads_figure(r, &dir.join("fig12_loads.svg"))?);
+    Ok(out)
+}

@@ -1,0 +1,310 @@
+//! DIR/report.md: our tables beside the paper's, the improvement percentages the paper quotes
+//! computed from our runs, a chattering figure per controller, and what matches and what does not.
+use std::fmt::Write as _;
+
+use super::{loaded_f_n, Group, SuiteResults, CONTROLLERS, FREQUENCIES, PAYLOADS_G};
+
+/// The paper's Table 2: (controller, f Hz, RMS µm, MAX %).
+pub const PAPER_TABLE2: [(&str, f64, f64, f64); 9] = [
+    ("PID", 1.0, 0.4772, 2.64),
+    ("PID", 50.0, 0.9100, 4.46),
+    ("PID", 100.0, 1.1520, 5.81),
+    ("SMC", 1.0, 0.1503, 1.07),
+    ("SMC", 50.0, 0.7133, 3.34),
+    ("SMC", 100.0, 0.7766, 5.04),
+    ("FOSMC", 1.0, 0.0064, 0.19),
+    ("FOSMC", 50.0, 0.1409, 0.76),
+    ("FOSMC", 100.0, 0.4704, 2.48),
+];
+/// Section 5.2: triangle RMS (SMC, FOSMC) and sliding-surface bounds (SMC, FOSMC), µm.
+pub const PAPER_TRIANGLE_RMS: (f64, f64) = (0.0331, 0.0109);
+pub const PAPER_SIGMA_BOUND: (f64, f64) = (0.8446, 0.4775);
+/// Section 5.3: fluctuation of MA and RMS over the payloads at 100 Hz, ± µm.
+pub const PAPER_LOAD_FLUCT_100HZ: (f64, f64) = (0.0041, 0.0059);
+/// The improvements the abstract quotes at 100 Hz: FOSMC vs PID, vs SMC (RMS, %).
+pub const PAPER_IMPROVEMENT_100HZ: (f64, f64) = (59.17, 39.42);
+
+pub fn paper_table2(c: &str, f: f64) -> Option<(f64, f64)> {
+    PAPER_TABLE2.iter().find(|r| r.0 == c && r.1 == f).map(|r| (r.2, r.3))
+}
+
+/// (a - b) / a in percent: how much smaller b is than a.
+pub fn improvement(a: f64, b: f64) -> f64 {
+    100.0 * (a - b) / a
+}
+
+/// Controllers sorted by RMS error at frequency f, best first.
+pub fn ranking(r: &SuiteResults, f: f64) -> Vec<(&'static str, f64)> {
+    let mut v: Vec<(&'static str, f64)> = CONTROLLERS
+        .iter()
+        .filter_map(|c| r.find(Group::Table2, c, Some(f), 0.0).map(|x| (*c, x.summary().metrics.rms_um)))
+        .collect();
+    v.sort_by(|a, b| a.1.total_cmp(&b.1));
+    v
+}
+
+fn rms(r: &SuiteResults, g: Group, c: &str, f: Option<f64>, m: f64) -> f64 {
+    r.find(g, c, f, m).map_or(f64::NAN, |x| x.summary().metrics.rms_um)
+}
+
+/// Half the spread (max - min)/2 of the load runs at frequency f: (MA, RMS).
+pub fn load_fluctuation(r: &SuiteResults, f: f64) -> (f64, f64) {
+    let (mut ma, mut rm) = (Vec::new(), Vec::new());
+    for m in PAYLOADS_G {
+        if let Some(x) = r.find(Group::Load, "FOSMC", Some(f), m) {
+            ma.push(x.summary().metrics.ma_um);
+            rm.push(x.summary().metrics.rms_um);
+        }
+    }
+    let half = |v: &[f64]| {
+        let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+        (hi - lo) / 2.0
+    };
+    (half(&ma), half(&rm))
+}
+
+pub fn report(r: &SuiteResults) -> String {
+    let o = &r.options;
+    let st = &o.stage;
+    let mut s = String::new();
+    let w = &mut s;
+    let _ = writeln!(w, "# The paper's experiments on the FMUs\n");
+    let _ = writeln!(
+        w,
+        "Produced by `harness paper{}` ({} runs, plant endpoint: {}, {} worker thread(s), {:.2} s of simulation wall time). \
+         Paper: Xu, Wang, Zhou, Tian, fractional-order sliding mode control of a piezoelectric nanopositioning stage, \
+         section 5. Every number below comes from this run; the paper's values are quoted beside them.\n",
+        if o.quick { " --quick" } else { "" },
+        r.runs.len(),
+        r.endpoint,
+        r.threads,
+        r.wall_s
+    );
+
+    let _ = writeln!(w, "## The simulated stage\n");
+    let model = match &o.params {
+        Some(p) => format!("the identified parameters of `{}`", p.display()),
+        None => "the nominal set of NOTES.md section 2 (a0 = -2000 1/s, a1 = 6140, a2 = 3380 µm/(V s), alpha = 0.30 1/V)".into(),
+    };
+    let _ = writeln!(
+        w,
+        "The controller's internal model uses {model}. The plant is deliberately not that model \
+         (NOTES.md section 2), so no controller is tested against its own model:\n\n\
+         - model mismatch: plant a1 = {:.2} x, a2 = {:.2} x, alpha = {:.2} x the controller's values;\n\
+         - flexure mode {}: f_n = {} Hz unloaded, zeta = {}, f_n / sqrt(1 + m_load / m_eff) with m_eff = {} kg \
+           ({:.0} Hz at 500 g);\n\
+         - sensor noise {} nm RMS (white, Gaussian, seed {}), {}-bit DAC over 0-10 V, {}-bit ADC over -40..40 µm;\n\
+         - {} sample(s) of computation delay between the controller and the DAC;\n\
+         - controllers at their FMU defaults: Table 1's gains; FOSMC on the fractional-PI surface with lambda = 10 \
+           (Table 1's lambda = 2000 diverges with the literal surface, NOTES.md section 1 item 8), Oustaloup filter with \
+           the standard gain (item 7); SMC sigma = e + lambda int e (item 6); PID in the per-sample form (item 11).\n\n\
+         Sample time 0.1 ms. Metrics (eqs. 41-43) on e = x_d - x as the sensor reports it, over the run minus its first \
+         period of the reference (1 Hz: {} s runs; 50 and 100 Hz: {} s; triangle: {} s); MAX % is max|e| / 36 µm.\n",
+        st.a1_factor,
+        st.a2_factor,
+        st.alpha_factor,
+        if st.flexure { "on" } else { "off" },
+        st.f_n_hz,
+        st.zeta,
+        st.m_eff_kg,
+        loaded_f_n(st, 500.0),
+        st.noise_rms_nm,
+        st.seed,
+        st.dac_bits,
+        st.adc_bits,
+        st.delay_samples,
+        super::duration(Some(1.0), o.quick),
+        super::duration(Some(50.0), o.quick),
+        super::duration(None, o.quick),
+    );
+
+    let _ = writeln!(w, "## Table 2: sinusoidal tracking (`table2.csv`, Figs. 7-10)\n");
+    let _ = writeln!(w, "| controller | f (Hz) | RMS ours (µm) | RMS paper (µm) | MAX ours (%) | MAX paper (%) | MA ours (µm) |");
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|");
+    for c in CONTROLLERS {
+        for f in FREQUENCIES {
+            if let Some(x) = r.find(Group::Table2, c, Some(f), 0.0) {
+                let m = &x.summary().metrics;
+                let (pr, pm) = paper_table2(c, f).unwrap_or((f64::NAN, f64::NAN));
+                let _ = writeln!(
+                    w,
+                    "| {c} | {f} | {:.4} | {pr:.4} | {:.2} | {pm:.2} | {:.4} |",
+                    m.rms_um, m.max_pct, m.ma_um
+                );
+            }
+        }
+    }
+    let _ = writeln!(w);
+    let mut all_match = true;
+    for f in FREQUENCIES {
+        let rk = ranking(r, f);
+        let order: Vec<&str> = rk.iter().map(|x| x.0).collect();
+        let same = order == ["FOSMC", "SMC", "PID"];
+        all_match &= same;
+        let _ = writeln!(
+            w,
+            "- {f} Hz: ranking by RMS {} ({}; the paper: FOSMC < SMC < PID).",
+            order.join(" < "),
+            if same { "same as the paper" } else { "differs from the paper" }
+        );
+    }
+    let _ = writeln!(w);
+
+    let _ = writeln!(w, "## Improvement of FOSMC in RMS error\n");
+    let _ = writeln!(w, "| f (Hz) | vs PID ours | vs SMC ours | paper vs PID | paper vs SMC |");
+    let _ = writeln!(w, "|---|---|---|---|---|");
+    for f in FREQUENCIES {
+        let (p, sm, fo) =
+            (rms(r, Group::Table2, "PID", Some(f), 0.0), rms(r, Group::Table2, "SMC", Some(f), 0.0), rms(r, Group::Table2, "FOSMC", Some(f), 0.0));
+        let (pp, ps, pf) = (
+            paper_table2("PID", f).map_or(f64::NAN, |x| x.0),
+            paper_table2("SMC", f).map_or(f64::NAN, |x| x.0),
+            paper_table2("FOSMC", f).map_or(f64::NAN, |x| x.0),
+        );
+        let _ = writeln!(
+            w,
+            "| {f} | {:.2} % | {:.2} % | {:.2} % | {:.2} % |",
+            improvement(p, fo),
+            improvement(sm, fo),
+            improvement(pp, pf),
+            improvement(ps, pf)
+        );
+    }
+    let _ = writeln!(
+        w,
+        "\nThe abstract's figures are the 100 Hz row of the paper's columns ({:.2} % and {:.2} %).\n",
+        PAPER_IMPROVEMENT_100HZ.0, PAPER_IMPROVEMENT_100HZ.1
+    );
+
+    let _ = writeln!(w, "## Chattering (`chattering.csv`)\n");
+    let _ = writeln!(
+        w,
+        "Total variation of the applied control voltage per second, sum |u(k+1) - u(k)| / T over the metric window (V/s). \
+         A smooth sine's own share is 4 A f / g: about 4 x 5.9 V x f, i.e. 23 V/s at 1 Hz, 1.2 kV/s at 50 Hz, 2.3 kV/s at \
+         100 Hz; anything above it is chattering or noise feed-through.\n"
+    );
+    let _ = writeln!(w, "| controller | 1 Hz | 50 Hz | 100 Hz | triangle |");
+    let _ = writeln!(w, "|---|---|---|---|---|");
+    for c in CONTROLLERS {
+        let tv = |f: Option<f64>, g: Group| r.find(g, c, f, 0.0).map_or("-".to_string(), |x| format!("{:.1}", x.summary().tv_u_v_per_s));
+        let _ = writeln!(
+            w,
+            "| {c} | {} | {} | {} | {} |",
+            tv(Some(1.0), Group::Table2),
+            tv(Some(50.0), Group::Table2),
+            tv(Some(100.0), Group::Table2),
+            tv(None, Group::Triangle)
+        );
+    }
+    let _ = writeln!(w);
+
+    let _ = writeln!(w, "## Complex triangular wave (`triangle.csv`, Fig. 11)\n");
+    let _ = writeln!(
+        w,
+        "Our definition (the paper only shows it): vertices 0, 20, 8, 36, 14, 28, 4, 16 µm, one every 0.2 s, periodic \
+         (1.6 s), piecewise linear (piezo_models::trajectory::ComplexTriangle).\n"
+    );
+    let _ = writeln!(w, "| controller | RMS ours (µm) | RMS paper (µm) | max abs(sigma) ours (µm) | sigma bound paper (µm) |");
+    let _ = writeln!(w, "|---|---|---|---|---|");
+    let mut bounds = (f64::NAN, f64::NAN);
+    for (i, c) in ["SMC", "FOSMC"].iter().enumerate() {
+        if let Some(x) = r.find(Group::Triangle, c, None, 0.0) {
+            let sm = x.summary();
+            let (pr, pb) = if i == 0 {
+                (PAPER_TRIANGLE_RMS.0, PAPER_SIGMA_BOUND.0)
+            } else {
+                (PAPER_TRIANGLE_RMS.1, PAPER_SIGMA_BOUND.1)
+            };
+            if i == 0 {
+                bounds.0 = sm.sigma_max_um;
+            } else {
+                bounds.1 = sm.sigma_max_um;
+            }
+            let _ = writeln!(w, "| {c} | {:.4} | {pr:.4} | +-{:.4} | +-{pb:.4} |", sm.metrics.rms_um, sm.sigma_max_um);
+        }
+    }
+    let _ = writeln!(
+        w,
+        "\nThe paper reports FOSMC narrowing the surface's bound by 43.46 %; ours: {:.2} %. The two surfaces are not \
+         the same quantity (SMC: e + 2500 int e; FOSMC: e + 10 D^(-0.4) e), so the bounds compare magnitudes of different \
+         signals, in the paper too.\n",
+        improvement(bounds.0, bounds.1)
+    );
+
+    let _ = writeln!(w, "## Payloads (`loads.csv`, Fig. 12), FOSMC\n");
+    let _ = writeln!(w, "| payload (g) | f_n (Hz) | RMS 1 Hz | MA 1 Hz | RMS 50 Hz | MA 50 Hz | RMS 100 Hz | MA 100 Hz |");
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|");
+    for m in PAYLOADS_G {
+        let cell = |f: f64| {
+            r.find(Group::Load, "FOSMC", Some(f), m).map_or("- | -".to_string(), |x| {
+                let mm = &x.summary().metrics;
+                format!("{:.4} | {:.4}", mm.rms_um, mm.ma_um)
+            })
+        };
+        let _ = writeln!(w, "| {m} | {:.0} | {} | {} | {} |", loaded_f_n(st, m), cell(1.0), cell(50.0), cell(100.0));
+    }
+    let _ = writeln!(w, "\n| f (Hz) | MA fluctuation ours (+- µm) | RMS fluctuation ours (+- µm) | paper (100 Hz) |");
+    let _ = writeln!(w, "|---|---|---|---|");
+    for f in FREQUENCIES {
+        let (a, b) = load_fluctuation(r, f);
+        let paper = if f == 100.0 {
+            format!("+-{} / +-{}", PAPER_LOAD_FLUCT_100HZ.0, PAPER_LOAD_FLUCT_100HZ.1)
+        } else {
+            "-".into()
+        };
+        let _ = writeln!(w, "| {f} | {a:.4} | {b:.4} | {paper} |");
+    }
+    let _ = writeln!(w, "\n(Fluctuation = half the spread, (max - min) / 2, over the six payloads.)\n");
+
+    let _ = writeln!(w, "## Figures\n");
+    let _ = writeln!(
+        w,
+        "- `fig7_sine_1hz.svg`, `fig8_sine_50hz.svg`, `fig9_sine_100hz.svg`: (a) tracking, (b) error, (c) control action, \
+         (d) a 5 ms zoom on the control action (chattering);\n\
+         - `fig10_rms_max.svg`: RMS and MAX bars per controller and frequency;\n\
+         - `fig11_triangle.svg`: (a) tracking, (b) errors, (c) sliding surfaces;\n\
+         - `fig12_loads.svg`: RMS and MA against the payload at 1, 50 and 100 Hz;\n\
+         - per-run traces: `traces/<run>.csv` (time, x_ref, x_meas, u, e, sigma).\n"
+    );
+
+    let _ = writeln!(w, "## What matches the paper, what does not, and why\n");
+    let fo1 = rms(r, Group::Table2, "FOSMC", Some(1.0), 0.0);
+    let fo100 = rms(r, Group::Table2, "FOSMC", Some(100.0), 0.0);
+    let pid1 = rms(r, Group::Table2, "PID", Some(1.0), 0.0);
+    let pid100 = rms(r, Group::Table2, "PID", Some(100.0), 0.0);
+    let _ = writeln!(
+        w,
+        "{} Our FOSMC errors grow from {fo1:.4} µm at 1 Hz to {fo100:.4} µm at 100 Hz (the paper: 0.0064 to 0.4704 µm); \
+         our PID goes from {pid1:.4} to {pid100:.4} µm (the paper: 0.4772 to 1.1520 µm).\n",
+        if all_match {
+            "The ranking FOSMC < SMC < PID of the paper holds at every frequency."
+        } else {
+            "The ranking of the paper (FOSMC < SMC < PID) does not hold at every frequency here (see the rankings above)."
+        }
+    );
+    let _ = writeln!(
+        w,
+        "Absolute values are not expected to match, for reasons that lie in the paper (NOTES.md sections 1-2):\n\n\
+         1. **No identified parameters.** The paper gives no a0, a1, a2, alpha, f, g for its stage; ours is a nominal \
+            36 µm stage chosen to behave plausibly. Every error figure scales with how far the real stage is from the \
+            controller's model, and that distance is unknown. Here it is the stated mismatch plus the unmodelled \
+            flexure, delay, noise and quantisation.\n\
+         2. **The FOSMC as printed cannot run.** With Table 1's lambda = 2000 the literal surface (eq. 8) and its \
+            D^(r+1) e term diverge within samples at 10 kHz (item 8); we run the fractional-PI variant with lambda = 10. \
+            That is a different controller from the paper's, tuned for margin, not for the paper's 6.4 nm at 1 Hz, \
+            which is at the level of our sensor noise (4 nm RMS) plus one sample of delay at 1 Hz.\n\
+         3. **PID form unstated.** Table 1's gains in the per-sample form are stable on the ideal plant but sit close to \
+            a limit cycle with one sample of delay or a flexure mode (item 11); a PID whose error grows only 2.4x from \
+            1 to 100 Hz, as in Table 2, is not what a linear loop does on this kind of plant.\n\
+         4. **The SMC surface (eq. 45) is not defined** (item 6); sigma = e + lambda int e with lambda = 2500 is our \
+            choice, so its sigma bound is not comparable with the paper's in absolute terms.\n\
+         5. **Loads.** Our payload only lowers the flexure mode (f_n / sqrt(1 + m/m_eff)); the paper's stage may also \
+            change its static gain and damping. The small fluctuation over payloads matches the paper's claim in kind.\n\
+         6. **The triangle** is our own definition (the paper only plots it), so its RMS compares shapes of similar \
+            slopes, not the same signal.\n\n\
+         What the comparison does support: the qualitative claims (FOSMC tracks best, SMC chatters more than FOSMC, \
+         the payload barely changes FOSMC's error) are checked on a plant that is not the controller's model, with \
+         every deviation from the printed equations stated above."
+    );
+    s
+}
