@@ -10,6 +10,7 @@ pub mod types;
 pub mod xml;
 
 pub use model::{
+    apply_table_starts,
     Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability,
     Variable,
 };

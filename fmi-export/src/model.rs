@@ -282,3 +282,36 @@ pub trait Model: Clone + Serialize + DeserializeOwned + 'static {
     /// Advance from `t` to `t + h`. Inputs were set for this step; outputs must be valid afterwards.
     fn do_step(&mut self, t: f64, h: f64) -> ModelResult;
 }
+
+/// Sets every parameter and input of `m` to its start value in `M::INFO`: the table is the one source of
+/// truth for defaults, so a model's `instantiate` starts from a zeroed struct and calls this.
+pub fn apply_table_starts<M: Model>(m: &mut M) -> ModelResult {
+    for v in M::INFO.variables.iter().filter(|v| v.is_settable()) {
+        let s = v.start.unwrap_or(0.0);
+        match v.ty {
+            VarType::Real => m.set_real(v.vr, s)?,
+            VarType::Boolean => m.set_boolean(v.vr, s != 0.0)?,
+            VarType::Integer | VarType::Enumeration(_) => m.set_integer(v.vr, s as i32)?,
+        }
+    }
+    Ok(())
+}
+
+/// Maps each Real value reference to its place in a model struct, once, for both get and set:
+/// `real_fields! { s; vr::U => s.u, vr::A0 => s.cfg.a0 }` defines `real_get(&self, vr) -> Option<f64>`
+/// and `real_mut(&mut self, vr) -> Option<&mut f64>`.
+#[macro_export]
+macro_rules! real_fields {
+    ($s:ident; $($vr:expr => $e:expr),* $(,)?) => {
+        fn real_get(&self, r: u32) -> Option<f64> {
+            let $s = self;
+            $(if r == $vr { return Some($e); })*
+            None
+        }
+        fn real_mut(&mut self, r: u32) -> Option<&mut f64> {
+            let $s = self;
+            $(if r == $vr { return Some(&mut $e); })*
+            None
+        }
+    };
+}

@@ -4,7 +4,7 @@
 //! `ControllerConfig`. One control update per fmi2DoStep, computed from the inputs at the step's start
 //! and held over the step; the sample time is the communication step size.
 #![allow(non_snake_case)] // the library is named after its modelIdentifier, as FMI requires
-use fmi_export::{units, Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability, Variable};
+use fmi_export::{units, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability, Variable};
 use piezo_models::control::{Algorithm, Controller, ControllerConfig, ControllerInputs, ControllerOutputs, PidForm, SurfaceForm};
 use piezo_models::oustaloup::GainConvention;
 use serde::{Deserialize, Serialize};
@@ -203,23 +203,8 @@ pub struct StageController {
     out: ControllerOutputs,
 }
 
-macro_rules! real_fields {
-    ($s:ident; $($vr:expr => $e:expr),* $(,)?) => {
-        fn real_get(&self, r: u32) -> Option<f64> {
-            let $s = self;
-            $(if r == $vr { return Some($e); })*
-            None
-        }
-        fn real_mut(&mut self, r: u32) -> Option<&mut f64> {
-            let $s = self;
-            $(if r == $vr { return Some(&mut $e); })*
-            None
-        }
-    };
-}
-
 impl StageController {
-    real_fields! { s;
+    fmi_export::real_fields! { s;
         vr::X_REF => s.inp.x_ref, vr::DX_REF => s.inp.dx_ref, vr::X_MEAS => s.inp.x_meas,
         vr::U => s.out.u, vr::E => s.out.e, vr::SIGMA => s.out.sigma, vr::H_HAT => s.out.h_hat,
         vr::U1 => s.out.u1, vr::U2 => s.out.u2,
@@ -240,8 +225,7 @@ impl StageController {
     /// The configuration the controller is built from at initialisation.
     pub fn config(&self) -> ControllerConfig {
         let mut cfg = self.cfg.clone();
-        cfg.model.p = (0..8).rev().find(|&i| cfg.model.f[i] != 0.0).unwrap_or(0);
-        cfg.model.q = (0..8).rev().find(|&i| cfg.model.g[i] != 0.0).unwrap_or(0);
+        cfg.model = cfg.model.with_orders_from_coefficients();
         cfg
     }
 
@@ -264,14 +248,8 @@ impl Model for StageController {
             ctl: None,
             out: ControllerOutputs::default(),
         };
-        for v in VARIABLES.iter().filter(|v| v.causality != Causality::Output) {
-            let s = v.start.unwrap_or(0.0);
-            match v.ty {
-                VarType::Real => m.set_real(v.vr, s)?,
-                VarType::Boolean => m.set_boolean(v.vr, s != 0.0)?,
-                _ => m.set_integer(v.vr, s as i32)?,
-            }
-        }
+        // Start values come from the table: the one source of truth.
+        fmi_export::apply_table_starts(&mut m)?;
         m.out = m.initial_outputs();
         Ok(m)
     }

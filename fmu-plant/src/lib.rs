@@ -4,7 +4,7 @@
 //! input, plus optional flexure mode, amplifier, converters and sensor noise). This file is only the
 //! variable table and its mapping onto `PlantConfig`; `fmi_export` does the rest.
 #![allow(non_snake_case)] // the library is named after its modelIdentifier, as FMI requires
-use fmi_export::{units, Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, VarType, Variable};
+use fmi_export::{units, EnumType, Model, ModelError, ModelInfo, ModelResult, VarType, Variable};
 use piezo_models::plant::{Plant, PlantConfig, PlantModel, PlantOutputs};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -176,24 +176,8 @@ pub struct PiezoStage {
     out: PlantOutputs,
 }
 
-/// Maps each Real value reference to its place, once, for both get and set.
-macro_rules! real_fields {
-    ($s:ident; $($vr:expr => $e:expr),* $(,)?) => {
-        fn real_get(&self, r: u32) -> Option<f64> {
-            let $s = self;
-            $(if r == $vr { return Some($e); })*
-            None
-        }
-        fn real_mut(&mut self, r: u32) -> Option<&mut f64> {
-            let $s = self;
-            $(if r == $vr { return Some(&mut $e); })*
-            None
-        }
-    };
-}
-
 impl PiezoStage {
-    real_fields! { s;
+    fmi_export::real_fields! { s;
         vr::U => s.u, vr::PHI => s.phi,
         vr::X => s.out.x, vr::H => s.out.h, vr::V_AMP => s.out.v_amp, vr::X_TRUE => s.out.x_true,
         vr::A0 => s.cfg.duhem.a0, vr::A1 => s.cfg.duhem.a1, vr::A2 => s.cfg.duhem.a2, vr::ALPHA => s.cfg.duhem.alpha,
@@ -212,9 +196,7 @@ impl PiezoStage {
     /// The configuration the plant is built from at initialisation.
     pub fn config(&self) -> PlantConfig {
         let mut cfg = self.cfg.clone();
-        // Orders follow the highest non-zero coefficient: the table carries f0..f7, g0..g7.
-        cfg.duhem.p = (0..8).rev().find(|&i| cfg.duhem.f[i] != 0.0).unwrap_or(0);
-        cfg.duhem.q = (0..8).rev().find(|&i| cfg.duhem.g[i] != 0.0).unwrap_or(0);
+        cfg.duhem = cfg.duhem.with_orders_from_coefficients();
         // 0 bits means an ideal converter (the config keeps its default resolution, disabled).
         cfg.dac.enabled = self.dac_bits > 0;
         if self.dac_bits > 0 {
@@ -247,14 +229,7 @@ impl Model for PiezoStage {
             out: PlantOutputs { x: 0.0, x_true: 0.0, h: 0.0, v_amp: 0.0 },
         };
         // Start values come from the table: the one source of truth.
-        for v in VARIABLES.iter().filter(|v| v.causality != Causality::Output) {
-            let s = v.start.unwrap_or(0.0);
-            match v.ty {
-                VarType::Real => m.set_real(v.vr, s)?,
-                VarType::Boolean => m.set_boolean(v.vr, s != 0.0)?,
-                _ => m.set_integer(v.vr, s as i32)?,
-            }
-        }
+        fmi_export::apply_table_starts(&mut m)?;
         m.out = m.initial_outputs();
         Ok(m)
     }

@@ -3,7 +3,7 @@
 //! fmi2DoStep(t, h) they hold the reference at t + h (standard CS semantics), so a master that steps
 //! this FMU after its consumers hands them the value at the consumers' step start.
 #![allow(non_snake_case)] // the library is named after its modelIdentifier, as FMI requires
-use fmi_export::{units, Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, VarType, Variability, Variable};
+use fmi_export::{units, EnumType, Model, ModelError, ModelInfo, ModelResult, VarType, Variability, Variable};
 use piezo_models::trajectory::{ComplexTriangle, Trajectory};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -137,13 +137,8 @@ impl Model for TrajectoryGenerator {
             traj: None,
             out: (0.0, 0.0),
         };
-        for v in VARIABLES.iter().filter(|v| v.causality != Causality::Output) {
-            let s = v.start.unwrap_or(0.0);
-            match v.ty {
-                VarType::Real => m.set_real(v.vr, s)?,
-                _ => m.set_integer(v.vr, s as i32)?,
-            }
-        }
+        // Start values come from the table: the one source of truth.
+        fmi_export::apply_table_starts(&mut m)?;
         Ok(m)
     }
 

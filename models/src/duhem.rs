@@ -87,6 +87,14 @@ impl DuhemParams {
         Self { a0: -2000.0, a1: 6140.0, a2: 3380.0, alpha: 0.30, f, g, p: 3, q: 2 }
     }
 
+    /// The same parameters with p and q set to the highest non-zero coefficient of f and g (the FMUs
+    /// carry f0..f7 and g0..g7; trailing zeros would only cost multiplications).
+    pub fn with_orders_from_coefficients(mut self) -> Self {
+        self.p = (0..MAX_COEFFS).rev().find(|&i| self.f[i] != 0.0).unwrap_or(0);
+        self.q = (0..MAX_COEFFS).rev().find(|&i| self.g[i] != 0.0).unwrap_or(0);
+        self
+    }
+
     /// f(u) = sum_{i<=p} f_i u^i (eq. 6).
     #[inline]
     pub fn f(&self, u: f64) -> f64 {

@@ -1,7 +1,49 @@
-//! `harness bench` (placeholder until implemented).
-#[derive(clap::Args, Debug)]
-pub struct Args {}
+//! `harness bench [--json]`: closed-loop steps per second through the FMUs and through the Rust
+//! models directly, their ratio, and the wall time of the paper suite ([`crate::bench`]).
+use std::path::PathBuf;
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`bench` is not implemented yet")
+use anyhow::Result;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Print one JSON object (fmu_steps_per_s, direct_steps_per_s, ratio, ...)
+    #[arg(long)]
+    pub json: bool,
+    /// Closed-loop steps per measurement
+    #[arg(long, default_value_t = 100_000)]
+    pub steps: u64,
+    /// Repetitions of each loop (the best is reported)
+    #[arg(long, default_value_t = 5)]
+    pub repetitions: u32,
+    /// Do not time the paper suite
+    #[arg(long)]
+    pub no_paper: bool,
+    /// Where the FMUs are (default <target>/fmu)
+    #[arg(long)]
+    pub fmu_dir: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    anyhow::ensure!(args.steps > 0, "--steps must be at least 1");
+    let dir = args.fmu_dir.unwrap_or_else(crate::cli::package::default_fmu_dir);
+    let r = crate::bench::bench(&dir, args.steps, args.repetitions, !args.no_paper)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!(
+        "closed loop, FOSMC + plant, {} steps at {} s (best of {}):",
+        r.steps, r.step_s, r.repetitions
+    );
+    println!("  through the FMUs (FMI C ABI): {:>12.0} steps/s ({:.1} ns/step)", r.fmu_steps_per_s, r.fmu_ns_per_step);
+    println!("  Rust models directly:         {:>12.0} steps/s ({:.1} ns/step)", r.direct_steps_per_s, r.direct_ns_per_step);
+    println!(
+        "  ratio direct / FMU: {:.3} (target <= 1.5); same final x: {}",
+        r.ratio,
+        if r.same_result { "yes" } else { "NO" }
+    );
+    if let (Some(all), Some(runs), Some(th)) = (r.paper_suite_s, r.paper_runs_s, r.paper_threads) {
+        println!("paper suite: {all:.2} s in total ({runs:.2} s of runs on {th} thread(s))");
+    }
+    Ok(())
 }

@@ -10,11 +10,11 @@ use anyhow::{bail, Context, Result};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// The FMUs of this workspace: (modelIdentifier, cargo package).
-pub const FMUS: [(&str, &str); 3] = [
-    ("PiezoStage", "fmu-plant"),
-    ("StageController", "fmu-controller"),
-    ("TrajectoryGenerator", "fmu-trajectory"),
+/// The FMUs of this workspace: (modelIdentifier, cargo package, carries the Duhem parameters).
+pub const FMUS: [(&str, &str, bool); 3] = [
+    ("PiezoStage", "fmu-plant", true),
+    ("StageController", "fmu-controller", true),
+    ("TrajectoryGenerator", "fmu-trajectory", false),
 ];
 
 #[derive(clap::Args, Debug, Default)]
@@ -61,11 +61,18 @@ pub fn package(args: &Args) -> Result<Vec<PathBuf>> {
     let lib_dir = target_dir().join(if args.debug { "debug" } else { "release" });
     let out_dir = args.out_dir.clone().unwrap_or_else(default_fmu_dir);
     let mut written = Vec::new();
-    for (id, krate) in FMUS {
+    // Render every description first, so rejected parameters leave no FMU written.
+    let mut parts = Vec::new();
+    for (id, krate, takes_params) in FMUS {
         let lib = lib_dir.join(format!("lib{id}.so"));
-        let extra = extra_resources(krate);
+        let ov = if takes_params { overrides.as_str() } else { "" };
+        let (xml, doc) = describe_library(&lib, ov).with_context(|| format!("packaging {id}"))?;
+        parts.push((id, krate, lib, ov, xml, doc));
+    }
+    for (id, krate, lib, ov, xml, doc) in parts {
         let path = out_dir.join(format!("{id}.fmu"));
-        package_one(id, &lib, &overrides, &extra, &path).with_context(|| format!("packaging {id}"))?;
+        let extra = extra_resources(krate);
+        package_one(id, &lib, ov, &xml, &doc, &extra, &path).with_context(|| format!("packaging {id}"))?;
         written.push(path);
     }
     Ok(written)
@@ -78,7 +85,7 @@ fn build(debug: bool) -> Result<()> {
     if !debug {
         cmd.arg("--release");
     }
-    for (_, krate) in FMUS {
+    for (_, krate, _) in FMUS {
         cmd.args(["-p", krate]);
     }
     let status = cmd.status().context("cannot run cargo to build the FMU libraries")?;
@@ -133,8 +140,15 @@ pub fn describe_library(lib_path: &Path, overrides: &str) -> Result<(String, Str
     }
 }
 
-fn package_one(id: &str, lib: &Path, overrides: &str, extra: &[(String, Vec<u8>)], out: &Path) -> Result<()> {
-    let (xml, doc) = describe_library(lib, overrides)?;
+fn package_one(
+    id: &str,
+    lib: &Path,
+    overrides: &str,
+    xml: &str,
+    doc: &str,
+    extra: &[(String, Vec<u8>)],
+    out: &Path,
+) -> Result<()> {
     let binary = std::fs::read(lib).with_context(|| format!("cannot read {}", lib.display()))?;
     let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
     let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);

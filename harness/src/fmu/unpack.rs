@@ -33,6 +33,24 @@ impl Default for UnpackLimits {
     }
 }
 
+const DIR_PREFIX: &str = "harness-fmu-";
+
+/// Remove `harness-fmu-<pid>-*` directories under `parent` whose process no longer exists (left by a
+/// run that crashed inside an FMU). Best effort: errors are ignored.
+pub fn sweep_stale_dirs(parent: &Path) {
+    let Ok(entries) = fs::read_dir(parent) else { return };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(rest) = name.to_str().and_then(|n| n.strip_prefix(DIR_PREFIX)) else { continue };
+        let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<i32>().ok()) else { continue };
+        // SAFETY: kill with signal 0 only checks whether the process exists.
+        let gone = unsafe { libc::kill(pid, 0) } == -1 && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH);
+        if gone && e.file_type().is_ok_and(|t| t.is_dir()) {
+            let _ = fs::remove_dir_all(e.path());
+        }
+    }
+}
+
 /// Unpack `archive_path` into a new private directory under `parent` (the system temp dir when
 /// `None`). On any error the directory is removed before returning. `description` names the
 /// entry that gets the tighter `max_description_bytes` bound.
@@ -53,8 +71,12 @@ pub fn unpack(
         return Err(err(format!("{} entries, more than the limit of {}", archive.len(), limits.max_entries)));
     }
 
+    // The directory name carries our pid: a process killed inside an FMU (SIGSEGV, abort) cannot clean
+    // up, so the next load removes directories whose process is gone.
+    sweep_stale_dirs(parent.map(Path::to_path_buf).unwrap_or_else(std::env::temp_dir).as_path());
+    let prefix = format!("{DIR_PREFIX}{}-", std::process::id());
     let mut builder = tempfile::Builder::new();
-    builder.prefix("harness-fmu-");
+    builder.prefix(&prefix);
     let dir = match parent {
         Some(p) => builder.tempdir_in(p),
         None => builder.tempdir(),

@@ -10,6 +10,7 @@
 //! model: a 1.5 kHz flexure mode whose frequency falls with the payload, seeded sensor noise,
 //! 16-bit converters, one sample of computation delay and a plant whose a1, a2, alpha differ from
 //! the controller's internal model.
+pub mod export;
 pub mod plot;
 pub mod report;
 
@@ -155,7 +156,13 @@ fn stage_scenario(o: &PaperOptions, model: &DuhemParams, duration: f64, payload_
     s.delay_samples = st.delay_samples;
     s.payload_g = payload_g;
     s.record = Some(["x_ref", "x_meas", "u", "e", "sigma"].iter().map(|c| c.to_string()).collect());
-    let p = &mut s.plant;
+    s.plant = stage_scenario_plant(st, model);
+    s
+}
+
+/// The plant FMU parameters of the stage options, around the controller's model `model`.
+pub fn stage_scenario_plant(st: &StageOptions, model: &DuhemParams) -> toml::Table {
+    let mut p = toml::Table::new();
     p.insert("flexure".into(), st.flexure.into());
     p.insert("f_n".into(), st.f_n_hz.into());
     p.insert("zeta".into(), st.zeta.into());
@@ -167,7 +174,7 @@ fn stage_scenario(o: &PaperOptions, model: &DuhemParams, duration: f64, payload_
     p.insert("a1".into(), (model.a1 * st.a1_factor).into());
     p.insert("a2".into(), (model.a2 * st.a2_factor).into());
     p.insert("alpha".into(), (model.alpha * st.alpha_factor).into());
-    s
+    p
 }
 
 /// The runs of the suite, in report order.
@@ -235,7 +242,7 @@ impl SuiteResults {
 
 /// Package the FMUs into `dir` when any is missing (a fresh machine runs only `harness paper`).
 pub fn ensure_fmus(dir: &Path) -> Result<()> {
-    let missing = crate::cli::package::FMUS.iter().any(|(id, _)| !dir.join(format!("{id}.fmu")).is_file());
+    let missing = crate::cli::package::FMUS.iter().any(|(id, _, _)| !dir.join(format!("{id}.fmu")).is_file());
     if missing {
         eprintln!("FMUs missing in {}: building and packaging them (harness package)", dir.display());
         let args = crate::cli::package::Args { out_dir: Some(dir.to_path_buf()), ..Default::default() };

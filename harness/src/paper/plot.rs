@@ -229,7 +229,13 @@ fn triangle_figure(r: &SuiteResults, path: &Path) -> Result<Option<PathBuf>> {
         }
         lines(&panels[0], "Fig. 11(a) complex triangular wave: tracking", "time (s)", "x (µm)", &track)?;
         lines(&panels[1], "Fig. 11(b) errors", "time (s)", "e (µm)", &errs)?;
-        lines(&panels[2], "Fig. 11(c) sliding surfaces", "time (s)", "sigma (µm)", &sig)?;
+        // One panel per surface: SMC's e + lambda int e and FOSMC's fractional surface differ by
+        // orders of magnitude.
+        let cols = panels[2].split_evenly((1, sig.len().max(1)));
+        for (area, s) in cols.iter().zip(sig) {
+            let cap = format!("Fig. 11(c) sliding surface, {}", s.label);
+            lines(area, &cap, "time (s)", "sigma (µm)", &[s])?;
+        }
         root.present()?;
     }
     finish(path, svg).map(Some)
