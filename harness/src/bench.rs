@@ -120,7 +120,8 @@ pub struct BenchReport {
 pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<BenchReport> {
     let ts = 1e-4;
     crate::paper::ensure_fmus(fmu_dir)?;
-    let fmus = crate::scenario::LoadedFmus::load(&fmu_dir.join("PiezoStage.fmu"), &fmu_dir.join("StageController.fmu"))?;
+    let fmus =
+        crate::scenario::LoadedFmus::load(&fmu_dir.join("PiezoStage.fmu"), &fmu_dir.join("StageController.fmu"))?;
     // Warm up both (page faults, caches), then alternate so drifts of the machine hit both alike.
     fmu_loop(&fmus.plant, &fmus.controller, steps.min(10_000), ts)?;
     direct_loop(steps.min(10_000), ts)?;

@@ -172,12 +172,9 @@ impl ReferenceSpec {
     pub fn to_trajectory(&self, base: &Path) -> Result<Trajectory> {
         let pts = |p: &[[f64; 2]]| p.iter().map(|a| (a[0], a[1])).collect::<Vec<_>>();
         let t = match self {
-            ReferenceSpec::Sine { amplitude, frequency_hz, phase, offset } => Trajectory::Sine {
-                amplitude: *amplitude,
-                frequency_hz: *frequency_hz,
-                phase: *phase,
-                offset: *offset,
-            },
+            ReferenceSpec::Sine { amplitude, frequency_hz, phase, offset } => {
+                Trajectory::Sine { amplitude: *amplitude, frequency_hz: *frequency_hz, phase: *phase, offset: *offset }
+            }
             ReferenceSpec::Triangle { vertices_um, segment_s } => {
                 let d = ComplexTriangle::default();
                 Trajectory::Triangle(ComplexTriangle {
@@ -189,8 +186,8 @@ impl ReferenceSpec {
             ReferenceSpec::Table { file, points } => match (file, points) {
                 (Some(f), None) => {
                     let path = base.join(f);
-                    let text =
-                        std::fs::read_to_string(&path).with_context(|| format!("reference table {}", path.display()))?;
+                    let text = std::fs::read_to_string(&path)
+                        .with_context(|| format!("reference table {}", path.display()))?;
                     Trajectory::table_from_csv(&text).map_err(|e| anyhow!("reference table {}: {e}", path.display()))?
                 }
                 (None, Some(p)) => Trajectory::Table(pts(p)),
@@ -319,11 +316,7 @@ fn enumeration_items(fmu: &Fmu, var: &str) -> Vec<(String, i32)> {
 pub fn parameter_value(fmu: &Fmu, table: &str, name: &str, v: &toml::Value) -> Result<Value> {
     let var = fmu.variable(name).map_err(|e| anyhow!("[{table}] {name}: {e}"))?;
     if !matches!(var.causality, Causality::Parameter | Causality::Input) {
-        bail!(
-            "[{table}] {name}: {} declares `{name}` as {:?}, not a parameter",
-            fmu.path().display(),
-            var.causality
-        );
+        bail!("[{table}] {name}: {} declares `{name}` as {:?}, not a parameter", fmu.path().display(), var.causality);
     }
     let bad = |want: &str| anyhow!("[{table}] {name}: expected {want} for this {} variable, got {v}", var.ty);
     Ok(match (var.ty, v) {
@@ -501,9 +494,10 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         let path = s.resolve(pf);
         let sp = crate::params::StageParams::load(&path).with_context(|| ctx("params"))?;
         for (n, v) in parse_overrides_text(&sp.duhem.overrides_text()) {
-            for (fmu, list, table) in
-                [(&loaded.plant, &mut plant_params, "plant"), (&loaded.controller, &mut controller_params, "controller")]
-            {
+            for (fmu, list, table) in [
+                (&loaded.plant, &mut plant_params, "plant"),
+                (&loaded.controller, &mut controller_params, "controller"),
+            ] {
                 let val = parameter_value(fmu, table, &n, &toml::Value::Float(v))
                     .with_context(|| ctx(&format!("params {} sets `{n}`", path.display())))?;
                 set_param(list, &n, val);
@@ -526,7 +520,8 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         ("controller", &loaded.controller, &mut controller_params, &s.controller),
     ] {
         for (n, v) in tab {
-            let val = parameter_value(fmu, table, n, v).with_context(|| ctx(&format!("in {}", fmu.path().display())))?;
+            let val =
+                parameter_value(fmu, table, n, v).with_context(|| ctx(&format!("in {}", fmu.path().display())))?;
             set_param(list, n, val);
         }
     }
@@ -557,7 +552,10 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
     });
     let end = s.metrics.end.unwrap_or(t_end);
     if !(start.is_finite() && end.is_finite() && start < end && start < t_end) {
-        bail!("{}", ctx(&format!("metric window [{start}, {end}] s lies outside the run [{}, {t_end}] s", s.start_time)));
+        bail!(
+            "{}",
+            ctx(&format!("metric window [{start}, {end}] s lies outside the run [{}, {t_end}] s", s.start_time))
+        );
     }
     if !(s.metrics.range_um.is_finite() && s.metrics.range_um > 0.0) {
         bail!("{}", ctx(&format!("[metrics] range_um must be > 0, got {}", s.metrics.range_um)));
@@ -582,7 +580,10 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         } else {
             bail!(
                 "{}",
-                ctx(&format!("record: unknown column `{n}` (expected one of {} or plant.<variable>)", LOOP_COLUMNS.join(", ")))
+                ctx(&format!(
+                    "record: unknown column `{n}` (expected one of {} or plant.<variable>)",
+                    LOOP_COLUMNS.join(", ")
+                ))
             );
         }
     }

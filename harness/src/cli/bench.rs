@@ -31,12 +31,12 @@ pub fn run(args: Args) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
     }
-    println!(
-        "closed loop, FOSMC + plant, {} steps at {} s (best of {}):",
-        r.steps, r.step_s, r.repetitions
-    );
+    println!("closed loop, FOSMC + plant, {} steps at {} s (best of {}):", r.steps, r.step_s, r.repetitions);
     println!("  through the FMUs (FMI C ABI): {:>12.0} steps/s ({:.1} ns/step)", r.fmu_steps_per_s, r.fmu_ns_per_step);
-    println!("  Rust models directly:         {:>12.0} steps/s ({:.1} ns/step)", r.direct_steps_per_s, r.direct_ns_per_step);
+    println!(
+        "  Rust models directly:         {:>12.0} steps/s ({:.1} ns/step)",
+        r.direct_steps_per_s, r.direct_ns_per_step
+    );
     println!(
         "  ratio direct / FMU: {:.3} (target <= 1.5); same final x: {}",
         r.ratio,

@@ -65,7 +65,13 @@ pub struct Series {
 }
 
 /// One panel of lines.
-fn lines(area: &DrawingArea<SVGBackend, Shift>, caption: &str, x_desc: &str, y_desc: &str, series: &[Series]) -> Result<()> {
+fn lines(
+    area: &DrawingArea<SVGBackend, Shift>,
+    caption: &str,
+    x_desc: &str,
+    y_desc: &str,
+    series: &[Series],
+) -> Result<()> {
     let (x0, x1) = series
         .iter()
         .flat_map(|s| s.points.iter())
@@ -104,7 +110,8 @@ fn err(tr: &Trace, a: f64, b: f64) -> Vec<(f64, f64)> {
 }
 
 fn finish(path: &Path, svg: String) -> Result<PathBuf> {
-    crate::util::write_atomic(path, svg.as_bytes()).with_context(|| format!("writing the figure {}", path.display()))?;
+    crate::util::write_atomic(path, svg.as_bytes())
+        .with_context(|| format!("writing the figure {}", path.display()))?;
     Ok(path.to_path_buf())
 }
 
@@ -150,10 +157,17 @@ fn bars_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
         let root = SVGBackend::with_string(&mut svg, (1000, 700)).into_drawing_area();
         root.fill(&WHITE)?;
         let panels = root.split_evenly((2, 1));
-        for (k, (title, unit)) in [("Fig. 10(a) RMS error", "RMS (µm)"), ("Fig. 10(b) MAX error", "MAX (%)")].iter().enumerate() {
+        for (k, (title, unit)) in
+            [("Fig. 10(a) RMS error", "RMS (µm)"), ("Fig. 10(b) MAX error", "MAX (%)")].iter().enumerate()
+        {
             let val = |c: &str, f: f64| {
-                r.find(Group::Table2, c, Some(f), 0.0)
-                    .map_or(0.0, |x| if k == 0 { x.summary().metrics.rms_um } else { x.summary().metrics.max_pct })
+                r.find(Group::Table2, c, Some(f), 0.0).map_or(0.0, |x| {
+                    if k == 0 {
+                        x.summary().metrics.rms_um
+                    } else {
+                        x.summary().metrics.max_pct
+                    }
+                })
             };
             let top = FREQUENCIES
                 .iter()
@@ -252,7 +266,9 @@ fn loads_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
             let col = |pick: fn(&piezo_models::metrics::Metrics) -> f64| -> Vec<(f64, f64)> {
                 PAYLOADS_G
                     .iter()
-                    .filter_map(|m| r.find(Group::Load, "FOSMC", Some(*f), *m).map(|x| (*m, pick(&x.summary().metrics))))
+                    .filter_map(|m| {
+                        r.find(Group::Load, "FOSMC", Some(*f), *m).map(|x| (*m, pick(&x.summary().metrics)))
+                    })
                     .collect()
             };
             let series = [

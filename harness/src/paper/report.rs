@@ -84,7 +84,10 @@ pub fn report(r: &SuiteResults) -> String {
     let _ = writeln!(w, "## The simulated stage\n");
     let model = match &o.params {
         Some(p) => format!("the identified parameters of `{}`", p.display()),
-        None => "the nominal set of NOTES.md section 2 (a0 = -2000 1/s, a1 = 6140, a2 = 3380 µm/(V s), alpha = 0.30 1/V)".into(),
+        None => {
+            "the nominal set of NOTES.md section 2 (a0 = -2000 1/s, a1 = 6140, a2 = 3380 µm/(V s), alpha = 0.30 1/V)"
+                .into()
+        }
     };
     let _ = writeln!(
         w,
@@ -118,8 +121,21 @@ pub fn report(r: &SuiteResults) -> String {
         super::duration(None, o.quick),
     );
 
+    if r.endpoint != "plant FMU" {
+        let _ = writeln!(
+            w,
+            "**Endpoint `{}`:** the plant options above (mismatch, flexure, noise, converters, payload) are parameters of \
+             the plant FMU instance the harness runs itself; with this endpoint they do not apply (an emulator runs the \
+             plant FMU at its own settings, hardware is what it is). The computation delay and the controller settings \
+             still do.\n",
+            r.endpoint
+        );
+    }
     let _ = writeln!(w, "## Table 2: sinusoidal tracking (`table2.csv`, Figs. 7-10)\n");
-    let _ = writeln!(w, "| controller | f (Hz) | RMS ours (µm) | RMS paper (µm) | MAX ours (%) | MAX paper (%) | MA ours (µm) |");
+    let _ = writeln!(
+        w,
+        "| controller | f (Hz) | RMS ours (µm) | RMS paper (µm) | MAX ours (%) | MAX paper (%) | MA ours (µm) |"
+    );
     let _ = writeln!(w, "|---|---|---|---|---|---|---|");
     for c in CONTROLLERS {
         for f in FREQUENCIES {
@@ -154,8 +170,11 @@ pub fn report(r: &SuiteResults) -> String {
     let _ = writeln!(w, "| f (Hz) | vs PID ours | vs SMC ours | paper vs PID | paper vs SMC |");
     let _ = writeln!(w, "|---|---|---|---|---|");
     for f in FREQUENCIES {
-        let (p, sm, fo) =
-            (rms(r, Group::Table2, "PID", Some(f), 0.0), rms(r, Group::Table2, "SMC", Some(f), 0.0), rms(r, Group::Table2, "FOSMC", Some(f), 0.0));
+        let (p, sm, fo) = (
+            rms(r, Group::Table2, "PID", Some(f), 0.0),
+            rms(r, Group::Table2, "SMC", Some(f), 0.0),
+            rms(r, Group::Table2, "FOSMC", Some(f), 0.0),
+        );
         let (pp, ps, pf) = (
             paper_table2("PID", f).map_or(f64::NAN, |x| x.0),
             paper_table2("SMC", f).map_or(f64::NAN, |x| x.0),
@@ -186,7 +205,9 @@ pub fn report(r: &SuiteResults) -> String {
     let _ = writeln!(w, "| controller | 1 Hz | 50 Hz | 100 Hz | triangle |");
     let _ = writeln!(w, "|---|---|---|---|---|");
     for c in CONTROLLERS {
-        let tv = |f: Option<f64>, g: Group| r.find(g, c, f, 0.0).map_or("-".to_string(), |x| format!("{:.1}", x.summary().tv_u_v_per_s));
+        let tv = |f: Option<f64>, g: Group| {
+            r.find(g, c, f, 0.0).map_or("-".to_string(), |x| format!("{:.1}", x.summary().tv_u_v_per_s))
+        };
         let _ = writeln!(
             w,
             "| {c} | {} | {} | {} | {} |",
@@ -204,7 +225,10 @@ pub fn report(r: &SuiteResults) -> String {
         "Our definition (the paper only shows it): vertices 0, 20, 8, 36, 14, 28, 4, 16 µm, one every 0.2 s, periodic \
          (1.6 s), piecewise linear (piezo_models::trajectory::ComplexTriangle).\n"
     );
-    let _ = writeln!(w, "| controller | RMS ours (µm) | RMS paper (µm) | max abs(sigma) ours (µm) | sigma bound paper (µm) |");
+    let _ = writeln!(
+        w,
+        "| controller | RMS ours (µm) | RMS paper (µm) | max abs(sigma) ours (µm) | sigma bound paper (µm) |"
+    );
     let _ = writeln!(w, "|---|---|---|---|---|");
     let mut bounds = (f64::NAN, f64::NAN);
     for (i, c) in ["SMC", "FOSMC"].iter().enumerate() {
@@ -232,7 +256,8 @@ pub fn report(r: &SuiteResults) -> String {
     );
 
     let _ = writeln!(w, "## Payloads (`loads.csv`, Fig. 12), FOSMC\n");
-    let _ = writeln!(w, "| payload (g) | f_n (Hz) | RMS 1 Hz | MA 1 Hz | RMS 50 Hz | MA 50 Hz | RMS 100 Hz | MA 100 Hz |");
+    let _ =
+        writeln!(w, "| payload (g) | f_n (Hz) | RMS 1 Hz | MA 1 Hz | RMS 50 Hz | MA 50 Hz | RMS 100 Hz | MA 100 Hz |");
     let _ = writeln!(w, "|---|---|---|---|---|---|---|---|");
     for m in PAYLOADS_G {
         let cell = |f: f64| {
@@ -295,16 +320,64 @@ pub fn report(r: &SuiteResults) -> String {
             which is at the level of our sensor noise (4 nm RMS) plus one sample of delay at 1 Hz.\n\
          3. **PID form unstated.** Table 1's gains in the per-sample form are stable on the ideal plant but sit close to \
             a limit cycle with one sample of delay or a flexure mode (item 11); a PID whose error grows only 2.4x from \
-            1 to 100 Hz, as in Table 2, is not what a linear loop does on this kind of plant.\n\
+            1 to 100 Hz, as in Table 2, is not what a linear loop does on this kind of plant. {pid_note}\n\
          4. **The SMC surface (eq. 45) is not defined** (item 6); sigma = e + lambda int e with lambda = 2500 is our \
             choice, so its sigma bound is not comparable with the paper's in absolute terms.\n\
          5. **Loads.** Our payload only lowers the flexure mode (f_n / sqrt(1 + m/m_eff)); the paper's stage may also \
-            change its static gain and damping. The small fluctuation over payloads matches the paper's claim in kind.\n\
+            change its static gain and damping.\n\
          6. **The triangle** is our own definition (the paper only plots it), so its RMS compares shapes of similar \
             slopes, not the same signal.\n\n\
-         What the comparison does support: the qualitative claims (FOSMC tracks best, SMC chatters more than FOSMC, \
-         the payload barely changes FOSMC's error) are checked on a plant that is not the controller's model, with \
-         every deviation from the printed equations stated above."
+         Chattering, triangle and loads, from the numbers above:",
+        pid_note = if pid1 > 1.0 {
+            format!(
+                "Here it limit-cycles: its error is {pid1:.2} µm RMS at 1 Hz and {pid100:.2} µm at 100 Hz, a sustained oscillation \
+                 rather than lag (see Figs. 7-9)."
+            )
+        } else {
+            String::new()
+        }
+    );
+    let tv = |c: &str, f: f64| r.find(Group::Table2, c, Some(f), 0.0).map_or(f64::NAN, |x| x.summary().tv_u_v_per_s);
+    let (ts, tf) = (tv("SMC", 100.0), tv("FOSMC", 100.0));
+    let _ = writeln!(
+        w,
+        "\n- Chattering at 100 Hz: TV(u) is {ts:.0} V/s for SMC and {tf:.0} V/s for FOSMC ({}). On this plant both are dominated by the sine \
+         itself and by sensor noise fed through the loop; SMC's switching term (eta = 0.225 V) is small against the \
+         0-10 V drive.",
+        if tf < 0.9 * ts {
+            "FOSMC's control action is smoother, as the paper's Fig. 9(c) claims"
+        } else if tf > 1.1 * ts {
+            "FOSMC's control action varies more than SMC's, contrary to the paper's Fig. 9(c)"
+        } else {
+            "no material difference: the paper's claim that FOSMC removes SMC's chattering is not visible here"
+        }
+    );
+    let (rs, rf) = (rms(r, Group::Triangle, "SMC", None, 0.0), rms(r, Group::Triangle, "FOSMC", None, 0.0));
+    let _ = writeln!(
+        w,
+        "- Triangle: FOSMC RMS {rf:.4} µm against SMC {rs:.4} µm ({}; the paper: 0.0109 against 0.0331 µm).{}",
+        if rf < rs { "FOSMC better, as in the paper" } else { "SMC better, unlike the paper" },
+        if bounds.0 > 10.0 * bounds.1 {
+            format!(
+                " SMC's surface bound (+-{:.1} µm) is not a boundary layer at all: with the model mismatch the mean error \
+                 is not zero, so sigma = e + 2500 int e integrates it and drifts for the whole run; the switching gain \
+                 cannot pull it back. The paper's +-0.8446 µm implies a plant that SMC's model matched closely.",
+                bounds.0
+            )
+        } else {
+            String::new()
+        }
+    );
+    let (_, fl100) = load_fluctuation(r, 100.0);
+    let _ = writeln!(
+        w,
+        "- Loads: at 100 Hz the RMS error changes by +-{fl100:.4} µm over 0-500 g (the paper: +-0.0059 µm), {}.",
+        if fl100 <= 0.0059 {
+            "as small as the paper's"
+        } else {
+            "larger than the paper's: the lowered flexure mode (1.5 kHz to 1.06 kHz) adds phase lag at 100 Hz that the \
+             controller's model does not know"
+        }
     );
     s
 }

@@ -1,0 +1,95 @@
+//! The paper suite at reduced length (`--quick`): serial and parallel runs give identical
+//! results; every file is written, parseable and has the exact columns; the properties the report
+//! states hold; nothing is written outside --out.
+mod paper_support;
+
+use harness::paper::report::ranking;
+use harness::paper::{run_suite, write_outputs, Group, PaperOptions, CONTROLLERS, FREQUENCIES};
+use harness::record::Recording;
+use paper_support::{fmu_dir, list};
+
+fn options(out: &std::path::Path) -> PaperOptions {
+    let mut o = PaperOptions::new(out);
+    o.quick = true;
+    o.fmu_dir = fmu_dir().to_path_buf();
+    o.progress = false;
+    o
+}
+
+fn csv(text: &str) -> (String, Vec<Vec<String>>) {
+    let mut lines = text.lines();
+    let head = lines.next().unwrap().to_string();
+    (head, lines.map(|l| l.split(',').map(str::to_string).collect()).collect())
+}
+
+#[test]
+fn quick_suite_serial_equals_parallel_and_writes_every_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("paper");
+    let mut serial = options(&out);
+    serial.serial = true;
+    let mut parallel = options(&out);
+    parallel.jobs = Some(2);
+    let a = run_suite(&serial).unwrap();
+    let b = run_suite(&parallel).unwrap();
+    assert_eq!((a.threads, b.threads), (1, 2));
+    assert_eq!(a.runs.len(), 9 + 2 + 18);
+    for (x, y) in a.runs.iter().zip(&b.runs) {
+        assert_eq!(x.spec.id, y.spec.id);
+        assert_eq!(x.output.summary, y.output.summary, "{}", x.spec.id);
+        assert_eq!(x.output.report.trace, y.output.report.trace, "{}", x.spec.id);
+    }
+    assert_eq!(harness::paper::table2_csv(&a), harness::paper::table2_csv(&b));
+
+    write_outputs(&b).unwrap();
+    // Nothing outside --out.
+    assert!(list(tmp.path()).iter().all(|p| p.starts_with("paper/")), "{:?}", list(tmp.path()));
+
+    let (head, rows) = csv(&std::fs::read_to_string(out.join("table2.csv")).unwrap());
+    assert_eq!(head, "controller,frequency_hz,rms_um,max_pct,ma_um");
+    assert_eq!(rows.len(), 9);
+    for r in &rows {
+        assert!(CONTROLLERS.contains(&r[0].as_str()), "{r:?}");
+        assert!(FREQUENCIES.contains(&r[1].parse::<f64>().unwrap()));
+        for v in &r[2..] {
+            let v: f64 = v.parse().unwrap();
+            assert!(v.is_finite() && v > 0.0, "{r:?}");
+        }
+    }
+    let (head, rows) = csv(&std::fs::read_to_string(out.join("triangle.csv")).unwrap());
+    assert_eq!(head, "controller,rms_um,max_pct,ma_um,sigma_bound_um");
+    assert_eq!(rows.iter().map(|r| r[0].as_str()).collect::<Vec<_>>(), ["SMC", "FOSMC"]);
+    let (head, rows) = csv(&std::fs::read_to_string(out.join("loads.csv")).unwrap());
+    assert_eq!(head, "controller,frequency_hz,payload_g,f_n_hz,rms_um,max_pct,ma_um");
+    assert_eq!(rows.len(), 18);
+    // The flexure mode falls with the payload: f_n / sqrt(1 + m / 0.5 kg).
+    let fnz: Vec<f64> = rows[..6].iter().map(|r| r[3].parse().unwrap()).collect();
+    assert!(fnz.windows(2).all(|w| w[1] < w[0]) && (fnz[5] - 1500.0 / 2f64.sqrt()).abs() < 0.1, "{fnz:?}");
+    for x in &b.runs {
+        let rec = Recording::read_csv(out.join("traces").join(format!("{}.csv", x.spec.id))).unwrap();
+        assert_eq!(rec.len(), x.output.report.trace.len());
+        assert_eq!(
+            rec.columns().iter().map(|c| c.name.as_str()).collect::<Vec<_>>(),
+            ["x_ref", "x_meas", "u", "e", "sigma"]
+        );
+    }
+    for f in ["fig7_sine_1hz", "fig8_sine_50hz", "fig9_sine_100hz", "fig10_rms_max", "fig11_triangle", "fig12_loads"] {
+        let svg = std::fs::read_to_string(out.join(format!("{f}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("</svg>"), "{f}");
+    }
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in ["## Table 2", "0.4704", "59.17", "## Chattering", "+-0.8446", "## Payloads", "What matches"] {
+        assert!(report.contains(needle), "report.md lacks {needle}");
+    }
+
+    // The properties the report states, as this suite obtains them: at every frequency FOSMC
+    // tracks best and PID worst (the paper's ranking), and the report says so.
+    for f in FREQUENCIES {
+        let order: Vec<&str> = ranking(&b, f).iter().map(|x| x.0).collect();
+        assert_eq!(order, ["FOSMC", "SMC", "PID"], "{f} Hz");
+    }
+    assert!(report.contains("holds at every frequency"));
+    let tri = |c| b.find(Group::Triangle, c, None, 0.0).unwrap().summary().metrics.rms_um;
+    assert!(tri("FOSMC") < tri("SMC"));
+    assert!(report.contains("FOSMC better, as in the paper"));
+}
