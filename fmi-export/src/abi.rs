@@ -126,11 +126,15 @@ impl<M: Model> Instance<M> {
         status
     }
 
+    #[cold]
+    #[inline(never)]
     fn error(&mut self, func: Func, msg: impl AsRef<str>) -> fmi2Status {
         let msg = format!("{}: {}", func.name, msg.as_ref());
         self.fail(fmi2Status::Error, &msg)
     }
 
+    #[cold]
+    #[inline(never)]
     fn model_error(&mut self, func: Func, e: ModelError) -> fmi2Status {
         let msg = format!("{}: {}", func.name, e.message);
         self.fail(status_of(e.status), &msg)
@@ -267,6 +271,7 @@ fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
 }
 
 /// The common prologue: pointer and state checks, the call trace, and the panic boundary.
+#[inline(always)]
 unsafe fn guard<M: Model>(
     c: fmi2Component,
     func: Func,
@@ -282,33 +287,39 @@ unsafe fn guard<M: Model>(
     }
     let inst = unsafe { &mut *p };
     if inst.clock.state & func.allowed == 0 {
-        let msg = format!(
-            "{}: illegal call in state {} (allowed in {})",
-            func.name,
-            st::describe(inst.clock.state),
-            st::describe(func.allowed)
-        );
-        if inst.clock.state == st::FATAL {
-            inst.log(fmi2Status::Error, 1, &msg);
-            return fmi2Status::Error;
-        }
-        return inst.fail(fmi2Status::Error, &msg);
+        return illegal_state(inst, func);
     }
     if inst.categories & CAT_CALLS != 0 {
         inst.log(fmi2Status::OK, 3, func.name);
     }
     match catch_unwind(AssertUnwindSafe(|| body(unsafe { &mut *p }))) {
         Ok(s) => s,
-        Err(payload) => {
-            let inst = unsafe { &mut *p };
-            let msg = format!(
-                "{}: internal error (panic: {})",
-                func.name,
-                panic_message(&*payload)
-            );
-            inst.fail(fmi2Status::Fatal, &msg)
-        }
+        Err(payload) => panicked(unsafe { &mut *p }, func, payload),
     }
+}
+
+// The failure paths stay out of line, so the hot path of every call is a few compares.
+#[cold]
+#[inline(never)]
+fn illegal_state<M: Model>(inst: &mut Instance<M>, func: Func) -> fmi2Status {
+    let msg = format!(
+        "{}: illegal call in state {} (allowed in {})",
+        func.name,
+        st::describe(inst.clock.state),
+        st::describe(func.allowed)
+    );
+    if inst.clock.state == st::FATAL {
+        inst.log(fmi2Status::Error, 1, &msg);
+        return fmi2Status::Error;
+    }
+    inst.fail(fmi2Status::Error, &msg)
+}
+
+#[cold]
+#[inline(never)]
+fn panicked<M: Model>(inst: &mut Instance<M>, func: Func, payload: Box<dyn std::any::Any + Send>) -> fmi2Status {
+    let msg = format!("{}: internal error (panic: {})", func.name, panic_message(&*payload));
+    inst.fail(fmi2Status::Fatal, &msg)
 }
 
 /// Checks the `(vr, nvr, values)` triple of a get/set call.
@@ -707,7 +718,16 @@ unsafe fn set_values<M: Model, T: Copy>(
                         format!("unknown value reference {r} (no {ty:?} variable)"),
                     );
                 };
-                if let Err(e) = inst.set_value(v, to_f64(*values.add(i))) {
+                let value = to_f64(*values.add(i));
+                // Fast path for the per-step traffic: an unbounded Real input with a finite value is
+                // settable in every state that allows this call, so only the model has a say.
+                let plain_input = v.causality == Causality::Input
+                    && v.ty == VarType::Real
+                    && v.min.is_none()
+                    && v.max.is_none()
+                    && value.is_finite();
+                let r = if plain_input { inst.model.set_real(v.vr, value) } else { inst.set_value(v, value) };
+                if let Err(e) = r {
                     return inst.model_error(func, e);
                 }
             }

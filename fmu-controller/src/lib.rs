@@ -302,7 +302,9 @@ impl Model for StageController {
 
     fn do_step(&mut self, _t: f64, h: f64) -> ModelResult {
         let ctl = self.ctl.as_mut().ok_or_else(|| ModelError::error("not initialised"))?;
-        ctl.set_sample_time(h).map_err(ModelError::error)?;
+        if h != ctl.sample_time() {
+            ctl.set_sample_time(h).map_err(ModelError::error)?;
+        }
         self.out = ctl.step(&self.inp);
         Ok(())
     }
