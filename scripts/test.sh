@@ -3,6 +3,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-cargo build --release -p harness
-cargo run --release -q -p harness -- package
-cargo test --release --workspace --no-fail-fast -- --test-threads 2
+# The FMU libraries are built in release (what users get); `package` runs that build.
+cargo run --profile ci -q -p harness -- package
+cargo test --profile ci --workspace --no-fail-fast -- --test-threads 2

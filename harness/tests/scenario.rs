@@ -125,6 +125,27 @@ fn payload_params_and_overrides_reach_the_fmus() {
     assert_eq!(a, run(base));
 }
 
+#[test]
+fn a_params_file_reaches_both_the_plant_and_the_controllers_model() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |body: &str| {
+        let s = Scenario::load(&scenario_file(tmp.path(), "y.toml", body)).unwrap();
+        let p = prepare(&s, &PlantArgs::default(), None).unwrap();
+        run_prepared(&p, &RunOptions::default()).unwrap().summary.metrics.rms_um
+    };
+    let params = "[duhem]\na0 = -1800.0\na1 = 6500.0\na2 = 3000.0\nalpha = 0.35\nf = [-1.9, 0.9, 0.01]\ng = [0.3, 0.01]\n";
+    std::fs::write(tmp.path().join("P.toml"), params).unwrap();
+    let body = "duration = 0.05\n[reference]\nkind = \"sine\"\nfrequency_hz = 100.0\n";
+    let base = run(body);
+    let with_file = run(&format!("params = \"P.toml\"\n{body}"));
+    let lines = harness::params::StageParams::load(&tmp.path().join("P.toml")).unwrap().duhem.overrides_text();
+    let explicit = run(&format!("{body}[plant]\n{lines}[controller]\n{lines}"));
+    assert_ne!(base, with_file, "the identified stage changes the run");
+    assert_eq!(with_file, explicit, "params = FILE sets the same values in both FMUs");
+    let only_plant = run(&format!("{body}[plant]\n{lines}"));
+    assert_ne!(with_file, only_plant, "the controller's internal model gets the values too");
+}
+
 struct Count(f64);
 impl ControllerStep for Count {
     fn step(&mut self, _: f64, _: f64, _: f64, _: f64, _: f64) -> Result<ControllerOutput, String> {
