@@ -595,6 +595,10 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
     if hil.plant == PlantKind::Emulated && hil.emulator.plant_fmu.is_none() {
         hil.emulator.plant_fmu = Some(loaded.plant.path().to_path_buf());
     }
+    if hil.plant == PlantKind::Emulated && hil.emulator.plant_params.is_empty() {
+        // The emulator runs the same stage: the scenario's plant parameters travel with it.
+        hil.emulator.plant_params = plant_params.iter().map(|(n, v)| (n.clone(), v.as_f64())).collect();
+    }
 
     Ok(Prepared {
         name: s.display_name(),

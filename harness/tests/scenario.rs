@@ -146,6 +146,29 @@ fn a_params_file_reaches_both_the_plant_and_the_controllers_model() {
     assert_ne!(with_file, only_plant, "the controller's internal model gets the values too");
 }
 
+#[test]
+fn an_emulated_daq_runs_the_scenarios_stage_too() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |body: &str, emulated: bool| {
+        let s = Scenario::load(&scenario_file(tmp.path(), "z.toml", body)).unwrap();
+        let mut args = PlantArgs::default();
+        if emulated {
+            args.plant = Some(harness::hil::PlantSpec::Emulated(None));
+            args.daq_profile = Some("16bit".into());
+        }
+        let p = prepare(&s, &args, None).unwrap();
+        run_prepared(&p, &RunOptions::default()).unwrap().summary.metrics.rms_um
+    };
+    // The emulator child is the harness binary (a test's current_exe is the test itself).
+    let exe = env!("CARGO_BIN_EXE_harness");
+    let body = format!("duration = 0.05\n[reference]\nkind = \"sine\"\nfrequency_hz = 100.0\n[hil.emulator]\nexe = \"{exe}\"\n");
+    let changed = format!("{body}[plant]\na1 = 4500.0\nflexure = true\n");
+    let (fmu_default, fmu_changed, emu_changed) = (run(&body, false), run(&changed, false), run(&changed, true));
+    // 16-bit converters: the emulated run is the FMU run within quantisation, for the changed stage.
+    assert!((emu_changed - fmu_changed).abs() < 0.01, "emulated {emu_changed} vs fmu {fmu_changed}");
+    assert!((fmu_changed - fmu_default).abs() > 0.05, "the override matters: {fmu_changed} vs {fmu_default}");
+}
+
 struct Count(f64);
 impl ControllerStep for Count {
     fn step(&mut self, _: f64, _: f64, _: f64, _: f64, _: f64) -> Result<ControllerOutput, String> {

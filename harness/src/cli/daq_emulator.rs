@@ -104,7 +104,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => EmulatorConfig::from_hil(&hil_config(&args)?)?,
     };
     let shm = if path.exists() { Shm::open(&path)? } else { Shm::create(&path)? };
-    let mut plant = open_plant(ecfg.plant_fmu.as_deref(), 0.0)?;
+    let mut plant = open_plant(ecfg.plant_fmu.as_deref(), &ecfg.plant_params, 0.0)?;
     let by_hand = args.parent_pid.is_none();
     if by_hand {
         eprintln!(

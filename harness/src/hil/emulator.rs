@@ -26,6 +26,10 @@ pub struct EmulatorConfig {
     pub clock: ClockMode,
     /// Plant FMU to run; None = the pure model (piezo_models::plant::Plant, nominal stage).
     pub plant_fmu: Option<std::path::PathBuf>,
+    /// Plant FMU parameters (name, value) set before its initialisation: the scenario's stage options
+    /// and payload, so an emulated run uses the same stage as `--plant fmu`.
+    #[serde(default)]
+    pub plant_params: Vec<(String, f64)>,
     /// Real-time options of the emulator's wall-clock loop (the harness passes its own).
     #[serde(default)]
     pub rt: Option<super::rt::RtConfig>,
@@ -39,6 +43,7 @@ impl EmulatorConfig {
             faults: cfg.faults.clone(),
             clock: cfg.clock,
             plant_fmu: cfg.emulator.plant_fmu.clone(),
+            plant_params: cfg.emulator.plant_params.clone(),
             rt: (cfg.clock == ClockMode::Wall).then(|| cfg.rt.clone()),
         })
     }

@@ -134,9 +134,12 @@ impl ControllerStep for ModelController {
 pub use super::emulator::ModelPlant;
 
 /// Open the plant for the emulator: the plant FMU if given, else the pure nominal model.
-pub fn open_plant(fmu: Option<&Path>, t0: f64) -> anyhow::Result<Box<dyn PlantSim + Send>> {
+pub fn open_plant(fmu: Option<&Path>, params: &[(String, f64)], t0: f64) -> anyhow::Result<Box<dyn PlantSim + Send>> {
     match fmu {
-        Some(p) => Ok(Box::new(FmuPlant::new(instantiate_initialized(p, "plant", &[], t0)?)?)),
+        Some(p) => Ok(Box::new(FmuPlant::new(instantiate_initialized(p, "plant", params, t0)?)?)),
+        None if !params.is_empty() => {
+            anyhow::bail!("plant parameters ({} ...) need a plant FMU; the pure model has none", params[0].0)
+        }
         None => Ok(Box::new(ModelPlant(
             piezo_models::plant::Plant::new(piezo_models::plant::PlantConfig::default()).map_err(anyhow::Error::msg)?,
         ))),

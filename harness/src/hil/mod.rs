@@ -167,7 +167,7 @@ impl ProfileSpec {
 }
 
 /// The emulator process.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EmulatorOptions {
     /// Executable to start as `EXE daq-emulator ...` (default: the running harness).
@@ -175,9 +175,19 @@ pub struct EmulatorOptions {
     /// Plant FMU the emulator runs (default: target/fmu/PiezoStage.fmu if it exists, else the
     /// pure model from piezo-models).
     pub plant_fmu: Option<PathBuf>,
+    /// Plant FMU parameters `[[name, value], ...]` set before initialisation (`harness run` fills them
+    /// from the scenario's `[plant]` table, `params` and `payload_g`).
+    pub plant_params: Vec<(String, f64)>,
     /// Time the harness waits for one lock-step answer, or for a fresh wall-clock sample, before
     /// it declares a `no_answer` fault.
     pub answer_timeout_s: f64,
+}
+
+// Written out so that a partial `[hil.emulator]` table keeps the 2 s answer timeout.
+impl Default for EmulatorOptions {
+    fn default() -> Self {
+        EmulatorOptions { exe: None, plant_fmu: None, plant_params: Vec::new(), answer_timeout_s: 2.0 }
+    }
 }
 
 /// The scenario's `[hil]` table.
@@ -209,7 +219,7 @@ impl Default for HilConfig {
             faults: FaultConfig::default(),
             safety: SafetyConfig::default(),
             rt: rt::RtConfig::default(),
-            emulator: EmulatorOptions { answer_timeout_s: 2.0, ..Default::default() },
+            emulator: EmulatorOptions::default(),
         }
     }
 }

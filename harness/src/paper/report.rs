@@ -121,13 +121,12 @@ pub fn report(r: &SuiteResults) -> String {
         super::duration(None, o.quick),
     );
 
-    if r.endpoint != "plant FMU" {
+    if r.endpoint.starts_with("comedi") {
         let _ = writeln!(
             w,
             "**Endpoint `{}`:** the plant options above (mismatch, flexure, noise, converters, payload) are parameters of \
-             the plant FMU instance the harness runs itself; with this endpoint they do not apply (an emulator runs the \
-             plant FMU at its own settings, hardware is what it is). The computation delay and the controller settings \
-             still do.\n",
+             the simulated plant (the plant FMU, directly or behind the emulated DAQ); with real hardware they do not apply: \
+             the stage is what it is. The computation delay and the controller settings still do.\n",
             r.endpoint
         );
     }
