@@ -20,10 +20,7 @@ const SNAPSHOT_MAGIC: &[u8; 8] = b"PZFMUST1";
 /// Log categories every FMU declares (LogCategories in modelDescription.xml).
 pub const LOG_CATEGORIES: [(&str, &str); 4] = [
     ("logStatusWarning", "Log messages with status fmi2Warning"),
-    (
-        "logStatusError",
-        "Log messages with status fmi2Error (and fmi2Discard)",
-    ),
+    ("logStatusError", "Log messages with status fmi2Error (and fmi2Discard)"),
     ("logStatusFatal", "Log messages with status fmi2Fatal"),
     ("logCalls", "Log every FMI function call"),
 ];
@@ -36,14 +33,7 @@ const CAT_ALL: u32 = (1 << LOG_CATEGORIES.len()) - 1;
 /// import failure); only the per-call trace waits for loggingOn.
 const CAT_DEFAULT: u32 = CAT_WARNING | CAT_ERROR | CAT_FATAL;
 
-type Logger = unsafe extern "C" fn(
-    fmi2ComponentEnvironment,
-    fmi2String,
-    fmi2Status,
-    fmi2String,
-    fmi2String,
-    ...
-);
+type Logger = unsafe extern "C" fn(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
 
 /// Everything the FMU keeps between calls besides the model itself.
 #[derive(Clone, Copy, serde::Serialize, serde::Deserialize)]
@@ -98,16 +88,7 @@ impl<M: Model> Instance<M> {
         let cat = c_string(LOG_CATEGORIES[category].0);
         let msg = c_string(msg);
         // SAFETY: the logger was checked non-null at instantiation; "%s" consumes exactly one C string.
-        unsafe {
-            (self.logger)(
-                self.env,
-                self.name.as_ptr(),
-                status,
-                cat.as_ptr(),
-                c"%s".as_ptr(),
-                msg.as_ptr(),
-            )
-        };
+        unsafe { (self.logger)(self.env, self.name.as_ptr(), status, cat.as_ptr(), c"%s".as_ptr(), msg.as_ptr()) };
     }
 
     fn fail(&mut self, status: fmi2Status, msg: &str) -> fmi2Status {
@@ -168,20 +149,14 @@ impl<M: Model> Instance<M> {
                 st::describe(state)
             ))
         } else {
-            Err(format!(
-                "variable '{}' is {:?} {:?}: it cannot be set",
-                v.name, v.variability, v.causality
-            ))
+            Err(format!("variable '{}' is {:?} {:?}: it cannot be set", v.name, v.variability, v.causality))
         }
     }
 
     fn set_value(&mut self, v: &'static Variable, value: f64) -> Result<(), ModelError> {
         self.check_settable(v).map_err(ModelError::error)?;
         if !value.is_finite() {
-            return Err(ModelError::error(format!(
-                "value {value} for '{}' rejected: not finite",
-                v.name
-            )));
+            return Err(ModelError::error(format!("value {value} for '{}' rejected: not finite", v.name)));
         }
         if v.min.is_some_and(|m| value < m) || v.max.is_some_and(|m| value > m) {
             return Err(ModelError::error(format!(
@@ -193,12 +168,8 @@ impl<M: Model> Instance<M> {
         }
         // start_values.txt reaches here with any f64: an Integer must not be truncated silently.
         let int_like = matches!(v.ty, VarType::Integer | VarType::Enumeration(_));
-        if int_like && (value.fract() != 0.0 || value < i32::MIN as f64 || value > i32::MAX as f64)
-        {
-            return Err(ModelError::error(format!(
-                "value {value} for '{}' is not a 32-bit integer",
-                v.name
-            )));
+        if int_like && (value.fract() != 0.0 || value < i32::MIN as f64 || value > i32::MAX as f64) {
+            return Err(ModelError::error(format!("value {value} for '{}' is not a 32-bit integer", v.name)));
         }
         match v.ty {
             VarType::Real => self.model.set_real(v.vr, value),
@@ -210,10 +181,7 @@ impl<M: Model> Instance<M> {
                     .find(|e| e.name == name)
                     .is_some_and(|e| e.items.iter().any(|it| it.1 as f64 == value));
                 if !ok {
-                    return Err(ModelError::error(format!(
-                        "{value} is not an item of {name} ('{}')",
-                        v.name
-                    )));
+                    return Err(ModelError::error(format!("{value} is not an item of {name} ('{}')", v.name)));
                 }
                 self.model.set_integer(v.vr, value as i32)
             }
@@ -229,12 +197,7 @@ impl<M: Model> Instance<M> {
             if line.is_empty() {
                 continue;
             }
-            let bad = || {
-                ModelError::error(format!(
-                    "start_values.txt line {}: cannot read '{line}'",
-                    n + 1
-                ))
-            };
+            let bad = || ModelError::error(format!("start_values.txt line {}: cannot read '{line}'", n + 1));
             let (name, value) = line.split_once('=').ok_or_else(bad)?;
             let value: f64 = match value.trim() {
                 "true" => 1.0,
@@ -242,11 +205,7 @@ impl<M: Model> Instance<M> {
                 s => s.parse().map_err(|_| bad())?,
             };
             let v = M::INFO.by_name(name.trim()).ok_or_else(|| {
-                ModelError::error(format!(
-                    "start_values.txt line {}: unknown variable '{}'",
-                    n + 1,
-                    name.trim()
-                ))
+                ModelError::error(format!("start_values.txt line {}: unknown variable '{}'", n + 1, name.trim()))
             })?;
             self.set_value(v, value)?;
         }
@@ -327,11 +286,7 @@ fn arrays_ok<T>(vr: *const fmi2ValueReference, nvr: usize, values: *const T) -> 
     nvr == 0 || (!vr.is_null() && !values.is_null())
 }
 
-unsafe fn slices<'a, T>(
-    vr: *const fmi2ValueReference,
-    nvr: usize,
-    values: *const T,
-) -> (&'a [u32], *const T) {
+unsafe fn slices<'a, T>(vr: *const fmi2ValueReference, nvr: usize, values: *const T) -> (&'a [u32], *const T) {
     if nvr == 0 {
         (&[], values)
     } else {
@@ -345,9 +300,7 @@ fn resource_dir(location: fmi2String) -> Option<PathBuf> {
         return None;
     }
     let s = unsafe { CStr::from_ptr(location) }.to_str().ok()?;
-    let rest = s
-        .strip_prefix("file://")
-        .or_else(|| s.strip_prefix("file:"))?;
+    let rest = s.strip_prefix("file://").or_else(|| s.strip_prefix("file:"))?;
     let rest = rest.strip_prefix("localhost").unwrap_or(rest);
     let path = percent_decode(rest);
     let path = PathBuf::from(path);
@@ -413,34 +366,16 @@ pub unsafe fn instantiate<M: Model>(
         let report = |msg: String| {
             let msg = c_string(&format!("fmi2Instantiate: {msg}"));
             unsafe {
-                logger(
-                    env,
-                    name.as_ptr(),
-                    fmi2Status::Error,
-                    c"logStatusError".as_ptr(),
-                    c"%s".as_ptr(),
-                    msg.as_ptr(),
-                )
+                logger(env, name.as_ptr(), fmi2Status::Error, c"logStatusError".as_ptr(), c"%s".as_ptr(), msg.as_ptr())
             };
             std::ptr::null_mut()
         };
         if fmu_type != fmi2Type::CoSimulation as i32 {
-            return report(format!(
-                "{} supports Co-Simulation only, not Model Exchange",
-                M::INFO.model_identifier
-            ));
+            return report(format!("{} supports Co-Simulation only, not Model Exchange", M::INFO.model_identifier));
         }
-        let given = if guid.is_null() {
-            None
-        } else {
-            unsafe { CStr::from_ptr(guid) }.to_str().ok()
-        };
+        let given = if guid.is_null() { None } else { unsafe { CStr::from_ptr(guid) }.to_str().ok() };
         if given != Some(M::INFO.guid) {
-            return report(format!(
-                "GUID mismatch: got {:?}, this binary is {}",
-                given,
-                M::INFO.guid
-            ));
+            return report(format!("GUID mismatch: got {:?}, this binary is {}", given, M::INFO.guid));
         }
         let resources = resource_dir(resource_location);
         let model = match M::instantiate(resources.as_deref()) {
@@ -451,25 +386,14 @@ pub unsafe fn instantiate<M: Model>(
             magic: MAGIC,
             pristine: model.clone(),
             model,
-            clock: Clock {
-                state: st::INSTANTIATED,
-                time: 0.0,
-                start_time: 0.0,
-                stop_time: None,
-            },
+            clock: Clock { state: st::INSTANTIATED, time: 0.0, start_time: 0.0, stop_time: None },
             name: name.clone(),
             logger,
             env,
-            categories: if logging_on != 0 {
-                CAT_ALL
-            } else {
-                CAT_DEFAULT
-            },
+            categories: if logging_on != 0 { CAT_ALL } else { CAT_DEFAULT },
             index: build_index(M::INFO.variables),
         });
-        if let Some(text) =
-            resources.and_then(|r| std::fs::read_to_string(r.join("start_values.txt")).ok())
-        {
+        if let Some(text) = resources.and_then(|r| std::fs::read_to_string(r.join("start_values.txt")).ok()) {
             if let Err(e) = inst.apply_start_values(&text) {
                 return report(e.message);
             }
@@ -479,24 +403,10 @@ pub unsafe fn instantiate<M: Model>(
     }));
     result.unwrap_or_else(|payload| {
         // A panic in the model's instantiate: NULL, and the importer is told why (never a silent NULL).
-        let name = if instance_name.is_null() {
-            c"?"
-        } else {
-            unsafe { CStr::from_ptr(instance_name) }
-        };
-        let msg = c_string(&format!(
-            "fmi2Instantiate: internal error (panic: {})",
-            panic_message(&*payload)
-        ));
+        let name = if instance_name.is_null() { c"?" } else { unsafe { CStr::from_ptr(instance_name) } };
+        let msg = c_string(&format!("fmi2Instantiate: internal error (panic: {})", panic_message(&*payload)));
         unsafe {
-            logger(
-                env,
-                name.as_ptr(),
-                fmi2Status::Fatal,
-                c"logStatusFatal".as_ptr(),
-                c"%s".as_ptr(),
-                msg.as_ptr(),
-            )
+            logger(env, name.as_ptr(), fmi2Status::Fatal, c"logStatusFatal".as_ptr(), c"%s".as_ptr(), msg.as_ptr())
         };
         std::ptr::null_mut()
     })
@@ -530,10 +440,7 @@ pub unsafe fn set_debug_logging<M: Model>(
                 return fmi2Status::OK;
             }
             if categories.is_null() {
-                return inst.error(
-                    st::SET_DEBUG_LOGGING,
-                    format!("nCategories = {n} but categories is NULL"),
-                );
+                return inst.error(st::SET_DEBUG_LOGGING, format!("nCategories = {n} but categories is NULL"));
             }
             let cats = std::slice::from_raw_parts(categories, n);
             for &cat in cats {
@@ -544,17 +451,10 @@ pub unsafe fn set_debug_logging<M: Model>(
                 // The layer's own categories, then the model's (both are in LogCategories of the XML).
                 let mut all = LOG_CATEGORIES.iter().chain(M::INFO.log_categories);
                 let Some(i) = all.position(|(c, _)| *c == name) else {
-                    let known: Vec<&str> = LOG_CATEGORIES
-                        .iter()
-                        .chain(M::INFO.log_categories)
-                        .map(|c| c.0)
-                        .collect();
+                    let known: Vec<&str> = LOG_CATEGORIES.iter().chain(M::INFO.log_categories).map(|c| c.0).collect();
                     return inst.error(
                         st::SET_DEBUG_LOGGING,
-                        format!(
-                            "unknown log category '{name}' (known: {})",
-                            known.join(", ")
-                        ),
+                        format!("unknown log category '{name}' (known: {})", known.join(", ")),
                     );
                 };
                 let bit = 1u32.checked_shl(i as u32).unwrap_or(0);
@@ -582,10 +482,7 @@ pub unsafe fn setup_experiment<M: Model>(
     unsafe {
         guard::<M>(c, st::SETUP_EXPERIMENT, |inst| {
             if !start_time.is_finite() {
-                return inst.error(
-                    st::SETUP_EXPERIMENT,
-                    format!("startTime {start_time} is not finite"),
-                );
+                return inst.error(st::SETUP_EXPERIMENT, format!("startTime {start_time} is not finite"));
             }
             if stop_time_defined != 0 && !(stop_time.is_finite() && stop_time >= start_time) {
                 return inst.error(
@@ -651,12 +548,7 @@ pub unsafe fn reset<M: Model>(c: fmi2Component) -> fmi2Status {
     unsafe {
         guard::<M>(c, st::RESET, |inst| {
             inst.model = inst.pristine.clone();
-            inst.clock = Clock {
-                state: st::INSTANTIATED,
-                time: 0.0,
-                start_time: 0.0,
-                stop_time: None,
-            };
+            inst.clock = Clock { state: st::INSTANTIATED, time: 0.0, start_time: 0.0, stop_time: None };
             fmi2Status::OK
         })
     }
@@ -680,10 +572,7 @@ unsafe fn get_values<M: Model, T>(
             let (vrs, _) = slices(vr, nvr, values as *const T);
             for (i, &r) in vrs.iter().enumerate() {
                 if inst.lookup(r, ty).is_none() {
-                    return inst.error(
-                        func,
-                        format!("unknown value reference {r} (no {ty:?} variable)"),
-                    );
+                    return inst.error(func, format!("unknown value reference {r} (no {ty:?} variable)"));
                 }
                 match read(&inst.model, r) {
                     Ok(v) => *values.add(i) = v,
@@ -713,10 +602,7 @@ unsafe fn set_values<M: Model, T: Copy>(
             let (vrs, values) = slices(vr, nvr, values);
             for (i, &r) in vrs.iter().enumerate() {
                 let Some(v) = inst.lookup(r, ty) else {
-                    return inst.error(
-                        func,
-                        format!("unknown value reference {r} (no {ty:?} variable)"),
-                    );
+                    return inst.error(func, format!("unknown value reference {r} (no {ty:?} variable)"));
                 };
                 let value = to_f64(*values.add(i));
                 // Fast path for the per-step traffic: an unbounded Real input with a finite value is
@@ -738,12 +624,7 @@ unsafe fn set_values<M: Model, T: Copy>(
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_real<M: Model>(
-    c: fmi2Component,
-    vr: *const u32,
-    nvr: usize,
-    value: *mut f64,
-) -> fmi2Status {
+pub unsafe fn get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut f64) -> fmi2Status {
     unsafe {
         get_values::<M, f64>(c, st::GET_REAL, VarType::Real, vr, nvr, value, |m, r| {
             let v = m.get_real(r);
@@ -759,43 +640,15 @@ pub unsafe fn get_real<M: Model>(
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_integer<M: Model>(
-    c: fmi2Component,
-    vr: *const u32,
-    nvr: usize,
-    value: *mut i32,
-) -> fmi2Status {
-    unsafe {
-        get_values::<M, i32>(
-            c,
-            st::GET_INTEGER,
-            VarType::Integer,
-            vr,
-            nvr,
-            value,
-            |m, r| Ok(m.get_integer(r)),
-        )
-    }
+pub unsafe fn get_integer<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut i32) -> fmi2Status {
+    unsafe { get_values::<M, i32>(c, st::GET_INTEGER, VarType::Integer, vr, nvr, value, |m, r| Ok(m.get_integer(r))) }
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_boolean<M: Model>(
-    c: fmi2Component,
-    vr: *const u32,
-    nvr: usize,
-    value: *mut i32,
-) -> fmi2Status {
+pub unsafe fn get_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut i32) -> fmi2Status {
     unsafe {
-        get_values::<M, i32>(
-            c,
-            st::GET_BOOLEAN,
-            VarType::Boolean,
-            vr,
-            nvr,
-            value,
-            |m, r| Ok(m.get_boolean(r) as i32),
-        )
+        get_values::<M, i32>(c, st::GET_BOOLEAN, VarType::Boolean, vr, nvr, value, |m, r| Ok(m.get_boolean(r) as i32))
     }
 }
 
@@ -803,12 +656,7 @@ pub unsafe fn get_boolean<M: Model>(
 ///
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_string<M: Model>(
-    c: fmi2Component,
-    vr: *const u32,
-    nvr: usize,
-    value: *mut fmi2String,
-) -> fmi2Status {
+pub unsafe fn get_string<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut fmi2String) -> fmi2Status {
     unsafe { strings::<M>(c, st::GET_STRING, vr, nvr, value as *const fmi2String) }
 }
 
@@ -837,10 +685,9 @@ unsafe fn strings<M: Model>(
             }
             match slices(vr, nvr, value).0.first() {
                 None => fmi2Status::OK,
-                Some(r) => inst.error(
-                    func,
-                    format!("unknown value reference {r} (this model has no String variables)"),
-                ),
+                Some(r) => {
+                    inst.error(func, format!("unknown value reference {r} (this model has no String variables)"))
+                }
             }
         })
     }
@@ -848,43 +695,20 @@ unsafe fn strings<M: Model>(
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn set_real<M: Model>(
-    c: fmi2Component,
-    vr: *const u32,
-    nvr: usize,
-    value: *const f64,
-) -> fmi2Status {
+pub unsafe fn set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const f64) -> fmi2Status {
     unsafe { set_values::<M, f64>(c, st::SET_REAL, VarType::Real, vr, nvr, value, |v| v) }
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn set_integer<M: Model>(
-    c: fmi2Component,
-    vr: *const u32,
-    nvr: usize,
-    value: *const i32,
-) -> fmi2Status {
-    unsafe {
-        set_values::<M, i32>(c, st::SET_INTEGER, VarType::Integer, vr, nvr, value, |v| {
-            v as f64
-        })
-    }
+pub unsafe fn set_integer<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const i32) -> fmi2Status {
+    unsafe { set_values::<M, i32>(c, st::SET_INTEGER, VarType::Integer, vr, nvr, value, |v| v as f64) }
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn set_boolean<M: Model>(
-    c: fmi2Component,
-    vr: *const u32,
-    nvr: usize,
-    value: *const i32,
-) -> fmi2Status {
-    unsafe {
-        set_values::<M, i32>(c, st::SET_BOOLEAN, VarType::Boolean, vr, nvr, value, |v| {
-            (v != 0) as i32 as f64
-        })
-    }
+pub unsafe fn set_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const i32) -> fmi2Status {
+    unsafe { set_values::<M, i32>(c, st::SET_BOOLEAN, VarType::Boolean, vr, nvr, value, |v| (v != 0) as i32 as f64) }
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -898,11 +722,7 @@ pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate
             if state.is_null() {
                 return inst.error(st::GET_FMU_STATE, "FMUstate pointer is NULL");
             }
-            let snap = Snapshot {
-                guid: M::INFO.guid.to_string(),
-                clock: inst.clock,
-                model: inst.model.clone(),
-            };
+            let snap = Snapshot { guid: M::INFO.guid.to_string(), clock: inst.clock, model: inst.model.clone() };
             if (*state).is_null() {
                 *state = Box::into_raw(Box::new(snap)) as fmi2FMUstate;
             } else {
@@ -953,9 +773,7 @@ fn serialize_snapshot<M: Model>(snap: &Snapshot<M>) -> Result<Vec<u8>, String> {
     // JSON writes a NaN or infinite f64 as null, which does not read back: refuse now rather than hand
     // out a state that fmi2DeSerializeFMUstate will reject later.
     if let Err(e) = serde_json::from_slice::<Snapshot<M>>(&payload) {
-        return Err(format!(
-            "cannot serialize state: it does not read back ({e}); a NaN or infinite value?"
-        ));
+        return Err(format!("cannot serialize state: it does not read back ({e}); a NaN or infinite value?"));
     }
     let mut out = Vec::with_capacity(payload.len() + 24);
     out.extend_from_slice(SNAPSHOT_MAGIC);
@@ -981,32 +799,19 @@ fn deserialize_snapshot<M: Model>(bytes: &[u8]) -> Result<Snapshot<M>, String> {
     if fnv1a(payload) != sum {
         return Err("serialized state corrupt (checksum mismatch)".into());
     }
-    let snap: Snapshot<M> =
-        serde_json::from_slice(payload).map_err(|e| format!("serialized state unreadable: {e}"))?;
+    let snap: Snapshot<M> = serde_json::from_slice(payload).map_err(|e| format!("serialized state unreadable: {e}"))?;
     if snap.guid != M::INFO.guid {
-        return Err(format!(
-            "serialized state belongs to GUID {}, not {}",
-            snap.guid,
-            M::INFO.guid
-        ));
+        return Err(format!("serialized state belongs to GUID {}, not {}", snap.guid, M::INFO.guid));
     }
     // One state of the machine, and not Fatal (which no fmi2GetFMUstate can have recorded).
-    if !snap.clock.state.is_power_of_two()
-        || snap.clock.state >= st::FATAL
-        || !snap.clock.time.is_finite()
-    {
-        return Err(format!(
-            "serialized state has an impossible clock (state {:#x})",
-            snap.clock.state
-        ));
+    if !snap.clock.state.is_power_of_two() || snap.clock.state >= st::FATAL || !snap.clock.time.is_finite() {
+        return Err(format!("serialized state has an impossible clock (state {:#x})", snap.clock.state));
     }
     Ok(snap)
 }
 
 fn fnv1a(data: &[u8]) -> u64 {
-    data.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    })
+    data.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
 }
 
 /// # Safety
@@ -1050,10 +855,9 @@ pub unsafe fn serialize_fmu_state<M: Model>(
                     std::ptr::copy_nonoverlapping(b.as_ptr(), buf as *mut u8, b.len());
                     fmi2Status::OK
                 }
-                Ok(b) => inst.error(
-                    st::SERIALIZE_FMU_STATE,
-                    format!("buffer of {size} bytes too small, {} needed", b.len()),
-                ),
+                Ok(b) => {
+                    inst.error(st::SERIALIZE_FMU_STATE, format!("buffer of {size} bytes too small, {} needed", b.len()))
+                }
                 Err(e) => inst.error(st::SERIALIZE_FMU_STATE, e),
             }
         })
@@ -1071,16 +875,9 @@ pub unsafe fn deserialize_fmu_state<M: Model>(
     unsafe {
         guard::<M>(c, st::DESERIALIZE_FMU_STATE, |inst| {
             if state.is_null() || (buf.is_null() && size > 0) {
-                return inst.error(
-                    st::DESERIALIZE_FMU_STATE,
-                    "buffer or FMUstate pointer is NULL",
-                );
+                return inst.error(st::DESERIALIZE_FMU_STATE, "buffer or FMUstate pointer is NULL");
             }
-            let bytes = if size == 0 {
-                &[][..]
-            } else {
-                std::slice::from_raw_parts(buf as *const u8, size)
-            };
+            let bytes = if size == 0 { &[][..] } else { std::slice::from_raw_parts(buf as *const u8, size) };
             match deserialize_snapshot::<M>(bytes) {
                 Ok(snap) => {
                     if (*state).is_null() {
@@ -1102,11 +899,7 @@ pub unsafe fn deserialize_fmu_state<M: Model>(
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn unsupported<M: Model>(c: fmi2Component, func: Func) -> fmi2Status {
-    unsafe {
-        guard::<M>(c, func, |inst| {
-            inst.error(func, "not supported by this FMU (see modelDescription.xml)")
-        })
-    }
+    unsafe { guard::<M>(c, func, |inst| inst.error(func, "not supported by this FMU (see modelDescription.xml)")) }
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -1114,34 +907,21 @@ pub unsafe fn unsupported<M: Model>(c: fmi2Component, func: Func) -> fmi2Status 
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn do_step<M: Model>(
-    c: fmi2Component,
-    t: fmi2Real,
-    h: fmi2Real,
-    _no_set_prior: fmi2Boolean,
-) -> fmi2Status {
+pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_set_prior: fmi2Boolean) -> fmi2Status {
     unsafe {
         guard::<M>(c, st::DO_STEP, |inst| {
             if !(h.is_finite() && h > 0.0) {
-                return inst.error(
-                    st::DO_STEP,
-                    format!("communicationStepSize {h} must be positive and finite"),
-                );
+                return inst.error(st::DO_STEP, format!("communicationStepSize {h} must be positive and finite"));
             }
             // Masters compute t_k = t0 + k*h and pass e.g. 0.10000000000000003: compare with a tolerance.
             let now = inst.clock.time;
             if !t.is_finite() || (t - now).abs() > 1e-9 * now.abs().max(h) {
-                return inst.error(
-                    st::DO_STEP,
-                    format!("currentCommunicationPoint {t} does not match the FMU's time {now}"),
-                );
+                return inst
+                    .error(st::DO_STEP, format!("currentCommunicationPoint {t} does not match the FMU's time {now}"));
             }
             if let Some(stop) = inst.clock.stop_time {
                 if t + h > stop + 1e-9 * stop.abs().max(h) {
-                    return inst.error(
-                        st::DO_STEP,
-                        format!("step to {} goes past stopTime {stop}", t + h),
-                    );
+                    return inst.error(st::DO_STEP, format!("step to {} goes past stopTime {stop}", t + h));
                 }
             }
             match inst.model.do_step(t, h) {
@@ -1165,11 +945,7 @@ pub unsafe fn do_step<M: Model>(
 
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_status<M: Model>(
-    c: fmi2Component,
-    kind: std::os::raw::c_int,
-    value: *mut fmi2Status,
-) -> fmi2Status {
+pub unsafe fn get_status<M: Model>(c: fmi2Component, kind: std::os::raw::c_int, value: *mut fmi2Status) -> fmi2Status {
     let _ = (kind, value);
     unsafe { unsupported::<M>(c, st::GET_STATUS) }
 }
@@ -1178,21 +954,14 @@ pub unsafe fn get_status<M: Model>(
 ///
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_real_status<M: Model>(
-    c: fmi2Component,
-    kind: std::os::raw::c_int,
-    value: *mut f64,
-) -> fmi2Status {
+pub unsafe fn get_real_status<M: Model>(c: fmi2Component, kind: std::os::raw::c_int, value: *mut f64) -> fmi2Status {
     unsafe {
         guard::<M>(c, st::GET_REAL_STATUS, |inst| {
             if value.is_null() {
                 return inst.error(st::GET_REAL_STATUS, "value is NULL");
             }
             if kind != fmi2StatusKind::LastSuccessfulTime as i32 {
-                return inst.error(
-                    st::GET_REAL_STATUS,
-                    "only fmi2LastSuccessfulTime is available",
-                );
+                return inst.error(st::GET_REAL_STATUS, "only fmi2LastSuccessfulTime is available");
             }
             *value = inst.clock.time;
             fmi2Status::OK
@@ -1204,11 +973,7 @@ pub unsafe fn get_real_status<M: Model>(
 ///
 /// # Safety
 /// FMI 2.0 arguments.
-pub unsafe fn get_boolean_status<M: Model>(
-    c: fmi2Component,
-    kind: std::os::raw::c_int,
-    value: *mut i32,
-) -> fmi2Status {
+pub unsafe fn get_boolean_status<M: Model>(c: fmi2Component, kind: std::os::raw::c_int, value: *mut i32) -> fmi2Status {
     unsafe {
         guard::<M>(c, st::GET_BOOLEAN_STATUS, |inst| {
             if value.is_null() {
@@ -1230,28 +995,19 @@ pub unsafe fn get_boolean_status<M: Model>(
 ///
 /// # Safety
 /// `overrides` a C string or null; `buf` writable for `len` bytes or null with `len` 0.
-pub unsafe fn model_description_into<M: Model>(
-    overrides: *const c_char,
-    buf: *mut c_char,
-    len: usize,
-) -> isize {
+pub unsafe fn model_description_into<M: Model>(overrides: *const c_char, buf: *mut c_char, len: usize) -> isize {
     let result = catch_unwind(AssertUnwindSafe(|| {
         let text = if overrides.is_null() {
             String::new()
         } else {
-            unsafe { CStr::from_ptr(overrides) }
-                .to_string_lossy()
-                .into_owned()
+            unsafe { CStr::from_ptr(overrides) }.to_string_lossy().into_owned()
         };
         crate::xml::model_description_with::<M>(&text)
     }));
     let (out, ok) = match result {
         Ok(Ok(xml)) => (xml, true),
         Ok(Err(e)) => (e, false),
-        Err(_) => (
-            "panic while generating modelDescription.xml".to_string(),
-            false,
-        ),
+        Err(_) => ("panic while generating modelDescription.xml".to_string(), false),
     };
     if !buf.is_null() {
         let n = out.len().min(len);

@@ -10,8 +10,7 @@ pub mod types;
 pub mod xml;
 
 pub use model::{
-    apply_table_starts,
-    Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability,
+    apply_table_starts, Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability,
     Variable,
 };
 
@@ -189,24 +188,15 @@ macro_rules! export_fmu {
                 abi::set_string::<M>(c, vr, n, v)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetFMUstate(
-                c: fmi2Component,
-                s: *mut fmi2FMUstate,
-            ) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2GetFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status {
                 abi::get_fmu_state::<M>(c, s)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetFMUstate(
-                c: fmi2Component,
-                s: fmi2FMUstate,
-            ) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2SetFMUstate(c: fmi2Component, s: fmi2FMUstate) -> fmi2Status {
                 abi::set_fmu_state::<M>(c, s)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2FreeFMUstate(
-                c: fmi2Component,
-                s: *mut fmi2FMUstate,
-            ) -> fmi2Status {
+            pub unsafe extern "C" fn fmi2FreeFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status {
                 abi::free_fmu_state::<M>(c, s)
             }
             #[no_mangle]
@@ -329,10 +319,7 @@ macro_rules! export_fmu {
                 abi::model_description_into::<M>(overrides, buf, len)
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi_export_documentation(
-                buf: *mut c_char,
-                len: usize,
-            ) -> isize {
+            pub unsafe extern "C" fn fmi_export_documentation(buf: *mut c_char, len: usize) -> isize {
                 abi::documentation_into::<M>(buf, len)
             }
         }

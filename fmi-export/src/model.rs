@@ -51,13 +51,7 @@ pub struct Variable {
 }
 
 impl Variable {
-    const fn base(
-        name: &'static str,
-        vr: u32,
-        ty: VarType,
-        causality: Causality,
-        variability: Variability,
-    ) -> Self {
+    const fn base(name: &'static str, vr: u32, ty: VarType, causality: Causality, variability: Variability) -> Self {
         Variable {
             name,
             vr,
@@ -74,13 +68,7 @@ impl Variable {
     }
     /// A tunable Real parameter.
     pub const fn parameter(name: &'static str, vr: u32, start: f64) -> Self {
-        let mut v = Self::base(
-            name,
-            vr,
-            VarType::Real,
-            Causality::Parameter,
-            Variability::Tunable,
-        );
+        let mut v = Self::base(name, vr, VarType::Real, Causality::Parameter, Variability::Tunable);
         v.start = Some(start);
         v
     }
@@ -91,25 +79,13 @@ impl Variable {
         v
     }
     pub const fn input(name: &'static str, vr: u32, start: f64) -> Self {
-        let mut v = Self::base(
-            name,
-            vr,
-            VarType::Real,
-            Causality::Input,
-            Variability::Continuous,
-        );
+        let mut v = Self::base(name, vr, VarType::Real, Causality::Input, Variability::Continuous);
         v.start = Some(start);
         v
     }
     /// A continuous Real output, `initial="calculated"` (no start).
     pub const fn output(name: &'static str, vr: u32) -> Self {
-        Self::base(
-            name,
-            vr,
-            VarType::Real,
-            Causality::Output,
-            Variability::Continuous,
-        )
+        Self::base(name, vr, VarType::Real, Causality::Output, Variability::Continuous)
     }
     pub const fn ty(mut self, ty: VarType) -> Self {
         self.ty = ty;
@@ -144,8 +120,7 @@ impl Variable {
         self.depends_on(&[])
     }
     pub fn is_settable(&self) -> bool {
-        matches!(self.causality, Causality::Parameter | Causality::Input)
-            && self.variability != Variability::Constant
+        matches!(self.causality, Causality::Parameter | Causality::Input) && self.variability != Variability::Constant
     }
 }
 
@@ -162,14 +137,7 @@ pub struct Unit {
 
 impl Unit {
     pub const fn new(name: &'static str, kg: i32, m: i32, s: i32, a: i32, factor: f64) -> Self {
-        Unit {
-            name,
-            kg,
-            m,
-            s,
-            a,
-            factor,
-        }
+        Unit { name, kg, m, s, a, factor }
     }
 }
 
@@ -225,16 +193,10 @@ pub struct ModelError {
 
 impl ModelError {
     pub fn error(message: impl Into<String>) -> Self {
-        ModelError {
-            status: crate::Status::Error,
-            message: message.into(),
-        }
+        ModelError { status: crate::Status::Error, message: message.into() }
     }
     pub fn discard(message: impl Into<String>) -> Self {
-        ModelError {
-            status: crate::Status::Discard,
-            message: message.into(),
-        }
+        ModelError { status: crate::Status::Discard, message: message.into() }
     }
 }
 
@@ -263,17 +225,13 @@ pub trait Model: Clone + Serialize + DeserializeOwned + 'static {
         0
     }
     fn set_integer(&mut self, vr: u32, _value: i32) -> ModelResult {
-        Err(ModelError::error(format!(
-            "no Integer variable with value reference {vr}"
-        )))
+        Err(ModelError::error(format!("no Integer variable with value reference {vr}")))
     }
     fn get_boolean(&self, _vr: u32) -> bool {
         false
     }
     fn set_boolean(&mut self, vr: u32, _value: bool) -> ModelResult {
-        Err(ModelError::error(format!(
-            "no Boolean variable with value reference {vr}"
-        )))
+        Err(ModelError::error(format!("no Boolean variable with value reference {vr}")))
     }
 
     /// fmi2ExitInitializationMode: check the parameters together and compute initial outputs.

@@ -21,8 +21,7 @@ const ANY_BUT_FATAL: StateSet = INSTANTIATED
     | STEP_CANCELED
     | TERMINATED
     | ERROR;
-const GETTABLE: StateSet =
-    INITIALIZATION_MODE | STEP_COMPLETE | STEP_FAILED | STEP_CANCELED | TERMINATED | ERROR;
+const GETTABLE: StateSet = INITIALIZATION_MODE | STEP_COMPLETE | STEP_FAILED | STEP_CANCELED | TERMINATED | ERROR;
 
 /// An FMI function: its name (for messages) and the states that allow it (FMI 2.0 section 4.2.4).
 #[derive(Clone, Copy, Debug)]
@@ -84,10 +83,6 @@ pub fn describe(set: StateSet) -> String {
         (ERROR, "Error"),
         (FATAL, "Fatal"),
     ];
-    let names: Vec<&str> = NAMES
-        .iter()
-        .filter(|(s, _)| set & s != 0)
-        .map(|(_, n)| *n)
-        .collect();
+    let names: Vec<&str> = NAMES.iter().filter(|(s, _)| set & s != 0).map(|(_, n)| *n).collect();
     names.join("|")
 }

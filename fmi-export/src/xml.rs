@@ -4,10 +4,7 @@ use crate::model::{Causality, Model, ModelInfo, VarType, Variability, Variable};
 use std::fmt::Write;
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
 /// Shortest text that reads back as the same f64.
@@ -36,69 +33,43 @@ fn variability(v: Variability) -> &'static str {
 }
 
 /// Parse `name = value` lines (start-value overrides) and check each against the variable table.
-pub fn parse_overrides(
-    info: &ModelInfo,
-    text: &str,
-) -> Result<Vec<(&'static Variable, f64)>, String> {
+pub fn parse_overrides(info: &ModelInfo, text: &str) -> Result<Vec<(&'static Variable, f64)>, String> {
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("").trim();
         if line.is_empty() {
             continue;
         }
-        let (name, value) = line
-            .split_once('=')
-            .ok_or_else(|| format!("line {}: expected `name = value`, got '{line}'", n + 1))?;
+        let (name, value) =
+            line.split_once('=').ok_or_else(|| format!("line {}: expected `name = value`, got '{line}'", n + 1))?;
         let (name, value) = (name.trim(), value.trim());
-        let var = info.by_name(name).ok_or_else(|| {
-            format!(
-                "line {}: {} has no variable '{name}'",
-                n + 1,
-                info.model_identifier
-            )
-        })?;
+        let var = info
+            .by_name(name)
+            .ok_or_else(|| format!("line {}: {} has no variable '{name}'", n + 1, info.model_identifier))?;
         if var.causality != Causality::Parameter || var.variability == Variability::Constant {
             return Err(format!("line {}: '{name}' is not a parameter", n + 1));
         }
         let v: f64 = match value {
             "true" => 1.0,
             "false" => 0.0,
-            s => s
-                .parse()
-                .map_err(|_| format!("line {}: '{s}' is not a number (for '{name}')", n + 1))?,
+            s => s.parse().map_err(|_| format!("line {}: '{s}' is not a number (for '{name}')", n + 1))?,
         };
         if !v.is_finite() {
             return Err(format!("line {}: value for '{name}' is not finite", n + 1));
         }
         if var.min.is_some_and(|m| v < m) || var.max.is_some_and(|m| v > m) {
-            return Err(format!(
-                "line {}: {v} for '{name}' is outside its declared range",
-                n + 1
-            ));
+            return Err(format!("line {}: {v} for '{name}' is outside its declared range", n + 1));
         }
         // The start attribute is written in the variable's own type: never truncate or invent a value.
         match var.ty {
             VarType::Real => {}
             VarType::Boolean if v == 0.0 || v == 1.0 => {}
-            VarType::Boolean => {
-                return Err(format!(
-                    "line {}: '{value}' is not a Boolean (for '{name}')",
-                    n + 1
-                ))
-            }
-            VarType::Integer | VarType::Enumeration(_)
-                if v.fract() != 0.0 || v.abs() > i32::MAX as f64 =>
-            {
-                return Err(format!(
-                    "line {}: '{value}' is not an integer (for '{name}')",
-                    n + 1
-                ))
+            VarType::Boolean => return Err(format!("line {}: '{value}' is not a Boolean (for '{name}')", n + 1)),
+            VarType::Integer | VarType::Enumeration(_) if v.fract() != 0.0 || v.abs() > i32::MAX as f64 => {
+                return Err(format!("line {}: '{value}' is not an integer (for '{name}')", n + 1))
             }
             VarType::Enumeration(t) if !is_item(info, t, v) => {
-                return Err(format!(
-                    "line {}: {v} is not an item of {t} (for '{name}')",
-                    n + 1
-                ))
+                return Err(format!("line {}: {v} is not an item of {t} (for '{name}')", n + 1))
             }
             _ => {}
         }
@@ -108,9 +79,7 @@ pub fn parse_overrides(
 }
 
 fn is_item(info: &ModelInfo, ty: &str, v: f64) -> bool {
-    info.enumerations
-        .iter()
-        .any(|e| e.name == ty && e.items.iter().any(|it| it.1 as f64 == v))
+    info.enumerations.iter().any(|e| e.name == ty && e.items.iter().any(|it| it.1 as f64 == v))
 }
 
 /// The model description with the table's start values.
@@ -133,16 +102,9 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
             };
             r.map_err(|e| format!("'{}' = {v}: {}", var.name, e.message))?;
         }
-        m.initialize(info.default_experiment.0)
-            .map_err(|e| format!("with these values: {}", e.message))?;
+        m.initialize(info.default_experiment.0).map_err(|e| format!("with these values: {}", e.message))?;
     }
-    let start_of = |var: &Variable| {
-        ov.iter()
-            .rev()
-            .find(|(o, _)| o.vr == var.vr)
-            .map(|(_, v)| *v)
-            .or(var.start)
-    };
+    let start_of = |var: &Variable| ov.iter().rev().find(|(o, _)| o.vr == var.vr).map(|(_, v)| *v).or(var.start);
 
     let mut x = String::new();
     let w = &mut x;
@@ -173,11 +135,7 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
             if u.factor != 1.0 {
                 let _ = write!(base, r#" factor="{}""#, num(u.factor));
             }
-            let _ = writeln!(
-                w,
-                r#"    <Unit name="{}"><BaseUnit{base}/></Unit>"#,
-                esc(u.name)
-            );
+            let _ = writeln!(w, r#"    <Unit name="{}"><BaseUnit{base}/></Unit>"#, esc(u.name));
         }
         let _ = writeln!(w, "  </UnitDefinitions>");
     }
@@ -187,12 +145,7 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
             let _ = writeln!(w, r#"    <SimpleType name="{}">"#, esc(e.name));
             let _ = writeln!(w, "      <Enumeration>");
             for (name, value, d) in e.items {
-                let _ = writeln!(
-                    w,
-                    r#"        <Item name="{}" value="{value}" description="{}"/>"#,
-                    esc(name),
-                    esc(d)
-                );
+                let _ = writeln!(w, r#"        <Item name="{}" value="{value}" description="{}"/>"#, esc(name), esc(d));
             }
             let _ = writeln!(w, "      </Enumeration>");
             let _ = writeln!(w, "    </SimpleType>");
@@ -201,22 +154,12 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
     }
     let _ = writeln!(w, "  <LogCategories>");
     for (name, d) in crate::abi::LOG_CATEGORIES.iter().chain(info.log_categories) {
-        let _ = writeln!(
-            w,
-            r#"    <Category name="{}" description="{}"/>"#,
-            esc(name),
-            esc(d)
-        );
+        let _ = writeln!(w, r#"    <Category name="{}" description="{}"/>"#, esc(name), esc(d));
     }
     let _ = writeln!(w, "  </LogCategories>");
     let (t0, t1, h) = info.default_experiment;
-    let _ = writeln!(
-        w,
-        r#"  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>"#,
-        num(t0),
-        num(t1),
-        num(h)
-    );
+    let _ =
+        writeln!(w, r#"  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>"#, num(t0), num(t1), num(h));
     let _ = writeln!(w, "  <ModelVariables>");
     for (i, v) in info.variables.iter().enumerate() {
         let _ = writeln!(w, "    <!-- index {} -->", i + 1);
@@ -224,16 +167,12 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
         // section 2.2.7, the table of allowed combinations): exact where allowed, else approx.
         let initial = match (v.causality, v.variability, v.start) {
             (Causality::Output | Causality::Local, _, None) => r#" initial="calculated""#,
-            (
-                Causality::Output | Causality::Local,
-                Variability::Discrete | Variability::Continuous,
-                Some(_),
-            ) => r#" initial="exact""#,
-            (
-                Causality::Local | Causality::CalculatedParameter,
-                Variability::Fixed | Variability::Tunable,
-                Some(_),
-            ) => r#" initial="approx""#,
+            (Causality::Output | Causality::Local, Variability::Discrete | Variability::Continuous, Some(_)) => {
+                r#" initial="exact""#
+            }
+            (Causality::Local | Causality::CalculatedParameter, Variability::Fixed | Variability::Tunable, Some(_)) => {
+                r#" initial="approx""#
+            }
             _ => "",
         };
         let _ = writeln!(
@@ -279,39 +218,23 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
     }
     let _ = writeln!(w, "  </ModelVariables>");
     let _ = writeln!(w, "  <ModelStructure>");
-    let index_of = |name: &str| {
-        info.variables
-            .iter()
-            .position(|v| v.name == name)
-            .map(|i| i + 1)
-    };
+    let index_of = |name: &str| info.variables.iter().position(|v| v.name == name).map(|i| i + 1);
     let unknown = |v: &Variable| -> String {
         let i = index_of(v.name).unwrap_or(0);
         match v.dependencies {
             None => format!(r#"<Unknown index="{i}"/>"#),
             Some(deps) => {
-                let idx: Vec<String> = deps
-                    .iter()
-                    .filter_map(|d| index_of(d))
-                    .map(|d| d.to_string())
-                    .collect();
+                let idx: Vec<String> = deps.iter().filter_map(|d| index_of(d)).map(|d| d.to_string()).collect();
                 let kinds = vec!["dependent"; idx.len()].join(" ");
                 if idx.is_empty() {
                     format!(r#"<Unknown index="{i}" dependencies=""/>"#)
                 } else {
-                    format!(
-                        r#"<Unknown index="{i}" dependencies="{}" dependenciesKind="{kinds}"/>"#,
-                        idx.join(" ")
-                    )
+                    format!(r#"<Unknown index="{i}" dependencies="{}" dependenciesKind="{kinds}"/>"#, idx.join(" "))
                 }
             }
         }
     };
-    let outputs: Vec<&Variable> = info
-        .variables
-        .iter()
-        .filter(|v| v.causality == Causality::Output)
-        .collect();
+    let outputs: Vec<&Variable> = info.variables.iter().filter(|v| v.causality == Causality::Output).collect();
     if !outputs.is_empty() {
         let _ = writeln!(w, "    <Outputs>");
         for v in &outputs {
@@ -333,11 +256,7 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
     if !initial_unknowns.is_empty() {
         let _ = writeln!(w, "    <InitialUnknowns>");
         for v in &initial_unknowns {
-            let _ = writeln!(
-                w,
-                "      {}",
-                unknown(v).replace(r#" dependenciesKind="dependent""#, "")
-            );
+            let _ = writeln!(w, "      {}", unknown(v).replace(r#" dependenciesKind="dependent""#, ""));
         }
         let _ = writeln!(w, "    </InitialUnknowns>");
     }
@@ -357,36 +276,17 @@ pub fn check_table(info: &ModelInfo) -> Vec<String> {
         if vars[..i].iter().any(|w| w.vr == v.vr) {
             problems.push(format!("duplicate value reference {} ('{}')", v.vr, v.name));
         }
-        if !v
-            .name
-            .chars()
-            .next()
-            .is_some_and(|c| c.is_ascii_alphabetic())
-            || !v
-                .name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_')
+        if !v.name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+            || !v.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
         {
-            problems.push(format!(
-                "variable name '{}' is not a plain identifier",
-                v.name
-            ));
+            problems.push(format!("variable name '{}' is not a plain identifier", v.name));
         }
         let needs_start = matches!(v.causality, Causality::Parameter | Causality::Input);
         if needs_start && v.start.is_none() {
-            problems.push(format!(
-                "'{}' is a parameter or input without a start value",
-                v.name
-            ));
+            problems.push(format!("'{}' is a parameter or input without a start value", v.name));
         }
-        if v.causality == Causality::Output
-            && v.start.is_some()
-            && v.variability != Variability::Constant
-        {
-            problems.push(format!(
-                "output '{}' is calculated and must not have a start value",
-                v.name
-            ));
+        if v.causality == Causality::Output && v.start.is_some() && v.variability != Variability::Constant {
+            problems.push(format!("output '{}' is calculated and must not have a start value", v.name));
         }
         if v.variability == Variability::Constant && v.start.is_none() {
             problems.push(format!("constant '{}' without a start value", v.name));
@@ -396,23 +296,15 @@ pub fn check_table(info: &ModelInfo) -> Vec<String> {
             Causality::Parameter | Causality::CalculatedParameter => {
                 !matches!(v.variability, Variability::Fixed | Variability::Tunable)
             }
-            Causality::Input => !matches!(
-                v.variability,
-                Variability::Discrete | Variability::Continuous
-            ),
+            Causality::Input => !matches!(v.variability, Variability::Discrete | Variability::Continuous),
             _ => false,
         };
         if bad_combination {
-            problems.push(format!(
-                "'{}': causality {:?} cannot have variability {:?}",
-                v.name, v.causality, v.variability
-            ));
+            problems
+                .push(format!("'{}': causality {:?} cannot have variability {:?}", v.name, v.causality, v.variability));
         }
         if v.ty != VarType::Real && v.variability == Variability::Continuous {
-            problems.push(format!(
-                "'{}': only Real variables can be continuous",
-                v.name
-            ));
+            problems.push(format!("'{}': only Real variables can be continuous", v.name));
         }
         if v.ty != VarType::Real && v.unit.is_some() {
             problems.push(format!("'{}': only Real variables have a unit", v.name));
@@ -429,30 +321,18 @@ pub fn check_table(info: &ModelInfo) -> Vec<String> {
         }
         if let Some(u) = v.unit {
             if !info.units.iter().any(|d| d.name == u) {
-                problems.push(format!(
-                    "'{}' uses unit '{u}' that UnitDefinitions does not define",
-                    v.name
-                ));
+                problems.push(format!("'{}' uses unit '{u}' that UnitDefinitions does not define", v.name));
             }
         }
         if let VarType::Enumeration(t) = v.ty {
             if !info.enumerations.iter().any(|e| e.name == t) {
-                problems.push(format!(
-                    "'{}' uses undefined enumeration type '{t}'",
-                    v.name
-                ));
+                problems.push(format!("'{}' uses undefined enumeration type '{t}'", v.name));
             }
         }
         if let Some(deps) = v.dependencies {
             for d in deps {
-                if !vars
-                    .iter()
-                    .any(|w| w.name == *d && w.causality == Causality::Input)
-                {
-                    problems.push(format!(
-                        "'{}' depends on '{d}', which is not an input",
-                        v.name
-                    ));
+                if !vars.iter().any(|w| w.name == *d && w.causality == Causality::Input) {
+                    problems.push(format!("'{}' depends on '{d}', which is not an input", v.name));
                 }
             }
         }

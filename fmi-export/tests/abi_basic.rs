@@ -45,43 +45,23 @@ fn version_platform_and_all_34_functions() {
 #[test]
 fn instantiate_rejects_wrong_guid_model_exchange_and_missing_callbacks() {
     let mut o = Options::new("{00000000-0000-0000-0000-000000000000}");
-    let log = try_instantiate(&o)
-        .err()
-        .expect("wrong GUID must give NULL");
+    let log = try_instantiate(&o).err().expect("wrong GUID must give NULL");
     log.expect(Error, &["fmi2Instantiate", "GUID"]);
 
     o.guid = BASIC_GUID;
     o.ty = fmi2Type::ModelExchange;
-    let log = try_instantiate(&o)
-        .err()
-        .expect("ModelExchange must give NULL");
+    let log = try_instantiate(&o).err().expect("ModelExchange must give NULL");
     log.expect(Error, &["fmi2Instantiate", "Model Exchange"]);
 
     // A null GUID, a null callbacks struct and a struct without a logger.
     let name = CString::new("x").unwrap();
     let guid = CString::new(BASIC_GUID).unwrap();
     let c = unsafe {
-        fmi2Instantiate(
-            name.as_ptr(),
-            fmi2Type::CoSimulation,
-            null(),
-            null(),
-            null(),
-            FMI2_FALSE,
-            FMI2_FALSE,
-        )
+        fmi2Instantiate(name.as_ptr(), fmi2Type::CoSimulation, null(), null(), null(), FMI2_FALSE, FMI2_FALSE)
     };
     assert!(c.is_null());
     let c = unsafe {
-        fmi2Instantiate(
-            name.as_ptr(),
-            fmi2Type::CoSimulation,
-            guid.as_ptr(),
-            null(),
-            null(),
-            FMI2_FALSE,
-            FMI2_FALSE,
-        )
+        fmi2Instantiate(name.as_ptr(), fmi2Type::CoSimulation, guid.as_ptr(), null(), null(), FMI2_FALSE, FMI2_FALSE)
     };
     assert!(c.is_null());
     let no_logger = fmi2CallbackFunctions {
@@ -91,17 +71,7 @@ fn instantiate_rejects_wrong_guid_model_exchange_and_missing_callbacks() {
         step_finished: None,
         component_environment: null_mut(),
     };
-    let c = unsafe {
-        fmi2Instantiate(
-            name.as_ptr(),
-            fmi2Type::CoSimulation,
-            guid.as_ptr(),
-            null(),
-            &no_logger,
-            0,
-            0,
-        )
-    };
+    let c = unsafe { fmi2Instantiate(name.as_ptr(), fmi2Type::CoSimulation, guid.as_ptr(), null(), &no_logger, 0, 0) };
     assert!(c.is_null());
     // The right GUID works, and a null resource location is fine.
     let f = Fmu::new(BASIC_GUID);
@@ -139,13 +109,11 @@ fn null_component_is_an_error_not_a_crash() {
 fn do_step_before_initialization_is_illegal() {
     let f = Fmu::new(BASIC_GUID);
     assert_eq!(f.step(0.0, 0.1), Error);
-    f.log
-        .expect(Error, &["fmi2DoStep", "illegal call", "state Instantiated"]);
+    f.log.expect(Error, &["fmi2DoStep", "illegal call", "state Instantiated"]);
     let f = Fmu::new(BASIC_GUID);
     assert_eq!(f.enter(), OK);
     assert_eq!(f.step(0.0, 0.1), Error);
-    f.log
-        .expect(Error, &["fmi2DoStep", "state InitializationMode"]);
+    f.log.expect(Error, &["fmi2DoStep", "state InitializationMode"]);
     all_through_percent_s(&f);
 }
 
@@ -154,27 +122,21 @@ fn setup_experiment_after_initialization_is_illegal() {
     let f = Fmu::new(BASIC_GUID);
     assert_eq!(f.enter(), OK);
     assert_eq!(f.setup(0.0, None), Error);
-    f.log
-        .expect(Error, &["fmi2SetupExperiment", "state InitializationMode"]);
+    f.log.expect(Error, &["fmi2SetupExperiment", "state InitializationMode"]);
     let f = Fmu::initialized(BASIC_GUID, 0.0);
     assert_eq!(f.setup(0.0, None), Error);
-    f.log
-        .expect(Error, &["fmi2SetupExperiment", "state StepComplete"]);
+    f.log.expect(Error, &["fmi2SetupExperiment", "state StepComplete"]);
 }
 
 #[test]
 fn exit_without_enter_and_double_enter_are_illegal() {
     let f = Fmu::new(BASIC_GUID);
     assert_eq!(f.exit(), Error);
-    f.log
-        .expect(Error, &["fmi2ExitInitializationMode", "state Instantiated"]);
+    f.log.expect(Error, &["fmi2ExitInitializationMode", "state Instantiated"]);
     let f = Fmu::new(BASIC_GUID);
     assert_eq!(f.enter(), OK);
     assert_eq!(f.enter(), Error);
-    f.log.expect(
-        Error,
-        &["fmi2EnterInitializationMode", "state InitializationMode"],
-    );
+    f.log.expect(Error, &["fmi2EnterInitializationMode", "state InitializationMode"]);
 }
 
 #[test]
@@ -186,10 +148,7 @@ fn get_real_in_instantiated_is_illegal() {
     // ... but legal from InitializationMode on, with the start values.
     let f = Fmu::new(BASIC_GUID);
     assert_eq!(f.enter(), OK);
-    assert_eq!(
-        f.get_real(&[vr::GAIN, vr::OFFSET, vr::Y]),
-        (OK, vec![2.0, 0.5, 0.5])
-    );
+    assert_eq!(f.get_real(&[vr::GAIN, vr::OFFSET, vr::Y]), (OK, vec![2.0, 0.5, 0.5]));
 }
 
 #[test]
@@ -222,8 +181,7 @@ fn after_an_error_only_get_reset_terminate_and_free() {
     let make = || {
         let f = stepped(2, 0.1);
         assert_eq!(f.step(5.0, 0.1), Error); // wrong communication point
-        f.log
-            .expect(Error, &["fmi2DoStep", "currentCommunicationPoint"]);
+        f.log.expect(Error, &["fmi2DoStep", "currentCommunicationPoint"]);
         f
     };
     let f = make();
@@ -235,16 +193,12 @@ fn after_an_error_only_get_reset_terminate_and_free() {
     let f = make();
     assert_eq!(f.setup(0.0, None), Error);
     assert_eq!(f.enter(), Error);
-    f.log
-        .expect(Error, &["fmi2EnterInitializationMode", "state Error"]);
+    f.log.expect(Error, &["fmi2EnterInitializationMode", "state Error"]);
     // Legal: get (the values of the last good step), terminate, reset.
     let f = make();
     let (s, v) = f.get_real(&[vr::X, vr::Y]);
     assert_eq!(s, OK);
-    assert!(
-        (v[0] - 0.3).abs() < 1e-12 && v[1] == 2.0 * 1.5 + 0.5,
-        "{v:?}"
-    );
+    assert!((v[0] - 0.3).abs() < 1e-12 && v[1] == 2.0 * 1.5 + 0.5, "{v:?}");
     assert_eq!(f.get_integer(&[vr::COUNT]), (OK, vec![2]));
     assert_eq!(f.terminate(), OK);
     let f = make();
@@ -260,12 +214,8 @@ fn unsupported_functions_return_error_naming_the_function() {
     let vrs = [vr::U];
     let order = [1];
     let v = [0.0];
-    assert_eq!(
-        unsafe { fmi2SetRealInputDerivatives(f.c, vrs.as_ptr(), 1, order.as_ptr(), v.as_ptr()) },
-        Error
-    );
-    f.log
-        .expect(Error, &["fmi2SetRealInputDerivatives", "not supported"]);
+    assert_eq!(unsafe { fmi2SetRealInputDerivatives(f.c, vrs.as_ptr(), 1, order.as_ptr(), v.as_ptr()) }, Error);
+    f.log.expect(Error, &["fmi2SetRealInputDerivatives", "not supported"]);
     type Call = Box<dyn Fn(fmi2Component) -> fmi2Status>;
     let calls: Vec<(&str, Call)> = vec![
         (
@@ -320,8 +270,7 @@ fn unsupported_functions_return_error_naming_the_function() {
     // CancelStep is only legal while a step is in progress, which never happens here (synchronous steps).
     let f = stepped(1, 0.1);
     assert_eq!(unsafe { fmi2CancelStep(f.c) }, Error);
-    f.log
-        .expect(Error, &["fmi2CancelStep", "state StepComplete"]);
+    f.log.expect(Error, &["fmi2CancelStep", "state StepComplete"]);
 }
 
 #[test]
@@ -331,24 +280,14 @@ fn status_functions() {
     assert_eq!(s, OK);
     assert!((t - 1.0).abs() < 1e-15, "{t}");
     let mut b = -1;
-    assert_eq!(
-        unsafe { fmi2GetBooleanStatus(f.c, fmi2StatusKind::Terminated, &mut b) },
-        OK
-    );
+    assert_eq!(unsafe { fmi2GetBooleanStatus(f.c, fmi2StatusKind::Terminated, &mut b) }, OK);
     assert_eq!(b, FMI2_FALSE);
-    assert_eq!(
-        unsafe { fmi2GetRealStatus(f.c, fmi2StatusKind::LastSuccessfulTime, null_mut()) },
-        Error
-    );
+    assert_eq!(unsafe { fmi2GetRealStatus(f.c, fmi2StatusKind::LastSuccessfulTime, null_mut()) }, Error);
     f.log.expect(Error, &["fmi2GetRealStatus", "NULL"]);
     let f = stepped(1, 0.25);
     let mut t = 0.0;
-    assert_eq!(
-        unsafe { fmi2GetRealStatus(f.c, fmi2StatusKind::PendingStatus, &mut t) },
-        Error
-    );
-    f.log
-        .expect(Error, &["fmi2GetRealStatus", "LastSuccessfulTime"]);
+    assert_eq!(unsafe { fmi2GetRealStatus(f.c, fmi2StatusKind::PendingStatus, &mut t) }, Error);
+    f.log.expect(Error, &["fmi2GetRealStatus", "LastSuccessfulTime"]);
 }
 
 // ----- bad arguments --------------------------------------------------------------------------------------
@@ -358,19 +297,13 @@ fn nvr_with_null_arrays() {
     let f = Fmu::initialized(BASIC_GUID, 0.0);
     let vrs = [vr::U];
     let mut v = [0.0];
-    assert_eq!(
-        unsafe { fmi2GetReal(f.c, null(), 1, v.as_mut_ptr()) },
-        Error
-    );
+    assert_eq!(unsafe { fmi2GetReal(f.c, null(), 1, v.as_mut_ptr()) }, Error);
     f.log.expect(Error, &["fmi2GetReal", "nvr = 1", "NULL"]);
     let f = Fmu::initialized(BASIC_GUID, 0.0);
     assert_eq!(unsafe { fmi2SetReal(f.c, vrs.as_ptr(), 1, null()) }, Error);
     f.log.expect(Error, &["fmi2SetReal", "NULL"]);
     let f = Fmu::initialized(BASIC_GUID, 0.0);
-    assert_eq!(
-        unsafe { fmi2GetInteger(f.c, vrs.as_ptr(), 1, null_mut()) },
-        Error
-    );
+    assert_eq!(unsafe { fmi2GetInteger(f.c, vrs.as_ptr(), 1, null_mut()) }, Error);
     f.log.expect(Error, &["fmi2GetInteger", "NULL"]);
     let f = Fmu::initialized(BASIC_GUID, 0.0);
     assert_eq!(unsafe { fmi2SetBoolean(f.c, null(), 2, null()) }, Error);
@@ -393,34 +326,13 @@ fn nvr_with_null_arrays() {
 fn unknown_value_references_and_wrong_types() {
     type Call = Box<dyn Fn(&Fmu) -> fmi2Status>;
     let calls: Vec<(&str, Call)> = vec![
-        (
-            "unknown value reference 11",
-            Box::new(|f| f.get_real(&[vr::Y, 11]).0),
-        ),
-        (
-            "unknown value reference 4000000000",
-            Box::new(|f| f.set_real(&[4_000_000_000], &[1.0])),
-        ),
-        (
-            "unknown value reference 2",
-            Box::new(|f| f.get_integer(&[vr::U]).0),
-        ), // a Real via GetInteger
-        (
-            "unknown value reference 5",
-            Box::new(|f| f.get_real(&[vr::COUNT]).0),
-        ), // an Integer via GetReal
-        (
-            "unknown value reference 6",
-            Box::new(|f| f.set_integer(&[vr::ENABLED], &[1])),
-        ), // a Boolean
-        (
-            "unknown value reference 8",
-            Box::new(|f| f.get_boolean(&[vr::N_SUB]).0),
-        ),
-        (
-            "unknown value reference 7",
-            Box::new(|f| f.set_real(&[vr::MODE], &[1.0])),
-        ), // an Enumeration
+        ("unknown value reference 11", Box::new(|f| f.get_real(&[vr::Y, 11]).0)),
+        ("unknown value reference 4000000000", Box::new(|f| f.set_real(&[4_000_000_000], &[1.0]))),
+        ("unknown value reference 2", Box::new(|f| f.get_integer(&[vr::U]).0)), // a Real via GetInteger
+        ("unknown value reference 5", Box::new(|f| f.get_real(&[vr::COUNT]).0)), // an Integer via GetReal
+        ("unknown value reference 6", Box::new(|f| f.set_integer(&[vr::ENABLED], &[1]))), // a Boolean
+        ("unknown value reference 8", Box::new(|f| f.get_boolean(&[vr::N_SUB]).0)),
+        ("unknown value reference 7", Box::new(|f| f.set_real(&[vr::MODE], &[1.0]))), // an Enumeration
         (
             "unknown value reference 3",
             Box::new(|f| unsafe {
@@ -437,30 +349,21 @@ fn unknown_value_references_and_wrong_types() {
     }
     // An Enumeration travels through the Integer functions.
     let f = Fmu::initialized(BASIC_GUID, 0.0);
-    assert_eq!(
-        f.get_integer(&[vr::MODE, vr::N_SUB, vr::COUNT]),
-        (OK, vec![1, 1, 0])
-    );
+    assert_eq!(f.get_integer(&[vr::MODE, vr::N_SUB, vr::COUNT]), (OK, vec![1, 1, 0]));
 }
 
 #[test]
 fn what_may_be_set_when() {
     // Instantiated: parameters (fixed and tunable) and inputs.
     let f = Fmu::new(BASIC_GUID);
-    assert_eq!(
-        f.set_real(&[vr::OFFSET, vr::GAIN, vr::U], &[1.0, 3.0, 2.0]),
-        OK
-    );
+    assert_eq!(f.set_real(&[vr::OFFSET, vr::GAIN, vr::U], &[1.0, 3.0, 2.0]), OK);
     assert_eq!(f.set_integer(&[vr::MODE, vr::N_SUB], &[2, 5]), OK);
     assert_eq!(f.set_boolean(&[vr::ENABLED, vr::FLAG], &[0, 1]), OK);
     assert_eq!(f.enter(), OK);
     // InitializationMode: still the fixed parameter.
     assert_eq!(f.set_real(&[vr::OFFSET], &[1.5]), OK);
     assert_eq!(f.exit(), OK);
-    assert_eq!(
-        f.get_real(&[vr::Y, vr::GAIN, vr::OFFSET]),
-        (OK, vec![3.0 * 2.0 + 1.5, 3.0, 1.5])
-    );
+    assert_eq!(f.get_real(&[vr::Y, vr::GAIN, vr::OFFSET]), (OK, vec![3.0 * 2.0 + 1.5, 3.0, 1.5]));
     assert_eq!(f.get_integer(&[vr::MODE, vr::N_SUB]), (OK, vec![2, 5]));
     assert_eq!(f.get_boolean(&[vr::ENABLED, vr::FLAG]), (OK, vec![0, 1]));
     // StepComplete: tunable parameters and inputs, not the fixed one.
@@ -468,8 +371,7 @@ fn what_may_be_set_when() {
     assert_eq!(f.set_integer(&[vr::N_SUB], &[7]), OK);
     assert_eq!(f.set_boolean(&[vr::FLAG, vr::ENABLED], &[0, 1]), OK);
     assert_eq!(f.set_real(&[vr::OFFSET], &[2.0]), Error);
-    f.log
-        .expect(Error, &["fmi2SetReal", "'offset'", "StepComplete"]);
+    f.log.expect(Error, &["fmi2SetReal", "'offset'", "StepComplete"]);
 
     let f = Fmu::initialized(BASIC_GUID, 0.0);
     assert_eq!(f.set_integer(&[vr::MODE], &[2]), Error);
@@ -483,8 +385,7 @@ fn what_may_be_set_when() {
     }
     let f = Fmu::initialized(BASIC_GUID, 0.0);
     assert_eq!(f.set_integer(&[vr::COUNT], &[3]), Error);
-    f.log
-        .expect(Error, &["fmi2SetInteger", "'count'", "cannot be set"]);
+    f.log.expect(Error, &["fmi2SetInteger", "'count'", "cannot be set"]);
     // The constant can be read.
     let f = Fmu::initialized(BASIC_GUID, 0.0);
     assert_eq!(f.real(vr::C), 42.0);
@@ -492,12 +393,7 @@ fn what_may_be_set_when() {
 
 #[test]
 fn non_finite_inputs_and_parameters_are_rejected() {
-    for (r, v) in [
-        (vr::U, f64::NAN),
-        (vr::U, f64::INFINITY),
-        (vr::GAIN, f64::NEG_INFINITY),
-        (vr::OFFSET, f64::NAN),
-    ] {
+    for (r, v) in [(vr::U, f64::NAN), (vr::U, f64::INFINITY), (vr::GAIN, f64::NEG_INFINITY), (vr::OFFSET, f64::NAN)] {
         let f = Fmu::new(BASIC_GUID);
         assert_eq!(f.enter(), OK);
         assert_eq!(f.set_real(&[r], &[v]), Error, "vr {r} = {v}");
@@ -512,13 +408,11 @@ fn non_finite_inputs_and_parameters_are_rejected() {
 fn out_of_range_and_non_items_are_rejected() {
     let f = Fmu::new(BASIC_GUID);
     assert_eq!(f.set_integer(&[vr::MODE], &[3]), Error); // items are 1, 2, 4
-    f.log
-        .expect(Error, &["fmi2SetInteger", "not an item of Mode"]);
+    f.log.expect(Error, &["fmi2SetInteger", "not an item of Mode"]);
     let f = Fmu::new(BASIC_GUID);
     assert_eq!(f.set_integer(&[vr::MODE], &[4]), OK);
     assert_eq!(f.set_integer(&[vr::N_SUB], &[0]), Error);
-    f.log
-        .expect(Error, &["fmi2SetInteger", "'n_sub'", "outside"]);
+    f.log.expect(Error, &["fmi2SetInteger", "'n_sub'", "outside"]);
     let f = Fmu::new(BASIC_GUID);
     assert_eq!(f.set_real(&[vr::OFFSET], &[100.5]), Error);
     f.log.expect(Error, &["'offset'", "outside"]);
@@ -530,8 +424,7 @@ fn outputs_are_never_nan() {
     assert_eq!(f.set_real(&[vr::U], &[-1.0]), OK);
     let (s, _) = f.get_real(&[vr::SQRT_U]);
     assert_eq!(s, Error);
-    f.log
-        .expect(Error, &["fmi2GetReal", "value reference 20", "NaN"]);
+    f.log.expect(Error, &["fmi2GetReal", "value reference 20", "NaN"]);
 }
 
 #[test]
@@ -539,8 +432,7 @@ fn bad_step_sizes() {
     for h in [0.0, -0.1, f64::NAN, f64::INFINITY, -0.0] {
         let f = Fmu::initialized(BASIC_GUID, 0.0);
         assert_eq!(f.step(0.0, h), Error, "h = {h}");
-        f.log
-            .expect(Error, &["fmi2DoStep", "communicationStepSize"]);
+        f.log.expect(Error, &["fmi2DoStep", "communicationStepSize"]);
         all_through_percent_s(&f);
     }
 }
@@ -559,10 +451,7 @@ fn communication_point_must_match_within_rounding() {
     for t in [0.9, 0.7, 0.8 + 1e-6, f64::NAN] {
         let f = stepped(8, 0.1);
         assert_eq!(f.step(t, 0.1), Error, "t = {t}");
-        f.log.expect(
-            Error,
-            &["fmi2DoStep", "currentCommunicationPoint", "does not match"],
-        );
+        f.log.expect(Error, &["fmi2DoStep", "currentCommunicationPoint", "does not match"]);
     }
     // Over 10^5 steps of 1e-4 with t = k*h, no drift makes a step fail.
     let f = Fmu::initialized(BASIC_GUID, 0.0);
@@ -586,11 +475,7 @@ fn start_time_and_stop_time() {
     assert_eq!(f.step(2.25, 0.25), OK);
     assert_eq!(f.step(2.5, 0.25), Error);
     f.log.expect(Error, &["fmi2DoStep", "stopTime"]);
-    for (t0, stop) in [
-        (f64::NAN, None),
-        (1.0, Some(0.5)),
-        (0.0, Some(f64::INFINITY)),
-    ] {
+    for (t0, stop) in [(f64::NAN, None), (1.0, Some(0.5)), (0.0, Some(f64::INFINITY))] {
         let f = Fmu::new(BASIC_GUID);
         assert_eq!(f.setup(t0, stop), Error, "{t0} {stop:?}");
         f.log.expect(Error, &["fmi2SetupExperiment"]);
@@ -632,8 +517,7 @@ fn initialize_errors_reach_the_importer() {
     assert_eq!(f.set_real(&[vr::GAIN], &[13.0]), OK);
     assert_eq!(f.enter(), OK);
     assert_eq!(f.exit(), Error);
-    f.log
-        .expect(Error, &["fmi2ExitInitializationMode", "gain 13"]);
+    f.log.expect(Error, &["fmi2ExitInitializationMode", "gain 13"]);
     assert_eq!(f.step(0.0, 0.1), Error);
 }
 
@@ -644,10 +528,7 @@ fn percent_in_a_message_arrives_intact() {
     let f = Fmu::new(BASIC_GUID);
     // The category name is echoed in the error: a "%s%n%d" reaching the format would be mangled (or crash).
     assert_eq!(f.debug_logging(true, &["100% %s%n%d"]), Error);
-    let e = f.log.expect(
-        Error,
-        &["fmi2SetDebugLogging", "unknown log category '100% %s%n%d'"],
-    );
+    let e = f.log.expect(Error, &["fmi2SetDebugLogging", "unknown log category '100% %s%n%d'"]);
     assert_eq!(e.format, "%s");
     assert_eq!(e.category, "logStatusError");
     assert!(e.message.contains("logCalls"), "{}", e.message);
@@ -674,12 +555,7 @@ fn debug_logging_categories() {
 
     // A model's declared category (LogCategories in the XML) is accepted.
     let f = Fmu::new(BASIC_GUID);
-    assert_eq!(
-        f.debug_logging(true, &["logModel"]),
-        OK,
-        "{:?}",
-        f.log.entries()
-    );
+    assert_eq!(f.debug_logging(true, &["logModel"]), OK, "{:?}", f.log.entries());
     // Unknown category: error naming it; a null category list with n > 0 too.
     let f = Fmu::new(BASIC_GUID);
     assert_eq!(f.debug_logging(true, &["logNonsense"]), Error);

@@ -29,10 +29,7 @@ fn discard_leaves_the_fmu_in_step_failed() {
     assert_eq!(f.real(Y), 0.1);
     assert_eq!(f.last_successful_time(), (OK, 0.1));
     let mut b = -1;
-    assert_eq!(
-        unsafe { fmi2GetBooleanStatus(f.c, fmi2StatusKind::Terminated, &mut b) },
-        OK
-    );
+    assert_eq!(unsafe { fmi2GetBooleanStatus(f.c, fmi2StatusKind::Terminated, &mut b) }, OK);
     assert_eq!(b, FMI2_FALSE);
     // No more steps and no inputs in StepFailed ...
     assert_eq!(f.step(0.1, 0.05), Error);
@@ -60,8 +57,7 @@ fn model_error_and_fatal() {
     let f = Fmu::initialized(FAILING_GUID, 0.0);
     assert_eq!(f.set_integer(&[FAIL_WITH], &[3]), OK);
     assert_eq!(f.step(0.0, 0.1), Error);
-    f.log
-        .expect(Error, &["fmi2DoStep", "asked to fail with Error"]);
+    f.log.expect(Error, &["fmi2DoStep", "asked to fail with Error"]);
     assert_eq!(f.step(0.0, 0.1), Error);
     f.log.expect(Error, &["fmi2DoStep", "state Error"]);
     assert_eq!(f.get_integer(&[FAIL_WITH]), (OK, vec![3]));
@@ -70,8 +66,7 @@ fn model_error_and_fatal() {
     let f = Fmu::initialized(FAILING_GUID, 0.0);
     assert_eq!(f.set_integer(&[FAIL_WITH], &[4]), OK);
     assert_eq!(f.step(0.0, 0.1), Fatal);
-    f.log
-        .expect(Fatal, &["fmi2DoStep", "asked to fail with Fatal"]);
+    f.log.expect(Fatal, &["fmi2DoStep", "asked to fail with Fatal"]);
     assert_eq!(f.reset(), Error);
     f.log.expect(Error, &["fmi2Reset", "state Fatal"]);
 }
@@ -81,9 +76,7 @@ fn warning_is_a_completed_step() {
     let f = Fmu::initialized(FAILING_GUID, 0.0);
     assert_eq!(f.set_integer(&[FAIL_WITH], &[1]), OK);
     assert_eq!(f.step(0.0, 0.1), Warning);
-    let e = f
-        .log
-        .expect(Warning, &["fmi2DoStep", "asked to fail with Warning"]);
+    let e = f.log.expect(Warning, &["fmi2DoStep", "asked to fail with Warning"]);
     assert_eq!(e.category, "logStatusWarning");
     // The model advanced, so the FMU's time did too: the next step starts at 0.1.
     assert_eq!(f.last_successful_time(), (OK, 0.1));
@@ -98,8 +91,7 @@ fn a_state_json_cannot_carry_is_refused_at_serialization() {
     let (_, mut state) = f.get_state(); // in memory: fine
     let (s, _) = f.serialize(state);
     assert_eq!(s, Error);
-    f.log
-        .expect(Error, &["fmi2SerializedFMUstateSize", "NaN or infinite"]);
+    f.log.expect(Error, &["fmi2SerializedFMUstateSize", "NaN or infinite"]);
     f.free_state(&mut state);
     // Once the model holds finite values only, the round trip works.
     let f = Fmu::initialized(FAILING_GUID, 0.0);

@@ -30,9 +30,7 @@ fn everything_but_free_is_refused(f: &Fmu) {
         ("fmi2GetFMUstate", f.get_state().0),
         ("fmi2SetupExperiment", f.setup(0.0, None)),
         ("fmi2GetRealStatus", f.last_successful_time().0),
-        ("fmi2GetString", unsafe {
-            fmi2GetString(f.c, null(), 0, null_mut())
-        }),
+        ("fmi2GetString", unsafe { fmi2GetString(f.c, null(), 0, null_mut()) }),
     ];
     for (name, status) in calls {
         assert_eq!(status, Error, "{name} after fmi2Fatal");
@@ -46,18 +44,8 @@ fn panic_in_do_step_is_fatal_not_an_abort() {
     assert_eq!(f.step(0.0, 0.1), OK);
     assert_eq!(f.set_boolean(&[BOOM], &[1]), OK);
     assert_eq!(f.step(0.1, 0.1), Fatal);
-    let e = f.log.expect(
-        Fatal,
-        &[
-            "fmi2DoStep",
-            "panic",
-            "do_step was told to panic at t = 0.1",
-        ],
-    );
-    assert_eq!(
-        (e.category.as_str(), e.format.as_str()),
-        ("logStatusFatal", "%s")
-    );
+    let e = f.log.expect(Fatal, &["fmi2DoStep", "panic", "do_step was told to panic at t = 0.1"]);
+    assert_eq!((e.category.as_str(), e.format.as_str()), ("logStatusFatal", "%s"));
     everything_but_free_is_refused(&f);
     // Drop calls fmi2FreeInstance, which is allowed in Fatal.
 }
@@ -66,8 +54,7 @@ fn panic_in_do_step_is_fatal_not_an_abort() {
 fn panic_in_a_setter_is_fatal() {
     let f = Fmu::new(PANICKY_GUID);
     assert_eq!(f.set_real(&[P], &[13.0]), Fatal);
-    f.log
-        .expect(Fatal, &["fmi2SetReal", "set_real was told to panic"]);
+    f.log.expect(Fatal, &["fmi2SetReal", "set_real was told to panic"]);
     everything_but_free_is_refused(&f);
 }
 
@@ -88,13 +75,8 @@ fn panic_at_instantiation_gives_null() {
     std::fs::write(dir.path().join("panic"), "").unwrap();
     let mut o = Options::new(PANICKY_GUID);
     o.resources = Some(format!("file://{}", dir.path().display()));
-    let log = try_instantiate(&o)
-        .err()
-        .expect("a panic in instantiate must give NULL");
-    let e = log.expect(
-        Fatal,
-        &["fmi2Instantiate", "panic", "instantiate was told to panic"],
-    );
+    let log = try_instantiate(&o).err().expect("a panic in instantiate must give NULL");
+    let e = log.expect(Fatal, &["fmi2Instantiate", "panic", "instantiate was told to panic"]);
     assert_eq!(e.format, "%s");
     // The same FMU still instantiates without the marker.
     std::fs::remove_file(dir.path().join("panic")).unwrap();

@@ -116,9 +116,7 @@ fn serialize_deserialize_round_trip() {
 
     // A buffer that is too small is refused, not overrun.
     let mut small = vec![0u8; bytes.len() - 1];
-    let st = unsafe {
-        fmi2SerializeFMUstate(f.c, state, small.as_mut_ptr() as *mut fmi2Byte, small.len())
-    };
+    let st = unsafe { fmi2SerializeFMUstate(f.c, state, small.as_mut_ptr() as *mut fmi2Byte, small.len()) };
     assert_eq!(st, Error);
     f.log.expect(Error, &["fmi2SerializeFMUstate", "too small"]);
     f.free_state(&mut state);
@@ -127,16 +125,8 @@ fn serialize_deserialize_round_trip() {
 
 /// The documented layout of a serialized state: magic | payload length (u64 LE) | FNV-1a 64 (u64 LE) | payload.
 fn frame(payload: &[u8]) -> Vec<u8> {
-    let sum = payload.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    });
-    [
-        &b"PZFMUST1"[..],
-        &(payload.len() as u64).to_le_bytes(),
-        &sum.to_le_bytes(),
-        payload,
-    ]
-    .concat()
+    let sum = payload.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+    [&b"PZFMUST1"[..], &(payload.len() as u64).to_le_bytes(), &sum.to_le_bytes(), payload].concat()
 }
 
 #[test]
@@ -149,10 +139,7 @@ fn deserialize_rejects_garbage_truncation_and_corruption() {
 
     let mut cases: Vec<(String, Vec<u8>)> = vec![
         ("empty".into(), vec![]),
-        (
-            "garbage".into(),
-            b"this is not an FMU state at all, just some bytes".to_vec(),
-        ),
+        ("garbage".into(), b"this is not an FMU state at all, just some bytes".to_vec()),
         ("truncated header".into(), good[..10].to_vec()),
         ("truncated payload".into(), good[..good.len() - 1].to_vec()),
         ("padded".into(), [&good[..], b"x"].concat()),
@@ -180,8 +167,7 @@ fn deserialize_rejects_garbage_truncation_and_corruption() {
         let (s, st) = g.deserialize(&bytes);
         assert_eq!(s, Error, "state {bad_state:#x}");
         assert!(st.is_null());
-        g.log
-            .expect(Error, &["fmi2DeSerializeFMUstate", "impossible clock"]);
+        g.log.expect(Error, &["fmi2DeSerializeFMUstate", "impossible clock"]);
     }
     // The same framing around the untouched payload is accepted (so the forgery above is well made).
     let g = Fmu::initialized(BASIC_GUID, 0.0);
@@ -191,10 +177,7 @@ fn deserialize_rejects_garbage_truncation_and_corruption() {
 
     let g = Fmu::initialized(BASIC_GUID, 0.0);
     let mut st = null_mut();
-    assert_eq!(
-        unsafe { fmi2DeSerializeFMUstate(g.c, null(), 10, &mut st) },
-        Error
-    );
+    assert_eq!(unsafe { fmi2DeSerializeFMUstate(g.c, null(), 10, &mut st) }, Error);
     g.log.expect(Error, &["fmi2DeSerializeFMUstate", "NULL"]);
 }
 
@@ -215,10 +198,7 @@ fn reset_brings_back_just_instantiated() {
     assert_eq!(f.reset(), OK);
     // Start values and time 0 (no SetupExperiment: the default start time).
     assert_eq!(f.enter(), OK);
-    assert_eq!(
-        f.get_real(&[vr::OFFSET, vr::GAIN, vr::U, vr::X]),
-        (OK, vec![0.5, 2.0, 0.0, 0.0])
-    );
+    assert_eq!(f.get_real(&[vr::OFFSET, vr::GAIN, vr::U, vr::X]), (OK, vec![0.5, 2.0, 0.0, 0.0]));
     assert_eq!(f.get_integer(&[vr::MODE, vr::COUNT]), (OK, vec![1, 0]));
     assert_eq!(f.exit(), OK);
     assert_eq!(f.step(0.0, 0.1), OK);
@@ -265,21 +245,12 @@ fn instances_do_not_share_state() {
 }
 
 fn file_uri(p: &std::path::Path) -> String {
-    format!(
-        "file://{}",
-        p.display()
-            .to_string()
-            .replace('%', "%25")
-            .replace(' ', "%20")
-    )
+    format!("file://{}", p.display().to_string().replace('%', "%25").replace(' ', "%20"))
 }
 
 #[test]
 fn start_values_from_resources_are_applied_at_instantiation() {
-    let dir = tempfile::Builder::new()
-        .prefix("res with space ")
-        .tempdir()
-        .unwrap();
+    let dir = tempfile::Builder::new().prefix("res with space ").tempdir().unwrap();
     std::fs::write(
         dir.path().join("start_values.txt"),
         "# identified stage\ngain = 3.5\noffset = -1.25  # um\nmode = 2\nn_sub = 4\nflag = true\nu = 0.75\n",
@@ -290,10 +261,7 @@ fn start_values_from_resources_are_applied_at_instantiation() {
     o.resources = Some(uri.clone());
     let f = try_instantiate(&o).unwrap_or_else(|log| panic!("{:?}", log.entries()));
     assert_eq!(f.enter(), OK);
-    assert_eq!(
-        f.get_real(&[vr::GAIN, vr::OFFSET, vr::U]),
-        (OK, vec![3.5, -1.25, 0.75])
-    );
+    assert_eq!(f.get_real(&[vr::GAIN, vr::OFFSET, vr::U]), (OK, vec![3.5, -1.25, 0.75]));
     assert_eq!(f.get_integer(&[vr::MODE, vr::N_SUB]), (OK, vec![2, 4]));
     assert_eq!(f.get_boolean(&[vr::FLAG]), (OK, vec![1]));
     // They are the instance's start values: a reset keeps them.
@@ -302,10 +270,7 @@ fn start_values_from_resources_are_applied_at_instantiation() {
     assert_eq!(f.enter(), OK);
     assert_eq!(f.real(vr::GAIN), 3.5);
     // Both URI spellings of a local path work (file:/path and file://localhost/path).
-    for uri in [
-        uri.replacen("file://", "file:", 1),
-        uri.replacen("file://", "file://localhost", 1),
-    ] {
+    for uri in [uri.replacen("file://", "file:", 1), uri.replacen("file://", "file://localhost", 1)] {
         let mut o = Options::new(BASIC_GUID);
         o.resources = Some(uri.clone());
         let f = try_instantiate(&o).unwrap_or_else(|log| panic!("{uri}: {:?}", log.entries()));
@@ -315,10 +280,7 @@ fn start_values_from_resources_are_applied_at_instantiation() {
 
     // A bad file makes fmi2Instantiate fail with a message naming the line and the problem.
     for (text, parts) in [
-        (
-            "gain = 1\nnope = 2\n",
-            vec!["start_values.txt line 2", "unknown variable 'nope'"],
-        ),
+        ("gain = 1\nnope = 2\n", vec!["start_values.txt line 2", "unknown variable 'nope'"]),
         ("gain 1\n", vec!["start_values.txt line 1", "cannot read"]),
         ("gain = nan\n", vec!["'gain'", "not finite"]),
         ("mode = 3\n", vec!["not an item of Mode"]),
@@ -326,9 +288,7 @@ fn start_values_from_resources_are_applied_at_instantiation() {
         ("n_sub = 2.5\n", vec!["'n_sub'", "2.5"]),
     ] {
         std::fs::write(dir.path().join("start_values.txt"), text).unwrap();
-        let log = try_instantiate(&o)
-            .err()
-            .unwrap_or_else(|| panic!("{text:?} accepted"));
+        let log = try_instantiate(&o).err().unwrap_or_else(|| panic!("{text:?} accepted"));
         log.expect(Error, &parts);
         for e in log.entries() {
             assert_eq!(e.format, "%s");
@@ -338,15 +298,8 @@ fn start_values_from_resources_are_applied_at_instantiation() {
 
 #[test]
 fn resource_uri_oddities_do_not_crash() {
-    for uri in [
-        "",
-        "http://example.com/x",
-        "file://",
-        "file:///no/such/dir",
-        "file:///tmp/%",
-        "file:///tmp/%aé",
-        "%",
-    ] {
+    for uri in ["", "http://example.com/x", "file://", "file:///no/such/dir", "file:///tmp/%", "file:///tmp/%aé", "%"]
+    {
         let mut o = Options::new(BASIC_GUID);
         o.resources = Some(uri.into());
         let f = try_instantiate(&o).unwrap_or_else(|log| panic!("{uri}: {:?}", log.entries()));
@@ -366,8 +319,7 @@ fn model_description_symbol() {
     // A rejected override: a negative length and the message.
     let ov = CString::new("nope = 1").unwrap();
     let mut buf = vec![0u8; 200];
-    let m =
-        unsafe { fmi_export_model_description(ov.as_ptr(), buf.as_mut_ptr() as *mut _, buf.len()) };
+    let m = unsafe { fmi_export_model_description(ov.as_ptr(), buf.as_mut_ptr() as *mut _, buf.len()) };
     assert!(m < 0);
     let msg = String::from_utf8_lossy(&buf[..(-m) as usize]).into_owned();
     assert!(msg.contains("'nope'"), "{msg}");
@@ -378,17 +330,10 @@ fn documentation_symbol() {
     let n = unsafe { fmi_export_documentation(null_mut(), 0) };
     assert!(n > 0);
     let mut buf = vec![0u8; n as usize + 10];
-    assert_eq!(
-        unsafe { fmi_export_documentation(buf.as_mut_ptr() as *mut _, buf.len()) },
-        n
-    );
+    assert_eq!(unsafe { fmi_export_documentation(buf.as_mut_ptr() as *mut _, buf.len()) }, n);
     let html = String::from_utf8(buf[..n as usize].to_vec()).unwrap();
     for v in models::BASIC_VARIABLES {
-        assert!(
-            html.contains(&format!("<td>{}</td>", v.name)),
-            "{} missing",
-            v.name
-        );
+        assert!(html.contains(&format!("<td>{}</td>", v.name)), "{} missing", v.name);
     }
     // The description with markup is escaped, not injected.
     assert!(html.contains("input &lt;with&gt;"), "{html}");
@@ -479,10 +424,7 @@ fn apply(
     // (legal in this state, arguments good, state after success)
     let (legal, good, next, got): (bool, bool, S, fmi2Status) = match o {
         Op::Restart => {
-            let got = [f.reset(), f.setup(0.0, None), f.enter(), f.exit()]
-                .into_iter()
-                .max()
-                .unwrap();
+            let got = [f.reset(), f.setup(0.0, None), f.enter(), f.exit()].into_iter().max().unwrap();
             *time = 0.0;
             (any, true, StepComplete, got)
         }
@@ -498,12 +440,7 @@ fn apply(
             }
             (*s == StepComplete, ok, StepComplete, got)
         }
-        Op::Terminate => (
-            matches!(*s, StepComplete | ErrorState),
-            true,
-            Terminated,
-            f.terminate(),
-        ),
+        Op::Terminate => (matches!(*s, StepComplete | ErrorState), true, Terminated, f.terminate()),
         Op::Reset => {
             let got = f.reset();
             if got == OK {
@@ -512,30 +449,16 @@ fn apply(
             (any, true, Instantiated, got)
         }
         Op::GetReal { bad_vr } => {
-            let vrs: &[u32] = if *bad_vr {
-                &[vr::X, 99]
-            } else {
-                &[vr::X, vr::Y, vr::C]
-            };
+            let vrs: &[u32] = if *bad_vr { &[vr::X, 99] } else { &[vr::X, vr::Y, vr::C] };
             let (got, v) = f.get_real(vrs);
             if got == OK {
                 assert!(v.iter().all(|x| x.is_finite()), "{v:?}");
             }
             (gettable, !bad_vr, *s, got)
         }
-        Op::SetInput { nan } => (
-            settable,
-            !nan,
-            *s,
-            f.set_real(&[vr::U], &[if *nan { f64::NAN } else { 0.5 }]),
-        ),
+        Op::SetInput { nan } => (settable, !nan, *s, f.set_real(&[vr::U], &[if *nan { f64::NAN } else { 0.5 }])),
         // A fixed parameter: only before the end of initialisation.
-        Op::SetFixed => (
-            settable,
-            matches!(*s, Instantiated | InitMode),
-            *s,
-            f.set_real(&[vr::OFFSET], &[1.0]),
-        ),
+        Op::SetFixed => (settable, matches!(*s, Instantiated | InitMode), *s, f.set_real(&[vr::OFFSET], &[1.0])),
         Op::SetTunable => (settable, true, *s, f.set_integer(&[vr::N_SUB], &[3])),
         Op::GetState => {
             let (got, st) = f.get_state();
@@ -569,23 +492,12 @@ fn apply(
             }
             None => (any, true, *s, OK),
         },
-        Op::DebugLogging { bad } => (
-            any,
-            !bad,
-            *s,
-            f.debug_logging(true, if *bad { &["nope"] } else { &["logCalls"] }),
-        ),
+        Op::DebugLogging { bad } => {
+            (any, !bad, *s, f.debug_logging(true, if *bad { &["nope"] } else { &["logCalls"] }))
+        }
         Op::Unsupported => (gettable, false, *s, unsafe {
             let mut dz = [0.0];
-            fmi2GetDirectionalDerivative(
-                f.c,
-                [vr::U].as_ptr(),
-                1,
-                [vr::Y].as_ptr(),
-                1,
-                [1.0].as_ptr(),
-                dz.as_mut_ptr(),
-            )
+            fmi2GetDirectionalDerivative(f.c, [vr::U].as_ptr(), 1, [vr::Y].as_ptr(), 1, [1.0].as_ptr(), dz.as_mut_ptr())
         }),
     };
     let expected = if legal && good { OK } else { Error };

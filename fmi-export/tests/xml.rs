@@ -11,9 +11,7 @@ use roxmltree::{Document, Node};
 use std::collections::HashMap;
 
 fn child<'a, 'i>(n: Node<'a, 'i>, tag: &str) -> Node<'a, 'i> {
-    n.children()
-        .find(|c| c.has_tag_name(tag))
-        .unwrap_or_else(|| panic!("no <{tag}> in <{}>", n.tag_name().name()))
+    n.children().find(|c| c.has_tag_name(tag)).unwrap_or_else(|| panic!("no <{tag}> in <{}>", n.tag_name().name()))
 }
 
 fn elements<'a, 'i>(n: Node<'a, 'i>, tag: &str) -> Vec<Node<'a, 'i>> {
@@ -44,11 +42,7 @@ fn generated_xml_is_well_formed_and_complete() {
     assert_eq!(root.attribute("guid"), Some(models::BASIC_GUID));
     let cs = child(root, "CoSimulation");
     assert_eq!(cs.attribute("modelIdentifier"), Some("Basic"));
-    for flag in [
-        "canHandleVariableCommunicationStepSize",
-        "canGetAndSetFMUstate",
-        "canSerializeFMUstate",
-    ] {
+    for flag in ["canHandleVariableCommunicationStepSize", "canGetAndSetFMUstate", "canSerializeFMUstate"] {
         assert_eq!(cs.attribute(flag), Some("true"), "{flag}");
     }
     assert!(root.children().all(|c| !c.has_tag_name("ModelExchange")));
@@ -56,16 +50,11 @@ fn generated_xml_is_well_formed_and_complete() {
     let vars = variables(root);
     assert_eq!(vars.len(), models::BASIC_VARIABLES.len());
     // The description with markup and '%' survives escaping.
-    assert_eq!(
-        vars["u"].1.attribute("description"),
-        Some("input <with> \"markup\" & 100%")
-    );
+    assert_eq!(vars["u"].1.attribute("description"), Some("input <with> \"markup\" & 100%"));
 
     // Units: every unit used is defined.
-    let units: Vec<&str> = elements(child(root, "UnitDefinitions"), "Unit")
-        .iter()
-        .map(|u| u.attribute("name").unwrap())
-        .collect();
+    let units: Vec<&str> =
+        elements(child(root, "UnitDefinitions"), "Unit").iter().map(|u| u.attribute("name").unwrap()).collect();
     for (name, (_, v)) in &vars {
         if let Some(u) = typed(*v).attribute("unit") {
             assert!(units.contains(&u), "{name} uses undefined unit {u}");
@@ -77,36 +66,21 @@ fn generated_xml_is_well_formed_and_complete() {
         .unwrap();
     let base = child(um, "BaseUnit");
     assert_eq!(
-        (
-            base.attribute("m"),
-            base.attribute("factor").map(|f| f.parse::<f64>().unwrap())
-        ),
+        (base.attribute("m"), base.attribute("factor").map(|f| f.parse::<f64>().unwrap())),
         (Some("1"), Some(1e-6))
     );
 
     // Enumerations: the declared type exists, with its items.
     let types = elements(child(root, "TypeDefinitions"), "SimpleType");
-    let mode = types
-        .iter()
-        .find(|t| t.attribute("name") == Some("Mode"))
-        .expect("SimpleType Mode");
+    let mode = types.iter().find(|t| t.attribute("name") == Some("Mode")).expect("SimpleType Mode");
     let items: Vec<(&str, i32)> = elements(child(*mode, "Enumeration"), "Item")
         .iter()
-        .map(|i| {
-            (
-                i.attribute("name").unwrap(),
-                i.attribute("value").unwrap().parse().unwrap(),
-            )
-        })
+        .map(|i| (i.attribute("name").unwrap(), i.attribute("value").unwrap().parse().unwrap()))
         .collect();
     assert_eq!(items, vec![("Slow", 1), ("Fast", 2), ("Frozen", 4)]);
     let m = typed(vars["mode"].1);
     assert_eq!(
-        (
-            m.tag_name().name(),
-            m.attribute("declaredType"),
-            m.attribute("start")
-        ),
+        (m.tag_name().name(), m.attribute("declaredType"), m.attribute("start")),
         ("Enumeration", Some("Mode"), Some("1"))
     );
 
@@ -116,21 +90,13 @@ fn generated_xml_is_well_formed_and_complete() {
     assert_eq!(typed(vars["enabled"].1).attribute("start"), Some("true"));
     assert_eq!(typed(vars["flag"].1).attribute("start"), Some("false"));
     assert_eq!(typed(vars["n_sub"].1).attribute("start"), Some("1"));
-    assert_eq!(
-        typed(vars["gain"].1)
-            .attribute("start")
-            .map(|s| s.parse::<f64>().unwrap()),
-        Some(2.0)
-    );
+    assert_eq!(typed(vars["gain"].1).attribute("start").map(|s| s.parse::<f64>().unwrap()), Some(2.0));
     for (name, (_, v)) in &vars {
         let start = typed(*v).attribute("start");
         match v.attribute("causality") {
             Some("output") => {
                 assert_eq!(v.attribute("initial"), Some("calculated"), "{name}");
-                assert_eq!(
-                    start, None,
-                    "calculated output {name} must not have a start"
-                );
+                assert_eq!(start, None, "calculated output {name} must not have a start");
             }
             Some("input") | Some("parameter") => assert!(start.is_some(), "{name} needs a start"),
             _ => {}
@@ -147,20 +113,14 @@ fn generated_xml_is_well_formed_and_complete() {
     // ModelStructure: every output in Outputs (in index order) and InitialUnknowns; dependencies.
     let ms = child(root, "ModelStructure");
     let outputs: Vec<usize> = {
-        let mut o: Vec<usize> = vars
-            .values()
-            .filter(|(_, v)| v.attribute("causality") == Some("output"))
-            .map(|(i, _)| *i)
-            .collect();
+        let mut o: Vec<usize> =
+            vars.values().filter(|(_, v)| v.attribute("causality") == Some("output")).map(|(i, _)| *i).collect();
         o.sort();
         o
     };
     for section in ["Outputs", "InitialUnknowns"] {
         let unknowns = elements(child(ms, section), "Unknown");
-        let idx: Vec<usize> = unknowns
-            .iter()
-            .map(|u| u.attribute("index").unwrap().parse().unwrap())
-            .collect();
+        let idx: Vec<usize> = unknowns.iter().map(|u| u.attribute("index").unwrap().parse().unwrap()).collect();
         assert_eq!(idx, outputs, "{section}");
     }
     let deps = |section: &str, name: &str| {
@@ -169,50 +129,32 @@ fn generated_xml_is_well_formed_and_complete() {
             .into_iter()
             .find(|u| u.attribute("index") == Some(i.as_str()))
             .map(|u| {
-                (
-                    u.attribute("dependencies").map(str::to_string),
-                    u.attribute("dependenciesKind").map(str::to_string),
-                )
+                (u.attribute("dependencies").map(str::to_string), u.attribute("dependenciesKind").map(str::to_string))
             })
             .unwrap()
     };
     let u_index = vars["u"].0.to_string();
-    assert_eq!(
-        deps("Outputs", "y"),
-        (Some(u_index.clone()), Some("dependent".into()))
-    );
+    assert_eq!(deps("Outputs", "y"), (Some(u_index.clone()), Some("dependent".into())));
     assert_eq!(deps("Outputs", "x"), (Some(String::new()), None));
     assert_eq!(deps("Outputs", "count"), (Some(String::new()), None));
     assert_eq!(deps("InitialUnknowns", "x").0, Some(String::new()));
 
     // LogCategories: the layer's own and the model's.
-    let cats: Vec<&str> = elements(child(root, "LogCategories"), "Category")
-        .iter()
-        .map(|c| c.attribute("name").unwrap())
-        .collect();
-    for c in [
-        "logStatusWarning",
-        "logStatusError",
-        "logStatusFatal",
-        "logCalls",
-        "logModel",
-    ] {
+    let cats: Vec<&str> =
+        elements(child(root, "LogCategories"), "Category").iter().map(|c| c.attribute("name").unwrap()).collect();
+    for c in ["logStatusWarning", "logStatusError", "logStatusFatal", "logCalls", "logModel"] {
         assert!(cats.contains(&c), "{c} missing from {cats:?}");
     }
     let de = child(root, "DefaultExperiment");
-    assert_eq!(
-        de.attribute("stepSize").map(|s| s.parse::<f64>().unwrap()),
-        Some(1e-3)
-    );
+    assert_eq!(de.attribute("stepSize").map(|s| s.parse::<f64>().unwrap()), Some(1e-3));
     assert!(check_table(&<Basic as fmi_export::Model>::INFO).is_empty());
 }
 
 #[test]
 fn start_value_overrides() {
-    let xml = model_description_with::<Basic>(
-        "# comment\ngain = 3.25\n mode = 4 \nflag = true\nn_sub=7\noffset = -1e-3",
-    )
-    .unwrap();
+    let xml =
+        model_description_with::<Basic>("# comment\ngain = 3.25\n mode = 4 \nflag = true\nn_sub=7\noffset = -1e-3")
+            .unwrap();
     let doc = Document::parse(&xml).unwrap();
     let vars = variables(doc.root_element());
     let start = |n: &str| typed(vars[n].1).attribute("start").unwrap().to_string();
@@ -226,10 +168,7 @@ fn start_value_overrides() {
     let xml = model_description_with::<Basic>("gain = 1\ngain = 5").unwrap();
     assert!(xml.contains(r#"start="5.0""#), "{xml}");
     // Empty overrides are the plain description.
-    assert_eq!(
-        model_description_with::<Basic>("").unwrap(),
-        model_description::<Basic>()
-    );
+    assert_eq!(model_description_with::<Basic>("").unwrap(), model_description::<Basic>());
 }
 
 #[test]
@@ -260,10 +199,7 @@ fn bad_overrides_are_rejected_with_the_reason() {
 }
 
 const BROKEN_UNITS: &[Unit] = &[Unit::new("V", 1, 2, -3, -1, 1.0)];
-const BROKEN_ENUMS: &[EnumType] = &[EnumType {
-    name: "E",
-    items: &[("A", 1, ""), ("B", 2, "")],
-}];
+const BROKEN_ENUMS: &[EnumType] = &[EnumType { name: "E", items: &[("A", 1, ""), ("B", 2, "")] }];
 const BROKEN: ModelInfo = ModelInfo {
     model_name: "Broken",
     model_identifier: "Broken",
@@ -279,14 +215,8 @@ const BROKEN: ModelInfo = ModelInfo {
         Variable::input("b", 0, 0.0),       // duplicate vr
         Variable::input("2bad", 2, 0.0),    // not an identifier
         Variable::input("has.dot", 3, 0.0), // not flat
-        Variable {
-            start: None,
-            ..Variable::parameter("p_nostart", 4, 0.0)
-        }, // parameter without start
-        Variable {
-            start: Some(1.0),
-            ..Variable::output("out_start", 5)
-        }, // output with start
+        Variable { start: None, ..Variable::parameter("p_nostart", 4, 0.0) }, // parameter without start
+        Variable { start: Some(1.0), ..Variable::output("out_start", 5) }, // output with start
         Variable::output("out_unit", 6).unit("furlong"), // undefined unit
         Variable::fixed("en", 7, VarType::Enumeration("Nope"), 1.0), // undefined enumeration
         Variable::output("out_dep", 8).depends_on(&["a", "ghost"]), // not inputs
@@ -295,11 +225,9 @@ const BROKEN: ModelInfo = ModelInfo {
         Variable::fixed("en_item", 11, VarType::Enumeration("E"), 3.0), // start not an item
         Variable::input("int_cont", 12, 0.0).ty(VarType::Integer), // Integer cannot be continuous
         Variable::parameter("par_cont", 13, 0.0).variability(Variability::Continuous), // parameter must be fixed/tunable
-        Variable::input("in_fixed", 14, 0.0).variability(Variability::Fixed), // input cannot be fixed
-        Variable::parameter("int_unit", 15, 1.0)
-            .ty(VarType::Integer)
-            .unit("V"), // only Real has a unit
-        Variable::parameter("minmax", 16, 1.0).min(2.0).max(0.0),             // min > max
+        Variable::input("in_fixed", 14, 0.0).variability(Variability::Fixed),          // input cannot be fixed
+        Variable::parameter("int_unit", 15, 1.0).ty(VarType::Integer).unit("V"),       // only Real has a unit
+        Variable::parameter("minmax", 16, 1.0).min(2.0).max(0.0),                      // min > max
         Variable {
             causality: Causality::Parameter,
             ..Variable::parameter("par_const", 17, 0.0).variability(Variability::Constant)
@@ -336,10 +264,7 @@ fn check_table_reports_every_problem() {
         "'par_const'",
     ];
     for e in expect {
-        assert!(
-            problems.iter().any(|p| p.contains(e)),
-            "missing problem {e:?} in {problems:#?}"
-        );
+        assert!(problems.iter().any(|p| p.contains(e)), "missing problem {e:?} in {problems:#?}");
     }
     // One problem per entry of the list above: nothing else is flagged (e.g. the good 'a').
     assert_eq!(problems.len(), expect.len(), "{problems:#?}");
@@ -361,19 +286,12 @@ impl fmi_export::Model for Rare {
         log_categories: &[],
         variables: &[
             Variable::input("u", 0, 0.0),
-            Variable {
-                causality: Causality::Local,
-                start: Some(1.0),
-                ..Variable::output("l", 1)
-            },
+            Variable { causality: Causality::Local, start: Some(1.0), ..Variable::output("l", 1) },
             Variable {
                 causality: Causality::CalculatedParameter,
                 ..Variable::output("cp", 2).variability(Variability::Fixed)
             },
-            Variable {
-                start: Some(3.0),
-                ..Variable::output("k", 3).variability(Variability::Constant)
-            },
+            Variable { start: Some(3.0), ..Variable::output("k", 3).variability(Variability::Constant) },
             Variable::output("y", 4).depends_on(&["u"]),
             Variable {
                 causality: Causality::Local,
@@ -421,10 +339,7 @@ fn initial_attributes_and_initial_unknowns_of_rarer_rows() {
     assert_eq!(initial("y"), Some("calculated"));
     let ms = child(root, "ModelStructure");
     let idx = |section: &str| -> Vec<usize> {
-        elements(child(ms, section), "Unknown")
-            .iter()
-            .map(|u| u.attribute("index").unwrap().parse().unwrap())
-            .collect()
+        elements(child(ms, section), "Unknown").iter().map(|u| u.attribute("index").unwrap().parse().unwrap()).collect()
     };
     // Outputs: every output, the constant too. InitialUnknowns: calculated outputs and calculated parameters.
     assert_eq!(idx("Outputs"), vec![vars["k"].0, vars["y"].0]);

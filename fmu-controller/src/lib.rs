@@ -5,7 +5,9 @@
 //! and held over the step; the sample time is the communication step size.
 #![allow(non_snake_case)] // the library is named after its modelIdentifier, as FMI requires
 use fmi_export::{units, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability, Variable};
-use piezo_models::control::{Algorithm, Controller, ControllerConfig, ControllerInputs, ControllerOutputs, PidForm, SurfaceForm};
+use piezo_models::control::{
+    Algorithm, Controller, ControllerConfig, ControllerInputs, ControllerOutputs, PidForm, SurfaceForm,
+};
 use piezo_models::oustaloup::GainConvention;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -328,7 +330,11 @@ mod tests {
     fn table_is_valid_and_starts_match_the_default_config() {
         assert_eq!(fmi_export::xml::check_table(&INFO), Vec::<String>::new());
         let m = StageController::instantiate(None).unwrap();
-        assert_eq!(m.config(), ControllerConfig::default(), "table start values drifted from ControllerConfig::default()");
+        assert_eq!(
+            m.config(),
+            ControllerConfig::default(),
+            "table start values drifted from ControllerConfig::default()"
+        );
     }
 
     #[test]
@@ -339,7 +345,11 @@ mod tests {
             m.initialize(0.0).unwrap();
             let mut c = Controller::new(m.config(), 1e-4).unwrap();
             for k in 0..300 {
-                let inp = ControllerInputs { x_ref: 10.0 + (k as f64 * 0.01).sin(), dx_ref: 100.0 * (k as f64 * 0.01).cos(), x_meas: 9.0 };
+                let inp = ControllerInputs {
+                    x_ref: 10.0 + (k as f64 * 0.01).sin(),
+                    dx_ref: 100.0 * (k as f64 * 0.01).cos(),
+                    x_meas: 9.0,
+                };
                 m.set_real(vr::X_REF, inp.x_ref).unwrap();
                 m.set_real(vr::DX_REF, inp.dx_ref).unwrap();
                 m.set_real(vr::X_MEAS, inp.x_meas).unwrap();

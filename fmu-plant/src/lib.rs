@@ -48,10 +48,7 @@ pub mod vr {
 
 macro_rules! coeff {
     ($name:literal, $vr:expr, $start:expr, $unit:literal, $d:literal) => {
-        Variable::parameter($name, $vr, $start)
-            .variability(fmi_export::Variability::Fixed)
-            .unit($unit)
-            .describe($d)
+        Variable::parameter($name, $vr, $start).variability(fmi_export::Variability::Fixed).unit($unit).describe($d)
     };
 }
 
@@ -66,12 +63,20 @@ const PLANT_MODEL: EnumType = EnumType {
 /// The variable table: the one source of truth for modelDescription.xml. Start values are the nominal
 /// stage of NOTES.md section 2 (a test checks they equal `PlantConfig::default()`).
 pub const VARIABLES: &[Variable] = &[
-    Variable::input("u", vr::U, 0.0).unit("V").describe("Control voltage at the DAC (before the 15x amplifier), held over the step"),
+    Variable::input("u", vr::U, 0.0)
+        .unit("V")
+        .describe("Control voltage at the DAC (before the 15x amplifier), held over the step"),
     Variable::input("phi", vr::PHI, 0.0).unit("um/s").describe("Lumped disturbance phi of eq. 7"),
-    Variable::output("x", vr::X).unit("um").no_feedthrough().describe("Measured displacement (flexure, ADC and sensor noise applied)"),
+    Variable::output("x", vr::X)
+        .unit("um")
+        .no_feedthrough()
+        .describe("Measured displacement (flexure, ADC and sensor noise applied)"),
     Variable::output("h", vr::H).unit("V").no_feedthrough().describe("Duhem hysteresis state h (eq. 7)"),
     Variable::output("v_amp", vr::V_AMP).unit("V").no_feedthrough().describe("Amplifier output voltage at the stage"),
-    Variable::output("x_true", vr::X_TRUE).unit("um").no_feedthrough().describe("True displacement of the platform (before sensor effects)"),
+    Variable::output("x_true", vr::X_TRUE)
+        .unit("um")
+        .no_feedthrough()
+        .describe("True displacement of the platform (before sensor effects)"),
     coeff!("a0", vr::A0, -2000.0, "1/s", "a0 of eq. 7"),
     coeff!("a1", vr::A1, 6140.0, "um/(V.s)", "a1 of eq. 7 (must be non-zero)"),
     coeff!("a2", vr::A2, 3380.0, "um/(V.s)", "a2 of eq. 7"),
@@ -92,20 +97,35 @@ pub const VARIABLES: &[Variable] = &[
     coeff!("g5", vr::G0 + 5, 0.0, "1/V5", "g5"),
     coeff!("g6", vr::G0 + 6, 0.0, "1/V6", "g6"),
     coeff!("g7", vr::G0 + 7, 0.0, "1/V7", "g7"),
-    Variable::fixed("flexure", vr::FLEXURE, VarType::Boolean, 0.0).describe("Enable the flexure mode (unity DC gain second-order)"),
+    Variable::fixed("flexure", vr::FLEXURE, VarType::Boolean, 0.0)
+        .describe("Enable the flexure mode (unity DC gain second-order)"),
     coeff!("f_n", vr::F_N, 1500.0, "Hz", "Unloaded natural frequency; loaded: f_n / sqrt(1 + m_load/m_eff)").min(1e-3),
     coeff!("zeta", vr::ZETA, 0.3, "1", "Damping ratio of the flexure mode").min(0.0),
     coeff!("m_load", vr::M_LOAD, 0.0, "kg", "Payload on the stage").min(0.0),
     coeff!("m_eff", vr::M_EFF, 0.5, "kg", "Effective moving mass of the unloaded stage").min(1e-9),
     coeff!("amp_gain", vr::AMP_GAIN, 15.0, "1", "Amplifier gain (stage V per DAC V)"),
-    Variable::fixed("amp_saturation", vr::AMP_SATURATION, VarType::Boolean, 0.0).describe("Clamp the amplifier output to [v_min, v_max]"),
+    Variable::fixed("amp_saturation", vr::AMP_SATURATION, VarType::Boolean, 0.0)
+        .describe("Clamp the amplifier output to [v_min, v_max]"),
     coeff!("v_min", vr::V_MIN, 0.0, "V", "Amplifier output lower limit"),
     coeff!("v_max", vr::V_MAX, 150.0, "V", "Amplifier output upper limit"),
-    coeff!("slew_rate", vr::SLEW_RATE, 0.0, "V/s", "Amplifier slew limit at the stage (0 = off; 100 mA into 3.6 uF is 2.8e4 V/s)").min(0.0),
-    Variable::fixed("dac_bits", vr::DAC_BITS, VarType::Integer, 0.0).min(0.0).max(32.0).describe("DAC resolution in bits applied to u (0 = ideal)"),
+    coeff!(
+        "slew_rate",
+        vr::SLEW_RATE,
+        0.0,
+        "V/s",
+        "Amplifier slew limit at the stage (0 = off; 100 mA into 3.6 uF is 2.8e4 V/s)"
+    )
+    .min(0.0),
+    Variable::fixed("dac_bits", vr::DAC_BITS, VarType::Integer, 0.0)
+        .min(0.0)
+        .max(32.0)
+        .describe("DAC resolution in bits applied to u (0 = ideal)"),
     coeff!("dac_min", vr::DAC_MIN, 0.0, "V", "DAC range lower end"),
     coeff!("dac_max", vr::DAC_MAX, 10.0, "V", "DAC range upper end"),
-    Variable::fixed("adc_bits", vr::ADC_BITS, VarType::Integer, 0.0).min(0.0).max(32.0).describe("Sensor ADC resolution in bits applied to x (0 = ideal)"),
+    Variable::fixed("adc_bits", vr::ADC_BITS, VarType::Integer, 0.0)
+        .min(0.0)
+        .max(32.0)
+        .describe("Sensor ADC resolution in bits applied to x (0 = ideal)"),
     coeff!("adc_min", vr::ADC_MIN, -40.0, "um", "ADC range lower end, in um"),
     coeff!("adc_max", vr::ADC_MAX, 40.0, "um", "ADC range upper end, in um"),
     coeff!("noise_rms", vr::NOISE_RMS, 0.0, "nm", "Sensor noise, RMS (white Gaussian, one sample per step)").min(0.0),
@@ -113,7 +133,8 @@ pub const VARIABLES: &[Variable] = &[
     coeff!("x0", vr::X0, 0.0, "um", "Initial displacement"),
     coeff!("h0", vr::H0, 0.0, "V", "Initial hysteresis state"),
     coeff!("u0", vr::U0, 0.0, "V", "Input held before the start time"),
-    Variable::fixed("model", vr::MODEL, VarType::Enumeration("PlantModel"), 1.0).describe("Linear dynamics: Duhem (eq. 7) or ThirdOrder (eq. 4)"),
+    Variable::fixed("model", vr::MODEL, VarType::Enumeration("PlantModel"), 1.0)
+        .describe("Linear dynamics: Duhem (eq. 7) or ThirdOrder (eq. 4)"),
 ];
 
 const DOC: &str = r#"
@@ -311,7 +332,10 @@ mod tests {
     /// The committed modelDescription/PiezoStage.xml must be what the code generates.
     #[test]
     fn model_description_is_up_to_date() {
-        fmi_export::xml::assert_committed::<PiezoStage>(concat!(env!("CARGO_MANIFEST_DIR"), "/../modelDescription/PiezoStage.xml"));
+        fmi_export::xml::assert_committed::<PiezoStage>(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../modelDescription/PiezoStage.xml"
+        ));
     }
 
     #[test]

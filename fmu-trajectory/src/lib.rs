@@ -36,7 +36,8 @@ pub const VARIABLES: &[Variable] = &[
     par!("frequency", vr::FREQUENCY, 1.0, "Hz", "Sine frequency (paper: 1, 50, 100)"),
     par!("phase", vr::PHASE, -std::f64::consts::FRAC_PI_2, "rad", "Sine phase (paper: -pi/2)"),
     par!("offset", vr::OFFSET, 18.0, "um", "Sine offset (paper: 18)"),
-    par!("segment", vr::SEGMENT, 0.2, "s", "Complex triangle: time between vertices 0, 20, 8, 36, 14, 28, 4, 16 um").min(1e-9),
+    par!("segment", vr::SEGMENT, 0.2, "s", "Complex triangle: time between vertices 0, 20, 8, 36, 14, 28, 4, 16 um")
+        .min(1e-9),
     par!("step_low", vr::STEP_LOW, 0.0, "um", "Steps: low level"),
     par!("step_high", vr::STEP_HIGH, 18.0, "um", "Steps: high level"),
     par!("step_period", vr::STEP_PERIOD, 0.5, "s", "Steps: period of the low/high square wave").min(1e-9),
@@ -95,13 +96,19 @@ pub struct TrajectoryGenerator {
 impl TrajectoryGenerator {
     fn build(&self) -> Result<Trajectory, String> {
         let t = match self.kind {
-            1 => Trajectory::Sine { amplitude: self.amplitude, frequency_hz: self.frequency, phase: self.phase, offset: self.offset },
+            1 => Trajectory::Sine {
+                amplitude: self.amplitude,
+                frequency_hz: self.frequency,
+                phase: self.phase,
+                offset: self.offset,
+            },
             2 => Trajectory::Triangle(ComplexTriangle { segment_s: self.segment, ..ComplexTriangle::default() }),
             3 => {
                 let half = self.step_period / 2.0;
                 // Enough square-wave periods for any run this FMU is used in; held after the last.
                 let n = 20_000usize;
-                let pts = (0..2 * n).map(|i| (i as f64 * half, if i % 2 == 0 { self.step_low } else { self.step_high }));
+                let pts =
+                    (0..2 * n).map(|i| (i as f64 * half, if i % 2 == 0 { self.step_low } else { self.step_high }));
                 Trajectory::Steps(pts.collect())
             }
             4 => self.table.clone().ok_or("kind = Table but the FMU has no resources/table.csv")?,
@@ -118,8 +125,12 @@ impl Model for TrajectoryGenerator {
     fn instantiate(resources: Option<&Path>) -> ModelResult<Self> {
         let table = match resources.map(|r| r.join("table.csv")).filter(|p| p.is_file()) {
             Some(p) => {
-                let text = std::fs::read_to_string(&p).map_err(|e| ModelError::error(format!("{}: {e}", p.display())))?;
-                Some(Trajectory::table_from_csv(&text).map_err(|e| ModelError::error(format!("{}: {e}", p.display())))?)
+                let text =
+                    std::fs::read_to_string(&p).map_err(|e| ModelError::error(format!("{}: {e}", p.display())))?;
+                Some(
+                    Trajectory::table_from_csv(&text)
+                        .map_err(|e| ModelError::error(format!("{}: {e}", p.display())))?,
+                )
             }
             None => None,
         };

@@ -37,14 +37,7 @@ pub struct StageParams {
 
 impl From<&DuhemParams> for DuhemToml {
     fn from(p: &DuhemParams) -> Self {
-        DuhemToml {
-            a0: p.a0,
-            a1: p.a1,
-            a2: p.a2,
-            alpha: p.alpha,
-            f: p.f[..=p.p].to_vec(),
-            g: p.g[..=p.q].to_vec(),
-        }
+        DuhemToml { a0: p.a0, a1: p.a1, a2: p.a2, alpha: p.alpha, f: p.f[..=p.p].to_vec(), g: p.g[..=p.q].to_vec() }
     }
 }
 
@@ -88,7 +81,8 @@ impl DuhemToml {
 impl StageParams {
     pub fn load(path: &Path) -> Result<StageParams> {
         let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-        let p: StageParams = toml::from_str(&text).with_context(|| format!("{}: not a valid PARAMS.toml", path.display()))?;
+        let p: StageParams =
+            toml::from_str(&text).with_context(|| format!("{}: not a valid PARAMS.toml", path.display()))?;
         p.duhem.to_params().with_context(|| format!("{}: bad parameters", path.display()))?;
         Ok(p)
     }

@@ -413,9 +413,11 @@ fn read_parameter_set(set: roxmltree::Node<'_, '_>, file: &Path) -> Result<Vec<(
             },
             "Enumeration" => match text.trim().parse::<i32>() {
                 Ok(i) => Some(Value::Integer(i)),
-                Err(_) => return Err(bad(format!(
+                Err(_) => {
+                    return Err(bad(format!(
                     "parameter '{name}': Enumeration by item name ('{text}') is not supported; give its integer value"
-                ))),
+                )))
+                }
             },
             "String" => continue,
             other => return Err(bad(format!("parameter '{name}': unknown value type ssv:{other}"))),

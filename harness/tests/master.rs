@@ -270,7 +270,14 @@ fn a_crashing_fmu_is_named_with_its_call() {
     // The crashed processes could not remove their unpack directories; the next load sweeps them.
     assert!(!list_dir(&e.tmp).is_empty(), "a crash leaves its unpack directory");
     let ok = build_test_fmu(&e.root, "Fine", &[]);
-    let o = harness_bin().arg("simulate").arg(&ok).args(["--step", "0.1", "--temp-dir"]).arg(&e.tmp).current_dir(&e.root).output().unwrap();
+    let o = harness_bin()
+        .arg("simulate")
+        .arg(&ok)
+        .args(["--step", "0.1", "--temp-dir"])
+        .arg(&e.tmp)
+        .current_dir(&e.root)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(list_dir(&e.tmp).is_empty(), "stale directories of dead processes are removed: {:?}", list_dir(&e.tmp));
 }

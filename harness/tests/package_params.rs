@@ -3,7 +3,8 @@
 use harness::fmu::{Fmu, LoadOptions, Value};
 use std::path::Path;
 
-const PARAMS: &str = "[duhem]\na0 = -1500.0\na1 = 5000.0\na2 = 4000.0\nalpha = 0.5\nf = [-1.0, 0.8, 0.01]\ng = [0.3, 0.02]\n";
+const PARAMS: &str =
+    "[duhem]\na0 = -1500.0\na1 = 5000.0\na2 = 4000.0\nalpha = 0.5\nf = [-1.0, 0.8, 0.01]\ng = [0.3, 0.02]\n";
 
 fn package(dir: &Path, params: &str) -> anyhow::Result<Vec<std::path::PathBuf>> {
     let p = dir.join("PARAMS.toml");

@@ -133,7 +133,8 @@ fn a_params_file_reaches_both_the_plant_and_the_controllers_model() {
         let p = prepare(&s, &PlantArgs::default(), None).unwrap();
         run_prepared(&p, &RunOptions::default()).unwrap().summary.metrics.rms_um
     };
-    let params = "[duhem]\na0 = -1800.0\na1 = 6500.0\na2 = 3000.0\nalpha = 0.35\nf = [-1.9, 0.9, 0.01]\ng = [0.3, 0.01]\n";
+    let params =
+        "[duhem]\na0 = -1800.0\na1 = 6500.0\na2 = 3000.0\nalpha = 0.35\nf = [-1.9, 0.9, 0.01]\ng = [0.3, 0.01]\n";
     std::fs::write(tmp.path().join("P.toml"), params).unwrap();
     let body = "duration = 0.05\n[reference]\nkind = \"sine\"\nfrequency_hz = 100.0\n";
     let base = run(body);
@@ -161,7 +162,9 @@ fn an_emulated_daq_runs_the_scenarios_stage_too() {
     };
     // The emulator child is the harness binary (a test's current_exe is the test itself).
     let exe = env!("CARGO_BIN_EXE_harness");
-    let body = format!("duration = 0.05\n[reference]\nkind = \"sine\"\nfrequency_hz = 100.0\n[hil.emulator]\nexe = \"{exe}\"\n");
+    let body = format!(
+        "duration = 0.05\n[reference]\nkind = \"sine\"\nfrequency_hz = 100.0\n[hil.emulator]\nexe = \"{exe}\"\n"
+    );
     let changed = format!("{body}[plant]\na1 = 4500.0\nflexure = true\n");
     let (fmu_default, fmu_changed, emu_changed) = (run(&body, false), run(&changed, false), run(&changed, true));
     // 16-bit converters: the emulated run is the FMU run within quantisation, for the changed stage.

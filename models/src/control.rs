@@ -216,16 +216,11 @@ impl ControllerConfig {
         ];
         for (name, v) in finite {
             if !v.is_finite() {
-                return Err(format!(
-                    "controller parameter {name} must be finite, got {v}"
-                ));
+                return Err(format!("controller parameter {name} must be finite, got {v}"));
             }
         }
         if self.u_min >= self.u_max {
-            return Err(format!(
-                "controller output range: u_min = {} must be < u_max = {}",
-                self.u_min, self.u_max
-            ));
+            return Err(format!("controller output range: u_min = {} must be < u_max = {}", self.u_min, self.u_max));
         }
         for (name, v) in [
             ("smc_lambda", self.smc_lambda),
@@ -239,10 +234,7 @@ impl ControllerConfig {
             }
         }
         if !(self.r > 0.0 && self.r < 1.0) {
-            return Err(format!(
-                "fractional order r = {} must lie in (0, 1)",
-                self.r
-            ));
+            return Err(format!("fractional order r = {} must lie in (0, 1)", self.r));
         }
         if self.eps1 <= 1.0 {
             return Err(format!("eps1 = {} must be > 1 (eq. 21)", self.eps1));
@@ -263,26 +255,16 @@ impl ControllerConfig {
             ));
         }
         if self.oustaloup_n > MAX_N {
-            return Err(format!(
-                "oustaloup_n = {} exceeds the maximum {MAX_N}",
-                self.oustaloup_n
-            ));
+            return Err(format!("oustaloup_n = {} exceeds the maximum {MAX_N}", self.oustaloup_n));
         }
-        self.model
-            .validate()
-            .map_err(|e| format!("controller model: {e}"))
+        self.model.validate().map_err(|e| format!("controller model: {e}"))
     }
 
     /// The [`PidForm::Continuous`] gains that reproduce the per-sample PID with (kp, ki, kd) at sample
     /// time `ts`: (kp, ki/ts, kd*ts). At Ts = 1e-4 s Table 1 gives ki = 11358 V/(µm s),
     /// kd = 1.5e-7 V s/µm.
     pub fn pid_continuous_equivalent(&self, ts: f64) -> Self {
-        Self {
-            ki: self.ki / ts,
-            kd: self.kd * ts,
-            pid_form: PidForm::Continuous,
-            ..self.clone()
-        }
+        Self { ki: self.ki / ts, kd: self.kd * ts, pid_form: PidForm::Continuous, ..self.clone() }
     }
 }
 
@@ -352,20 +334,11 @@ pub fn solve_observer_loop(
         let d2g = c * (s * (poly_deriv(&p.f, p.p, u_prev) - dh0) + poly_deriv(&p.g, p.q, u_prev));
         let dc = dn - 0.5 * d2g * dn * dn / dg0;
         // keep the Chebyshev correction only while it is a correction
-        u_prev
-            + if dc * dn > 0.0 && dc.abs() < 2.0 * dn.abs() {
-                dc
-            } else {
-                dn
-            }
+        u_prev + if dc * dn > 0.0 && dc.abs() < 2.0 * dn.abs() { dc } else { dn }
     } else {
         u_prev + r0
     };
-    let mut u = if guess.is_finite() {
-        guess.clamp(u_min, u_max)
-    } else {
-        0.5 * (u_min + u_max)
-    };
+    let mut u = if guess.is_finite() { guess.clamp(u_min, u_max) } else { 0.5 * (u_min + u_max) };
 
     // Bracket: G(u_prev) = -r0 is known, so u_prev bounds the root on one side.
     let (mut lo, mut hi) = (u_min, u_max);
@@ -385,29 +358,17 @@ pub fn solve_observer_loop(
         let dg = 1.0 + c * dh;
         let newton = u - g / dg;
         if g == 0.0 || n >= MAX_EVAL || (dg > 0.0 && (newton - u).abs() <= tol) {
-            return ObserverSolution {
-                u,
-                h,
-                evaluations: n,
-            };
+            return ObserverSolution { u, h, evaluations: n };
         }
         if g > 0.0 {
             if u <= u_min {
-                return ObserverSolution {
-                    u,
-                    h,
-                    evaluations: n,
-                }; // root at or below u_min
+                return ObserverSolution { u, h, evaluations: n }; // root at or below u_min
             }
             hi = u;
             hi_tried = true;
         } else {
             if u >= u_max {
-                return ObserverSolution {
-                    u,
-                    h,
-                    evaluations: n,
-                }; // root at or above u_max
+                return ObserverSolution { u, h, evaluations: n }; // root at or above u_max
             }
             lo = u;
             lo_tried = true;
@@ -423,11 +384,7 @@ pub fn solve_observer_loop(
         };
         if (next - u).abs() <= tol {
             // the bracket has collapsed onto u
-            return ObserverSolution {
-                u,
-                h,
-                evaluations: n,
-            };
+            return ObserverSolution { u, h, evaluations: n };
         }
         u = next;
     }
@@ -470,21 +427,12 @@ impl Controller {
         cfg.validate()?;
         check_ts(ts)?;
         let (surf, term) = if cfg.algorithm == Algorithm::Fosmc {
-            let design = |r| {
-                Oustaloup::new(
-                    r,
-                    cfg.w_low,
-                    cfg.w_high,
-                    cfg.oustaloup_n,
-                    cfg.gain_convention,
-                )
-            };
+            let design = |r| Oustaloup::new(r, cfg.w_low, cfg.w_high, cfg.oustaloup_n, cfg.gain_convention);
             match cfg.surface {
                 SurfaceForm::Literal => (Some(design(cfg.r)?.discretize(ts)?), None),
-                SurfaceForm::FractionalPi => (
-                    Some(design(cfg.r - 1.0)?.discretize(ts)?),
-                    Some(design(cfg.r)?.discretize(ts)?),
-                ),
+                SurfaceForm::FractionalPi => {
+                    (Some(design(cfg.r - 1.0)?.discretize(ts)?), Some(design(cfg.r)?.discretize(ts)?))
+                }
             }
         } else {
             (None, None)
@@ -548,11 +496,7 @@ impl Controller {
             h_prev: h0,
             integ: 0.0,
             prev: 0.0,
-            last: ControllerOutputs {
-                u: u0.clamp(self.cfg.u_min, self.cfg.u_max),
-                h_hat: h0,
-                ..Default::default()
-            },
+            last: ControllerOutputs { u: u0.clamp(self.cfg.u_min, self.cfg.u_max), h_hat: h0, ..Default::default() },
             rejected: 0,
             evaluations: 0,
         };
@@ -596,14 +540,7 @@ impl Controller {
 
     fn solve(&mut self, v: f64) -> (f64, f64) {
         let c = &self.cfg;
-        let sol = solve_observer_loop(
-            &c.model,
-            self.st.u_prev,
-            self.st.h_prev,
-            v,
-            c.u_min,
-            c.u_max,
-        );
+        let sol = solve_observer_loop(&c.model, self.st.u_prev, self.st.h_prev, v, c.u_min, c.u_max);
         self.st.evaluations += sol.evaluations as u64;
         self.st.u_prev = sol.u;
         self.st.h_prev = sol.h;
@@ -634,14 +571,7 @@ impl Controller {
         self.st.evaluations += 1;
         self.st.u_prev = u;
         self.st.h_prev = h;
-        ControllerOutputs {
-            u,
-            e,
-            sigma: 0.0,
-            h_hat: h,
-            u1: pi,
-            u2: d,
-        }
+        ControllerOutputs { u, e, sigma: 0.0, h_hat: h, u1: pi, u2: d }
     }
 
     /// Eq. 45 with sigma = e + lambda int e (NOTES.md item 6): a1 u + a2 h_hat(u) =
@@ -665,14 +595,7 @@ impl Controller {
         if !self.pushes_into_limit(u, e) {
             self.st.integ = integ;
         }
-        ControllerOutputs {
-            u,
-            e,
-            sigma,
-            h_hat: h,
-            u1: base - m.a2 * h,
-            u2,
-        }
+        ControllerOutputs { u, e, sigma, h_hat: h, u1: base - m.a2 * h, u2 }
     }
 
     /// Eqs. 19-22: a1 u + a2 h_hat(u) = dx_d - a0 x + lambda (fractional term) + u2,
@@ -703,14 +626,7 @@ impl Controller {
             }
             self.st.prev = y;
         }
-        ControllerOutputs {
-            u,
-            e,
-            sigma,
-            h_hat: h,
-            u1: base - m.a2 * h,
-            u2,
-        }
+        ControllerOutputs { u, e, sigma, h_hat: h, u1: base - m.a2 * h, u2 }
     }
 
     /// u2 of eq. 21. Outside both boundary layers the two powers share one logarithm (one ln and two
@@ -738,9 +654,7 @@ fn check_ts(ts: f64) -> Result<(), String> {
     if ts.is_finite() && ts > 0.0 {
         Ok(())
     } else {
-        Err(format!(
-            "controller sample time {ts} must be finite and > 0"
-        ))
+        Err(format!("controller sample time {ts} must be finite and > 0"))
     }
 }
 
@@ -800,11 +714,7 @@ mod tests {
             let (ub, hb) = bisect(&p, u_prev, h_prev, v, 0.0, 10.0);
             // accepted when the next Newton correction is below tol: the error is at most about tol
             let tol = SOLVE_TOL * 10.0;
-            assert!(
-                (sol.u - ub).abs() < 2.0 * tol,
-                "case {k}: {} vs {ub}",
-                sol.u
-            );
+            assert!((sol.u - ub).abs() < 2.0 * tol, "case {k}: {} vs {ub}", sol.u);
             assert!((sol.h - hb).abs() < 4.0 * tol, "case {k}");
             // h belongs to the returned u exactly
             assert_eq!(sol.h, hysteresis_jump(&p, u_prev, sol.u, h_prev));
@@ -872,11 +782,7 @@ mod tests {
             let t = k as f64 * ts;
             let x_ref = 18.0 * (w * t - PI / 2.0).sin() + 18.0;
             let dx_ref = 18.0 * w * (w * t - PI / 2.0).cos();
-            let out = ctrl.step(&ControllerInputs {
-                x_ref,
-                dx_ref,
-                x_meas: plant.x,
-            });
+            let out = ctrl.step(&ControllerInputs { x_ref, dx_ref, x_meas: plant.x });
             if k >= skip {
                 let e = x_ref - plant.x;
                 s2 += e * e;
@@ -905,10 +811,7 @@ mod tests {
     }
 
     fn cfg(alg: Algorithm) -> ControllerConfig {
-        ControllerConfig {
-            algorithm: alg,
-            ..Default::default()
-        }
+        ControllerConfig { algorithm: alg, ..Default::default() }
     }
 
     /// RMS bounds for the ideal plant, from the one error source left when the plant is the
@@ -931,17 +834,12 @@ mod tests {
         let d = 18.0 * w * ((1.0 - gamma).powi(2) + (w * ts / 2.0).powi(2)).sqrt();
         1.5 * match c.algorithm {
             Algorithm::Smc => {
-                assert!(
-                    p.a1 * c.smc_eta > d,
-                    "SMC cannot reject the ZOH deficit at {f_hz} Hz"
-                );
+                assert!(p.a1 * c.smc_eta > d, "SMC cannot reject the ZOH deficit at {f_hz} Hz");
                 p.a1 * c.smc_eta * gamma * ts
             }
             Algorithm::Fosmc => {
-                let u2 = |s: f64| {
-                    c.k1 * crate::fal::fal(s, c.eps1, c.delta1)
-                        + c.k2 * crate::fal::fal(s, c.eps2, c.delta2)
-                };
+                let u2 =
+                    |s: f64| c.k1 * crate::fal::fal(s, c.eps1, c.delta1) + c.k2 * crate::fal::fal(s, c.eps2, c.delta2);
                 let (mut a, mut b) = (0.0, 100.0);
                 for _ in 0..100 {
                     let m = 0.5 * (a + b);
@@ -962,9 +860,7 @@ mod tests {
 
     #[test]
     fn closed_loop_tracking_on_ideal_plant() {
-        println!(
-            "closed loop on the ideal plant (exact ZOH, controller's own model), Ts = 1e-4 s,"
-        );
+        println!("closed loop on the ideal plant (exact ZOH, controller's own model), Ts = 1e-4 s,");
         println!("x_d = 18 sin(2 pi f t - pi/2) + 18 µm, metrics after the first period:");
         println!(
             "{:<6} {:>5} {:>10} {:>10} {:>8} {:>10} {:>8} {:>9} {:>7}",
@@ -987,18 +883,10 @@ mod tests {
                     r.evals_per_step,
                     100.0 * r.rail_fraction
                 );
-                assert!(
-                    r.rms.is_finite() && r.rms < b,
-                    "{alg:?} at {f} Hz: RMS {} >= {b}",
-                    r.rms
-                );
+                assert!(r.rms.is_finite() && r.rms < b, "{alg:?} at {f} Hz: RMS {} >= {b}", r.rms);
                 assert!(r.u_min_seen >= 0.0 && r.u_max_seen <= 10.0);
                 // the reference's troughs (0 µm) need u = 0 V: touching that rail there is expected
-                assert!(
-                    r.rail_fraction < 0.2,
-                    "{alg:?} at {f} Hz rides a rail: {}",
-                    r.rail_fraction
-                );
+                assert!(r.rail_fraction < 0.2, "{alg:?} at {f} Hz rides a rail: {}", r.rail_fraction);
                 // the observer is the plant's hysteresis, driven by the same u
                 assert_eq!(r.observer_mismatch, 0.0);
             }
@@ -1009,27 +897,17 @@ mod tests {
     fn reaching_law_is_eq_21() {
         let c = Controller::new(ControllerConfig::default(), TS).unwrap();
         let cf = c.config();
-        for s in [
-            -40.0, -1.3, -0.1, -0.05, -0.01, -0.004, 0.0, 1e-5, 0.01, 0.0100001, 0.07, 0.1, 0.2,
-            2.0, 35.0,
-        ] {
-            let expect = cf.k1 * crate::fal::fal(s, cf.eps1, cf.delta1)
-                + cf.k2 * crate::fal::fal(s, cf.eps2, cf.delta2);
+        for s in [-40.0, -1.3, -0.1, -0.05, -0.01, -0.004, 0.0, 1e-5, 0.01, 0.0100001, 0.07, 0.1, 0.2, 2.0, 35.0] {
+            let expect =
+                cf.k1 * crate::fal::fal(s, cf.eps1, cf.delta1) + cf.k2 * crate::fal::fal(s, cf.eps2, cf.delta2);
             let got = c.reaching_law(s);
-            assert!(
-                (got - expect).abs() <= 1e-13 * expect.abs(),
-                "{s}: {got} vs {expect}"
-            );
+            assert!((got - expect).abs() <= 1e-13 * expect.abs(), "{s}: {got} vs {expect}");
         }
     }
 
     #[test]
     fn literal_surface_at_table1_lambda_diverges_and_works_with_tiny_lambda() {
-        let lit = ControllerConfig {
-            surface: SurfaceForm::Literal,
-            fosmc_lambda: 2000.0,
-            ..Default::default()
-        };
+        let lit = ControllerConfig { surface: SurfaceForm::Literal, fosmc_lambda: 2000.0, ..Default::default() };
         let bad = closed_loop(&lit, 1.0, TS, 1.0);
         println!(
             "literal surface, lambda = 2000: RMS {:.3} µm, u on a rail in {:.0} % of the samples",
@@ -1039,15 +917,7 @@ mod tests {
         // the clamp keeps it bounded, but it bangs between the rails
         assert!(bad.rms > 1.0, "{}", bad.rms);
         assert!(bad.rail_fraction > 0.5, "{}", bad.rail_fraction);
-        let ok = closed_loop(
-            &ControllerConfig {
-                fosmc_lambda: 0.005,
-                ..lit
-            },
-            1.0,
-            TS,
-            1.0,
-        );
+        let ok = closed_loop(&ControllerConfig { fosmc_lambda: 0.005, ..lit }, 1.0, TS, 1.0);
         println!("literal surface, lambda = 0.005: RMS {:.4} µm", ok.rms);
         assert!(ok.rms < 0.05, "{}", ok.rms);
         assert!(ok.rail_fraction < 0.01);
@@ -1061,15 +931,7 @@ mod tests {
         let b = closed_loop(&ps.pid_continuous_equivalent(TS), 50.0, TS, 2.0);
         assert!((a.rms - b.rms).abs() < 1e-6 * a.rms, "{} {}", a.rms, b.rms);
         // Table 1's gains read as continuous ones: kd/Ts = 15 V/µm, ki tiny
-        let c = closed_loop(
-            &ControllerConfig {
-                pid_form: PidForm::Continuous,
-                ..ps
-            },
-            1.0,
-            TS,
-            1.0,
-        );
+        let c = closed_loop(&ControllerConfig { pid_form: PidForm::Continuous, ..ps }, 1.0, TS, 1.0);
         println!(
             "PID continuous form with Table 1 gains at 1 Hz: RMS {:.3} µm, u on a rail in {:.0} % of the samples",
             c.rms,
@@ -1081,11 +943,7 @@ mod tests {
     #[test]
     fn clamp_is_respected_and_anti_windup_recovers() {
         for alg in [Algorithm::Pid, Algorithm::Smc, Algorithm::Fosmc] {
-            let c = ControllerConfig {
-                u_min: 1.0,
-                u_max: 6.0,
-                ..cfg(alg)
-            };
+            let c = ControllerConfig { u_min: 1.0, u_max: 6.0, ..cfg(alg) };
             let p = c.model;
             let mut ctrl = Controller::new(c, TS).unwrap();
             let lin = LinearStep::new(p.a0, TS);
@@ -1094,11 +952,7 @@ mod tests {
             // 0.3 s far above reach (u = 6 V gives about 20 µm), then a reachable 10 µm
             for k in 0..8000 {
                 let x_ref = if k < 3000 { 50.0 } else { 10.0 };
-                let out = ctrl.step(&ControllerInputs {
-                    x_ref,
-                    dx_ref: 0.0,
-                    x_meas: plant.x,
-                });
+                let out = ctrl.step(&ControllerInputs { x_ref, dx_ref: 0.0, x_meas: plant.x });
                 assert!((1.0..=6.0).contains(&out.u), "{alg:?}: {}", out.u);
                 if k == 2999 {
                     assert_eq!(out.u, 6.0, "{alg:?} should saturate");
@@ -1117,30 +971,14 @@ mod tests {
     fn non_finite_inputs_hold_the_output() {
         for alg in [Algorithm::Pid, Algorithm::Smc, Algorithm::Fosmc] {
             let mut c = Controller::new(cfg(alg), TS).unwrap();
-            let good = ControllerInputs {
-                x_ref: 5.0,
-                dx_ref: 10.0,
-                x_meas: 4.0,
-            };
+            let good = ControllerInputs { x_ref: 5.0, dx_ref: 10.0, x_meas: 4.0 };
             let o1 = c.step(&good);
             let snapshot = c.clone();
             for bad in [
-                ControllerInputs {
-                    x_ref: f64::NAN,
-                    ..good
-                },
-                ControllerInputs {
-                    dx_ref: f64::INFINITY,
-                    ..good
-                },
-                ControllerInputs {
-                    x_meas: f64::NEG_INFINITY,
-                    ..good
-                },
-                ControllerInputs {
-                    x_meas: 2.0 * INPUT_LIMIT,
-                    ..good
-                },
+                ControllerInputs { x_ref: f64::NAN, ..good },
+                ControllerInputs { dx_ref: f64::INFINITY, ..good },
+                ControllerInputs { x_meas: f64::NEG_INFINITY, ..good },
+                ControllerInputs { x_meas: 2.0 * INPUT_LIMIT, ..good },
             ] {
                 let o = c.step(&bad);
                 assert_eq!(o, o1, "{alg:?}: held outputs");
@@ -1150,24 +988,13 @@ mod tests {
             let mut s = snapshot;
             assert_eq!(c.step(&good), s.step(&good));
             // extreme but accepted inputs still give finite outputs
-            let o = c.step(&ControllerInputs {
-                x_ref: INPUT_LIMIT,
-                dx_ref: -INPUT_LIMIT,
-                x_meas: -INPUT_LIMIT,
-            });
+            let o = c.step(&ControllerInputs { x_ref: INPUT_LIMIT, dx_ref: -INPUT_LIMIT, x_meas: -INPUT_LIMIT });
             for v in [o.u, o.e, o.sigma, o.h_hat, o.u1, o.u2] {
                 assert!(v.is_finite(), "{alg:?}: {o:?}");
             }
         }
         // before any step: the initial held output
-        let c = Controller::new(
-            ControllerConfig {
-                u_init: -3.0,
-                ..Default::default()
-            },
-            TS,
-        )
-        .unwrap();
+        let c = Controller::new(ControllerConfig { u_init: -3.0, ..Default::default() }, TS).unwrap();
         assert_eq!(c.last_outputs().u, 0.0);
     }
 
@@ -1188,12 +1015,7 @@ mod tests {
     fn serde_and_clone_restore_bit_identically_and_reset_is_fresh() {
         for alg in [Algorithm::Pid, Algorithm::Smc, Algorithm::Fosmc] {
             for surface in [SurfaceForm::Literal, SurfaceForm::FractionalPi] {
-                let cfg = ControllerConfig {
-                    algorithm: alg,
-                    surface,
-                    fosmc_lambda: 0.005,
-                    ..Default::default()
-                };
+                let cfg = ControllerConfig { algorithm: alg, surface, fosmc_lambda: 0.005, ..Default::default() };
                 let mut c = Controller::new(cfg.clone(), TS).unwrap();
                 let fresh = c.clone();
                 drive(&mut c, 0, 300);
@@ -1205,11 +1027,7 @@ mod tests {
                 let b = drive(&mut back, 300, 300);
                 let d = drive(&mut cl, 300, 300);
                 for ((x, y), z) in a.iter().zip(&b).zip(&d) {
-                    for (p, q, r) in [
-                        (x.u, y.u, z.u),
-                        (x.sigma, y.sigma, z.sigma),
-                        (x.h_hat, y.h_hat, z.h_hat),
-                    ] {
+                    for (p, q, r) in [(x.u, y.u, z.u), (x.sigma, y.sigma, z.sigma), (x.h_hat, y.h_hat, z.h_hat)] {
                         assert_eq!(p.to_bits(), q.to_bits());
                         assert_eq!(p.to_bits(), r.to_bits());
                     }
@@ -1217,8 +1035,7 @@ mod tests {
                 c.reset();
                 assert_eq!(c, fresh);
                 // the config round-trips too
-                let cj: ControllerConfig =
-                    serde_json::from_str(&serde_json::to_string(&cfg).unwrap()).unwrap();
+                let cj: ControllerConfig = serde_json::from_str(&serde_json::to_string(&cfg).unwrap()).unwrap();
                 assert_eq!(cj, cfg);
             }
         }
@@ -1231,26 +1048,17 @@ mod tests {
         let mut plant = DuhemState::default();
         let mut t = 0.0;
         let mut worst_after: f64 = 0.0;
-        for (ts, n) in [
-            (1e-4, 10_000),
-            (2.5e-4, 4_000),
-            (1.0000000000000002e-4, 10_000),
-        ] {
+        for (ts, n) in [(1e-4, 10_000), (2.5e-4, 4_000), (1.0000000000000002e-4, 10_000)] {
             c.set_sample_time(ts).unwrap();
             let lin = LinearStep::new(p.a0, ts);
             for _ in 0..n {
                 let x_ref = 18.0 - 18.0 * (2.0 * PI * t).cos();
                 let dx_ref = 18.0 * 2.0 * PI * (2.0 * PI * t).sin();
-                let out = c.step(&ControllerInputs {
-                    x_ref,
-                    dx_ref,
-                    x_meas: plant.x,
-                });
+                let out = c.step(&ControllerInputs { x_ref, dx_ref, x_meas: plant.x });
                 plant.step(&p, &lin, out.u, 0.0);
                 t += ts;
                 if t > 1.0 {
-                    worst_after =
-                        worst_after.max((18.0 - 18.0 * (2.0 * PI * t).cos() - plant.x).abs());
+                    worst_after = worst_after.max((18.0 - 18.0 * (2.0 * PI * t).cos() - plant.x).abs());
                 }
             }
         }
@@ -1269,68 +1077,27 @@ mod tests {
         assert_eq!(ControllerConfig::default().validate(), Ok(()));
         let d = ControllerConfig::default;
         let cases: Vec<(ControllerConfig, &str)> = vec![
-            (
-                ControllerConfig {
-                    kp: f64::NAN,
-                    ..d()
-                },
-                "kp",
-            ),
+            (ControllerConfig { kp: f64::NAN, ..d() }, "kp"),
             (ControllerConfig { u_min: 10.0, ..d() }, "u_min"),
             (ControllerConfig { eps1: 1.0, ..d() }, "eps1"),
             (ControllerConfig { eps2: 1.0, ..d() }, "eps2"),
             (ControllerConfig { eps2: 0.0, ..d() }, "eps2"),
             (ControllerConfig { delta1: 0.0, ..d() }, "delta1"),
-            (
-                ControllerConfig {
-                    delta2: -1.0,
-                    ..d()
-                },
-                "delta2",
-            ),
+            (ControllerConfig { delta2: -1.0, ..d() }, "delta2"),
             (ControllerConfig { r: 1.0, ..d() }, "r ="),
             (ControllerConfig { k1: -1.0, ..d() }, "k1"),
-            (
-                ControllerConfig {
-                    smc_eta: -0.1,
-                    ..d()
-                },
-                "smc_eta",
-            ),
+            (ControllerConfig { smc_eta: -0.1, ..d() }, "smc_eta"),
             (ControllerConfig { w_high: 1.0, ..d() }, "w_high"),
-            (
-                ControllerConfig {
-                    oustaloup_n: 99,
-                    ..d()
-                },
-                "oustaloup_n",
-            ),
-            (
-                ControllerConfig {
-                    h_init: f64::INFINITY,
-                    ..d()
-                },
-                "h_init",
-            ),
-            (
-                ControllerConfig {
-                    model: DuhemParams {
-                        a1: 0.0,
-                        ..DuhemParams::nominal()
-                    },
-                    ..d()
-                },
-                "a1",
-            ),
+            (ControllerConfig { oustaloup_n: 99, ..d() }, "oustaloup_n"),
+            (ControllerConfig { h_init: f64::INFINITY, ..d() }, "h_init"),
+            (ControllerConfig { model: DuhemParams { a1: 0.0, ..DuhemParams::nominal() }, ..d() }, "a1"),
         ];
         for (c, name) in cases {
             let e = c.validate().unwrap_err();
             assert!(e.contains(name), "{name}: {e}");
             assert!(Controller::new(c, TS).is_err());
         }
-        assert!(Controller::new(d(), 0.0)
-            .unwrap_err()
-            .contains("sample time"));
+        assert!(Controller::new(d(), 0.0).unwrap_err().contains("sample time"));
         assert!(Controller::new(d(), -1e-4).is_err());
         assert_eq!(Algorithm::try_from(3), Ok(Algorithm::Fosmc));
         assert_eq!(PidForm::try_from(2), Ok(PidForm::Continuous));

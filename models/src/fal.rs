@@ -29,11 +29,7 @@ pub struct Fal {
 
 impl Fal {
     pub fn new(eps: f64, delta: f64) -> Self {
-        Self {
-            eps,
-            delta,
-            slope: delta.powf(eps - 1.0),
-        }
+        Self { eps, delta, slope: delta.powf(eps - 1.0) }
     }
 
     #[inline]
@@ -61,14 +57,8 @@ mod tests {
                 // just outside: |s|^eps, the other branch
                 let outside = fal(s * (1.0 + 1e-12), eps, delta);
                 let expect = delta.powf(eps).copysign(s);
-                assert!(
-                    (inside - expect).abs() <= 1e-12 * expect.abs(),
-                    "{eps} {delta}"
-                );
-                assert!(
-                    (outside - expect).abs() <= 1e-10 * expect.abs(),
-                    "{eps} {delta}"
-                );
+                assert!((inside - expect).abs() <= 1e-12 * expect.abs(), "{eps} {delta}");
+                assert!((outside - expect).abs() <= 1e-10 * expect.abs(), "{eps} {delta}");
             }
         }
     }
@@ -113,22 +103,10 @@ mod tests {
     fn cached_form_matches() {
         for (eps, delta) in CASES {
             let f = Fal::new(eps, delta);
-            for s in [
-                -50.0,
-                -delta,
-                -0.3 * delta,
-                0.0,
-                1e-7,
-                delta,
-                1.1 * delta,
-                9.0,
-            ] {
+            for s in [-50.0, -delta, -0.3 * delta, 0.0, 1e-7, delta, 1.1 * delta, 9.0] {
                 let a = f.eval(s);
                 let b = fal(s, eps, delta);
-                assert!(
-                    (a - b).abs() <= 1e-15 * b.abs().max(1e-300),
-                    "{s}: {a} vs {b}"
-                );
+                assert!((a - b).abs() <= 1e-15 * b.abs().max(1e-300), "{s}: {a} vs {b}");
             }
         }
     }

@@ -53,9 +53,7 @@ impl TryFrom<i32> for GainConvention {
         match v {
             1 => Ok(Self::Paper),
             2 => Ok(Self::Standard),
-            _ => Err(format!(
-                "Oustaloup gain convention {v} is not one of 1 (Paper), 2 (Standard)"
-            )),
+            _ => Err(format!("Oustaloup gain convention {v} is not one of 1 (Paper), 2 (Standard)")),
         }
     }
 }
@@ -80,19 +78,13 @@ impl Oustaloup {
 
     pub fn validate(&self) -> Result<(), String> {
         if !self.r.is_finite() || self.r <= -1.0 || self.r >= 1.0 {
-            return Err(format!(
-                "Oustaloup order r = {} must lie in (-1, 1)",
-                self.r
-            ));
+            return Err(format!("Oustaloup order r = {} must lie in (-1, 1)", self.r));
         }
         if !(self.wl.is_finite() && self.wl > 0.0) {
             return Err(format!("Oustaloup wL = {} must be finite and > 0", self.wl));
         }
         if !(self.wh.is_finite() && self.wh > self.wl) {
-            return Err(format!(
-                "Oustaloup wH = {} must be finite and > wL = {}",
-                self.wh, self.wl
-            ));
+            return Err(format!("Oustaloup wH = {} must be finite and > wL = {}", self.wh, self.wl));
         }
         if self.n > MAX_N {
             return Err(format!("Oustaloup N = {} exceeds {MAX_N}", self.n));
@@ -204,9 +196,7 @@ impl OustaloupFilter {
     /// not below 0.9x the Nyquist frequency (the prewarp needs wc Ts/2 < pi/2).
     pub fn set_sample_time(&mut self, ts: f64) -> Result<(), String> {
         if !(ts.is_finite() && ts > 0.0) {
-            return Err(format!(
-                "Oustaloup filter: sample time {ts} must be finite and > 0"
-            ));
+            return Err(format!("Oustaloup filter: sample time {ts} must be finite and > 0"));
         }
         let wc = self.design.centre();
         if wc * ts >= 0.9 * std::f64::consts::PI {
@@ -297,9 +287,7 @@ mod tests {
 
     /// Largest |20 log10 |O(jw)| - 20 r log10 w| over [a, b] (dB).
     fn max_mag_err_db(o: &Oustaloup, a: f64, b: f64) -> f64 {
-        logspace(a, b, 2001)
-            .map(|w| (db(o.mag_phase(w).0) - db(w.powf(o.r))).abs())
-            .fold(0.0, f64::max)
+        logspace(a, b, 2001).map(|w| (db(o.mag_phase(w).0) - db(w.powf(o.r))).abs()).fold(0.0, f64::max)
     }
 
     #[test]
@@ -310,23 +298,14 @@ mod tests {
         for r in [0.6, -0.4, 0.3, -0.9, 0.95] {
             let o1 = Oustaloup::new(r, 1.0, 1000.0, 1, GainConvention::Standard).unwrap();
             let o4 = Oustaloup { n: 4, ..o1.clone() };
-            let (f1, f4) = (
-                max_mag_err_db(&o1, 1.0, 1000.0),
-                max_mag_err_db(&o4, 1.0, 1000.0),
-            );
-            let (i1, i4) = (
-                max_mag_err_db(&o1, 10.0, 100.0),
-                max_mag_err_db(&o4, 10.0, 100.0),
-            );
+            let (f1, f4) = (max_mag_err_db(&o1, 1.0, 1000.0), max_mag_err_db(&o4, 1.0, 1000.0));
+            let (i1, i4) = (max_mag_err_db(&o1, 10.0, 100.0), max_mag_err_db(&o4, 10.0, 100.0));
             println!(
                 "Oustaloup r = {r:5}: max |dB error| vs |w|^r: over [1, 1000] rad/s N=1 {f1:.3}, N=4 {f4:.3}; \
                  over [10, 100] N=1 {i1:.3}, N=4 {i4:.4}"
             );
             let a = r.abs();
-            assert!(
-                f1 <= 3.1 * a && f4 <= 3.1 * a,
-                "full band, r={r}: {f1} {f4}"
-            );
+            assert!(f1 <= 3.1 * a && f4 <= 3.1 * a, "full band, r={r}: {f1} {f4}");
             assert!(i1 <= 1.5 * a, "inner band, N=1, r={r}: {i1}");
             assert!(i4 <= 0.05 * a, "inner band, N=4, r={r}: {i4}");
         }
@@ -335,10 +314,7 @@ mod tests {
     #[test]
     fn standard_gain_exact_at_band_centre_and_paper_gain_off_by_7_94() {
         let s = Oustaloup::new(0.6, 1.0, 1000.0, 1, GainConvention::Standard).unwrap();
-        let p = Oustaloup {
-            gain: GainConvention::Paper,
-            ..s.clone()
-        };
+        let p = Oustaloup { gain: GainConvention::Paper, ..s.clone() };
         let wc = s.centre();
         let ms = s.mag_phase(wc).0;
         assert!((ms / wc.powf(0.6) - 1.0).abs() < 1e-12, "{ms}");
@@ -353,10 +329,7 @@ mod tests {
         }
         // they agree when wL wH = 1
         let a = Oustaloup::new(0.6, 0.01, 100.0, 2, GainConvention::Standard).unwrap();
-        let b = Oustaloup {
-            gain: GainConvention::Paper,
-            ..a.clone()
-        };
+        let b = Oustaloup { gain: GainConvention::Paper, ..a.clone() };
         assert!((a.gain() - b.gain()).abs() < 1e-12);
     }
 
@@ -386,12 +359,7 @@ mod tests {
 
     #[test]
     fn discrete_matches_continuous_below_nyquist() {
-        for (r, n, ts) in [
-            (0.6, 1, 1e-4),
-            (-0.4, 1, 1e-4),
-            (0.6, 4, 1e-4),
-            (0.6, 1, 1e-3),
-        ] {
+        for (r, n, ts) in [(0.6, 1, 1e-4), (-0.4, 1, 1e-4), (0.6, 4, 1e-4), (0.6, 1, 1e-3)] {
             let o = Oustaloup::new(r, 1.0, 1000.0, n, GainConvention::Standard).unwrap();
             let f = o.discretize(ts).unwrap();
             let nyq = std::f64::consts::PI / ts;
@@ -464,10 +432,7 @@ mod tests {
         assert!((m1 / m2 - 10f64.powf(0.4)).abs() < 0.2);
         // D^-0.4 followed by D^0.6 approximates D^0.2 within the band
         let a = Oustaloup::new(0.6, 1.0, 1000.0, 4, GainConvention::Standard).unwrap();
-        let b = Oustaloup {
-            r: -0.4,
-            ..a.clone()
-        };
+        let b = Oustaloup { r: -0.4, ..a.clone() };
         let w = 31.6;
         let m = a.mag_phase(w).0 * b.mag_phase(w).0;
         assert!((db(m) - db(w.powf(0.2))).abs() < 0.1);
@@ -495,21 +460,13 @@ mod tests {
     #[test]
     fn bad_designs_and_sample_times_are_rejected() {
         let g = GainConvention::Standard;
-        assert!(Oustaloup::new(1.0, 1.0, 1000.0, 1, g)
-            .unwrap_err()
-            .contains("r = 1"));
+        assert!(Oustaloup::new(1.0, 1.0, 1000.0, 1, g).unwrap_err().contains("r = 1"));
         assert!(Oustaloup::new(-1.0, 1.0, 1000.0, 1, g).is_err());
         assert!(Oustaloup::new(f64::NAN, 1.0, 1000.0, 1, g).is_err());
-        assert!(Oustaloup::new(0.5, 0.0, 1000.0, 1, g)
-            .unwrap_err()
-            .contains("wL"));
-        assert!(Oustaloup::new(0.5, 10.0, 10.0, 1, g)
-            .unwrap_err()
-            .contains("wH"));
+        assert!(Oustaloup::new(0.5, 0.0, 1000.0, 1, g).unwrap_err().contains("wL"));
+        assert!(Oustaloup::new(0.5, 10.0, 10.0, 1, g).unwrap_err().contains("wH"));
         assert!(Oustaloup::new(0.5, 1.0, f64::INFINITY, 1, g).is_err());
-        assert!(Oustaloup::new(0.5, 1.0, 1000.0, MAX_N + 1, g)
-            .unwrap_err()
-            .contains("N ="));
+        assert!(Oustaloup::new(0.5, 1.0, 1000.0, MAX_N + 1, g).unwrap_err().contains("N ="));
         let o = Oustaloup::new(0.5, 1.0, 1000.0, 1, g).unwrap();
         assert!(o.discretize(0.0).unwrap_err().contains("sample time"));
         assert!(o.discretize(f64::NAN).is_err());

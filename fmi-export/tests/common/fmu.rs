@@ -11,12 +11,7 @@ use std::ptr::{null, null_mut};
 extern "C" {
     pub fn fmi2GetTypesPlatform() -> *const c_char;
     pub fn fmi2GetVersion() -> *const c_char;
-    pub fn fmi2SetDebugLogging(
-        c: fmi2Component,
-        on: fmi2Boolean,
-        n: usize,
-        cats: *const fmi2String,
-    ) -> fmi2Status;
+    pub fn fmi2SetDebugLogging(c: fmi2Component, on: fmi2Boolean, n: usize, cats: *const fmi2String) -> fmi2Status;
     pub fn fmi2Instantiate(
         name: fmi2String,
         ty: fmi2Type,
@@ -42,35 +37,16 @@ extern "C" {
     pub fn fmi2GetReal(c: fmi2Component, vr: *const u32, n: usize, v: *mut f64) -> fmi2Status;
     pub fn fmi2GetInteger(c: fmi2Component, vr: *const u32, n: usize, v: *mut i32) -> fmi2Status;
     pub fn fmi2GetBoolean(c: fmi2Component, vr: *const u32, n: usize, v: *mut i32) -> fmi2Status;
-    pub fn fmi2GetString(
-        c: fmi2Component,
-        vr: *const u32,
-        n: usize,
-        v: *mut fmi2String,
-    ) -> fmi2Status;
+    pub fn fmi2GetString(c: fmi2Component, vr: *const u32, n: usize, v: *mut fmi2String) -> fmi2Status;
     pub fn fmi2SetReal(c: fmi2Component, vr: *const u32, n: usize, v: *const f64) -> fmi2Status;
     pub fn fmi2SetInteger(c: fmi2Component, vr: *const u32, n: usize, v: *const i32) -> fmi2Status;
     pub fn fmi2SetBoolean(c: fmi2Component, vr: *const u32, n: usize, v: *const i32) -> fmi2Status;
-    pub fn fmi2SetString(
-        c: fmi2Component,
-        vr: *const u32,
-        n: usize,
-        v: *const fmi2String,
-    ) -> fmi2Status;
+    pub fn fmi2SetString(c: fmi2Component, vr: *const u32, n: usize, v: *const fmi2String) -> fmi2Status;
     pub fn fmi2GetFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status;
     pub fn fmi2SetFMUstate(c: fmi2Component, s: fmi2FMUstate) -> fmi2Status;
     pub fn fmi2FreeFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status;
-    pub fn fmi2SerializedFMUstateSize(
-        c: fmi2Component,
-        s: fmi2FMUstate,
-        size: *mut usize,
-    ) -> fmi2Status;
-    pub fn fmi2SerializeFMUstate(
-        c: fmi2Component,
-        s: fmi2FMUstate,
-        buf: *mut fmi2Byte,
-        size: usize,
-    ) -> fmi2Status;
+    pub fn fmi2SerializedFMUstateSize(c: fmi2Component, s: fmi2FMUstate, size: *mut usize) -> fmi2Status;
+    pub fn fmi2SerializeFMUstate(c: fmi2Component, s: fmi2FMUstate, buf: *mut fmi2Byte, size: usize) -> fmi2Status;
     pub fn fmi2DeSerializeFMUstate(
         c: fmi2Component,
         buf: *const fmi2Byte,
@@ -100,27 +76,14 @@ extern "C" {
         order: *const i32,
         v: *mut f64,
     ) -> fmi2Status;
-    pub fn fmi2DoStep(
-        c: fmi2Component,
-        t: fmi2Real,
-        h: fmi2Real,
-        no_prior: fmi2Boolean,
-    ) -> fmi2Status;
+    pub fn fmi2DoStep(c: fmi2Component, t: fmi2Real, h: fmi2Real, no_prior: fmi2Boolean) -> fmi2Status;
     pub fn fmi2CancelStep(c: fmi2Component) -> fmi2Status;
     pub fn fmi2GetStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut fmi2Status) -> fmi2Status;
     pub fn fmi2GetRealStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut f64) -> fmi2Status;
     pub fn fmi2GetIntegerStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut i32) -> fmi2Status;
     pub fn fmi2GetBooleanStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut i32) -> fmi2Status;
-    pub fn fmi2GetStringStatus(
-        c: fmi2Component,
-        k: fmi2StatusKind,
-        v: *mut fmi2String,
-    ) -> fmi2Status;
-    pub fn fmi_export_model_description(
-        overrides: *const c_char,
-        buf: *mut c_char,
-        len: usize,
-    ) -> isize;
+    pub fn fmi2GetStringStatus(c: fmi2Component, k: fmi2StatusKind, v: *mut fmi2String) -> fmi2Status;
+    pub fn fmi_export_model_description(overrides: *const c_char, buf: *mut c_char, len: usize) -> isize;
     pub fn fmi_export_documentation(buf: *mut c_char, len: usize) -> isize;
 }
 
@@ -133,14 +96,8 @@ pub fn all_functions() -> Vec<(&'static str, *const ())> {
         ("fmi2Instantiate", fmi2Instantiate as *const ()),
         ("fmi2FreeInstance", fmi2FreeInstance as *const ()),
         ("fmi2SetupExperiment", fmi2SetupExperiment as *const ()),
-        (
-            "fmi2EnterInitializationMode",
-            fmi2EnterInitializationMode as *const (),
-        ),
-        (
-            "fmi2ExitInitializationMode",
-            fmi2ExitInitializationMode as *const (),
-        ),
+        ("fmi2EnterInitializationMode", fmi2EnterInitializationMode as *const ()),
+        ("fmi2ExitInitializationMode", fmi2ExitInitializationMode as *const ()),
         ("fmi2Terminate", fmi2Terminate as *const ()),
         ("fmi2Reset", fmi2Reset as *const ()),
         ("fmi2GetReal", fmi2GetReal as *const ()),
@@ -154,27 +111,12 @@ pub fn all_functions() -> Vec<(&'static str, *const ())> {
         ("fmi2GetFMUstate", fmi2GetFMUstate as *const ()),
         ("fmi2SetFMUstate", fmi2SetFMUstate as *const ()),
         ("fmi2FreeFMUstate", fmi2FreeFMUstate as *const ()),
-        (
-            "fmi2SerializedFMUstateSize",
-            fmi2SerializedFMUstateSize as *const (),
-        ),
+        ("fmi2SerializedFMUstateSize", fmi2SerializedFMUstateSize as *const ()),
         ("fmi2SerializeFMUstate", fmi2SerializeFMUstate as *const ()),
-        (
-            "fmi2DeSerializeFMUstate",
-            fmi2DeSerializeFMUstate as *const (),
-        ),
-        (
-            "fmi2GetDirectionalDerivative",
-            fmi2GetDirectionalDerivative as *const (),
-        ),
-        (
-            "fmi2SetRealInputDerivatives",
-            fmi2SetRealInputDerivatives as *const (),
-        ),
-        (
-            "fmi2GetRealOutputDerivatives",
-            fmi2GetRealOutputDerivatives as *const (),
-        ),
+        ("fmi2DeSerializeFMUstate", fmi2DeSerializeFMUstate as *const ()),
+        ("fmi2GetDirectionalDerivative", fmi2GetDirectionalDerivative as *const ()),
+        ("fmi2SetRealInputDerivatives", fmi2SetRealInputDerivatives as *const ()),
+        ("fmi2GetRealOutputDerivatives", fmi2GetRealOutputDerivatives as *const ()),
         ("fmi2DoStep", fmi2DoStep as *const ()),
         ("fmi2CancelStep", fmi2CancelStep as *const ()),
         ("fmi2GetStatus", fmi2GetStatus as *const ()),
@@ -205,13 +147,7 @@ pub struct Options<'a> {
 
 impl<'a> Options<'a> {
     pub fn new(guid: &'a str) -> Self {
-        Options {
-            name: "inst",
-            ty: fmi2Type::CoSimulation,
-            guid,
-            resources: None,
-            logging_on: false,
-        }
+        Options { name: "inst", ty: fmi2Type::CoSimulation, guid, resources: None, logging_on: false }
     }
 }
 
@@ -227,10 +163,7 @@ pub fn try_instantiate(o: &Options) -> Result<Fmu, Box<Log>> {
     });
     let name = CString::new(o.name).unwrap();
     let guid = CString::new(o.guid).unwrap();
-    let res = o
-        .resources
-        .as_ref()
-        .map(|r| CString::new(r.as_str()).unwrap());
+    let res = o.resources.as_ref().map(|r| CString::new(r.as_str()).unwrap());
     let c = unsafe {
         fmi2Instantiate(
             name.as_ptr(),
@@ -251,8 +184,7 @@ pub fn try_instantiate(o: &Options) -> Result<Fmu, Box<Log>> {
 
 impl Fmu {
     pub fn new(guid: &str) -> Fmu {
-        try_instantiate(&Options::new(guid))
-            .unwrap_or_else(|log| panic!("instantiate failed: {:?}", log.entries()))
+        try_instantiate(&Options::new(guid)).unwrap_or_else(|log| panic!("instantiate failed: {:?}", log.entries()))
     }
     /// Instantiated -> SetupExperiment(t0) -> InitializationMode -> StepComplete.
     pub fn initialized(guid: &str, t0: f64) -> Fmu {
@@ -263,16 +195,7 @@ impl Fmu {
         f
     }
     pub fn setup(&self, t0: f64, stop: Option<f64>) -> fmi2Status {
-        unsafe {
-            fmi2SetupExperiment(
-                self.c,
-                FMI2_FALSE,
-                0.0,
-                t0,
-                stop.is_some() as i32,
-                stop.unwrap_or(0.0),
-            )
-        }
+        unsafe { fmi2SetupExperiment(self.c, FMI2_FALSE, 0.0, t0, stop.is_some() as i32, stop.unwrap_or(0.0)) }
     }
     pub fn enter(&self) -> fmi2Status {
         unsafe { fmi2EnterInitializationMode(self.c) }
@@ -326,11 +249,7 @@ impl Fmu {
     pub fn debug_logging(&self, on: bool, cats: &[&str]) -> fmi2Status {
         let owned: Vec<CString> = cats.iter().map(|c| CString::new(*c).unwrap()).collect();
         let ptrs: Vec<fmi2String> = owned.iter().map(|c| c.as_ptr()).collect();
-        let p = if ptrs.is_empty() {
-            null()
-        } else {
-            ptrs.as_ptr()
-        };
+        let p = if ptrs.is_empty() { null() } else { ptrs.as_ptr() };
         unsafe { fmi2SetDebugLogging(self.c, on as i32, ptrs.len(), p) }
     }
     pub fn get_state(&self) -> (fmi2Status, fmi2FMUstate) {
@@ -351,20 +270,12 @@ impl Fmu {
             return (st, vec![]);
         }
         let mut buf = vec![0u8; size];
-        let st =
-            unsafe { fmi2SerializeFMUstate(self.c, s, buf.as_mut_ptr() as *mut fmi2Byte, size) };
+        let st = unsafe { fmi2SerializeFMUstate(self.c, s, buf.as_mut_ptr() as *mut fmi2Byte, size) };
         (st, buf)
     }
     pub fn deserialize(&self, bytes: &[u8]) -> (fmi2Status, fmi2FMUstate) {
         let mut s: fmi2FMUstate = null_mut();
-        let st = unsafe {
-            fmi2DeSerializeFMUstate(
-                self.c,
-                bytes.as_ptr() as *const fmi2Byte,
-                bytes.len(),
-                &mut s,
-            )
-        };
+        let st = unsafe { fmi2DeSerializeFMUstate(self.c, bytes.as_ptr() as *const fmi2Byte, bytes.len(), &mut s) };
         (st, s)
     }
     pub fn last_successful_time(&self) -> (fmi2Status, f64) {

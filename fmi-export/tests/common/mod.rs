@@ -51,16 +51,11 @@ impl Log {
             .iter()
             .find(|e| e.status == status as i32 && parts.iter().all(|p| e.message.contains(p)))
             .cloned()
-            .unwrap_or_else(|| {
-                panic!("no {status:?} message containing {parts:?}; log: {entries:#?}")
-            })
+            .unwrap_or_else(|| panic!("no {status:?} message containing {parts:?}; log: {entries:#?}"))
     }
     /// The number of messages containing `part`.
     pub fn count(&self, part: &str) -> usize {
-        self.entries()
-            .iter()
-            .filter(|e| e.message.contains(part))
-            .count()
+        self.entries().iter().filter(|e| e.message.contains(part)).count()
     }
 }
 

@@ -2,8 +2,7 @@
 //! handles, and models that panic, discard, fail or warn on demand.
 #![allow(dead_code)]
 use fmi_export::{
-    units, Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, Status, Unit, VarType,
-    Variability, Variable,
+    units, Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, Status, Unit, VarType, Variability, Variable,
 };
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -30,47 +29,26 @@ pub mod vr {
 pub const BASIC_GUID: &str = "{8c4e810f-3df3-4a00-8276-176fa3c9f000}";
 
 const CONSTANT_C: Variable = {
-    let mut v = Variable::output("c", vr::C)
-        .unit("um")
-        .describe("a constant");
+    let mut v = Variable::output("c", vr::C).unit("um").describe("a constant");
     v.causality = Causality::Local;
     v.variability = Variability::Constant;
     v.start = Some(42.0);
     v
 };
 
-pub const MODE_TYPE: EnumType = EnumType {
-    name: "Mode",
-    items: &[
-        ("Slow", 1, "factor 1"),
-        ("Fast", 2, "factor 10"),
-        ("Frozen", 4, "factor 0"),
-    ],
-};
+pub const MODE_TYPE: EnumType =
+    EnumType { name: "Mode", items: &[("Slow", 1, "factor 1"), ("Fast", 2, "factor 10"), ("Frozen", 4, "factor 0")] };
 
 pub const BASIC_VARIABLES: &[Variable] = &[
     Variable::parameter("gain", vr::GAIN, 2.0).describe("gain of y"),
-    Variable::fixed("offset", vr::OFFSET, VarType::Real, 0.5)
-        .unit("um")
-        .min(-100.0)
-        .max(100.0),
-    Variable::input("u", vr::U, 0.0)
-        .unit("V")
-        .describe("input <with> \"markup\" & 100%"),
+    Variable::fixed("offset", vr::OFFSET, VarType::Real, 0.5).unit("um").min(-100.0).max(100.0),
+    Variable::input("u", vr::U, 0.0).unit("V").describe("input <with> \"markup\" & 100%"),
     Variable::output("y", vr::Y).unit("um").depends_on(&["u"]),
     Variable::output("x", vr::X).unit("um").no_feedthrough(),
-    Variable::output("count", vr::COUNT)
-        .ty(VarType::Integer)
-        .variability(Variability::Discrete)
-        .no_feedthrough(),
-    Variable::input("enabled", vr::ENABLED, 1.0)
-        .ty(VarType::Boolean)
-        .variability(Variability::Discrete),
+    Variable::output("count", vr::COUNT).ty(VarType::Integer).variability(Variability::Discrete).no_feedthrough(),
+    Variable::input("enabled", vr::ENABLED, 1.0).ty(VarType::Boolean).variability(Variability::Discrete),
     Variable::fixed("mode", vr::MODE, VarType::Enumeration("Mode"), 1.0),
-    Variable::parameter("n_sub", vr::N_SUB, 1.0)
-        .ty(VarType::Integer)
-        .min(1.0)
-        .max(1000.0),
+    Variable::parameter("n_sub", vr::N_SUB, 1.0).ty(VarType::Integer).min(1.0).max(1000.0),
     CONSTANT_C,
     Variable::output("sqrt_u", vr::SQRT_U).depends_on(&["u"]),
     Variable::parameter("flag", vr::FLAG, 0.0).ty(VarType::Boolean),
@@ -219,9 +197,7 @@ impl Model for Panicky {
         variables: &[
             Variable::parameter("p", 0, 1.0),
             Variable::output("y", 1),
-            Variable::input("boom", 2, 0.0)
-                .ty(VarType::Boolean)
-                .variability(Variability::Discrete),
+            Variable::input("boom", 2, 0.0).ty(VarType::Boolean).variability(Variability::Discrete),
         ],
         default_experiment: (0.0, 1.0, 0.1),
         documentation: "<p>test model</p>",
@@ -230,11 +206,7 @@ impl Model for Panicky {
         if resources.is_some_and(|r| r.join("panic").exists()) {
             panic!("instantiate was told to panic");
         }
-        Ok(Panicky {
-            p: 1.0,
-            y: 0.0,
-            boom: false,
-        })
+        Ok(Panicky { p: 1.0, y: 0.0, boom: false })
     }
     fn get_real(&self, r: u32) -> f64 {
         if r == 0 {
@@ -306,13 +278,7 @@ impl Model for Failing {
         documentation: "<p>test model</p>",
     };
     fn instantiate(_resources: Option<&Path>) -> ModelResult<Self> {
-        Ok(Failing {
-            y_min: f64::INFINITY,
-            h_max: 0.1,
-            fail_with: 0,
-            u: 1.0,
-            y: 0.0,
-        })
+        Ok(Failing { y_min: f64::INFINITY, h_max: 0.1, fail_with: 0, u: 1.0, y: 0.0 })
     }
     fn get_real(&self, r: u32) -> f64 {
         match r {
@@ -340,10 +306,7 @@ impl Model for Failing {
     }
     fn do_step(&mut self, t: f64, h: f64) -> ModelResult {
         if h > self.h_max {
-            return Err(ModelError::discard(format!(
-                "step {h} at t = {t} is longer than h_max {}",
-                self.h_max
-            )));
+            return Err(ModelError::discard(format!("step {h} at t = {t} is longer than h_max {}", self.h_max)));
         }
         self.y += self.u * h;
         self.y_min = self.y_min.min(self.y);
@@ -353,9 +316,6 @@ impl Model for Failing {
             4 => Status::Fatal,
             _ => return Ok(()),
         };
-        Err(ModelError {
-            status,
-            message: format!("asked to fail with {status:?}"),
-        })
+        Err(ModelError { status, message: format!("asked to fail with {status:?}") })
     }
 }
