@@ -2,8 +2,8 @@
 //! the FMI C ABI and the same loop calling the Rust models directly, in one run, plus the wall
 //! time of the paper suite.
 //!
-//! Both loops do the same work per step: evaluate the reference, one controller update, one plant
-//! step. The FMU loop is six FMI calls per step (set x_ref/dx_ref/x_meas, doStep, get u on the
+//! Both loops do the same work per step: evaluate the reference ([`SineSamples`]), one controller
+//! update, one plant step. The FMU loop is six FMI calls per step (set x_ref/dx_ref/x_meas, doStep, get u on the
 //! controller; set u, doStep, get x on the plant) on value references looked up before the loop,
 //! with fixed-size buffers: no allocation or lookup inside. Both use the FMUs' defaults (the
 //! nominal ideal stage and the default FOSMC), so they compute the same numbers, which is checked.
@@ -29,6 +29,52 @@ pub struct LoopTiming {
     pub final_x: f64,
 }
 
+/// The paper sine's (x_d, dx_d) at t = k ts, k = 0, 1, ...: the same values as [`Trajectory::eval`]
+/// to about 1e-14 of the amplitude, without libm's sin_cos in most steps (it cost as much as a third
+/// of a model). Each sample rotates the previous (sin, cos) by the fixed angle w ts; every
+/// [`Self::RESYNC`] samples it restarts from the exact `eval`, so the rotation's rounding (about one ulp
+/// per step) never accumulates beyond RESYNC ulps. Both loops use it, so they still agree bit for bit.
+struct SineSamples {
+    amplitude: f64,
+    w: f64,
+    phase: f64,
+    offset: f64,
+    ts: f64,
+    k: u64,
+    /// sin and cos of the phase at sample k
+    s: f64,
+    c: f64,
+    /// sin and cos of w ts
+    sd: f64,
+    cd: f64,
+}
+
+impl SineSamples {
+    const RESYNC: u64 = 16;
+
+    fn new(traj: &Trajectory, ts: f64) -> Result<Self> {
+        let &Trajectory::Sine { amplitude, frequency_hz, phase, offset } = traj else {
+            anyhow::bail!("the bench reference must be a sine");
+        };
+        let w = 2.0 * std::f64::consts::PI * frequency_hz;
+        let (sd, cd) = (w * ts).sin_cos();
+        Ok(Self { amplitude, w, phase, offset, ts, k: 0, s: 0.0, c: 0.0, sd, cd })
+    }
+
+    /// (x_d, dx_d) at the next sample.
+    #[inline]
+    fn next(&mut self) -> (f64, f64) {
+        if self.k.is_multiple_of(Self::RESYNC) {
+            // exactly Trajectory::eval's arithmetic
+            (self.s, self.c) = (self.w * (self.k as f64 * self.ts) + self.phase).sin_cos();
+        } else {
+            (self.s, self.c) = (self.s * self.cd + self.c * self.sd, self.c * self.cd - self.s * self.sd);
+        }
+        self.k += 1;
+        (self.amplitude * self.s + self.offset, self.amplitude * self.w * self.c)
+    }
+}
+
 fn vr(f: &Fmu, n: &str) -> Result<u32> {
     Ok(f.variable(n)?.vr)
 }
@@ -46,14 +92,14 @@ pub fn fmu_loop(plant: &Fmu, ctrl: &Fmu, steps: u64, ts: f64) -> Result<(f64, f6
     let c_out = [vr(ctrl, "u")?];
     let p_in = [vr(plant, "u")?];
     let p_out = [vr(plant, "x")?];
-    let traj = Trajectory::paper_sine(1.0);
+    let mut reference = SineSamples::new(&Trajectory::paper_sine(1.0), ts)?;
     let mut xb = [0.0];
     p.get_real(&p_out, &mut xb)?;
     let mut ub = [0.0];
     let start = Instant::now();
     for k in 0..steps {
         let t = k as f64 * ts;
-        let (r, dr) = traj.eval(t);
+        let (r, dr) = reference.next();
         c.set_real(&c_in, &[r, dr, xb[0]])?;
         c.do_step(t, ts)?;
         c.get_real(&c_out, &mut ub)?;
@@ -71,12 +117,11 @@ pub fn fmu_loop(plant: &Fmu, ctrl: &Fmu, steps: u64, ts: f64) -> Result<(f64, f6
 pub fn direct_loop(steps: u64, ts: f64) -> Result<(f64, f64)> {
     let mut c = Controller::new(ControllerConfig::default(), ts).map_err(anyhow::Error::msg)?;
     let mut p = Plant::new(PlantConfig::default()).map_err(anyhow::Error::msg)?;
-    let traj = Trajectory::paper_sine(1.0);
+    let mut reference = SineSamples::new(&Trajectory::paper_sine(1.0), ts)?;
     let mut x = p.outputs().x;
     let start = Instant::now();
-    for k in 0..steps {
-        let t = k as f64 * ts;
-        let (x_ref, dx_ref) = traj.eval(t);
+    for _ in 0..steps {
+        let (x_ref, dx_ref) = reference.next();
         let o = c.step(&ControllerInputs { x_ref, dx_ref, x_meas: x });
         x = p.step(o.u, 0.0, ts).x;
     }
@@ -165,4 +210,34 @@ pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<Bench
         paper_runs_s,
         paper_threads,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sine_samples_match_the_trajectory() {
+        let ts = 1e-4;
+        // The bench's 1 Hz over 20 s, and 50 Hz over 1 s. (Far beyond, e.g. 50 Hz at 20 s where w t is
+        // 6283 rad, eval's own rounding of the angle, 1 ulp = 9e-13, dominates the difference.)
+        for (f, n) in [(1.0, 200_000u64), (50.0, 10_000)] {
+            let traj = Trajectory::paper_sine(f);
+            let mut r = SineSamples::new(&traj, ts).unwrap();
+            let w = 2.0 * std::f64::consts::PI * f;
+            let (mut ex, mut edx) = (0.0f64, 0.0f64);
+            for k in 0..n {
+                let (x, dx) = r.next();
+                let (xe, dxe) = traj.eval(k as f64 * ts);
+                if k.is_multiple_of(SineSamples::RESYNC) {
+                    assert_eq!((x.to_bits(), dx.to_bits()), (xe.to_bits(), dxe.to_bits()), "k = {k}");
+                }
+                ex = ex.max((x - xe).abs() / 18.0);
+                edx = edx.max((dx - dxe).abs() / (18.0 * w));
+            }
+            // relative to the amplitudes 18 µm and 18 w µm/s
+            assert!(ex < 1e-13 && edx < 1e-13, "{f} Hz: {ex:e} {edx:e}");
+        }
+        assert!(SineSamples::new(&Trajectory::paper_triangle(), ts).is_err());
+    }
 }

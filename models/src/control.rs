@@ -18,7 +18,7 @@
 //! **Initial conditions.** Zero history, as eq. 12 assumes: e = 0 and all filter/integrator states 0
 //! before the first sample; the observer starts at (u_init, h_init), the plant's state at rest.
 
-use crate::duhem::{hysteresis_jump, hysteresis_jump_with_derivative, DuhemParams};
+use crate::duhem::{hysteresis_jump, DuhemParams, JumpFrom};
 use crate::fal::Fal;
 use crate::oustaloup::{GainConvention, Oustaloup, OustaloupFilter, MAX_N};
 use serde::{Deserialize, Serialize};
@@ -272,19 +272,6 @@ impl ControllerConfig {
 /// range, which moves x by a1 Ts 1e-8 V = 6e-9 µm per sample at 10 kHz.
 pub const SOLVE_TOL: f64 = 1e-9;
 
-/// d/du of sum_{i<=n} c_i u^i (Horner).
-#[inline]
-fn poly_deriv(c: &[f64; crate::duhem::MAX_COEFFS], n: usize, u: f64) -> f64 {
-    let n = n.min(crate::duhem::MAX_COEFFS - 1);
-    let mut acc = 0.0;
-    let mut i = n;
-    while i >= 1 {
-        acc = acc * u + i as f64 * c[i];
-        i -= 1;
-    }
-    acc
-}
-
 /// Result of [`solve_observer_loop`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ObserverSolution {
@@ -324,14 +311,17 @@ pub fn solve_observer_loop(
     // First step from u_prev, free of charge: h(u_prev) = h_prev, and on the side the residual points
     // to the jump's slope is h' = s alpha (f - h) + g and its curvature h'' = s alpha (f' - h') + g'.
     // A Chebyshev step (Newton plus the curvature correction) leaves an error of third order in the
-    // jump, so that one or two evaluations usually suffice.
+    // jump, so that one evaluation usually suffices (the 10 kHz closed loop: always one).
+    // r = s alpha f + g and r' at u_prev come with the jump's Taylor shift to u_prev, which the
+    // evaluations on that side then reuse (`first`); the other side is shifted only if Newton goes there.
     let r0 = w - u_prev - c * h_prev; // = -G(u_prev)
-    let s = if r0 >= 0.0 { p.alpha } else { -p.alpha };
-    let dh0 = s * (p.f(u_prev) - h_prev) + p.g(u_prev);
+    let first = JumpFrom::new(p, u_prev, h_prev, r0 >= 0.0);
+    let s = first.c();
+    let dh0 = first.r0() - s * h_prev;
     let dg0 = 1.0 + c * dh0;
     let guess = if dg0 > 0.0 {
         let dn = r0 / dg0;
-        let d2g = c * (s * (poly_deriv(&p.f, p.p, u_prev) - dh0) + poly_deriv(&p.g, p.q, u_prev));
+        let d2g = c * (first.dr0() - s * dh0);
         let dc = dn - 0.5 * d2g * dn * dn / dg0;
         // keep the Chebyshev correction only while it is a correction
         u_prev + if dc * dn > 0.0 && dc.abs() < 2.0 * dn.abs() { dc } else { dn }
@@ -339,6 +329,7 @@ pub fn solve_observer_loop(
         u_prev + r0
     };
     let mut u = if guess.is_finite() { guess.clamp(u_min, u_max) } else { 0.5 * (u_min + u_max) };
+    let mut other: Option<JumpFrom> = None;
 
     // Bracket: G(u_prev) = -r0 is known, so u_prev bounds the root on one side.
     let (mut lo, mut hi) = (u_min, u_max);
@@ -352,7 +343,12 @@ pub fn solve_observer_loop(
     }
     let mut n = 0;
     loop {
-        let (h, dh) = hysteresis_jump_with_derivative(p, u_prev, u, h_prev);
+        // = hysteresis_jump_with_derivative(p, u_prev, u, h_prev), bit for bit
+        let (h, dh) = if first.serves(u) {
+            first.eval(u)
+        } else {
+            other.get_or_insert_with(|| JumpFrom::new(p, u_prev, h_prev, !first.up())).eval(u)
+        };
         n += 1;
         let g = u + c * h - w;
         let dg = 1.0 + c * dh;
@@ -621,7 +617,11 @@ impl Controller {
         let base = inp.dx_ref - m.a0 * inp.x_meas + term;
         let (u, h) = self.solve(base + u2);
         if !self.pushes_into_limit(u, e) {
-            for f in self.surf.iter_mut().chain(self.term.iter_mut()) {
+            // (two plain `if let`s: a chained iterator over the two Options cost more than a section)
+            if let Some(f) = &mut self.surf {
+                f.step(e);
+            }
+            if let Some(f) = &mut self.term {
                 f.step(e);
             }
             self.st.prev = y;

@@ -157,7 +157,50 @@ const INV: [f64; 64] = {
     t
 };
 
-/// Core of the exact jump. Returns (h1, r(u1)) where r = c f + g, c = s alpha.
+/// |z| up to which [`apply`] sums Phi_N's series with a fixed SMALL_Z_TERMS terms. The first term left
+/// out, z^7 N!/(N+7)!, is at most 2^-42/5040 < 2^-54 of Phi_N's leading 1/(N+1) (worst case N = 0), so
+/// the cut is below rounding.
+const SMALL_Z: f64 = 1.0 / 64.0;
+const SMALL_Z_TERMS: usize = 7;
+
+/// PHI_SERIES[N][j] = N!/(j+N+1)!, the series coefficients of Phi_N(z) = sum_j z^j N!/(j+N+1)!.
+const PHI_SERIES: [[f64; SMALL_Z_TERMS]; MAX_COEFFS] = {
+    let mut t = [[0.0; SMALL_Z_TERMS]; MAX_COEFFS];
+    let mut n = 0;
+    while n < MAX_COEFFS {
+        let mut c = 1.0 / (n + 1) as f64;
+        let mut j = 0;
+        while j < SMALL_Z_TERMS {
+            t[n][j] = c;
+            c /= (n + j + 2) as f64;
+            j += 1;
+        }
+        n += 1;
+    }
+    t
+};
+
+/// Runs `$f::<N>($args)` with N = max(p, q), so the per-degree loops unroll (the nominal p = 3,
+/// q = 2 runs N = 3).
+macro_rules! by_degree {
+    ($n:expr, $f:ident($($a:expr),*)) => {
+        match $n {
+            0 => $f::<0>($($a),*),
+            1 => $f::<1>($($a),*),
+            2 => $f::<2>($($a),*),
+            3 => $f::<3>($($a),*),
+            4 => $f::<4>($($a),*),
+            5 => $f::<5>($($a),*),
+            6 => $f::<6>($($a),*),
+            _ => $f::<7>($($a),*),
+        }
+    };
+}
+
+/// The exact jump from one (u0, h0) in one direction, split so that the part that depends only on the
+/// start is done once: the Taylor coefficients of r = c f + g (c = s alpha) at u0. The observer's
+/// Newton solve evaluates several u1 from the same start (and its predictor needs r(u0), r'(u0)),
+/// so it builds this once per sample instead of once per evaluation.
 ///
 /// Variation of constants for h' + c h = r(u) from u0 with d = u1 - u0, z = -c d:
 /// h1 = e^z h0 + d sum_k t_k d^k Phi_k(z), where t_k are the Taylor coefficients of r at u0 and
@@ -165,29 +208,74 @@ const INV: [f64; 64] = {
 /// (Phi_0 = (e^z - 1)/z, Phi_{k-1} = (1 + z Phi_k)/k). This equals the brief's polynomial form
 /// P(u1) + (h0 - P(u0)) e^z (P' + c P = r), but stays exact as alpha -> 0 (where P's coefficients
 /// ~ 1/alpha^(n+1) would cancel catastrophically) and needs no exp for the small per-sample jumps.
-#[inline(always)]
-fn jump_core(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
-    let pn = p.p.min(MAX_COEFFS - 1);
-    let qn = p.q.min(MAX_COEFFS - 1);
-    // Monomorphised per degree so the loops unroll (the nominal p = 3, q = 2 runs jump_n::<3>).
-    match pn.max(qn) {
-        0 => jump_n::<0>(p, pn, qn, u0, u1, h0),
-        1 => jump_n::<1>(p, pn, qn, u0, u1, h0),
-        2 => jump_n::<2>(p, pn, qn, u0, u1, h0),
-        3 => jump_n::<3>(p, pn, qn, u0, u1, h0),
-        4 => jump_n::<4>(p, pn, qn, u0, u1, h0),
-        5 => jump_n::<5>(p, pn, qn, u0, u1, h0),
-        6 => jump_n::<6>(p, pn, qn, u0, u1, h0),
-        _ => jump_n::<7>(p, pn, qn, u0, u1, h0),
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JumpFrom {
+    u0: f64,
+    h0: f64,
+    /// s alpha: +alpha for u1 >= u0 (`up`), -alpha below
+    c: f64,
+    up: bool,
+    /// max(p, q)
+    n: usize,
+    /// t[k] = r^(k)(u0)/k!, zero above n
+    t: [f64; MAX_COEFFS],
+}
+
+impl JumpFrom {
+    /// The start (u0, h0) and direction: `up` serves u1 >= u0, `!up` serves u1 < u0.
+    #[inline]
+    pub fn new(p: &DuhemParams, u0: f64, h0: f64, up: bool) -> Self {
+        let pn = p.p.min(MAX_COEFFS - 1);
+        let qn = p.q.min(MAX_COEFFS - 1);
+        let n = pn.max(qn);
+        let c = if up { p.alpha } else { -p.alpha };
+        let t = by_degree!(n, taylor_shift(p, pn, qn, c, u0));
+        Self { u0, h0, c, up, n, t }
+    }
+
+    /// s alpha of this direction.
+    #[inline]
+    pub fn c(&self) -> f64 {
+        self.c
+    }
+
+    /// Whether this serves u1 >= u0 (else u1 < u0).
+    #[inline]
+    pub fn up(&self) -> bool {
+        self.up
+    }
+
+    /// True when u1 lies on this direction's side of u0 (the side `hysteresis_jump` would pick).
+    #[inline]
+    pub fn serves(&self, u1: f64) -> bool {
+        (u1 >= self.u0) == self.up
+    }
+
+    /// r(u0) = c f(u0) + g(u0).
+    #[inline]
+    pub fn r0(&self) -> f64 {
+        self.t[0]
+    }
+
+    /// r'(u0) = c f'(u0) + g'(u0).
+    #[inline]
+    pub fn dr0(&self) -> f64 {
+        self.t[1]
+    }
+
+    /// (h1, dh1/du1) at u1, which must be on this direction's side ([`JumpFrom::serves`]); on the other
+    /// side the result is the wrong branch's. dh1/du1 = c (f(u1) - h1) + g(u1), the ODE at u1.
+    #[inline]
+    pub fn eval(&self, u1: f64) -> (f64, f64) {
+        let (h1, r1) = by_degree!(self.n, apply(&self.t, self.c, u1 - self.u0, self.h0));
+        (h1, r1 - self.c * h1)
     }
 }
 
+/// Monomial coefficients of r = c f + g, then an in-place Taylor shift to u0 (repeated synthetic
+/// division): t[k] = r^(k)(u0)/k!.
 #[inline(always)]
-fn jump_n<const N: usize>(p: &DuhemParams, pn: usize, qn: usize, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
-    let d = u1 - u0;
-    let c = if d >= 0.0 { p.alpha } else { -p.alpha };
-
-    // Monomial coefficients of r, then an in-place Taylor shift to u0 (repeated synthetic division).
+fn taylor_shift<const N: usize>(p: &DuhemParams, pn: usize, qn: usize, c: f64, u0: f64) -> [f64; MAX_COEFFS] {
     let mut t = [0.0; MAX_COEFFS];
     for (i, ti) in t.iter_mut().enumerate().take(N + 1) {
         let fi = if i <= pn { p.f[i] } else { 0.0 };
@@ -201,24 +289,40 @@ fn jump_n<const N: usize>(p: &DuhemParams, pn: usize, qn: usize, u0: f64, u1: f6
             t[i] += t[i + 1] * u0;
         }
     }
+    t
+}
 
+/// The jump by d = u1 - u0 from the shifted coefficients: (h1, r(u1)).
+#[inline(always)]
+fn apply<const N: usize>(t: &[f64; MAX_COEFFS], c: f64, d: f64, h0: f64) -> (f64, f64) {
     let z = -c * d;
     let mut phi = [0.0; MAX_COEFFS];
     if z.abs() <= 2.0 {
         // Series for Phi_N = sum_j z^j N!/(j+N+1)!, then the stable backward recurrence.
-        // Multiplying by reciprocals (no divides) keeps the per-sample jump cheap; |z| <= 2 converges
-        // to rounding in fewer than 40 terms.
-        let mut term = INV[N + 1];
-        let mut sum = term;
-        for inv in &INV[N + 2..] {
-            term *= z * inv;
-            let next = sum + term;
-            if next == sum {
-                break;
+        phi[N] = if z.abs() <= SMALL_Z {
+            // The per-sample case (|z| ~ 1e-3 at 10 kHz): the series cut after SMALL_Z_TERMS terms,
+            // in Horner form, with no per-term convergence test.
+            let c = &PHI_SERIES[N];
+            let mut sum = c[SMALL_Z_TERMS - 1];
+            for &cj in c[..SMALL_Z_TERMS - 1].iter().rev() {
+                sum = sum * z + cj;
             }
-            sum = next;
-        }
-        phi[N] = sum;
+            sum
+        } else {
+            // Multiplying by reciprocals (no divides) keeps the jump cheap; |z| <= 2 converges to
+            // rounding in fewer than 40 terms.
+            let mut term = INV[N + 1];
+            let mut sum = term;
+            for inv in &INV[N + 2..] {
+                term *= z * inv;
+                let next = sum + term;
+                if next == sum {
+                    break;
+                }
+                sum = next;
+            }
+            sum
+        };
         let mut k = N;
         while k > 0 {
             phi[k - 1] = (z * phi[k] + 1.0) * INV[k];
@@ -253,7 +357,7 @@ pub fn hysteresis_jump(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> f64 {
     if u1 == u0 {
         return h0;
     }
-    jump_core(p, u0, u1, h0).0
+    jump(p, u0, u1, h0).0
 }
 
 /// [`hysteresis_jump`] and dh1/du1 = s alpha (f(u1) - h1) + g(u1) (the u-domain ODE at u1), for the
@@ -261,9 +365,24 @@ pub fn hysteresis_jump(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> f64 {
 /// increasing branch (s = +1) is returned.
 #[inline]
 pub fn hysteresis_jump_with_derivative(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
-    let (h1, r1) = jump_core(p, u0, u1, h0);
+    let (h1, r1) = jump(p, u0, u1, h0);
     let c = if u1 >= u0 { p.alpha } else { -p.alpha };
     (h1, r1 - c * h1)
+}
+
+/// One-off jump: [`JumpFrom::new`] then [`JumpFrom::eval`] with a single dispatch on the degree
+/// (the plant's per-sample path). Returns (h1, r(u1)).
+#[inline(always)]
+fn jump(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
+    let pn = p.p.min(MAX_COEFFS - 1);
+    let qn = p.q.min(MAX_COEFFS - 1);
+    by_degree!(pn.max(qn), jump_n(p, pn, qn, u0, u1, h0))
+}
+
+#[inline(always)]
+fn jump_n<const N: usize>(p: &DuhemParams, pn: usize, qn: usize, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
+    let c = if u1 >= u0 { p.alpha } else { -p.alpha };
+    apply::<N>(&taylor_shift::<N>(p, pn, qn, c, u0), c, u1 - u0, h0)
 }
 
 /// Exact advance of dx/dt = a0 x + drive over a fixed step h with the drive held constant
@@ -434,6 +553,47 @@ mod tests {
         let (h1, d) = hysteresis_jump_with_derivative(&p, 2.0, 2.0, 0.7);
         assert_eq!(h1, 0.7);
         assert!((d - (p.alpha * (p.f(2.0) - 0.7) + p.g(2.0))).abs() < 1e-14);
+    }
+
+    #[test]
+    fn jump_from_reuses_the_shift_bit_for_bit() {
+        // One JumpFrom per (start, direction) gives exactly the one-off jump and its derivative.
+        for alpha in [0.0, 0.3, 2.0] {
+            let p = with_alpha(alpha);
+            for (u0, h0) in [(0.0, 0.0), (4.2, 1.3), (9.5, 3.0)] {
+                for up in [true, false] {
+                    let j = JumpFrom::new(&p, u0, h0, up);
+                    let c = if up { alpha } else { -alpha };
+                    assert!((j.r0() - (c * p.f(u0) + p.g(u0))).abs() < 1e-13);
+                    let e = 1e-6;
+                    let dr = (c * (p.f(u0 + e) - p.f(u0 - e)) + p.g(u0 + e) - p.g(u0 - e)) / (2.0 * e);
+                    assert!((j.dr0() - dr).abs() < 1e-8, "{} vs {dr}", j.dr0());
+                    for du in [0.0, 1e-6, 2.7e-3, 0.05, 3.0] {
+                        let u1 = if up { u0 + du } else { u0 - du.max(1e-9) };
+                        assert!(j.serves(u1));
+                        let (h, d) = j.eval(u1);
+                        let (he, de) = hysteresis_jump_with_derivative(&p, u0, u1, h0);
+                        assert_eq!((h.to_bits(), d.to_bits()), (he.to_bits(), de.to_bits()), "{alpha} {u0} {u1}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn fixed_series_for_small_z_equals_the_converged_series() {
+        // Up to SMALL_Z the cut series must agree with the series summed to convergence (to rounding).
+        for n in 0..MAX_COEFFS {
+            for z in [-SMALL_Z, -1e-3, 1e-7, 2e-3, SMALL_Z] {
+                let fixed = PHI_SERIES[n][..SMALL_Z_TERMS].iter().rev().fold(0.0, |acc, &c| acc * z + c);
+                let (mut term, mut sum) = (INV[n + 1], INV[n + 1]);
+                for inv in &INV[n + 2..] {
+                    term *= z * inv;
+                    sum += term;
+                }
+                assert!((fixed - sum).abs() <= 2.0 * f64::EPSILON * sum, "N = {n}, z = {z}: {fixed} vs {sum}");
+            }
+        }
     }
 
     #[test]
