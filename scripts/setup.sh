@@ -2,11 +2,16 @@
 # Installs what the build and the tests need on a fresh Debian machine (idempotent):
 #   - libclang (the `fmi` crate generates its FMI bindings with bindgen at build time), a C compiler;
 #   - a local Python virtual environment .venv with fmpy (the reference importer the tests compare against).
+# `--build-only` installs only what building needs (the main job: scripts/paper.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+build_only=false
+[ "${1:-}" = "--build-only" ] && build_only=true
 
+pkgs=(libclang-dev gcc)
+$build_only || pkgs+=(python3-venv)
 need_apt=()
-for pkg in libclang-dev gcc python3-venv; do
+for pkg in "${pkgs[@]}"; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
 if [ ${#need_apt[@]} -gt 0 ]; then
@@ -15,6 +20,8 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   $SUDO apt-get update -qq
   $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_apt[@]}" >/dev/null
 fi
+
+$build_only && { echo "setup: ok (build dependencies)"; exit 0; }
 
 if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c "import fmpy" 2>/dev/null; then
   echo "setup: creating .venv with fmpy"
