@@ -19,16 +19,9 @@ use crate::endpoint::{ClockMode, PlantEndpoint, PlantFault, StartInfo};
 use crate::hil::rt::{now_ns, sleep_until_ns, Percentiles, RtConfig, RtGuard};
 use crate::hil::safety::{SafetyConfig, SignalGuard, StuckMonitor};
 
-/// One controller update's outputs (the controller FMU's u and diagnostics).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct ControllerOutput {
-    pub u: f64,
-    pub e: f64,
-    pub sigma: f64,
-    pub h_hat: f64,
-    pub u1: f64,
-    pub u2: f64,
-}
+/// One controller update's outputs (the controller FMU's u and diagnostics): the same six values as the
+/// control laws produce, so the pure-Rust controllers and the FMU share one type.
+pub use piezo_models::control::ControllerOutputs as ControllerOutput;
 
 /// A controller stepped once per sample: set x_ref, dx_ref, x_meas, do_step(t, ts), get u and the
 /// diagnostics. Implemented by the controller FMU instance (and by pure-Rust controllers in tests).
