@@ -4,6 +4,13 @@
 //! 2. runs inside `catch_unwind`: a panic becomes fmi2Fatal with a log message, never an abort,
 //! 3. logs every error through the importer's logger with a "%s" format.
 //!
+//! The one exception is the per-step traffic of a co-simulation: fmi2GetReal/fmi2SetReal of the model's
+//! plain Real inputs and outputs ([`Model::PLAIN_REALS`]) between steps (stepComplete, no call
+//! tracing) are loads and stores of those fields after the same pointer, state and finiteness checks,
+//! calling no model code (so nothing can panic). Anything the hot path does not accept -- an unknown
+//! value reference, a NaN, a parameter, another state -- falls through to the checked path, which
+//! refuses it with its message; tests/abi_hot.rs holds the two paths to the same results.
+//!
 //! This module and `export_fmu!` are the only `unsafe` code of an FMU.
 use crate::model::{Causality, Model, ModelError, VarType, Variability, Variable};
 use crate::state::{self as st, Func, StateSet};
@@ -56,6 +63,72 @@ pub struct Instance<M: Model> {
     categories: u32,
     /// value reference -> index into `M::INFO.variables` (vrs are small, dense integers).
     index: Vec<u32>,
+    /// The hot path ([`Model::PLAIN_REALS`]): value reference -> byte offset of the f64 field in `M`,
+    /// NO_SLOT if none. `plain_set` holds only the plain inputs (unbounded Real inputs), which may be
+    /// set in stepComplete; `plain_get` the inputs and the outputs.
+    plain_set: Vec<u32>,
+    plain_get: Vec<u32>,
+}
+
+pub(crate) const NO_SLOT: u32 = u32::MAX;
+
+/// The slot tables of [`Instance`] from `M::PLAIN_REALS`, and every entry that had to be left out
+/// (which [`crate::check_plain_reals`] reports): unknown or non-Real value references, duplicates,
+/// and offsets outside `M` or misaligned (impossible with `plain_reals!`, checked all the same since
+/// the hot path stores through them).
+pub(crate) fn plain_tables<M: Model>() -> (Vec<u32>, Vec<u32>, Vec<String>) {
+    let max = M::PLAIN_REALS.iter().map(|&(vr, _)| vr as usize + 1).max().unwrap_or(0);
+    let (mut set, mut get) = (vec![NO_SLOT; max], vec![NO_SLOT; max]);
+    let mut problems = Vec::new();
+    for &(vr, off) in M::PLAIN_REALS {
+        let Some(v) = M::INFO.variable(vr, VarType::Real) else {
+            problems.push(format!("plain real {vr}: no Real variable with this value reference"));
+            continue;
+        };
+        if off + std::mem::size_of::<f64>() > std::mem::size_of::<M>()
+            || !off.is_multiple_of(std::mem::align_of::<f64>())
+        {
+            problems.push(format!("plain real '{}': offset {off} is not an f64 inside the model", v.name));
+            continue;
+        }
+        if get[vr as usize] != NO_SLOT {
+            problems.push(format!("plain real '{}' listed twice", v.name));
+            continue;
+        }
+        match v.causality {
+            Causality::Input if v.min.is_none() && v.max.is_none() => {
+                set[vr as usize] = off as u32;
+                get[vr as usize] = off as u32;
+            }
+            Causality::Output => get[vr as usize] = off as u32,
+            _ => problems.push(format!(
+                "plain real '{}' must be an unbounded input or an output, not {:?}",
+                v.name, v.causality
+            )),
+        }
+    }
+    (set, get, problems)
+}
+
+/// The f64 at byte offset `off` of `m`, an entry of [`plain_tables`] (which checked it in bounds and
+/// aligned: no check here, this is the hot path).
+#[inline(always)]
+pub(crate) fn plain_read<M: Model>(m: &M, off: u32) -> f64 {
+    debug_assert!(
+        off as usize + 8 <= std::mem::size_of::<M>() && (off as usize).is_multiple_of(std::mem::align_of::<f64>())
+    );
+    // SAFETY: in bounds and aligned (plain_tables); PLAIN_REALS names f64 fields (plain_reals!).
+    unsafe { *((m as *const M as *const u8).add(off as usize) as *const f64) }
+}
+
+/// Stores `value` at byte offset `off` of `m`, an entry of [`plain_tables`].
+#[inline(always)]
+pub(crate) fn plain_write<M: Model>(m: &mut M, off: u32, value: f64) {
+    debug_assert!(
+        off as usize + 8 <= std::mem::size_of::<M>() && (off as usize).is_multiple_of(std::mem::align_of::<f64>())
+    );
+    // SAFETY: as plain_read; we hold the only reference to m.
+    unsafe { *((m as *mut M as *mut u8).add(off as usize) as *mut f64) = value };
 }
 
 /// A saved FMU state (fmi2GetFMUstate): the model and the clock.
@@ -382,6 +455,7 @@ pub unsafe fn instantiate<M: Model>(
             Ok(m) => m,
             Err(e) => return report(e.message),
         };
+        let (plain_set, plain_get, _) = plain_tables::<M>();
         let mut inst = Box::new(Instance {
             magic: MAGIC,
             pristine: model.clone(),
@@ -392,6 +466,8 @@ pub unsafe fn instantiate<M: Model>(
             env,
             categories: if logging_on != 0 { CAT_ALL } else { CAT_DEFAULT },
             index: build_index(M::INFO.variables),
+            plain_set,
+            plain_get,
         });
         if let Some(text) = resources.and_then(|r| std::fs::read_to_string(r.join("start_values.txt")).ok()) {
             if let Err(e) = inst.apply_start_values(&text) {
@@ -622,9 +698,79 @@ unsafe fn set_values<M: Model, T: Copy>(
     }
 }
 
+/// The instance behind `c` when a get/set may take the hot path: a live instance between steps
+/// (stepComplete) that is not tracing calls. Anything else goes the checked way.
+#[inline(always)]
+unsafe fn hot<'a, M: Model>(c: fmi2Component) -> Option<&'a mut Instance<M>> {
+    if c.is_null() {
+        return None;
+    }
+    // SAFETY: as in guard.
+    let inst = unsafe { &mut *(c as *mut Instance<M>) };
+    (inst.magic == MAGIC && inst.clock.state == st::STEP_COMPLETE && inst.categories & CAT_CALLS == 0).then_some(inst)
+}
+
+/// fmi2GetReal's hot path: every vr a plain real with a finite value, or None (then the checked path
+/// runs and reports the problem). Reads only, so a partial pass leaves nothing behind.
+#[inline(always)]
+unsafe fn hot_get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut f64) -> Option<()> {
+    let inst = unsafe { hot::<M>(c)? };
+    if vr.is_null() || value.is_null() {
+        return None;
+    }
+    for i in 0..nvr {
+        // SAFETY: the caller promises nvr elements behind both non-null pointers.
+        let r = unsafe { *vr.add(i) };
+        let off = *inst.plain_get.get(r as usize)?;
+        if off == NO_SLOT {
+            return None;
+        }
+        let v = plain_read(&inst.model, off);
+        if !v.is_finite() {
+            return None;
+        }
+        unsafe { *value.add(i) = v };
+    }
+    Some(())
+}
+
+/// fmi2SetReal's hot path: every vr a plain input and every value finite (checked for all before the
+/// first store, so a call the checked path must refuse changes nothing), or None.
+#[inline(always)]
+unsafe fn hot_set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const f64) -> Option<()> {
+    let inst = unsafe { hot::<M>(c)? };
+    if vr.is_null() || value.is_null() {
+        return None;
+    }
+    // SAFETY (both loops): the caller promises nvr elements behind both non-null pointers.
+    for i in 0..nvr {
+        let (r, v) = unsafe { (*vr.add(i), *value.add(i)) };
+        if *inst.plain_set.get(r as usize)? == NO_SLOT || !v.is_finite() {
+            return None;
+        }
+    }
+    for i in 0..nvr {
+        let (r, v) = unsafe { (*vr.add(i), *value.add(i)) };
+        // (checked above: never NO_SLOT here; `get` keeps a panic path out of the C ABI)
+        if let Some(&off) = inst.plain_set.get(r as usize) {
+            plain_write(&mut inst.model, off, v);
+        }
+    }
+    Some(())
+}
+
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut f64) -> fmi2Status {
+    if unsafe { hot_get_real::<M>(c, vr, nvr, value) }.is_some() {
+        return fmi2Status::OK;
+    }
+    unsafe { checked_get_real::<M>(c, vr, nvr, value) }
+}
+
+/// fmi2GetReal with every check and message, out of line so that the hot path stays a leaf.
+#[inline(never)]
+unsafe fn checked_get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut f64) -> fmi2Status {
     unsafe {
         get_values::<M, f64>(c, st::GET_REAL, VarType::Real, vr, nvr, value, |m, r| {
             let v = m.get_real(r);
@@ -696,6 +842,15 @@ unsafe fn strings<M: Model>(
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const f64) -> fmi2Status {
+    if unsafe { hot_set_real::<M>(c, vr, nvr, value) }.is_some() {
+        return fmi2Status::OK;
+    }
+    unsafe { checked_set_real::<M>(c, vr, nvr, value) }
+}
+
+/// fmi2SetReal with every check and message, out of line so that the hot path stays a leaf.
+#[inline(never)]
+unsafe fn checked_set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const f64) -> fmi2Status {
     unsafe { set_values::<M, f64>(c, st::SET_REAL, VarType::Real, vr, nvr, value, |v| v) }
 }
 

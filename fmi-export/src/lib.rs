@@ -43,6 +43,49 @@ pub mod units {
 
 /// Emits the 34 FMI 2.0 functions (25 common, 9 co-simulation) for one model type, plus
 /// `fmi_export_model_description` and `fmi_export_documentation` used by `harness package`.
+/// Checks a model's [`Model::PLAIN_REALS`] against its `get_real`/`set_real`, as the hot path relies
+/// on: every entry is accepted (a plain input or output of the table), and after initialisation and
+/// after a step, for each of them the field holds exactly what `get_real` returns, and for each input
+/// `set_real` changes exactly that field (the whole model, serialised, equals a plain store). Returns
+/// every problem found; an FMU crate's tests assert it is empty.
+pub fn check_plain_reals<M: Model>(step: f64) -> Vec<String> {
+    let (set, get, mut problems) = abi::plain_tables::<M>();
+    let mut m = match M::instantiate(None) {
+        Ok(m) => m,
+        Err(e) => return vec![format!("instantiate: {}", e.message)],
+    };
+    if let Err(e) = m.initialize(0.0) {
+        return vec![format!("initialize: {}", e.message)];
+    }
+    let json = |m: &M| serde_json::to_string(m).unwrap_or_default();
+    for phase in ["after initialisation", "after a step"] {
+        for (vr, &off) in get.iter().enumerate().filter(|(_, &o)| o != abi::NO_SLOT) {
+            let vr = vr as u32;
+            let (field, value) = (abi::plain_read(&m, off), m.get_real(vr));
+            if field.to_bits() != value.to_bits() {
+                problems.push(format!("{phase}: vr {vr}: field {field} but get_real {value}"));
+            }
+            if set.get(vr as usize) == Some(&off) {
+                let v = value + 0.125;
+                let mut by_call = m.clone();
+                let mut by_store = m.clone();
+                if let Err(e) = by_call.set_real(vr, v) {
+                    problems.push(format!("{phase}: vr {vr}: set_real failed: {}", e.message));
+                }
+                abi::plain_write(&mut by_store, off, v);
+                if json(&by_call) != json(&by_store) {
+                    problems.push(format!("{phase}: vr {vr}: set_real is not a plain store"));
+                }
+            }
+        }
+        if let Err(e) = m.do_step(0.0, step) {
+            problems.push(format!("do_step: {}", e.message));
+            break;
+        }
+    }
+    problems
+}
+
 #[macro_export]
 macro_rules! export_fmu {
     ($model:ty) => {

@@ -239,6 +239,14 @@ pub trait Model: Clone + Serialize + DeserializeOwned + 'static {
 
     /// Advance from `t` to `t + h`. Inputs were set for this step; outputs must be valid afterwards.
     fn do_step(&mut self, t: f64, h: f64) -> ModelResult;
+
+    /// Real inputs and outputs that are plain `f64` fields of the model, as (value reference, byte
+    /// offset in `Self`), written with [`plain_reals!`]. Between steps (state stepComplete) the
+    /// export layer reads and writes these fields directly, without calling `get_real`/`set_real`:
+    /// the per-step traffic of a co-simulation then costs a few loads and stores. The model promises
+    /// that in that state `set_real` of such a variable is exactly a store to the field and `get_real`
+    /// a load from it ([`crate::check_plain_reals`] tests this). Default: none.
+    const PLAIN_REALS: &'static [(u32, usize)] = &[];
 }
 
 /// Sets every parameter and input of `m` to its start value in `M::INFO`: the table is the one source of
@@ -253,6 +261,19 @@ pub fn apply_table_starts<M: Model>(m: &mut M) -> ModelResult {
         }
     }
     Ok(())
+}
+
+/// Declares [`Model::PLAIN_REALS`] inside `impl Model for T`: `plain_reals! { T; vr::U => inp.u,
+/// vr::X => out.x }`. Each path must name an `f64` field of `T` (checked at compile time); offsets come
+/// from `core::mem::offset_of!`, so they cannot be wrong.
+#[macro_export]
+macro_rules! plain_reals {
+    ($t:ty; $($vr:expr => $($f:tt).+),* $(,)?) => {
+        const PLAIN_REALS: &'static [(u32, usize)] = &[$(($vr, {
+            const _: fn(&$t) -> &f64 = |m: &$t| &m.$($f).+;
+            ::core::mem::offset_of!($t, $($f).+)
+        })),*];
+    };
 }
 
 /// Maps each Real value reference to its place in a model struct, once, for both get and set:

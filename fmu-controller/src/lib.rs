@@ -242,6 +242,10 @@ impl StageController {
 
 impl Model for StageController {
     const INFO: ModelInfo = INFO;
+    fmi_export::plain_reals! { StageController;
+        vr::X_REF => inp.x_ref, vr::DX_REF => inp.dx_ref, vr::X_MEAS => inp.x_meas,
+        vr::U => out.u, vr::E => out.e, vr::SIGMA => out.sigma, vr::H_HAT => out.h_hat, vr::U1 => out.u1, vr::U2 => out.u2,
+    }
 
     fn instantiate(_resources: Option<&Path>) -> ModelResult<Self> {
         let mut m = StageController {
@@ -324,6 +328,12 @@ mod tests {
             env!("CARGO_MANIFEST_DIR"),
             "/../modelDescription/StageController.xml"
         ));
+    }
+
+    #[test]
+    fn plain_reals_are_plain() {
+        assert_eq!(fmi_export::check_plain_reals::<StageController>(1e-4), Vec::<String>::new());
+        assert_eq!(StageController::PLAIN_REALS.len(), 9);
     }
 
     #[test]

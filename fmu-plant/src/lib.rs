@@ -238,6 +238,9 @@ impl PiezoStage {
 
 impl Model for PiezoStage {
     const INFO: ModelInfo = INFO;
+    fmi_export::plain_reals! { PiezoStage;
+        vr::U => u, vr::PHI => phi, vr::X => out.x, vr::H => out.h, vr::V_AMP => out.v_amp, vr::X_TRUE => out.x_true,
+    }
 
     fn instantiate(_resources: Option<&Path>) -> ModelResult<Self> {
         let mut m = PiezoStage {
@@ -336,6 +339,12 @@ mod tests {
             env!("CARGO_MANIFEST_DIR"),
             "/../modelDescription/PiezoStage.xml"
         ));
+    }
+
+    #[test]
+    fn plain_reals_are_plain() {
+        assert_eq!(fmi_export::check_plain_reals::<PiezoStage>(1e-4), Vec::<String>::new());
+        assert_eq!(PiezoStage::PLAIN_REALS.len(), 6);
     }
 
     #[test]

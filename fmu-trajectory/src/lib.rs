@@ -121,6 +121,7 @@ impl TrajectoryGenerator {
 
 impl Model for TrajectoryGenerator {
     const INFO: ModelInfo = INFO;
+    fmi_export::plain_reals! { TrajectoryGenerator; vr::X_REF => out.0, vr::DX_REF => out.1 }
 
     fn instantiate(resources: Option<&Path>) -> ModelResult<Self> {
         let table = match resources.map(|r| r.join("table.csv")).filter(|p| p.is_file()) {
@@ -220,6 +221,12 @@ fmi_export::export_fmu!(TrajectoryGenerator);
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn plain_reals_are_plain() {
+        assert_eq!(fmi_export::check_plain_reals::<TrajectoryGenerator>(1e-4), Vec::<String>::new());
+        assert_eq!(TrajectoryGenerator::PLAIN_REALS.len(), 2);
+    }
 
     #[test]
     fn model_description_is_up_to_date() {

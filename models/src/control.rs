@@ -305,7 +305,9 @@ pub fn solve_observer_loop(
 ) -> ObserverSolution {
     const MAX_EVAL: u32 = 60;
     let c = p.a2 / p.a1;
-    let w = v / p.a1;
+    // Divisions by constants or by the state are taken off the v -> u chain (the closed loop waits for
+    // it every sample): 1/a1 and 1/G'(u_prev) do not depend on v, so they overlap with the control law.
+    let w = v * (1.0 / p.a1);
     let tol = SOLVE_TOL * (u_max - u_min);
 
     // First step from u_prev, free of charge: h(u_prev) = h_prev, and on the side the residual points
@@ -320,9 +322,10 @@ pub fn solve_observer_loop(
     let dh0 = first.r0() - s * h_prev;
     let dg0 = 1.0 + c * dh0;
     let guess = if dg0 > 0.0 {
-        let dn = r0 / dg0;
-        let d2g = c * (first.dr0() - s * dh0);
-        let dc = dn - 0.5 * d2g * dn * dn / dg0;
+        let inv = 1.0 / dg0;
+        let dn = r0 * inv;
+        let half_d2g = 0.5 * c * (first.dr0() - s * dh0) * inv;
+        let dc = dn - half_d2g * (dn * dn);
         // keep the Chebyshev correction only while it is a correction
         u_prev + if dc * dn > 0.0 && dc.abs() < 2.0 * dn.abs() { dc } else { dn }
     } else {

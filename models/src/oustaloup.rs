@@ -153,6 +153,8 @@ impl Oustaloup {
             ts: 0.0,
             gain: self.gain(),
             sections: vec![Section::default(); self.sections()],
+            ff: 0.0,
+            free: 0.0,
         };
         f.set_sample_time(ts)?;
         Ok(f)
@@ -179,6 +181,11 @@ pub struct OustaloupFilter {
     ts: f64,
     gain: f64,
     sections: Vec<Section>,
+    /// gain * prod b0: how much of this sample's input appears in this sample's output
+    ff: f64,
+    /// this sample's output for a zero input (the free response of the state): the filter is linear, so
+    /// its next output is `ff x + free` ([`OustaloupFilter::peek`]), two flops in the control law
+    free: f64,
 }
 
 impl OustaloupFilter {
@@ -217,31 +224,43 @@ impl OustaloupFilter {
             s.a1 = (p - c) / (c + p);
         }
         self.ts = ts;
+        self.ff = self.gain * self.sections.iter().map(|s| s.b0).product::<f64>();
+        self.free = self.free_response();
         Ok(())
     }
 
-    /// One sample: input x, output the approximation of D^r x.
-    #[inline]
-    pub fn step(&mut self, x: f64) -> f64 {
-        let mut v = x;
-        for s in self.sections.iter_mut() {
-            let y = s.b0 * v + s.b1 * s.x1 - s.a1 * s.y1;
-            s.x1 = v;
-            s.y1 = y;
-            v = y;
+    /// The output for a zero input from the current state.
+    fn free_response(&self) -> f64 {
+        let mut v = 0.0;
+        for s in &self.sections {
+            v = s.b0 * v + (s.b1 * s.x1 - s.a1 * s.y1);
         }
         self.gain * v
     }
 
+    /// One sample: input x, output the approximation of D^r x (the value [`OustaloupFilter::peek`]
+    /// gave). One pass over the sections advances their state and, from the new state, builds the free
+    /// response of the next sample.
+    #[inline]
+    pub fn step(&mut self, x: f64) -> f64 {
+        let out = self.peek(x);
+        let (mut v, mut w) = (x, 0.0);
+        for s in self.sections.iter_mut() {
+            let y = s.b0 * v + (s.b1 * s.x1 - s.a1 * s.y1);
+            s.x1 = v;
+            s.y1 = y;
+            w = s.b0 * w + (s.b1 * v - s.a1 * y);
+            v = y;
+        }
+        self.free = self.gain * w;
+        out
+    }
+
     /// The output [`OustaloupFilter::step`] would give for input x, without advancing the state (for
-    /// the controller's conditional update under saturation).
+    /// the controller's conditional update under saturation). Equals the cascade's output to rounding.
     #[inline]
     pub fn peek(&self, x: f64) -> f64 {
-        let mut v = x;
-        for s in &self.sections {
-            v = s.b0 * v + s.b1 * s.x1 - s.a1 * s.y1;
-        }
-        self.gain * v
+        self.ff * x + self.free
     }
 
     /// Zero state (zero initial conditions, as eq. 12 assumes).
@@ -250,11 +269,12 @@ impl OustaloupFilter {
             s.x1 = 0.0;
             s.y1 = 0.0;
         }
+        self.free = 0.0;
     }
 
     /// The direct feedthrough: how much of this sample's input appears in this sample's output.
     pub fn feedthrough(&self) -> f64 {
-        self.gain * self.sections.iter().map(|s| s.b0).product::<f64>()
+        self.ff
     }
 
     /// H(e^{jwTs}) as (re, im), for w in rad/s.
@@ -387,6 +407,32 @@ mod tests {
             let (cr, ci) = o.freq_response(o.centre());
             let (dr, di) = f.freq_response(o.centre());
             assert!((cr - dr).hypot(ci - di) < 1e-10 * cr.hypot(ci));
+        }
+    }
+
+    #[test]
+    fn affine_peek_equals_the_cascade() {
+        // peek = ff x + free must be the cascade's output for x, from any state, to rounding.
+        for (r, n) in [(0.6, 1), (-0.4, 3), (0.95, 7)] {
+            let o = Oustaloup::new(r, 1.0, 1000.0, n, GainConvention::Standard).unwrap();
+            let mut f = o.discretize(1e-4).unwrap();
+            let cascade = |f: &OustaloupFilter, x: f64| {
+                let mut v = x;
+                for s in &f.sections {
+                    v = s.b0 * v + s.b1 * s.x1 - s.a1 * s.y1;
+                }
+                f.gain * v
+            };
+            for k in 0..2000 {
+                let x = (k as f64 * 0.013).sin() * 3.0 + if k % 97 == 0 { 5.0 } else { 0.0 };
+                let expect = cascade(&f, x);
+                let got = f.peek(x);
+                assert!((got - expect).abs() <= 1e-12 * (1.0 + expect.abs()), "r {r} N {n} k {k}: {got} vs {expect}");
+                assert_eq!(f.step(x), got);
+                if k == 1000 {
+                    f.set_sample_time(2e-4).unwrap();
+                }
+            }
         }
     }
 

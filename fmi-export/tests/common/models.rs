@@ -82,6 +82,8 @@ impl Model for Basic {
         default_experiment: (0.0, 1.0, 1e-3),
         documentation: "<p>test model</p>",
     };
+    // u and x are plain fields; y and sqrt_u are computed, so they stay on the checked path.
+    fmi_export::plain_reals! { Basic; vr::U => u, vr::X => x }
 
     fn instantiate(_resources: Option<&Path>) -> ModelResult<Self> {
         Ok(Basic {
