@@ -272,22 +272,45 @@ impl JumpFrom {
     }
 }
 
-/// Monomial coefficients of r = c f + g, then an in-place Taylor shift to u0 (repeated synthetic
-/// division): t[k] = r^(k)(u0)/k!.
+/// BINOM[i][k] = i choose k.
+const BINOM: [[f64; MAX_COEFFS]; MAX_COEFFS] = {
+    let mut b = [[0.0; MAX_COEFFS]; MAX_COEFFS];
+    let mut i = 0;
+    while i < MAX_COEFFS {
+        b[i][0] = 1.0;
+        let mut k = 1;
+        while k <= i {
+            b[i][k] = b[i - 1][k - 1] + if k < i { b[i - 1][k] } else { 0.0 };
+            k += 1;
+        }
+        i += 1;
+    }
+    b
+};
+
+/// Monomial coefficients of r = c f + g, then their Taylor shift to u0: t[k] = r^(k)(u0)/k! =
+/// sum_(i>=k) (i choose k) r_i u0^(i-k). Written as independent sums over the powers of u0 rather than
+/// repeated synthetic division, whose 2N-1 dependent multiply-adds sit on the observer's loop-carried
+/// chain (u_prev, h_prev -> this shift -> the next u).
 #[inline(always)]
 fn taylor_shift<const N: usize>(p: &DuhemParams, pn: usize, qn: usize, c: f64, u0: f64) -> [f64; MAX_COEFFS] {
-    let mut t = [0.0; MAX_COEFFS];
-    for (i, ti) in t.iter_mut().enumerate().take(N + 1) {
+    let mut rc = [0.0; MAX_COEFFS];
+    for (i, ri) in rc.iter_mut().enumerate().take(N + 1) {
         let fi = if i <= pn { p.f[i] } else { 0.0 };
         let gi = if i <= qn { p.g[i] } else { 0.0 };
-        *ti = c * fi + gi;
+        *ri = c * fi + gi;
     }
-    for k in 0..N {
-        let mut i = N;
-        while i > k {
-            i -= 1;
-            t[i] += t[i + 1] * u0;
+    let mut pw = [1.0; MAX_COEFFS];
+    for j in 1..=N {
+        pw[j] = pw[j - 1] * u0;
+    }
+    let mut t = [0.0; MAX_COEFFS];
+    for (k, tk) in t.iter_mut().enumerate().take(N + 1) {
+        let mut acc = rc[k];
+        for i in k + 1..=N {
+            acc += BINOM[i][k] * rc[i] * pw[i - k];
         }
+        *tk = acc;
     }
     t
 }
@@ -297,18 +320,20 @@ fn taylor_shift<const N: usize>(p: &DuhemParams, pn: usize, qn: usize, c: f64, u
 fn apply<const N: usize>(t: &[f64; MAX_COEFFS], c: f64, d: f64, h0: f64) -> (f64, f64) {
     let z = -c * d;
     let mut phi = [0.0; MAX_COEFFS];
-    if z.abs() <= 2.0 {
+    if z.abs() <= SMALL_Z {
+        // The per-sample case (|z| ~ 1e-4 at 10 kHz): each Phi_k from its own series cut after
+        // SMALL_Z_TERMS terms, by Estrin's scheme. The N + 1 short polynomials run side by side, where a
+        // backward recurrence from Phi_N would chain them: this jump lies on the loop-carried chain of
+        // both the observer and the plant, so its depth, not its flop count, sets the step time.
+        let z2 = z * z;
+        let z4 = z2 * z2;
+        for (k, pk) in phi.iter_mut().enumerate().take(N + 1) {
+            let s = &PHI_SERIES[k];
+            *pk = ((s[0] + z * s[1]) + z2 * (s[2] + z * s[3])) + z4 * ((s[4] + z * s[5]) + z2 * s[6]);
+        }
+    } else if z.abs() <= 2.0 {
         // Series for Phi_N = sum_j z^j N!/(j+N+1)!, then the stable backward recurrence.
-        phi[N] = if z.abs() <= SMALL_Z {
-            // The per-sample case (|z| ~ 1e-3 at 10 kHz): the series cut after SMALL_Z_TERMS terms,
-            // in Horner form, with no per-term convergence test.
-            let c = &PHI_SERIES[N];
-            let mut sum = c[SMALL_Z_TERMS - 1];
-            for &cj in c[..SMALL_Z_TERMS - 1].iter().rev() {
-                sum = sum * z + cj;
-            }
-            sum
-        } else {
+        phi[N] = {
             // Multiplying by reciprocals (no divides) keeps the jump cheap; |z| <= 2 converges to
             // rounding in fewer than 40 terms.
             let mut term = INV[N + 1];
@@ -337,12 +362,23 @@ fn apply<const N: usize>(t: &[f64; MAX_COEFFS], c: f64, d: f64, h0: f64) -> (f64
     }
 
     // h1 = h0 + d (-c h0 Phi_0 + sum_k t_k d^k Phi_k): increment form, no cancellation for small d.
-    let mut acc = t[N] * phi[N];
+    // The sum over k as two Horner chains in d^2 (even and odd k), half as deep.
+    let d2 = d * d;
+    let (mut even, mut odd) = (0.0, 0.0);
+    let mut k = N + 1;
+    while k > 0 {
+        k -= 1;
+        if k % 2 == 0 {
+            even = even * d2 + t[k] * phi[k];
+        } else {
+            odd = odd * d2 + t[k] * phi[k];
+        }
+    }
+    let acc = even + d * odd;
     let mut r1 = t[N];
     let mut k = N;
     while k > 0 {
         k -= 1;
-        acc = acc * d + t[k] * phi[k];
         r1 = r1 * d + t[k];
     }
     let h1 = d * (acc - c * h0 * phi[0]) + h0;
@@ -556,6 +592,46 @@ mod tests {
     }
 
     #[test]
+    fn taylor_shift_equals_synthetic_division() {
+        // The direct sums over powers of u0 against the textbook repeated synthetic division.
+        fn direct<const N: usize>(p: &DuhemParams, c: f64, u0: f64) -> [f64; MAX_COEFFS] {
+            taylor_shift::<N>(p, p.p, p.q, c, u0)
+        }
+        let mut p = DuhemParams::nominal();
+        p.f = [-1.975, 0.92, 0.012, -0.0002, 3e-5, -2e-6, 1e-7, -4e-9];
+        p.g = [0.28, 0.010, -0.0010, 2e-5, -1e-6, 5e-8, 0.0, 0.0];
+        for n in 0..MAX_COEFFS {
+            p.p = n;
+            p.q = n.min(5);
+            for c in [0.3, -0.3, 0.0] {
+                for u0 in [-3.0, 0.0, 0.7, 4.2, 9.9] {
+                    let mut t = [0.0; MAX_COEFFS];
+                    for i in 0..=n {
+                        t[i] = c * if i <= p.p { p.f[i] } else { 0.0 } + if i <= p.q { p.g[i] } else { 0.0 };
+                    }
+                    for k in 0..n {
+                        for i in (k..n).rev() {
+                            t[i] += t[i + 1] * u0;
+                        }
+                    }
+                    let got = by_degree!(n, direct(&p, c, u0));
+                    for k in 0..=n {
+                        let scale: f64 =
+                            (k..=n).map(|i| (BINOM[i][k] * t[i].abs().max(1e-300)).abs()).sum::<f64>().max(1.0)
+                                * (1.0 + u0.abs()).powi((n - k) as i32);
+                        assert!(
+                            (got[k] - t[k]).abs() <= 1e-14 * scale,
+                            "N {n} c {c} u0 {u0} k {k}: {} vs {}",
+                            got[k],
+                            t[k]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn jump_from_reuses_the_shift_bit_for_bit() {
         // One JumpFrom per (start, direction) gives exactly the one-off jump and its derivative.
         for alpha in [0.0, 0.3, 2.0] {
@@ -585,7 +661,9 @@ mod tests {
         // Up to SMALL_Z the cut series must agree with the series summed to convergence (to rounding).
         for n in 0..MAX_COEFFS {
             for z in [-SMALL_Z, -1e-3, 1e-7, 2e-3, SMALL_Z] {
-                let fixed = PHI_SERIES[n][..SMALL_Z_TERMS].iter().rev().fold(0.0, |acc, &c| acc * z + c);
+                let s = &PHI_SERIES[n];
+                let (z2, z4) = (z * z, z * z * (z * z));
+                let fixed = ((s[0] + z * s[1]) + z2 * (s[2] + z * s[3])) + z4 * ((s[4] + z * s[5]) + z2 * s[6]);
                 let (mut term, mut sum) = (INV[n + 1], INV[n + 1]);
                 for inv in &INV[n + 2..] {
                     term *= z * inv;
