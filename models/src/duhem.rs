@@ -368,7 +368,7 @@ fn apply<const N: usize>(t: &[f64; MAX_COEFFS], c: f64, d: f64, h0: f64) -> (f64
     let mut k = N + 1;
     while k > 0 {
         k -= 1;
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             even = even * d2 + t[k] * phi[k];
         } else {
             odd = odd * d2 + t[k] * phi[k];
@@ -606,8 +606,8 @@ mod tests {
             for c in [0.3, -0.3, 0.0] {
                 for u0 in [-3.0, 0.0, 0.7, 4.2, 9.9] {
                     let mut t = [0.0; MAX_COEFFS];
-                    for i in 0..=n {
-                        t[i] = c * if i <= p.p { p.f[i] } else { 0.0 } + if i <= p.q { p.g[i] } else { 0.0 };
+                    for (i, ti) in t.iter_mut().enumerate().take(n + 1) {
+                        *ti = c * if i <= p.p { p.f[i] } else { 0.0 } + if i <= p.q { p.g[i] } else { 0.0 };
                     }
                     for k in 0..n {
                         for i in (k..n).rev() {
