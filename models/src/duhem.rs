@@ -157,9 +157,9 @@ const INV: [f64; 64] = {
     t
 };
 
-/// |z| up to which [`apply`] sums Phi_N's series with a fixed SMALL_Z_TERMS terms. The first term left
-/// out, z^7 N!/(N+7)!, is at most 2^-42/5040 < 2^-54 of Phi_N's leading 1/(N+1) (worst case N = 0), so
-/// the cut is below rounding.
+/// |z| up to which [`apply`] sums each Phi_k's series (k = 0..=N) with a fixed SMALL_Z_TERMS terms. The
+/// first term left out, z^7 k!/(k+8)!, is at most 2^-42/40320 < 2^-54 of Phi_k's leading 1/(k+1) (worst
+/// case k = 0), so the cut is below rounding.
 const SMALL_Z: f64 = 1.0 / 64.0;
 const SMALL_Z_TERMS: usize = 7;
 
