@@ -1,12 +1,13 @@
 //! `harness bench`: the closed loop (FOSMC controller + plant, 1 Hz paper sine, h = 1e-4 s) through
-//! the FMI C ABI and the same loop calling the Rust models directly, in one run, plus the wall
-//! time of the paper suite.
+//! the co-simulation core and the FMI C ABI of the packaged FMUs, and the same loop calling the Rust
+//! models directly, in one run; the same core loop recording every sample to a CSV file; plus the
+//! wall time of the paper suite.
 //!
 //! Both loops do the same work per step: evaluate the reference ([`SineSamples`]), one controller
-//! update, one plant step. The FMU loop is six FMI calls per step (set x_ref/dx_ref/x_meas, doStep, get u on the
-//! controller; set u, doStep, get x on the plant) on value references looked up before the loop,
-//! with fixed-size buffers: no allocation or lookup inside. Both use the FMUs' defaults (the
-//! nominal ideal stage and the default FOSMC), so they compute the same numbers, which is checked.
+//! update, one plant step. Through the core that is six FMI calls per step (set x_ref/dx_ref/x_meas,
+//! doStep, get u on the controller; set u, doStep, get x on the plant) and the core's exchange. Both
+//! use the FMUs' defaults (the nominal ideal stage and the default FOSMC), so they compute the same
+//! numbers, which is checked.
 use std::path::Path;
 use std::time::Instant;
 
@@ -16,7 +17,9 @@ use piezo_models::plant::{Plant, PlantConfig};
 use piezo_models::trajectory::Trajectory;
 use serde::Serialize;
 
-use crate::fmu::{Fmu, Instance};
+use crate::cosim::{Component, Connection, Experiment, NativeModel, NativePort, RunSpec, System};
+use crate::fmu::Fmu;
+use crate::record::{Columns, RecordSpec};
 
 /// One loop's measurement.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -75,42 +78,81 @@ impl SineSamples {
     }
 }
 
-fn vr(f: &Fmu, n: &str) -> Result<u32> {
-    Ok(f.variable(n)?.vr)
-}
+/// The bench's reference as a component of the core (the same samples as the direct loop's).
+struct SineComponent(SineSamples, (f64, f64));
 
-fn init(f: &Fmu, name: &str, t1: f64) -> Result<Instance> {
-    crate::scenario::init_instance(f, name, &[], 0.0, t1)
-}
-
-/// One run of the FMU loop: (seconds, final x).
-pub fn fmu_loop(plant: &Fmu, ctrl: &Fmu, steps: u64, ts: f64) -> Result<(f64, f64)> {
-    let t1 = steps as f64 * ts;
-    let mut c = init(ctrl, "controller", t1)?;
-    let mut p = init(plant, "plant", t1)?;
-    let c_in = [vr(ctrl, "x_ref")?, vr(ctrl, "dx_ref")?, vr(ctrl, "x_meas")?];
-    let c_out = [vr(ctrl, "u")?];
-    let p_in = [vr(plant, "u")?];
-    let p_out = [vr(plant, "x")?];
-    let mut reference = SineSamples::new(&Trajectory::paper_sine(1.0), ts)?;
-    let mut xb = [0.0];
-    p.get_real(&p_out, &mut xb)?;
-    let mut ub = [0.0];
-    let start = Instant::now();
-    for k in 0..steps {
-        let t = k as f64 * ts;
-        let (r, dr) = reference.next();
-        c.set_real(&c_in, &[r, dr, xb[0]])?;
-        c.do_step(t, ts)?;
-        c.get_real(&c_out, &mut ub)?;
-        p.set_real(&p_in, &ub)?;
-        p.do_step(t, ts)?;
-        p.get_real(&p_out, &mut xb)?;
+impl NativeModel for SineComponent {
+    fn describe(&self) -> String {
+        "bench sine (rotation)".into()
     }
-    let dt = start.elapsed().as_secs_f64();
-    c.terminate()?;
-    p.terminate()?;
-    Ok((dt, xb[0]))
+    fn ports(&self) -> Vec<NativePort> {
+        vec![NativePort::output("x_ref"), NativePort::output("dx_ref")]
+    }
+    fn initialize(&mut self, _t0: f64) -> std::result::Result<(), String> {
+        self.1 = self.0.next();
+        Ok(())
+    }
+    fn set_inputs(&mut self, _values: &[f64]) {}
+    #[inline]
+    fn do_step(&mut self, _t: f64, _h: f64) -> std::result::Result<(), String> {
+        self.1 = self.0.next();
+        Ok(())
+    }
+    #[inline]
+    fn outputs(&self, out: &mut [f64]) {
+        out[0] = self.1 .0;
+        out[1] = self.1 .1;
+    }
+}
+
+/// The bench's closed loop as a system of the core: controller and plant FMUs, the sine.
+fn system(plant: &Fmu, ctrl: &Fmu, ts: f64) -> Result<System> {
+    Ok(System {
+        components: vec![
+            Component::fmu("controller", ctrl.clone(), Vec::new()),
+            Component::fmu("plant", plant.clone(), Vec::new()),
+            Component::native(
+                "reference",
+                Box::new(SineComponent(SineSamples::new(&Trajectory::paper_sine(1.0), ts)?, (0.0, 0.0))),
+            ),
+        ],
+        connections: vec![
+            Connection::new("controller", "u", "plant", "u"),
+            Connection::new("plant", "x", "controller", "x_meas"),
+            Connection::new("reference", "x_ref", "controller", "x_ref"),
+            Connection::new("reference", "dx_ref", "controller", "dx_ref"),
+        ],
+    })
+}
+
+/// The columns the paper suite records (x_ref, x_meas, u, e, sigma).
+fn paper_columns() -> Columns {
+    Columns::List(
+        [
+            ("x_ref", "reference", "x_ref"),
+            ("x_meas", "plant", "x"),
+            ("u", "plant", "u"),
+            ("e", "controller", "e"),
+            ("sigma", "controller", "sigma"),
+        ]
+        .iter()
+        .map(|(n, c, v)| (n.to_string(), (c.to_string(), v.to_string())))
+        .collect(),
+    )
+}
+
+/// One run of the closed loop through the core: (seconds in the stepping loop, final x). With
+/// `record`, every row streams to that CSV file (the paper suite's columns).
+pub fn fmu_loop(plant: &Fmu, ctrl: &Fmu, steps: u64, ts: f64, record: Option<&Path>) -> Result<(f64, f64)> {
+    let rs = match record {
+        Some(p) => RecordSpec::to_csv(paper_columns(), p),
+        None => RecordSpec::none(),
+    };
+    let exp = Experiment::new(0.0, steps as f64 * ts, ts);
+    let report = crate::cosim::run(system(plant, ctrl, ts)?, &RunSpec::new(exp, rs))?;
+    anyhow::ensure!(report.end.is_completed(), "bench loop: {}", report.end.describe());
+    anyhow::ensure!(report.steps == steps, "bench loop: {} of {steps} steps", report.steps);
+    Ok((report.loop_s, report.final_value("plant", "x").unwrap_or(f64::NAN)))
 }
 
 /// One run of the direct loop (piezo_models, no FMI): (seconds, final x).
@@ -143,10 +185,15 @@ fn best(mut f: impl FnMut() -> Result<(f64, f64)>, reps: u32, steps: u64) -> Res
 /// What `harness bench --json` prints.
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchReport {
+    /// The closed loop through the co-simulation core and the FMUs' C ABI, recording nothing.
     pub fmu_steps_per_s: f64,
     pub direct_steps_per_s: f64,
     /// direct / FMU: how many times faster the direct loop is (target: at most 1.5).
     pub ratio: f64,
+    /// The same core loop streaming every row (the paper's 5 columns) to a CSV file.
+    pub record_steps_per_s: f64,
+    /// record / no record time per step (target: at most 1.10).
+    pub record_overhead: f64,
     pub steps: u64,
     pub step_s: f64,
     pub repetitions: u32,
@@ -161,33 +208,38 @@ pub struct BenchReport {
     pub paper_threads: Option<usize>,
 }
 
-/// Measure both loops (interleaved repetitions) and optionally the paper suite.
+fn keep_best(best: &mut Option<LoopTiming>, t: LoopTiming) {
+    if best.is_none_or(|b| t.best_s < b.best_s) {
+        *best = Some(t);
+    }
+}
+
+/// Measure the loops (interleaved repetitions) and optionally the paper suite.
 pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<BenchReport> {
     let ts = 1e-4;
     crate::paper::ensure_fmus(fmu_dir)?;
     let fmus =
-        crate::scenario::LoadedFmus::load(&fmu_dir.join("PiezoStage.fmu"), &fmu_dir.join("StageController.fmu"))?;
-    // Warm up both (page faults, caches), then alternate so drifts of the machine hit both alike.
-    fmu_loop(&fmus.plant, &fmus.controller, steps.min(10_000), ts)?;
+        crate::experiment::LoadedFmus::load(&fmu_dir.join("PiezoStage.fmu"), &fmu_dir.join("StageController.fmu"))?;
+    let tmp = tempfile::tempdir().context("temporary directory for the bench")?;
+    let csv = tmp.path().join("trace.csv");
+    // Warm up (page faults, caches), then alternate so drifts of the machine hit all alike.
+    fmu_loop(&fmus.plant, &fmus.controller, steps.min(10_000), ts, None)?;
+    fmu_loop(&fmus.plant, &fmus.controller, steps.min(10_000), ts, Some(&csv))?;
     direct_loop(steps.min(10_000), ts)?;
-    let (mut f, mut d) = (None::<LoopTiming>, None::<LoopTiming>);
+    let (mut f, mut d, mut r) = (None::<LoopTiming>, None::<LoopTiming>, None::<LoopTiming>);
     for _ in 0..reps.max(1) {
-        let a = best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts), 1, steps)?;
-        let b = best(|| direct_loop(steps, ts), 1, steps)?;
-        f = Some(match f {
-            Some(p) if p.best_s <= a.best_s => p,
-            _ => a,
-        });
-        d = Some(match d {
-            Some(p) if p.best_s <= b.best_s => p,
-            _ => b,
-        });
+        keep_best(&mut f, best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts, None), 1, steps)?);
+        keep_best(&mut d, best(|| direct_loop(steps, ts), 1, steps)?);
+        keep_best(&mut r, best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts, Some(&csv)), 1, steps)?);
     }
-    let (f, d) = (f.context("no FMU timing")?, d.context("no direct timing")?);
+    let (f, d, r) = (f.context("no FMU timing")?, d.context("no direct timing")?, r.context("no record timing")?);
+    // The verdict on equality from a short run (the timed runs record nothing).
+    let (_, xf) = fmu_loop(&fmus.plant, &fmus.controller, steps.min(5000), ts, None)?;
+    let (_, xd) = direct_loop(steps.min(5000), ts)?;
     let (mut paper_suite_s, mut paper_runs_s, mut paper_threads) = (None, None, None);
     if paper {
-        let tmp = tempfile::tempdir().context("temporary directory for the paper suite")?;
-        let mut o = crate::paper::PaperOptions::new(tmp.path());
+        let out = tmp.path().join("paper");
+        let mut o = crate::paper::PaperOptions::new(&out);
         o.fmu_dir = fmu_dir.to_path_buf();
         o.progress = false;
         let t0 = Instant::now();
@@ -200,12 +252,14 @@ pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<Bench
         fmu_steps_per_s: f.steps_per_s,
         direct_steps_per_s: d.steps_per_s,
         ratio: d.steps_per_s / f.steps_per_s,
+        record_steps_per_s: r.steps_per_s,
+        record_overhead: r.best_s / f.best_s,
         steps,
         step_s: ts,
         repetitions: reps.max(1),
         fmu_ns_per_step: 1e9 * f.best_s / steps as f64,
         direct_ns_per_step: 1e9 * d.best_s / steps as f64,
-        same_result: f.final_x.to_bits() == d.final_x.to_bits(),
+        same_result: xf.to_bits() == xd.to_bits() && f.final_x.to_bits() == d.final_x.to_bits(),
         paper_suite_s,
         paper_runs_s,
         paper_threads,

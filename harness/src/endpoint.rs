@@ -1,12 +1,14 @@
 //! The plant as an endpoint of the closed loop: the plant FMU, the emulated DAQ card, or Comedi
 //! hardware, all behind one sample protocol (issue 3, NOTES.md section 5).
 //!
-//! Protocol for a run of N samples at period `ts` starting at `t0`:
-//! `start` once, then for each k in 0..N: `measure(k)` (x at t_k = t0 + k ts, in µm), then
-//! `actuate(k, u)` (u in controller volts, held over [t_k, t_k+1)). On a fault the loop calls
-//! `safe_write(u)` once per sample period (hold, then a bounded ramp to 0 V), then `stop`.
-//! Everything between this interface and the controller FMU is the same code for every endpoint
-//! ([`crate::closed_loop`]).
+//! Protocol for a run of N samples at period `ts` starting at `t0`: `start` once, then for each
+//! k in 0..N: `measure(k)` (x at t_k = t0 + k ts, in µm), then `actuate(k, u)` (u in controller
+//! volts, held over [t_k, t_k+1)), and a last `measure(N)` for the final communication point. On
+//! a fault the loop calls `safe_write(u)` once per sample period (hold, then a bounded ramp to
+//! 0 V), then `stop`.
+//! In the co-simulation core an endpoint is a component with input `u` and output `x`
+//! ([`crate::cosim`]): everything between it and the controller FMU is the same code for every
+//! endpoint, and the FMU plant.
 use serde::{Deserialize, Serialize};
 
 /// How the endpoint's time advances.
@@ -53,13 +55,18 @@ pub enum PlantFault {
     PlantFmu { k: u64, message: String },
     #[error("controller FMU error at sample {k}: {message}")]
     ControllerFmu { k: u64, message: String },
+    #[error("component '{component}' failed at sample {k}: {message}")]
+    Component { k: u64, component: String, message: String },
+    #[error("at sample {k}: {message}")]
+    Harness { k: u64, message: String },
     #[error("{consecutive} consecutive missed deadlines at sample {k}")]
     DeadlineMisses { k: u64, consecutive: u64 },
     #[error("signal {signal} ({name}) received at sample {k}", name = signal_name(*signal))]
     Signal { k: u64, signal: i32 },
 }
 
-fn signal_name(sig: i32) -> &'static str {
+/// SIGINT, SIGTERM by name.
+pub fn signal_name(sig: i32) -> &'static str {
     match sig {
         libc::SIGINT => "SIGINT",
         libc::SIGTERM => "SIGTERM",
@@ -78,6 +85,8 @@ impl PlantFault {
             PlantFault::Daq { .. } => "daq_error",
             PlantFault::PlantFmu { .. } => "plant_fmu_error",
             PlantFault::ControllerFmu { .. } => "controller_fmu_error",
+            PlantFault::Component { .. } => "component_error",
+            PlantFault::Harness { .. } => "harness_error",
             PlantFault::DeadlineMisses { .. } => "deadline_misses",
             PlantFault::Signal { .. } => "signal",
         }
@@ -93,6 +102,8 @@ impl PlantFault {
             | PlantFault::Daq { k, .. }
             | PlantFault::PlantFmu { k, .. }
             | PlantFault::ControllerFmu { k, .. }
+            | PlantFault::Component { k, .. }
+            | PlantFault::Harness { k, .. }
             | PlantFault::DeadlineMisses { k, .. }
             | PlantFault::Signal { k, .. } => *k,
         }
@@ -202,83 +213,5 @@ impl<P: PlantSim + ?Sized> PlantSim for Box<P> {
     }
     fn step(&mut self, t: f64, h: f64, u: f64) -> Result<(), String> {
         (**self).step(t, h, u)
-    }
-}
-
-/// `--plant fmu`: the plant simulation itself, in engineering units (no converters, no scaling).
-pub struct SimEndpoint<P: PlantSim> {
-    plant: P,
-    name: String,
-    t0: f64,
-    ts: f64,
-    /// Samples the plant has advanced.
-    k_plant: u64,
-    last_u: f64,
-    failed: bool,
-}
-
-impl<P: PlantSim> SimEndpoint<P> {
-    pub fn new(plant: P, name: impl Into<String>) -> Self {
-        SimEndpoint { plant, name: name.into(), t0: 0.0, ts: 0.0, k_plant: 0, last_u: 0.0, failed: false }
-    }
-    pub fn into_inner(self) -> P {
-        self.plant
-    }
-    fn advance(&mut self, u: f64) -> Result<(), String> {
-        let t = self.t0 + self.k_plant as f64 * self.ts;
-        self.plant.step(t, self.ts, u)?;
-        self.k_plant += 1;
-        self.last_u = u;
-        Ok(())
-    }
-}
-
-impl<P: PlantSim> PlantEndpoint for SimEndpoint<P> {
-    fn describe(&self) -> String {
-        self.name.clone()
-    }
-    fn clock(&self) -> ClockMode {
-        ClockMode::LockStep
-    }
-    fn start(&mut self, info: &StartInfo) -> Result<(), PlantFault> {
-        self.t0 = info.t0;
-        self.ts = info.ts;
-        self.k_plant = 0;
-        Ok(())
-    }
-    fn measure(&mut self, k: u64) -> Result<f64, PlantFault> {
-        match self.plant.x() {
-            Ok(x) if x.is_nan() => Err(PlantFault::SensorNan { k }),
-            Ok(x) => Ok(x),
-            Err(message) => {
-                self.failed = true;
-                Err(PlantFault::PlantFmu { k, message })
-            }
-        }
-    }
-    fn actuate(&mut self, k: u64, u: f64) -> Result<(), PlantFault> {
-        self.advance(u).map_err(|message| {
-            self.failed = true;
-            PlantFault::PlantFmu { k, message }
-        })
-    }
-    fn safe_write(&mut self, u: f64) -> Result<(), PlantFault> {
-        if self.failed {
-            // An FMU that returned an error may only be reset or freed (FMI 2.0 state machine):
-            // there is no stage to drive, record the intent only.
-            self.last_u = u;
-            return Ok(());
-        }
-        let k = self.k_plant;
-        self.advance(u).map_err(|message| {
-            self.failed = true;
-            PlantFault::PlantFmu { k, message }
-        })
-    }
-    fn last_output(&self) -> f64 {
-        self.last_u
-    }
-    fn stop(&mut self) -> Result<(), PlantFault> {
-        Ok(())
     }
 }

@@ -1,7 +1,8 @@
 //! Identification excitation (as in the paper's Fig. 6): decaying sinusoids of several frequencies
 //! about the middle of the voltage range, so that one record holds nested minor loops of every
 //! amplitude from full stroke down to a tenth of it, at rates from quasi-static to well into the
-//! pole of eq. 7. [`record`] plays a signal through a [`PlantEndpoint`] and records time, u, x.
+//! pole of eq. 7. [`record`] plays a signal through a plant (FMU, model or endpoint) in the
+//! co-simulation core and records time, u, x.
 //!
 //! Shape: a half-cosine ramp from `u_start` to the centre, then for each frequency f_i a whole
 //! number of cycles (at least two) of centre + A(t) sin(2 pi f_i t), A decaying exponentially from `amplitude` to
@@ -14,9 +15,10 @@ use std::f64::consts::PI;
 
 use anyhow::{bail, Result};
 
-use crate::closed_loop::{run_closed_loop, ControllerOutput, ControllerStep, LoopConfig};
-use crate::endpoint::PlantEndpoint;
+use crate::cosim::{ClosedLoopSpec, Component, Connection, Experiment, NativeModel, NativePort, RunSpec, System};
+use crate::hil::safety::SafetyConfig;
 use crate::identify::Record;
+use crate::record::{Columns, RecordSpec};
 
 /// Each sinusoid gets at least this many whole cycles.
 const MIN_CYCLES: f64 = 2.0;
@@ -166,34 +168,72 @@ pub fn excitation(cfg: &ExciteConfig) -> Result<Vec<f64>> {
     Ok(u)
 }
 
-/// Plays a fixed input sequence: the "controller" of an open-loop run, so the excitation goes
-/// through the same loop (deadline pacing, safety limits, signals, safe state) as closed-loop runs.
-struct OpenLoop<'a> {
-    u: &'a [f64],
+/// A fixed input sequence as a component: output `u` at t_k is `u[k]` (held after the end).
+struct Sequence {
+    u: Vec<f64>,
+    k: usize,
+}
+
+impl NativeModel for Sequence {
+    fn describe(&self) -> String {
+        "identification excitation".into()
+    }
+    fn ports(&self) -> Vec<NativePort> {
+        vec![NativePort::output("u")]
+    }
+    fn initialize(&mut self, _t0: f64) -> std::result::Result<(), String> {
+        self.k = 0;
+        Ok(())
+    }
+    fn set_inputs(&mut self, _values: &[f64]) {}
+    fn do_step(&mut self, _t: f64, _h: f64) -> std::result::Result<(), String> {
+        self.k += 1;
+        Ok(())
+    }
+    fn outputs(&self, out: &mut [f64]) {
+        out[0] = self.u[self.k.min(self.u.len() - 1)];
+    }
+}
+
+/// Play `u` (one value per sample from t0, step ts) through `plant` (a component named `plant`
+/// with input u and output x) in the one loop, with the safety limits `safety`, and record x. Row
+/// k of the result holds the u actually applied from t0 + k ts (after the clamp and slew limit)
+/// and the x measured at that instant, before u[k] acts. A fault ends the run in the safe state and
+/// is an error.
+pub fn record(
+    plant: Component,
+    u: &[f64],
     t0: f64,
     ts: f64,
-}
-
-impl ControllerStep for OpenLoop<'_> {
-    fn step(&mut self, t: f64, _ts: f64, _x_ref: f64, _dx_ref: f64, _x: f64) -> Result<ControllerOutput, String> {
-        let k = ((t - self.t0) / self.ts).round().max(0.0) as usize;
-        let u = *self.u.get(k).ok_or_else(|| format!("excitation has no sample {k}"))?;
-        Ok(ControllerOutput { u, e: f64::NAN, sigma: f64::NAN, h_hat: f64::NAN, u1: f64::NAN, u2: f64::NAN })
+    safety: SafetyConfig,
+    rt: crate::hil::rt::RtConfig,
+) -> Result<Record> {
+    if u.is_empty() {
+        bail!("the excitation has no samples");
     }
-}
-
-/// Play `u` through the endpoint with the loop settings `cfg` (its n_samples is set to u.len())
-/// and record x. Row k holds the u actually written (after the safety clamp) at t0 + k ts and the x
-/// measured at that instant, before u[k] acts. A fault ends the run in the safe state and is an error.
-pub fn record(ep: &mut dyn PlantEndpoint, u: &[f64], cfg: &LoopConfig) -> Result<Record> {
-    let mut cfg = cfg.clone();
-    cfg.n_samples = u.len() as u64;
-    let mut ol = OpenLoop { u, t0: cfg.t0, ts: cfg.ts };
-    let reference = |_t: f64| (0.0, 0.0);
-    let report = run_closed_loop(ep, &mut ol, &reference, &cfg)?;
-    if let Some(f) = &report.fault {
-        bail!("{}: recording stopped at sample {} of {}: {f}", report.endpoint, report.trace.len(), u.len());
+    let n = u.len();
+    let system = System {
+        // The plant first: the sequence, read at the start of each step, hands it u[k] over step k.
+        components: vec![plant, Component::native("excitation", Box::new(Sequence { u: u.to_vec(), k: 0 }))],
+        connections: vec![Connection::new("excitation", "u", "plant", "u")],
+    };
+    let cols =
+        Columns::List(vec![("u".into(), ("plant".into(), "u".into())), ("x".into(), ("plant".into(), "x".into()))]);
+    let mut spec = RunSpec::new(Experiment::new(t0, t0 + n as f64 * ts, ts), RecordSpec::in_memory(cols));
+    let mut cl = ClosedLoopSpec::standard(safety);
+    cl.controller = "excitation".into();
+    spec.closed_loop = Some(cl);
+    spec.rt = rt;
+    spec.interruptible = true;
+    let report = crate::cosim::run(system, &spec)?;
+    if !report.end.is_completed() {
+        bail!("{}: recording stopped at step {} of {n}: {}", report.endpoint, report.steps, report.end.describe());
     }
-    let tr = report.trace;
-    Ok(Record::new(report.endpoint, cfg.t0, cfg.ts, tr.u, tr.x_meas))
+    let rec = report.record.recording.as_ref().ok_or_else(|| anyhow::anyhow!("no recording"))?;
+    let (uc, xc) = (rec.column("u").unwrap_or_default(), rec.column("x").unwrap_or_default());
+    if uc.len() != n + 1 || xc.len() != n + 1 {
+        bail!("internal: {} rows recorded for {n} samples", uc.len());
+    }
+    // Row k+1's u is what was applied over step k; row k's x was measured at t_k.
+    Ok(Record::new(report.endpoint.clone(), t0, ts, uc[1..].to_vec(), xc[..n].to_vec()))
 }

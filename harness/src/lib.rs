@@ -2,16 +2,15 @@
 //! the hardware-in-the-loop adapter and model identification.
 pub mod bench;
 pub mod cli;
-pub mod closed_loop;
+pub mod cosim;
 pub mod endpoint;
 pub mod excite;
+pub mod experiment;
 pub mod fmu;
 pub mod hil;
 pub mod identify;
-pub mod master;
 pub mod paper;
 pub mod params;
 pub mod record;
-pub mod scenario;
 pub mod ssp;
 pub mod util;

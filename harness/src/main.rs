@@ -45,6 +45,10 @@ fn main() {
         Command::Excite(a) => cli::excite::run(a),
     };
     if let Err(e) = result {
+        if let Some(s) = e.downcast_ref::<cli::Stopped>() {
+            eprintln!("{s}");
+            std::process::exit(s.code);
+        }
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }

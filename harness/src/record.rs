@@ -1,12 +1,22 @@
-//! Recorded results and their CSV form.
+//! The one recorder: rows of a run, streamed to a CSV file through a bounded buffer and a writer
+//! thread, and/or kept in memory up to a bound.
 //!
-//! The layout is fmpy's `write_csv`: a header of double-quoted names, `"time"` first, comma
+//! The CSV layout is fmpy's `write_csv`: a header of double-quoted names, `"time"` first, comma
 //! separated, one row per communication point. fmpy writes values with `%g` (6 significant
-//! digits); we write Reals as the shortest text that round-trips the f64 exactly (Rust's `{:?}`),
-//! Integers as integers and Booleans as 0/1 (what `%g` makes of numpy booleans), so a file
-//! written here reads in fmpy/numpy (`np.genfromtxt(..., names=True)`) like one of its own.
-use std::io::{self, BufRead, BufWriter, Write};
-use std::path::Path;
+//! digits); we write Reals as the shortest text that round-trips the f64 exactly (ryu), Integers
+//! as integers and Booleans as 0/1 (what `%g` makes of numpy booleans), so a file written here
+//! reads in fmpy/numpy (`np.genfromtxt(..., names=True)`) like one of its own.
+//!
+//! Streaming: the loop copies each row into a chunk of a fixed pool allocated before the run; a
+//! full chunk goes to the writer thread, which formats it into a temporary file beside the
+//! destination and hands the chunk back. So memory does not grow with the run's length, the loop
+//! never allocates, formats or writes, and a full pool (the disk slower than the loop) only
+//! makes the loop wait. When the run ends, however it ends, the file is completed and renamed
+//! into place: an existing file of that name is replaced only by a complete one.
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+use std::thread::JoinHandle;
 
 /// How a column's values are written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -22,20 +32,80 @@ pub struct Column {
     pub kind: ColumnKind,
 }
 
+impl Column {
+    pub fn real(name: impl Into<String>) -> Self {
+        Column { name: name.into(), kind: ColumnKind::Real }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("{}: {source}", file.display())]
+    Io { file: PathBuf, source: io::Error },
+    #[error("{}: line {line}: {problem}", file.display())]
+    Parse { file: PathBuf, line: usize, problem: String },
+    #[error("{0}")]
+    Limit(String),
+}
+
+/// Which variables a run records.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum Columns {
+    /// Nothing (metrics only).
+    #[default]
+    None,
+    /// Every output of every component (fmpy's default for one FMU).
+    Outputs,
+    /// Every input and output of every component (OMSimulator's result file).
+    InputsAndOutputs,
+    /// These, with their CSV names.
+    List(Vec<(String, (String, String))>),
+}
+
+/// What to record and where.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordSpec {
+    pub columns: Columns,
+    /// Record every n-th row (and always the first and the last).
+    pub every: u64,
+    /// Stream the rows to this CSV file.
+    pub csv: Option<PathBuf>,
+    /// Also keep them in memory ([`Recording`]), up to `memory_limit_bytes`.
+    pub memory: bool,
+    pub memory_limit_bytes: u64,
+}
+
+/// Rows kept in memory by default at most: 256 MiB (the paper suite keeps a few MiB per run).
+pub const DEFAULT_MEMORY_LIMIT: u64 = 256 << 20;
+
+impl RecordSpec {
+    /// Record nothing (the metrics hook still sees every row).
+    pub fn none() -> Self {
+        RecordSpec {
+            columns: Columns::None,
+            every: 1,
+            csv: None,
+            memory: false,
+            memory_limit_bytes: DEFAULT_MEMORY_LIMIT,
+        }
+    }
+    pub fn to_csv(columns: Columns, path: impl Into<PathBuf>) -> Self {
+        RecordSpec { csv: Some(path.into()), columns, ..Self::none() }
+    }
+    pub fn in_memory(columns: Columns) -> Self {
+        RecordSpec { memory: true, columns, ..Self::none() }
+    }
+    pub fn records(&self) -> bool {
+        self.columns != Columns::None && (self.csv.is_some() || self.memory)
+    }
+}
+
 /// A table of rows `time, v1, v2, ...` stored row-major as f64 (Integer and Boolean values are
 /// exact in an f64).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Recording {
     columns: Vec<Column>,
     data: Vec<f64>,
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum RecordError {
-    #[error("{}: {source}", file.display())]
-    Io { file: std::path::PathBuf, source: io::Error },
-    #[error("{}: line {line}: {problem}", file.display())]
-    Parse { file: std::path::PathBuf, line: usize, problem: String },
 }
 
 impl Recording {
@@ -59,6 +129,12 @@ impl Recording {
         debug_assert_eq!(values.len(), self.columns.len());
         self.data.push(time);
         self.data.extend_from_slice(values);
+    }
+
+    /// Append a whole row (time first).
+    #[inline]
+    fn push_full(&mut self, row: &[f64]) {
+        self.data.extend_from_slice(row);
     }
 
     pub fn len(&self) -> usize {
@@ -95,84 +171,418 @@ impl Recording {
 
     /// Write the CSV to any writer.
     pub fn write_csv_to(&self, w: impl Write) -> io::Result<()> {
+        let kinds: Vec<ColumnKind> = self.columns.iter().map(|c| c.kind).collect();
         let mut w = BufWriter::new(w);
-        write!(w, "\"time\"")?;
-        for c in &self.columns {
-            write!(w, ",\"{}\"", c.name.replace('"', "\"\""))?;
-        }
-        writeln!(w)?;
-        let width = self.columns.len() + 1;
-        for row in self.data.chunks_exact(width) {
-            write_real(&mut w, row[0])?;
-            for (c, v) in self.columns.iter().zip(&row[1..]) {
-                w.write_all(b",")?;
-                match c.kind {
-                    ColumnKind::Real => write_real(&mut w, *v)?,
-                    ColumnKind::Integer | ColumnKind::Boolean => write!(w, "{}", *v as i64)?,
-                }
-            }
-            w.write_all(b"\n")?;
+        write_header(&mut w, &self.columns)?;
+        let mut buf = Vec::with_capacity(256);
+        for row in self.data.chunks_exact(self.columns.len() + 1) {
+            buf.clear();
+            format_row(&mut buf, row, &kinds);
+            w.write_all(&buf)?;
         }
         w.flush()
     }
 
-    /// Write the CSV file (created or truncated).
+    /// Write the CSV file through a temporary file and a rename (an existing file is replaced only
+    /// by a complete one); parent directories are created.
     pub fn write_csv(&self, path: impl AsRef<Path>) -> Result<(), RecordError> {
         let path = path.as_ref();
         let io_err = |source| RecordError::Io { file: path.to_owned(), source };
-        let f = std::fs::File::create(path).map_err(io_err)?;
-        self.write_csv_to(f).map_err(io_err)
+        let mut out = Vec::new();
+        self.write_csv_to(&mut out).map_err(io_err)?;
+        crate::util::write_atomic(path, &out)
+            .map_err(|e| RecordError::Io { file: path.to_owned(), source: io::Error::other(format!("{e:#}")) })
     }
 
     /// Read a CSV in this layout (or fmpy's: quoted or bare names, numbers in any float syntax).
-    /// Every column reads back as Real.
+    /// Every column reads back as Real. The first column must be `time`.
     pub fn read_csv(path: impl AsRef<Path>) -> Result<Recording, RecordError> {
         let path = path.as_ref();
-        let perr = |line: usize, problem: String| RecordError::Parse { file: path.to_owned(), line, problem };
-        let f = std::fs::File::open(path).map_err(|source| RecordError::Io { file: path.to_owned(), source })?;
-        let mut lines = io::BufReader::new(f).lines();
-        let header = match lines.next() {
-            Some(Ok(h)) => h,
-            Some(Err(source)) => return Err(RecordError::Io { file: path.to_owned(), source }),
-            None => return Err(perr(1, "empty file (no header)".into())),
-        };
-        let names: Vec<String> = header.split(',').map(|s| s.trim().trim_matches('"').replace("\"\"", "\"")).collect();
-        if names.first().map(String::as_str) != Some("time") {
-            return Err(perr(
-                1,
-                format!("first column is '{}', not 'time'", names.first().cloned().unwrap_or_default()),
-            ));
+        let table = read_table(path)?;
+        if table.names.first().map(String::as_str) != Some("time") {
+            return Err(RecordError::Parse {
+                file: path.to_owned(),
+                line: 1,
+                problem: format!("first column is '{}', not 'time'", table.names.first().cloned().unwrap_or_default()),
+            });
         }
-        let columns = names[1..].iter().map(|n| Column { name: n.clone(), kind: ColumnKind::Real }).collect();
-        let mut rec = Recording::new(columns);
-        for (i, line) in lines.enumerate() {
-            let line = line.map_err(|source| RecordError::Io { file: path.to_owned(), source })?;
-            if line.trim().is_empty() {
-                continue;
-            }
-            let vals: Vec<f64> = line
-                .split(',')
-                .map(|s| s.trim().parse::<f64>())
-                .collect::<Result<_, _>>()
-                .map_err(|e| perr(i + 2, format!("not a number ({e})")))?;
-            if vals.len() != names.len() {
-                return Err(perr(i + 2, format!("{} values for {} columns", vals.len(), names.len())));
-            }
-            rec.data.extend_from_slice(&vals);
-        }
-        Ok(rec)
+        let columns = table.names[1..].iter().map(|n| Column::real(n.clone())).collect();
+        Ok(Recording { columns, data: table.data })
     }
 }
 
-fn write_real(w: &mut impl Write, v: f64) -> io::Result<()> {
-    // `{:?}` is the shortest decimal that parses back to the same f64 (exponent form for very
-    // small or large magnitudes); NaN and infinities as numpy reads them.
-    if v.is_nan() {
-        w.write_all(b"nan")
-    } else if v.is_infinite() {
-        w.write_all(if v > 0.0 { b"inf" } else { b"-inf" })
+/// A numeric CSV table: header names and row-major values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    pub names: Vec<String>,
+    pub data: Vec<f64>,
+}
+
+impl Table {
+    pub fn rows(&self) -> usize {
+        if self.names.is_empty() {
+            0
+        } else {
+            self.data.len() / self.names.len()
+        }
+    }
+    /// The column named `name` (exactly), if any.
+    pub fn column(&self, name: &str) -> Option<Vec<f64>> {
+        let j = self.names.iter().position(|n| n == name)?;
+        Some(self.data.chunks_exact(self.names.len()).map(|r| r[j]).collect())
+    }
+}
+
+/// Largest CSV file the harness reads (a measured record of an hour at 10 kHz with a few columns
+/// is well below).
+pub const MAX_CSV_BYTES: u64 = 4 << 30;
+
+/// Read a numeric CSV with a header line (through the `csv` crate: quoted names such as
+/// `"x[1,2]"` stay one column). Blank lines are skipped; every value must parse as a number
+/// (`nan`, `inf` accepted); errors name the file, the line and the column.
+pub fn read_table(path: &Path) -> Result<Table, RecordError> {
+    let io_err = |source| RecordError::Io { file: path.to_owned(), source };
+    let meta = std::fs::metadata(path).map_err(io_err)?;
+    if meta.is_file() && meta.len() > MAX_CSV_BYTES {
+        return Err(RecordError::Limit(format!(
+            "{}: {} bytes is more than the {} GiB a CSV may have here",
+            path.display(),
+            meta.len(),
+            MAX_CSV_BYTES >> 30
+        )));
+    }
+    let file = std::fs::File::open(path).map_err(io_err)?;
+    // Bounded even for a device or a pipe (`identify /dev/zero`).
+    let limited = io::Read::take(file, MAX_CSV_BYTES + 1);
+    let mut rd = csv::ReaderBuilder::new().has_headers(true).flexible(true).trim(csv::Trim::All).from_reader(limited);
+    let perr = |line: usize, problem: String| RecordError::Parse { file: path.to_owned(), line, problem };
+    let names: Vec<String> = match rd.headers() {
+        Ok(h) if h.iter().any(|n| !n.is_empty()) => h.iter().map(str::to_owned).collect(),
+        Ok(_) => return Err(perr(1, "empty file (no header)".into())),
+        Err(e) => return Err(perr(1, csv_problem(&e))),
+    };
+    let mut data = Vec::new();
+    let mut rec = csv::StringRecord::new();
+    loop {
+        match rd.read_record(&mut rec) {
+            Ok(false) => break,
+            Ok(true) => {}
+            Err(e) => {
+                let line = e.position().map(|p| p.line() as usize).unwrap_or(0);
+                return Err(perr(line, csv_problem(&e)));
+            }
+        }
+        let line = rec.position().map(|p| p.line() as usize).unwrap_or(0);
+        if rec.iter().all(str::is_empty) {
+            continue;
+        }
+        if rec.len() != names.len() {
+            return Err(perr(line, format!("{} values for {} columns", rec.len(), names.len())));
+        }
+        for (j, s) in rec.iter().enumerate() {
+            let v =
+                s.parse::<f64>().map_err(|_| perr(line, format!("column '{}': '{s}' is not a number", names[j])))?;
+            data.push(v);
+        }
+    }
+    if rd.position().byte() > MAX_CSV_BYTES {
+        return Err(RecordError::Limit(format!(
+            "{}: more than the {} GiB a CSV may have here",
+            path.display(),
+            MAX_CSV_BYTES >> 30
+        )));
+    }
+    Ok(Table { names, data })
+}
+
+fn csv_problem(e: &csv::Error) -> String {
+    match e.kind() {
+        csv::ErrorKind::Utf8 { .. } => "not UTF-8 text".into(),
+        csv::ErrorKind::Io(io) => io.to_string(),
+        _ => e.to_string(),
+    }
+}
+
+fn write_header(w: &mut impl Write, columns: &[Column]) -> io::Result<()> {
+    write!(w, "\"time\"")?;
+    for c in columns {
+        write!(w, ",\"{}\"", c.name.replace('"', "\"\""))?;
+    }
+    writeln!(w)
+}
+
+/// One row as CSV text (the one formatter: files written in memory or streamed look alike).
+#[inline]
+fn format_row(buf: &mut Vec<u8>, row: &[f64], kinds: &[ColumnKind]) {
+    let mut r = ryu::Buffer::new();
+    push_real(buf, &mut r, row[0]);
+    for (v, k) in row[1..].iter().zip(kinds) {
+        buf.push(b',');
+        match k {
+            ColumnKind::Real => push_real(buf, &mut r, *v),
+            ColumnKind::Integer | ColumnKind::Boolean => {
+                let mut i = itoa::Buffer::new();
+                buf.extend_from_slice(i.format(*v as i64).as_bytes());
+            }
+        }
+    }
+    buf.push(b'\n');
+}
+
+#[inline]
+fn push_real(buf: &mut Vec<u8>, r: &mut ryu::Buffer, v: f64) {
+    // The shortest decimal that parses back to the same f64; NaN and infinities as numpy reads them.
+    if v.is_finite() {
+        buf.extend_from_slice(r.format_finite(v).as_bytes());
+    } else if v.is_nan() {
+        buf.extend_from_slice(b"nan");
+    } else if v > 0.0 {
+        buf.extend_from_slice(b"inf");
     } else {
-        write!(w, "{v:?}")
+        buf.extend_from_slice(b"-inf");
+    }
+}
+
+/// Rows per chunk handed to the writer thread, and chunks in the pool (allocated before the run).
+const CHUNK_ROWS: usize = 2048;
+const POOL: usize = 8;
+
+struct CsvStream {
+    chunk: Vec<f64>,
+    cap: usize,
+    tx: Option<SyncSender<Vec<f64>>>,
+    free: Receiver<Vec<f64>>,
+    join: Option<JoinHandle<io::Result<()>>>,
+    tmp: PathBuf,
+    dest: PathBuf,
+}
+
+/// Where a finished recording went.
+#[derive(Debug, Default)]
+pub struct RecordOutput {
+    pub rows: u64,
+    pub recording: Option<Recording>,
+    /// The CSV written (complete, in place).
+    pub file: Option<PathBuf>,
+}
+
+/// The running recorder (see the module documentation).
+pub struct Recorder {
+    columns: Vec<Column>,
+    width: usize,
+    mem: Option<Recording>,
+    csv: Option<CsvStream>,
+    rows: u64,
+}
+
+impl Recorder {
+    /// Start recording `columns` (time is implicit) for about `planned_rows` rows: checks the
+    /// memory bound and the free disk space first, creates the CSV's directory and starts the
+    /// writer thread.
+    pub fn start(columns: Vec<Column>, spec: &RecordSpec, planned_rows: u64) -> Result<Recorder, RecordError> {
+        let width = columns.len() + 1;
+        let mem = if spec.memory {
+            let bytes = planned_rows.saturating_mul(width as u64 * 8);
+            if bytes > spec.memory_limit_bytes {
+                return Err(RecordError::Limit(format!(
+                    "keeping {planned_rows} rows of {width} values in memory needs {}, more than the {} allowed: \
+                     record to a file, record fewer columns, or decimate (record_every / --record-every)",
+                    human_bytes(bytes),
+                    human_bytes(spec.memory_limit_bytes)
+                )));
+            }
+            let mut r = Recording::new(columns.clone());
+            r.reserve_rows(planned_rows as usize);
+            Some(r)
+        } else {
+            None
+        };
+        let csv = match &spec.csv {
+            Some(dest) => Some(CsvStream::start(dest, &columns, planned_rows)?),
+            None => None,
+        };
+        Ok(Recorder { columns, width, mem, csv, rows: 0 })
+    }
+
+    pub fn columns(&self) -> &[Column] {
+        &self.columns
+    }
+
+    /// Append one row (time first, then the columns).
+    #[inline]
+    pub fn push(&mut self, row: &[f64]) -> Result<(), RecordError> {
+        debug_assert_eq!(row.len(), self.width);
+        self.rows += 1;
+        if let Some(m) = &mut self.mem {
+            m.push_full(row);
+        }
+        if let Some(c) = &mut self.csv {
+            c.chunk.extend_from_slice(row);
+            if c.chunk.len() >= c.cap {
+                c.flush_chunk()?;
+            }
+        }
+        Ok(())
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// Complete the file (everything pushed so far) and rename it into place.
+    pub fn finish(mut self) -> Result<RecordOutput, RecordError> {
+        let file = match self.csv.take() {
+            Some(c) => Some(c.finish()?),
+            None => None,
+        };
+        Ok(RecordOutput { rows: self.rows, recording: self.mem.take(), file })
+    }
+}
+
+impl CsvStream {
+    fn start(dest: &Path, columns: &[Column], planned_rows: u64) -> Result<CsvStream, RecordError> {
+        let io_err = |source| RecordError::Io { file: dest.to_owned(), source };
+        let dir = dest.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        std::fs::create_dir_all(dir).map_err(io_err)?;
+        // About 20 characters per value: check the disk before the run, not when it is full.
+        let need = planned_rows.saturating_mul((columns.len() as u64 + 1) * 20);
+        if let Some(free) = free_bytes(dir) {
+            if need > free {
+                return Err(RecordError::Limit(format!(
+                    "{}: {planned_rows} rows of {} columns need about {}, but only {} are free on that disk: \
+                     record fewer columns or decimate (record_every / --record-every)",
+                    dest.display(),
+                    columns.len() + 1,
+                    human_bytes(need),
+                    human_bytes(free)
+                )));
+            }
+        }
+        let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "trace.csv".into());
+        let tmp = dir.join(format!(".{name}.partial-{}-{}", std::process::id(), unique()));
+        let file = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp).map_err(io_err)?;
+        let width = columns.len() + 1;
+        let cap = CHUNK_ROWS * width;
+        let (tx, rx) = sync_channel::<Vec<f64>>(POOL);
+        let (free_tx, free) = sync_channel::<Vec<f64>>(POOL + 1);
+        for _ in 0..POOL {
+            let _ = free_tx.send(Vec::with_capacity(cap));
+        }
+        let kinds: Vec<ColumnKind> = columns.iter().map(|c| c.kind).collect();
+        let header_cols = columns.to_vec();
+        let join = std::thread::Builder::new()
+            .name("trace-writer".into())
+            .spawn(move || -> io::Result<()> {
+                let mut w = BufWriter::with_capacity(1 << 16, file);
+                write_header(&mut w, &header_cols)?;
+                let mut buf = Vec::with_capacity(1 << 16);
+                while let Ok(mut chunk) = rx.recv() {
+                    for row in chunk.chunks_exact(width) {
+                        format_row(&mut buf, row, &kinds);
+                        if buf.len() > (1 << 15) {
+                            w.write_all(&buf)?;
+                            buf.clear();
+                        }
+                    }
+                    chunk.clear();
+                    let _ = free_tx.send(chunk);
+                }
+                w.write_all(&buf)?;
+                w.flush()?;
+                w.get_ref().sync_data()
+            })
+            .map_err(|e| io_err(io::Error::other(format!("cannot start the trace writer: {e}"))))?;
+        let chunk = free.recv().map_err(|_| io_err(io::Error::other("trace writer pool")))?;
+        Ok(CsvStream { chunk, cap, tx: Some(tx), free, join: Some(join), tmp, dest: dest.to_owned() })
+    }
+
+    fn flush_chunk(&mut self) -> Result<(), RecordError> {
+        let next = match self.free.recv() {
+            Ok(c) => c,
+            Err(_) => return Err(self.writer_error()),
+        };
+        let full = std::mem::replace(&mut self.chunk, next);
+        if let Some(tx) = &self.tx {
+            if tx.send(full).is_err() {
+                return Err(self.writer_error());
+            }
+        }
+        Ok(())
+    }
+
+    /// The writer stopped: take its error (the temporary file is removed when this is dropped).
+    fn writer_error(&mut self) -> RecordError {
+        self.tx = None;
+        let e = match self.join.take().map(|j| j.join()) {
+            Some(Ok(Err(e))) => e,
+            Some(Err(_)) => io::Error::other("the trace writer panicked"),
+            _ => io::Error::other("the trace writer stopped"),
+        };
+        RecordError::Io { file: self.dest.clone(), source: e }
+    }
+
+    fn finish(mut self) -> Result<PathBuf, RecordError> {
+        if !self.chunk.is_empty() {
+            let rest = std::mem::take(&mut self.chunk);
+            if let Some(tx) = &self.tx {
+                if tx.send(rest).is_err() {
+                    return Err(self.writer_error());
+                }
+            }
+        }
+        self.tx = None;
+        let res = match self.join.take().map(|j| j.join()) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(io::Error::other("the trace writer panicked")),
+            None => Err(io::Error::other("the trace writer stopped")),
+        };
+        res.map_err(|source| RecordError::Io { file: self.dest.clone(), source })?;
+        let io_err = |source| RecordError::Io { file: self.dest.clone(), source };
+        std::fs::set_permissions(&self.tmp, std::os::unix::fs::PermissionsExt::from_mode(0o644)).map_err(io_err)?;
+        std::fs::rename(&self.tmp, &self.dest).map_err(io_err)?;
+        Ok(std::mem::take(&mut self.dest))
+    }
+}
+
+impl Drop for CsvStream {
+    fn drop(&mut self) {
+        // Not finished (an error): stop the writer and remove the partial file; whatever was at
+        // the destination stays as it was.
+        self.tx = None;
+        if let Some(j) = self.join.take() {
+            let _ = j.join();
+        }
+        if !self.dest.as_os_str().is_empty() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+fn unique() -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    N.fetch_add(1, Ordering::Relaxed)
+}
+
+/// Free bytes for an unprivileged writer on the file system of `dir`.
+pub fn free_bytes(dir: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    // SAFETY: statvfs fills the struct we pass; `c` is a valid NUL-terminated path.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: as above.
+    let r = unsafe { libc::statvfs(c.as_ptr(), &mut st) };
+    (r == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+pub fn human_bytes(b: u64) -> String {
+    let b = b as f64;
+    if b >= 1e9 {
+        format!("{:.1} GB", b / 1e9)
+    } else if b >= 1e6 {
+        format!("{:.1} MB", b / 1e6)
+    } else {
+        format!("{:.0} kB", (b / 1e3).max(1.0))
     }
 }
 
@@ -218,6 +628,69 @@ mod tests {
         std::fs::write(&p, "\"t\",\"x\"\n0,1\n").unwrap();
         assert!(Recording::read_csv(&p).unwrap_err().to_string().contains("not 'time'"));
         std::fs::write(&p, "\"time\",\"x\"\n0,abc\n").unwrap();
-        assert!(Recording::read_csv(&p).unwrap_err().to_string().contains("line 2"));
+        let e = Recording::read_csv(&p).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("'abc'") && e.contains("column 'x'"), "{e}");
+        std::fs::write(&p, "").unwrap();
+        assert!(Recording::read_csv(&p).unwrap_err().to_string().contains("no header"));
+    }
+
+    #[test]
+    fn quoted_names_with_commas_round_trip() {
+        let mut r = Recording::new(vec![Column::real("x[1,2]"), Column::real("say \"hi\"")]);
+        r.push_row(0.5, &[1.0, f64::INFINITY]);
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("q.csv");
+        r.write_csv(&p).unwrap();
+        let back = Recording::read_csv(&p).unwrap();
+        assert_eq!(back.columns(), r.columns());
+        assert_eq!(back.row(0), &[0.5, 1.0, f64::INFINITY]);
+    }
+
+    #[test]
+    fn streamed_file_equals_the_in_memory_one_and_replaces_atomically() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("sub/s.csv");
+        let cols = vec![Column::real("a"), Column { name: "k".into(), kind: ColumnKind::Integer }];
+        let spec = RecordSpec { memory: true, ..RecordSpec::to_csv(Columns::Outputs, &p) };
+        let n = 3 * CHUNK_ROWS as u64 + 17;
+        let mut rec = Recorder::start(cols.clone(), &spec, n).unwrap();
+        for i in 0..n {
+            rec.push(&[i as f64 * 1e-4, (i as f64).sin(), (i % 7) as f64]).unwrap();
+        }
+        // While the run goes on, the destination does not exist yet (only a partial file beside it).
+        assert!(!p.exists());
+        let out = rec.finish().unwrap();
+        assert_eq!(out.rows, n);
+        let mem = out.recording.unwrap();
+        let mut expect = Vec::new();
+        mem.write_csv_to(&mut expect).unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), expect);
+        assert_eq!(list(p.parent().unwrap()), vec!["s.csv".to_string()], "no partial file left");
+
+        // A recorder dropped before finishing (an error) leaves the old file as it was.
+        let mut rec = Recorder::start(cols, &RecordSpec::to_csv(Columns::Outputs, &p), 10).unwrap();
+        rec.push(&[0.0, 1.0, 2.0]).unwrap();
+        drop(rec);
+        assert_eq!(std::fs::read(&p).unwrap(), expect);
+        assert_eq!(list(p.parent().unwrap()), vec!["s.csv".to_string()]);
+    }
+
+    #[test]
+    fn limits_are_checked_before_the_run() {
+        let spec = RecordSpec { memory_limit_bytes: 1000, ..RecordSpec::in_memory(Columns::Outputs) };
+        let e = Recorder::start(vec![Column::real("a")], &spec, 1000).err().unwrap().to_string();
+        assert!(e.contains("in memory") && e.contains("record_every"), "{e}");
+        let dir = tempfile::tempdir().unwrap();
+        let spec = RecordSpec::to_csv(Columns::Outputs, dir.path().join("big.csv"));
+        let e = Recorder::start(vec![Column::real("a")], &spec, u64::MAX / 64).err().unwrap().to_string();
+        assert!(e.contains("are free on that disk"), "{e}");
+        assert!(list(dir.path()).is_empty());
+    }
+
+    fn list(d: &Path) -> Vec<String> {
+        let mut v: Vec<String> =
+            std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        v.sort();
+        v
     }
 }

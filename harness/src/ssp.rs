@@ -10,13 +10,17 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use crate::cosim::{Component, Connection, Experiment, Scheme, System, TimeGrid};
 use crate::fmu::{unpack, Causality, Fmu, FmuError, LoadOptions, Value, VarType};
-use crate::master::{Component, Connection, Experiment, System};
 
 const NS_SSD: &str = "http://ssp-standard.org/SSP1/SystemStructureDescription";
 const NS_SSC: &str = "http://ssp-standard.org/SSP1/SystemStructureCommon";
 const NS_SSV: &str = "http://ssp-standard.org/SSP1/SystemStructureParameterValues";
 const NS_OMS: &str = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd";
+/// The harness's own annotation: the co-simulation scheme, the time grid and connection delays,
+/// which SSP 1.0 has no place for. OMSimulator ignores it (it reads its own, the first one).
+pub const HARNESS_ANNOTATION: &str = "org.piezo-nanopositioning.harness";
+const NS_PN: &str = "urn:piezo-nanopositioning:harness:1";
 /// The description file inside an .ssp archive.
 pub const SSD_NAME: &str = "SystemStructure.ssd";
 
@@ -98,6 +102,27 @@ pub struct Ssd {
     pub stop_time: Option<f64>,
     /// FixedStepMaster stepSize of the org.openmodelica annotation.
     pub step_size: Option<f64>,
+    /// The file has OMSimulator's fixed-step master annotation (`oms-ma`).
+    pub oms_master: bool,
+    /// The harness annotation's scheme and time grid, when present.
+    pub scheme: Option<Scheme>,
+    pub time_grid: Option<TimeGrid>,
+}
+
+impl Ssd {
+    /// How to run this system: the harness annotation's scheme and grid; else, for a file with
+    /// OMSimulator's fixed-step master and no harness annotation, OMSimulator's own semantics
+    /// (Jacobi, accumulated time); else the defaults. Returns why, for reports.
+    pub fn run_semantics(&self) -> (Scheme, TimeGrid, &'static str) {
+        match (self.scheme, self.time_grid, self.oms_master) {
+            (Some(s), g, _) => (s, g.unwrap_or_default(), "the SSP's harness annotation"),
+            (None, Some(g), _) => (Scheme::default(), g, "the SSP's harness annotation"),
+            (None, None, true) => {
+                (Scheme::Jacobi, TimeGrid::Accumulate, "OMSimulator's fixed-step master (the SSP's oms-ma annotation)")
+            }
+            (None, None, false) => (Scheme::default(), TimeGrid::default(), "the defaults"),
+        }
+    }
 }
 
 fn valid_name(s: &str) -> bool {
@@ -206,7 +231,28 @@ impl Ssd {
             "            <oms:FixedStepMaster description=\"oms-ma\" stepSize=\"{}\"/>\n",
             fmt_real(step)
         ));
-        x.push_str("          </oms:SimulationInformation>\n        </oms:Annotations>\n      </ssc:Annotation>\n    </ssd:Annotations>\n");
+        x.push_str("          </oms:SimulationInformation>\n        </oms:Annotations>\n      </ssc:Annotation>\n");
+        let delays: Vec<&Connection> = self.connections.iter().filter(|c| c.delay > 0).collect();
+        if self.scheme.is_some() || self.time_grid.is_some() || !delays.is_empty() {
+            x.push_str(&format!("      <ssc:Annotation type=\"{HARNESS_ANNOTATION}\">\n"));
+            x.push_str(&format!(
+                "        <pn:CoSimulation xmlns:pn=\"{NS_PN}\" scheme=\"{}\" timeGrid=\"{}\">\n",
+                self.scheme.unwrap_or_default().as_str(),
+                self.time_grid.unwrap_or_default().as_str()
+            ));
+            for c in delays {
+                x.push_str(&format!(
+                    "          <pn:Delay startElement=\"{}\" startConnector=\"{}\" endElement=\"{}\" endConnector=\"{}\" samples=\"{}\"/>\n",
+                    esc(&c.from.0),
+                    esc(&c.from.1),
+                    esc(&c.to.0),
+                    esc(&c.to.1),
+                    c.delay
+                ));
+            }
+            x.push_str("        </pn:CoSimulation>\n      </ssc:Annotation>\n");
+        }
+        x.push_str("    </ssd:Annotations>\n");
         x.push_str("  </ssd:System>\n");
         if self.start_time.is_some() || self.stop_time.is_some() {
             x.push_str("  <ssd:DefaultExperiment");
@@ -320,7 +366,7 @@ impl Ssd {
                         "connection {sc} -> {ec}: connections to the system's own connectors are not supported"
                     )));
                 };
-                connections.push(Connection { from: (se, sc), to: (ee, ec) });
+                connections.push(Connection { from: (se, sc), to: (ee, ec), delay: 0 });
             }
         }
         let de = kid(root, NS_SSD, "DefaultExperiment");
@@ -339,6 +385,47 @@ impl Ssd {
                 .find(|n| n.tag_name().name() == "FixedStepMaster")
         });
         let step_size = num(fixed, "stepSize")?;
+        let oms_master = fixed.is_some_and(|f| f.attribute("description").is_none_or(|d| d == "oms-ma"));
+        // Ours: scheme, grid, delays.
+        let ours = kid(system, NS_SSD, "Annotations").and_then(|a| {
+            a.children()
+                .filter(|n| is(*n, NS_SSC, "Annotation") && n.attribute("type") == Some(HARNESS_ANNOTATION))
+                .flat_map(|n| n.descendants())
+                .find(|n| n.is_element() && n.tag_name().name() == "CoSimulation")
+        });
+        let (mut scheme, mut time_grid) = (None, None);
+        if let Some(cs) = ours {
+            if let Some(v) = cs.attribute("scheme") {
+                scheme = Some(v.parse::<Scheme>().map_err(|e| bad(format!("harness annotation: {e}")))?);
+            }
+            if let Some(v) = cs.attribute("timeGrid") {
+                time_grid = Some(v.parse::<TimeGrid>().map_err(|e| bad(format!("harness annotation: {e}")))?);
+            }
+            for d in cs.children().filter(|n| n.is_element() && n.tag_name().name() == "Delay") {
+                let get = |a: &str| d.attribute(a).unwrap_or_default();
+                let samples: u32 = get("samples").trim().parse().map_err(|_| {
+                    bad(format!("harness annotation: delay samples=\"{}\" is not a count", get("samples")))
+                })?;
+                let c = connections
+                    .iter_mut()
+                    .find(|c| {
+                        c.from.0 == get("startElement")
+                            && c.from.1 == get("startConnector")
+                            && c.to.0 == get("endElement")
+                            && c.to.1 == get("endConnector")
+                    })
+                    .ok_or_else(|| {
+                        bad(format!(
+                            "harness annotation: a delay on {}.{} -> {}.{}, which is not a connection",
+                            get("startElement"),
+                            get("startConnector"),
+                            get("endElement"),
+                            get("endConnector")
+                        ))
+                    })?;
+                c.delay = samples;
+            }
+        }
         Ok(Ssd {
             name: root.attribute("name").unwrap_or_default().to_owned(),
             version,
@@ -348,6 +435,9 @@ impl Ssd {
             start_time,
             stop_time,
             step_size,
+            oms_master,
+            scheme,
+            time_grid,
         })
     }
 }
@@ -443,6 +533,7 @@ pub fn describe(
     components: &[WriteComponent],
     connections: &[Connection],
     exp: &Experiment,
+    scheme: Scheme,
 ) -> Result<Ssd, SspError> {
     let bad = |problem: String| SspError::Invalid { file: PathBuf::from(name), problem };
     let mut out = Vec::new();
@@ -497,6 +588,9 @@ pub fn describe(
         start_time: Some(exp.start_time),
         stop_time: Some(exp.stop_time),
         step_size: Some(exp.step),
+        oms_master: true,
+        scheme: Some(scheme),
+        time_grid: Some(exp.grid),
     })
 }
 
@@ -571,15 +665,18 @@ impl SspPackage {
         let mut components = Vec::new();
         for c in &self.ssd.components {
             let fmu = Fmu::load(self.fmu_path(c)?, options)?;
-            components.push(Component { name: c.name.clone(), fmu, start_values: c.parameters.clone() });
+            components.push(Component::fmu(&c.name, fmu, c.parameters.clone()));
         }
         Ok(System { components, connections: self.ssd.connections.clone() })
     }
 
-    /// The experiment the SSD describes (start 0 and stop 1 when absent), if it has a step size.
+    /// The experiment the SSD describes (start 0 and stop 1 when absent), if it has a step size,
+    /// on the time grid of [`Ssd::run_semantics`].
     pub fn experiment(&self) -> Option<Experiment> {
         let step = self.ssd.step_size?;
-        Some(Experiment::new(self.ssd.start_time.unwrap_or(0.0), self.ssd.stop_time.unwrap_or(1.0), step))
+        let mut e = Experiment::new(self.ssd.start_time.unwrap_or(0.0), self.ssd.stop_time.unwrap_or(1.0), step);
+        e.grid = self.ssd.run_semantics().1;
+        Some(e)
     }
 }
 
@@ -645,12 +742,15 @@ mod tests {
                 },
             ],
             connections: vec![
-                Connection::new("controller", "u", "plant", "u"),
+                Connection::new("controller", "u", "plant", "u").delayed(1),
                 Connection::new("plant", "x", "controller", "x_meas"),
             ],
             start_time: Some(0.0),
             stop_time: Some(2.0),
             step_size: Some(1e-4),
+            oms_master: true,
+            scheme: Some(Scheme::GaussSeidel),
+            time_grid: Some(TimeGrid::Exact),
         }
     }
 

@@ -19,3 +19,142 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 pub fn workspace_root() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_default()
 }
+
+/// A result directory (`run --out`, `paper --out`, ...) built aside and swapped in, so that old
+/// and new files never mix and an interrupted or failed command leaves the previous result whole.
+///
+/// Files are written into `<parent>/.<name>.partial-<pid>-<n>/`; [`ResultDir::commit`] writes a
+/// `manifest.json` listing them, moves an existing result aside, renames the new one into place
+/// and removes the old one. An existing directory that is not a harness result (it has files but
+/// no manifest) is refused: it may hold the user's own files, inputs included. Dropped without
+/// commit (an error), the partial directory is removed.
+pub struct ResultDir {
+    dest: std::path::PathBuf,
+    tmp: std::path::PathBuf,
+    committed: bool,
+}
+
+/// Name of the manifest in every result directory.
+pub const MANIFEST: &str = "manifest.json";
+
+impl ResultDir {
+    /// Start a result directory for `dest` (checked now, so a long run is not wasted).
+    pub fn create(dest: &Path) -> Result<ResultDir> {
+        Self::check_replaceable(dest)?;
+        let parent = dest.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+        let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "result".into());
+        use std::sync::atomic::{AtomicU64, Ordering};
+        static N: AtomicU64 = AtomicU64::new(0);
+        let tmp = parent.join(format!(".{name}.partial-{}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed)));
+        std::fs::create_dir(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        Ok(ResultDir { dest: dest.to_path_buf(), tmp, committed: false })
+    }
+
+    fn check_replaceable(dest: &Path) -> Result<()> {
+        if !dest.exists() {
+            return Ok(());
+        }
+        if !dest.is_dir() {
+            anyhow::bail!("{} exists and is not a directory: choose another output directory", dest.display());
+        }
+        let mut entries = std::fs::read_dir(dest).with_context(|| format!("cannot read {}", dest.display()))?;
+        if entries.next().is_none() || dest.join(MANIFEST).is_file() {
+            return Ok(());
+        }
+        anyhow::bail!(
+            "{} exists and is not a harness result directory (no {MANIFEST}): it may hold your own files, \
+             which this command would replace; choose another output directory or empty it",
+            dest.display()
+        )
+    }
+
+    /// Where to write the files (the partial directory).
+    pub fn path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// A file of the result (in the partial directory).
+    pub fn file(&self, rel: &str) -> std::path::PathBuf {
+        self.tmp.join(rel)
+    }
+
+    /// Write the manifest (`extra` is merged in: the command, how the run ended) and swap the
+    /// directory into place. Returns the files, relative to the result directory.
+    pub fn commit(mut self, extra: serde_json::Value) -> Result<Vec<String>> {
+        let mut files = Vec::new();
+        collect_files(&self.tmp, Path::new(""), &mut files)?;
+        files.sort();
+        let mut m = serde_json::json!({ "written_by": "harness", "files": files });
+        if let (Some(o), serde_json::Value::Object(e)) = (m.as_object_mut(), extra) {
+            o.extend(e);
+        }
+        write_atomic(&self.tmp.join(MANIFEST), serde_json::to_string_pretty(&m)?.as_bytes())?;
+        Self::check_replaceable(&self.dest)?;
+        let old = self.tmp.with_file_name(
+            self.tmp.file_name().map(|n| n.to_string_lossy().replace(".partial-", ".old-")).unwrap_or_default(),
+        );
+        let had_old = self.dest.exists();
+        if had_old {
+            std::fs::rename(&self.dest, &old)
+                .with_context(|| format!("cannot move the previous {} aside", self.dest.display()))?;
+        }
+        if let Err(e) = std::fs::rename(&self.tmp, &self.dest) {
+            if had_old {
+                let _ = std::fs::rename(&old, &self.dest);
+            }
+            return Err(anyhow::anyhow!("cannot move the new result into {}: {e}", self.dest.display()));
+        }
+        self.committed = true;
+        if had_old {
+            let _ = std::fs::remove_dir_all(&old);
+        }
+        Ok(files)
+    }
+}
+
+impl Drop for ResultDir {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_dir_all(&self.tmp);
+        }
+    }
+}
+
+fn collect_files(dir: &Path, rel: &Path, out: &mut Vec<String>) -> Result<()> {
+    for e in std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))? {
+        let e = e?;
+        let r = rel.join(e.file_name());
+        if e.file_type()?.is_dir() {
+            collect_files(&e.path(), &r, out)?;
+        } else {
+            out.push(r.to_string_lossy().into_owned());
+        }
+    }
+    Ok(())
+}
+
+/// Refuse to write `output` when it is one of the command's `inputs` (by canonical path).
+pub fn refuse_input_as_output(output: &Path, inputs: &[&Path]) -> Result<()> {
+    let canon = |p: &Path| -> Option<std::path::PathBuf> {
+        if let Ok(c) = p.canonicalize() {
+            return Some(c);
+        }
+        // Not there yet: its directory's canonical form plus the name.
+        let parent = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        Some(parent.canonicalize().ok()?.join(p.file_name()?))
+    };
+    let Some(out) = canon(output) else { return Ok(()) };
+    for i in inputs {
+        if let Some(ci) = canon(i) {
+            if ci == out || ci.starts_with(&out) && out.is_dir() {
+                anyhow::bail!(
+                    "{} is an input of this command ({}); writing the output there would destroy it: choose another output",
+                    output.display(),
+                    i.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}

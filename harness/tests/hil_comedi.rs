@@ -4,7 +4,7 @@ mod hil_support;
 
 use std::path::Path;
 
-use harness::closed_loop::run_closed_loop;
+use harness::cosim::{Component, End};
 use harness::endpoint::{PlantEndpoint, PlantFault, Scaling};
 use harness::hil::comedi::ComediEndpoint;
 use harness::hil::{HilConfig, PlantKind};
@@ -166,43 +166,39 @@ fn out_of_range_codes_and_daq_errors_are_faults() {
 }
 
 /// The closed loop through the stub (a static loopback stage), with the read failing at sample
-/// 300: the fault is named, the 300 samples are kept, and the DAC ends at 0 V after the ramp.
+/// 300: the fault is named, the 300 complete rows are kept, and the DAC ends at 0 V after the ramp.
 #[test]
 fn closed_loop_through_stub_ends_safe_on_daq_error() {
     let dir = tempfile::tempdir().unwrap();
     let lib = build_stub(dir.path(), &[]);
     let stub = Stub::load(&lib);
     stub.fail_read_after(300);
-    let mut ep = ComediEndpoint::open(&cfg(&lib)).unwrap();
+    let ep = ComediEndpoint::open(&cfg(&lib)).unwrap();
+    let mut sf = harness::hil::SafetyConfig { max_consecutive_misses: u64::MAX, ..Default::default() }; // this machine stalls; no timing is asserted
+    sf.stuck_window = 0; // a static stage at its set point reads a constant code
+    let ramp = sf.ramp_v_per_s;
     // x = 4 µm/V * u through the loopback; g = 0.05 V/µm converges in a few tens of samples.
-    let mut ctrl = Integral { u: 0.0, g: 0.05 };
-    let mut lc = loop_cfg(5e-4, 1000);
-    lc.safety.max_consecutive_misses = u64::MAX; // this machine stalls; no timing is asserted
-    lc.safety.stuck_window = 0; // a static stage at its set point reads a constant code
-    let reference = |_t: f64| (20.0, 0.0);
-    let rep = run_closed_loop(&mut ep, &mut ctrl, &reference, &lc).unwrap();
-    let f = rep.fault.clone().expect("the read error must end the run");
+    let spec = loop_spec(5e-4, 1000, sf);
+    let rep = run_loop(Integral::component(0.05), Component::endpoint("plant", Box::new(ep)), constant(20.0), &spec);
+    let End::Fault { fault: f, .. } = &rep.end else { panic!("the read error must end the run: {:?}", rep.end) };
     assert_eq!(f.name(), "daq_error");
     assert_eq!(f.sample(), 300);
-    assert_eq!(rep.trace.len(), 300);
-    let last_x = *rep.trace.x_meas.last().unwrap();
+    let x = col(&rep, "x_meas");
+    assert_eq!(x.len(), 300);
+    let last_x = *x.last().unwrap();
     assert!((last_x - 20.0).abs() < 0.05, "loop did not track: {last_x}");
-    assert_eq!(*rep.safe_state.u.last().unwrap(), 0.0);
-    assert_eq!(rep.safe_state.final_u, 0.0);
+    let ss = rep.safe_state.as_ref().unwrap();
+    assert_eq!(*ss.u.last().unwrap(), 0.0);
+    assert_eq!(ss.final_u, 0.0);
     assert_eq!(stub.ao_code(), 0, "the DAC must end at 0 V");
     // The ramp is bounded: no step larger than ramp_v_per_s * ts.
-    let du = lc.safety.ramp_v_per_s * lc.ts + 1e-12;
-    let mut prev = rep.trace.u[299];
-    for &u in &rep.safe_state.u {
+    let du = ramp * 5e-4 + 1e-12;
+    let mut prev = *col(&rep, "u").last().unwrap();
+    for &u in &ss.u {
         assert!((u - prev).abs() <= du, "ramp step {prev} -> {u}");
         prev = u;
     }
-    assert!(rep.summary().contains("daq_error"));
+    assert!(harness::experiment::hil_summary(&rep).contains("daq_error"));
     assert!(rep.timing.wall_clock);
     assert_eq!(rep.timing.wake_latency.count, 301, "samples 0..=300 woke up; 300 failed to read");
-    let out = dir.path().join("out");
-    rep.write(&out, "hil").unwrap();
-    let (h, rows) = read_csv(&out.join("hil_trace.csv"));
-    assert_eq!(h[0], "time");
-    assert_eq!(rows.len(), 300);
 }

@@ -6,10 +6,13 @@ mod hil_support;
 
 use std::path::Path;
 
-use harness::closed_loop::{run_closed_loop, LoopConfig, LoopReport};
-use harness::endpoint::{PlantEndpoint, SimEndpoint};
+use harness::cosim::native::Signal;
+use harness::cosim::{ClosedLoopSpec, Component, Connection, End, Experiment, Report, RunSpec, System};
+use harness::endpoint::PlantEndpoint;
 use harness::hil::emulator::EmulatedEndpoint;
+use harness::hil::rt::RtConfig;
 use harness::hil::{ConverterProfile, FaultConfig, HilConfig, PlantKind, ProfileSpec};
+use harness::record::{Columns, RecordSpec};
 use hil_support::*;
 
 const TS: f64 = 1e-4;
@@ -27,49 +30,54 @@ fn emu_cfg(profile: &str, faults: FaultConfig) -> HilConfig {
     c
 }
 
-/// The loop with the scenario's safety settings (no real-time requests, no signal handlers).
-fn hil_loop_cfg(cfg: &HilConfig) -> LoopConfig {
-    LoopConfig { safety: cfg.safety.clone(), ..loop_cfg(TS, N) }
-}
-
 fn exe() -> &'static Path {
     Path::new(env!("CARGO_BIN_EXE_harness"))
 }
 
-fn run_pure() -> LoopReport {
-    let mut ep = SimEndpoint::new(nominal_plant(), "pure model");
-    let mut c = fosmc(TS);
-    run_closed_loop(&mut ep, &mut c, &sine, &loop_cfg(TS, N)).unwrap()
+fn run_pure() -> Report {
+    run_loop(fosmc(TS), nominal_plant(), sine(), &loop_spec(TS, N, Default::default()))
 }
 
-fn run_emulated(cfg: &HilConfig) -> (LoopReport, f64) {
-    let mut ep = EmulatedEndpoint::connect(cfg, Some(exe())).unwrap();
-    let mut c = fosmc(TS);
-    let rep = run_closed_loop(&mut ep, &mut c, &sine, &hil_loop_cfg(cfg)).unwrap();
-    (rep, ep.dac_volts())
+fn emulated(cfg: &HilConfig) -> Component {
+    Component::endpoint("plant", Box::new(EmulatedEndpoint::connect(cfg, Some(exe())).unwrap()))
+}
+
+/// The loop against the emulator child, with the scenario's safety settings; the safe state ramps
+/// the DAC to 0 V at the end as `--plant emulated` does.
+fn run_emulated(cfg: &HilConfig) -> Report {
+    let mut spec = loop_spec(TS, N, cfg.safety.clone());
+    spec.closed_loop.as_mut().unwrap().ramp_at_end = true;
+    run_loop(fosmc(TS), emulated(cfg), sine(), &spec)
 }
 
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+}
+
+fn rms_e(r: &Report) -> f64 {
+    let (x, y) = (col(r, "x_ref"), col(r, "x_meas"));
+    (x.iter().zip(&y).map(|(a, b)| (a - b) * (a - b)).sum::<f64>() / x.len() as f64).sqrt()
 }
 
 #[test]
 fn lockstep_16bit_reproduces_pure_cosimulation() {
     let pure = run_pure();
-    assert!(pure.fault.is_none(), "{}", pure.summary());
-    let (hil, dac) = run_emulated(&emu_cfg("16bit", FaultConfig::default()));
-    assert!(hil.fault.is_none(), "{}", hil.summary());
-    assert_eq!(hil.trace.len(), pure.trace.len());
-    assert_eq!(dac, 0.0, "ramp at the end leaves the DAC at 0 V");
+    assert_eq!(pure.end, End::Completed);
+    let hil = run_emulated(&emu_cfg("16bit", FaultConfig::default()));
+    assert_eq!(hil.end, End::Completed, "{}", harness::experiment::hil_summary(&hil));
+    assert!(hil.endpoint.contains("16-bit"), "the emulator runs the 16-bit profile: {}", hil.endpoint);
+    assert_eq!(col(&hil, "time").len(), col(&pure, "time").len());
+    assert_eq!(hil.safe_state.as_ref().unwrap().final_u, 0.0, "ramp at the end leaves the DAC at 0 V");
 
     let p = ConverterProfile::pci1716();
     let s = harness::endpoint::Scaling::default();
     let adc_lsb_um = p.ai().lsb() * s.sensor_gain_um_per_v; // 1.22 nm
     let dac_lsb_um = p.ao().lsb() * 3.07; // static gain of the nominal stage, NOTES.md section 2
     let q = adc_lsb_um + dac_lsb_um;
-    let dx = max_abs_diff(&hil.trace.x_meas, &pure.trace.x_meas);
-    let du = max_abs_diff(&hil.trace.u, &pure.trace.u);
-    let e_rms = |r: &LoopReport| (r.trace.e.iter().map(|e| e * e).sum::<f64>() / r.trace.len() as f64).sqrt();
+    let (xh, xp) = (col(&hil, "x_meas"), col(&pure, "x_meas"));
+    let dx = max_abs_diff(&xh, &xp);
+    let du = max_abs_diff(&col(&hil, "u"), &col(&pure, "u"));
     println!(
         "lock-step 16-bit vs pure: max |dx| = {:.3} nm ({:.2} quantisation steps of {:.3} nm), max |du| = {:.3} mV, \
          RMS e pure {:.4} µm, HIL {:.4} µm",
@@ -77,24 +85,26 @@ fn lockstep_16bit_reproduces_pure_cosimulation() {
         dx / q,
         q * 1e3,
         du * 1e3,
-        e_rms(&pure),
-        e_rms(&hil)
+        rms_e(&pure),
+        rms_e(&hil)
     );
     // The loop's response to quantisation: within two steps of ADC + DAC, no drift.
     assert!(dx < 2.0 * q, "max |dx| {dx} µm exceeds 2 quantisation steps ({q} µm)");
-    assert!((e_rms(&hil) - e_rms(&pure)).abs() < 2.0 * q);
-    // And the converters are really there: the readings are on the ADC's grid.
-    let x0 = hil.trace.x_meas[1000];
-    let code = (s.um_to_adc_volts(x0) - p.ai_min_v) / p.ai().lsb();
-    assert!((code - code.round()).abs() < 1e-6, "reading {x0} is not on the ADC grid");
+    assert!((rms_e(&hil) - rms_e(&pure)).abs() < 2.0 * q);
+    // The readings are on the 16-bit grid, and not all on the 12-bit one (1 in 16 codes would
+    // be if the emulator ran the 12-bit profile): the 16-bit case really runs.
+    let codes: Vec<f64> = xh[1..].iter().map(|x| (s.um_to_adc_volts(*x) - p.ai_min_v) / p.ai().lsb()).collect();
+    assert!(codes.iter().all(|c| (c - c.round()).abs() < 1e-6), "a reading is not on the 16-bit ADC grid");
+    let off12 = codes.iter().filter(|c| (c.round() as i64) % 16 != 0).count();
+    assert!(off12 > codes.len() / 2, "{off12} of {} codes off the 12-bit grid", codes.len());
 }
 
 #[test]
 fn lockstep_12bit_is_worse_than_16bit_but_close() {
     let pure = run_pure();
-    let (h12, _) = run_emulated(&emu_cfg("pci1710", FaultConfig::default()));
-    assert!(h12.fault.is_none(), "{}", h12.summary());
-    let dx12 = max_abs_diff(&h12.trace.x_meas, &pure.trace.x_meas);
+    let h12 = run_emulated(&emu_cfg("pci1710", FaultConfig::default()));
+    assert_eq!(h12.end, End::Completed, "{}", harness::experiment::hil_summary(&h12));
+    let dx12 = max_abs_diff(&col(&h12, "x_meas"), &col(&pure, "x_meas"));
     let p = ConverterProfile::pci1710();
     let q = p.ai().lsb() * 4.0 + p.ao().lsb() * 3.07;
     println!("lock-step 12-bit vs pure: max |dx| = {:.1} nm ({:.2} steps of {:.1} nm)", dx12 * 1e3, dx12 / q, q * 1e3);
@@ -102,42 +112,41 @@ fn lockstep_12bit_is_worse_than_16bit_but_close() {
     assert!(dx12 > 0.1 * q, "12-bit readings cannot equal the unquantised ones");
 }
 
-/// One fault: the run ends in the safe state, the fault is named with its sample, every sample
-/// before it is kept (and written), and the DAC is at 0 V.
-fn check_fault(faults: FaultConfig, name: &str, k: std::ops::RangeInclusive<u64>) -> LoopReport {
+/// One fault: the run ends in the safe state, the fault is named with its sample, every row
+/// before it is kept, and the DAC is at 0 V.
+fn check_fault(faults: FaultConfig, name: &str, k: std::ops::RangeInclusive<u64>) -> Report {
     let cfg = emu_cfg("pci1710", faults);
-    let (rep, dac) = run_emulated(&cfg);
-    let f = rep.fault.clone().unwrap_or_else(|| panic!("no fault; expected {name}\n{}", rep.summary()));
-    assert_eq!(f.name(), name, "{}", rep.summary());
+    let rep = run_emulated(&cfg);
+    let summary = harness::experiment::hil_summary(&rep);
+    let End::Fault { fault: f, .. } = &rep.end else { panic!("no fault; expected {name}\n{summary}") };
+    assert_eq!(f.name(), name, "{summary}");
     assert!(k.contains(&f.sample()), "fault at {} not in {k:?}: {f}", f.sample());
-    assert_eq!(rep.trace.len() as u64, f.sample(), "every sample before the fault is kept");
-    assert!(rep.summary().contains(name));
-    assert!(rep.summary().contains(&format!("at sample {}", f.sample())));
-    let ss = &rep.safe_state;
+    assert_eq!(col(&rep, "time").len() as u64, f.sample(), "every complete row before the fault is kept");
+    assert!(summary.contains(name));
+    assert!(summary.contains(&format!("at sample {}", f.sample())), "{summary}");
+    let ss = rep.safe_state.as_ref().expect("safe state");
     assert_eq!(ss.start_k, f.sample());
     assert_eq!(*ss.u.last().unwrap(), 0.0);
-    assert_eq!(ss.final_u, 0.0);
-    assert_eq!(dac, 0.0, "the DAC must end at 0 V");
+    assert_eq!(ss.final_u, 0.0, "the DAC must end at 0 V");
     // Hold first, then a bounded ramp.
     let hold = ss.hold_samples as usize;
     assert!(ss.u[..hold].iter().all(|&u| u == ss.u[0]));
     let step = cfg.safety.ramp_v_per_s * TS + 1e-9;
     assert!(ss.u.windows(2).all(|w| (w[1] - w[0]).abs() <= step));
-    let dir = tempfile::tempdir().unwrap();
-    rep.write(dir.path(), "hil").unwrap();
-    let (_, rows) = read_csv(&dir.path().join("hil_trace.csv"));
-    assert_eq!(rows.len(), rep.trace.len());
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("hil_report.json")).unwrap()).unwrap();
+    let json = harness::experiment::report_json(&rep);
     assert_eq!(json["fault"]["name"], name);
     assert_eq!(json["fault"]["sample"], f.sample());
     rep
 }
 
+fn fault_text(r: &Report) -> String {
+    r.end.describe()
+}
+
 #[test]
 fn stalled_emulator_is_no_answer() {
     let rep = check_fault(FaultConfig { stall_at: Some(2500), ..Default::default() }, "no_answer", 2500..=2500);
-    assert!(rep.fault.unwrap().to_string().contains("did not answer"));
+    assert!(fault_text(&rep).contains("did not answer"));
 }
 
 #[test]
@@ -159,7 +168,7 @@ fn burst_of_dropped_samples_is_no_answer() {
         "no_answer",
         1503..=1503,
     );
-    assert!(rep.fault.unwrap().to_string().contains("4 consecutive dropped samples"));
+    assert!(fault_text(&rep).contains("4 consecutive dropped samples"));
 }
 
 #[test]
@@ -174,43 +183,68 @@ fn isolated_drops_latency_and_noise_are_bridged_not_faults() {
             ..Default::default()
         },
     );
-    let (rep, _) = run_emulated(&cfg);
-    assert!(rep.fault.is_none(), "{}", rep.summary());
+    let rep = run_emulated(&cfg);
+    assert_eq!(rep.end, End::Completed, "{}", harness::experiment::hil_summary(&rep));
     let bridged = rep.endpoint_stats.iter().find(|(k, _)| k == "dropped_samples_bridged").unwrap().1;
-    // About 1 % of 6000 samples.
+    // About 1 % of 6000 samples: binomial, mean 60, sd 7.7; 20..=120 is beyond 5 sd either way.
     assert!((20..=120).contains(&bridged), "bridged {bridged}");
     // Still tracking: the delay and noise degrade it, they do not break it.
-    let e_max = rep.trace.e.iter().skip(2000).fold(0.0f64, |m, e| m.max(e.abs()));
+    let (x, y) = (col(&rep, "x_ref"), col(&rep, "x_meas"));
+    let e_max = (2000..x.len()).map(|i| (x[i] - y[i]).abs()).fold(0.0, f64::max);
     assert!(e_max < 1.0, "max |e| {e_max} µm");
 }
 
+/// The emulator's plant held at a constant 4.5 V (open loop), its readings recorded.
+fn open_loop_readings(cfg: &HilConfig, n: u64) -> Vec<f64> {
+    let system = System {
+        components: vec![emulated(cfg), Component::native("hold", Box::new(Signal::new("4.5 V", |_t| 4.5)))],
+        connections: vec![Connection::new("hold", "u", "plant", "u")],
+    };
+    let cols = Columns::List(vec![("x".into(), ("plant".into(), "x".into()))]);
+    let mut spec = RunSpec::new(Experiment::new(0.0, n as f64 * TS, TS), RecordSpec::in_memory(cols));
+    let mut cl = ClosedLoopSpec::standard(cfg.safety.clone());
+    cl.controller = "hold".into();
+    spec.closed_loop = Some(cl);
+    spec.rt = RtConfig::disabled();
+    let rep = harness::cosim::run(system, &spec).unwrap();
+    assert_eq!(rep.end, End::Completed);
+    col(&rep, "x")
+}
+
 #[test]
-fn noise_is_seeded_and_repeatable() {
+fn noise_is_seeded_and_has_the_injected_rms() {
     let f = FaultConfig { noise_nm: 5.0, seed: 7, ..Default::default() };
-    let (a, _) = run_emulated(&emu_cfg("16bit", f.clone()));
-    let (b, _) = run_emulated(&emu_cfg("16bit", f.clone()));
-    assert_eq!(a.trace.x_meas, b.trace.x_meas, "same seed, same run");
-    let (c, _) = run_emulated(&emu_cfg("16bit", FaultConfig { seed: 8, ..f }));
-    assert_ne!(a.trace.x_meas, c.trace.x_meas);
-    // The reading's noise: the difference to a noise-free run in the first samples (stage at rest,
-    // u = 0 until the controller reacts) has about the injected RMS.
-    let (clean, _) = run_emulated(&emu_cfg("16bit", FaultConfig::default()));
-    let d: Vec<f64> = a.trace.x_meas.iter().zip(&clean.trace.x_meas).map(|(x, y)| x - y).collect();
+    let a = run_emulated(&emu_cfg("16bit", f.clone()));
+    let b = run_emulated(&emu_cfg("16bit", f.clone()));
+    assert_eq!(col(&a, "x_meas"), col(&b, "x_meas"), "same seed, same run");
+    let c = run_emulated(&emu_cfg("16bit", FaultConfig { seed: 8, ..f.clone() }));
+    assert_ne!(col(&a, "x_meas"), col(&c, "x_meas"));
+    // Open loop, the stage's motion is the same with and without noise: the readings differ by
+    // the noise, quantised. Expected RMS: sqrt(5^2 + 2 q^2/12) with q = 1.22 nm (16-bit over
+    // +-10 V at 4 µm/V), 5.02 nm; over 6000 samples the estimate's relative standard error is
+    // 1/sqrt(2 n) = 0.9 %, so +-5 % is beyond 5 standard errors (a 2x error in the noise fails).
+    let n = 6000;
+    let noisy = open_loop_readings(&emu_cfg("16bit", f), n);
+    let clean = open_loop_readings(&emu_cfg("16bit", FaultConfig::default()), n);
+    let d: Vec<f64> = noisy.iter().zip(&clean).skip(1).map(|(x, y)| x - y).collect();
     let rms = (d.iter().map(|v| v * v).sum::<f64>() / d.len() as f64).sqrt() * 1e3;
-    println!("noise 5 nm RMS injected: reading differs from the noise-free run by {rms:.2} nm RMS");
-    assert!((2.5..15.0).contains(&rms), "rms {rms} nm");
+    let q = ConverterProfile::pci1716().ai().lsb() * 4.0 * 1e3;
+    let expect = (25.0 + 2.0 * q * q / 12.0).sqrt();
+    println!("noise 5 nm RMS injected: readings differ by {rms:.3} nm RMS (expected {expect:.3})");
+    assert!((rms / expect - 1.0).abs() < 0.05, "rms {rms} nm, expected {expect} nm");
 }
 
 #[test]
 fn thread_host_gives_the_same_run_as_the_process() {
     let cfg = emu_cfg("16bit", FaultConfig::default());
-    let (proc_rep, _) = run_emulated(&cfg);
-    let mut ep = EmulatedEndpoint::spawn_thread(&cfg, Box::new(nominal_plant())).unwrap();
-    let mut c = fosmc(TS);
-    let thr = run_closed_loop(&mut ep, &mut c, &sine, &hil_loop_cfg(&cfg)).unwrap();
-    assert_eq!(thr.trace.x_meas, proc_rep.trace.x_meas);
-    assert!(ep.thread_summary().is_some());
+    let proc_rep = run_emulated(&cfg);
+    let plant = harness::hil::emulator::ModelPlant(piezo_models::plant::Plant::new(Default::default()).unwrap());
+    let ep = EmulatedEndpoint::spawn_thread(&cfg, Box::new(plant)).unwrap();
     assert!(ep.describe().contains("16-bit"));
+    let mut spec = loop_spec(TS, N, cfg.safety.clone());
+    spec.closed_loop.as_mut().unwrap().ramp_at_end = true;
+    let thr = run_loop(fosmc(TS), Component::endpoint("plant", Box::new(ep)), sine(), &spec);
+    assert_eq!(col(&thr, "x_meas"), col(&proc_rep, "x_meas"));
 }
 
 #[test]
@@ -256,11 +290,13 @@ fn emulator_started_by_hand_is_attached_by_mailbox_path() {
     }
     let mut cfg = emu_cfg("pci1710", FaultConfig::default()); // the emulator's own profile wins
     cfg.device = Some(path.to_string_lossy().into_owned());
-    let mut ep = EmulatedEndpoint::connect(&cfg, None).unwrap();
+    let ep = EmulatedEndpoint::connect(&cfg, None).unwrap();
     assert_eq!(ep.ranges().0.maxdata, 65535);
-    let rep = run_closed_loop(&mut ep, &mut fosmc(TS), &sine, &LoopConfig { ..loop_cfg(TS, 2000) }).unwrap();
-    assert!(rep.fault.is_none(), "{}", rep.summary());
-    assert_eq!(rep.trace.len(), 2000);
+    let mut spec = loop_spec(TS, 2000, cfg.safety.clone());
+    spec.closed_loop.as_mut().unwrap().ramp_at_end = true;
+    let rep = run_loop(fosmc(TS), Component::endpoint("plant", Box::new(ep)), sine(), &spec);
+    assert_eq!(rep.end, End::Completed, "{}", harness::experiment::hil_summary(&rep));
+    assert_eq!(col(&rep, "time").len(), 2001);
     let st = child.wait().unwrap();
     assert!(st.success(), "the emulator exits cleanly after the run: {st}");
     assert!(!path.exists(), "the emulator removes the mailbox it created");

@@ -1,64 +1,64 @@
-//! The shared closed loop with the plant-simulation endpoint (`--plant fmu`) and fake endpoints:
-//! FMU errors, missed deadlines, limits, and the scenario/command-line configuration.
+//! The closed loop in the co-simulation core with simulated plants and fake endpoints: FMU
+//! errors, missed deadlines, limits, and the scenario/command-line configuration.
 mod hil_support;
 
 use clap::Parser;
-use harness::closed_loop::run_closed_loop;
-use harness::endpoint::{ClockMode, PlantEndpoint, PlantFault, SimEndpoint, StartInfo};
-use harness::hil::{build_endpoint, EndpointContext, HilConfig, PlantArgs, PlantKind, PlantSpec};
+use harness::cosim::{Component, End};
+use harness::endpoint::{ClockMode, PlantEndpoint, PlantFault, StartInfo};
+use harness::hil::{build_endpoint, EndpointContext, HilConfig, PlantArgs, PlantKind, PlantSpec, SafetyConfig};
 use hil_support::*;
 
 const TS: f64 = 1e-4;
 
 #[test]
 fn pure_loop_tracks_the_paper_sine() {
-    let mut ep = SimEndpoint::new(nominal_plant(), "pure");
-    let rep = run_closed_loop(&mut ep, &mut fosmc(TS), &sine, &loop_cfg(TS, 20_000)).unwrap();
-    assert!(rep.fault.is_none());
-    assert_eq!(rep.trace.len(), 20_000);
-    // t_k = t0 + k ts exactly, no accumulated drift.
-    assert_eq!(rep.trace.time[19_999], 19_999.0 * TS);
-    let e_max = rep.trace.e[10_000..].iter().fold(0.0f64, |m, e| m.max(e.abs()));
-    assert!(e_max < 0.5, "FOSMC max |e| over the second period {e_max} µm");
+    let rep = run_loop(fosmc(TS), nominal_plant(), sine(), &loop_spec(TS, 20_000, SafetyConfig::default()));
+    assert_eq!(rep.end, End::Completed);
+    let t = col(&rep, "time");
+    // Rows t_0 .. t_N; t_k = t0 + k ts exactly, no accumulated drift.
+    assert_eq!(t.len(), 20_001);
+    assert_eq!(t[19_999], 19_999.0 * TS);
+    assert_eq!(t[20_000], 2.0);
+    let (r, x) = (col(&rep, "x_ref"), col(&rep, "x_meas"));
+    // The reaching law's balance point on the ideal plant is tens of nm (tests/fmpy_closed_loop
+    // derives 0.027 µm RMS); 0.1 µm of max error over the second period leaves 4x.
+    let e_max = (10_000..t.len()).map(|i| (r[i] - x[i]).abs()).fold(0.0, f64::max);
+    assert!(e_max < 0.1, "FOSMC max |e| over the second period {e_max} µm");
     assert!(!rep.timing.wall_clock);
-    assert_eq!(rep.timing.controller_step.count, 20_000);
-    // The end-of-run ramp brought the output to 0 V.
-    assert_eq!(rep.safe_state.final_u, 0.0);
-    assert!(rep.fault.is_none() && rep.stop_reason() == "completed");
+    // A simulated plant has no safe state to ramp to.
+    assert!(rep.safe_state.is_none());
 }
 
 #[test]
-fn controller_fmu_error_ends_in_safe_state() {
-    let mut ep = SimEndpoint::new(nominal_plant(), "pure");
-    let mut c = FailingController { inner: fosmc(TS), at: 1234, k: 0 };
-    let rep = run_closed_loop(&mut ep, &mut c, &sine, &loop_cfg(TS, 5000)).unwrap();
-    let f = rep.fault.clone().unwrap();
-    assert_eq!(f.name(), "controller_fmu_error");
-    assert_eq!(f.sample(), 1234);
-    assert_eq!(rep.trace.len(), 1234);
-    assert!(f.to_string().contains("fmi2Error"));
-    assert_eq!(rep.safe_state.final_u, 0.0);
-    // The stage followed the ramp (the plant was stepped through the safe state).
-    assert!(rep.safe_state.u.len() as u64 > rep.safe_state.hold_samples);
+fn controller_error_ends_the_run_with_every_complete_row() {
+    let c = Failing::wrap(fosmc(TS), 1234, None);
+    let rep = run_loop(c, nominal_plant(), sine(), &loop_spec(TS, 5000, SafetyConfig::default()));
+    let End::Fault { fault, time } = &rep.end else { panic!("{:?}", rep.end) };
+    assert_eq!(fault.name(), "controller_fmu_error");
+    assert_eq!(fault.sample(), 1234);
+    assert_eq!(*time, 1234.0 * TS);
+    assert!(fault.to_string().contains("fmi2Error"));
+    // Rows t_0 .. t_1234: the last complete communication point.
+    assert_eq!(col(&rep, "time").len(), 1235);
+    assert_eq!(rep.t_last, 1234.0 * TS);
 }
 
 #[test]
-fn plant_fmu_error_ends_in_safe_state() {
-    let mut ep = SimEndpoint::new(FailingPlant { inner: nominal_plant(), at: 777, k: 0 }, "failing plant");
-    let rep = run_closed_loop(&mut ep, &mut fosmc(TS), &sine, &loop_cfg(TS, 5000)).unwrap();
-    let f = rep.fault.clone().unwrap();
-    assert_eq!(f.name(), "plant_fmu_error");
-    assert_eq!(f.sample(), 777);
-    // Sample 777 was measured and recorded; its actuation failed.
-    assert_eq!(rep.trace.len(), 778);
-    assert_eq!(rep.safe_state.final_u, 0.0);
+fn plant_error_ends_the_run() {
+    let p = Failing::wrap(nominal_plant(), 777, None);
+    let rep = run_loop(fosmc(TS), p, sine(), &loop_spec(TS, 5000, SafetyConfig::default()));
+    let End::Fault { fault, .. } = &rep.end else { panic!("{:?}", rep.end) };
+    assert_eq!(fault.name(), "plant_fmu_error");
+    assert_eq!(fault.sample(), 777);
+    // The controller stepped at 777, the plant failed: row t_777 is the last complete one.
+    assert_eq!(col(&rep, "time").len(), 778);
 }
 
 /// A wall-clock endpoint whose every reading takes 2.5 periods: every deadline is missed
 /// whatever the machine does (a sleep never returns early), so this is deterministic.
 struct SlowEndpoint {
     u: f64,
-    writes: Vec<f64>,
+    writes: std::sync::Arc<std::sync::Mutex<Vec<f64>>>,
 }
 
 impl PlantEndpoint for SlowEndpoint {
@@ -81,7 +81,7 @@ impl PlantEndpoint for SlowEndpoint {
     }
     fn safe_write(&mut self, u: f64) -> Result<(), PlantFault> {
         self.u = u;
-        self.writes.push(u);
+        self.writes.lock().unwrap().push(u);
         Ok(())
     }
     fn last_output(&self) -> f64 {
@@ -93,34 +93,34 @@ impl PlantEndpoint for SlowEndpoint {
 }
 
 #[test]
-fn consecutive_missed_deadlines_end_the_run() {
-    let mut ep = SlowEndpoint { u: 0.0, writes: Vec::new() };
-    let mut lc = loop_cfg(1e-3, 100);
-    lc.safety.max_consecutive_misses = 5;
-    lc.safety.ramp_v_per_s = 1000.0;
-    let mut c = Integral { u: 0.0, g: 0.1 };
-    let rep = run_closed_loop(&mut ep, &mut c, &|_t: f64| (10.0, 0.0), &lc).unwrap();
-    let f = rep.fault.clone().unwrap();
-    assert_eq!(f, PlantFault::DeadlineMisses { k: 4, consecutive: 5 });
-    assert_eq!(rep.trace.len(), 5);
+fn consecutive_missed_deadlines_end_the_run_in_the_safe_state() {
+    let writes = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let ep = SlowEndpoint { u: 0.0, writes: writes.clone() };
+    let mut sf = SafetyConfig { max_consecutive_misses: 5, ramp_v_per_s: 1000.0, ..Default::default() };
+    sf.stuck_window = 0;
+    let spec = loop_spec(1e-3, 100, sf);
+    let rep = run_loop(Integral::component(0.1), Component::endpoint("plant", Box::new(ep)), constant(10.0), &spec);
+    let End::Fault { fault, .. } = &rep.end else { panic!("{:?}", rep.end) };
+    assert_eq!(*fault, PlantFault::DeadlineMisses { k: 4, consecutive: 5 });
+    assert_eq!(col(&rep, "time").len(), 5);
     assert_eq!(rep.timing.missed_deadlines, 5);
-    assert_eq!(*ep.writes.last().unwrap(), 0.0);
-    assert!(rep.timing_table().contains("wake-up latency"));
+    assert_eq!(*writes.lock().unwrap().last().unwrap(), 0.0);
+    let ss = rep.safe_state.as_ref().expect("an endpoint is put in the safe state");
+    assert_eq!(ss.final_u, 0.0);
+    assert!(rep.timing.table().contains("wake-up latency"));
 }
 
 #[test]
 fn output_is_clamped_and_slew_limited() {
-    let mut ep = SimEndpoint::new(nominal_plant(), "pure");
-    let mut lc = loop_cfg(TS, 400);
-    lc.safety.u_max = 5.0;
-    lc.safety.slew_v_per_s = 1000.0; // 0.1 V per sample
-    lc.safety.stuck_window = 0;
-    let mut c = Integral { u: 0.0, g: 100.0 }; // wildly aggressive
-    let rep = run_closed_loop(&mut ep, &mut c, &|_t: f64| (30.0, 0.0), &lc).unwrap();
-    assert!(rep.trace.u.iter().all(|&u| (0.0..=5.0).contains(&u)));
-    assert!(rep.trace.u.windows(2).all(|w| (w[1] - w[0]).abs() <= 0.1 + 1e-12));
-    assert!(rep.trace.u_ctrl.iter().any(|&u| u > 5.0), "the controller asked for more");
-    assert_eq!(rep.trace.u[399], 5.0);
+    let mut sf = SafetyConfig { u_max: 5.0, slew_v_per_s: 1000.0, ..Default::default() }; // 0.1 V per sample
+    sf.stuck_window = 0;
+    let rep = run_loop(Integral::component(100.0), nominal_plant(), constant(30.0), &loop_spec(TS, 400, sf));
+    let (u, uc) = (col(&rep, "u"), col(&rep, "u_ctrl"));
+    assert!(u.iter().all(|&u| (0.0..=5.0).contains(&u)));
+    assert!(u.windows(2).all(|w| (w[1] - w[0]).abs() <= 0.1 + 1e-12));
+    assert!(u.windows(2).any(|w| (w[1] - w[0]).abs() >= 0.1 - 1e-12), "the slew limit was reached");
+    assert!(uc.iter().any(|&u| u > 5.0), "the controller asked for more");
+    assert_eq!(u[400], 5.0);
 }
 
 #[test]
@@ -198,17 +198,10 @@ fn plant_args_override_the_scenario() {
 }
 
 #[test]
-fn build_endpoint_fmu_uses_the_given_plant_and_comedi_reports_missing_library() {
+fn build_endpoint_fmu_has_none_and_comedi_reports_missing_library() {
     let args = PlantArgs::default();
-    let ep = build_endpoint(
-        &args,
-        &HilConfig::default(),
-        EndpointContext { plant_sim: Some(Box::new(nominal_plant())), ..Default::default() },
-    )
-    .unwrap();
-    assert_eq!(ep.clock(), ClockMode::LockStep);
     let e = build_endpoint(&args, &HilConfig::default(), EndpointContext::default()).err().unwrap();
-    assert!(format!("{e:#}").contains("plant FMU"));
+    assert!(format!("{e:#}").contains("component of the system"), "{e:#}");
     let mut h = HilConfig { plant: PlantKind::Comedi, device: Some("/dev/comedi0".into()), ..Default::default() };
     h.comedi.library = Some("/nonexistent/libcomedi.so.0".into());
     let e = build_endpoint(&args, &h, EndpointContext::default()).err().unwrap();

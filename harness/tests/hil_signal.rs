@@ -1,44 +1,28 @@
-//! SIGTERM during a run ends it in the safe state (its own test binary: signal handlers are
-//! process-wide).
+//! SIGTERM during a run ends it at the next step with every complete row (its own test binary:
+//! signal handlers are process-wide).
 mod hil_support;
 
-use harness::closed_loop::{run_closed_loop, ControllerOutput, ControllerStep};
-use harness::endpoint::SimEndpoint;
+use harness::cosim::End;
+use harness::hil::safety::SignalGuard;
+use harness::hil::SafetyConfig;
 use hil_support::*;
 
-/// Raises SIGTERM at its sample `at`, as `kill` from another shell would.
-struct Raiser<C> {
-    inner: C,
-    k: u64,
-    at: u64,
-}
-
-impl<C: ControllerStep> ControllerStep for Raiser<C> {
-    fn step(&mut self, t: f64, ts: f64, r: f64, dr: f64, x: f64) -> Result<ControllerOutput, String> {
-        if self.k == self.at {
-            // SAFETY: raise has no preconditions; the loop installed a flag-setting handler.
-            unsafe { libc::raise(libc::SIGTERM) };
-        }
-        self.k += 1;
-        self.inner.step(t, ts, r, dr, x)
-    }
-}
-
 #[test]
-fn sigterm_ends_in_safe_state() {
+fn sigterm_stops_at_the_next_step() {
     let ts = 1e-4;
-    let mut ep = SimEndpoint::new(nominal_plant(), "pure");
-    let mut c = Raiser { inner: fosmc(ts), k: 0, at: 3000 };
-    let mut lc = loop_cfg(ts, 10_000);
-    lc.handle_signals = true;
-    let rep = run_closed_loop(&mut ep, &mut c, &sine, &lc).unwrap();
-    let f = rep.fault.clone().unwrap();
-    assert_eq!(f.name(), "signal");
-    assert_eq!(f.sample(), 3001, "seen at the top of the next sample");
-    assert!(f.to_string().contains("SIGTERM"));
-    assert_eq!(rep.trace.len(), 3001);
-    assert_eq!(rep.safe_state.final_u, 0.0);
+    let c = Failing::wrap(fosmc(ts), 3000, Some(libc::SIGTERM));
+    let mut spec = loop_spec(ts, 10_000, SafetyConfig::default());
+    spec.interruptible = true;
+    let guard = SignalGuard::install();
+    let rep = run_loop(c, nominal_plant(), sine(), &spec);
+    drop(guard);
+    // Raised inside step 3000: seen at the top of step 3001, after row t_3001 was formed.
+    assert_eq!(rep.end, End::Interrupted { signal: libc::SIGTERM, time: 3001.0 * ts });
+    assert_eq!(rep.end.describe(), "interrupted at t = 0.3001 s (SIGTERM)");
+    assert_eq!(rep.end.exit_code(), 143);
+    assert_eq!(col(&rep, "time").len(), 3002);
     // The previous (default) handler is back: check it without dying, through sigaction.
+    // SAFETY: sigaction only reads the current action into `sa`.
     unsafe {
         let mut sa: libc::sigaction = std::mem::zeroed();
         libc::sigaction(libc::SIGTERM, std::ptr::null(), &mut sa);

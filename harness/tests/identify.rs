@@ -1,9 +1,8 @@
 //! Identification of eq. 7 (issue 4): data from the plant model with known parameters, recorded
 //! through the excitation recorder, are identified back.
-use harness::closed_loop::LoopConfig;
-use harness::endpoint::SimEndpoint;
+use harness::cosim::native::ModelPlant;
+use harness::cosim::Component;
 use harness::excite::{self, ExciteConfig};
-use harness::hil::emulator::ModelPlant;
 use harness::identify::{self, canonical, Columns, DataError, FitError, FitOptions, ReadOptions, Record};
 use piezo_models::duhem::{simulate_zoh, DuhemParams, DuhemState};
 use piezo_models::plant::{Plant, PlantConfig};
@@ -36,18 +35,15 @@ fn holdout_excitation() -> ExciteConfig {
 }
 
 /// The plant model (nominal stage, every option off) with seeded sensor noise, played through the
-/// recorder and a lock-step endpoint.
+/// recorder in the co-simulation core.
 fn generate(cfg: &ExciteConfig, noise_nm: f64, seed: u64) -> Record {
     let mut pc = PlantConfig::default();
     pc.noise.rms_nm = noise_nm;
     pc.noise.seed = seed;
-    let plant = Plant::new(pc).unwrap();
-    let mut ep = SimEndpoint::new(ModelPlant(plant), "plant model");
+    let plant = Component::native("plant", Box::new(ModelPlant::new(Plant::new(pc).unwrap())));
     let u = excite::excitation(cfg).unwrap();
-    let mut lc = LoopConfig::new(0.0, cfg.ts, u.len() as u64);
-    lc.handle_signals = false;
-    lc.ramp_at_end = false;
-    excite::record(&mut ep, &u, &lc).unwrap()
+    let rt = harness::hil::rt::RtConfig::disabled();
+    excite::record(plant, &u, 0.0, cfg.ts, Default::default(), rt).unwrap()
 }
 
 fn rms(e: impl Iterator<Item = f64>) -> f64 {

@@ -1,15 +1,15 @@
-//! The master on third-party-like FMUs built by the test (Integer, Boolean and Enumeration
-//! variables, one that returns fmi2Discard, one with a fixed internal step), the `simulate`
-//! command, and crash / hang reports from a child process.
+//! The co-simulation core on third-party-like FMUs built by the test (Integer, Boolean and
+//! Enumeration variables, one that returns fmi2Discard, one with a fixed internal step), the
+//! schemes, the `simulate` command, and crash / hang reports from a child process.
 mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use common::*;
+use harness::cosim::{Component, Connection, End, Experiment, Report, RunSpec, Scheme, System};
 use harness::fmu::{Fmu, LoadOptions, Value};
-use harness::master::{simulate, Component, Connection, Experiment, Master, MasterError, Outcome, System};
-use harness::record::Recording;
+use harness::record::{Columns, RecordSpec, Recording};
 
 struct Env {
     _dir: tempfile::TempDir,
@@ -30,11 +30,24 @@ fn load(e: &Env, f: &Path) -> Fmu {
 }
 
 fn comp(name: &str, fmu: &Fmu, starts: &[(&str, Value)]) -> Component {
-    Component {
-        name: name.into(),
-        fmu: fmu.clone(),
-        start_values: starts.iter().map(|(n, v)| (n.to_string(), *v)).collect(),
-    }
+    Component::fmu(name, fmu.clone(), starts.iter().map(|(n, v)| (n.to_string(), *v)).collect())
+}
+
+/// Run a system, recording `record` (every output when empty) in memory.
+fn run_with(sys: System, exp: &Experiment, scheme: Scheme, record: &[(&str, &str)]) -> Result<Report, String> {
+    let cols = if record.is_empty() {
+        Columns::Outputs
+    } else {
+        Columns::List(record.iter().map(|(c, v)| (format!("{c}.{v}"), (c.to_string(), v.to_string()))).collect())
+    };
+    let mut spec = RunSpec::new(*exp, RecordSpec::in_memory(cols));
+    spec.scheme = scheme;
+    harness::cosim::run(sys, &spec).map_err(|e| e.to_string())
+}
+
+fn simulate(sys: System, exp: &Experiment, record: &[(&str, &str)]) -> Result<(Recording, End), String> {
+    let r = run_with(sys, exp, Scheme::GaussSeidel, record)?;
+    Ok((r.record.recording.unwrap(), r.end))
 }
 
 #[test]
@@ -47,8 +60,8 @@ fn single_fmu_integrates_with_start_values() {
         vec![("u".into(), Value::Real(2.0)), ("k".into(), Value::Real(0.5)), ("offset".into(), Value::Integer(100))],
     );
     let exp = Experiment::new(0.0, 1.0, 0.1);
-    let (rec, outcome) = simulate(&sys, &exp, &[]).unwrap();
-    assert_eq!(outcome, Outcome::Completed);
+    let (rec, outcome) = simulate(sys, &exp, &[]).unwrap();
+    assert_eq!(outcome, End::Completed);
     let names: Vec<&str> = rec.columns().iter().map(|c| c.name.as_str()).collect();
     assert_eq!(names, ["y", "ku", "count", "positive"]);
     assert_eq!(rec.len(), 11);
@@ -80,11 +93,12 @@ fn closed_loop_runs_controller_before_plant() {
         ],
         connections: vec![Connection::new("plant", "y", "ctrl", "u"), Connection::new("ctrl", "ku", "plant", "u")],
     };
-    let mut m = Master::new(&sys, &[("plant".into(), "y".into()), ("ctrl".into(), "ku".into())]).unwrap();
-    assert_eq!(m.order(), ["ctrl", "plant"]);
-    assert!(m.warnings().is_empty());
+    let r = run_with(sys, &Experiment::new(0.0, 1.0, 0.01), Scheme::GaussSeidel, &[("plant", "y"), ("ctrl", "ku")])
+        .unwrap();
+    assert_eq!(r.order, ["ctrl", "plant"]);
+    assert!(r.warnings.is_empty());
     let h = 0.01;
-    let (rec, _) = m.run(&Experiment::new(0.0, 1.0, h)).unwrap();
+    let rec = r.record.recording.unwrap();
     assert_eq!(rec.columns()[0].name, "plant.y");
     // Gauss-Seidel with the controller first: x_{k+1} = x_k + h * (-x_k), exactly.
     let y = rec.column("plant.y").unwrap();
@@ -93,67 +107,90 @@ fn closed_loop_runs_controller_before_plant() {
         assert_eq!(*yk, x, "step {k}");
         x += h * -x;
     }
-    // Jacobi order (plant first, stale input) would give a different sequence.
     assert!((y[100] - (1.0f64 - h).powi(100)).abs() < 1e-12);
+
+    // Jacobi: both read the other's output at t_k, so the plant integrates the gain's output at
+    // t_k, ku(t_k) = -y(t_k-1): a one-step lag, y_k+1 = y_k + h ku_k with ku_k = -y_k-1.
+    let sys = System {
+        components: vec![
+            comp("plant", &fmu, &[("x0", Value::Real(1.0))]),
+            comp("ctrl", &fmu, &[("k", Value::Real(-1.0))]),
+        ],
+        connections: vec![Connection::new("plant", "y", "ctrl", "u"), Connection::new("ctrl", "ku", "plant", "u")],
+    };
+    let r = run_with(sys, &Experiment::new(0.0, 1.0, h), Scheme::Jacobi, &[("plant", "y"), ("ctrl", "ku")]).unwrap();
+    let rec = r.record.recording.unwrap();
+    let (y, ku) = (rec.column("plant.y").unwrap(), rec.column("ctrl.ku").unwrap());
+    for k in 0..100 {
+        assert_eq!(y[k + 1], y[k] + h * ku[k], "Jacobi step {k}");
+        if k >= 1 {
+            assert_eq!(ku[k], -y[k - 1], "the gain's output at t_{k} is of y(t_{})", k - 1);
+        }
+    }
+    assert_ne!(y, (0..=100).map(|k| (1.0f64 - h).powi(k)).collect::<Vec<_>>(), "differs from Gauss-Seidel");
 }
 
 #[test]
-fn boolean_connection_and_algebraic_loop_warning() {
+fn boolean_connection_order_and_algebraic_loop_warning() {
     let e = env();
     let fmu = load(&e, &build_test_fmu(&e.root, "Bool", &[]));
-    // a.positive (Boolean, no feedthrough) gates b's integration.
-    let sys = System {
-        components: vec![
-            comp("b", &fmu, &[("u", Value::Real(1.0)), ("enable", Value::Boolean(false))]),
-            comp("a", &fmu, &[("u", Value::Real(1.0))]),
-        ],
-        connections: vec![Connection::new("a", "positive", "b", "enable")],
+    // a.positive (Boolean, no feedthrough) gates b's integration. Nothing forces an order, so
+    // the declaration order is the Gauss-Seidel order.
+    let mk = |b_first: bool| {
+        let b = comp("b", &fmu, &[("u", Value::Real(1.0)), ("enable", Value::Boolean(false))]);
+        let a = comp("a", &fmu, &[("u", Value::Real(1.0))]);
+        System {
+            components: if b_first { vec![b, a] } else { vec![a, b] },
+            connections: vec![Connection::new("a", "positive", "b", "enable")],
+        }
     };
-    let rec_req = [("b".to_string(), "y".to_string()), ("a".to_string(), "positive".to_string())];
-    let mut m = Master::new(&sys, &rec_req).unwrap();
-    // No feedthrough edge, but running the source first hands b a fresher value: a goes first
-    // although b is declared first.
-    assert_eq!(m.order(), ["a", "b"]);
-    let (rec, _) = m.run(&Experiment::new(0.0, 0.3, 0.1)).unwrap();
-    // a is positive after its first step, which b (run after a) sees in the same step.
-    let by = rec.column("b.y").unwrap();
-    assert_eq!(rec.column("a.positive").unwrap(), [0.0, 1.0, 1.0, 1.0]);
-    assert!(
-        by[0] == 0.0 && (by[1] - 0.1).abs() < 1e-15 && (by[2] - 0.2).abs() < 1e-15 && (by[3] - 0.3).abs() < 1e-12,
-        "{by:?}"
-    );
-    drop(m);
+    let exp = Experiment::new(0.0, 0.3, 0.1);
+    let rec = [("b", "y"), ("a", "positive")];
+    // a first: b sees a's positive of the same step (after a's first step).
+    let r = run_with(mk(false), &exp, Scheme::GaussSeidel, &rec).unwrap();
+    assert_eq!(r.order, ["a", "b"]);
+    let rr = r.record.recording.unwrap();
+    assert_eq!(rr.column("a.positive").unwrap(), [0.0, 1.0, 1.0, 1.0]);
+    let by = rr.column("b.y").unwrap();
+    assert!(by[0] == 0.0 && (by[1] - 0.1).abs() < 1e-15 && (by[3] - 0.3).abs() < 1e-12, "{by:?}");
+    // b first: b reads a's value at the start of the step, one step later.
+    let r = run_with(mk(true), &exp, Scheme::GaussSeidel, &rec).unwrap();
+    assert_eq!(r.order, ["b", "a"]);
+    let by = r.record.recording.unwrap().column("b.y").unwrap();
+    assert!(by[0] == 0.0 && by[1] == 0.0 && (by[2] - 0.1).abs() < 1e-15 && (by[3] - 0.2).abs() < 1e-12, "{by:?}");
 
     // Feedthrough both ways: a loop, broken in declaration order with a warning.
     let sys = System {
         components: vec![comp("p", &fmu, &[]), comp("q", &fmu, &[])],
         connections: vec![Connection::new("p", "ku", "q", "u"), Connection::new("q", "ku", "p", "u")],
     };
-    let m = Master::new(&sys, &[]).unwrap();
-    assert_eq!(m.order(), ["p", "q"]);
-    assert!(m.warnings()[0].contains("algebraic loop among p, q"), "{:?}", m.warnings());
+    let r = run_with(sys, &exp, Scheme::GaussSeidel, &[]).unwrap();
+    assert_eq!(r.order, ["p", "q"]);
+    assert!(r.warnings[0].contains("algebraic loop among p, q"), "{:?}", r.warnings);
 }
 
 #[test]
 fn configuration_errors_are_clear() {
     let e = env();
     let fmu = load(&e, &build_test_fmu(&e.root, "Cfg", &[]));
-    let err = |sys: &System| Master::new(sys, &[]).map(|_| ()).unwrap_err().to_string();
+    let err = |sys: System| run_with(sys, &Experiment::new(0.0, 0.1, 0.1), Scheme::GaussSeidel, &[]).unwrap_err();
     let two = |conns: Vec<Connection>| System {
         components: vec![comp("a", &fmu, &[]), comp("b", &fmu, &[])],
         connections: conns,
     };
-    let m = err(&two(vec![Connection::new("a", "count", "b", "u")]));
+    let m = err(two(vec![Connection::new("a", "count", "b", "u")]));
     assert!(m.contains("cannot connect a Integer to a Real"), "{m}");
-    let m = err(&two(vec![Connection::new("a", "y", "b", "k")]));
+    let m = err(two(vec![Connection::new("a", "y", "b", "k")]));
     assert!(m.contains("not an input"), "{m}");
-    let m = err(&two(vec![Connection::new("a", "y", "c", "u")]));
+    let m = err(two(vec![Connection::new("a", "y", "c", "u")]));
     assert!(m.contains("no component named 'c'"), "{m}");
-    let m = err(&two(vec![Connection::new("a", "yy", "b", "u")]));
-    assert!(m.contains("no variable named 'yy'") && m.contains("Cfg.fmu"), "{m}");
-    let m = err(&System::single("a", fmu.clone(), vec![("y".into(), Value::Real(1.0))]));
+    let m = err(two(vec![Connection::new("a", "yy", "b", "u")]));
+    assert!(m.contains("no variable named 'yy'") && m.contains("Cfg.fmu") && m.contains("did you mean 'y'"), "{m}");
+    let m = err(two(vec![Connection::new("a", "y", "b", "u"), Connection::new("a", "ku", "b", "u")]));
+    assert!(m.contains("input b.u is connected twice"), "{m}");
+    let m = err(System::single("a", fmu.clone(), vec![("y".into(), Value::Real(1.0))]));
     assert!(m.contains("a.y cannot be given a start value"), "{m}");
-    let m = err(&System::single("a", fmu.clone(), vec![("enable".into(), Value::Real(1.5))]));
+    let m = err(System::single("a", fmu.clone(), vec![("enable".into(), Value::Real(1.5))]));
     assert!(m.contains("Boolean variable cannot take"), "{m}");
 }
 
@@ -161,9 +198,9 @@ fn configuration_errors_are_clear() {
 fn discard_with_terminate_ends_the_run_early() {
     let e = env();
     let fmu = load(&e, &build_test_fmu(&e.root, "Disc", &["DISCARD_AT_STEP=4"]));
-    let (rec, outcome) = simulate(&System::single("d", fmu, vec![]), &Experiment::new(0.0, 1.0, 0.1), &[]).unwrap();
+    let (rec, outcome) = simulate(System::single("d", fmu, vec![]), &Experiment::new(0.0, 1.0, 0.1), &[]).unwrap();
     match outcome {
-        Outcome::TerminatedByFmu { component, time, log } => {
+        End::TerminatedByFmu { component, time, log } => {
             assert_eq!(component, "d");
             assert!((time - 0.3).abs() < 1e-12);
             assert!(log.iter().any(|l| l.contains("cannot go on")), "{log:?}");
@@ -177,16 +214,18 @@ fn discard_with_terminate_ends_the_run_early() {
 fn error_names_component_time_and_log() {
     let e = env();
     let fmu = load(&e, &build_test_fmu(&e.root, "Boom", &["ERROR_AT_STEP=3"]));
-    let r = simulate(&System::single("boom", fmu, vec![]), &Experiment::new(0.0, 1.0, 0.25), &[]);
-    let Err(err @ MasterError::Step { .. }) = r else { panic!("expected a step error") };
-    let m = err.to_string();
+    let (rec, end) = simulate(System::single("boom", fmu, vec![]), &Experiment::new(0.0, 1.0, 0.25), &[]).unwrap();
+    let m = end.describe();
     assert!(
-        m.contains("component 'boom' at t = 0.5")
+        m.contains("component 'boom'")
+            && m.contains("t = 0.5 s")
             && m.contains("fmi2DoStep returned fmi2Error")
             && m.contains("model exploded at t=0.5"),
         "{m}"
     );
-    drop(err);
+    assert_eq!(end.exit_code(), 1);
+    // Rows t = 0, 0.25, 0.5: every complete communication point before the failed step.
+    assert_eq!(rec.time(), [0.0, 0.25, 0.5]);
     assert!(list_dir(&e.tmp).is_empty(), "instance freed and FMU unloaded after the error");
 }
 
@@ -194,10 +233,12 @@ fn error_names_component_time_and_log() {
 fn fixed_internal_step_fmu() {
     let e = env();
     let fmu = load(&e, &build_test_fmu(&e.root, "Fixed", &["FIXED_DT=0.001"]));
-    let sys = System::single("f", fmu, vec![("u".into(), Value::Real(1.0))]);
-    let (rec, _) = simulate(&sys, &Experiment::new(0.0, 0.1, 0.01), &[]).unwrap();
+    let sys = System::single("f", fmu.clone(), vec![("u".into(), Value::Real(1.0))]);
+    let (rec, _) = simulate(sys, &Experiment::new(0.0, 0.1, 0.01), &[]).unwrap();
     assert!((rec.column("y").unwrap()[10] - 0.1).abs() < 1e-12);
-    let m = simulate(&sys, &Experiment::new(0.0, 0.1, 0.0015), &[]).unwrap_err().to_string();
+    let sys = System::single("f", fmu, vec![("u".into(), Value::Real(1.0))]);
+    let (_, end) = simulate(sys, &Experiment::new(0.0, 0.1, 0.0015), &[]).unwrap();
+    let m = end.describe();
     assert!(m.contains("not a multiple of the internal step"), "{m}");
 }
 
@@ -316,7 +357,7 @@ fn ssp_write_read_runs_the_same_closed_loop() {
     ];
     let conns = vec![Connection::new("plant", "y", "ctrl", "u"), Connection::new("ctrl", "ku", "plant", "u")];
     let exp = Experiment::new(0.0, 0.5, 0.01);
-    let ssd = describe("closed_loop", &comps, &conns, &exp).unwrap();
+    let ssd = describe("closed_loop", &comps, &conns, &exp, Scheme::GaussSeidel).unwrap();
     let ssp = e.root.join("closed_loop.ssp");
     write_ssp(&ssp, &ssd, &[("resources/Loop.fmu", fpath.as_path())]).unwrap();
 
@@ -326,17 +367,15 @@ fn ssp_write_read_runs_the_same_closed_loop() {
     let sys = pkg.system(&opts).unwrap();
     let exp2 = pkg.experiment().unwrap();
     assert_eq!(exp2, exp);
-    let rec_ssp = simulate(&sys, &exp2, &[("plant".into(), "y".into())]).unwrap().0;
+    assert_eq!(pkg.ssd.run_semantics().0, Scheme::GaussSeidel);
+    let rec_ssp = simulate(sys, &exp2, &[("plant", "y")]).unwrap().0;
     let direct = System {
-        components: comps
-            .iter()
-            .map(|c| Component { name: c.name.clone(), fmu: c.fmu.clone(), start_values: c.parameters.clone() })
-            .collect(),
+        components: comps.iter().map(|c| Component::fmu(&c.name, c.fmu.clone(), c.parameters.clone())).collect(),
         connections: conns,
     };
-    let rec_direct = simulate(&direct, &exp, &[("plant".into(), "y".into())]).unwrap().0;
+    let rec_direct = simulate(direct, &exp, &[("plant", "y")]).unwrap().0;
     assert_eq!(rec_ssp, rec_direct);
-    drop((sys, pkg, direct, comps, fmu));
+    drop((pkg, comps, fmu));
     assert!(list_dir(&e.tmp).is_empty());
 
     // A hostile .ssp gets the FMU archive checks too.

@@ -4,7 +4,7 @@
 mod paper_support;
 
 use harness::paper::report::ranking;
-use harness::paper::{run_suite, write_outputs, Group, PaperOptions, CONTROLLERS, FREQUENCIES};
+use harness::paper::{run_paper, run_suite, Group, PaperOptions, CONTROLLERS, FREQUENCIES};
 use harness::record::Recording;
 use paper_support::{fmu_dir, list};
 
@@ -30,20 +30,29 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     serial.serial = true;
     let mut parallel = options(&out);
     parallel.jobs = Some(2);
-    let a = run_suite(&serial).unwrap();
-    let b = run_suite(&parallel).unwrap();
+    // Serial, traces kept in memory only; parallel, the whole job into --out.
+    let a = run_suite(&serial, None).unwrap();
+    let b = run_paper(&parallel).unwrap();
     assert_eq!((a.threads, b.threads), (1, 2));
     assert_eq!(a.runs.len(), 9 + 2 + 18);
+    assert!(!a.partial() && !b.partial());
     for (x, y) in a.runs.iter().zip(&b.runs) {
         assert_eq!(x.spec.id, y.spec.id);
         assert_eq!(x.output.summary, y.output.summary, "{}", x.spec.id);
-        assert_eq!(x.output.report.trace, y.output.report.trace, "{}", x.spec.id);
+        assert_eq!(x.output.recording(), y.output.recording(), "{}", x.spec.id);
     }
     assert_eq!(harness::paper::table2_csv(&a), harness::paper::table2_csv(&b));
 
-    write_outputs(&b).unwrap();
-    // Nothing outside --out.
+    // Nothing outside --out, and the result directory lists what it holds.
     assert!(list(tmp.path()).iter().all(|p| p.starts_with("paper/")), "{:?}", list(tmp.path()));
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["stopped"], "completed");
+    let listed: Vec<String> =
+        manifest["files"].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_string()).collect();
+    let mut on_disk: Vec<String> = list(&out).into_iter().filter(|f| f != "manifest.json").collect();
+    on_disk.sort();
+    assert_eq!(listed, on_disk);
 
     let (head, rows) = csv(&std::fs::read_to_string(out.join("table2.csv")).unwrap());
     assert_eq!(head, "controller,frequency_hz,rms_um,max_pct,ma_um");
@@ -67,7 +76,7 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     assert!(fnz.windows(2).all(|w| w[1] < w[0]) && (fnz[5] - 1500.0 / 2f64.sqrt()).abs() < 0.1, "{fnz:?}");
     for x in &b.runs {
         let rec = Recording::read_csv(out.join("traces").join(format!("{}.csv", x.spec.id))).unwrap();
-        assert_eq!(rec.len(), x.output.report.trace.len());
+        assert_eq!(&rec, x.output.recording().unwrap(), "{}: the file holds the run's rows, bit for bit", x.spec.id);
         assert_eq!(
             rec.columns().iter().map(|c| c.name.as_str()).collect::<Vec<_>>(),
             ["x_ref", "x_meas", "u", "e", "sigma"]

@@ -1,13 +1,16 @@
-//! The master on this workspace's own FMUs (packaged by the test with `harness package` into the
-//! test's target tmp dir): the paper's closed loop, the SSP round trip, a GUID mismatch, and
-//! `harness simulate` against fmpy (from the .venv that scripts/setup.sh creates).
+//! The co-simulation core on this workspace's own FMUs (packaged by the test with `harness
+//! package` into the test's target tmp dir): the paper's closed loop against the same loop on the
+//! pure models, the SSP round trip, a GUID mismatch, and `harness simulate` against fmpy (from the
+//! .venv that scripts/setup.sh creates).
 mod common;
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use harness::cosim::native::{ModelController, ModelPlant, Reference};
+use harness::cosim::{Component, Connection, End, Experiment, RunSpec, Scheme, System};
 use harness::fmu::{Fmu, LoadOptions};
-use harness::master::{simulate, Component, Connection, Experiment, Master, System};
+use harness::record::{Columns, RecordSpec, Recording};
 use harness::ssp::{describe, write_ssp, SspPackage, WriteComponent};
 
 /// Package the FMUs once per test binary.
@@ -32,13 +35,12 @@ fn load(name: &str, tmp: &Path) -> Fmu {
 
 fn closed_loop(tmp: &Path) -> (Vec<WriteComponent>, Vec<Connection>) {
     let comp = |name: &str, fmu: &str| WriteComponent { name: name.into(), fmu: load(fmu, tmp), parameters: vec![] };
-    // Declared plant first: the trajectory must still run first (its outputs feed the
-    // controller); controller and plant both declare dependencies="", so their order is the
-    // declaration order of the two (controller before plant here).
+    // Gauss-Seidel in declaration order (nothing has feedthrough): the controller samples x(t_k)
+    // and x_ref(t_k), the plant gets u_k over the same step, the trajectory goes last.
     let comps = vec![
-        comp("trajectory", "TrajectoryGenerator"),
         comp("controller", "StageController"),
         comp("plant", "PiezoStage"),
+        comp("trajectory", "TrajectoryGenerator"),
     ];
     let conns = vec![
         Connection::new("plant", "x", "controller", "x_meas"),
@@ -51,53 +53,84 @@ fn closed_loop(tmp: &Path) -> (Vec<WriteComponent>, Vec<Connection>) {
 
 fn system(comps: &[WriteComponent], conns: &[Connection]) -> System {
     System {
-        components: comps
-            .iter()
-            .map(|c| Component { name: c.name.clone(), fmu: c.fmu.clone(), start_values: c.parameters.clone() })
-            .collect(),
+        components: comps.iter().map(|c| Component::fmu(&c.name, c.fmu.clone(), c.parameters.clone())).collect(),
         connections: conns.to_vec(),
     }
 }
 
+fn simulate(sys: System, exp: &Experiment, cols: Columns, scheme: Scheme) -> (Recording, Vec<String>) {
+    let mut spec = RunSpec::new(*exp, RecordSpec::in_memory(cols));
+    spec.scheme = scheme;
+    let r = harness::cosim::run(sys, &spec).unwrap();
+    assert_eq!(r.end, End::Completed);
+    (r.record.recording.unwrap(), r.order)
+}
+
+fn cols(list: &[(&str, &str)]) -> Columns {
+    Columns::List(list.iter().map(|(c, v)| (format!("{c}.{v}"), (c.to_string(), v.to_string()))).collect())
+}
+
+/// The ZOH rate ratio gamma = (1 - e^(a0 Ts)) / (-a0 Ts) (NOTES.md item 12).
+fn gamma(a0: f64, ts: f64) -> f64 {
+    (1.0 - (a0 * ts).exp()) / (-a0 * ts)
+}
+
 #[test]
-fn paper_closed_loop_tracks_the_reference() {
+fn paper_closed_loop_through_the_fmus_equals_the_model_loop_and_tracks() {
     let tmp = tempfile::tempdir().unwrap();
     let (comps, conns) = closed_loop(tmp.path());
-    let sys = system(&comps, &conns);
-    let rec_vars: Vec<(String, String)> =
-        [("trajectory", "x_ref"), ("plant", "x"), ("controller", "u"), ("controller", "e")]
-            .iter()
-            .map(|(c, v)| (c.to_string(), v.to_string()))
-            .collect();
-    let mut m = Master::new(&sys, &rec_vars).unwrap();
-    assert_eq!(m.order(), ["trajectory", "controller", "plant"]);
-    let (rec, _) = m.run(&Experiment::new(0.0, 1.0, 1e-4)).unwrap();
-    drop(m);
+    let ts = 1e-4;
+    let exp = Experiment::new(0.0, 1.0, ts);
+    let list = [("trajectory", "x_ref"), ("plant", "x"), ("controller", "u"), ("controller", "e")];
+    let (rec, order) = simulate(system(&comps, &conns), &exp, cols(&list), Scheme::GaussSeidel);
+    assert_eq!(order, ["controller", "plant", "trajectory"]);
+    assert_eq!(rec.len(), 10_001);
+
+    // The same loop on the pure models (no FMI): bit for bit.
+    let model = System {
+        components: vec![
+            Component::native(
+                "controller",
+                Box::new(ModelController::new(piezo_models::control::Controller::new(Default::default(), ts).unwrap())),
+            ),
+            Component::native(
+                "plant",
+                Box::new(ModelPlant::new(piezo_models::plant::Plant::new(Default::default()).unwrap())),
+            ),
+            Component::native(
+                "trajectory",
+                Box::new(Reference::new(piezo_models::trajectory::Trajectory::paper_sine(1.0))),
+            ),
+        ],
+        connections: conns.clone(),
+    };
+    let (direct, _) = simulate(model, &exp, cols(&list), Scheme::GaussSeidel);
+    assert_eq!(rec, direct, "the FMUs through the core compute what the models compute");
+
     let (xr, x, u) =
         (rec.column("trajectory.x_ref").unwrap(), rec.column("plant.x").unwrap(), rec.column("controller.u").unwrap());
-    assert_eq!(rec.len(), 10_001);
     // The reference spans 0..36 µm (RMS about 12.7 µm about its mean): an open or miswired loop
-    // errs by that much. Closed, the error stays below 0.1 µm (measured 0.006 µm with the
-    // nominal, noise-free defaults; 0.1 µm leaves room for sensor noise of a few nm).
+    // errs by that much. Closed, on the ideal nominal stage, FOSMC's error is bounded by the
+    // reaching law's balance point against the ZOH rate deficit (tests/fmpy_closed_loop.rs):
+    // |sigma| <= ((1 - gamma)/gamma max|dx_d| / k2)^(1/eps2), with e = sigma / (1 + lambda D^(r-1)).
+    let c = piezo_models::control::ControllerConfig::default();
+    let g = gamma(piezo_models::duhem::DuhemParams::nominal().a0, ts);
+    let bound = ((1.0 - g) / g * 36.0 * std::f64::consts::PI / c.k2).powf(1.0 / c.eps2);
     let err: Vec<f64> = xr.iter().zip(&x).skip(1000).map(|(r, y)| r - y).collect();
     let rms = (err.iter().map(|e| e * e).sum::<f64>() / err.len() as f64).sqrt();
-    let ref_rms = {
-        let mean = xr.iter().sum::<f64>() / xr.len() as f64;
-        (xr.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / xr.len() as f64).sqrt()
-    };
-    println!("closed loop RMS error {rms:.4} µm (reference RMS {ref_rms:.2} µm)");
-    assert!(ref_rms > 12.0);
-    assert!(rms < 0.1, "RMS error {rms} µm (reference RMS {ref_rms} µm)");
+    println!("closed loop RMS error {rms:.4} µm (derived bound {bound:.4} µm)");
+    assert!(rms < bound, "RMS error {rms} µm above the balance-point bound {bound} µm");
     assert!(u.iter().all(|v| (0.0..=10.0).contains(v)), "u stays in its 0-10 V range");
 }
 
 #[test]
 fn ssp_round_trip_with_the_real_fmus() {
     let tmp = tempfile::tempdir().unwrap();
-    let (mut comps, conns) = closed_loop(tmp.path());
-    comps[1].parameters.push(("algorithm".into(), harness::fmu::Value::Integer(3)));
+    let (mut comps, mut conns) = closed_loop(tmp.path());
+    comps[0].parameters.push(("algorithm".into(), harness::fmu::Value::Integer(3)));
+    conns[3] = conns[3].clone().delayed(1);
     let exp = Experiment::new(0.0, 0.05, 1e-4);
-    let ssd = describe("closed_loop", &comps, &conns, &exp).unwrap();
+    let ssd = describe("closed_loop", &comps, &conns, &exp, Scheme::GaussSeidel).unwrap();
     let ssp = tmp.path().join("closed_loop.ssp");
     let files: Vec<(String, PathBuf)> = comps
         .iter()
@@ -110,8 +143,10 @@ fn ssp_round_trip_with_the_real_fmus() {
     let o = LoadOptions { temp_parent: Some(unpack.clone()), ..Default::default() };
     let pkg = SspPackage::open(&ssp, &o).unwrap();
     assert_eq!(pkg.ssd, ssd);
-    let a = simulate(&pkg.system(&o).unwrap(), &pkg.experiment().unwrap(), &[]).unwrap().0;
-    let b = simulate(&system(&comps, &conns), &exp, &[]).unwrap().0;
+    assert_eq!(pkg.ssd.connections[3].delay, 1, "the delay travels in the harness annotation");
+    let a =
+        simulate(pkg.system(&o).unwrap(), &pkg.experiment().unwrap(), Columns::InputsAndOutputs, Scheme::GaussSeidel).0;
+    let b = simulate(system(&comps, &conns), &exp, Columns::InputsAndOutputs, Scheme::GaussSeidel).0;
     assert_eq!(a, b);
     assert!(a.len() == 501 && a.columns().len() > 6);
     drop(pkg);

@@ -1,15 +1,15 @@
 //! Scenario files: typos and unknown variables are errors naming them; `harness run` writes
-//! trace.csv and metrics.json inside --out and nothing elsewhere; the SSP route and the
-//! computation delay.
+//! trace.csv and metrics.json inside --out and nothing elsewhere; the computation delay; and a
+//! scenario equals, sample for sample, the SSP that `export-ssp` writes for it.
 mod paper_support;
 
 use std::path::Path;
 use std::process::Command;
 
-use harness::closed_loop::{ControllerOutput, ControllerStep};
+use harness::cosim::{Component, Connection, End, Experiment, NativeModel, NativePort, RunSpec, System};
+use harness::experiment::{prepare, run_prepared, RunOptions, Scenario};
 use harness::hil::PlantArgs;
-use harness::record::Recording;
-use harness::scenario::{prepare, run_prepared, Delayed, RunOptions, Scenario};
+use harness::record::{Columns, RecordSpec, Recording};
 use paper_support::{fmu_dir, list, scenario_file};
 
 fn err_of(path: &Path) -> String {
@@ -60,6 +60,14 @@ fn an_unknown_variable_is_an_error_naming_it() {
         ("t.toml", "duration = 0.01\n[plant]\nflexure = 2.5\n", vec!["flexure", "true or false"]),
         ("r.toml", "duration = 0.01\nrecord = [\"plant.nope\"]\n", vec!["plant.nope", "nope"]),
         ("q.toml", "duration = 0.01\nrecord = [\"sigmaa\"]\n", vec!["sigmaa"]),
+        ("u.toml", "duration = 0.01\n[plant]\nu = 1.0\n", vec!["[plant] u", "is an input"]),
+        ("d.toml", "duration = 0.01\nrecord = [\"u\", \"e\", \"u\"]\n", vec!["`u` is listed twice"]),
+        (
+            "w.toml",
+            "duration = 0.01\n[metrics]\nstart = 0.005\nend = 0.02\n",
+            vec!["metric window [0.005, 0.02] s lies partly outside the run [0, 0.01] s"],
+        ),
+        ("n.toml", "duration = 0.01\nrecord_every = 0\n", vec!["record_every must be at least 1"]),
     ];
     for (name, body, needles) in cases {
         let e = err_of(&scenario_file(tmp.path(), name, body));
@@ -89,20 +97,29 @@ fn run_writes_trace_and_metrics_inside_out_only() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(list(&work), ["out/metrics.json", "out/trace.csv", "s.toml"]);
+    assert_eq!(list(&work), ["out/manifest.json", "out/metrics.json", "out/trace.csv", "s.toml"]);
     assert!(list(&tmpdir).is_empty(), "temporary files left: {:?}", list(&tmpdir));
     let rec = Recording::read_csv(work.join("out/trace.csv")).unwrap();
     let names: Vec<&str> = rec.columns().iter().map(|c| c.name.as_str()).collect();
     assert_eq!(names, ["x_ref", "x_meas", "u", "plant.x_true"]);
-    assert_eq!(rec.len(), 500);
+    // Rows t_0 .. t_500 (t = 0.05 s included).
+    assert_eq!(rec.len(), 501);
     let t = rec.time();
-    assert_eq!((t[0], t[499]), (0.0, 499.0 * 1e-4));
+    assert_eq!((t[0], t[500]), (0.0, 0.05));
     let m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(work.join("out/metrics.json")).unwrap()).unwrap();
-    // t_k = 0.02 .. 0.0499 s: samples 200..=499 (the run ends before t = 0.05).
-    assert_eq!(m["window_samples"], 300);
-    let rms = m["rms_um"].as_f64().unwrap();
-    assert!(rms > 0.0 && rms < 5.0, "{m}");
+    // Rows t = 0.02 .. 0.05 s: 200..=500.
+    assert_eq!(m["window_samples"], 301);
+    assert_eq!((m["window_start_s"].as_f64(), m["window_end_s"].as_f64()), (Some(0.02), Some(0.05)));
+    assert_eq!(m["partial"], false);
+    assert_eq!(m["stopped"], "completed");
+    // The metrics are the trace's: RMS and MAX of x_ref - x_meas over the window's rows, exactly.
+    let (r, x) = (rec.column("x_ref").unwrap(), rec.column("x_meas").unwrap());
+    let e: Vec<f64> = (200..=500).map(|i| r[i] - x[i]).collect();
+    let mm = piezo_models::metrics::metrics(&e, 36.0);
+    assert_eq!(m["rms_um"].as_f64().unwrap(), mm.rms_um);
+    assert_eq!(m["max_um"].as_f64().unwrap(), mm.max_um);
+    assert_eq!(m["ma_um"].as_f64().unwrap(), mm.ma_um);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("RMS"), "{stdout}");
 }
@@ -172,46 +189,114 @@ fn an_emulated_daq_runs_the_scenarios_stage_too() {
     assert!((fmu_changed - fmu_default).abs() > 0.05, "the override matters: {fmu_changed} vs {fmu_default}");
 }
 
+/// A controller whose output after its k-th step is k + 1 (and its error the same).
 struct Count(f64);
-impl ControllerStep for Count {
-    fn step(&mut self, _: f64, _: f64, _: f64, _: f64, _: f64) -> Result<ControllerOutput, String> {
+
+impl NativeModel for Count {
+    fn describe(&self) -> String {
+        "count".into()
+    }
+    fn ports(&self) -> Vec<NativePort> {
+        vec![NativePort::output("u")]
+    }
+    fn initialize(&mut self, _t0: f64) -> Result<(), String> {
+        Ok(())
+    }
+    fn set_inputs(&mut self, _v: &[f64]) {}
+    fn do_step(&mut self, _t: f64, _h: f64) -> Result<(), String> {
         self.0 += 1.0;
-        Ok(ControllerOutput { u: self.0, e: self.0, ..Default::default() })
+        Ok(())
+    }
+    fn outputs(&self, out: &mut [f64]) {
+        out[0] = self.0;
     }
 }
 
-#[test]
-fn delay_holds_u_back_by_d_samples_and_keeps_the_diagnostics_current() {
-    let mut d = Delayed::new(Count(0.0), 2);
-    let got: Vec<(f64, f64)> = (0..5).map(|_| d.step(0.0, 1e-4, 0.0, 0.0, 0.0).map(|o| (o.u, o.e)).unwrap()).collect();
-    assert_eq!(got, [(0.0, 1.0), (0.0, 2.0), (1.0, 3.0), (2.0, 4.0), (3.0, 5.0)]);
-    let mut d0 = Delayed::new(Count(0.0), 0);
-    assert_eq!(d0.step(0.0, 1e-4, 0.0, 0.0, 0.0).unwrap().u, 1.0);
+/// A sink with one input.
+struct Sink;
+
+impl NativeModel for Sink {
+    fn describe(&self) -> String {
+        "sink".into()
+    }
+    fn ports(&self) -> Vec<NativePort> {
+        vec![NativePort::input("u", 0.0)]
+    }
+    fn initialize(&mut self, _t0: f64) -> Result<(), String> {
+        Ok(())
+    }
+    fn set_inputs(&mut self, _v: &[f64]) {}
+    fn do_step(&mut self, _t: f64, _h: f64) -> Result<(), String> {
+        Ok(())
+    }
+    fn outputs(&self, _out: &mut [f64]) {}
 }
 
 #[test]
-fn the_exported_ssp_runs_like_the_same_scenario() {
+fn delay_holds_u_back_by_d_samples() {
+    for d in [0u32, 1, 2] {
+        let sys = System {
+            components: vec![
+                Component::native("controller", Box::new(Count(0.0))),
+                Component::native("plant", Box::new(Sink)),
+            ],
+            connections: vec![Connection::new("controller", "u", "plant", "u").delayed(d)],
+        };
+        let cols = Columns::List(vec![
+            ("u_ctrl".into(), ("controller".into(), "u".into())),
+            ("u".into(), ("plant".into(), "u".into())),
+        ]);
+        let r = harness::cosim::run(sys, &RunSpec::new(Experiment::new(0.0, 5e-4, 1e-4), RecordSpec::in_memory(cols)))
+            .unwrap();
+        assert_eq!(r.end, End::Completed);
+        let rec = r.record.recording.unwrap();
+        // Row t_k+1: the controller's output of its step k is k + 1; the plant got, over step k,
+        // the output of step k - d (its value at initialisation, 0, before that).
+        assert_eq!(rec.column("u_ctrl").unwrap(), [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]);
+        let want: Vec<f64> =
+            (0..6).map(|row: i64| if row == 0 { 0.0 } else { (row - d as i64).max(0) as f64 }).collect();
+        assert_eq!(rec.column("u").unwrap(), want, "delay {d}");
+    }
+}
+
+fn loop_record() -> Vec<String> {
+    ["x_ref", "dx_ref", "x_meas", "u_ctrl", "u", "e", "sigma", "h_hat", "u1", "u2", "plant.x_true", "plant.h"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+}
+
+#[test]
+fn a_scenario_and_its_exported_ssp_run_alike_sample_for_sample() {
     let tmp = tempfile::tempdir().unwrap();
-    let ssp = tmp.path().join("closed_loop.ssp");
+    // The paper suite's stage (mismatch, flexure, noise, 16-bit converters, one sample of delay).
     let stage = harness::paper::StageOptions::default();
-    harness::paper::export::export_ssp(&ssp, fmu_dir(), Some(&stage), 0.2).unwrap();
+    let mut s = harness::paper::export::paper_fosmc_scenario(fmu_dir(), Some(&stage), 0.2);
+    s.record = Some(loop_record());
+    let p = prepare(&s, &PlantArgs::default(), None).unwrap();
+    let keep = RunOptions { keep_trace: true, ..Default::default() };
+    let a = run_prepared(&p, &keep).unwrap();
+    let ssp = tmp.path().join("closed_loop.ssp");
+    harness::paper::export::export_prepared(&p, &fmu_dir().join("TrajectoryGenerator.fmu"), &ssp).unwrap();
+
     let pkg = harness::ssp::SspPackage::open(&ssp, &Default::default()).unwrap();
     let names: Vec<&str> = pkg.ssd.components.iter().map(|c| c.name.as_str()).collect();
     assert_eq!(names, ["controller", "plant", "trajectory"]);
     assert_eq!(pkg.ssd.step_size, Some(1e-4));
+    assert_eq!(pkg.ssd.run_semantics().0, harness::cosim::Scheme::GaussSeidel);
+    assert_eq!(pkg.ssd.connections.iter().find(|c| c.to.0 == "plant").unwrap().delay, 1);
     drop(pkg);
-    std::fs::write(tmp.path().join("a.toml"), "[fmu]\nssp = \"closed_loop.ssp\"\n").unwrap();
-    let a = Scenario::load(&tmp.path().join("a.toml")).unwrap();
-    let pa = prepare(&a, &PlantArgs::default(), None).unwrap();
-    assert_eq!(pa.n_samples, 2000);
-    let ra = run_prepared(&pa, &RunOptions::default()).unwrap().summary;
-    // The same run spelled out: the stage's plant table, FOSMC, the 1 Hz paper sine.
-    let mut b = Scenario::new(0.2, tmp.path());
-    b.fmu.plant = Some(fmu_dir().join("PiezoStage.fmu"));
-    b.fmu.controller = Some(fmu_dir().join("StageController.fmu"));
-    b.plant = harness::paper::stage_scenario_plant(&stage, &piezo_models::duhem::DuhemParams::nominal());
-    b.controller.insert("algorithm".into(), "FOSMC".into());
-    let rb = run_prepared(&prepare(&b, &PlantArgs::default(), None).unwrap(), &RunOptions::default()).unwrap().summary;
-    assert_eq!(ra.metrics, rb.metrics);
-    assert!(ra.metrics.rms_um.is_finite() && ra.metrics.rms_um < 5.0);
+
+    let text = format!("record = {:?}\n[fmu]\nssp = \"closed_loop.ssp\"\n", loop_record());
+    std::fs::write(tmp.path().join("b.toml"), text).unwrap();
+    let b_s = Scenario::load(&tmp.path().join("b.toml")).unwrap();
+    let pb = prepare(&b_s, &PlantArgs::default(), None).unwrap();
+    assert_eq!(pb.reference, "trajectory", "the SSP's TrajectoryGenerator FMU generates the reference");
+    assert_eq!(pb.experiment.steps().unwrap(), 2000);
+    let b = run_prepared(&pb, &keep).unwrap();
+    let (ra, rb) = (a.recording().unwrap(), b.recording().unwrap());
+    assert_eq!(ra.len(), 2001);
+    assert_eq!(ra, rb, "every column of every row, bit for bit");
+    assert_eq!(a.summary.metrics, b.summary.metrics);
+    assert!(a.summary.metrics.rms_um.is_finite() && a.summary.metrics.rms_um > 0.0);
 }

@@ -32,10 +32,17 @@ pub fn run(args: Args) -> Result<()> {
         return Ok(());
     }
     println!("closed loop, FOSMC + plant, {} steps at {} s (best of {}):", r.steps, r.step_s, r.repetitions);
-    println!("  through the FMUs (FMI C ABI): {:>12.0} steps/s ({:.1} ns/step)", r.fmu_steps_per_s, r.fmu_ns_per_step);
     println!(
-        "  Rust models directly:         {:>12.0} steps/s ({:.1} ns/step)",
+        "  through the core and the FMUs (FMI C ABI): {:>12.0} steps/s ({:.1} ns/step)",
+        r.fmu_steps_per_s, r.fmu_ns_per_step
+    );
+    println!(
+        "  Rust models directly:                       {:>12.0} steps/s ({:.1} ns/step)",
         r.direct_steps_per_s, r.direct_ns_per_step
+    );
+    println!(
+        "  core + FMUs, every row to a CSV file:       {:>12.0} steps/s (x{:.3} the time without recording; target <= 1.10)",
+        r.record_steps_per_s, r.record_overhead
     );
     println!(
         "  ratio direct / FMU: {:.3} (target <= 1.5); same final x: {}",

@@ -9,12 +9,13 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 
-use crate::closed_loop::{run_closed_loop, ControllerStep, LoopConfig};
+use crate::cosim::native::{ModelController, Reference};
+use crate::cosim::{ClosedLoopSpec, Component, Connection, Experiment, RunSpec, System};
 use crate::endpoint::ClockMode;
-use crate::hil::emulator::{serve, EmulatedEndpoint, EmulatorConfig};
-use crate::hil::fmu_adapter::{instantiate_initialized, open_plant, FmuController, ModelController};
+use crate::hil::emulator::{open_plant, serve, EmulatedEndpoint, EmulatorConfig};
 use crate::hil::shm::Shm;
 use crate::hil::{apply_overrides, HilConfig, PlantKind, ProfileSpec};
+use crate::record::{Columns, RecordSpec};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -146,39 +147,74 @@ fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
     }
     let ts = 1.0 / args.rate;
     let n = (seconds * args.rate).round() as u64;
-    let mut ctrl: Box<dyn ControllerStep> =
-        match args.controller_fmu.clone().or_else(|| default_fmu("StageController.fmu")) {
-            Some(p) => {
-                eprintln!("controller: {}", p.display());
-                Box::new(FmuController::new(instantiate_initialized(&p, "controller", &[], 0.0)?)?)
-            }
-            None => {
-                eprintln!("controller: pure FOSMC model (no StageController.fmu found)");
-                Box::new(ModelController(
-                    piezo_models::control::Controller::new(Default::default(), ts).map_err(anyhow::Error::msg)?,
-                ))
-            }
-        };
-    let mut ep = EmulatedEndpoint::connect(&cfg, None)?;
-    let traj = piezo_models::trajectory::Trajectory::paper_sine(1.0);
-    let reference = |t: f64| traj.eval(t);
-    let mut lc = LoopConfig::new(0.0, ts, n);
-    lc.safety = cfg.safety.clone();
+    let controller = match args.controller_fmu.clone().or_else(|| default_fmu("StageController.fmu")) {
+        Some(p) => {
+            eprintln!("controller: {}", p.display());
+            let fmu =
+                crate::fmu::Fmu::load(&p, &Default::default()).with_context(|| format!("loading {}", p.display()))?;
+            Component::fmu("controller", fmu, Vec::new())
+        }
+        None => {
+            eprintln!("controller: pure FOSMC model (no StageController.fmu found)");
+            let c = piezo_models::control::Controller::new(Default::default(), ts).map_err(anyhow::Error::msg)?;
+            Component::native("controller", Box::new(ModelController::new(c)))
+        }
+    };
+    let ep = EmulatedEndpoint::connect(&cfg, None)?;
+    let system = System {
+        components: vec![
+            controller,
+            Component::endpoint("plant", Box::new(ep)),
+            Component::native(
+                "reference",
+                Box::new(Reference::new(piezo_models::trajectory::Trajectory::paper_sine(1.0))),
+            ),
+        ],
+        connections: vec![
+            Connection::new("controller", "u", "plant", "u"),
+            Connection::new("plant", "x", "controller", "x_meas"),
+            Connection::new("reference", "x_ref", "controller", "x_ref"),
+            Connection::new("reference", "dx_ref", "controller", "dx_ref"),
+        ],
+    };
+    let mut safety = cfg.safety.clone();
     // A soak measures the machine: a host stall must not end it.
-    lc.safety.max_consecutive_misses = u64::MAX;
-    lc.rt = cfg.rt.clone();
-    let report = run_closed_loop(&mut ep, ctrl.as_mut(), &reference, &lc)?;
+    safety.max_consecutive_misses = u64::MAX;
+    let mut cl = ClosedLoopSpec::standard(safety);
+    cl.ramp_at_end = true;
+    let columns = Columns::List(
+        [("x_ref", "reference", "x_ref"), ("x_meas", "plant", "x"), ("u", "plant", "u"), ("e", "controller", "e")]
+            .iter()
+            .map(|(n, c, v)| (n.to_string(), (c.to_string(), v.to_string())))
+            .collect(),
+    );
+    let dir = match &args.out {
+        Some(d) => Some(crate::util::ResultDir::create(d)?),
+        None => None,
+    };
+    let record = match &dir {
+        Some(d) => RecordSpec::to_csv(columns, d.file("soak_trace.csv")),
+        None => RecordSpec::none(),
+    };
+    let mut spec = RunSpec::new(Experiment::new(0.0, n as f64 * ts, ts), record);
+    spec.closed_loop = Some(cl);
+    spec.rt = cfg.rt.clone();
+    spec.interruptible = true;
+    let _signals = crate::hil::safety::SignalGuard::install();
+    let report = crate::cosim::run(system, &spec)?;
     println!(
         "soak: {seconds} s at {} Hz against the emulated DAQ ({} profile)",
         args.rate,
         cfg.profile.resolve().map_err(anyhow::Error::msg)?.name
     );
-    print!("{}", report.summary());
-    if let Some(dir) = &args.out {
-        report.write(dir, "soak")?;
+    print!("{}", crate::experiment::hil_summary(&report));
+    if let Some(d) = dir {
+        let json = serde_json::to_string_pretty(&crate::experiment::report_json(&report))?;
+        crate::util::write_atomic(&d.file("soak_report.json"), json.as_bytes())?;
+        d.commit(serde_json::json!({"command": "daq-emulator --soak", "stopped": report.end.describe()}))?;
     }
-    if let Some(f) = &report.fault {
-        bail!("the soak ended early: {f}");
+    if !report.end.is_completed() {
+        bail!("the soak ended early: {}", report.end.describe());
     }
     Ok(())
 }

@@ -4,10 +4,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 
-use crate::closed_loop::LoopConfig;
-use crate::endpoint::{PlantEndpoint, PlantSim, SimEndpoint};
+use crate::cosim::native::ModelPlant;
+use crate::cosim::Component;
 use crate::excite::{self, ExciteConfig};
-use crate::hil::{self, fmu_adapter, EndpointContext, HilConfig, PlantArgs};
+use crate::fmu::{Fmu, Value};
+use crate::hil::{self, EndpointContext, HilConfig, PlantArgs};
 use crate::params::StageParams;
 
 #[derive(clap::Args, Debug)]
@@ -60,7 +61,7 @@ pub struct Args {
 }
 
 /// The simulated plant behind `--plant fmu`: the plant FMU if there is one, else the pure model.
-fn plant_sim(args: &Args) -> Result<(Box<dyn PlantSim>, String)> {
+fn plant_sim(args: &Args) -> Result<(Component, String)> {
     let stage = args.params.as_deref().map(StageParams::load).transpose()?;
     let fmu = args.plant_fmu.clone().filter(|_| !args.pure_model).or_else(|| {
         if args.pure_model {
@@ -70,18 +71,18 @@ fn plant_sim(args: &Args) -> Result<(Box<dyn PlantSim>, String)> {
         p.is_file().then_some(p)
     });
     if let Some(path) = fmu {
-        let mut ov: Vec<(String, f64)> = Vec::new();
+        let mut ov: Vec<(String, Value)> = Vec::new();
         if let Some(s) = &stage {
             for line in s.duhem.overrides_text().lines() {
                 if let Some((n, v)) = line.split_once(" = ") {
-                    ov.push((n.to_string(), v.parse().with_context(|| format!("override `{line}`"))?));
+                    ov.push((n.to_string(), Value::Real(v.parse().with_context(|| format!("override `{line}`"))?)));
                 }
             }
         }
-        ov.push(("noise_rms".into(), args.noise_nm));
-        ov.push(("seed".into(), args.seed as f64));
-        let inst = fmu_adapter::instantiate_initialized(&path, "plant", &ov, 0.0)?;
-        Ok((Box::new(fmu_adapter::FmuPlant::new(inst)?), format!("plant FMU {}", path.display())))
+        ov.push(("noise_rms".into(), Value::Real(args.noise_nm)));
+        ov.push(("seed".into(), Value::Integer(i32::try_from(args.seed).context("--seed must fit an FMU Integer")?)));
+        let fmu = Fmu::load(&path, &Default::default()).with_context(|| format!("loading {}", path.display()))?;
+        Ok((Component::fmu("plant", fmu, ov), format!("plant FMU {}", path.display())))
     } else {
         let mut cfg = piezo_models::plant::PlantConfig::default();
         if let Some(s) = &stage {
@@ -91,7 +92,7 @@ fn plant_sim(args: &Args) -> Result<(Box<dyn PlantSim>, String)> {
         cfg.noise.seed = args.seed;
         let plant = piezo_models::plant::Plant::new(cfg).map_err(anyhow::Error::msg)?;
         Ok((
-            Box::new(hil::emulator::ModelPlant(plant)),
+            Component::native("plant", Box::new(ModelPlant::new(plant))),
             if args.pure_model { "pure plant model".into() } else { "pure plant model (no plant FMU found)".into() },
         ))
     }
@@ -117,18 +118,17 @@ pub fn run(args: Args) -> Result<()> {
         None => HilConfig::default(),
     };
     let hil_cfg = args.plant.apply(&base)?;
-    let mut ep: Box<dyn PlantEndpoint> = if hil_cfg.plant == hil::PlantKind::Fmu {
-        // Built here rather than by build_endpoint so the record names what it ran.
-        let (sim, what) = plant_sim(&args)?;
-        Box::new(SimEndpoint::new(sim, what))
+    let (plant, what) = if hil_cfg.plant == hil::PlantKind::Fmu {
+        plant_sim(&args)?
     } else {
         let ctx = EndpointContext { n_samples: u.len() as u64, ..Default::default() };
-        hil::build_endpoint_from_config(&hil_cfg, ctx)?
+        let ep = hil::build_endpoint_from_config(&hil_cfg, ctx)?;
+        let what = ep.describe();
+        (Component::endpoint("plant", ep), what)
     };
-    let mut lc = LoopConfig::new(0.0, cfg.ts, u.len() as u64);
-    lc.safety = hil_cfg.safety.clone();
-    lc.rt = hil_cfg.rt.clone();
-    let rec = excite::record(ep.as_mut(), &u, &lc)?;
+    let _signals = crate::hil::safety::SignalGuard::install();
+    let mut rec = excite::record(plant, &u, 0.0, cfg.ts, hil_cfg.safety.clone(), hil_cfg.rt.clone())?;
+    rec.source = what;
     crate::identify::write_csv(&args.out, &rec)?;
     let (lo, hi) = rec.x.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
     println!(

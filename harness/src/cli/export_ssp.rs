@@ -1,19 +1,26 @@
-//! `harness export-ssp --out DIR/closed_loop.ssp`: the paper's 1 Hz FOSMC run as a self-contained
-//! SSP (controller, plant and TrajectoryGenerator FMUs; see [`crate::paper::export`]).
+//! `harness export-ssp [SCENARIO] --out DIR/closed_loop.ssp`: a scenario (default: the paper's
+//! 1 Hz FOSMC run) as a self-contained SSP (controller, plant and TrajectoryGenerator FMUs; see
+//! [`crate::paper::export`]).
 use std::path::PathBuf;
 
 use anyhow::Result;
 
+use crate::experiment::prepare;
+use crate::hil::PlantArgs;
+
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// Scenario file to export (default: the paper suite's 1 Hz FOSMC run)
+    pub scenario: Option<PathBuf>,
     /// The .ssp file to write
     #[arg(long, default_value = "results/closed_loop.ssp")]
     pub out: PathBuf,
-    /// Leave the plant at its FMU defaults (the ideal nominal stage) instead of the paper suite's
-    /// stage (flexure, sensor noise, 16-bit converters, model mismatch)
+    /// Without a scenario: leave the plant at its FMU defaults (the ideal nominal stage, no
+    /// delay) instead of the paper suite's stage (flexure, sensor noise, 16-bit converters, model
+    /// mismatch, one sample of delay)
     #[arg(long)]
     pub ideal: bool,
-    /// Stop time written into the SSP (s)
+    /// Without a scenario: the stop time written into the SSP (s)
     #[arg(long, default_value_t = 2.0)]
     pub stop_time: f64,
     /// Where the FMUs are (packaged there first when missing; default <target>/fmu)
@@ -24,8 +31,30 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     anyhow::ensure!(args.stop_time > 0.0 && args.stop_time.is_finite(), "--stop-time must be > 0");
     let dir = args.fmu_dir.unwrap_or_else(crate::cli::package::default_fmu_dir);
-    let stage = crate::paper::StageOptions::default();
-    let p = crate::paper::export::export_ssp(&args.out, &dir, (!args.ideal).then_some(&stage), args.stop_time)?;
-    println!("wrote {} (components controller, plant, trajectory; 1 Hz FOSMC, step 1e-4 s)", p.display());
+    crate::paper::ensure_fmus(&dir)?;
+    let s = match &args.scenario {
+        Some(p) => {
+            crate::util::refuse_input_as_output(&args.out, &[p])?;
+            crate::experiment::Scenario::load(p)?
+        }
+        None => {
+            let stage = crate::paper::StageOptions::default();
+            crate::paper::export::paper_fosmc_scenario(&dir, (!args.ideal).then_some(&stage), args.stop_time)
+        }
+    };
+    let p = prepare(&s, &PlantArgs::default(), None)?;
+    let out = crate::paper::export::export_prepared(&p, &dir.join("TrajectoryGenerator.fmu"), &args.out)?;
+    println!(
+        "wrote {} (components {}; {} scheme, step {} s, stop {} s)",
+        out.display(),
+        p.parts
+            .iter()
+            .map(|(n, _)| if n == &p.reference { "trajectory" } else { n.as_str() })
+            .collect::<Vec<_>>()
+            .join(", "),
+        p.scheme,
+        p.experiment.step,
+        p.experiment.stop_time
+    );
     Ok(())
 }

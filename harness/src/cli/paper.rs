@@ -18,7 +18,7 @@ pub struct Args {
     /// Run the experiments one after the other (the results are identical to a parallel run)
     #[arg(long)]
     pub serial: bool,
-    /// Worker threads (default: one per core)
+    /// Worker threads (default: one per core; at most 4 per core)
     #[arg(long)]
     pub jobs: Option<usize>,
     /// Identified stage (PARAMS.toml from `harness identify`) for both FMUs
@@ -45,6 +45,14 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(d) = args.fmu_dir {
         o.fmu_dir = d;
     }
+    if let Some(j) = o.jobs {
+        let cap = crate::paper::max_jobs();
+        if j > cap {
+            eprintln!("warning: --jobs {j} is more than 4 per core: using {cap}");
+            o.jobs = Some(cap);
+        }
+    }
+    let _signals = crate::hil::safety::SignalGuard::install();
     let t0 = std::time::Instant::now();
     let r = run_paper(&o)?;
     println!("Table 2 (RMS µm / MAX %), ours vs the paper, plant: {}", r.endpoint);
@@ -65,5 +73,20 @@ pub fn run(args: Args) -> Result<()> {
         t0.elapsed().as_secs_f64(),
         o.out.display()
     );
+    if r.partial() {
+        let sig = crate::hil::safety::SignalGuard::pending().unwrap_or(libc::SIGINT);
+        return Err(crate::cli::Stopped {
+            code: 128 + sig,
+            message: format!(
+                "paper: interrupted ({}): kept {} complete runs and {} partial ones in {} (report.md, runs.json and manifest.json say which); {} runs not started",
+                crate::endpoint::signal_name(sig),
+                r.runs.iter().filter(|x| !x.output.summary.partial).count(),
+                r.runs.iter().filter(|x| x.output.summary.partial).count(),
+                o.out.display(),
+                r.skipped.len()
+            ),
+        }
+        .into());
+    }
     Ok(())
 }

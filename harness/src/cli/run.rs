@@ -1,38 +1,94 @@
-//! `harness run SCENARIO --out DIR`: one scenario file (schema: [`crate::scenario`]) through the
-//! shared closed loop; writes DIR/trace.csv (time first) and DIR/metrics.json, prints the metrics.
+//! `harness run SCENARIO --out DIR`: one scenario file (schema: [`crate::experiment::scenario`]) or
+//! an `.ssp` through the co-simulation core; writes DIR/trace.csv (time first, streamed during
+//! the run) and DIR/metrics.json (plus report.json and safe_state.csv for a hardware plant), built
+//! aside and swapped in, and prints the metrics.
 use std::path::PathBuf;
 
-use anyhow::{bail, Result};
+use anyhow::{Context, Result};
 
+use crate::cosim::{Scheme, TimeGrid};
+use crate::experiment::{load_scenario_or_ssp, prepare, run_prepared, write_run_files, RunOptions};
 use crate::hil::PlantArgs;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Scenario file (TOML)
+    /// Scenario file (TOML), or an SSP (.ssp) to run as it is
     pub scenario: PathBuf,
     /// Output directory for trace.csv and metrics.json
     #[arg(long, default_value = "results/run")]
     pub out: PathBuf,
+    /// Co-simulation scheme: gauss-seidel or jacobi (overrides the scenario and the SSP)
+    #[arg(long, value_name = "SCHEME")]
+    pub scheme: Option<Scheme>,
+    /// Time grid: exact (t0 + k h) or accumulate (t += h, OMSimulator's)
+    #[arg(long, value_name = "GRID")]
+    pub time_grid: Option<TimeGrid>,
+    /// Write every n-th row of the trace (the metrics use every row)
+    #[arg(long, value_name = "N")]
+    pub record_every: Option<u64>,
     #[command(flatten)]
     pub plant: PlantArgs,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let out = crate::scenario::run_file(&args.scenario, &args.plant)?;
-    out.write(&args.out)?;
-    let s = &out.summary;
-    let m = &s.metrics;
-    println!("scenario {} on {}: {} samples at {} s", s.name, s.endpoint, s.samples, s.step_s);
+    let mut s = load_scenario_or_ssp(&args.scenario)?;
+    if args.scheme.is_some() {
+        s.scheme = args.scheme;
+    }
+    if args.time_grid.is_some() {
+        s.time_grid = args.time_grid;
+    }
+    if args.record_every.is_some() {
+        s.record_every = args.record_every;
+    }
+    let p = prepare(&s, &args.plant, None)?;
+    let mut inputs = vec![args.scenario.as_path()];
+    let ssp = s.fmu.ssp.as_ref().map(|f| s.resolve(f));
+    if let Some(f) = &ssp {
+        inputs.push(f);
+    }
+    crate::util::refuse_input_as_output(&args.out, &inputs)?;
+    let dir = crate::util::ResultDir::create(&args.out)?;
+    let _signals = crate::hil::safety::SignalGuard::install();
+    let opts =
+        RunOptions { handle_signals: true, trace: Some(dir.file("trace.csv")), keep_trace: false, progress: true };
+    let out = run_prepared(&p, &opts)?;
+    write_run_files(&out, dir.path())?;
+    dir.commit(serde_json::json!({
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "scenario": args.scenario.display().to_string(),
+        "stopped": out.summary.stopped,
+    }))
+    .with_context(|| format!("writing {}", args.out.display()))?;
+    let sm = &out.summary;
+    let m = &sm.metrics;
+    println!(
+        "scenario {} on {}: {} steps of {} s ({}, {} grid, from {})",
+        sm.name, sm.endpoint, sm.samples, sm.step_s, sm.scheme, sm.time_grid, p.semantics_from
+    );
     println!(
         "window {:.4}..{:.4} s: RMS {:.4} µm, MAX {:.4} µm ({:.3} %), MA {:.4} µm, max|sigma| {:.4} µm, TV(u) {:.1} V/s",
-        s.window_start_s, s.window_end_s, m.rms_um, m.max_um, m.max_pct, m.ma_um, s.sigma_max_um, s.tv_u_v_per_s
+        sm.window_start_s, sm.window_end_s, m.rms_um, m.max_um, m.max_pct, m.ma_um, sm.sigma_max_um, sm.tv_u_v_per_s
     );
     println!("wrote {}/trace.csv and metrics.json", args.out.display());
-    if out.report.fault.is_some() || out.report.endpoint != "plant FMU" {
-        print!("{}", out.report.summary());
+    for w in &out.report.warnings {
+        eprintln!("warning: {w}");
     }
-    if out.report.fault.is_some() {
-        bail!("the run stopped early: {}", out.report.stop_reason());
+    if out.report.endpoint != "plant FMU" || !out.report.end.is_completed() {
+        print!("{}", crate::experiment::hil_summary(&out.report));
+    }
+    if !out.report.end.is_completed() && !matches!(out.report.end, crate::cosim::End::TerminatedByFmu { .. }) {
+        return Err(crate::cli::Stopped {
+            code: out.report.end.exit_code(),
+            message: format!(
+                "the run stopped early: {}; kept {} complete rows up to t = {} s in {}/trace.csv (metrics.json says \"partial\": true)",
+                out.report.end.describe(),
+                out.report.record.rows,
+                out.report.t_last,
+                args.out.display()
+            ),
+        }
+        .into());
     }
     Ok(())
 }

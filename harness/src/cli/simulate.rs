@@ -1,15 +1,19 @@
 //! `harness simulate FMU`: one FMU alone in co-simulation, like
 //! `fmpy simulate FMU --interface-type CoSimulation --output-interval H --output-file out.csv`:
 //! inputs stay at their start values, every output is recorded at every communication point
-//! (t0 and each t0 + k*H), and the result is written in fmpy's CSV layout. fmpy writes no file
-//! unless asked (it plots); we default to `<modelIdentifier>_out.csv` in the current directory.
+//! (t0 and each t0 + k*H), and the result is written in fmpy's CSV layout, streamed to the file
+//! as the run goes (memory does not grow with the run). fmpy writes no file unless asked (it
+//! plots); we default to `<modelIdentifier>_out.csv` in the current directory. The step must
+//! divide the run: with a remainder the run ends at the last whole step (fmpy's rule), which
+//! is reported.
 use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{bail, Context};
 
+use crate::cosim::{End, Experiment, RunSpec, Scheme, System, TimeGrid};
 use crate::fmu::{Fmu, LoadOptions};
-use crate::master::{Experiment, Master, Outcome, System};
+use crate::record::{Columns, RecordSpec};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -30,9 +34,19 @@ pub struct Args {
     /// Variables to record (repeatable; default: every output)
     #[arg(long = "record", value_name = "NAME")]
     pub record: Vec<String>,
-    /// Result file (default: <modelIdentifier>_out.csv in the current directory)
+    /// Result file (default: <modelIdentifier>_out.csv in the current directory; parent
+    /// directories are created)
     #[arg(long)]
     pub output: Option<PathBuf>,
+    /// Write every n-th communication point (and the last)
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub record_every: u64,
+    /// Time grid: exact (t0 + k h, fmpy) or accumulate (t += h, OMSimulator)
+    #[arg(long, value_name = "GRID", default_value = "exact")]
+    pub time_grid: TimeGrid,
+    /// Co-simulation scheme (one FMU: no difference; accepted for symmetry with `run`)
+    #[arg(long, value_name = "SCHEME", default_value = "gauss-seidel")]
+    pub scheme: Scheme,
     /// End the process when one FMI call takes longer than this many seconds
     #[arg(long, value_name = "SECONDS")]
     pub call_timeout: Option<f64>,
@@ -83,20 +97,71 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let record: Vec<(String, String)> = args.record.iter().map(|v| (component.clone(), v.clone())).collect();
     let output = args.output.clone().unwrap_or_else(|| PathBuf::from(format!("{component}_out.csv")));
 
+    if args.record_every == 0 {
+        bail!("--record-every must be at least 1");
+    }
+    crate::util::refuse_input_as_output(&output, &[&args.fmu])?;
     let system = System::single(&component, fmu.clone(), start_values);
     let mut exp = Experiment::new(start_time, stop_time, step);
     exp.tolerance = args.tolerance;
-    let mut master = Master::new(&system, &record).with_context(|| format!("setting up {}", args.fmu.display()))?;
-    let (rec, outcome) = master.run(&exp).with_context(|| format!("simulating {}", args.fmu.display()))?;
-    drop(master);
-
-    rec.write_csv(&output)?;
-    if let Outcome::TerminatedByFmu { component, time, log } = &outcome {
-        eprintln!("warning: {component} asked to terminate at t = {time} (fmi2Discard); results end there");
-        for l in log {
-            eprintln!("  {l}");
+    exp.grid = args.time_grid;
+    let n = exp.steps().map_err(anyhow::Error::msg).with_context(|| format!("simulating {}", args.fmu.display()))?;
+    if n == 0 {
+        bail!("--step {step} s is longer than the run ({start_time} .. {stop_time} s): no step to take");
+    }
+    let reached = match exp.grid {
+        TimeGrid::Exact => exp.exact_time(n),
+        TimeGrid::Accumulate => stop_time,
+    };
+    if (reached - stop_time).abs() > 1e-9 * stop_time.abs().max(step) {
+        eprintln!(
+            "warning: --step {step} s does not divide the run: it ends at t = {reached} s, the last whole step before {stop_time} s"
+        );
+    }
+    let columns = if record.is_empty() {
+        Columns::Outputs
+    } else {
+        Columns::List(record.iter().map(|(c, v)| (v.clone(), (c.clone(), v.clone()))).collect())
+    };
+    let mut rs = RecordSpec::to_csv(columns, &output);
+    rs.every = args.record_every;
+    let mut spec = RunSpec::new(exp, rs);
+    spec.scheme = args.scheme;
+    spec.interruptible = true;
+    let _signals = crate::hil::safety::SignalGuard::install();
+    let report = crate::cosim::run(system, &spec).with_context(|| format!("simulating {}", args.fmu.display()))?;
+    for w in &report.warnings {
+        eprintln!("warning: {w}");
+    }
+    match &report.end {
+        End::TerminatedByFmu { component, time, log } => {
+            eprintln!("warning: {component} asked to terminate at t = {time} (fmi2Discard); results end there");
+            for l in log {
+                eprintln!("  {l}");
+            }
+        }
+        End::Completed => {}
+        other => {
+            return Err(crate::cli::Stopped {
+                code: other.exit_code(),
+                message: format!(
+                    "{}: stopped: {}; kept {} complete rows up to t = {} s in {}",
+                    args.fmu.display(),
+                    other.describe(),
+                    report.record.rows,
+                    report.t_last,
+                    output.display()
+                ),
+            }
+            .into());
         }
     }
-    eprintln!("{}: {} rows x {} variables -> {}", args.fmu.display(), rec.len(), rec.columns().len(), output.display());
+    eprintln!(
+        "{}: {} rows x {} variables -> {}",
+        args.fmu.display(),
+        report.record.rows,
+        report.columns.len(),
+        output.display()
+    );
     Ok(())
 }

@@ -49,7 +49,7 @@ impl EmulatorConfig {
     }
 }
 
-/// The pure plant model as a [`PlantSim`] (used until/unless a plant FMU is given).
+/// The pure plant model as the card's stage (used until/unless a plant FMU is given).
 pub struct ModelPlant(pub piezo_models::plant::Plant);
 
 impl PlantSim for ModelPlant {
@@ -58,6 +58,64 @@ impl PlantSim for ModelPlant {
     }
     fn step(&mut self, _t: f64, h: f64, u: f64) -> Result<(), String> {
         self.0.try_step(u, 0.0, h).map(|_| ())
+    }
+}
+
+/// The plant FMU (PiezoStage: input `u` V, output `x` µm) as the card's stage, initialised by the
+/// co-simulation core's sequence ([`crate::cosim::initialized_instance`]).
+pub struct FmuPlant {
+    inst: crate::fmu::Instance,
+    vr_u: [u32; 1],
+    vr_x: [u32; 1],
+}
+
+impl FmuPlant {
+    pub fn open(path: &Path, params: &[(String, f64)], t0: f64) -> anyhow::Result<FmuPlant> {
+        use crate::fmu::{Fmu, LoadOptions, Value, VarType};
+        let fmu = Fmu::load(path, &LoadOptions::default()).with_context(|| format!("loading {}", path.display()))?;
+        let mut start = Vec::new();
+        for (n, v) in params {
+            let var = fmu.variable(n)?;
+            start.push((
+                n.clone(),
+                match var.ty {
+                    VarType::Integer | VarType::Enumeration => Value::Integer(*v as i32),
+                    VarType::Boolean => Value::Boolean(*v != 0.0),
+                    _ => Value::Real(*v),
+                },
+            ));
+        }
+        let vr = |n: &str| -> anyhow::Result<u32> {
+            Ok(fmu.variable(n).with_context(|| format!("{}: needs a variable `{n}`", path.display()))?.vr)
+        };
+        let (vr_u, vr_x) = (vr("u")?, vr("x")?);
+        let inst = crate::cosim::initialized_instance(&fmu, "plant", &start, t0)?;
+        Ok(FmuPlant { inst, vr_u: [vr_u], vr_x: [vr_x] })
+    }
+}
+
+impl PlantSim for FmuPlant {
+    fn x(&mut self) -> Result<f64, String> {
+        let mut x = [0.0];
+        self.inst.get_real(&self.vr_x, &mut x).map_err(|e| e.to_string())?;
+        Ok(x[0])
+    }
+    fn step(&mut self, t: f64, h: f64, u: f64) -> Result<(), String> {
+        self.inst.set_real(&self.vr_u, &[u]).map_err(|e| e.to_string())?;
+        self.inst.do_step(t, h).map_err(|e| e.to_string())
+    }
+}
+
+/// The card's stage: the plant FMU if given, else the pure nominal model.
+pub fn open_plant(fmu: Option<&Path>, params: &[(String, f64)], t0: f64) -> anyhow::Result<Box<dyn PlantSim + Send>> {
+    match fmu {
+        Some(p) => Ok(Box::new(FmuPlant::open(p, params, t0)?)),
+        None if !params.is_empty() => {
+            anyhow::bail!("plant parameters ({} ...) need a plant FMU; the pure model has none", params[0].0)
+        }
+        None => Ok(Box::new(ModelPlant(
+            piezo_models::plant::Plant::new(piezo_models::plant::PlantConfig::default()).map_err(anyhow::Error::msg)?,
+        ))),
     }
 }
 

@@ -29,7 +29,6 @@
 pub mod comedi;
 pub mod convert;
 pub mod emulator;
-pub mod fmu_adapter;
 pub mod rt;
 pub mod safety;
 pub mod shm;
@@ -39,7 +38,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
 
-use crate::endpoint::{ClockMode, PlantEndpoint, PlantSim, Scaling, SimEndpoint};
+use crate::endpoint::{ClockMode, PlantEndpoint, Scaling};
 pub use convert::ConverterProfile;
 pub use safety::SafetyConfig;
 
@@ -412,38 +411,29 @@ pub fn apply_overrides<T: Serialize + serde::de::DeserializeOwned>(
 
 /// What the endpoint builder needs besides the configuration.
 #[derive(Default)]
-pub struct EndpointContext<'a> {
-    /// For `fmu`: the plant simulation (the plant FMU instance, or the pure model).
-    pub plant_sim: Option<Box<dyn PlantSim + 'a>>,
+pub struct EndpointContext {
     /// For `emulated`: executable to start as the emulator (overrides hil.emulator.exe).
     pub emulator_exe: Option<PathBuf>,
     /// Number of samples of the run (sizes the emulator's buffers).
     pub n_samples: u64,
 }
 
-/// Build the endpoint that `--plant` and the scenario ask for.
-pub fn build_endpoint<'a>(
+/// Build the hardware endpoint that `--plant` and the scenario ask for (`emulated` or `comedi`;
+/// `fmu` has none: the plant FMU is a component of the system itself).
+pub fn build_endpoint(
     args: &PlantArgs,
     hil: &HilConfig,
-    ctx: EndpointContext<'a>,
-) -> anyhow::Result<Box<dyn PlantEndpoint + 'a>> {
+    ctx: EndpointContext,
+) -> anyhow::Result<Box<dyn PlantEndpoint>> {
     let cfg = args.apply(hil)?;
     build_endpoint_from_config(&cfg, ctx)
 }
 
 /// Build the endpoint of an already merged and validated configuration.
-pub fn build_endpoint_from_config<'a>(
-    cfg: &HilConfig,
-    ctx: EndpointContext<'a>,
-) -> anyhow::Result<Box<dyn PlantEndpoint + 'a>> {
+pub fn build_endpoint_from_config(cfg: &HilConfig, ctx: EndpointContext) -> anyhow::Result<Box<dyn PlantEndpoint>> {
     cfg.validate()?;
     Ok(match cfg.plant {
-        PlantKind::Fmu => {
-            let Some(sim) = ctx.plant_sim else {
-                bail!("--plant fmu needs the plant FMU instance (internal: none was passed)");
-            };
-            Box::new(SimEndpoint::new(sim, "plant FMU"))
-        }
+        PlantKind::Fmu => bail!("--plant fmu has no endpoint: the plant FMU is a component of the system"),
         PlantKind::Emulated => Box::new(emulator::EmulatedEndpoint::connect(cfg, ctx.emulator_exe.as_deref())?),
         PlantKind::Comedi => Box::new(comedi::ComediEndpoint::open(cfg)?),
     })

@@ -176,6 +176,96 @@ impl Percentiles {
     }
 }
 
+/// Durations in a fixed-size log-linear histogram (64 sub-buckets per power of two: better than
+/// 1.6 % resolution), so a run of any length keeps its latency statistics in 30 KiB. Percentiles
+/// are the upper edge of the bucket they fall in; the maximum is exact.
+#[derive(Clone)]
+pub struct LatencyHist {
+    counts: Box<[u64; Self::BUCKETS]>,
+    n: u64,
+    max: u64,
+}
+
+impl LatencyHist {
+    const SUB: u32 = 6;
+    // Exponents SUB..=63 after the exact first 2^SUB values.
+    const BUCKETS: usize = (64 - Self::SUB as usize + 1) << Self::SUB;
+
+    pub fn new() -> Self {
+        LatencyHist { counts: Box::new([0; Self::BUCKETS]), n: 0, max: 0 }
+    }
+
+    #[inline]
+    fn bucket(v: u64) -> usize {
+        if v < (1 << Self::SUB) {
+            return v as usize;
+        }
+        let e = 63 - v.leading_zeros(); // v in [2^e, 2^(e+1))
+        let sub = (v >> (e - Self::SUB)) & ((1 << Self::SUB) - 1);
+        (((e - Self::SUB + 1) << Self::SUB) as u64 + sub) as usize
+    }
+
+    /// The largest value of bucket `b`.
+    fn upper(b: usize) -> u64 {
+        let sub_n = 1usize << Self::SUB;
+        if b < sub_n {
+            return b as u64;
+        }
+        let e = (b >> Self::SUB) as u32 + Self::SUB - 1;
+        let sub = (b & (sub_n - 1)) as u64;
+        let lo = (1u64 << e) + (sub << (e - Self::SUB));
+        lo + (1u64 << (e - Self::SUB)) - 1
+    }
+
+    #[inline]
+    pub fn record(&mut self, ns: u64) {
+        self.counts[Self::bucket(ns)] += 1;
+        self.n += 1;
+        self.max = self.max.max(ns);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.n
+    }
+
+    /// Nearest-rank percentiles, as [`Percentiles::of`], to the bucket resolution.
+    pub fn percentiles(&self) -> Percentiles {
+        if self.n == 0 {
+            return Percentiles::default();
+        }
+        let q = |p: f64| {
+            let rank = ((p * self.n as f64).ceil() as u64).clamp(1, self.n);
+            let mut seen = 0u64;
+            for (b, &c) in self.counts.iter().enumerate() {
+                seen += c;
+                if seen >= rank {
+                    return Self::upper(b).min(self.max) as f64 / 1e3;
+                }
+            }
+            self.max as f64 / 1e3
+        };
+        Percentiles {
+            count: self.n,
+            median_us: q(0.5),
+            p99_us: q(0.99),
+            p999_us: q(0.999),
+            max_us: self.max as f64 / 1e3,
+        }
+    }
+}
+
+impl Default for LatencyHist {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl std::fmt::Debug for LatencyHist {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LatencyHist").field("n", &self.n).field("max", &self.max).finish()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -190,6 +280,31 @@ mod tests {
         assert_eq!(p.p999_us, 999.0);
         assert_eq!(p.max_us, 1000.0);
         assert_eq!(Percentiles::of(&[]).count, 0);
+    }
+
+    #[test]
+    fn histogram_percentiles_match_the_sorted_ones_to_the_bucket_width() {
+        // Exact below 64 ns; above, within one bucket (1/64 of the power of two).
+        let v: Vec<u64> = (1..=100_000u64).map(|i| (i * 7919) % 250_000 + 1).collect();
+        let mut h = LatencyHist::new();
+        for &x in &v {
+            h.record(x);
+        }
+        let (a, b) = (Percentiles::of(&v), h.percentiles());
+        assert_eq!(a.count, b.count);
+        assert_eq!(a.max_us, b.max_us);
+        for (x, y) in [(a.median_us, b.median_us), (a.p99_us, b.p99_us), (a.p999_us, b.p999_us)] {
+            assert!(y >= x && y <= x * (1.0 + 1.0 / 64.0) + 1e-3, "{x} vs {y}");
+        }
+        let mut s = LatencyHist::new();
+        for x in 0..64u64 {
+            s.record(x);
+        }
+        assert_eq!(s.percentiles().median_us, Percentiles::of(&(0..64).collect::<Vec<_>>()).median_us);
+        for b in 0..LatencyHist::BUCKETS - 1 {
+            assert_eq!(LatencyHist::bucket(LatencyHist::upper(b)), b, "bucket {b}");
+            assert_eq!(LatencyHist::bucket(LatencyHist::upper(b) + 1), b + 1, "bucket {b}");
+        }
     }
 
     #[test]

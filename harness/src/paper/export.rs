@@ -1,75 +1,93 @@
-//! `harness export-ssp`: the paper's 1 Hz FOSMC run as a self-contained SSP 1.0 file (the three
-//! FMUs in resources/, parameter values inline), for the harness and for OMSimulator (NOTES.md
-//! section 7).
+//! `harness export-ssp`: a scenario as a self-contained SSP 1.0 file (its FMUs in resources/,
+//! parameter values inline, the reference as a TrajectoryGenerator FMU), for the harness and for
+//! OMSimulator (NOTES.md section 7). The harness's own annotation carries the scheme, the time
+//! grid and the computation delay, so `harness run` of the SSP is the scenario's run sample for
+//! sample; OMSimulator ignores it and runs its own master (Jacobi), which for the paper suite's
+//! one sample of delay is the same loop.
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 
-use crate::fmu::{Fmu, LoadOptions, Value};
-use crate::master::{Connection, Experiment};
+use crate::experiment::prepare::trajectory_params;
+use crate::experiment::{parameter_value, Part, Prepared};
+use crate::fmu::{Fmu, LoadOptions};
 use crate::ssp::{describe, write_ssp, WriteComponent};
 
-/// Component order of the system: controller, plant, trajectory. In Gauss-Seidel order the
-/// trajectory goes last: its outputs after doStep(t, h) are the reference at t + h, so stepping it
-/// last hands the controller x_ref(t_k) at step k (first, it would hand it x_ref(t_k+1)).
-pub const COMPONENTS: [(&str, &str); 3] =
-    [("controller", "StageController"), ("plant", "PiezoStage"), ("trajectory", "TrajectoryGenerator")];
-
-/// The connections of the closed loop.
-pub fn connections() -> Vec<Connection> {
-    vec![
-        Connection::new("controller", "u", "plant", "u"),
-        Connection::new("plant", "x", "controller", "x_meas"),
-        Connection::new("trajectory", "x_ref", "controller", "x_ref"),
-        Connection::new("trajectory", "dx_ref", "controller", "dx_ref"),
-    ]
-}
-
-/// Write `out` (a .ssp). With `stage`, the plant gets the paper suite's stage options (flexure,
-/// noise, converters, mismatch; the computation delay has no place in an SSP and is left out);
-/// without, the plant FMU's defaults (the ideal nominal stage).
-pub fn export_ssp(out: &Path, fmu_dir: &Path, stage: Option<&super::StageOptions>, stop_time: f64) -> Result<PathBuf> {
-    super::ensure_fmus(fmu_dir)?;
-    let o = LoadOptions::default();
+/// Write `out` (a .ssp) for a prepared scenario. The reference becomes a TrajectoryGenerator
+/// (`trajectory_fmu`) when the scenario's is native; one it cannot express is an error.
+pub fn export_prepared(p: &Prepared, trajectory_fmu: &Path, out: &Path) -> Result<PathBuf> {
     let mut comps = Vec::new();
-    for (name, id) in COMPONENTS {
-        let path = fmu_dir.join(format!("{id}.fmu"));
-        let fmu = Fmu::load(&path, &o).with_context(|| format!("loading {}", path.display()))?;
-        let mut parameters: Vec<(String, Value)> = Vec::new();
-        let mut set = |fmu: &Fmu, n: &str, v: toml::Value| -> Result<()> {
-            parameters.push((n.to_string(), crate::scenario::parameter_value(fmu, name, n, &v)?));
-            Ok(())
-        };
-        match name {
-            "controller" => set(&fmu, "algorithm", "FOSMC".into())?,
-            "trajectory" => {
-                set(&fmu, "kind", "Sine".into())?;
-                set(&fmu, "amplitude", 18.0.into())?;
-                set(&fmu, "frequency", 1.0.into())?;
-                set(&fmu, "phase", (-std::f64::consts::FRAC_PI_2).into())?;
-                set(&fmu, "offset", 18.0.into())?;
+    let mut connections = p.connections.clone();
+    for (name, part) in &p.parts {
+        match part {
+            Part::Fmu { fmu, params } => {
+                comps.push(WriteComponent { name: name.clone(), fmu: fmu.clone(), parameters: params.clone() })
             }
-            _ => {
-                if let Some(st) = stage {
-                    let mut sc = super::stage_scenario_plant(st, &piezo_models::duhem::DuhemParams::nominal());
-                    for (n, v) in std::mem::take(&mut sc) {
-                        set(&fmu, &n, v)?;
+            Part::Reference(_) => {
+                let spec = p.reference_spec.as_ref().context("a native reference without its scenario spec")?;
+                let Some(tp) = trajectory_params(spec) else {
+                    bail!(
+                        "the reference {spec:?} has no TrajectoryGenerator equivalent (a sine, or the complex triangle \
+                         with its default vertices): it cannot go into an SSP"
+                    );
+                };
+                let fmu = Fmu::load(trajectory_fmu, &LoadOptions::default())
+                    .with_context(|| format!("loading {}", trajectory_fmu.display()))?;
+                let mut parameters = Vec::new();
+                for (n, v) in tp {
+                    parameters.push((n.to_string(), parameter_value(&fmu, name, n, &v)?));
+                }
+                // SSP names the reference component `trajectory`.
+                for c in &mut connections {
+                    for end in [&mut c.from, &mut c.to] {
+                        if end.0 == *name {
+                            end.0 = "trajectory".into();
+                        }
                     }
                 }
+                comps.push(WriteComponent { name: "trajectory".into(), fmu, parameters });
             }
         }
-        comps.push(WriteComponent { name: name.to_string(), fmu, parameters });
     }
-    let exp = Experiment::new(0.0, stop_time, 1e-4);
-    let ssd = describe("closed_loop", &comps, &connections(), &exp)?;
+    if p.hil.safety != crate::hil::SafetyConfig::default() {
+        eprintln!("warning: the scenario's [hil.safety] limits have no place in an SSP; `harness run` of it uses the defaults");
+    }
+    let ssd = describe("closed_loop", &comps, &connections, &p.experiment, p.scheme)?;
     let files: Vec<(String, PathBuf)> = comps
         .iter()
         .map(|c| (format!("resources/{}.fmu", c.fmu.model_identifier()), c.fmu.path().to_path_buf()))
         .collect();
     let refs: Vec<(&str, &Path)> = files.iter().map(|(s, p)| (s.as_str(), p.as_path())).collect();
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    write_ssp(out, &ssd, &refs)?;
+    // Through a temporary file and a rename: an existing .ssp is replaced only by a complete one.
+    let dir = out.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let tmp = tempfile::Builder::new().prefix(".export-").suffix(".ssp").tempfile_in(dir)?;
+    write_ssp(tmp.path(), &ssd, &refs)?;
+    tmp.as_file().set_permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644))?;
+    tmp.persist(out).with_context(|| format!("writing {}", out.display()))?;
     Ok(out.to_path_buf())
+}
+
+/// The paper suite's 1 Hz FOSMC run as a scenario (with the suite's stage, or the ideal nominal
+/// one), the default of `harness export-ssp`.
+pub fn paper_fosmc_scenario(
+    fmu_dir: &Path,
+    stage: Option<&super::StageOptions>,
+    stop_time: f64,
+) -> crate::experiment::Scenario {
+    let mut o = super::PaperOptions::new(Path::new("."));
+    o.fmu_dir = fmu_dir.to_path_buf();
+    if let Some(st) = stage {
+        o.stage = st.clone();
+    }
+    let mut s = super::stage_scenario(&o, &piezo_models::duhem::DuhemParams::nominal(), stop_time, 0.0);
+    if stage.is_none() {
+        s.plant = toml::Table::new();
+        s.delay_samples = 0;
+    }
+    s.name = Some("closed_loop".into());
+    s.origin = "the paper suite's 1 Hz FOSMC run".into();
+    s.controller.insert("algorithm".into(), "FOSMC".into());
+    s.reference = Some(crate::experiment::ReferenceSpec::paper_sine(1.0));
+    s
 }

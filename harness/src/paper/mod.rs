@@ -23,8 +23,10 @@ use piezo_models::duhem::DuhemParams;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::experiment::{
+    prepare, run_prepared, LoadedFmus, ReferenceSpec, RunOptions, RunOutput, RunSummary, Scenario,
+};
 use crate::hil::{PlantArgs, PlantKind};
-use crate::scenario::{prepare, run_prepared, LoadedFmus, ReferenceSpec, RunOptions, RunOutput, RunSummary, Scenario};
 
 /// The three controllers of Table 2, as the controller FMU's `algorithm` items.
 pub const CONTROLLERS: [&str; 3] = ["PID", "SMC", "FOSMC"];
@@ -147,7 +149,7 @@ fn base_model(params: Option<&Path>) -> Result<DuhemParams> {
     }
 }
 
-fn stage_scenario(o: &PaperOptions, model: &DuhemParams, duration: f64, payload_g: f64) -> Scenario {
+pub(crate) fn stage_scenario(o: &PaperOptions, model: &DuhemParams, duration: f64, payload_g: f64) -> Scenario {
     let st = &o.stage;
     let mut s = Scenario::new(duration, &o.out);
     s.fmu.plant = Some(o.fmu_dir.join("PiezoStage.fmu"));
@@ -223,6 +225,8 @@ impl SuiteRun {
 /// Everything the suite produced.
 pub struct SuiteResults {
     pub runs: Vec<SuiteRun>,
+    /// Runs not started because of SIGINT/SIGTERM.
+    pub skipped: Vec<String>,
     pub options: PaperOptions,
     pub endpoint: String,
     pub wall_s: f64,
@@ -251,8 +255,13 @@ pub fn ensure_fmus(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Run the suite (no files written).
-pub fn run_suite(o: &PaperOptions) -> Result<SuiteResults> {
+/// Most worker threads `--jobs` may ask for: 4 per core (more only adds overhead).
+pub fn max_jobs() -> usize {
+    4 * std::thread::available_parallelism().map_or(2, |n| n.get())
+}
+
+/// Run the suite; with `traces`, each run's trace streams to `traces/<id>.csv` under it.
+pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults> {
     let specs = suite(o)?;
     let first = specs.first().context("empty suite")?;
     // Resolve the endpoint once: hardware runs one experiment at a time.
@@ -271,22 +280,34 @@ pub fn run_suite(o: &PaperOptions) -> Result<SuiteResults> {
     } else {
         None
     };
-    let opts = RunOptions { handle_signals: !sim };
-    let one = |spec: &RunSpec| -> Result<RunOutput> {
+    if let Some(t) = traces.filter(|_| o.traces) {
+        std::fs::create_dir_all(t.join("traces")).with_context(|| format!("creating {}/traces", t.display()))?;
+    }
+    let one = |spec: &RunSpec| -> Result<Option<RunOutput>> {
+        // After SIGINT/SIGTERM the runs not started yet are skipped; the running ones stop.
+        if crate::hil::safety::SignalGuard::pending().is_some() {
+            return Ok(None);
+        }
         let p = prepare(&spec.scenario, &o.plant, Some(&fmus))?;
+        let opts = RunOptions {
+            handle_signals: true,
+            trace: traces.filter(|_| o.traces).map(|t| t.join("traces").join(format!("{}.csv", spec.id))),
+            keep_trace: o.traces,
+            progress: false,
+        };
         let out = run_prepared(&p, &opts).with_context(|| format!("paper run {}", spec.id))?;
         if let Some(b) = &bar {
             b.inc(1);
         }
-        Ok(out)
+        Ok(Some(out))
     };
     let t0 = Instant::now();
-    let (outputs, threads): (Vec<Result<RunOutput>>, usize) = if serial {
+    let (outputs, threads): (Vec<Result<Option<RunOutput>>>, usize) = if serial {
         (specs.iter().map(one).collect(), 1)
     } else {
         let mut b = rayon::ThreadPoolBuilder::new();
         if let Some(j) = o.jobs {
-            b = b.num_threads(j.max(1));
+            b = b.num_threads(j.clamp(1, max_jobs()));
         }
         let pool = b.build().context("starting the worker threads")?;
         let n = pool.current_num_threads();
@@ -297,12 +318,22 @@ pub fn run_suite(o: &PaperOptions) -> Result<SuiteResults> {
         b.finish_and_clear();
     }
     let mut runs = Vec::with_capacity(specs.len());
+    let mut skipped = Vec::new();
     for (spec, out) in specs.into_iter().zip(outputs) {
-        let output = out?;
-        runs.push(SuiteRun { spec, output });
+        match out? {
+            Some(output) => runs.push(SuiteRun { spec, output }),
+            None => skipped.push(spec.id),
+        }
     }
     let endpoint = runs.first().map(|r| r.output.summary.endpoint.clone()).unwrap_or_default();
-    Ok(SuiteResults { runs, options: o.clone(), endpoint, wall_s, threads })
+    Ok(SuiteResults { runs, skipped, options: o.clone(), endpoint, wall_s, threads })
+}
+
+impl SuiteResults {
+    /// Some run was interrupted or skipped.
+    pub fn partial(&self) -> bool {
+        !self.skipped.is_empty() || self.runs.iter().any(|r| r.output.summary.partial)
+    }
 }
 
 /// One row of table2.csv (exact columns `controller,frequency_hz,rms_um,max_pct,ma_um`).
@@ -368,9 +399,9 @@ pub fn chattering_csv(r: &SuiteResults) -> String {
     s
 }
 
-/// Write every output file into `o.out`; returns the files written.
-pub fn write_outputs(r: &SuiteResults) -> Result<Vec<PathBuf>> {
-    let dir = &r.options.out;
+/// Write every output file (tables, runs.json, figures, report) into `dir` (the traces were
+/// streamed there by the runs); returns the files written.
+pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut written = Vec::new();
     let put = |written: &mut Vec<PathBuf>, name: &str, text: &str| -> Result<()> {
@@ -395,15 +426,11 @@ pub fn write_outputs(r: &SuiteResults) -> Result<Vec<PathBuf>> {
         })
         .collect();
     let json = serde_json::json!({ "stage": r.options.stage, "quick": r.options.quick,
-        "endpoint": r.endpoint, "runs": runs });
+        "endpoint": r.endpoint, "partial": r.partial(), "skipped": r.skipped, "runs": runs });
     put(&mut written, "runs.json", &serde_json::to_string_pretty(&json)?)?;
     if r.options.traces {
-        let tdir = dir.join("traces");
-        std::fs::create_dir_all(&tdir).with_context(|| format!("creating {}", tdir.display()))?;
         for x in &r.runs {
-            let p = tdir.join(format!("{}.csv", x.spec.id));
-            x.output.recording().write_csv(&p)?;
-            written.push(p);
+            written.push(dir.join("traces").join(format!("{}.csv", x.spec.id)));
         }
         written.extend(plot::write_figures(r, dir)?);
     }
@@ -411,13 +438,29 @@ pub fn write_outputs(r: &SuiteResults) -> Result<Vec<PathBuf>> {
     Ok(written)
 }
 
-/// The whole job of `harness paper`: FMUs, suite, files. Returns the results.
+/// The whole job of `harness paper`: FMUs, suite, files (built aside and swapped into
+/// `o.out`). Returns the results.
 pub fn run_paper(o: &PaperOptions) -> Result<SuiteResults> {
     if o.jobs == Some(0) {
         bail!("--jobs must be at least 1");
     }
     ensure_fmus(&o.fmu_dir)?;
-    let r = run_suite(o)?;
-    write_outputs(&r)?;
+    let dir = crate::util::ResultDir::create(&o.out)?;
+    let r = run_suite(o, Some(dir.path()))?;
+    write_outputs(&r, dir.path())?;
+    let stopped = if r.partial() {
+        format!(
+            "interrupted: {} of {} runs complete, {} skipped",
+            r.runs.iter().filter(|x| !x.output.summary.partial).count(),
+            r.runs.len() + r.skipped.len(),
+            r.skipped.len()
+        )
+    } else {
+        "completed".into()
+    };
+    dir.commit(serde_json::json!({
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "stopped": stopped,
+    }))?;
     Ok(r)
 }

@@ -7,7 +7,6 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::{Group, SuiteResults, SuiteRun, CONTROLLERS, FREQUENCIES, PAYLOADS_G};
-use crate::closed_loop::Trace;
 
 const REF: RGBColor = RGBColor(0, 0, 0);
 
@@ -97,6 +96,25 @@ fn lines(
     Ok(())
 }
 
+/// The columns the figures draw, from a run's trace kept in memory.
+struct Trace {
+    time: Vec<f64>,
+    x_ref: Vec<f64>,
+    x_meas: Vec<f64>,
+    u: Vec<f64>,
+    sigma: Vec<f64>,
+}
+
+impl Trace {
+    fn of(r: &SuiteRun) -> Trace {
+        let col = |n: &str| r.output.recording().and_then(|rec| rec.column(n)).unwrap_or_default();
+        Trace { time: col("time"), x_ref: col("x_ref"), x_meas: col("x_meas"), u: col("u"), sigma: col("sigma") }
+    }
+    fn len(&self) -> usize {
+        self.time.len().min(self.x_ref.len()).min(self.x_meas.len())
+    }
+}
+
 /// Samples of a trace column within [a, b].
 fn pick(tr: &Trace, col: &[f64], a: f64, b: f64) -> Vec<(f64, f64)> {
     tr.time.iter().zip(col).filter(|(t, _)| **t >= a && **t <= b).map(|(t, v)| (*t, *v)).collect()
@@ -125,7 +143,7 @@ fn sine_figure(runs: &[&SuiteRun], f: f64, fig: u32, path: &Path) -> Result<Path
         let s0 = runs[0].summary();
         // At most three periods of the metric window, so a 100 Hz sine stays readable.
         let (a, b) = (s0.window_start_s, s0.window_end_s.min(s0.window_start_s + 3.0 / f));
-        let tr0 = &runs[0].output.report.trace;
+        let tr0 = &Trace::of(runs[0]);
         let mut track = vec![Series { label: "x_d".into(), color: REF, points: pick(tr0, &tr0.x_ref, a, b) }];
         let mut errs = Vec::new();
         let mut us = Vec::new();
@@ -133,7 +151,7 @@ fn sine_figure(runs: &[&SuiteRun], f: f64, fig: u32, path: &Path) -> Result<Path
         // The zoom: 5 ms from a quarter period into the window (steepest part of the sine).
         let za = a + 0.25 / f;
         for r in runs {
-            let tr = &r.output.report.trace;
+            let tr = &Trace::of(r);
             let c = color(r.spec.controller);
             let l = r.spec.controller.to_string();
             track.push(Series { label: l.clone(), color: c, points: pick(tr, &tr.x_meas, a, b) });
@@ -230,11 +248,11 @@ fn triangle_figure(r: &SuiteResults, path: &Path) -> Result<Option<PathBuf>> {
         let panels = root.split_evenly((3, 1));
         let s0 = first.summary();
         let (a, b) = (s0.window_start_s, s0.window_end_s);
-        let tr0 = &first.output.report.trace;
+        let tr0 = &Trace::of(first);
         let mut track = vec![Series { label: "x_d".into(), color: REF, points: pick(tr0, &tr0.x_ref, a, b) }];
         let (mut errs, mut sig) = (Vec::new(), Vec::new());
         for x in &runs {
-            let tr = &x.output.report.trace;
+            let tr = &Trace::of(x);
             let c = color(x.spec.controller);
             let l = x.spec.controller.to_string();
             track.push(Series { label: l.clone(), color: c, points: pick(tr, &tr.x_meas, a, b) });

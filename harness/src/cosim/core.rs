@@ -1,0 +1,1140 @@
+//! Planning (names to buffer slots, the order, the hooks) and the loop of [`super`]: the one place
+//! a run is initialised and stepped.
+use std::collections::HashMap;
+
+use crate::endpoint::{PlantFault, StartInfo};
+use crate::fmu::{Causality, FmuError, VarType, Variable};
+use crate::hil::rt::RtGuard;
+use crate::hil::safety::{SafetyConfig, SignalGuard, StuckMonitor};
+use crate::record::{Column, ColumnKind, Columns, RecordError, RecordOutput, Recorder};
+
+use super::hooks::{safe_ramp, LoopMetrics, MetricsAcc, Pacer, SafeStateLog, TimingReport};
+use super::slave::{CallFailure, EndpointSlave, FmuIo, FmuSlave, NativeSlave, Slave};
+use super::{End, RunSpec, Scheme, System, TimeGrid, Unit, VarRef};
+
+/// Why a run could not start (a run that started ends in a [`Report`], faults included).
+#[derive(Debug, thiserror::Error)]
+pub enum CoreError {
+    #[error("{0}")]
+    Config(String),
+    #[error("component '{component}': {source}")]
+    Setup { component: String, source: Box<FmuError> },
+    #[error("component '{component}': {call} failed during initialisation: {message}")]
+    Init { component: String, call: &'static str, message: String },
+    #[error("{0}")]
+    Record(#[from] RecordError),
+}
+
+/// Everything a run produced.
+#[derive(Debug)]
+pub struct Report {
+    pub end: End,
+    /// Steps completed, of `planned_steps`.
+    pub steps: u64,
+    pub planned_steps: u64,
+    /// Time of the last complete communication point.
+    pub t_last: f64,
+    /// The recorded columns (without time) and where the rows went.
+    pub columns: Vec<Column>,
+    pub record: RecordOutput,
+    pub metrics: Option<LoopMetrics>,
+    pub timing: TimingReport,
+    /// The plant endpoint's safe-state ramp, when one ran.
+    pub safe_state: Option<SafeStateLog>,
+    /// The plant endpoint ("plant FMU" when the plant is a simulation).
+    pub endpoint: String,
+    pub endpoint_stats: Vec<(String, u64)>,
+    /// Component names in execution order.
+    pub order: Vec<String>,
+    /// Planning notes (an algebraic loop broken by declaration order) and terminate problems.
+    pub warnings: Vec<String>,
+    /// Seconds spent stepping (from the first step to the last row).
+    pub loop_s: f64,
+    /// The last value of every Real output the loop read, by (component, variable).
+    pub final_outputs: Vec<((String, String), f64)>,
+}
+
+impl Report {
+    /// The last value of a Real output the loop read.
+    pub fn final_value(&self, component: &str, variable: &str) -> Option<f64> {
+        self.final_outputs.iter().find(|((c, v), _)| c == component && v == variable).map(|(_, x)| *x)
+    }
+}
+
+/// A port of a component, as the planner sees it.
+#[derive(Debug, Clone)]
+struct Port {
+    name: String,
+    /// FMU value reference, or the port's index for natives and endpoints.
+    key: u32,
+    ty: VarType,
+    causality: Causality,
+    /// An output without direct feedthrough (`dependencies=""`); natives and endpoints have none.
+    no_feedthrough: bool,
+    /// FMU variable (start values, constants).
+    var: Option<Variable>,
+    /// Native input start.
+    start: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum Buf {
+    Real,
+    Int,
+    Bool,
+}
+
+fn buf_of(ty: VarType) -> Option<Buf> {
+    match ty {
+        VarType::Real => Some(Buf::Real),
+        VarType::Integer | VarType::Enumeration => Some(Buf::Int),
+        VarType::Boolean => Some(Buf::Bool),
+        VarType::String => None,
+    }
+}
+
+/// Where a recorded or monitored value is read from.
+#[derive(Debug, Clone, Copy)]
+enum Src {
+    OutReal(usize),
+    OutInt(usize),
+    OutBool(usize),
+    InReal(usize, usize),
+    InInt(usize, usize),
+    InBool(usize, usize),
+    Const(f64),
+}
+
+/// A delay line of d samples (a ring; no allocation in the loop).
+#[derive(Debug, Clone)]
+struct DelayLine {
+    ring: Vec<f64>,
+    i: usize,
+}
+
+impl DelayLine {
+    #[inline]
+    fn push(&mut self, v: f64) -> f64 {
+        let out = std::mem::replace(&mut self.ring[self.i], v);
+        self.i += 1;
+        if self.i == self.ring.len() {
+            self.i = 0;
+        }
+        out
+    }
+}
+
+/// A hook on a Real input: delay, then the actuation limit (clamp and slew around the last value).
+#[derive(Debug, Clone)]
+struct Hook {
+    j: usize,
+    delay: Option<DelayLine>,
+    limit: bool,
+    prev: f64,
+}
+
+/// One component's exchange plan and buffers.
+#[derive(Debug, Default)]
+struct Io {
+    in_real: Vec<f64>,
+    /// Index into the shared output buffer, or `KEEP` (an unconnected native input).
+    in_real_src: Vec<usize>,
+    in_int: Vec<i32>,
+    in_int_src: Vec<usize>,
+    in_bool: Vec<i32>,
+    in_bool_src: Vec<usize>,
+    out_real: (usize, usize),
+    out_int: (usize, usize),
+    out_bool: (usize, usize),
+    hooks: Vec<Hook>,
+    /// Gauss-Seidel: a later component reads an output in the same step.
+    read_after: bool,
+    /// Anything to set at all.
+    has_inputs: bool,
+}
+
+const KEEP: usize = usize::MAX;
+
+struct Plan {
+    names: Vec<String>,
+    slaves: Vec<Slave>,
+    io: Vec<Io>,
+    order: Vec<usize>,
+    real: Vec<f64>,
+    int: Vec<i32>,
+    boolean: Vec<i32>,
+    columns: Vec<Column>,
+    col_src: Vec<Src>,
+    /// Unconnected FMU inputs that are recorded: read once after initialisation.
+    constants: Vec<(usize, usize, Variable)>,
+    /// (component, variable) of each Real output slot.
+    real_names: Vec<(String, String)>,
+    warnings: Vec<String>,
+    /// Closed loop: the plant component, its measurement slot and actuation input.
+    plant: Option<usize>,
+    controller: Option<usize>,
+    measurement: Option<usize>,
+    actuation: Option<(usize, usize)>,
+    metric_src: Option<(Src, Src, Src, Option<Src>)>,
+}
+
+fn cfg(msg: String) -> CoreError {
+    CoreError::Config(msg)
+}
+
+fn ports_of(unit: &Unit) -> Vec<Port> {
+    match unit {
+        Unit::Fmu { fmu, .. } => fmu
+            .variables()
+            .iter()
+            .map(|v| Port {
+                name: v.name.clone(),
+                key: v.vr,
+                ty: v.ty,
+                causality: v.causality,
+                no_feedthrough: v.has_no_feedthrough(),
+                var: Some(v.clone()),
+                start: 0.0,
+            })
+            .collect(),
+        Unit::Native(m) => m
+            .ports()
+            .into_iter()
+            .enumerate()
+            .map(|(i, p)| Port {
+                name: p.name.to_string(),
+                key: i as u32,
+                ty: VarType::Real,
+                causality: if p.input { Causality::Input } else { Causality::Output },
+                no_feedthrough: true,
+                var: None,
+                start: p.start,
+            })
+            .collect(),
+        Unit::Endpoint(_) => vec![
+            Port {
+                name: "u".into(),
+                key: 0,
+                ty: VarType::Real,
+                causality: Causality::Input,
+                no_feedthrough: true,
+                var: None,
+                start: 0.0,
+            },
+            Port {
+                name: "x".into(),
+                key: 1,
+                ty: VarType::Real,
+                causality: Causality::Output,
+                no_feedthrough: true,
+                var: None,
+                start: 0.0,
+            },
+        ],
+    }
+}
+
+fn suggest(name: &str, options: &[&str]) -> String {
+    let mut best: Vec<(usize, &str)> = options.iter().map(|o| (strsim_distance(name, o), *o)).collect();
+    best.sort();
+    match best.first() {
+        Some((d, o)) if *d <= 2.max(name.len() / 3) => format!(" (did you mean '{o}'?)"),
+        _ => String::new(),
+    }
+}
+
+fn strsim_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut cur = vec![i + 1; b.len() + 1];
+        for (j, cb) in b.iter().enumerate() {
+            cur[j + 1] = (prev[j] + (ca != *cb) as usize).min(prev[j + 1] + 1).min(cur[j] + 1);
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
+/// Resolve names, order the components, lay out the buffers and instantiate.
+fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
+    let n = system.components.len();
+    if n == 0 {
+        return Err(cfg("the system has no components".into()));
+    }
+    let mut index = HashMap::new();
+    for (i, c) in system.components.iter().enumerate() {
+        if index.insert(c.name.clone(), i).is_some() {
+            return Err(cfg(format!("two components are named '{}'", c.name)));
+        }
+    }
+    let names: Vec<String> = system.components.iter().map(|c| c.name.clone()).collect();
+    let comp = |name: &str| -> Result<usize, CoreError> {
+        index.get(name).copied().ok_or_else(|| {
+            let opts: Vec<&str> = names.iter().map(String::as_str).collect();
+            cfg(format!("no component named '{name}'{} (components: {})", suggest(name, &opts), opts.join(", ")))
+        })
+    };
+    let ports: Vec<Vec<Port>> = system.components.iter().map(|c| ports_of(&c.unit)).collect();
+    let port = |i: usize, name: &str| -> Result<&Port, CoreError> {
+        ports[i].iter().find(|p| p.name == name).ok_or_else(|| {
+            let opts: Vec<&str> = ports[i].iter().map(|p| p.name.as_str()).collect();
+            let what = match &system.components[i].unit {
+                Unit::Fmu { fmu, .. } => format!(" ({})", fmu.path().display()),
+                _ => String::new(),
+            };
+            cfg(format!("component '{}'{what}: no variable named '{name}'{}", names[i], suggest(name, &opts)))
+        })
+    };
+
+    // Connections.
+    struct Conn {
+        a: usize,
+        pa: Port,
+        b: usize,
+        pb: Port,
+        delay: u32,
+    }
+    let mut conns = Vec::new();
+    let mut fed: HashMap<(usize, String), String> = HashMap::new();
+    let mut edges = vec![Vec::new(); n];
+    let mut indeg = vec![0usize; n];
+    for c in &system.connections {
+        let label = format!("connection {}.{} -> {}.{}", c.from.0, c.from.1, c.to.0, c.to.1);
+        let (a, b) = (comp(&c.from.0)?, comp(&c.to.0)?);
+        let (pa, pb) = (port(a, &c.from.1)?.clone(), port(b, &c.to.1)?.clone());
+        let (ba, bb) = (buf_of(pa.ty), buf_of(pb.ty));
+        if ba.is_none() || ba != bb {
+            return Err(cfg(format!("{label}: cannot connect a {} to a {}", pa.ty, pb.ty)));
+        }
+        if !matches!(pa.causality, Causality::Output) {
+            return Err(cfg(format!("{label}: the source is not an output (causality {:?})", pa.causality)));
+        }
+        if pb.causality != Causality::Input {
+            return Err(cfg(format!("{label}: the target is not an input (causality {:?})", pb.causality)));
+        }
+        if c.delay > 0 && bb != Some(Buf::Real) {
+            return Err(cfg(format!("{label}: only Real connections can be delayed")));
+        }
+        if c.delay > 100_000 {
+            return Err(cfg(format!("{label}: a delay of {} steps is more than 100000", c.delay)));
+        }
+        if let Some(prev) = fed.insert((b, pb.name.clone()), format!("{}.{}", c.from.0, c.from.1)) {
+            return Err(cfg(format!(
+                "input {}.{} is connected twice (from {prev} and {}.{})",
+                c.to.0, c.to.1, c.from.0, c.from.1
+            )));
+        }
+        // A source with direct feedthrough must run (and be read) before its target.
+        if a != b && !pa.no_feedthrough && !edges[a].contains(&b) {
+            edges[a].push(b);
+            indeg[b] += 1;
+        }
+        conns.push(Conn { a, pa, b, pb, delay: c.delay });
+    }
+    let mut warnings = Vec::new();
+    let order = topological_order(&names, &edges, &mut indeg, &mut warnings);
+    let pos: Vec<usize> = {
+        let mut p = vec![0; n];
+        for (k, &c) in order.iter().enumerate() {
+            p[c] = k;
+        }
+        p
+    };
+
+    // Closed-loop roles.
+    let cl = spec.closed_loop.as_ref();
+    let (mut plant, mut controller) = (None, None);
+    let mut meas_ref: Option<(usize, Port)> = None;
+    let mut act_ref: Option<(usize, Port)> = None;
+    if let Some(cl) = cl {
+        let p = comp(&cl.actuation.0)?;
+        let a = port(p, &cl.actuation.1)?.clone();
+        if a.causality != Causality::Input || a.ty != VarType::Real {
+            return Err(cfg(format!("the actuation {}.{} must be a Real input", cl.actuation.0, cl.actuation.1)));
+        }
+        let m = comp(&cl.measurement.0)?;
+        let x = port(m, &cl.measurement.1)?.clone();
+        if x.causality != Causality::Output || x.ty != VarType::Real {
+            return Err(cfg(format!(
+                "the measurement {}.{} must be a Real output",
+                cl.measurement.0, cl.measurement.1
+            )));
+        }
+        plant = Some(p);
+        controller = Some(comp(&cl.controller)?);
+        act_ref = Some((p, a));
+        meas_ref = Some((m, x));
+    }
+
+    // Requested columns.
+    let single = n == 1;
+    let col_name = |i: usize, v: &str| if single { v.to_owned() } else { format!("{}.{}", names[i], v) };
+    let mut want_cols: Vec<(String, usize, Port)> = Vec::new();
+    match &spec.record.columns {
+        _ if !spec.record.records() => {}
+        Columns::None => {}
+        Columns::Outputs | Columns::InputsAndOutputs => {
+            let with_inputs = spec.record.columns == Columns::InputsAndOutputs;
+            for (i, ps) in ports.iter().enumerate() {
+                for p in ps {
+                    let take = p.causality == Causality::Output || (with_inputs && p.causality == Causality::Input);
+                    if take && p.ty != VarType::String {
+                        want_cols.push((col_name(i, &p.name), i, p.clone()));
+                    }
+                }
+            }
+        }
+        Columns::List(list) => {
+            let mut seen = std::collections::HashSet::new();
+            for (name, (cn, vn)) in list {
+                if !seen.insert(name.clone()) {
+                    return Err(cfg(format!("column '{name}' is recorded twice")));
+                }
+                let i = comp(cn)?;
+                let p = port(i, vn)?.clone();
+                if p.ty == VarType::String {
+                    return Err(cfg(format!("cannot record String variable {cn}.{vn}")));
+                }
+                if !matches!(p.causality, Causality::Input | Causality::Output) {
+                    return Err(cfg(format!(
+                        "{cn}.{vn} is a {:?}, not an input or output: only inputs and outputs change during a run",
+                        p.causality
+                    )));
+                }
+                want_cols.push((name.clone(), i, p));
+            }
+        }
+    }
+    let metric_refs = match cl.and_then(|c| c.metrics.as_ref()) {
+        Some(m) => {
+            let r = |v: &VarRef| -> Result<(usize, Port), CoreError> {
+                let i = comp(&v.0)?;
+                Ok((i, port(i, &v.1)?.clone()))
+            };
+            Some((r(&m.reference)?, r(&m.measured)?, m.sigma.as_ref().map(r).transpose()?))
+        }
+        None => None,
+    };
+
+    // Outputs to read per component: connection sources, recorded outputs, monitored ones; all
+    // ports of natives and endpoints.
+    let mut fetch: Vec<Vec<Port>> = vec![Vec::new(); n];
+    let want = |fetch: &mut Vec<Vec<Port>>, i: usize, p: &Port| {
+        if p.causality == Causality::Output && !fetch[i].iter().any(|f| f.key == p.key && buf_of(f.ty) == buf_of(p.ty))
+        {
+            fetch[i].push(p.clone());
+        }
+    };
+    for (i, c) in system.components.iter().enumerate() {
+        if !matches!(c.unit, Unit::Fmu { .. }) {
+            for p in ports[i].iter().filter(|p| p.causality == Causality::Output) {
+                want(&mut fetch, i, p);
+            }
+        }
+    }
+    for c in &conns {
+        want(&mut fetch, c.a, &c.pa);
+    }
+    for (_, i, p) in &want_cols {
+        want(&mut fetch, *i, p);
+    }
+    if let Some((m, x)) = &meas_ref {
+        want(&mut fetch, *m, x);
+    }
+    if let Some((_, _, Some((i, p)))) = &metric_refs {
+        want(&mut fetch, *i, p);
+    }
+
+    let mut io: Vec<Io> = (0..n).map(|_| Io::default()).collect();
+    let mut fmu_io: Vec<FmuIo> = vec![FmuIo::default(); n];
+    let mut slot: HashMap<(usize, Buf, u32), usize> = HashMap::new();
+    let (mut nr, mut ni, mut nb) = (0usize, 0usize, 0usize);
+    let mut real_names = Vec::new();
+    for (i, vars) in fetch.iter().enumerate() {
+        let (r0, i0, b0) = (nr, ni, nb);
+        // Natives fill all outputs in port order: keep that order.
+        for p in vars {
+            let b = buf_of(p.ty).expect("String ports are not fetched");
+            let at = match b {
+                Buf::Real => {
+                    fmu_io[i].out_real.push(p.key);
+                    real_names.push((names[i].clone(), p.name.clone()));
+                    nr += 1;
+                    nr - 1
+                }
+                Buf::Int => {
+                    fmu_io[i].out_int.push(p.key);
+                    ni += 1;
+                    ni - 1
+                }
+                Buf::Bool => {
+                    fmu_io[i].out_bool.push(p.key);
+                    nb += 1;
+                    nb - 1
+                }
+            };
+            slot.insert((i, b, p.key), at);
+        }
+        io[i].out_real = (r0, nr);
+        io[i].out_int = (i0, ni);
+        io[i].out_bool = (b0, nb);
+    }
+
+    // Inputs per component: FMUs set their connected inputs; natives all inputs in port order.
+    let mut in_slot: HashMap<(usize, Buf, u32), usize> = HashMap::new();
+    for (i, c) in system.components.iter().enumerate() {
+        if !matches!(c.unit, Unit::Fmu { .. }) {
+            for p in ports[i].iter().filter(|p| p.causality == Causality::Input) {
+                in_slot.insert((i, Buf::Real, p.key), io[i].in_real.len());
+                io[i].in_real.push(p.start);
+                io[i].in_real_src.push(KEEP);
+            }
+        }
+    }
+    for c in &conns {
+        let bt = buf_of(c.pa.ty).expect("checked");
+        let src = slot[&(c.a, bt, c.pa.key)];
+        let d = &mut io[c.b];
+        let j = match bt {
+            Buf::Real => match in_slot.get(&(c.b, bt, c.pb.key)) {
+                Some(&j) => {
+                    d.in_real_src[j] = src;
+                    j
+                }
+                None => {
+                    fmu_io[c.b].in_real.push(c.pb.key);
+                    d.in_real.push(0.0);
+                    d.in_real_src.push(src);
+                    in_slot.insert((c.b, bt, c.pb.key), d.in_real.len() - 1);
+                    d.in_real.len() - 1
+                }
+            },
+            Buf::Int => {
+                fmu_io[c.b].in_int.push(c.pb.key);
+                d.in_int.push(0);
+                d.in_int_src.push(src);
+                in_slot.insert((c.b, bt, c.pb.key), d.in_int.len() - 1);
+                d.in_int.len() - 1
+            }
+            Buf::Bool => {
+                fmu_io[c.b].in_bool.push(c.pb.key);
+                d.in_bool.push(0);
+                d.in_bool_src.push(src);
+                in_slot.insert((c.b, bt, c.pb.key), d.in_bool.len() - 1);
+                d.in_bool.len() - 1
+            }
+        };
+        if c.delay > 0 {
+            d.hooks.push(Hook {
+                j,
+                delay: Some(DelayLine { ring: vec![0.0; c.delay as usize], i: 0 }),
+                limit: false,
+                prev: 0.0,
+            });
+        }
+        // Gauss-Seidel: a component read by a later one in the same step is read after its step
+        // (endpoints always at the sample instant).
+        if spec.scheme == Scheme::GaussSeidel
+            && pos[c.b] > pos[c.a]
+            && !matches!(system.components[c.a].unit, Unit::Endpoint(_))
+        {
+            io[c.a].read_after = true;
+        }
+    }
+    let mut actuation = None;
+    if let (Some(cl), Some((p, a))) = (cl, &act_ref) {
+        let j = match in_slot.get(&(*p, Buf::Real, a.key)) {
+            Some(&j) => j,
+            None => return Err(cfg(format!("the actuation {}.{} is not connected", cl.actuation.0, cl.actuation.1))),
+        };
+        if cl.limit_actuation {
+            match io[*p].hooks.iter_mut().find(|h| h.j == j) {
+                Some(h) => h.limit = true,
+                None => io[*p].hooks.push(Hook { j, delay: None, limit: true, prev: 0.0 }),
+            }
+        }
+        actuation = Some((*p, j));
+    }
+    for d in &mut io {
+        d.has_inputs = !d.in_real.is_empty() || !d.in_int.is_empty() || !d.in_bool.is_empty();
+    }
+
+    // Column sources.
+    let mut constants = Vec::new();
+    let src_of = |i: usize, p: &Port, constants: &mut Vec<(usize, usize, Variable)>, k: usize| -> Src {
+        let b = buf_of(p.ty).expect("no String");
+        if p.causality == Causality::Output {
+            let s = slot[&(i, b, p.key)];
+            return match b {
+                Buf::Real => Src::OutReal(s),
+                Buf::Int => Src::OutInt(s),
+                Buf::Bool => Src::OutBool(s),
+            };
+        }
+        match in_slot.get(&(i, b, p.key)) {
+            Some(&j) => match b {
+                Buf::Real => Src::InReal(i, j),
+                Buf::Int => Src::InInt(i, j),
+                Buf::Bool => Src::InBool(i, j),
+            },
+            None => {
+                if let Some(v) = &p.var {
+                    constants.push((k, i, v.clone()));
+                }
+                Src::Const(p.start)
+            }
+        }
+    };
+    let mut columns = Vec::new();
+    let mut col_src = Vec::new();
+    for (k, (name, i, p)) in want_cols.iter().enumerate() {
+        col_src.push(src_of(*i, p, &mut constants, k));
+        columns.push(Column {
+            name: name.clone(),
+            kind: match p.ty {
+                VarType::Boolean => ColumnKind::Boolean,
+                VarType::Integer | VarType::Enumeration => ColumnKind::Integer,
+                _ => ColumnKind::Real,
+            },
+        });
+    }
+    let mut scratch = Vec::new();
+    let measurement = meas_ref.as_ref().map(|(m, x)| slot[&(*m, Buf::Real, x.key)]);
+    let metric_src = match (&metric_refs, actuation) {
+        (Some((r, m, s)), Some((p, j))) => {
+            let rs = src_of(r.0, &r.1, &mut scratch, 0);
+            let ms = src_of(m.0, &m.1, &mut scratch, 0);
+            let ss = s.as_ref().map(|s| src_of(s.0, &s.1, &mut scratch, 0));
+            Some((rs, ms, Src::InReal(p, j), ss))
+        }
+        _ => None,
+    };
+    if !scratch.is_empty() {
+        return Err(cfg("the metrics' reference and measurement must be connected inputs or outputs".into()));
+    }
+
+    // Instantiate (on an error the ones made so far are dropped: terminated and freed).
+    let mut slaves = Vec::with_capacity(n);
+    for (i, c) in system.components.into_iter().enumerate() {
+        slaves.push(match c.unit {
+            Unit::Fmu { fmu, start_values } => {
+                let list = resolve_start_values(&fmu, &names[i], &start_values)?;
+                let inst = fmu
+                    .instantiate(&names[i])
+                    .map_err(|e| CoreError::Setup { component: names[i].clone(), source: Box::new(e) })?;
+                Slave::Fmu(Box::new(FmuSlave { inst, io: std::mem::take(&mut fmu_io[i]), start_values: list }))
+            }
+            Unit::Native(model) => Slave::Native(NativeSlave { model }),
+            Unit::Endpoint(ep) => Slave::Endpoint(EndpointSlave { ep, u: 0.0, started: false }),
+        });
+    }
+
+    Ok(Plan {
+        names,
+        slaves,
+        io,
+        order,
+        real: vec![0.0; nr],
+        int: vec![0; ni],
+        boolean: vec![0; nb],
+        columns,
+        col_src,
+        constants,
+        real_names,
+        warnings,
+        plant,
+        controller,
+        measurement,
+        actuation,
+        metric_src,
+    })
+}
+
+/// Start values by name, checked against the description (type, and settable before
+/// initialisation).
+fn resolve_start_values(
+    fmu: &crate::fmu::Fmu,
+    component: &str,
+    start_values: &[(String, crate::fmu::Value)],
+) -> Result<Vec<(Variable, crate::fmu::Value)>, CoreError> {
+    let mut list = Vec::new();
+    for (name, value) in start_values {
+        let v =
+            fmu.variable(name).map_err(|e| CoreError::Setup { component: component.into(), source: Box::new(e) })?;
+        let value = coerce(v, *value)
+            .ok_or_else(|| cfg(format!("{component}.{name}: a {} variable cannot take the value {value:?}", v.ty)))?;
+        if !v.settable_before_init() {
+            return Err(cfg(format!(
+                "{component}.{name} cannot be given a start value (causality {:?}, initial {:?})",
+                v.causality,
+                v.effective_initial()
+            )));
+        }
+        list.push((v.clone(), value));
+    }
+    Ok(list)
+}
+
+/// One FMU instance initialised alone by the core's sequence for a component (setup, start
+/// values, enter and exit initialisation), for code that drives an instance itself: the emulated
+/// DAQ card's plant.
+pub fn initialized_instance(
+    fmu: &crate::fmu::Fmu,
+    name: &str,
+    start_values: &[(String, crate::fmu::Value)],
+    t0: f64,
+) -> Result<crate::fmu::Instance, CoreError> {
+    let list = resolve_start_values(fmu, name, start_values)?;
+    let inst = fmu.instantiate(name).map_err(|e| CoreError::Setup { component: name.into(), source: Box::new(e) })?;
+    let mut s = Slave::Fmu(Box::new(FmuSlave { inst, io: FmuIo::default(), start_values: list }));
+    let init = |f: CallFailure| CoreError::Init { component: name.into(), call: f.call, message: f.message };
+    s.setup(t0, None).map_err(init)?;
+    s.enter_init().map_err(init)?;
+    s.exit_init(t0).map_err(init)?;
+    let Slave::Fmu(f) = s else { return Err(cfg(format!("{name}: not an FMU component"))) };
+    Ok(f.inst)
+}
+
+fn coerce(v: &Variable, value: crate::fmu::Value) -> Option<crate::fmu::Value> {
+    use crate::fmu::Value;
+    match (v.ty, value) {
+        (VarType::Real, Value::Real(_)) => Some(value),
+        (VarType::Real, Value::Integer(i)) => Some(Value::Real(i as f64)),
+        (VarType::Integer | VarType::Enumeration, Value::Integer(_)) => Some(value),
+        (VarType::Integer | VarType::Enumeration, Value::Real(r)) if r.fract() == 0.0 && r.abs() < 2.2e9 => {
+            Some(Value::Integer(r as i32))
+        }
+        (VarType::Boolean, Value::Boolean(_)) => Some(value),
+        _ => None,
+    }
+}
+
+/// Kahn's algorithm over the feedthrough edges; ready components in declaration order. A cycle
+/// left over (an algebraic loop with feedthrough both ways) is broken in declaration order.
+fn topological_order(
+    names: &[String],
+    edges: &[Vec<usize>],
+    indeg: &mut [usize],
+    warnings: &mut Vec<String>,
+) -> Vec<usize> {
+    let n = names.len();
+    let mut done = vec![false; n];
+    let mut order = Vec::with_capacity(n);
+    while order.len() < n {
+        let i = match (0..n).find(|&i| !done[i] && indeg[i] == 0) {
+            Some(i) => i,
+            None => {
+                let rest: Vec<&str> = (0..n).filter(|&i| !done[i]).map(|i| names[i].as_str()).collect();
+                warnings.push(format!(
+                    "algebraic loop among {}: every output in the loop depends on its inputs; \
+                     broken in declaration order (the later components' values lag one step)",
+                    rest.join(", ")
+                ));
+                (0..n).find(|&i| !done[i]).expect("some component is left")
+            }
+        };
+        done[i] = true;
+        order.push(i);
+        for &j in &edges[i] {
+            indeg[j] = indeg[j].saturating_sub(1);
+        }
+    }
+    order
+}
+
+/// The running system.
+struct Core {
+    p: Plan,
+    safety: SafetyConfig,
+    row: Vec<f64>,
+}
+
+impl Core {
+    /// Read component c's planned outputs at sample k.
+    #[inline]
+    fn read(&mut self, c: usize, k: u64) -> Result<(), CallFailure> {
+        let io = &self.p.io[c];
+        let (r, i, b) = (io.out_real, io.out_int, io.out_bool);
+        self.p.slaves[c].get_outputs(
+            k,
+            &mut self.p.real[r.0..r.1],
+            &mut self.p.int[i.0..i.1],
+            &mut self.p.boolean[b.0..b.1],
+        )
+    }
+
+    /// Copy c's inputs from the buffers (through its hooks when `hooks`) and set them. `ts` is the
+    /// nominal step: the slew limit is per sample (a last step clipped to the stop time is not a
+    /// shorter sample).
+    #[inline]
+    fn set_inputs(&mut self, c: usize, ts: f64, hooks: bool) -> Result<(), CallFailure> {
+        let io = &mut self.p.io[c];
+        if !io.has_inputs {
+            return Ok(());
+        }
+        for (d, &s) in io.in_real.iter_mut().zip(&io.in_real_src) {
+            if s != KEEP {
+                *d = self.p.real[s];
+            }
+        }
+        for (d, &s) in io.in_int.iter_mut().zip(&io.in_int_src) {
+            *d = self.p.int[s];
+        }
+        for (d, &s) in io.in_bool.iter_mut().zip(&io.in_bool_src) {
+            *d = self.p.boolean[s];
+        }
+        if hooks {
+            for hk in &mut io.hooks {
+                let mut v = io.in_real[hk.j];
+                if let Some(dl) = &mut hk.delay {
+                    v = dl.push(v);
+                }
+                if hk.limit {
+                    v = self.safety.limit(v, hk.prev, ts);
+                    hk.prev = v;
+                }
+                io.in_real[hk.j] = v;
+            }
+        }
+        self.p.slaves[c].set_inputs(&io.in_real, &io.in_int, &io.in_bool)
+    }
+
+    #[inline]
+    fn value(&self, s: Src) -> f64 {
+        match s {
+            Src::OutReal(i) => self.p.real[i],
+            Src::OutInt(i) => self.p.int[i] as f64,
+            Src::OutBool(i) => (self.p.boolean[i] != 0) as u8 as f64,
+            Src::InReal(c, j) => self.p.io[c].in_real[j],
+            Src::InInt(c, j) => self.p.io[c].in_int[j] as f64,
+            Src::InBool(c, j) => (self.p.io[c].in_bool[j] != 0) as u8 as f64,
+            Src::Const(v) => v,
+        }
+    }
+
+    fn fill_row(&mut self, t: f64) {
+        self.row[0] = t;
+        for j in 0..self.p.col_src.len() {
+            let v = self.value(self.p.col_src[j]);
+            self.row[j + 1] = v;
+        }
+    }
+
+    fn fail_init(&self, c: usize, f: CallFailure) -> CoreError {
+        CoreError::Init { component: self.p.names[c].clone(), call: f.call, message: f.message }
+    }
+
+    /// The initialisation sequence of the module documentation.
+    fn initialize(&mut self, spec: &RunSpec) -> Result<(), CoreError> {
+        let t0 = spec.experiment.start_time;
+        let n = self.p.slaves.len();
+        for c in 0..n {
+            self.p.slaves[c].setup(t0, spec.experiment.tolerance).map_err(|f| self.fail_init(c, f))?;
+        }
+        for c in 0..n {
+            self.p.slaves[c].enter_init().map_err(|f| self.fail_init(c, f))?;
+        }
+        for c in 0..n {
+            self.read(c, 0).map_err(|f| self.fail_init(c, f))?;
+        }
+        let gs = spec.scheme == Scheme::GaussSeidel;
+        for k in 0..self.p.order.len() {
+            let c = self.p.order[k];
+            self.set_inputs(c, spec.experiment.step, false).map_err(|f| self.fail_init(c, f))?;
+            if gs {
+                self.read(c, 0).map_err(|f| self.fail_init(c, f))?;
+            }
+        }
+        for c in 0..n {
+            self.p.slaves[c].exit_init(t0).map_err(|f| self.fail_init(c, f))?;
+        }
+        for c in 0..n {
+            self.read(c, 0).map_err(|f| self.fail_init(c, f))?;
+        }
+        // Delay lines and the actuation limit start from the value set at initialisation.
+        for io in &mut self.p.io {
+            for hk in &mut io.hooks {
+                let v = io.in_real[hk.j];
+                if let Some(d) = &mut hk.delay {
+                    d.ring.fill(v);
+                }
+                hk.prev = v;
+            }
+        }
+        for i in 0..self.p.constants.len() {
+            let (k, c, v) = self.p.constants[i].clone();
+            let val = self.p.slaves[c].get_value(&v).map_err(|f| self.fail_init(c, f))?;
+            self.p.col_src[k] = Src::Const(val);
+        }
+        Ok(())
+    }
+}
+
+/// Run a system (see the module documentation). `Err` only when the run could not start; once
+/// it started, every ending (faults, interrupts) is a [`Report`] with the rows recorded so far
+/// written out.
+pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
+    let exp = spec.experiment;
+    let planned = exp.steps().map_err(cfg)?;
+    let every = spec.record.every.max(1);
+    let safety = spec.closed_loop.as_ref().map(|c| c.safety.clone()).unwrap_or_default();
+    safety.validate().map_err(cfg)?;
+    let plan = plan(system, spec)?;
+    let width = plan.columns.len() + 1;
+    let mut core = Core { p: plan, safety, row: vec![0.0; width] };
+    core.initialize(spec)?;
+
+    let planned_rows = if spec.record.records() { planned / every + 2 } else { 0 };
+    let mut rec = if spec.record.records() {
+        Some(Recorder::start(core.p.columns.clone(), &spec.record, planned_rows)?)
+    } else {
+        None
+    };
+
+    let n = core.p.slaves.len();
+    let wall = core.p.slaves.iter().any(Slave::is_wall_clock);
+    let mut pacer = wall.then(|| Pacer::new(exp.step, core.safety.overrun_fraction));
+    let rt = wall.then(|| RtGuard::apply(&spec.rt));
+    let signals = spec.interruptible;
+    let info = StartInfo {
+        t0: exp.start_time,
+        ts: exp.step,
+        n_samples: planned,
+        grid_origin_ns: pacer.as_ref().map_or(0, |p| p.origin),
+    };
+    let mut end = None;
+    for c in 0..n {
+        if let Err(f) = core.p.slaves[c].start(&info) {
+            end = Some(End::Fault {
+                fault: f.plant_fault.unwrap_or(PlantFault::Harness { k: 0, message: f.message }),
+                time: exp.start_time,
+            });
+            break;
+        }
+    }
+
+    let deferred: Vec<usize> = (0..n).filter(|&c| !core.p.io[c].read_after).collect();
+    let order = core.p.order.clone();
+    let ctrl = core.p.controller;
+    let mut stuck = spec.closed_loop.as_ref().map(|_| StuckMonitor::new(&core.safety));
+    let measurement = core.p.measurement;
+    let actuation = core.p.actuation;
+    let mut metrics = match (&core.p.metric_src, spec.closed_loop.as_ref().and_then(|c| c.metrics.as_ref())) {
+        (Some(_), Some(m)) => Some(MetricsAcc::new(m.window, m.range_um, exp.step)),
+        _ => None,
+    };
+    let metric_src = core.p.metric_src;
+    let has_hooks = core.p.io.iter().any(|io| !io.hooks.is_empty());
+    let max_misses = core.safety.max_consecutive_misses;
+    let progress = spec.progress.as_ref();
+    let accumulate = exp.grid == TimeGrid::Accumulate;
+
+    let mut k: u64 = 0;
+    let mut t = exp.start_time;
+    let clock = std::time::Instant::now();
+    let mut t_last = f64::NAN;
+    let mut rec_err: Option<RecordError> = None;
+    let mut pending = false;
+    'run: while end.is_none() {
+        // ---- communication point t_k ----
+        if let Some(p) = &mut pacer {
+            p.wait(k);
+        }
+        for &c in &deferred {
+            if let Err(f) = core.read(c, k) {
+                end = Some(fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t));
+                break 'run;
+            }
+        }
+        if let (Some(m), Some(st)) = (measurement, stuck.as_mut()) {
+            let x = core.p.real[m];
+            if x.is_nan() {
+                end = Some(End::Fault { fault: PlantFault::SensorNan { k }, time: t });
+                break 'run;
+            }
+            if let Some((a, j)) = actuation {
+                let u_prev = core.p.io[a].in_real[j];
+                if let Some((samples, du_v)) = st.check(k, x, u_prev) {
+                    end = Some(End::Fault { fault: PlantFault::StuckSensor { k, x_um: x, samples, du_v }, time: t });
+                    break 'run;
+                }
+            }
+        }
+        t_last = t;
+        if let (Some(acc), Some((r, m, u, s))) = (metrics.as_mut(), metric_src) {
+            let e = core.value(r) - core.value(m);
+            let sg = s.map_or(0.0, |s| core.value(s));
+            acc.push(t, e, core.value(u), sg);
+        }
+        let interrupted = signals.then(SignalGuard::pending).flatten();
+        if let Some(r) = rec.as_mut() {
+            // The row is formed every step (a few loads) so the last complete one can still be
+            // written when a run ends early between two decimated rows.
+            core.fill_row(t);
+            pending = true;
+            if k % every == 0 || k == planned || interrupted.is_some() {
+                pending = false;
+                if let Err(e) = r.push(&core.row) {
+                    rec_err = Some(e);
+                    end = Some(End::Fault {
+                        fault: PlantFault::Harness { k, message: "the recorder failed".into() },
+                        time: t,
+                    });
+                    break 'run;
+                }
+            }
+        }
+        if k == planned {
+            end = Some(End::Completed);
+            break;
+        }
+        if let Some(signal) = interrupted {
+            end = Some(End::Interrupted { signal, time: t });
+            break;
+        }
+        // ---- step k: t_k -> t_k+1 ----
+        let (t_next, h) = if accumulate {
+            let next = t + exp.step;
+            let next = if next > exp.stop_time { exp.stop_time } else { next };
+            (next, next - t)
+        } else {
+            (exp.exact_time(k + 1), exp.step)
+        };
+        for &c in &order {
+            if let Err(f) = core.set_inputs(c, exp.step, has_hooks) {
+                end = Some(fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t));
+                break 'run;
+            }
+            let timed = pacer.is_some() && ctrl == Some(c);
+            if timed {
+                pacer.as_mut().expect("timed").controller_begin();
+            }
+            let r = core.p.slaves[c].do_step(k, t, h);
+            if timed {
+                pacer.as_mut().expect("timed").controller_end();
+            }
+            if let Err(f) = r {
+                end = Some(if f.terminate {
+                    End::TerminatedByFmu { component: core.p.names[c].clone(), time: t, log: f.log }
+                } else {
+                    fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t)
+                });
+                break 'run;
+            }
+            if core.p.io[c].read_after {
+                if let Err(f) = core.read(c, k + 1) {
+                    end = Some(fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t));
+                    break 'run;
+                }
+            }
+        }
+        if let Some(p) = &mut pacer {
+            let run = p.done(k);
+            if run >= max_misses {
+                end = Some(End::Fault { fault: PlantFault::DeadlineMisses { k, consecutive: run }, time: t });
+                k += 1;
+                break;
+            }
+        }
+        k += 1;
+        t = t_next;
+        if k & 0x3fff == 0 {
+            if let Some(pb) = progress {
+                pb.set_position(k);
+            }
+        }
+    }
+    let loop_s = clock.elapsed().as_secs_f64();
+    let end = end.unwrap_or(End::Completed);
+    // A run that ended early writes its last complete row even when decimation skipped it.
+    if let (Some(r), true) = (rec.as_mut(), pending && rec_err.is_none()) {
+        if let Err(e) = r.push(&core.row) {
+            rec_err = Some(e);
+        }
+    }
+
+    // Safe state of a plant endpoint: after a fault or an interrupt, or always when asked.
+    let mut safe_state = None;
+    let mut endpoint = "plant FMU".to_string();
+    let mut endpoint_stats = Vec::new();
+    if let Some(p) = core.p.plant {
+        if let Some(ep) = core.p.slaves[p].endpoint_mut() {
+            endpoint = ep.describe();
+            let ramp = !end.is_completed() || spec.closed_loop.as_ref().is_some_and(|c| c.ramp_at_end);
+            if ramp {
+                safe_state = Some(safe_ramp(ep, &core.safety, exp.step, wall, k));
+            }
+        }
+    }
+    let mut warnings = std::mem::take(&mut core.p.warnings);
+    for c in 0..n {
+        if let Err(f) = core.p.slaves[c].terminate() {
+            if end.is_completed() {
+                warnings.push(format!("component '{}': {} failed at the end: {}", core.p.names[c], f.call, f.message));
+            }
+        }
+        if let Some(ep) = core.p.slaves[c].endpoint_mut() {
+            endpoint_stats.extend(ep.stats());
+        }
+    }
+    let timing = match (&pacer, &rt) {
+        (Some(p), Some(g)) => p.report(g.applied.clone(), g.warnings.clone()),
+        _ => TimingReport::default(),
+    };
+    drop(rt);
+    let record = match rec {
+        Some(r) => {
+            if let Some(e) = rec_err {
+                drop(r);
+                return Err(CoreError::Record(e));
+            }
+            r.finish()?
+        }
+        None => RecordOutput::default(),
+    };
+    let has_sigma = metric_src.is_some_and(|m| m.3.is_some());
+    Ok(Report {
+        end,
+        steps: k,
+        planned_steps: planned,
+        t_last,
+        columns: core.p.columns.clone(),
+        record,
+        metrics: metrics.map(|m| m.finish(has_sigma)),
+        timing,
+        safe_state,
+        endpoint,
+        endpoint_stats,
+        order: order.iter().map(|&c| core.p.names[c].clone()).collect(),
+        warnings,
+        loop_s,
+        final_outputs: core.p.real_names.iter().cloned().zip(core.p.real.iter().copied()).collect(),
+    })
+}
+
+/// The fault for a failed call of component `c` at step k.
+fn fault_end(
+    name: &str,
+    c: usize,
+    plant: Option<usize>,
+    controller: Option<usize>,
+    f: CallFailure,
+    k: u64,
+    t: f64,
+) -> End {
+    let fault = match f.plant_fault {
+        Some(pf) => pf,
+        None => {
+            let message = format!("{} failed: {}", f.call, f.message);
+            if Some(c) == plant {
+                PlantFault::PlantFmu { k, message }
+            } else if Some(c) == controller {
+                PlantFault::ControllerFmu { k, message }
+            } else {
+                PlantFault::Component { k, component: name.to_string(), message }
+            }
+        }
+    };
+    End::Fault { fault, time: t }
+}

@@ -1,0 +1,356 @@
+//! The closed loop's hooks in the one loop: actuation limits, the safety monitor, the metrics,
+//! the timing statistics and the safe-state ramp. Each is plain data updated from the loop; none
+//! allocates after the run started.
+use serde::Serialize;
+
+use crate::endpoint::PlantEndpoint;
+use crate::hil::rt::{now_ns, sleep_until_ns, LatencyHist, Percentiles};
+use crate::hil::safety::SafetyConfig;
+use piezo_models::metrics::Metrics;
+
+use super::VarRef;
+
+/// A plant and its controller in the system: what the loop's safety hooks and metrics need.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClosedLoopSpec {
+    /// The controller component (its do_step is timed on wall-clock runs).
+    pub controller: String,
+    /// The plant input the controller drives (`plant.u`): clamped and slew-limited when
+    /// `limit_actuation`, and watched with the measurement by the stuck-sensor monitor.
+    pub actuation: VarRef,
+    /// The plant output the controller measures (`plant.x`): NaN is a sensor fault.
+    pub measurement: VarRef,
+    pub safety: SafetyConfig,
+    pub limit_actuation: bool,
+    pub metrics: Option<MetricSpec>,
+    /// Put a plant endpoint in the safe state after a clean run too (hardware).
+    pub ramp_at_end: bool,
+}
+
+impl ClosedLoopSpec {
+    /// The closed loop of components `controller` and `plant` with the usual port names.
+    pub fn standard(safety: SafetyConfig) -> Self {
+        ClosedLoopSpec {
+            controller: "controller".into(),
+            actuation: ("plant".into(), "u".into()),
+            measurement: ("plant".into(), "x".into()),
+            safety,
+            limit_actuation: true,
+            metrics: None,
+            ramp_at_end: false,
+        }
+    }
+}
+
+/// The tracking metrics of eqs. 41-43 over a window of rows, computed as the rows are formed (so
+/// they cover every row, whatever is recorded).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MetricSpec {
+    /// x_ref as the controller got it (an input: `controller.x_ref`).
+    pub reference: VarRef,
+    /// x as the controller got it (`controller.x_meas`).
+    pub measured: VarRef,
+    /// The sliding variable (`controller.sigma`), for max|sigma|.
+    pub sigma: Option<VarRef>,
+    /// Rows with start <= t <= end (a thousandth of a step of slack) count.
+    pub window: (f64, f64),
+    /// MAX % = max|e| / range_um * 100.
+    pub range_um: f64,
+}
+
+/// What the metrics hook measured.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LoopMetrics {
+    pub metrics: Metrics,
+    /// Total variation of the plant's u per second over the window (chattering, V/s).
+    pub tv_u_v_per_s: f64,
+    /// max |sigma| over the window (µm), NaN without a sigma.
+    pub sigma_max_um: f64,
+    pub window_samples: u64,
+    /// The window's first and last row times (NaN when empty).
+    pub first_s: f64,
+    pub last_s: f64,
+}
+
+/// Running sums in the same order as [`piezo_models::metrics::metrics`], so the figures are
+/// the ones the batch functions give on the same rows, bit for bit.
+#[derive(Debug, Clone)]
+pub(crate) struct MetricsAcc {
+    pub a: f64,
+    pub b: f64,
+    pub range: f64,
+    pub h: f64,
+    n: u64,
+    sq: f64,
+    abs: f64,
+    max: f64,
+    tv: f64,
+    u_prev: f64,
+    sigma_max: f64,
+    first: f64,
+    last: f64,
+}
+
+impl MetricsAcc {
+    pub fn new(window: (f64, f64), range: f64, h: f64) -> Self {
+        let tol = 1e-3 * h;
+        MetricsAcc {
+            a: window.0 - tol,
+            b: window.1 + tol,
+            range,
+            h,
+            n: 0,
+            sq: 0.0,
+            abs: 0.0,
+            max: 0.0,
+            tv: 0.0,
+            u_prev: f64::NAN,
+            sigma_max: 0.0,
+            first: f64::NAN,
+            last: f64::NAN,
+        }
+    }
+
+    #[inline]
+    pub fn push(&mut self, t: f64, e: f64, u: f64, sigma: f64) {
+        if !(t >= self.a && t <= self.b) {
+            return;
+        }
+        if self.n == 0 {
+            self.first = t;
+        } else {
+            self.tv += (u - self.u_prev).abs();
+        }
+        self.last = t;
+        self.n += 1;
+        self.sq += e * e;
+        self.abs += e.abs();
+        self.max = if e.abs() > self.max || e.is_nan() { e.abs() } else { self.max };
+        self.sigma_max = self.sigma_max.max(sigma.abs());
+        self.u_prev = u;
+    }
+
+    pub fn finish(&self, has_sigma: bool) -> LoopMetrics {
+        let metrics = if self.n == 0 {
+            Metrics { rms_um: f64::NAN, max_pct: f64::NAN, ma_um: f64::NAN, max_um: f64::NAN }
+        } else {
+            let n = self.n as f64;
+            let max_pct =
+                if self.range.is_finite() && self.range > 0.0 { 100.0 * self.max / self.range } else { f64::NAN };
+            Metrics { rms_um: (self.sq / n).sqrt(), max_pct, ma_um: self.abs / n, max_um: self.max }
+        };
+        let tv_u_v_per_s = if self.n < 2 { 0.0 } else { self.tv / ((self.n - 1) as f64 * self.h) };
+        LoopMetrics {
+            metrics,
+            tv_u_v_per_s,
+            sigma_max_um: if has_sigma { self.sigma_max } else { f64::NAN },
+            window_samples: self.n,
+            first_s: self.first,
+            last_s: self.last,
+        }
+    }
+}
+
+/// The safe-state (or end-of-run) ramp of a plant endpoint.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct SafeStateLog {
+    /// Step index at which the ramp started.
+    pub start_k: u64,
+    pub hold_samples: u64,
+    /// Output written at each safe-state sample (hold, then ramp), controller volts.
+    pub u: Vec<f64>,
+    pub write_errors: u64,
+    pub first_write_error: Option<String>,
+    /// The endpoint's output after the ramp.
+    pub final_u: f64,
+}
+
+/// Hold the endpoint's last output for `hold_s`, then ramp to 0 V at `ramp_v_per_s`, one write per
+/// sample period. Wall-clock endpoints get a fresh grid starting now, so a late loop cannot turn
+/// the ramp into a burst of catch-up writes.
+pub(crate) fn safe_ramp(
+    ep: &mut dyn PlantEndpoint,
+    sf: &SafetyConfig,
+    ts: f64,
+    wall: bool,
+    start_k: u64,
+) -> SafeStateLog {
+    let hold = (sf.hold_s / ts).round() as u64;
+    let du = sf.ramp_v_per_s * ts;
+    let mut u = ep.last_output();
+    if !u.is_finite() {
+        u = 0.0;
+    }
+    let ramp = (u.abs() / du).ceil() as u64;
+    let mut log = SafeStateLog {
+        start_k,
+        hold_samples: hold,
+        u: Vec::with_capacity((hold + ramp + 1) as usize),
+        ..Default::default()
+    };
+    let ts_ns = (ts * 1e9).round() as u64;
+    let origin = now_ns();
+    let mut i = 0u64;
+    let mut write = |log: &mut SafeStateLog, u: f64| {
+        if wall {
+            sleep_until_ns(origin + i * ts_ns);
+        }
+        i += 1;
+        if let Err(f) = ep.safe_write(u) {
+            log.write_errors += 1;
+            log.first_write_error.get_or_insert_with(|| f.to_string());
+        }
+        log.u.push(u);
+    };
+    for _ in 0..hold {
+        write(&mut log, u);
+    }
+    loop {
+        u = if u > 0.0 { (u - du).max(0.0) } else { (u + du).min(0.0) };
+        write(&mut log, u);
+        if u == 0.0 {
+            break;
+        }
+    }
+    log.final_u = ep.last_output();
+    log
+}
+
+/// Timing of a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct TimingReport {
+    pub wall_clock: bool,
+    /// Wake-up latency after each deadline (wall clock only).
+    pub wake_latency: Percentiles,
+    pub missed_deadlines: u64,
+    pub max_consecutive_misses: u64,
+    /// Duration of one sample's work: reads, steps, actuation (wall clock only).
+    pub sample_work: Percentiles,
+    /// Duration of the controller's step alone (wall clock only).
+    pub controller_step: Percentiles,
+    pub controller_overruns: u64,
+    pub rt_applied: Vec<String>,
+    pub rt_warnings: Vec<String>,
+}
+
+impl TimingReport {
+    /// The timing table: wake-up latency percentiles, missed deadlines, overruns.
+    pub fn table(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        let row = |s: &mut String, name: &str, p: &Percentiles| {
+            let _ = writeln!(
+                s,
+                "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.1} |",
+                p.count, p.median_us, p.p99_us, p.p999_us, p.max_us
+            );
+        };
+        let _ = writeln!(s, "| µs | samples | median | p99 | p99.9 | max |");
+        let _ = writeln!(s, "|---|---|---|---|---|---|");
+        row(&mut s, "wake-up latency", &self.wake_latency);
+        row(&mut s, "sample work", &self.sample_work);
+        row(&mut s, "controller step", &self.controller_step);
+        let _ = writeln!(
+            s,
+            "missed deadlines: {} (longest run {}); controller overruns: {}; real time: {}{}",
+            self.missed_deadlines,
+            self.max_consecutive_misses,
+            self.controller_overruns,
+            if self.rt_applied.is_empty() { "none".to_string() } else { self.rt_applied.join(", ") },
+            if self.rt_warnings.is_empty() {
+                String::new()
+            } else {
+                format!(" (warnings: {})", self.rt_warnings.join("; "))
+            }
+        );
+        s
+    }
+}
+
+/// The wall-clock side of the loop: the deadline grid and its statistics (fixed memory).
+pub(crate) struct Pacer {
+    pub origin: u64,
+    pub ts_ns: u64,
+    pub overrun_ns: u64,
+    pub lat: LatencyHist,
+    pub work: LatencyHist,
+    pub ctrl: LatencyHist,
+    pub missed: u64,
+    pub consecutive: u64,
+    pub max_consecutive: u64,
+    pub overruns: u64,
+    pub t_wake: u64,
+    pub c0: u64,
+}
+
+impl Pacer {
+    pub fn new(ts: f64, overrun_fraction: f64) -> Self {
+        Pacer {
+            origin: now_ns() + 2_000_000,
+            ts_ns: (ts * 1e9).round() as u64,
+            overrun_ns: (overrun_fraction * ts * 1e9) as u64,
+            lat: LatencyHist::new(),
+            work: LatencyHist::new(),
+            ctrl: LatencyHist::new(),
+            missed: 0,
+            consecutive: 0,
+            max_consecutive: 0,
+            overruns: 0,
+            t_wake: 0,
+            c0: 0,
+        }
+    }
+
+    /// Sleep until deadline k and note the wake-up latency.
+    #[inline]
+    pub fn wait(&mut self, k: u64) {
+        let deadline = self.origin + k * self.ts_ns;
+        sleep_until_ns(deadline);
+        let w = now_ns();
+        self.lat.record(w.saturating_sub(deadline));
+        self.t_wake = w;
+    }
+
+    /// The sample's work is done: was deadline k + 1 missed? Returns the run of misses.
+    #[inline]
+    pub fn done(&mut self, k: u64) -> u64 {
+        let done = now_ns();
+        self.work.record(done.saturating_sub(self.t_wake));
+        if done > self.origin + (k + 1) * self.ts_ns {
+            self.missed += 1;
+            self.consecutive += 1;
+            self.max_consecutive = self.max_consecutive.max(self.consecutive);
+        } else {
+            self.consecutive = 0;
+        }
+        self.consecutive
+    }
+
+    #[inline]
+    pub fn controller_begin(&mut self) {
+        self.c0 = now_ns();
+    }
+
+    #[inline]
+    pub fn controller_end(&mut self) {
+        let d = now_ns().saturating_sub(self.c0);
+        self.ctrl.record(d);
+        if d > self.overrun_ns {
+            self.overruns += 1;
+        }
+    }
+
+    pub fn report(&self, applied: Vec<String>, warnings: Vec<String>) -> TimingReport {
+        TimingReport {
+            wall_clock: true,
+            wake_latency: self.lat.percentiles(),
+            missed_deadlines: self.missed,
+            max_consecutive_misses: self.max_consecutive,
+            sample_work: self.work.percentiles(),
+            controller_step: self.ctrl.percentiles(),
+            controller_overruns: self.overruns,
+            rt_applied: applied,
+            rt_warnings: warnings,
+        }
+    }
+}

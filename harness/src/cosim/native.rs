@@ -1,0 +1,182 @@
+//! Native components: the reference generator and the pure models of `piezo_models` behind the
+//! same component interface as an FMU (outputs after `do_step(t, h)` are the values at t + h).
+use piezo_models::control::{Controller, ControllerInputs, ControllerOutputs};
+use piezo_models::plant::Plant;
+use piezo_models::trajectory::Trajectory;
+
+use super::{NativeModel, NativePort};
+
+/// The reference x_ref (µm), dx_ref (µm/s): exactly what the TrajectoryGenerator FMU computes
+/// (`eval(t0)` at initialisation, `eval(t + h)` after a step), so a scenario and its SSP with
+/// that FMU give the same bits.
+pub struct Reference {
+    traj: Trajectory,
+    out: (f64, f64),
+}
+
+impl Reference {
+    pub fn new(traj: Trajectory) -> Self {
+        Reference { traj, out: (0.0, 0.0) }
+    }
+}
+
+impl NativeModel for Reference {
+    fn describe(&self) -> String {
+        format!("reference {:?}", self.traj)
+    }
+    fn ports(&self) -> Vec<NativePort> {
+        vec![NativePort::output("x_ref"), NativePort::output("dx_ref")]
+    }
+    fn initialize(&mut self, t0: f64) -> Result<(), String> {
+        self.out = self.traj.eval(t0);
+        Ok(())
+    }
+    fn set_inputs(&mut self, _values: &[f64]) {}
+    #[inline]
+    fn do_step(&mut self, t: f64, h: f64) -> Result<(), String> {
+        self.out = self.traj.eval(t + h);
+        Ok(())
+    }
+    #[inline]
+    fn outputs(&self, out: &mut [f64]) {
+        out[0] = self.out.0;
+        out[1] = self.out.1;
+    }
+}
+
+/// The StageController's law without the FMI layer (same ports and semantics: one update per
+/// step from the inputs at its start).
+pub struct ModelController {
+    pub ctl: Controller,
+    inp: ControllerInputs,
+    out: ControllerOutputs,
+}
+
+impl ModelController {
+    pub fn new(ctl: Controller) -> Self {
+        ModelController {
+            ctl,
+            inp: ControllerInputs { x_ref: 0.0, dx_ref: 0.0, x_meas: 0.0 },
+            out: ControllerOutputs::default(),
+        }
+    }
+}
+
+impl NativeModel for ModelController {
+    fn describe(&self) -> String {
+        "controller model (piezo_models, no FMI)".into()
+    }
+    fn ports(&self) -> Vec<NativePort> {
+        vec![
+            NativePort::input("x_ref", 0.0),
+            NativePort::input("dx_ref", 0.0),
+            NativePort::input("x_meas", 0.0),
+            NativePort::output("u"),
+            NativePort::output("e"),
+            NativePort::output("sigma"),
+            NativePort::output("h_hat"),
+            NativePort::output("u1"),
+            NativePort::output("u2"),
+        ]
+    }
+    fn initialize(&mut self, _t0: f64) -> Result<(), String> {
+        Ok(())
+    }
+    #[inline]
+    fn set_inputs(&mut self, v: &[f64]) {
+        self.inp = ControllerInputs { x_ref: v[0], dx_ref: v[1], x_meas: v[2] };
+    }
+    #[inline]
+    fn do_step(&mut self, _t: f64, h: f64) -> Result<(), String> {
+        if h != self.ctl.sample_time() {
+            self.ctl.set_sample_time(h)?;
+        }
+        self.out = self.ctl.step(&self.inp);
+        Ok(())
+    }
+    #[inline]
+    fn outputs(&self, out: &mut [f64]) {
+        let o = &self.out;
+        out[..6].copy_from_slice(&[o.u, o.e, o.sigma, o.h_hat, o.u1, o.u2]);
+    }
+}
+
+/// The PiezoStage model without the FMI layer (inputs u, phi; outputs x, h, v_amp, x_true).
+pub struct ModelPlant {
+    pub plant: Plant,
+    u: f64,
+    phi: f64,
+}
+
+impl ModelPlant {
+    pub fn new(plant: Plant) -> Self {
+        ModelPlant { plant, u: 0.0, phi: 0.0 }
+    }
+}
+
+impl NativeModel for ModelPlant {
+    fn describe(&self) -> String {
+        "plant model (piezo_models, no FMI)".into()
+    }
+    fn ports(&self) -> Vec<NativePort> {
+        vec![
+            NativePort::input("u", 0.0),
+            NativePort::input("phi", 0.0),
+            NativePort::output("x"),
+            NativePort::output("h"),
+            NativePort::output("v_amp"),
+            NativePort::output("x_true"),
+        ]
+    }
+    fn initialize(&mut self, _t0: f64) -> Result<(), String> {
+        Ok(())
+    }
+    #[inline]
+    fn set_inputs(&mut self, v: &[f64]) {
+        self.u = v[0];
+        self.phi = v[1];
+    }
+    #[inline]
+    fn do_step(&mut self, _t: f64, h: f64) -> Result<(), String> {
+        self.plant.try_step(self.u, self.phi, h).map(|_| ())
+    }
+    #[inline]
+    fn outputs(&self, out: &mut [f64]) {
+        let o = self.plant.outputs();
+        out[..4].copy_from_slice(&[o.x, o.h, o.v_amp, o.x_true]);
+    }
+}
+
+/// A signal u(t) as a component (identification excitation, open-loop tests): output `u` at t.
+pub struct Signal<F: Fn(f64) -> f64> {
+    f: F,
+    u: f64,
+    name: String,
+}
+
+impl<F: Fn(f64) -> f64> Signal<F> {
+    pub fn new(name: &str, f: F) -> Self {
+        Signal { f, u: 0.0, name: name.into() }
+    }
+}
+
+impl<F: Fn(f64) -> f64> NativeModel for Signal<F> {
+    fn describe(&self) -> String {
+        self.name.clone()
+    }
+    fn ports(&self) -> Vec<NativePort> {
+        vec![NativePort::output("u")]
+    }
+    fn initialize(&mut self, t0: f64) -> Result<(), String> {
+        self.u = (self.f)(t0);
+        Ok(())
+    }
+    fn set_inputs(&mut self, _values: &[f64]) {}
+    fn do_step(&mut self, t: f64, h: f64) -> Result<(), String> {
+        self.u = (self.f)(t + h);
+        Ok(())
+    }
+    fn outputs(&self, out: &mut [f64]) {
+        out[0] = self.u;
+    }
+}

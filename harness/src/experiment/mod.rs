@@ -1,0 +1,41 @@
+//! The experiment layer: what a user describes (a scenario file, or an SSP) and how it becomes a
+//! run of the co-simulation core.
+//!
+//! - [`scenario`]: the scenario file's schema and its parsing;
+//! - [`prepare`]: a scenario checked against its FMUs, SSP and command line, as a system and the
+//!   run's settings;
+//! - [`run`]: one prepared scenario through [`crate::cosim`], its summary (metrics.json) and files.
+pub mod prepare;
+pub mod run;
+pub mod scenario;
+
+pub use prepare::{enumeration_items, parameter_value, prepare, set_param, LoadedFmus, Part, Prepared};
+pub use run::{hil_summary, report_json, run_prepared, write_run_files, RunOptions, RunOutput, RunSummary};
+pub use scenario::{MetricWindow, ReferenceSpec, Scenario, LOOP_COLUMNS};
+
+use std::path::Path;
+
+/// A scenario for a path: a TOML scenario file, or an `.ssp` (run as it is: its components,
+/// connections, parameters, step, stop time and scheme, every input and output recorded).
+pub fn load_scenario_or_ssp(path: &Path) -> anyhow::Result<Scenario> {
+    let is_ssp = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("ssp"))
+        || std::fs::File::open(path)
+            .ok()
+            .and_then(|mut f| {
+                let mut magic = [0u8; 4];
+                std::io::Read::read_exact(&mut f, &mut magic).ok()?;
+                Some(magic == *b"PK\x03\x04")
+            })
+            .unwrap_or(false);
+    if is_ssp {
+        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let mut s = Scenario::new(1.0, &base);
+        s.duration = None;
+        s.fmu.ssp = Some(path.file_name().map(std::path::PathBuf::from).unwrap_or_else(|| path.to_path_buf()));
+        s.name = path.file_stem().map(|n| n.to_string_lossy().into_owned());
+        s.origin = path.display().to_string();
+        Ok(s)
+    } else {
+        Scenario::load(path)
+    }
+}

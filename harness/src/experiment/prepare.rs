@@ -1,0 +1,608 @@
+//! Preparation: a scenario checked against its FMUs (or its SSP) and the command line, turned into
+//! the system the co-simulation core runs and the run's settings ([`Prepared`]).
+use std::path::Path;
+
+use anyhow::{anyhow, bail, Context, Result};
+use piezo_models::trajectory::Trajectory;
+
+use super::scenario::{ReferenceSpec, Scenario, LOOP_COLUMNS};
+use crate::cosim::native::Reference;
+use crate::cosim::{ClosedLoopSpec, Component, Connection, Experiment, MetricSpec, RunSpec, Scheme, System, TimeGrid};
+use crate::endpoint::PlantEndpoint;
+use crate::fmu::{Causality, Fmu, LoadOptions, Value, VarType};
+use crate::hil::{HilConfig, PlantArgs, PlantKind};
+use crate::record::{Columns, RecordSpec};
+
+/// Enumeration item names of one variable, read from the unpacked modelDescription.xml (the fmu
+/// module keeps only the integer values).
+pub fn enumeration_items(fmu: &Fmu, var: &str) -> Vec<(String, i32)> {
+    let Ok(xml) = std::fs::read_to_string(fmu.unpacked_dir().join("modelDescription.xml")) else {
+        return Vec::new();
+    };
+    let Ok(doc) = roxmltree::Document::parse(&xml) else {
+        return Vec::new();
+    };
+    let declared = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("ScalarVariable") && n.attribute("name") == Some(var))
+        .flat_map(|n| n.children())
+        .find(|c| c.has_tag_name("Enumeration"))
+        .and_then(|c| c.attribute("declaredType"));
+    let Some(declared) = declared else { return Vec::new() };
+    doc.descendants()
+        .filter(|n| n.has_tag_name("SimpleType") && n.attribute("name") == Some(declared))
+        .flat_map(|n| n.descendants())
+        .filter(|n| n.has_tag_name("Item"))
+        .filter_map(|n| Some((n.attribute("name")?.to_string(), n.attribute("value")?.parse().ok()?)))
+        .collect()
+}
+
+/// A TOML value as the FMU parameter `name` needs it. Unknown names (with suggestions), inputs,
+/// outputs and wrong types are errors naming the variable, the table and the FMU file.
+pub fn parameter_value(fmu: &Fmu, table: &str, name: &str, v: &toml::Value) -> Result<Value> {
+    let var = fmu.variable(name).map_err(|e| anyhow!("[{table}] {name}: {e}"))?;
+    if var.causality == Causality::Input {
+        bail!(
+            "[{table}] {name}: `{name}` is an input of {}, driven by the loop during the run, not a parameter",
+            fmu.path().display()
+        );
+    }
+    if var.causality != Causality::Parameter {
+        bail!("[{table}] {name}: {} declares `{name}` as {:?}, not a parameter", fmu.path().display(), var.causality);
+    }
+    let bad = |want: &str| anyhow!("[{table}] {name}: expected {want} for this {} variable, got {v}", var.ty);
+    Ok(match (var.ty, v) {
+        (VarType::Real, toml::Value::Float(f)) => Value::Real(*f),
+        (VarType::Real, toml::Value::Integer(i)) => Value::Real(*i as f64),
+        (VarType::Integer | VarType::Enumeration, toml::Value::Integer(i)) => {
+            Value::Integer(i32::try_from(*i).map_err(|_| bad("a 32-bit integer"))?)
+        }
+        (VarType::Enumeration, toml::Value::String(s)) => {
+            let items = enumeration_items(fmu, name);
+            let hit = items.iter().find(|(n, _)| n.eq_ignore_ascii_case(s));
+            match hit {
+                Some((_, i)) => Value::Integer(*i),
+                None => bail!(
+                    "[{table}] {name}: `{s}` is not an item of this enumeration (items: {})",
+                    items.iter().map(|(n, i)| format!("{n} = {i}")).collect::<Vec<_>>().join(", ")
+                ),
+            }
+        }
+        (VarType::Boolean, toml::Value::Boolean(b)) => Value::Boolean(*b),
+        (VarType::Real, _) => return Err(bad("a number")),
+        (VarType::Integer, _) => return Err(bad("an integer")),
+        (VarType::Enumeration, _) => return Err(bad("an integer or an item name")),
+        (VarType::Boolean, _) => return Err(bad("true or false")),
+        (VarType::String, _) => bail!("[{table}] {name}: String parameters are not supported"),
+    })
+}
+
+/// Set (or replace) a parameter in a list.
+pub fn set_param(list: &mut Vec<(String, Value)>, name: &str, v: Value) {
+    match list.iter_mut().find(|(n, _)| n == name) {
+        Some(slot) => slot.1 = v,
+        None => list.push((name.to_string(), v)),
+    }
+}
+
+/// FMUs already loaded, to share between runs (an [`Fmu`] can be instantiated many times, from any
+/// thread).
+#[derive(Clone)]
+pub struct LoadedFmus {
+    pub plant: Fmu,
+    pub controller: Fmu,
+}
+
+impl LoadedFmus {
+    pub fn load(plant: &Path, controller: &Path) -> Result<LoadedFmus> {
+        let o = LoadOptions::default();
+        Ok(LoadedFmus {
+            plant: Fmu::load(plant, &o).with_context(|| format!("loading the plant FMU {}", plant.display()))?,
+            controller: Fmu::load(controller, &o)
+                .with_context(|| format!("loading the controller FMU {}", controller.display()))?,
+        })
+    }
+}
+
+fn parse_overrides_text(text: &str) -> Vec<(String, f64)> {
+    text.lines()
+        .filter_map(|l| {
+            let (n, v) = l.split_once('=')?;
+            Some((n.trim().to_string(), v.trim().parse().ok()?))
+        })
+        .collect()
+}
+
+/// The TrajectoryGenerator FMU's parameters for a scenario reference, when it can express it (a
+/// sine, or the complex triangle with its default vertices); `None` otherwise.
+pub fn trajectory_params(r: &ReferenceSpec) -> Option<Vec<(&'static str, toml::Value)>> {
+    match r {
+        ReferenceSpec::Sine { amplitude, frequency_hz, phase, offset } => Some(vec![
+            ("kind", "Sine".into()),
+            ("amplitude", (*amplitude).into()),
+            ("frequency", (*frequency_hz).into()),
+            ("phase", (*phase).into()),
+            ("offset", (*offset).into()),
+        ]),
+        ReferenceSpec::Triangle { vertices_um, segment_s } => {
+            let d = piezo_models::trajectory::ComplexTriangle::default();
+            if vertices_um.as_ref().is_some_and(|v| *v != d.vertices_um) {
+                return None;
+            }
+            Some(vec![("kind", "Triangle".into()), ("segment", segment_s.unwrap_or(d.segment_s).into())])
+        }
+        _ => None,
+    }
+}
+
+/// What a TrajectoryGenerator's parameters describe, as a scenario reference (sine and triangle;
+/// used for the reference's period, the default metric window).
+pub fn reference_of_trajectory_params(params: &[(String, Value)]) -> Option<ReferenceSpec> {
+    let get = |n: &str| params.iter().find(|(k, _)| k == n).map(|(_, v)| v.as_f64());
+    match get("kind").unwrap_or(1.0) as i64 {
+        1 => Some(ReferenceSpec::Sine {
+            amplitude: get("amplitude").unwrap_or(18.0),
+            frequency_hz: get("frequency").unwrap_or(1.0),
+            phase: get("phase").unwrap_or(-std::f64::consts::FRAC_PI_2),
+            offset: get("offset").unwrap_or(18.0),
+        }),
+        2 => Some(ReferenceSpec::Triangle { vertices_um: None, segment_s: get("segment") }),
+        _ => None,
+    }
+}
+
+/// A component of a prepared system.
+#[derive(Clone)]
+pub enum Part {
+    Fmu {
+        fmu: Fmu,
+        params: Vec<(String, Value)>,
+    },
+    /// The native reference generator ([`Reference`]).
+    Reference(Trajectory),
+}
+
+/// A scenario with its FMUs loaded and everything checked: ready to run (more than once).
+#[derive(Clone)]
+pub struct Prepared {
+    pub name: String,
+    /// Components in declaration order (`controller`, `plant` and the reference at least).
+    pub parts: Vec<(String, Part)>,
+    pub connections: Vec<Connection>,
+    /// The component whose outputs `x_ref`, `dx_ref` are the reference.
+    pub reference: String,
+    /// The reference as a scenario spells it (None: an FMU of an SSP generates it).
+    pub reference_spec: Option<ReferenceSpec>,
+    pub experiment: Experiment,
+    pub scheme: Scheme,
+    /// Why the scheme and grid are what they are (for the report).
+    pub semantics_from: String,
+    pub delay_samples: u32,
+    pub window: (f64, f64),
+    pub range_um: f64,
+    pub record: Columns,
+    pub record_every: u64,
+    /// `[hil]` with the command line's overrides applied.
+    pub hil: HilConfig,
+}
+
+/// The columns a loop alias stands for (see the scenario schema).
+fn alias(name: &str, reference: &str) -> Option<(String, String)> {
+    let (c, v) = match name {
+        "x_ref" | "dx_ref" => (reference, name),
+        "x_meas" => ("plant", "x"),
+        "u_ctrl" => ("controller", "u"),
+        "u" => ("plant", "u"),
+        "e" | "sigma" | "h_hat" | "u1" | "u2" => ("controller", name),
+        _ => return None,
+    };
+    Some((c.to_string(), v.to_string()))
+}
+
+impl Prepared {
+    /// The FMU of a component, if it is one.
+    pub fn fmu(&self, component: &str) -> Option<&Fmu> {
+        self.parts.iter().find(|(n, _)| n == component).and_then(|(_, p)| match p {
+            Part::Fmu { fmu, .. } => Some(fmu),
+            Part::Reference(_) => None,
+        })
+    }
+
+    pub fn plant_fmu(&self) -> &Fmu {
+        self.fmu("plant").expect("prepare checks the plant is an FMU")
+    }
+    pub fn controller_fmu(&self) -> &Fmu {
+        self.fmu("controller").expect("prepare checks the controller is an FMU")
+    }
+
+    /// The parameter list of an FMU component.
+    pub fn params(&self, component: &str) -> &[(String, Value)] {
+        self.parts
+            .iter()
+            .find(|(n, _)| n == component)
+            .map(|(_, p)| match p {
+                Part::Fmu { params, .. } => params.as_slice(),
+                Part::Reference(_) => &[],
+            })
+            .unwrap_or(&[])
+    }
+
+    /// Set one parameter of an FMU component from a TOML value (checked against the FMU).
+    pub fn set_parameter(&mut self, component: &str, name: &str, v: &toml::Value) -> Result<()> {
+        let (_, part) =
+            self.parts.iter_mut().find(|(n, _)| n == component).ok_or_else(|| anyhow!("no component `{component}`"))?;
+        let Part::Fmu { fmu, params } = part else { bail!("component `{component}` is not an FMU") };
+        let val = parameter_value(fmu, component, name, v)?;
+        set_param(params, name, val);
+        Ok(())
+    }
+
+    /// The system to run: the parts, with the plant replaced by `endpoint` when given (HIL).
+    pub fn system(&self, endpoint: Option<Box<dyn PlantEndpoint>>) -> System {
+        let mut endpoint = endpoint;
+        let components = self
+            .parts
+            .iter()
+            .map(|(name, part)| {
+                if name == "plant" {
+                    if let Some(ep) = endpoint.take() {
+                        return Component::endpoint(name, ep);
+                    }
+                }
+                match part {
+                    Part::Fmu { fmu, params } => Component::fmu(name, fmu.clone(), params.clone()),
+                    Part::Reference(t) => Component::native(name, Box::new(Reference::new(t.clone()))),
+                }
+            })
+            .collect();
+        System { components, connections: self.connections.clone() }
+    }
+
+    /// The run's settings with this recording (the closed-loop hooks, metrics, real time).
+    pub fn run_spec(&self, record: RecordSpec) -> RunSpec {
+        let has_sigma = self.controller_fmu().variable("sigma").is_ok();
+        let mut cl = ClosedLoopSpec::standard(self.hil.safety.clone());
+        cl.metrics = Some(MetricSpec {
+            reference: (self.reference.clone(), "x_ref".into()),
+            measured: ("plant".into(), "x".into()),
+            sigma: has_sigma.then(|| ("controller".into(), "sigma".into())),
+            window: self.window,
+            range_um: self.range_um,
+        });
+        cl.ramp_at_end = self.hil.plant != PlantKind::Fmu;
+        let mut spec = RunSpec::new(self.experiment, record);
+        spec.scheme = self.scheme;
+        spec.closed_loop = Some(cl);
+        spec.rt = self.hil.rt.clone();
+        spec
+    }
+
+    /// The trace's recording settings: the scenario's columns to `csv` (and/or in memory).
+    pub fn record_spec(&self, csv: Option<&Path>, memory: bool) -> RecordSpec {
+        RecordSpec {
+            columns: self.record.clone(),
+            every: self.record_every,
+            csv: csv.map(Path::to_path_buf),
+            memory,
+            memory_limit_bytes: crate::record::DEFAULT_MEMORY_LIMIT,
+        }
+    }
+}
+
+/// Check a scenario against its FMUs and the command line, loading the FMUs (or using `fmus`).
+pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) -> Result<Prepared> {
+    let origin = &s.origin;
+    let ctx = |what: &str| format!("scenario {origin}: {what}");
+    let mut duration = s.duration;
+    let mut step = s.step;
+    let mut start_time = s.start_time;
+    let (mut scheme, mut grid, mut semantics_from) =
+        (Scheme::default(), TimeGrid::default(), "the defaults".to_string());
+    let mut parts: Vec<(String, Part)>;
+    let mut connections: Vec<Connection>;
+    let mut reference_name = "reference".to_string();
+    let mut has_reference = false;
+
+    match (&s.fmu.ssp, fmus) {
+        (Some(_), Some(_)) => bail!("{}", ctx("[fmu] ssp cannot be combined with preloaded FMUs")),
+        (Some(ssp), None) => {
+            if s.fmu.plant.is_some() || s.fmu.controller.is_some() {
+                bail!("{}", ctx("[fmu] gives both `ssp` and FMU paths: use one or the other"));
+            }
+            let path = s.resolve(ssp);
+            let pkg = crate::ssp::SspPackage::open(&path, &LoadOptions::default())
+                .with_context(|| ctx(&format!("opening {}", path.display())))?;
+            for role in ["plant", "controller"] {
+                if !pkg.ssd.components.iter().any(|c| c.name == role) {
+                    bail!(
+                        "{}: the SSP needs components named `plant` and `controller`; it has {}",
+                        path.display(),
+                        pkg.ssd.components.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ")
+                    );
+                }
+            }
+            parts = Vec::new();
+            let o = LoadOptions::default();
+            for c in &pkg.ssd.components {
+                let fmu =
+                    Fmu::load(pkg.fmu_path(c)?, &o).with_context(|| ctx(&format!("loading the SSP's {}", c.name)))?;
+                parts.push((c.name.clone(), Part::Fmu { fmu, params: c.parameters.clone() }));
+            }
+            connections = pkg.ssd.connections.clone();
+            if pkg.ssd.components.iter().any(|c| c.name == "trajectory") {
+                reference_name = "trajectory".into();
+                has_reference = true;
+            }
+            if duration.is_none() {
+                duration = pkg.ssd.stop_time.map(|t1| t1 - pkg.ssd.start_time.unwrap_or(0.0));
+            }
+            if let Some(t0) = pkg.ssd.start_time {
+                if s.start_time == 0.0 {
+                    start_time = t0;
+                }
+            }
+            if let Some(h) = pkg.ssd.step_size {
+                step = h;
+            }
+            let (sc, g, why) = pkg.ssd.run_semantics();
+            (scheme, grid, semantics_from) = (sc, g, why.to_string());
+        }
+        (None, f) => {
+            let loaded = match f {
+                Some(f) => f.clone(),
+                None => {
+                    let dir = crate::cli::package::default_fmu_dir();
+                    let p = s.fmu.plant.as_ref().map(|p| s.resolve(p)).unwrap_or_else(|| dir.join("PiezoStage.fmu"));
+                    let c = s
+                        .fmu
+                        .controller
+                        .as_ref()
+                        .map(|p| s.resolve(p))
+                        .unwrap_or_else(|| dir.join("StageController.fmu"));
+                    LoadedFmus::load(&p, &c).with_context(|| ctx("loading the FMUs"))?
+                }
+            };
+            // Gauss-Seidel order controller, plant, reference: the controller samples x(t_k) and
+            // x_ref(t_k) and the plant gets its u over the same step (crate::cosim).
+            parts = vec![
+                ("controller".into(), Part::Fmu { fmu: loaded.controller, params: Vec::new() }),
+                ("plant".into(), Part::Fmu { fmu: loaded.plant, params: Vec::new() }),
+            ];
+            connections = vec![
+                Connection::new("controller", "u", "plant", "u"),
+                Connection::new("plant", "x", "controller", "x_meas"),
+                Connection::new("reference", "x_ref", "controller", "x_ref"),
+                Connection::new("reference", "dx_ref", "controller", "dx_ref"),
+            ];
+        }
+    }
+    if let Some(sc) = s.scheme {
+        scheme = sc;
+        semantics_from = "the scenario".into();
+    }
+    if let Some(g) = s.time_grid {
+        grid = g;
+        semantics_from = "the scenario".into();
+    }
+    if s.delay_samples > 1000 {
+        bail!("{}", ctx("delay_samples must be at most 1000"));
+    }
+    if s.delay_samples > 0 {
+        let c = connections
+            .iter_mut()
+            .find(|c| c.from == ("controller".to_string(), "u".to_string()) && c.to.0 == "plant")
+            .ok_or_else(|| anyhow!("{}", ctx("delay_samples needs a connection controller.u -> plant.u")))?;
+        c.delay = s.delay_samples;
+    }
+
+    // Parameters: params file, payload, tables.
+    let part_fmu = |parts: &Vec<(String, Part)>, n: &str| -> Result<Fmu> {
+        match parts.iter().find(|(m, _)| m == n) {
+            Some((_, Part::Fmu { fmu, .. })) => Ok(fmu.clone()),
+            _ => bail!("{}", ctx(&format!("component `{n}` is not an FMU"))),
+        }
+    };
+    let plant_fmu = part_fmu(&parts, "plant")?;
+    let controller_fmu = part_fmu(&parts, "controller")?;
+    let set = |parts: &mut Vec<(String, Part)>, comp: &str, n: &str, v: Value| {
+        if let Some((_, Part::Fmu { params, .. })) = parts.iter_mut().find(|(m, _)| m == comp) {
+            set_param(params, n, v);
+        }
+    };
+    if let Some(pf) = &s.params {
+        let path = s.resolve(pf);
+        let sp = crate::params::StageParams::load(&path).with_context(|| ctx("params"))?;
+        for (n, v) in parse_overrides_text(&sp.duhem.overrides_text()) {
+            for (fmu, table) in [(&plant_fmu, "plant"), (&controller_fmu, "controller")] {
+                let val = parameter_value(fmu, table, &n, &toml::Value::Float(v))
+                    .with_context(|| ctx(&format!("params {} sets `{n}`", path.display())))?;
+                set(&mut parts, table, &n, val);
+            }
+        }
+    }
+    if s.payload_g != 0.0 {
+        if !(s.payload_g.is_finite() && s.payload_g >= 0.0) {
+            bail!("{}", ctx(&format!("payload_g must be >= 0, got {}", s.payload_g)));
+        }
+        if s.plant.contains_key("m_load") {
+            bail!("{}", ctx("both payload_g and [plant] m_load are given: use one"));
+        }
+        let v = parameter_value(&plant_fmu, "plant", "m_load", &toml::Value::Float(s.payload_g * 1e-3))
+            .with_context(|| ctx("payload_g"))?;
+        set(&mut parts, "plant", "m_load", v);
+    }
+    for (table, fmu, tab) in [("plant", &plant_fmu, &s.plant), ("controller", &controller_fmu, &s.controller)] {
+        for (n, v) in tab {
+            let val =
+                parameter_value(fmu, table, n, v).with_context(|| ctx(&format!("in {}", fmu.path().display())))?;
+            set(&mut parts, table, n, val);
+        }
+    }
+
+    // The reference: the scenario's (native), the SSP's trajectory FMU, or the paper's 1 Hz sine.
+    let reference_spec = match (&s.reference, has_reference) {
+        (Some(r), _) => Some(r.clone()),
+        (None, true) => None,
+        (None, false) => Some(ReferenceSpec::paper_sine(1.0)),
+    };
+    if let Some(r) = &reference_spec {
+        let traj = r.to_trajectory(&s.base_dir).with_context(|| ctx("reference"))?;
+        match parts.iter_mut().find(|(n, _)| *n == reference_name) {
+            Some(slot) => slot.1 = Part::Reference(traj),
+            None => parts.push((reference_name.clone(), Part::Reference(traj))),
+        }
+    }
+
+    let duration = duration.ok_or_else(|| anyhow!("{}", ctx("`duration` is missing")))?;
+    if !(duration.is_finite() && duration > 0.0) {
+        bail!("{}", ctx(&format!("duration must be > 0 s, got {duration}")));
+    }
+    if !(step.is_finite() && step > 0.0 && step <= duration) {
+        bail!("{}", ctx(&format!("step must be in (0, duration], got {step}")));
+    }
+    if !start_time.is_finite() {
+        bail!("{}", ctx("start_time must be finite"));
+    }
+    let mut experiment = Experiment::new(start_time, start_time + duration, step);
+    experiment.grid = grid;
+    let n_steps = experiment.steps().map_err(|e| anyhow!("{}", ctx(&e)))?;
+    if n_steps == 0 {
+        bail!("{}", ctx(&format!("duration {duration} s is shorter than one step of {step} s")));
+    }
+    // Distinct time stamps: t0 + k h must move at every step.
+    if start_time + step == start_time || (start_time + duration) - step == start_time + duration {
+        bail!(
+            "{}",
+            ctx(&format!("start_time {start_time} s is too large for steps of {step} s: time stamps would repeat"))
+        );
+    }
+    let t_end = match grid {
+        TimeGrid::Exact => experiment.exact_time(n_steps),
+        TimeGrid::Accumulate => experiment.stop_time,
+    };
+    let period = match &reference_spec {
+        Some(r) => r.period(),
+        // The SSP's trajectory FMU: its parameters tell the period.
+        None => parts.iter().find(|(n, _)| *n == reference_name).and_then(|(_, p)| match p {
+            Part::Fmu { params, .. } => reference_of_trajectory_params(params).and_then(|r| r.period()),
+            Part::Reference(_) => None,
+        }),
+    };
+    let start = s.metrics.start.unwrap_or_else(|| match period {
+        Some(p) if p < duration => start_time + p,
+        _ => start_time,
+    });
+    let end = s.metrics.end.unwrap_or(t_end);
+    let slack = 1e-9 * t_end.abs().max(step);
+    if !(start.is_finite() && end.is_finite() && start < end) {
+        bail!("{}", ctx(&format!("metric window [{start}, {end}] s is empty or not finite")));
+    }
+    if start < start_time - slack || end > t_end + slack {
+        bail!(
+            "{}",
+            ctx(&format!("metric window [{start}, {end}] s lies partly outside the run [{start_time}, {t_end}] s"))
+        );
+    }
+    if !(s.metrics.range_um.is_finite() && s.metrics.range_um > 0.0) {
+        bail!("{}", ctx(&format!("[metrics] range_um must be > 0, got {}", s.metrics.range_um)));
+    }
+
+    // Recorded columns.
+    let record = match &s.record {
+        None if s.fmu.ssp.is_some() && s.reference.is_none() && has_reference => Columns::InputsAndOutputs,
+        None => Columns::List(
+            LOOP_COLUMNS.iter().map(|c| (c.to_string(), alias(c, &reference_name).expect("alias"))).collect(),
+        ),
+        Some(list) if list.iter().any(|c| c == "*") => {
+            if list.len() > 1 {
+                bail!("{}", ctx("record: \"*\" (every input and output) cannot be combined with other columns"));
+            }
+            Columns::InputsAndOutputs
+        }
+        Some(list) => {
+            let mut cols = Vec::new();
+            let mut seen = std::collections::HashSet::new();
+            for n in list {
+                if n == "time" {
+                    continue; // always the first column
+                }
+                if !seen.insert(n.clone()) {
+                    bail!("{}", ctx(&format!("record: column `{n}` is listed twice")));
+                }
+                let var = match alias(n, &reference_name) {
+                    Some(v) => v,
+                    None => match n.split_once('.') {
+                        Some((c, v)) if parts.iter().any(|(m, _)| m == c) => (c.to_string(), v.to_string()),
+                        _ => bail!(
+                            "{}",
+                            ctx(&format!(
+                                "record: unknown column `{n}` (expected one of {}, component.variable with a component of {}, or \"*\")",
+                                LOOP_COLUMNS.join(", "),
+                                parts.iter().map(|(m, _)| m.as_str()).collect::<Vec<_>>().join(", ")
+                            ))
+                        ),
+                    },
+                };
+                if let Some(fmu) = parts.iter().find(|(m, _)| *m == var.0).and_then(|(_, p)| match p {
+                    Part::Fmu { fmu, .. } => Some(fmu),
+                    _ => None,
+                }) {
+                    let v = fmu.variable(&var.1).map_err(|e| anyhow!("{}", ctx(&format!("record `{n}`: {e}"))))?;
+                    if !matches!(v.causality, Causality::Input | Causality::Output) {
+                        bail!(
+                            "{}",
+                            ctx(&format!("record `{n}`: `{}` is a {:?}, not an input or output", v.name, v.causality))
+                        );
+                    }
+                }
+                cols.push((n.clone(), var));
+            }
+            Columns::List(cols)
+        }
+    };
+    let record_every = s.record_every.unwrap_or(1);
+    if record_every == 0 {
+        bail!("{}", ctx("record_every must be at least 1"));
+    }
+
+    let mut hil = plant_args.apply(&s.hil).with_context(|| ctx("[hil] / --plant"))?;
+    if hil.plant != PlantKind::Fmu {
+        if let Columns::List(cols) = &record {
+            if let Some((n, _)) = cols.iter().find(|(_, (c, v))| c == "plant" && !matches!(v.as_str(), "u" | "x")) {
+                bail!("{}", ctx(&format!("record `{n}`: only plant.u and plant.x exist with --plant {:?}", hil.plant)));
+            }
+        }
+    }
+    if hil.plant == PlantKind::Emulated && hil.emulator.plant_fmu.is_none() {
+        hil.emulator.plant_fmu = Some(plant_fmu.path().to_path_buf());
+    }
+    let plant_params: Vec<(String, Value)> = parts
+        .iter()
+        .find(|(n, _)| n == "plant")
+        .map(|(_, p)| match p {
+            Part::Fmu { params, .. } => params.clone(),
+            _ => Vec::new(),
+        })
+        .unwrap_or_default();
+    if hil.plant == PlantKind::Emulated && hil.emulator.plant_params.is_empty() {
+        // The emulator runs the same stage: the scenario's plant parameters travel with it.
+        hil.emulator.plant_params = plant_params.iter().map(|(n, v)| (n.clone(), v.as_f64())).collect();
+    }
+
+    Ok(Prepared {
+        name: s.display_name(),
+        parts,
+        connections,
+        reference: reference_name,
+        reference_spec,
+        experiment,
+        scheme,
+        semantics_from,
+        delay_samples: s.delay_samples,
+        window: (start, end),
+        range_um: s.metrics.range_um,
+        record,
+        record_every,
+        hil,
+    })
+}

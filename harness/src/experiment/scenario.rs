@@ -1,0 +1,315 @@
+//! Scenario files for `harness run` (TOML): the schema and its parsing.
+//!
+//! # Scenario schema
+//!
+//! Every key is optional unless marked; an unknown key anywhere is an error naming the key and
+//! the file. Relative paths are relative to the scenario file's directory.
+//!
+//! ```toml
+//! name = "fosmc-1hz"          # used in reports (default: the file stem)
+//! duration = 2.0              # s, REQUIRED unless an SSP gives a stop time
+//! step = 1e-4                 # s: the controller's sample time = the communication step
+//! start_time = 0.0            # s
+//! scheme = "gauss-seidel"     # gauss-seidel | jacobi (crate::cosim documents both)
+//! time_grid = "exact"         # exact (t0 + k h) | accumulate (t += h, OMSimulator's)
+//! delay_samples = 0           # computation delay: u computed at t_k is applied from t_(k+d)
+//! payload_g = 0.0             # payload on the stage in grams (the plant FMU's m_load, in kg)
+//! params = "PARAMS.toml"      # identified stage (`harness identify`): a0..g7 of BOTH FMUs
+//! # trace.csv columns after `time`: x_ref dx_ref x_meas u_ctrl u e sigma h_hat u1 u2, or
+//! # `component.variable` (any input or output: plant.x_true, controller.u1, reference.x_ref),
+//! # or "*" for every input and output of every component. In row t: x_ref, dx_ref and x_meas
+//! # (the reference's and the plant's outputs) are the values at t; u is what the plant got over
+//! # the step ending at t (after the loop's clamp and slew limit and the delay), u_ctrl and
+//! # e sigma h_hat u1 u2 the controller's outputs of its last update (at t - step).
+//! record = ["x_ref", "x_meas", "u", "e", "sigma"]   # default: every loop column
+//! record_every = 1            # write every n-th row (metrics always use every row)
+//!
+//! [fmu]                       # default: <target>/fmu/PiezoStage.fmu and StageController.fmu
+//! plant = "../target/fmu/PiezoStage.fmu"
+//! controller = "../target/fmu/StageController.fmu"
+//! # ssp = "closed_loop.ssp"   # instead: the SSP's components (`plant` and `controller`, and
+//! #                           # optionally `trajectory`, a TrajectoryGenerator that is then the
+//! #                           # reference) with their parameters, connections, step, stop time and
+//! #                           # scheme (an SSP from OMSimulator runs as OMSimulator does: jacobi,
+//! #                           # accumulate)
+//!
+//! [reference]                 # default: the paper's 1 Hz sine
+//! kind = "sine"               # sine | triangle | steps | table
+//! amplitude = 18.0            # sine: amplitude sin(2 pi frequency_hz t + phase) + offset, µm
+//! frequency_hz = 1.0          # (default 1 Hz)
+//! phase = -1.5707963267948966
+//! offset = 18.0
+//! # triangle: vertices_um = [0, 20, 8, 36, 14, 28, 4, 16], segment_s = 0.2 (the defaults)
+//! # steps:    points = [[0.0, 0.0], [0.05, 10.0]]   (value from each time on)
+//! # table:    file = "ref.csv" (columns `time` and `x_ref` by name) or points = [[t, x], ...] (linear)
+//!
+//! [metrics]
+//! start = 1.0                 # s: window start (default: one period of a sine or triangle, else t0)
+//! end = 2.0                   # s: window end (default: the end of the run)
+//! range_um = 36.0             # MAX % = max|e| / range_um * 100 (NOTES.md section 1 item 10)
+//!
+//! [plant]                     # plant FMU parameters by variable name (checked against the FMU):
+//! flexure = true              # numbers, booleans, or enumeration item names as strings
+//! noise_rms = 4.0
+//!
+//! [controller]                # controller FMU parameters by name
+//! algorithm = "FOSMC"         # PID | SMC | FOSMC (or 1 | 2 | 3)
+//! lambda = 10.0
+//!
+//! [hil]                       # the plant endpoint: fmu (default) | emulated | comedi, with
+//! plant = "fmu"               # converters, scaling, faults, safety, rt: see `harness::hil`
+//! ```
+//!
+//! Parameter precedence, lowest first: the FMU's start values, the SSP's values, `params`,
+//! `payload_g`, then the `[plant]` / `[controller]` tables. `--plant` and the other command-line
+//! endpoint options override `[hil]`. The error is `e = x_ref - x_meas` (what the sensor reports,
+//! against the reference at the same instant); metrics are RMS (eq. 41), MAX (eq. 42, in µm and %
+//! of `range_um`) and MA (eq. 43) over the rows of the window.
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+use piezo_models::trajectory::{ComplexTriangle, Trajectory};
+use serde::{Deserialize, Serialize};
+
+use crate::cosim::{Scheme, TimeGrid};
+use crate::hil::HilConfig;
+
+fn default_step() -> f64 {
+    1e-4
+}
+
+/// The loop columns a scenario may record by their short names (see the schema for what each
+/// holds in a row).
+pub const LOOP_COLUMNS: [&str; 10] = ["x_ref", "dx_ref", "x_meas", "u_ctrl", "u", "e", "sigma", "h_hat", "u1", "u2"];
+
+/// A scenario file (see the module documentation for the schema).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    #[serde(default)]
+    pub name: Option<String>,
+    #[serde(default)]
+    pub duration: Option<f64>,
+    #[serde(default = "default_step")]
+    pub step: f64,
+    #[serde(default)]
+    pub start_time: f64,
+    #[serde(default)]
+    pub scheme: Option<Scheme>,
+    #[serde(default)]
+    pub time_grid: Option<TimeGrid>,
+    #[serde(default)]
+    pub delay_samples: u32,
+    #[serde(default)]
+    pub payload_g: f64,
+    #[serde(default)]
+    pub params: Option<PathBuf>,
+    #[serde(default)]
+    pub record: Option<Vec<String>>,
+    #[serde(default)]
+    pub record_every: Option<u64>,
+    #[serde(default)]
+    pub fmu: FmuPaths,
+    #[serde(default)]
+    pub reference: Option<ReferenceSpec>,
+    #[serde(default)]
+    pub metrics: MetricWindow,
+    #[serde(default)]
+    pub plant: toml::Table,
+    #[serde(default)]
+    pub controller: toml::Table,
+    #[serde(default)]
+    pub hil: HilConfig,
+    /// Directory relative paths are resolved against (the scenario file's directory).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+    /// Where the scenario came from, for messages.
+    #[serde(skip)]
+    pub origin: String,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FmuPaths {
+    pub plant: Option<PathBuf>,
+    pub controller: Option<PathBuf>,
+    pub ssp: Option<PathBuf>,
+}
+
+/// The reference signal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum ReferenceSpec {
+    Sine {
+        #[serde(default = "eighteen")]
+        amplitude: f64,
+        #[serde(default = "one")]
+        frequency_hz: f64,
+        #[serde(default = "minus_half_pi")]
+        phase: f64,
+        #[serde(default = "eighteen")]
+        offset: f64,
+    },
+    Triangle {
+        #[serde(default)]
+        vertices_um: Option<Vec<f64>>,
+        #[serde(default)]
+        segment_s: Option<f64>,
+    },
+    Steps {
+        points: Vec<[f64; 2]>,
+    },
+    Table {
+        #[serde(default)]
+        file: Option<PathBuf>,
+        #[serde(default)]
+        points: Option<Vec<[f64; 2]>>,
+    },
+}
+
+fn eighteen() -> f64 {
+    18.0
+}
+fn one() -> f64 {
+    1.0
+}
+fn minus_half_pi() -> f64 {
+    -std::f64::consts::FRAC_PI_2
+}
+
+impl ReferenceSpec {
+    /// The paper's reference 18 sin(2 pi f t - pi/2) + 18 µm.
+    pub fn paper_sine(frequency_hz: f64) -> Self {
+        ReferenceSpec::Sine { amplitude: 18.0, frequency_hz, phase: minus_half_pi(), offset: 18.0 }
+    }
+
+    /// The trajectory, with table files read relative to `base`.
+    pub fn to_trajectory(&self, base: &Path) -> Result<Trajectory> {
+        let pts = |p: &[[f64; 2]]| p.iter().map(|a| (a[0], a[1])).collect::<Vec<_>>();
+        let t = match self {
+            ReferenceSpec::Sine { amplitude, frequency_hz, phase, offset } => {
+                Trajectory::Sine { amplitude: *amplitude, frequency_hz: *frequency_hz, phase: *phase, offset: *offset }
+            }
+            ReferenceSpec::Triangle { vertices_um, segment_s } => {
+                let d = ComplexTriangle::default();
+                Trajectory::Triangle(ComplexTriangle {
+                    vertices_um: vertices_um.clone().unwrap_or(d.vertices_um),
+                    segment_s: segment_s.unwrap_or(d.segment_s),
+                })
+            }
+            ReferenceSpec::Steps { points } => Trajectory::Steps(pts(points)),
+            ReferenceSpec::Table { file, points } => match (file, points) {
+                (Some(f), None) => {
+                    let path = base.join(f);
+                    let t = crate::record::read_table(&path).map_err(|e| anyhow!("reference table: {e}"))?;
+                    let col = |n: &str| {
+                        t.column(n).ok_or_else(|| {
+                            anyhow!(
+                                "reference table {}: no column named `{n}` (it has {}); the table needs columns `time` and `x_ref`",
+                                path.display(),
+                                t.names.iter().map(|c| format!("`{c}`")).collect::<Vec<_>>().join(", ")
+                            )
+                        })
+                    };
+                    let (time, x) = (col("time")?, col("x_ref")?);
+                    Trajectory::Table(time.into_iter().zip(x).collect())
+                }
+                (None, Some(p)) => Trajectory::Table(pts(p)),
+                _ => bail!("[reference] kind = \"table\" needs exactly one of `file` or `points`"),
+            },
+        };
+        t.validate().map_err(|e| anyhow!("[reference]: {e}"))?;
+        Ok(t)
+    }
+
+    /// The period of a periodic reference (sine, triangle).
+    pub fn period(&self) -> Option<f64> {
+        match self {
+            ReferenceSpec::Sine { frequency_hz, .. } if *frequency_hz > 0.0 => Some(1.0 / frequency_hz),
+            ReferenceSpec::Triangle { vertices_um, segment_s } => {
+                let d = ComplexTriangle::default();
+                let n = vertices_um.as_ref().map_or(d.vertices_um.len(), Vec::len);
+                Some(n as f64 * segment_s.unwrap_or(d.segment_s))
+            }
+            _ => None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MetricWindow {
+    #[serde(default)]
+    pub start: Option<f64>,
+    #[serde(default)]
+    pub end: Option<f64>,
+    #[serde(default = "thirty_six")]
+    pub range_um: f64,
+}
+
+fn thirty_six() -> f64 {
+    36.0
+}
+
+impl Default for MetricWindow {
+    fn default() -> Self {
+        MetricWindow { start: None, end: None, range_um: 36.0 }
+    }
+}
+
+impl Scenario {
+    /// An empty scenario (every default) of the given duration, relative paths against `base_dir`.
+    pub fn new(duration: f64, base_dir: &Path) -> Scenario {
+        Scenario {
+            name: None,
+            duration: Some(duration),
+            step: default_step(),
+            start_time: 0.0,
+            scheme: None,
+            time_grid: None,
+            delay_samples: 0,
+            payload_g: 0.0,
+            params: None,
+            record: None,
+            record_every: None,
+            fmu: FmuPaths::default(),
+            reference: None,
+            metrics: MetricWindow::default(),
+            plant: toml::Table::new(),
+            controller: toml::Table::new(),
+            hil: HilConfig::default(),
+            base_dir: base_dir.to_path_buf(),
+            origin: "(built-in scenario)".into(),
+        }
+    }
+
+    /// Read and parse a scenario file; errors name the file (and the key, for a typo).
+    pub fn load(path: &Path) -> Result<Scenario> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read scenario {}", path.display()))?;
+        let mut s = Scenario::parse(&text, &path.display().to_string())?;
+        s.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        if s.name.is_none() {
+            s.name = path.file_stem().map(|n| n.to_string_lossy().into_owned());
+        }
+        Ok(s)
+    }
+
+    /// Parse scenario text; `origin` names it in messages.
+    pub fn parse(text: &str, origin: &str) -> Result<Scenario> {
+        let mut s: Scenario = toml::from_str(text).map_err(|e| anyhow!("scenario {origin}: {e}"))?;
+        s.origin = origin.to_string();
+        Ok(s)
+    }
+
+    pub fn display_name(&self) -> String {
+        self.name.clone().unwrap_or_else(|| "scenario".into())
+    }
+
+    pub fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.base_dir.join(p)
+        }
+    }
+}
