@@ -291,6 +291,72 @@ fn discard_and_error_carry_the_fmu_log() {
 }
 
 #[test]
+fn after_fatal_every_call_but_free_is_refused_without_reaching_the_fmu() {
+    let s = setup();
+    let f = build_test_fmu(&s.root, "Doomed", &["FATAL_AT_STEP=2"]);
+    let fmu = Fmu::load(&f, &opts(&s.tmp)).unwrap();
+    let mut a = fmu.instantiate("inst1").unwrap();
+    a.setup_experiment(None, 0.0, None).unwrap();
+    a.enter_initialization_mode().unwrap();
+    a.exit_initialization_mode().unwrap();
+    a.do_step(0.0, 0.1).unwrap();
+    let st = a.get_fmu_state().unwrap();
+    let e = a.do_step(0.1, 0.1).unwrap_err();
+    assert_eq!(e.status(), Some(Status::Fatal));
+    assert!(e.to_string().contains("internal state corrupt at t=0.1"), "{e}");
+
+    let (mut r, mut i) = ([0.0], [0]);
+    let refused: Vec<(&str, FmuError)> = vec![
+        ("fmi2DoStep", a.do_step(0.2, 0.1).unwrap_err()),
+        ("fmi2GetReal", a.get_real(&[3], &mut r).unwrap_err()),
+        ("fmi2SetReal", a.set_real(&[0], &[1.0]).unwrap_err()),
+        ("fmi2GetInteger", a.get_integer(&[5], &mut i).unwrap_err()),
+        ("fmi2SetInteger", a.set_integer(&[9], &[1]).unwrap_err()),
+        ("fmi2GetBoolean", a.get_boolean(&[6], &mut i).unwrap_err()),
+        ("fmi2SetBoolean", a.set_boolean(&[7], &[1]).unwrap_err()),
+        ("fmi2SetReal", a.set_value(0, Value::Real(2.0)).unwrap_err()),
+        ("fmi2GetReal", a.get_value(3, VarType::Real).unwrap_err()),
+        ("fmi2GetFMUstate", a.get_fmu_state().unwrap_err()),
+        ("fmi2SetFMUstate", a.set_fmu_state(&st).unwrap_err()),
+        ("fmi2FreeFMUstate", a.free_fmu_state(st).unwrap_err()),
+        ("fmi2GetRealStatus", a.last_successful_time().unwrap_err()),
+        ("fmi2GetBooleanStatus", a.wants_to_terminate().unwrap_err()),
+        ("fmi2CancelStep", a.cancel_step().unwrap_err()),
+        ("fmi2SetupExperiment", a.setup_experiment(None, 0.0, None).unwrap_err()),
+        ("fmi2EnterInitializationMode", a.enter_initialization_mode().unwrap_err()),
+        ("fmi2ExitInitializationMode", a.exit_initialization_mode().unwrap_err()),
+        ("fmi2Reset", a.reset().unwrap_err()),
+        ("fmi2Terminate", a.terminate().unwrap_err()),
+    ];
+    for (call, e) in &refused {
+        assert!(matches!(e, FmuError::Refused { .. }), "{call}: {e:?}");
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "FMU 'Doomed' (instance 'inst1'): {call} not called: the instance returned fmi2Fatal earlier \
+                 (from fmi2DoStep)"
+            )
+        );
+    }
+    // None of them reached the FMU, and neither does dropping the instance (fmi2FreeInstance only, no
+    // fmi2Terminate or fmi2FreeFMUstate): the library counts every other call made after its fmi2Fatal.
+    let so = fmu.unpacked_dir().join("binaries/linux64/Doomed.so");
+    // SAFETY: the library the FMU already loaded (dlopen returns the same handle; its constructors have
+    // run), and `test_calls_after_fatal` is a C int defined by test_fmu.c under FATAL_AT_STEP.
+    let lib = unsafe { libloading::Library::new(&so) }.unwrap();
+    // SAFETY: as above: the symbol is an `int` that lives as long as `lib`.
+    let calls_after_fatal = unsafe { **lib.get::<*const std::ffi::c_int>(b"test_calls_after_fatal").unwrap() };
+    assert_eq!(calls_after_fatal, 0);
+    drop(a);
+    // SAFETY: as above.
+    let calls_after_fatal = unsafe { **lib.get::<*const std::ffi::c_int>(b"test_calls_after_fatal").unwrap() };
+    assert_eq!(calls_after_fatal, 0, "Drop called more than fmi2FreeInstance");
+    drop(lib);
+    drop(fmu);
+    assert!(list_dir(&s.tmp).is_empty());
+}
+
+#[test]
 fn two_loads_of_one_fmu_are_independent() {
     let s = setup();
     let f = build_test_fmu(&s.root, "Twice", &[]);

@@ -1,4 +1,12 @@
 //! One FMI 2.0 Co-Simulation instance.
+//!
+//! Every `unsafe` block here is a call through one of the FMU's function pointers, and they share one
+//! argument (called "the FFI contract" below): `fns` holds the library's fmi2* symbols with their FMI 2.0
+//! C signatures (checked present by `bind_all`, typed by the `fmi` crate's bindings) and the library stays
+//! loaded while any instance lives (`fmu` keeps it); `comp` is the non-NULL component fmi2Instantiate
+//! returned, used through `&mut self` only (so by one thread at a time) and freed exactly once, in Drop;
+//! no call follows an fmi2Fatal ([`Instance::live`]); every pointer passed is valid for what the function
+//! reads or writes. What the FMU itself does with them is its side of FMI 2.0, which no importer can check.
 use std::ffi::CString;
 
 use fmi::fmi2::binding as b;
@@ -20,7 +28,8 @@ enum Phase {
     /// In initialization mode, or stepping: fmi2Terminate is legal and needed before freeing.
     Running,
     Terminated,
-    /// After fmi2Fatal only fmi2FreeInstance is legal.
+    /// After fmi2Fatal (or a status outside the enumeration) only fmi2FreeInstance is legal: every
+    /// other call is refused without reaching the FMU, and Drop only frees.
     Fatal,
 }
 
@@ -39,10 +48,14 @@ pub struct Instance {
     _callbacks: Box<b::fmi2CallbackFunctions>,
     name: String,
     fmu: Fmu,
+    /// The call that put the instance in [`Phase::Fatal`] and what it returned (for the refusals).
+    fatal: Option<(Call, Status)>,
 }
 
-// The component is only touched through `&mut self`; FMI 2.0 allows an instance to be used from
-// any one thread at a time.
+// SAFETY: the raw component and state pointers are only used through `&mut self` (and in Drop), so an
+// Instance moved to another thread is used there alone; FMI 2.0 allows an instance to be used from any
+// one thread at a time. The logger sink and callbacks it points the FMU at are boxed, so they move with
+// it without changing address.
 unsafe impl Send for Instance {}
 
 impl Instance {
@@ -65,7 +78,8 @@ impl Instance {
         });
         let slot = guard::acquire(&label, inner.options.call_timeout);
         slot.enter(1, Call::Instantiate);
-        // SAFETY: valid C strings and callbacks that outlive the component (owned by Self).
+        // SAFETY: the library's fmi2Instantiate (FMI 2.0 signature); live C strings, and callbacks that
+        // outlive the component (boxed and owned by the Instance, or dropped here if it returns NULL).
         let comp = unsafe {
             (inner.fns.instantiate)(
                 c_name.as_ptr(),
@@ -98,6 +112,7 @@ impl Instance {
             _callbacks: callbacks,
             name: name.to_owned(),
             fmu: fmu.clone(),
+            fatal: None,
         })
     }
 
@@ -145,6 +160,7 @@ impl Instance {
         };
         if matches!(status, Status::Fatal | Status::Unknown(_)) {
             self.phase = Phase::Fatal;
+            self.fatal = Some((call, status));
         }
         FmuError::Call(Box::new(CallError {
             label: self.sink.label.clone(),
@@ -163,12 +179,30 @@ impl Instance {
         }))
     }
 
-    fn guard_fatal(&self, call: Call) -> Result<(), FmuError> {
+    /// Refuses `call` once the instance returned fmi2Fatal: FMI 2.0 then allows only fmi2FreeInstance
+    /// (which Drop calls), and a third-party FMU may not survive anything else. One predictable branch
+    /// on the hot path; the error is built out of line.
+    #[inline(always)]
+    fn live(&self, call: Call) -> Result<(), FmuError> {
         if self.phase == Phase::Fatal {
-            Err(self.precondition(call, "not called: the instance returned fmi2Fatal earlier"))
+            Err(self.refused_after_fatal(call))
         } else {
             Ok(())
         }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn refused_after_fatal(&self, call: Call) -> FmuError {
+        let reason = match self.fatal {
+            Some((earlier, Status::Unknown(v))) => format!(
+                "the instance returned an invalid status code {v} from {} earlier (treated as fmi2Fatal)",
+                earlier.name()
+            ),
+            Some((earlier, _)) => format!("the instance returned fmi2Fatal earlier (from {})", earlier.name()),
+            None => "the instance returned fmi2Fatal earlier".to_owned(),
+        };
+        FmuError::Refused { label: self.sink.label.clone(), call: call.name(), reason }
     }
 
     /// fmi2SetupExperiment.
@@ -178,9 +212,9 @@ impl Instance {
         start_time: f64,
         stop_time: Option<f64>,
     ) -> Result<(), FmuError> {
-        self.guard_fatal(Call::SetupExperiment)?;
+        self.live(Call::SetupExperiment)?;
         self.enter(Call::SetupExperiment);
-        // SAFETY: live component from this library.
+        // SAFETY: the FFI contract (module documentation); plain value arguments.
         let s = unsafe {
             (self.fns.setup_experiment)(
                 self.comp,
@@ -196,8 +230,9 @@ impl Instance {
 
     /// fmi2EnterInitializationMode.
     pub fn enter_initialization_mode(&mut self) -> Result<(), FmuError> {
-        self.guard_fatal(Call::EnterInitializationMode)?;
+        self.live(Call::EnterInitializationMode)?;
         self.enter(Call::EnterInitializationMode);
+        // SAFETY: the FFI contract (module documentation); no other argument.
         let s = unsafe { (self.fns.enter_initialization_mode)(self.comp) };
         // From here on fmi2Terminate is due before freeing, even if this call failed.
         self.phase = Phase::Running;
@@ -206,8 +241,9 @@ impl Instance {
 
     /// fmi2ExitInitializationMode.
     pub fn exit_initialization_mode(&mut self) -> Result<(), FmuError> {
-        self.guard_fatal(Call::ExitInitializationMode)?;
+        self.live(Call::ExitInitializationMode)?;
         self.enter(Call::ExitInitializationMode);
+        // SAFETY: the FFI contract (module documentation); no other argument.
         let s = unsafe { (self.fns.exit_initialization_mode)(self.comp) };
         self.check(Call::ExitInitializationMode, s)
     }
@@ -215,24 +251,27 @@ impl Instance {
     /// fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = true).
     #[inline]
     pub fn do_step(&mut self, t: f64, h: f64) -> Result<(), FmuError> {
+        self.live(Call::DoStep)?;
         self.enter(Call::DoStep);
-        // SAFETY: live component from this library.
+        // SAFETY: the FFI contract (module documentation); plain value arguments.
         let s = unsafe { (self.fns.do_step)(self.comp, t, h, 1) };
         self.check(Call::DoStep, s)
     }
 
     /// fmi2CancelStep (only meaningful after fmi2Pending).
     pub fn cancel_step(&mut self) -> Result<(), FmuError> {
-        self.guard_fatal(Call::CancelStep)?;
+        self.live(Call::CancelStep)?;
         self.enter(Call::CancelStep);
+        // SAFETY: the FFI contract (module documentation); no other argument.
         let s = unsafe { (self.fns.cancel_step)(self.comp) };
         self.check(Call::CancelStep, s)
     }
 
     /// fmi2Terminate.
     pub fn terminate(&mut self) -> Result<(), FmuError> {
-        self.guard_fatal(Call::Terminate)?;
+        self.live(Call::Terminate)?;
         self.enter(Call::Terminate);
+        // SAFETY: the FFI contract (module documentation); no other argument.
         let s = unsafe { (self.fns.terminate)(self.comp) };
         self.phase = Phase::Terminated;
         self.check(Call::Terminate, s)
@@ -240,8 +279,9 @@ impl Instance {
 
     /// fmi2Reset: back to the instantiated state with default values.
     pub fn reset(&mut self) -> Result<(), FmuError> {
-        self.guard_fatal(Call::Reset)?;
+        self.live(Call::Reset)?;
         self.enter(Call::Reset);
+        // SAFETY: the FFI contract (module documentation); no other argument.
         let s = unsafe { (self.fns.reset)(self.comp) };
         self.phase = Phase::Instantiated;
         self.check(Call::Reset, s)
@@ -250,10 +290,13 @@ impl Instance {
     /// fmi2GetReal. `vrs` and `values` must have the same length.
     #[inline]
     pub fn get_real(&mut self, vrs: &[u32], values: &mut [f64]) -> Result<(), FmuError> {
+        self.live(Call::GetReal)?;
         if vrs.len() != values.len() {
             return Err(self.precondition(Call::GetReal, "value references and values differ in length"));
         }
         self.enter(Call::GetReal);
+        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), the
+        // FMU reads the one and writes the other.
         let s = unsafe { (self.fns.get_real)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()) };
         self.check(Call::GetReal, s)
     }
@@ -261,10 +304,13 @@ impl Instance {
     /// fmi2SetReal.
     #[inline]
     pub fn set_real(&mut self, vrs: &[u32], values: &[f64]) -> Result<(), FmuError> {
+        self.live(Call::SetReal)?;
         if vrs.len() != values.len() {
             return Err(self.precondition(Call::SetReal, "value references and values differ in length"));
         }
         self.enter(Call::SetReal);
+        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), both
+        // only read.
         let s = unsafe { (self.fns.set_real)(self.comp, vrs.as_ptr(), vrs.len(), values.as_ptr()) };
         self.check(Call::SetReal, s)
     }
@@ -272,10 +318,13 @@ impl Instance {
     /// fmi2GetInteger (also for Enumeration variables).
     #[inline]
     pub fn get_integer(&mut self, vrs: &[u32], values: &mut [i32]) -> Result<(), FmuError> {
+        self.live(Call::GetInteger)?;
         if vrs.len() != values.len() {
             return Err(self.precondition(Call::GetInteger, "value references and values differ in length"));
         }
         self.enter(Call::GetInteger);
+        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), the
+        // FMU reads the one and writes the other.
         let s = unsafe { (self.fns.get_integer)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()) };
         self.check(Call::GetInteger, s)
     }
@@ -283,10 +332,13 @@ impl Instance {
     /// fmi2SetInteger (also for Enumeration variables).
     #[inline]
     pub fn set_integer(&mut self, vrs: &[u32], values: &[i32]) -> Result<(), FmuError> {
+        self.live(Call::SetInteger)?;
         if vrs.len() != values.len() {
             return Err(self.precondition(Call::SetInteger, "value references and values differ in length"));
         }
         self.enter(Call::SetInteger);
+        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), both
+        // only read.
         let s = unsafe { (self.fns.set_integer)(self.comp, vrs.as_ptr(), vrs.len(), values.as_ptr()) };
         self.check(Call::SetInteger, s)
     }
@@ -294,10 +346,13 @@ impl Instance {
     /// fmi2GetBoolean; values are fmi2Boolean (0 = false, anything else = true).
     #[inline]
     pub fn get_boolean(&mut self, vrs: &[u32], values: &mut [i32]) -> Result<(), FmuError> {
+        self.live(Call::GetBoolean)?;
         if vrs.len() != values.len() {
             return Err(self.precondition(Call::GetBoolean, "value references and values differ in length"));
         }
         self.enter(Call::GetBoolean);
+        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), the
+        // FMU reads the one and writes the other.
         let s = unsafe { (self.fns.get_boolean)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()) };
         self.check(Call::GetBoolean, s)
     }
@@ -305,10 +360,13 @@ impl Instance {
     /// fmi2SetBoolean; values are fmi2Boolean (0 or 1).
     #[inline]
     pub fn set_boolean(&mut self, vrs: &[u32], values: &[i32]) -> Result<(), FmuError> {
+        self.live(Call::SetBoolean)?;
         if vrs.len() != values.len() {
             return Err(self.precondition(Call::SetBoolean, "value references and values differ in length"));
         }
         self.enter(Call::SetBoolean);
+        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), both
+        // only read.
         let s = unsafe { (self.fns.set_boolean)(self.comp, vrs.as_ptr(), vrs.len(), values.as_ptr()) };
         self.check(Call::SetBoolean, s)
     }
@@ -344,24 +402,26 @@ impl Instance {
 
     /// fmi2GetRealStatus(fmi2LastSuccessfulTime), after fmi2DoStep returned fmi2Discard.
     pub fn last_successful_time(&mut self) -> Result<f64, FmuError> {
-        self.guard_fatal(Call::GetRealStatus)?;
+        self.live(Call::GetRealStatus)?;
         let mut t = f64::NAN;
         self.enter(Call::GetRealStatus);
+        // SAFETY: the FFI contract; `t` is a writable f64 for the one value.
         let s = unsafe { (self.fns.get_real_status)(self.comp, b::fmi2StatusKind_fmi2LastSuccessfulTime, &mut t) };
         self.check(Call::GetRealStatus, s).map(|_| t)
     }
 
     /// fmi2GetBooleanStatus(fmi2Terminated): the slave asks to end the simulation (after Discard).
     pub fn wants_to_terminate(&mut self) -> Result<bool, FmuError> {
-        self.guard_fatal(Call::GetBooleanStatus)?;
+        self.live(Call::GetBooleanStatus)?;
         let mut v: b::fmi2Boolean = 0;
         self.enter(Call::GetBooleanStatus);
+        // SAFETY: the FFI contract; `v` is a writable fmi2Boolean for the one value.
         let s = unsafe { (self.fns.get_boolean_status)(self.comp, b::fmi2StatusKind_fmi2Terminated, &mut v) };
         self.check(Call::GetBooleanStatus, s).map(|_| v != 0)
     }
 
     fn require_state_capability(&self, call: Call) -> Result<(), FmuError> {
-        self.guard_fatal(call)?;
+        self.live(call)?;
         if self.fmu.can_get_and_set_fmu_state() {
             Ok(())
         } else {
@@ -374,6 +434,7 @@ impl Instance {
         self.require_state_capability(Call::GetFmuState)?;
         let mut p: b::fmi2FMUstate = std::ptr::null_mut();
         self.enter(Call::GetFmuState);
+        // SAFETY: the FFI contract; `p` is a writable fmi2FMUstate, NULL so that the FMU allocates a new state.
         let s = unsafe { (self.fns.get_fmu_state)(self.comp, &mut p) };
         self.check(Call::GetFmuState, s)?;
         if p.is_null() {
@@ -390,6 +451,8 @@ impl Instance {
             return Err(self.precondition(Call::SetFmuState, "the state does not belong to this instance"));
         }
         self.enter(Call::SetFmuState);
+        // SAFETY: the FFI contract; `state.ptr` is a state this instance's FMU made and has not freed
+        // (it is in `self.states`, checked above).
         let s = unsafe { (self.fns.set_fmu_state)(self.comp, state.ptr) };
         self.check(Call::SetFmuState, s)
     }
@@ -400,8 +463,10 @@ impl Instance {
             return Err(self.precondition(Call::FreeFmuState, "the state does not belong to this instance"));
         };
         let mut p = self.states.swap_remove(i);
-        self.guard_fatal(Call::FreeFmuState)?;
+        self.live(Call::FreeFmuState)?;
         self.enter(Call::FreeFmuState);
+        // SAFETY: the FFI contract; `p` is a state of this instance, taken out of `self.states` above so
+        // that it is freed once.
         let s = unsafe { (self.fns.free_fmu_state)(self.comp, &mut p) };
         self.check(Call::FreeFmuState, s)
     }
@@ -418,17 +483,21 @@ impl Drop for Instance {
         if self.phase != Phase::Fatal {
             if self.phase == Phase::Running {
                 self.enter(Call::Terminate);
+                // SAFETY: the FFI contract (not Fatal: checked above); no other argument.
                 let _ = unsafe { (self.fns.terminate)(self.comp) };
                 self.slot.leave();
             }
             for mut p in std::mem::take(&mut self.states) {
                 self.enter(Call::FreeFmuState);
+                // SAFETY: the FFI contract (not Fatal); `p` is a live state of this instance, each freed once
+                // (taken out of `self.states`).
                 let _ = unsafe { (self.fns.free_fmu_state)(self.comp, &mut p) };
                 self.slot.leave();
             }
         }
         self.enter(Call::FreeInstance);
-        // SAFETY: the component is live and freed exactly once; sink and callbacks outlive it.
+        // SAFETY: the FFI contract: the component is live and freed exactly once, here (also after
+        // fmi2Fatal, the one call FMI 2.0 still allows); sink and callbacks are dropped after it.
         unsafe { (self.fns.free_instance)(self.comp) };
         self.slot.leave();
         guard::release(self.slot);

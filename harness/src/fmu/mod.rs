@@ -76,6 +76,10 @@ pub enum FmuError {
     Unsupported { file: PathBuf, what: String },
     #[error(transparent)]
     Call(Box<CallError>),
+    /// A call the harness did not make because the instance can no longer take it (after fmi2Fatal,
+    /// FMI 2.0 allows only fmi2FreeInstance). `label` is "'<modelIdentifier>' (instance '<name>')".
+    #[error("FMU {label}: {call} not called: {reason}")]
+    Refused { label: String, call: &'static str, reason: String },
 }
 
 /// A failed FMI call: the status and the messages the FMU logged.
