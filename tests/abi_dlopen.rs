@@ -102,9 +102,11 @@ extern "C" {
 }
 
 unsafe extern "C" fn alloc(n: usize, size: usize) -> *mut c_void {
+    // SAFETY: calloc takes any sizes (NULL on failure), as FMI 2.0's allocateMemory does.
     unsafe { libc::calloc(n, size) }
 }
 unsafe extern "C" fn free(p: *mut c_void) {
+    // SAFETY: FMI 2.0's freeMemory gets NULL or a pointer from allocateMemory (calloc above), freed once.
     unsafe { libc::free(p) }
 }
 
@@ -136,18 +138,23 @@ struct Lib {
 impl Lib {
     fn open(name: &'static str) -> Lib {
         let path = cdylib(name);
+        // SAFETY: this workspace's own FMU library, whose initialisers only set up Rust statics.
         let lib = unsafe { Library::new(&path) }.unwrap_or_else(|e| panic!("dlopen {}: {e}", path.display()));
         Lib { name, lib }
     }
 
     fn func<T: Copy>(&self, sym: &str) -> T {
+        // SAFETY: every caller names an FMI 2.0 function and gives its C signature as T; the copied pointer
+        // is only called while `self.lib` is loaded (the tests keep the Lib to the end).
         *unsafe { self.lib.get::<T>(sym.as_bytes()) }.unwrap_or_else(|e| panic!("{}: no {sym}: {e}", self.name))
     }
 
     fn string(&self, sym: &str) -> String {
         let f: unsafe extern "C" fn() -> *const c_char = self.func(sym);
+        // SAFETY: fmi2GetVersion / fmi2GetTypesPlatform take no argument and return a static C string.
         let p = unsafe { f() };
         assert!(!p.is_null(), "{}: {sym} returned NULL", self.name);
+        // SAFETY: non-NULL (asserted above): the static C string FMI 2.0 says these functions return.
         unsafe { CStr::from_ptr(p) }.to_str().expect("UTF-8").to_owned()
     }
 
@@ -161,9 +168,16 @@ impl Lib {
     }
 
     fn instantiate(&self, ty: c_int, guid: &CStr, cb: *const Callbacks) -> *mut c_void {
-        let f: Instantiate = self.func("fmi2Instantiate");
         let name = CString::new(format!("{}-test", self.name)).unwrap();
-        unsafe { f(name.as_ptr(), ty, guid.as_ptr(), null(), cb, 0, 0) }
+        self.instantiate_named(name.as_ptr(), ty, guid, cb)
+    }
+
+    /// fmi2Instantiate with `name` as given: NULL or a C string that outlives the call.
+    fn instantiate_named(&self, name: *const c_char, ty: c_int, guid: &CStr, cb: *const Callbacks) -> *mut c_void {
+        let f: Instantiate = self.func("fmi2Instantiate");
+        // SAFETY: `name` is NULL or a live C string (this method's contract), `guid` a live C string, and
+        // `cb` NULL or callbacks the caller keeps alive as long as the component (the tests free it first).
+        unsafe { f(name, ty, guid.as_ptr(), null(), cb, 0, 0) }
     }
 }
 
@@ -183,6 +197,7 @@ fn all_34_fmi2_functions_are_exported() {
         let missing: Vec<&str> = FMI2_FUNCTIONS
             .iter()
             .copied()
+            // SAFETY: only the symbol's address is looked at, never dereferenced or called.
             .filter(|f| unsafe { lib.lib.get::<*const c_void>(f.as_bytes()) }.map_or(true, |s| s.is_null()))
             .collect();
         assert!(missing.is_empty(), "{name} does not export {missing:?}");
@@ -211,6 +226,8 @@ fn right_guid_instantiates_and_steps() {
         let free_instance: unsafe extern "C" fn(*mut c_void) = lib.func("fmi2FreeInstance");
         let vr = [output_vr(name)];
         let mut v = [f64::NAN];
+        // SAFETY: the library's FMI 2.0 functions with their C signatures; `c` is the live component made
+        // above (freed last, once), `vr` and `v` hold the one element passed.
         unsafe {
             assert_eq!(setup(c, 0, 0.0, 0.0, 0, 0.0), FMI2_OK, "{name}: fmi2SetupExperiment\n{}", log.text());
             assert_eq!(enter(c), FMI2_OK, "{name}: fmi2EnterInitializationMode\n{}", log.text());
@@ -263,5 +280,25 @@ fn null_callbacks_or_logger_return_null() {
             component_environment: null_mut(),
         };
         assert!(lib.instantiate(CO_SIMULATION, &lib.guid(), &cb).is_null(), "{name}: NULL logger accepted");
+    }
+}
+
+/// FMI 2.0: instanceName is not NULL and has a character that is not white space.
+#[test]
+fn null_or_blank_instance_name_returns_null_and_logs_why() {
+    for name in LIBS {
+        let lib = Lib::open(name);
+        for (given, why) in [
+            (None, "instanceName is NULL"),
+            (Some(c""), "instanceName is empty or only white space"),
+            (Some(c" \t"), "instanceName is empty or only white space"),
+        ] {
+            let mut log = TestLog::new();
+            let cb = callbacks(&mut log);
+            let c = lib.instantiate_named(given.map_or(null(), CStr::as_ptr), CO_SIMULATION, &lib.guid(), &cb);
+            assert!(c.is_null(), "{name}: fmi2Instantiate accepted {given:?} as instanceName");
+            let text = log.text();
+            assert!(log.count == 1 && text.contains(why), "{name}, {given:?}: expected one message '{why}':\n{text}");
+        }
     }
 }

@@ -11,7 +11,12 @@
 //! value reference, a NaN, a parameter, another state -- falls through to the checked path, which
 //! refuses it with its message; tests/abi_hot.rs holds the two paths to the same results.
 //!
-//! This module and `export_fmu!` are the only `unsafe` code of an FMU.
+//! This module and `export_fmu!` hold the `unsafe` code of an FMU (besides the one `unsafe` constructor
+//! of [`crate::model::PlainReals`], which only `plain_reals!` calls). Every `pub unsafe fn` here has the
+//! same contract, "FMI 2.0 arguments": `c` is NULL or a component this library's fmi2Instantiate returned
+//! and fmi2FreeInstance has not freed, used by one thread at a time and not re-entered from the logger;
+//! every other pointer is NULL or valid as the FMI 2.0 function of that name defines it (arrays of the
+//! given length, C strings, an FMU state this library made).
 use crate::model::{Causality, Model, ModelError, VarType, Variability, Variable};
 use crate::state::{self as st, Func, StateSet};
 use crate::types::*;
@@ -77,10 +82,11 @@ pub(crate) const NO_SLOT: u32 = u32::MAX;
 /// and offsets outside `M` or misaligned (impossible with `plain_reals!`, checked all the same since
 /// the hot path stores through them).
 pub(crate) fn plain_tables<M: Model>() -> (Vec<u32>, Vec<u32>, Vec<String>) {
-    let max = M::PLAIN_REALS.iter().map(|&(vr, _)| vr as usize + 1).max().unwrap_or(0);
+    let entries = M::PLAIN_REALS.entries();
+    let max = entries.iter().map(|&(vr, _)| vr as usize + 1).max().unwrap_or(0);
     let (mut set, mut get) = (vec![NO_SLOT; max], vec![NO_SLOT; max]);
     let mut problems = Vec::new();
-    for &(vr, off) in M::PLAIN_REALS {
+    for &(vr, off) in entries {
         let Some(v) = M::INFO.variable(vr, VarType::Real) else {
             problems.push(format!("plain real {vr}: no Real variable with this value reference"));
             continue;
@@ -110,24 +116,32 @@ pub(crate) fn plain_tables<M: Model>() -> (Vec<u32>, Vec<u32>, Vec<String>) {
     (set, get, problems)
 }
 
-/// The f64 at byte offset `off` of `m`, an entry of [`plain_tables`] (which checked it in bounds and
-/// aligned: no check here, this is the hot path).
+/// The f64 at byte offset `off` of `m` (no check here, this is the hot path).
+///
+/// # Safety
+/// `off` is an offset of `M::PLAIN_REALS` (an entry of [`plain_tables`], not `NO_SLOT`): by the
+/// contract of [`crate::model::PlainReals::new_unchecked`] an inline `f64` field of `M`.
 #[inline(always)]
-pub(crate) fn plain_read<M: Model>(m: &M, off: u32) -> f64 {
+pub(crate) unsafe fn plain_read<M: Model>(m: &M, off: u32) -> f64 {
     debug_assert!(
         off as usize + 8 <= std::mem::size_of::<M>() && (off as usize).is_multiple_of(std::mem::align_of::<f64>())
     );
-    // SAFETY: in bounds and aligned (plain_tables); PLAIN_REALS names f64 fields (plain_reals!).
+    // SAFETY: by this function's contract `off` is the offset of an f64 field of `M`, so the pointer is
+    // in bounds of `*m`, aligned, and points to an initialised f64 that `&M` lets us read.
     unsafe { *((m as *const M as *const u8).add(off as usize) as *const f64) }
 }
 
-/// Stores `value` at byte offset `off` of `m`, an entry of [`plain_tables`].
+/// Stores `value` at byte offset `off` of `m`.
+///
+/// # Safety
+/// As [`plain_read`].
 #[inline(always)]
-pub(crate) fn plain_write<M: Model>(m: &mut M, off: u32, value: f64) {
+pub(crate) unsafe fn plain_write<M: Model>(m: &mut M, off: u32, value: f64) {
     debug_assert!(
         off as usize + 8 <= std::mem::size_of::<M>() && (off as usize).is_multiple_of(std::mem::align_of::<f64>())
     );
-    // SAFETY: as plain_read; we hold the only reference to m.
+    // SAFETY: as in plain_read the target is an f64 field of `*m`; `&mut M` is the only reference to it,
+    // and any bit pattern is a valid f64, so the store keeps `*m` valid.
     unsafe { *((m as *mut M as *mut u8).add(off as usize) as *mut f64) = value };
 }
 
@@ -160,7 +174,9 @@ impl<M: Model> Instance<M> {
         }
         let cat = c_string(LOG_CATEGORIES[category].0);
         let msg = c_string(msg);
-        // SAFETY: the logger was checked non-null at instantiation; "%s" consumes exactly one C string.
+        // SAFETY: the logger is the importer's non-NULL callback (checked at instantiation), called as FMI
+        // 2.0 specifies; "%s" consumes exactly the one C string after it, and every pointer is a live
+        // NUL-terminated string (CStrings owned here).
         unsafe { (self.logger)(self.env, self.name.as_ptr(), status, cat.as_ptr(), c"%s".as_ptr(), msg.as_ptr()) };
     }
 
@@ -303,6 +319,10 @@ fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
 }
 
 /// The common prologue: pointer and state checks, the call trace, and the panic boundary.
+///
+/// # Safety
+/// `c` is NULL or a live component of this library (the module's contract), so non-NULL it points to
+/// the `Instance<M>` that fmi2Instantiate boxed (each library exports one model type `M`).
 #[inline(always)]
 unsafe fn guard<M: Model>(
     c: fmi2Component,
@@ -313,10 +333,13 @@ unsafe fn guard<M: Model>(
         return fmi2Status::Error;
     }
     let p = c as *mut Instance<M>;
-    // SAFETY: non-null and created by fmi2Instantiate; the magic number catches most foreign pointers.
+    // SAFETY: non-NULL, so by this function's contract a live Instance<M>. (The magic number is a
+    // diagnosis for a stale or foreign pointer, not what makes the read sound.)
     if unsafe { (*p).magic } != MAGIC {
         return fmi2Status::Error;
     }
+    // SAFETY: a live Instance<M>, and no other reference to it exists during this call (one thread at a
+    // time, no re-entry: the module's contract).
     let inst = unsafe { &mut *p };
     if inst.clock.state & func.allowed == 0 {
         return illegal_state(inst, func);
@@ -324,8 +347,11 @@ unsafe fn guard<M: Model>(
     if inst.categories & CAT_CALLS != 0 {
         inst.log(fmi2Status::OK, 3, func.name);
     }
+    // `inst` is not used below: each branch makes the only live reference afresh.
+    // SAFETY: as for `inst`; the closure's reference ends with the closure.
     match catch_unwind(AssertUnwindSafe(|| body(unsafe { &mut *p }))) {
         Ok(s) => s,
+        // SAFETY: as for `inst`; the body's reference ended when its panic unwound out of it.
         Err(payload) => panicked(unsafe { &mut *p }, func, payload),
     }
 }
@@ -359,19 +385,30 @@ fn arrays_ok<T>(vr: *const fmi2ValueReference, nvr: usize, values: *const T) -> 
     nvr == 0 || (!vr.is_null() && !values.is_null())
 }
 
+/// The value references of a get/set call as a slice (and the values pointer, unchanged).
+///
+/// # Safety
+/// [`arrays_ok`] holds, and `vr` points to `nvr` value references that stay valid and unchanged for
+/// `'a` (the FMI 2.0 contract of the call, for its duration).
 unsafe fn slices<'a, T>(vr: *const fmi2ValueReference, nvr: usize, values: *const T) -> (&'a [u32], *const T) {
     if nvr == 0 {
         (&[], values)
     } else {
-        // SAFETY: checked non-null by arrays_ok; the caller promises nvr elements.
+        // SAFETY: non-NULL (arrays_ok with nvr > 0) and nvr initialised u32s by this function's contract;
+        // u32 has no invalid bit patterns and the alignment of the C array.
         (unsafe { std::slice::from_raw_parts(vr, nvr) }, values)
     }
 }
 
-fn resource_dir(location: fmi2String) -> Option<PathBuf> {
+/// The resources directory of a `file:` fmuResourceLocation, if it exists.
+///
+/// # Safety
+/// `location` is NULL or a NUL-terminated C string (fmi2Instantiate's contract).
+unsafe fn resource_dir(location: fmi2String) -> Option<PathBuf> {
     if location.is_null() {
         return None;
     }
+    // SAFETY: non-NULL, so a C string by this function's contract.
     let s = unsafe { CStr::from_ptr(location) }.to_str().ok()?;
     let rest = s.strip_prefix("file://").or_else(|| s.strip_prefix("file:"))?;
     let rest = rest.strip_prefix("localhost").unwrap_or(rest);
@@ -425,19 +462,45 @@ pub unsafe fn instantiate<M: Model>(
     if functions.is_null() {
         return std::ptr::null_mut();
     }
+    // SAFETY: non-NULL, so it points to the importer's fmi2CallbackFunctions (FMI 2.0), a plain
+    // repr(C) struct of function pointers and a pointer, copied here.
     let functions = unsafe { *functions };
     let Some(logger) = functions.logger else {
         return std::ptr::null_mut();
     };
     let env = functions.component_environment;
     let result = catch_unwind(AssertUnwindSafe(|| {
-        let name = if instance_name.is_null() {
-            CString::new(M::INFO.model_identifier).unwrap_or_default()
-        } else {
-            unsafe { CStr::from_ptr(instance_name) }.to_owned()
+        // FMI 2.0 (section 2.1.5, fmi2Instantiate): instanceName must not be NULL and must hold at least
+        // one character that is not white space.
+        // SAFETY: a non-NULL instanceName is a NUL-terminated C string (the caller's FMI 2.0 contract),
+        // alive for this call.
+        let given = (!instance_name.is_null()).then(|| unsafe { CStr::from_ptr(instance_name) });
+        let problem = match given {
+            None => Some("instanceName is NULL"),
+            Some(n) if n.to_bytes().iter().all(|b| b.is_ascii_whitespace()) => {
+                Some("instanceName is empty or only white space")
+            }
+            Some(_) => None,
         };
+        let (Some(given), None) = (given, problem) else {
+            let msg = c_string(&format!(
+                "fmi2Instantiate: {}; FMI 2.0 requires a non-empty name for each instance of {}",
+                problem.unwrap_or_default(),
+                M::INFO.model_identifier
+            ));
+            let name = given.unwrap_or(c"");
+            // SAFETY: the logger is the importer's (checked non-NULL above); "%s" consumes exactly the one
+            // C string passed after it, and every pointer is a live NUL-terminated string.
+            unsafe {
+                logger(env, name.as_ptr(), fmi2Status::Error, c"logStatusError".as_ptr(), c"%s".as_ptr(), msg.as_ptr())
+            };
+            return std::ptr::null_mut();
+        };
+        let name = given.to_owned();
         let report = |msg: String| {
             let msg = c_string(&format!("fmi2Instantiate: {msg}"));
+            // SAFETY: the importer's non-NULL logger, called as FMI 2.0 specifies; "%s" consumes the one
+            // C string after it; all pointers are live NUL-terminated strings.
             unsafe {
                 logger(env, name.as_ptr(), fmi2Status::Error, c"logStatusError".as_ptr(), c"%s".as_ptr(), msg.as_ptr())
             };
@@ -446,11 +509,13 @@ pub unsafe fn instantiate<M: Model>(
         if fmu_type != fmi2Type::CoSimulation as i32 {
             return report(format!("{} supports Co-Simulation only, not Model Exchange", M::INFO.model_identifier));
         }
+        // SAFETY: a non-NULL GUID is a C string (fmi2Instantiate's contract).
         let given = if guid.is_null() { None } else { unsafe { CStr::from_ptr(guid) }.to_str().ok() };
         if given != Some(M::INFO.guid) {
             return report(format!("GUID mismatch: got {:?}, this binary is {}", given, M::INFO.guid));
         }
-        let resources = resource_dir(resource_location);
+        // SAFETY: fmuResourceLocation is NULL or a C string (fmi2Instantiate's contract).
+        let resources = unsafe { resource_dir(resource_location) };
         let model = match M::instantiate(resources.as_deref()) {
             Ok(m) => m,
             Err(e) => return report(e.message),
@@ -479,8 +544,11 @@ pub unsafe fn instantiate<M: Model>(
     }));
     result.unwrap_or_else(|payload| {
         // A panic in the model's instantiate: NULL, and the importer is told why (never a silent NULL).
+        // SAFETY: a non-NULL instanceName is a C string (fmi2Instantiate's contract).
         let name = if instance_name.is_null() { c"?" } else { unsafe { CStr::from_ptr(instance_name) } };
         let msg = c_string(&format!("fmi2Instantiate: internal error (panic: {})", panic_message(&*payload)));
+        // SAFETY: the importer's non-NULL logger, called as FMI 2.0 specifies; "%s" consumes the one C
+        // string after it; all pointers are live NUL-terminated strings.
         unsafe {
             logger(env, name.as_ptr(), fmi2Status::Fatal, c"logStatusFatal".as_ptr(), c"%s".as_ptr(), msg.as_ptr())
         };
@@ -491,10 +559,13 @@ pub unsafe fn instantiate<M: Model>(
 /// # Safety
 /// `c` from fmi2Instantiate (or null).
 pub unsafe fn free_instance<M: Model>(c: fmi2Component) {
+    // SAFETY: non-NULL, `c` is a live Instance<M> that fmi2Instantiate boxed (the module's contract).
     if c.is_null() || unsafe { (*(c as *mut Instance<M>)).magic } != MAGIC {
         return;
     }
     let _ = catch_unwind(AssertUnwindSafe(|| {
+        // SAFETY: the Box that fmi2Instantiate leaked with Box::into_raw, reclaimed once: after
+        // fmi2FreeInstance the importer does not use `c` again (FMI 2.0).
         let mut inst = unsafe { Box::from_raw(c as *mut Instance<M>) };
         inst.magic = 0;
         drop(inst);
@@ -509,6 +580,9 @@ pub unsafe fn set_debug_logging<M: Model>(
     n: usize,
     categories: *const fmi2String,
 ) -> fmi2Status {
+    // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires;
+    // `categories` is non-NULL where it is read and then points to `n` pointers, each NULL (refused) or a
+    // C string (fmi2SetDebugLogging's contract).
     unsafe {
         guard::<M>(c, st::SET_DEBUG_LOGGING, |inst| {
             if n == 0 {
@@ -555,6 +629,7 @@ pub unsafe fn setup_experiment<M: Model>(
     stop_time_defined: fmi2Boolean,
     stop_time: fmi2Real,
 ) -> fmi2Status {
+    // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires.
     unsafe {
         guard::<M>(c, st::SETUP_EXPERIMENT, |inst| {
             if !start_time.is_finite() {
@@ -577,6 +652,7 @@ pub unsafe fn setup_experiment<M: Model>(
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn enter_initialization_mode<M: Model>(c: fmi2Component) -> fmi2Status {
+    // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires.
     unsafe {
         guard::<M>(c, st::ENTER_INITIALIZATION_MODE, |inst| {
             inst.clock.state = st::INITIALIZATION_MODE;
@@ -588,6 +664,7 @@ pub unsafe fn enter_initialization_mode<M: Model>(c: fmi2Component) -> fmi2Statu
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn exit_initialization_mode<M: Model>(c: fmi2Component) -> fmi2Status {
+    // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires.
     unsafe {
         guard::<M>(c, st::EXIT_INITIALIZATION_MODE, |inst| {
             match inst.model.initialize(inst.clock.start_time) {
@@ -610,6 +687,7 @@ pub unsafe fn exit_initialization_mode<M: Model>(c: fmi2Component) -> fmi2Status
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn terminate<M: Model>(c: fmi2Component) -> fmi2Status {
+    // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires.
     unsafe {
         guard::<M>(c, st::TERMINATE, |inst| {
             inst.clock.state = st::TERMINATED;
@@ -621,6 +699,7 @@ pub unsafe fn terminate<M: Model>(c: fmi2Component) -> fmi2Status {
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn reset<M: Model>(c: fmi2Component) -> fmi2Status {
+    // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires.
     unsafe {
         guard::<M>(c, st::RESET, |inst| {
             inst.model = inst.pristine.clone();
@@ -631,6 +710,9 @@ pub unsafe fn reset<M: Model>(c: fmi2Component) -> fmi2Status {
 }
 
 /// Get values of one type: `read` maps a variable to the C value.
+///
+/// # Safety
+/// FMI 2.0 arguments of an fmi2Get* call (the module's contract).
 unsafe fn get_values<M: Model, T>(
     c: fmi2Component,
     func: Func,
@@ -640,6 +722,9 @@ unsafe fn get_values<M: Model, T>(
     values: *mut T,
     read: impl Fn(&M, u32) -> Result<T, String>,
 ) -> fmi2Status {
+    // SAFETY: `c` is NULL or a live component (the caller's FMI 2.0 contract), as guard requires; once
+    // arrays_ok holds, `vr` and `values` point to `nvr` elements each (the contract of fmi2Get*), so the
+    // slice and the writes `values.add(i)`, i < nvr, are in bounds.
     unsafe {
         guard::<M>(c, func, |inst| {
             if !arrays_ok(vr, nvr, values) {
@@ -661,6 +746,9 @@ unsafe fn get_values<M: Model, T>(
 }
 
 /// Set values of one type, converted to f64 for the common checks.
+///
+/// # Safety
+/// FMI 2.0 arguments of an fmi2Set* call (the module's contract).
 unsafe fn set_values<M: Model, T: Copy>(
     c: fmi2Component,
     func: Func,
@@ -670,6 +758,9 @@ unsafe fn set_values<M: Model, T: Copy>(
     values: *const T,
     to_f64: impl Fn(T) -> f64,
 ) -> fmi2Status {
+    // SAFETY: `c` is NULL or a live component (the caller's FMI 2.0 contract), as guard requires; once
+    // arrays_ok holds, `vr` and `values` point to `nvr` elements each (the contract of fmi2Set*), so the
+    // slice and the reads `values.add(i)`, i < nvr, are in bounds.
     unsafe {
         guard::<M>(c, func, |inst| {
             if !arrays_ok(vr, nvr, values) {
@@ -700,35 +791,44 @@ unsafe fn set_values<M: Model, T: Copy>(
 
 /// The instance behind `c` when a get/set may take the hot path: a live instance between steps
 /// (stepComplete) that is not tracing calls. Anything else goes the checked way.
+///
+/// # Safety
+/// As [`guard`]; the reference must not outlive the FMI call.
 #[inline(always)]
 unsafe fn hot<'a, M: Model>(c: fmi2Component) -> Option<&'a mut Instance<M>> {
     if c.is_null() {
         return None;
     }
-    // SAFETY: as in guard.
+    // SAFETY: as in guard: non-NULL, so a live Instance<M> with no other reference during this call.
     let inst = unsafe { &mut *(c as *mut Instance<M>) };
     (inst.magic == MAGIC && inst.clock.state == st::STEP_COMPLETE && inst.categories & CAT_CALLS == 0).then_some(inst)
 }
 
 /// fmi2GetReal's hot path: every vr a plain real with a finite value, or None (then the checked path
 /// runs and reports the problem). Reads only, so a partial pass leaves nothing behind.
+///
+/// # Safety
+/// FMI 2.0 arguments of fmi2GetReal (the module's contract).
 #[inline(always)]
 unsafe fn hot_get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut f64) -> Option<()> {
+    // SAFETY: this function's contract is hot's; the reference lives for this call only.
     let inst = unsafe { hot::<M>(c)? };
     if vr.is_null() || value.is_null() {
         return None;
     }
     for i in 0..nvr {
-        // SAFETY: the caller promises nvr elements behind both non-null pointers.
+        // SAFETY: i < nvr, and fmi2GetReal's caller promises nvr elements behind the non-NULL `vr`.
         let r = unsafe { *vr.add(i) };
         let off = *inst.plain_get.get(r as usize)?;
         if off == NO_SLOT {
             return None;
         }
-        let v = plain_read(&inst.model, off);
+        // SAFETY: a slot of plain_get other than NO_SLOT is an offset of M::PLAIN_REALS (plain_tables).
+        let v = unsafe { plain_read(&inst.model, off) };
         if !v.is_finite() {
             return None;
         }
+        // SAFETY: i < nvr, and the caller promises nvr writable f64s behind the non-NULL `value`.
         unsafe { *value.add(i) = v };
     }
     Some(())
@@ -736,24 +836,30 @@ unsafe fn hot_get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, v
 
 /// fmi2SetReal's hot path: every vr a plain input and every value finite (checked for all before the
 /// first store, so a call the checked path must refuse changes nothing), or None.
+///
+/// # Safety
+/// FMI 2.0 arguments of fmi2SetReal (the module's contract).
 #[inline(always)]
 unsafe fn hot_set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const f64) -> Option<()> {
+    // SAFETY: this function's contract is hot's; the reference lives for this call only.
     let inst = unsafe { hot::<M>(c)? };
     if vr.is_null() || value.is_null() {
         return None;
     }
-    // SAFETY (both loops): the caller promises nvr elements behind both non-null pointers.
     for i in 0..nvr {
+        // SAFETY: i < nvr, and fmi2SetReal's caller promises nvr elements behind both non-NULL pointers.
         let (r, v) = unsafe { (*vr.add(i), *value.add(i)) };
         if *inst.plain_set.get(r as usize)? == NO_SLOT || !v.is_finite() {
             return None;
         }
     }
     for i in 0..nvr {
+        // SAFETY: as in the loop above.
         let (r, v) = unsafe { (*vr.add(i), *value.add(i)) };
         // (checked above: never NO_SLOT here; `get` keeps a panic path out of the C ABI)
         if let Some(&off) = inst.plain_set.get(r as usize) {
-            plain_write(&mut inst.model, off, v);
+            // SAFETY: a slot of plain_set other than NO_SLOT is an offset of M::PLAIN_REALS (plain_tables).
+            unsafe { plain_write(&mut inst.model, off, v) };
         }
     }
     Some(())
@@ -762,15 +868,21 @@ unsafe fn hot_set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, v
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut f64) -> fmi2Status {
+    // SAFETY: the arguments of fmi2GetReal, as this function's contract says.
     if unsafe { hot_get_real::<M>(c, vr, nvr, value) }.is_some() {
         return fmi2Status::OK;
     }
+    // SAFETY: as above.
     unsafe { checked_get_real::<M>(c, vr, nvr, value) }
 }
 
 /// fmi2GetReal with every check and message, out of line so that the hot path stays a leaf.
+///
+/// # Safety
+/// FMI 2.0 arguments of fmi2GetReal (the module's contract).
 #[inline(never)]
 unsafe fn checked_get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut f64) -> fmi2Status {
+    // SAFETY: the arguments of fmi2GetReal, as get_values requires.
     unsafe {
         get_values::<M, f64>(c, st::GET_REAL, VarType::Real, vr, nvr, value, |m, r| {
             let v = m.get_real(r);
@@ -787,12 +899,14 @@ unsafe fn checked_get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usiz
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn get_integer<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut i32) -> fmi2Status {
+    // SAFETY: the arguments of fmi2GetInteger, as get_values requires.
     unsafe { get_values::<M, i32>(c, st::GET_INTEGER, VarType::Integer, vr, nvr, value, |m, r| Ok(m.get_integer(r))) }
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn get_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut i32) -> fmi2Status {
+    // SAFETY: the arguments of fmi2GetBoolean, as get_values requires.
     unsafe {
         get_values::<M, i32>(c, st::GET_BOOLEAN, VarType::Boolean, vr, nvr, value, |m, r| Ok(m.get_boolean(r) as i32))
     }
@@ -803,6 +917,7 @@ pub unsafe fn get_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn get_string<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut fmi2String) -> fmi2Status {
+    // SAFETY: the arguments of fmi2GetString, as strings requires (it only reads the vr array).
     unsafe { strings::<M>(c, st::GET_STRING, vr, nvr, value as *const fmi2String) }
 }
 
@@ -814,9 +929,15 @@ pub unsafe fn set_string<M: Model>(
     nvr: usize,
     value: *const fmi2String,
 ) -> fmi2Status {
+    // SAFETY: the arguments of fmi2SetString, as strings requires.
     unsafe { strings::<M>(c, st::SET_STRING, vr, nvr, value) }
 }
 
+/// fmi2GetString / fmi2SetString of a model without String variables.
+///
+/// # Safety
+/// `c` NULL or a live component; `vr` NULL or `nvr` value references (the module's contract). `value`
+/// is only compared with NULL.
 unsafe fn strings<M: Model>(
     c: fmi2Component,
     func: Func,
@@ -824,6 +945,8 @@ unsafe fn strings<M: Model>(
     nvr: usize,
     value: *const fmi2String,
 ) -> fmi2Status {
+    // SAFETY: `c` as guard requires; once arrays_ok holds, `vr` points to `nvr` value references, as
+    // slices requires (this function's contract).
     unsafe {
         guard::<M>(c, func, |inst| {
             if !arrays_ok(vr, nvr, value) {
@@ -842,27 +965,35 @@ unsafe fn strings<M: Model>(
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const f64) -> fmi2Status {
+    // SAFETY: the arguments of fmi2SetReal, as this function's contract says.
     if unsafe { hot_set_real::<M>(c, vr, nvr, value) }.is_some() {
         return fmi2Status::OK;
     }
+    // SAFETY: as above.
     unsafe { checked_set_real::<M>(c, vr, nvr, value) }
 }
 
 /// fmi2SetReal with every check and message, out of line so that the hot path stays a leaf.
+///
+/// # Safety
+/// FMI 2.0 arguments of fmi2SetReal (the module's contract).
 #[inline(never)]
 unsafe fn checked_set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const f64) -> fmi2Status {
+    // SAFETY: the arguments of fmi2SetReal, as set_values requires.
     unsafe { set_values::<M, f64>(c, st::SET_REAL, VarType::Real, vr, nvr, value, |v| v) }
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn set_integer<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const i32) -> fmi2Status {
+    // SAFETY: the arguments of fmi2SetInteger, as set_values requires.
     unsafe { set_values::<M, i32>(c, st::SET_INTEGER, VarType::Integer, vr, nvr, value, |v| v as f64) }
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn set_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const i32) -> fmi2Status {
+    // SAFETY: the arguments of fmi2SetBoolean, as set_values requires.
     unsafe { set_values::<M, i32>(c, st::SET_BOOLEAN, VarType::Boolean, vr, nvr, value, |v| (v != 0) as i32 as f64) }
 }
 
@@ -872,6 +1003,9 @@ pub unsafe fn set_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate) -> fmi2Status {
+    // SAFETY: `c` as guard requires. `state` is non-NULL where it is used, so it points to the caller's
+    // fmi2FMUstate, which is NULL or a Box<Snapshot<M>> this library handed out and has not freed
+    // (fmi2GetFMUstate's contract): overwriting that snapshot in place drops the old one and keeps it valid.
     unsafe {
         guard::<M>(c, st::GET_FMU_STATE, |inst| {
             if state.is_null() {
@@ -892,6 +1026,8 @@ pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn set_fmu_state<M: Model>(c: fmi2Component, state: fmi2FMUstate) -> fmi2Status {
+    // SAFETY: `c` as guard requires; a non-NULL `state` is a live Snapshot<M> this library made
+    // (fmi2SetFMUstate's contract), only read here.
     unsafe {
         guard::<M>(c, st::SET_FMU_STATE, |inst| {
             if state.is_null() {
@@ -908,6 +1044,9 @@ pub unsafe fn set_fmu_state<M: Model>(c: fmi2Component, state: fmi2FMUstate) -> 
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn free_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate) -> fmi2Status {
+    // SAFETY: `c` as guard requires; a non-NULL `state` points to the caller's fmi2FMUstate, NULL or a
+    // Box<Snapshot<M>> from fmi2GetFMUstate/fmi2DeSerializeFMUstate not yet freed: reclaimed once, and
+    // the caller's pointer set to NULL so that it cannot be freed twice.
     unsafe {
         guard::<M>(c, st::FREE_FMU_STATE, |inst| {
             if state.is_null() {
@@ -976,6 +1115,8 @@ pub unsafe fn serialized_fmu_state_size<M: Model>(
     state: fmi2FMUstate,
     size: *mut usize,
 ) -> fmi2Status {
+    // SAFETY: `c` as guard requires; non-NULL, `state` is a live Snapshot<M> of this library and `size`
+    // a writable usize (fmi2SerializedFMUstateSize's contract).
     unsafe {
         guard::<M>(c, st::SERIALIZED_FMU_STATE_SIZE, |inst| {
             if state.is_null() || size.is_null() {
@@ -1000,6 +1141,9 @@ pub unsafe fn serialize_fmu_state<M: Model>(
     buf: *mut fmi2Byte,
     size: usize,
 ) -> fmi2Status {
+    // SAFETY: `c` as guard requires; non-NULL, `state` is a live Snapshot<M> of this library, and `buf`
+    // has `size` writable bytes (fmi2SerializeFMUstate's contract), of which b.len() <= size are copied
+    // from a Vec that cannot overlap them.
     unsafe {
         guard::<M>(c, st::SERIALIZE_FMU_STATE, |inst| {
             if state.is_null() || (buf.is_null() && size > 0) {
@@ -1027,6 +1171,9 @@ pub unsafe fn deserialize_fmu_state<M: Model>(
     size: usize,
     state: *mut fmi2FMUstate,
 ) -> fmi2Status {
+    // SAFETY: `c` as guard requires; `buf` has `size` readable bytes when size > 0 (then non-NULL,
+    // checked), and a non-NULL `state` points to the caller's fmi2FMUstate, NULL or a live
+    // Box<Snapshot<M>> of this library (fmi2DeSerializeFMUstate's contract), overwritten in place.
     unsafe {
         guard::<M>(c, st::DESERIALIZE_FMU_STATE, |inst| {
             if state.is_null() || (buf.is_null() && size > 0) {
@@ -1054,6 +1201,7 @@ pub unsafe fn deserialize_fmu_state<M: Model>(
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn unsupported<M: Model>(c: fmi2Component, func: Func) -> fmi2Status {
+    // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires.
     unsafe { guard::<M>(c, func, |inst| inst.error(func, "not supported by this FMU (see modelDescription.xml)")) }
 }
 
@@ -1063,6 +1211,7 @@ pub unsafe fn unsupported<M: Model>(c: fmi2Component, func: Func) -> fmi2Status 
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_set_prior: fmi2Boolean) -> fmi2Status {
+    // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires.
     unsafe {
         guard::<M>(c, st::DO_STEP, |inst| {
             if !(h.is_finite() && h > 0.0) {
@@ -1102,6 +1251,7 @@ pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_
 /// FMI 2.0 arguments.
 pub unsafe fn get_status<M: Model>(c: fmi2Component, kind: std::os::raw::c_int, value: *mut fmi2Status) -> fmi2Status {
     let _ = (kind, value);
+    // SAFETY: `c` as this function's contract says, all unsupported needs.
     unsafe { unsupported::<M>(c, st::GET_STATUS) }
 }
 
@@ -1110,6 +1260,7 @@ pub unsafe fn get_status<M: Model>(c: fmi2Component, kind: std::os::raw::c_int, 
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn get_real_status<M: Model>(c: fmi2Component, kind: std::os::raw::c_int, value: *mut f64) -> fmi2Status {
+    // SAFETY: `c` as guard requires; a non-NULL `value` is a writable f64 (fmi2GetRealStatus's contract).
     unsafe {
         guard::<M>(c, st::GET_REAL_STATUS, |inst| {
             if value.is_null() {
@@ -1129,6 +1280,8 @@ pub unsafe fn get_real_status<M: Model>(c: fmi2Component, kind: std::os::raw::c_
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn get_boolean_status<M: Model>(c: fmi2Component, kind: std::os::raw::c_int, value: *mut i32) -> fmi2Status {
+    // SAFETY: `c` as guard requires; a non-NULL `value` is a writable fmi2Boolean (fmi2GetBooleanStatus's
+    // contract).
     unsafe {
         guard::<M>(c, st::GET_BOOLEAN_STATUS, |inst| {
             if value.is_null() {
@@ -1155,6 +1308,7 @@ pub unsafe fn model_description_into<M: Model>(overrides: *const c_char, buf: *m
         let text = if overrides.is_null() {
             String::new()
         } else {
+            // SAFETY: non-NULL, so a C string (this function's contract).
             unsafe { CStr::from_ptr(overrides) }.to_string_lossy().into_owned()
         };
         crate::xml::model_description_with::<M>(&text)
@@ -1166,6 +1320,8 @@ pub unsafe fn model_description_into<M: Model>(overrides: *const c_char, buf: *m
     };
     if !buf.is_null() {
         let n = out.len().min(len);
+        // SAFETY: n <= len writable bytes at the non-NULL `buf` (this function's contract), copied from
+        // our own String, which cannot overlap them.
         unsafe { std::ptr::copy_nonoverlapping(out.as_ptr(), buf as *mut u8, n) };
     }
     if ok {
@@ -1183,6 +1339,7 @@ pub unsafe fn documentation_into<M: Model>(buf: *mut c_char, len: usize) -> isiz
     let out = catch_unwind(crate::xml::documentation_html::<M>).unwrap_or_default();
     if !buf.is_null() {
         let n = out.len().min(len);
+        // SAFETY: as in model_description_into.
         unsafe { std::ptr::copy_nonoverlapping(out.as_ptr(), buf as *mut u8, n) };
     }
     out.len() as isize

@@ -2,7 +2,8 @@
 //! wrapper for all models, the state machine as data, a model is physics plus its variable table).
 //!
 //! A model implements [`Model`] in plain safe Rust and calls [`export_fmu!`] once in its cdylib crate.
-//! Unsafe code lives in [`abi`] and the macro's shims only.
+//! Unsafe code lives in [`abi`] and the macro's shims, plus [`model::PlainReals::new_unchecked`] (called
+//! by [`plain_reals!`] only) and [`check_plain_reals`]'s field reads: a model needs none.
 pub mod abi;
 pub mod model;
 pub mod state;
@@ -10,8 +11,8 @@ pub mod types;
 pub mod xml;
 
 pub use model::{
-    apply_table_starts, Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability,
-    Variable,
+    apply_table_starts, Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, PlainReals, Unit, VarType,
+    Variability, Variable,
 };
 
 /// The status a model returns with an error (subset of fmi2Status a model may choose).
@@ -61,7 +62,8 @@ pub fn check_plain_reals<M: Model>(step: f64) -> Vec<String> {
     for phase in ["after initialisation", "after a step"] {
         for (vr, &off) in get.iter().enumerate().filter(|(_, &o)| o != abi::NO_SLOT) {
             let vr = vr as u32;
-            let (field, value) = (abi::plain_read(&m, off), m.get_real(vr));
+            // SAFETY: `off` is an entry of plain_tables (filtered for NO_SLOT above), i.e. of M::PLAIN_REALS.
+            let (field, value) = (unsafe { abi::plain_read(&m, off) }, m.get_real(vr));
             if field.to_bits() != value.to_bits() {
                 problems.push(format!("{phase}: vr {vr}: field {field} but get_real {value}"));
             }
@@ -72,7 +74,8 @@ pub fn check_plain_reals<M: Model>(step: f64) -> Vec<String> {
                 if let Err(e) = by_call.set_real(vr, v) {
                     problems.push(format!("{phase}: vr {vr}: set_real failed: {}", e.message));
                 }
-                abi::plain_write(&mut by_store, off, v);
+                // SAFETY: as above, `off` is an offset of M::PLAIN_REALS.
+                unsafe { abi::plain_write(&mut by_store, off, v) };
                 if json(&by_call) != json(&by_store) {
                     problems.push(format!("{phase}: vr {vr}: set_real is not a plain store"));
                 }

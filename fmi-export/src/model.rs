@@ -246,7 +246,87 @@ pub trait Model: Clone + Serialize + DeserializeOwned + 'static {
     /// the per-step traffic of a co-simulation then costs a few loads and stores. The model promises
     /// that in that state `set_real` of such a variable is exactly a store to the field and `get_real`
     /// a load from it ([`crate::check_plain_reals`] tests this). Default: none.
-    const PLAIN_REALS: &'static [(u32, usize)] = &[];
+    ///
+    /// The offsets are memory-safety critical, so safe code cannot make a [`PlainReals`] with a wrong
+    /// one: [`plain_reals!`] builds it after checking every field, and the only other way is the
+    /// `unsafe` [`PlainReals::new_unchecked`].
+    const PLAIN_REALS: PlainReals<Self> = PlainReals::NONE;
+}
+
+/// The table of [`Model::PLAIN_REALS`]: (value reference, byte offset of an `f64` field in `M`).
+///
+/// The export layer loads and stores raw `f64`s at these offsets with no check per call, so a wrong
+/// offset would corrupt memory. Safe code can only get an empty table ([`PlainReals::NONE`]) or one
+/// from [`plain_reals!`], which proves at compile time that each path names an `f64` field of `M` and
+/// takes its offset from `offset_of!`. The type parameter ties a table to its model: a table built
+/// for one model type cannot be handed to another.
+///
+/// None of these compiles:
+/// ```compile_fail
+/// # use fmi_export::model::PlainReals;
+/// struct M { x: f64 }
+/// const T: PlainReals<M> = PlainReals::new_unchecked(&[(0, 0)]); // unsafe fn: needs `unsafe`
+/// ```
+/// ```compile_fail
+/// # use fmi_export::model::PlainReals;
+/// struct M { x: f64 }
+/// const T: PlainReals<M> = PlainReals { entries: &[(0, 0)], model: std::marker::PhantomData }; // private
+/// ```
+/// ```compile_fail
+/// # use fmi_export::model::PlainReals;
+/// struct A { x: f64 }
+/// struct B { v: Vec<u8> }
+/// const TA: PlainReals<A> = PlainReals::NONE;
+/// const TB: PlainReals<B> = TA; // another model's table: a type error
+/// ```
+pub struct PlainReals<M> {
+    entries: &'static [(u32, usize)],
+    model: std::marker::PhantomData<fn() -> M>,
+}
+
+impl<M> PlainReals<M> {
+    /// No plain reals: every get and set goes the checked way.
+    pub const NONE: Self = PlainReals { entries: &[], model: std::marker::PhantomData };
+
+    /// A table from raw (value reference, byte offset) pairs. Use [`plain_reals!`], which calls this
+    /// after checking every entry.
+    ///
+    /// # Safety
+    /// Every offset must be the byte offset, from the start of `M`, of a field of type `f64` that is
+    /// stored inline in `M` (in `M` itself or in a struct or tuple field of `M`, never behind a
+    /// pointer, a `Box`, an enum or a union), so that an `f64` load or store at `(m as *const M as
+    /// *const u8).add(offset)` is in bounds, aligned and touches exactly that field of `m`. The value
+    /// references are not a safety matter: [`crate::check_plain_reals`] checks what they mean.
+    #[doc(hidden)]
+    pub const unsafe fn new_unchecked(entries: &'static [(u32, usize)]) -> Self {
+        PlainReals { entries, model: std::marker::PhantomData }
+    }
+
+    /// The (value reference, byte offset) pairs.
+    pub const fn entries(&self) -> &'static [(u32, usize)] {
+        self.entries
+    }
+
+    pub const fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    pub const fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+}
+
+// By hand: derives would require `M: Clone` / `M: Debug`, which the table does not need.
+impl<M> Clone for PlainReals<M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<M> Copy for PlainReals<M> {}
+impl<M> std::fmt::Debug for PlainReals<M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_tuple("PlainReals").field(&self.entries).finish()
+    }
 }
 
 /// Sets every parameter and input of `m` to its start value in `M::INFO`: the table is the one source of
@@ -265,14 +345,23 @@ pub fn apply_table_starts<M: Model>(m: &mut M) -> ModelResult {
 
 /// Declares [`Model::PLAIN_REALS`] inside `impl Model for T`: `plain_reals! { T; vr::U => inp.u,
 /// vr::X => out.x }`. Each path must name an `f64` field of `T` (checked at compile time); offsets come
-/// from `core::mem::offset_of!`, so they cannot be wrong.
+/// from `core::mem::offset_of!`, so they cannot be wrong. The table is a `PlainReals<T>`, so `T` must be
+/// the implementing type (anything else is a type error).
 #[macro_export]
 macro_rules! plain_reals {
     ($t:ty; $($vr:expr => $($f:tt).+),* $(,)?) => {
-        const PLAIN_REALS: &'static [(u32, usize)] = &[$(($vr, {
-            const _: fn(&$t) -> &f64 = |m: &$t| &m.$($f).+;
-            ::core::mem::offset_of!($t, $($f).+)
-        })),*];
+        const PLAIN_REALS: $crate::model::PlainReals<$t> = {
+            const ENTRIES: &[(u32, usize)] = &[$(($vr, {
+                // The path is a field of type f64 reached without a deref: `&m.path` type-checks as
+                // `&f64` only for an f64 (a Box or a reference would auto-deref here, but offset_of!
+                // below refuses to go through them), and offset_of! refuses enum and union fields.
+                const _: fn(&$t) -> &f64 = |m: &$t| &m.$($f).+;
+                ::core::mem::offset_of!($t, $($f).+)
+            })),*];
+            // SAFETY: each offset is offset_of! of a path the line above proved to be an inline f64
+            // field of $t (new_unchecked's contract).
+            unsafe { $crate::model::PlainReals::<$t>::new_unchecked(ENTRIES) }
+        };
     };
 }
 

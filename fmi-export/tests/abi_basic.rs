@@ -33,7 +33,9 @@ fn all_through_percent_s(f: &Fmu) {
 
 #[test]
 fn version_platform_and_all_34_functions() {
+    // SAFETY: no arguments; the FMU returns a static C string.
     assert_eq!(c_str(unsafe { fmi2GetVersion() }), "2.0");
+    // SAFETY: no arguments; the FMU returns a static C string.
     assert_eq!(c_str(unsafe { fmi2GetTypesPlatform() }), "default");
     let fns = all_functions();
     assert_eq!(fns.len(), 34);
@@ -56,10 +58,12 @@ fn instantiate_rejects_wrong_guid_model_exchange_and_missing_callbacks() {
     // A null GUID, a null callbacks struct and a struct without a logger.
     let name = CString::new("x").unwrap();
     let guid = CString::new(BASIC_GUID).unwrap();
+    // SAFETY: live C strings, and NULLs where the test means them (the FMU must refuse those calls).
     let c = unsafe {
         fmi2Instantiate(name.as_ptr(), fmi2Type::CoSimulation, null(), null(), null(), FMI2_FALSE, FMI2_FALSE)
     };
     assert!(c.is_null());
+    // SAFETY: live C strings, and NULLs where the test means them (the FMU must refuse those calls).
     let c = unsafe {
         fmi2Instantiate(name.as_ptr(), fmi2Type::CoSimulation, guid.as_ptr(), null(), null(), FMI2_FALSE, FMI2_FALSE)
     };
@@ -71,6 +75,7 @@ fn instantiate_rejects_wrong_guid_model_exchange_and_missing_callbacks() {
         step_finished: None,
         component_environment: null_mut(),
     };
+    // SAFETY: live C strings, and callbacks without a logger (which the FMU must refuse).
     let c = unsafe { fmi2Instantiate(name.as_ptr(), fmi2Type::CoSimulation, guid.as_ptr(), null(), &no_logger, 0, 0) };
     assert!(c.is_null());
     // The right GUID works, and a null resource location is fine.
@@ -84,6 +89,8 @@ fn null_component_is_an_error_not_a_crash() {
     let vr = [vr::U];
     let mut v = [0.0];
     let mut i = [0];
+    // SAFETY: a NULL component is what is under test (each call must refuse it); the arrays hold the one element
+    // passed.
     unsafe {
         assert_eq!(fmi2SetupExperiment(n, 0, 0.0, 0.0, 0, 0.0), Error);
         assert_eq!(fmi2EnterInitializationMode(n), Error);
@@ -214,12 +221,16 @@ fn unsupported_functions_return_error_naming_the_function() {
     let vrs = [vr::U];
     let order = [1];
     let v = [0.0];
+    // SAFETY: `f.c` is the live component `f` owns; the arrays hold the lengths passed and the out-pointers are
+    // writable locals.
     assert_eq!(unsafe { fmi2SetRealInputDerivatives(f.c, vrs.as_ptr(), 1, order.as_ptr(), v.as_ptr()) }, Error);
     f.log.expect(Error, &["fmi2SetRealInputDerivatives", "not supported"]);
     type Call = Box<dyn Fn(fmi2Component) -> fmi2Status>;
     let calls: Vec<(&str, Call)> = vec![
         (
             "fmi2GetDirectionalDerivative",
+            // SAFETY: called with the live component of a test's Fmu; the arrays hold the lengths passed and the
+            // out-pointers are writable locals.
             Box::new(|c| unsafe {
                 let mut dz = [0.0];
                 fmi2GetDirectionalDerivative(
@@ -235,6 +246,8 @@ fn unsupported_functions_return_error_naming_the_function() {
         ),
         (
             "fmi2GetRealOutputDerivatives",
+            // SAFETY: called with the live component of a test's Fmu; the arrays hold the lengths passed and the
+            // out-pointers are writable locals.
             Box::new(|c| unsafe {
                 let mut out = [0.0];
                 fmi2GetRealOutputDerivatives(c, [vr::Y].as_ptr(), 1, [1].as_ptr(), out.as_mut_ptr())
@@ -242,6 +255,8 @@ fn unsupported_functions_return_error_naming_the_function() {
         ),
         (
             "fmi2GetStatus",
+            // SAFETY: called with the live component of a test's Fmu; the arrays hold the lengths passed and the
+            // out-pointers are writable locals.
             Box::new(|c| unsafe {
                 let mut s = OK;
                 fmi2GetStatus(c, fmi2StatusKind::DoStepStatus, &mut s)
@@ -249,6 +264,8 @@ fn unsupported_functions_return_error_naming_the_function() {
         ),
         (
             "fmi2GetIntegerStatus",
+            // SAFETY: called with the live component of a test's Fmu; the arrays hold the lengths passed and the
+            // out-pointers are writable locals.
             Box::new(|c| unsafe {
                 let mut i = 0;
                 fmi2GetIntegerStatus(c, fmi2StatusKind::DoStepStatus, &mut i)
@@ -256,6 +273,8 @@ fn unsupported_functions_return_error_naming_the_function() {
         ),
         (
             "fmi2GetStringStatus",
+            // SAFETY: called with the live component of a test's Fmu; the arrays hold the lengths passed and the
+            // out-pointers are writable locals.
             Box::new(|c| unsafe {
                 let mut s = null();
                 fmi2GetStringStatus(c, fmi2StatusKind::PendingStatus, &mut s)
@@ -269,6 +288,8 @@ fn unsupported_functions_return_error_naming_the_function() {
     }
     // CancelStep is only legal while a step is in progress, which never happens here (synchronous steps).
     let f = stepped(1, 0.1);
+    // SAFETY: `f.c` is the live component `f` owns; the arrays hold the lengths passed and the out-pointers are
+    // writable locals.
     assert_eq!(unsafe { fmi2CancelStep(f.c) }, Error);
     f.log.expect(Error, &["fmi2CancelStep", "state StepComplete"]);
 }
@@ -280,12 +301,18 @@ fn status_functions() {
     assert_eq!(s, OK);
     assert!((t - 1.0).abs() < 1e-15, "{t}");
     let mut b = -1;
+    // SAFETY: `f.c` is the live component `f` owns; the arrays hold the lengths passed and the out-pointers are
+    // writable locals.
     assert_eq!(unsafe { fmi2GetBooleanStatus(f.c, fmi2StatusKind::Terminated, &mut b) }, OK);
     assert_eq!(b, FMI2_FALSE);
+    // SAFETY: `f.c` is the live component `f` owns; the NULL arrays are what is under test (refused before any read
+    // or write), the others hold the lengths passed.
     assert_eq!(unsafe { fmi2GetRealStatus(f.c, fmi2StatusKind::LastSuccessfulTime, null_mut()) }, Error);
     f.log.expect(Error, &["fmi2GetRealStatus", "NULL"]);
     let f = stepped(1, 0.25);
     let mut t = 0.0;
+    // SAFETY: `f.c` is the live component `f` owns; the arrays hold the lengths passed and the out-pointers are
+    // writable locals.
     assert_eq!(unsafe { fmi2GetRealStatus(f.c, fmi2StatusKind::PendingStatus, &mut t) }, Error);
     f.log.expect(Error, &["fmi2GetRealStatus", "LastSuccessfulTime"]);
 }
@@ -297,22 +324,33 @@ fn nvr_with_null_arrays() {
     let f = Fmu::initialized(BASIC_GUID, 0.0);
     let vrs = [vr::U];
     let mut v = [0.0];
+    // SAFETY: `f.c` is the live component `f` owns; the NULL arrays are what is under test (refused before any read
+    // or write), the others hold the lengths passed.
     assert_eq!(unsafe { fmi2GetReal(f.c, null(), 1, v.as_mut_ptr()) }, Error);
     f.log.expect(Error, &["fmi2GetReal", "nvr = 1", "NULL"]);
     let f = Fmu::initialized(BASIC_GUID, 0.0);
+    // SAFETY: `f.c` is the live component `f` owns; the NULL arrays are what is under test (refused before any read
+    // or write), the others hold the lengths passed.
     assert_eq!(unsafe { fmi2SetReal(f.c, vrs.as_ptr(), 1, null()) }, Error);
     f.log.expect(Error, &["fmi2SetReal", "NULL"]);
     let f = Fmu::initialized(BASIC_GUID, 0.0);
+    // SAFETY: `f.c` is the live component `f` owns; the NULL arrays are what is under test (refused before any read
+    // or write), the others hold the lengths passed.
     assert_eq!(unsafe { fmi2GetInteger(f.c, vrs.as_ptr(), 1, null_mut()) }, Error);
     f.log.expect(Error, &["fmi2GetInteger", "NULL"]);
     let f = Fmu::initialized(BASIC_GUID, 0.0);
+    // SAFETY: `f.c` is the live component `f` owns; the NULL arrays are what is under test (refused before any read
+    // or write), the others hold the lengths passed.
     assert_eq!(unsafe { fmi2SetBoolean(f.c, null(), 2, null()) }, Error);
     f.log.expect(Error, &["fmi2SetBoolean", "nvr = 2"]);
     let f = Fmu::initialized(BASIC_GUID, 0.0);
+    // SAFETY: `f.c` is the live component `f` owns; the NULL arrays are what is under test (refused before any read
+    // or write), the others hold the lengths passed.
     assert_eq!(unsafe { fmi2GetString(f.c, null(), 1, null_mut()) }, Error);
     f.log.expect(Error, &["fmi2GetString", "NULL"]);
     // nvr = 0 with null arrays is a legal no-op.
     let f = Fmu::initialized(BASIC_GUID, 0.0);
+    // SAFETY: `f.c` is the live component `f` owns; nvr = 0 with NULL arrays is a legal empty call.
     unsafe {
         assert_eq!(fmi2GetReal(f.c, null(), 0, null_mut()), OK);
         assert_eq!(fmi2SetInteger(f.c, null(), 0, null()), OK);
@@ -335,6 +373,8 @@ fn unknown_value_references_and_wrong_types() {
         ("unknown value reference 7", Box::new(|f| f.set_real(&[vr::MODE], &[1.0]))), // an Enumeration
         (
             "unknown value reference 3",
+            // SAFETY: called with the live component of a test's Fmu; the arrays hold the lengths passed and the
+            // out-pointers are writable locals.
             Box::new(|f| unsafe {
                 let mut s = [null()];
                 fmi2GetString(f.c, [vr::Y].as_ptr(), 1, s.as_mut_ptr())
@@ -561,6 +601,8 @@ fn debug_logging_categories() {
     assert_eq!(f.debug_logging(true, &["logNonsense"]), Error);
     f.log.expect(Error, &["fmi2SetDebugLogging", "logNonsense"]);
     let f = Fmu::new(BASIC_GUID);
+    // SAFETY: `f.c` is the live component `f` owns; the NULL arrays are what is under test (refused before any read
+    // or write), the others hold the lengths passed.
     assert_eq!(unsafe { fmi2SetDebugLogging(f.c, 1, 2, null()) }, Error);
     f.log.expect(Error, &["fmi2SetDebugLogging", "NULL"]);
 

@@ -29,6 +29,7 @@ fn discard_leaves_the_fmu_in_step_failed() {
     assert_eq!(f.real(Y), 0.1);
     assert_eq!(f.last_successful_time(), (OK, 0.1));
     let mut b = -1;
+    // SAFETY: `f.c` is the live component `f` owns; `b` is a writable fmi2Boolean.
     assert_eq!(unsafe { fmi2GetBooleanStatus(f.c, fmi2StatusKind::Terminated, &mut b) }, OK);
     assert_eq!(b, FMI2_FALSE);
     // No more steps and no inputs in StepFailed ...

@@ -7,7 +7,7 @@ mod fmu;
 #[path = "common/models.rs"]
 mod models;
 
-use fmi_export::{Model, ModelInfo, ModelResult};
+use fmi_export::{Model, ModelInfo, ModelResult, PlainReals};
 use fmu::*;
 use models::{vr, Basic, BASIC_GUID};
 use serde::{Deserialize, Serialize};
@@ -63,8 +63,11 @@ fn refusals_in_step_complete_still_get_their_message() {
     assert_eq!(f.set_real(&[vr::GAIN, vr::U], &[3.0, 1.0]), OK);
     assert_eq!(f.get_real(&[vr::Y]).1, vec![3.5]);
     // NULL arrays with nvr > 0
+    // SAFETY: `f.c` is the live component `f` owns; the NULL array is what is under test (the FMU must
+    // refuse it before reading), the other array holds the one element passed.
     assert_eq!(unsafe { fmu::fmi2SetReal(f.c, std::ptr::null(), 1, [1.0].as_ptr()) }, Error);
     let f = Fmu::initialized(BASIC_GUID, 0.0);
+    // SAFETY: as above.
     assert_eq!(unsafe { fmu::fmi2GetReal(f.c, [vr::X].as_ptr(), 1, std::ptr::null_mut()) }, Error);
     f.log.expect(Error, &["fmi2GetReal", "NULL"]);
     // a computed output that is NaN (sqrt of a negative u) is refused even between steps
@@ -75,19 +78,25 @@ fn refusals_in_step_complete_still_get_their_message() {
 }
 
 /// Basic with a deliberately wrong PLAIN_REALS: a parameter, a computed output pointing at another
-/// field, an unknown value reference, a duplicate.
+/// field, an unknown value reference, a duplicate. (Wrong in meaning, not in memory: every offset is an
+/// f64 field, as `PlainReals::new_unchecked` requires; only `unsafe` code can build such a table.)
 #[derive(Clone, Debug, Serialize, Deserialize)]
+#[repr(transparent)]
 struct Mislabelled(Basic);
 
 impl Model for Mislabelled {
     const INFO: ModelInfo = Basic::INFO;
-    const PLAIN_REALS: &'static [(u32, usize)] = &[
-        (vr::GAIN, std::mem::offset_of!(Basic, gain)),
-        (vr::Y, std::mem::offset_of!(Basic, u)),
-        (99, 0),
-        (vr::X, std::mem::offset_of!(Basic, x)),
-        (vr::X, std::mem::offset_of!(Basic, x)),
-    ];
+    // SAFETY: Mislabelled is repr(transparent) over Basic, so Basic's field offsets are its own, and
+    // each offset below is offset_of! of an f64 field of Basic (gain, u, x).
+    const PLAIN_REALS: PlainReals<Self> = unsafe {
+        PlainReals::new_unchecked(&[
+            (vr::GAIN, std::mem::offset_of!(Basic, gain)),
+            (vr::Y, std::mem::offset_of!(Basic, u)),
+            (99, std::mem::offset_of!(Basic, u)),
+            (vr::X, std::mem::offset_of!(Basic, x)),
+            (vr::X, std::mem::offset_of!(Basic, x)),
+        ])
+    };
     fn instantiate(r: Option<&Path>) -> ModelResult<Self> {
         Basic::instantiate(r).map(Mislabelled)
     }

@@ -30,6 +30,7 @@ fn everything_but_free_is_refused(f: &Fmu) {
         ("fmi2GetFMUstate", f.get_state().0),
         ("fmi2SetupExperiment", f.setup(0.0, None)),
         ("fmi2GetRealStatus", f.last_successful_time().0),
+        // SAFETY: `f.c` is the live component `f` owns; nvr = 0 with NULL arrays is a legal empty call.
         ("fmi2GetString", unsafe { fmi2GetString(f.c, null(), 0, null_mut()) }),
     ];
     for (name, status) in calls {

@@ -53,6 +53,7 @@ fn get_step_set_gives_bit_identical_outputs() {
     assert_eq!(first, again);
     // GetFMUstate into an existing state overwrites it in place.
     let before = state;
+    // SAFETY: `f.c` is the live component `f` owns; `state` is a state it made and has not freed.
     assert_eq!(unsafe { fmi2GetFMUstate(f.c, &mut state) }, OK);
     assert_eq!(state, before);
     let third = run(&f, 30.0 * 0.013, 5, 0.013);
@@ -61,6 +62,7 @@ fn get_step_set_gives_bit_identical_outputs() {
     assert_eq!(f.free_state(&mut state), OK);
     assert!(state.is_null(), "fmi2FreeFMUstate must null the pointer");
     assert_eq!(f.free_state(&mut state), OK); // freeing NULL is a no-op
+                                              // SAFETY: `f.c` is the live component `f` owns; the NULL pointer is what is under test (refused).
     assert_eq!(unsafe { fmi2FreeFMUstate(f.c, null_mut()) }, Error);
     f.log.expect(Error, &["fmi2FreeFMUstate", "NULL"]);
 }
@@ -116,6 +118,8 @@ fn serialize_deserialize_round_trip() {
 
     // A buffer that is too small is refused, not overrun.
     let mut small = vec![0u8; bytes.len() - 1];
+    // SAFETY: `f.c` is the live component `f` owns, `state` a live state of it; `small` has the length
+    // passed (the FMU must refuse it as too small, not write past it).
     let st = unsafe { fmi2SerializeFMUstate(f.c, state, small.as_mut_ptr() as *mut fmi2Byte, small.len()) };
     assert_eq!(st, Error);
     f.log.expect(Error, &["fmi2SerializeFMUstate", "too small"]);
@@ -177,6 +181,7 @@ fn deserialize_rejects_garbage_truncation_and_corruption() {
 
     let g = Fmu::initialized(BASIC_GUID, 0.0);
     let mut st = null_mut();
+    // SAFETY: `g.c` is the live component `g` owns; the NULL buffer is what is under test (refused).
     assert_eq!(unsafe { fmi2DeSerializeFMUstate(g.c, null(), 10, &mut st) }, Error);
     g.log.expect(Error, &["fmi2DeSerializeFMUstate", "NULL"]);
 }
@@ -309,9 +314,11 @@ fn resource_uri_oddities_do_not_crash() {
 
 #[test]
 fn model_description_symbol() {
+    // SAFETY: no overrides and no buffer: the call only reports the length.
     let n = unsafe { fmi_export_model_description(null(), null_mut(), 0) };
     assert!(n > 0);
     let mut buf = vec![0u8; n as usize];
+    // SAFETY: `buf` is writable for the length passed.
     let m = unsafe { fmi_export_model_description(null(), buf.as_mut_ptr() as *mut _, buf.len()) };
     assert_eq!(m, n);
     let xml = String::from_utf8(buf).unwrap();
@@ -319,6 +326,7 @@ fn model_description_symbol() {
     // A rejected override: a negative length and the message.
     let ov = CString::new("nope = 1").unwrap();
     let mut buf = vec![0u8; 200];
+    // SAFETY: `ov` is a live C string, `buf` writable for the length passed.
     let m = unsafe { fmi_export_model_description(ov.as_ptr(), buf.as_mut_ptr() as *mut _, buf.len()) };
     assert!(m < 0);
     let msg = String::from_utf8_lossy(&buf[..(-m) as usize]).into_owned();
@@ -327,9 +335,11 @@ fn model_description_symbol() {
 
 #[test]
 fn documentation_symbol() {
+    // SAFETY: no buffer: the call only reports the length.
     let n = unsafe { fmi_export_documentation(null_mut(), 0) };
     assert!(n > 0);
     let mut buf = vec![0u8; n as usize + 10];
+    // SAFETY: `buf` is writable for the length passed.
     assert_eq!(unsafe { fmi_export_documentation(buf.as_mut_ptr() as *mut _, buf.len()) }, n);
     let html = String::from_utf8(buf[..n as usize].to_vec()).unwrap();
     for v in models::BASIC_VARIABLES {
@@ -495,10 +505,22 @@ fn apply(
         Op::DebugLogging { bad } => {
             (any, !bad, *s, f.debug_logging(true, if *bad { &["nope"] } else { &["logCalls"] }))
         }
-        Op::Unsupported => (gettable, false, *s, unsafe {
-            let mut dz = [0.0];
-            fmi2GetDirectionalDerivative(f.c, [vr::U].as_ptr(), 1, [vr::Y].as_ptr(), 1, [1.0].as_ptr(), dz.as_mut_ptr())
-        }),
+        Op::Unsupported => {
+            // SAFETY: `f.c` is the live component `f` owns; each array holds the one element passed.
+            let got = unsafe {
+                let mut dz = [0.0];
+                fmi2GetDirectionalDerivative(
+                    f.c,
+                    [vr::U].as_ptr(),
+                    1,
+                    [vr::Y].as_ptr(),
+                    1,
+                    [1.0].as_ptr(),
+                    dz.as_mut_ptr(),
+                )
+            };
+            (gettable, false, *s, got)
+        }
     };
     let expected = if legal && good { OK } else { Error };
     *s = if expected == OK { next } else { ErrorState };

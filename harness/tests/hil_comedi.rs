@@ -20,18 +20,28 @@ impl Stub {
         Stub { lib: unsafe { libloading::Library::new(path) }.unwrap() }
     }
     fn count(&self, which: i32) -> i32 {
+        // SAFETY: `stub_count` in stub_comedi.c has exactly this C signature; `lib` stays loaded
+        // for the call.
         unsafe { self.lib.get::<unsafe extern "C" fn(i32) -> i32>(b"stub_count\0").unwrap()(which) }
     }
     fn ao_code(&self) -> u32 {
+        // SAFETY: `stub_ao_code` in stub_comedi.c has exactly this C signature; `lib` stays loaded
+        // for the call.
         unsafe { self.lib.get::<unsafe extern "C" fn(u32) -> u32>(b"stub_ao_code\0").unwrap()(0) }
     }
     fn force_ai_code(&self, c: i64) {
+        // SAFETY: `stub_force_ai_code` in stub_comedi.c has exactly this C signature; `lib` stays loaded
+        // for the call.
         unsafe { self.lib.get::<unsafe extern "C" fn(i64)>(b"stub_force_ai_code\0").unwrap()(c) }
     }
     fn fail_read_after(&self, n: i64) {
+        // SAFETY: `stub_fail_read_after` in stub_comedi.c has exactly this C signature; `lib` stays loaded
+        // for the call.
         unsafe { self.lib.get::<unsafe extern "C" fn(i64)>(b"stub_fail_read_after\0").unwrap()(n) }
     }
     fn fail_write(&self, on: i32) {
+        // SAFETY: `stub_fail_write` in stub_comedi.c has exactly this C signature; `lib` stays loaded
+        // for the call.
         unsafe { self.lib.get::<unsafe extern "C" fn(i32)>(b"stub_fail_write\0").unwrap()(on) }
     }
 }

@@ -39,6 +39,8 @@ fn sigterm_ends_in_safe_state() {
     assert_eq!(rep.trace.len(), 3001);
     assert_eq!(rep.safe_state.final_u, 0.0);
     // The previous (default) handler is back: check it without dying, through sigaction.
+    // SAFETY: a zeroed sigaction is a valid C struct; sigaction with a NULL new action only writes the
+    // current one into `sa`.
     unsafe {
         let mut sa: libc::sigaction = std::mem::zeroed();
         libc::sigaction(libc::SIGTERM, std::ptr::null(), &mut sa);

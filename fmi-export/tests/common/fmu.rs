@@ -164,6 +164,8 @@ pub fn try_instantiate(o: &Options) -> Result<Fmu, Box<Log>> {
     let name = CString::new(o.name).unwrap();
     let guid = CString::new(o.guid).unwrap();
     let res = o.resources.as_ref().map(|r| CString::new(r.as_str()).unwrap());
+    // SAFETY: valid C strings (or NULL resources) and callbacks that outlive the component: they move into the
+    // returned Fmu with it.
     let c = unsafe {
         fmi2Instantiate(
             name.as_ptr(),
@@ -195,25 +197,39 @@ impl Fmu {
         f
     }
     pub fn setup(&self, t0: f64, stop: Option<f64>) -> fmi2Status {
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); the other arguments are plain
+        // values or valid out-pointers.
         unsafe { fmi2SetupExperiment(self.c, FMI2_FALSE, 0.0, t0, stop.is_some() as i32, stop.unwrap_or(0.0)) }
     }
     pub fn enter(&self) -> fmi2Status {
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); the other arguments are plain
+        // values or valid out-pointers.
         unsafe { fmi2EnterInitializationMode(self.c) }
     }
     pub fn exit(&self) -> fmi2Status {
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); the other arguments are plain
+        // values or valid out-pointers.
         unsafe { fmi2ExitInitializationMode(self.c) }
     }
     pub fn step(&self, t: f64, h: f64) -> fmi2Status {
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); the other arguments are plain
+        // values or valid out-pointers.
         unsafe { fmi2DoStep(self.c, t, h, FMI2_TRUE) }
     }
     pub fn terminate(&self) -> fmi2Status {
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); the other arguments are plain
+        // values or valid out-pointers.
         unsafe { fmi2Terminate(self.c) }
     }
     pub fn reset(&self) -> fmi2Status {
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); the other arguments are plain
+        // values or valid out-pointers.
         unsafe { fmi2Reset(self.c) }
     }
     pub fn get_real(&self, vrs: &[u32]) -> (fmi2Status, Vec<f64>) {
         let mut v = vec![f64::NAN; vrs.len()];
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); `vrs` and `v` both hold
+        // `vrs.len()` elements.
         let s = unsafe { fmi2GetReal(self.c, vrs.as_ptr(), vrs.len(), v.as_mut_ptr()) };
         (s, v)
     }
@@ -226,60 +242,85 @@ impl Fmu {
     }
     pub fn get_integer(&self, vrs: &[u32]) -> (fmi2Status, Vec<i32>) {
         let mut v = vec![i32::MIN; vrs.len()];
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); `vrs` and `v` both hold
+        // `vrs.len()` elements.
         let s = unsafe { fmi2GetInteger(self.c, vrs.as_ptr(), vrs.len(), v.as_mut_ptr()) };
         (s, v)
     }
     pub fn get_boolean(&self, vrs: &[u32]) -> (fmi2Status, Vec<i32>) {
         let mut v = vec![-1; vrs.len()];
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); `vrs` and `v` both hold
+        // `vrs.len()` elements.
         let s = unsafe { fmi2GetBoolean(self.c, vrs.as_ptr(), vrs.len(), v.as_mut_ptr()) };
         (s, v)
     }
     pub fn set_real(&self, vrs: &[u32], v: &[f64]) -> fmi2Status {
         assert_eq!(vrs.len(), v.len());
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); `vrs` and `v` both hold
+        // `vrs.len()` elements.
         unsafe { fmi2SetReal(self.c, vrs.as_ptr(), vrs.len(), v.as_ptr()) }
     }
     pub fn set_integer(&self, vrs: &[u32], v: &[i32]) -> fmi2Status {
         assert_eq!(vrs.len(), v.len());
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); `vrs` and `v` both hold
+        // `vrs.len()` elements.
         unsafe { fmi2SetInteger(self.c, vrs.as_ptr(), vrs.len(), v.as_ptr()) }
     }
     pub fn set_boolean(&self, vrs: &[u32], v: &[i32]) -> fmi2Status {
         assert_eq!(vrs.len(), v.len());
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); `vrs` and `v` both hold
+        // `vrs.len()` elements.
         unsafe { fmi2SetBoolean(self.c, vrs.as_ptr(), vrs.len(), v.as_ptr()) }
     }
     pub fn debug_logging(&self, on: bool, cats: &[&str]) -> fmi2Status {
         let owned: Vec<CString> = cats.iter().map(|c| CString::new(*c).unwrap()).collect();
         let ptrs: Vec<fmi2String> = owned.iter().map(|c| c.as_ptr()).collect();
         let p = if ptrs.is_empty() { null() } else { ptrs.as_ptr() };
+        // SAFETY: `self.c` as the other calls; `p` is NULL with n = 0 or points to `ptrs.len()` live C strings.
         unsafe { fmi2SetDebugLogging(self.c, on as i32, ptrs.len(), p) }
     }
     pub fn get_state(&self) -> (fmi2Status, fmi2FMUstate) {
         let mut s: fmi2FMUstate = null_mut();
+        // SAFETY: `self.c` is the live component this Fmu owns; the tests pass only NULL or states this FMU made
+        // and has not freed, and the buffers hold the sizes passed.
         let st = unsafe { fmi2GetFMUstate(self.c, &mut s) };
         (st, s)
     }
     pub fn set_state(&self, s: fmi2FMUstate) -> fmi2Status {
+        // SAFETY: `self.c` is the live component this Fmu owns; the tests pass only NULL or states this FMU made
+        // and has not freed, and the buffers hold the sizes passed.
         unsafe { fmi2SetFMUstate(self.c, s) }
     }
     pub fn free_state(&self, s: &mut fmi2FMUstate) -> fmi2Status {
+        // SAFETY: `self.c` is the live component this Fmu owns; the tests pass only NULL or states this FMU made
+        // and has not freed, and the buffers hold the sizes passed.
         unsafe { fmi2FreeFMUstate(self.c, s) }
     }
     pub fn serialize(&self, s: fmi2FMUstate) -> (fmi2Status, Vec<u8>) {
         let mut size = 0usize;
+        // SAFETY: `self.c` is the live component this Fmu owns; the tests pass only NULL or states this FMU made
+        // and has not freed, and the buffers hold the sizes passed.
         let st = unsafe { fmi2SerializedFMUstateSize(self.c, s, &mut size) };
         if st != OK {
             return (st, vec![]);
         }
         let mut buf = vec![0u8; size];
+        // SAFETY: `self.c` is the live component this Fmu owns; the tests pass only NULL or states this FMU made
+        // and has not freed, and the buffers hold the sizes passed.
         let st = unsafe { fmi2SerializeFMUstate(self.c, s, buf.as_mut_ptr() as *mut fmi2Byte, size) };
         (st, buf)
     }
     pub fn deserialize(&self, bytes: &[u8]) -> (fmi2Status, fmi2FMUstate) {
         let mut s: fmi2FMUstate = null_mut();
+        // SAFETY: `self.c` is the live component this Fmu owns; the tests pass only NULL or states this FMU made
+        // and has not freed, and the buffers hold the sizes passed.
         let st = unsafe { fmi2DeSerializeFMUstate(self.c, bytes.as_ptr() as *const fmi2Byte, bytes.len(), &mut s) };
         (st, s)
     }
     pub fn last_successful_time(&self) -> (fmi2Status, f64) {
         let mut t = f64::NAN;
+        // SAFETY: `self.c` is the live component this Fmu owns (freed only by Drop); the other arguments are plain
+        // values or valid out-pointers.
         let s = unsafe { fmi2GetRealStatus(self.c, fmi2StatusKind::LastSuccessfulTime, &mut t) };
         (s, t)
     }
@@ -287,11 +328,13 @@ impl Fmu {
 
 impl Drop for Fmu {
     fn drop(&mut self) {
+        // SAFETY: the component this Fmu owns, freed once, here; nothing uses it afterwards.
         unsafe { fmi2FreeInstance(self.c) };
         let _ = &self.callbacks;
     }
 }
 
 pub fn c_str(p: *const c_char) -> String {
+    // SAFETY: the FMU's static NUL-terminated version and platform strings (the only callers).
     unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
 }

@@ -59,10 +59,13 @@ impl Log {
     }
 }
 
-fn text(p: *const c_char) -> String {
+/// # Safety
+/// `p` is NULL or a NUL-terminated C string.
+unsafe fn text(p: *const c_char) -> String {
     if p.is_null() {
         "<NULL>".into()
     } else {
+        // SAFETY: non-NULL, so a C string (this function's contract).
         unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
     }
 }
@@ -80,17 +83,22 @@ pub unsafe extern "C" fn fmi_test_record(
     format: *const c_char,
     message: *const c_char,
 ) {
-    let e = Entry {
-        instance: text(instance),
-        status,
-        category: text(category),
-        format: text(format),
-        message: text(message),
+    // SAFETY: the strings are NULL or C strings (this function's contract), as text requires.
+    let e = unsafe {
+        Entry {
+            instance: text(instance),
+            status,
+            category: text(category),
+            format: text(format),
+            message: text(message),
+        }
     };
     if env.is_null() {
         eprintln!("log without environment: {e:?}");
         return;
     }
+    // SAFETY: non-NULL, so the `Log` whose address the test gave as componentEnvironment; the tests keep
+    // it alive (boxed next to the component) until the component is freed, and it is only read here.
     let log = unsafe { &*(env as *const Log) };
     log.entries.lock().unwrap().push(e);
 }

@@ -121,6 +121,10 @@ pub fn describe_library(lib_path: &Path, overrides: &str) -> Result<(String, Str
     let lib = unsafe { libloading::Library::new(lib_path) }
         .with_context(|| format!("cannot load {} (build it first: cargo build --release)", lib_path.display()))?;
     let ov = std::ffi::CString::new(overrides).context("overrides contain a NUL byte")?;
+    // SAFETY: the two symbols are the export layer's `fmi_export_model_description` and
+    // `fmi_export_documentation` (fmi-export/src/lib.rs), with the signatures of DescribeFn and DocFn; `ov` is
+    // a live C string, and each buffer is either NULL with length 0 (asking for the length) or a Vec of
+    // exactly the length passed. The symbols do not outlive `lib`.
     unsafe {
         let describe: libloading::Symbol<DescribeFn> = lib
             .get(b"fmi_export_model_description")

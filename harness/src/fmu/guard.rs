@@ -11,7 +11,7 @@
 //! timeout, prints the same kind of message and ends the process with exit code
 //! [`TIMEOUT_EXIT_CODE`].
 use std::cell::UnsafeCell;
-use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, AtomicU8, AtomicUsize, Ordering};
 use std::sync::Once;
 use std::time::{Duration, Instant};
 
@@ -76,12 +76,10 @@ pub struct CallSlot {
     timeout_ns: AtomicU64,
     in_use: AtomicBool,
     label_len: AtomicUsize,
-    label: UnsafeCell<[u8; LABEL_MAX]>,
+    /// Atomic bytes: the signal handler and the watchdog may read a label while a new owner of a
+    /// recycled slot writes it (a garbled message at worst, never a data race).
+    label: [AtomicU8; LABEL_MAX],
 }
-
-// The label is written only while the slot is idle and owned by one instance; readers check the
-// state first and read `label_len` bytes.
-unsafe impl Sync for CallSlot {}
 
 impl CallSlot {
     #[inline(always)]
@@ -92,10 +90,14 @@ impl CallSlot {
     pub fn leave(&self) {
         self.state.store(0, Ordering::Relaxed);
     }
-    fn label(&self) -> &[u8] {
+    /// A copy of the label and its length (loads only: async-signal-safe).
+    fn label(&self) -> ([u8; LABEL_MAX], usize) {
         let n = self.label_len.load(Ordering::Acquire).min(LABEL_MAX);
-        // SAFETY: see the `Sync` impl; the bytes are plain data.
-        unsafe { &(&*self.label.get())[..n] }
+        let mut out = [0u8; LABEL_MAX];
+        for (o, b) in out.iter_mut().zip(&self.label[..n]) {
+            *o = b.load(Ordering::Relaxed);
+        }
+        (out, n)
     }
 }
 
@@ -108,8 +110,9 @@ pub fn acquire(label: &str, timeout: Option<Duration>) -> &'static CallSlot {
     slot.state.store(0, Ordering::Relaxed);
     let bytes = label.as_bytes();
     let n = bytes.len().min(LABEL_MAX);
-    // SAFETY: the slot is ours (in_use) and idle: nobody reads the label.
-    unsafe { (&mut *slot.label.get())[..n].copy_from_slice(&bytes[..n]) };
+    for (dst, &b) in slot.label.iter().zip(&bytes[..n]) {
+        dst.store(b, Ordering::Relaxed);
+    }
     slot.label_len.store(n, Ordering::Release);
     let ns = timeout.map(|t| t.as_nanos().clamp(1, u64::MAX as u128) as u64).unwrap_or(0);
     slot.timeout_ns.store(ns, Ordering::Relaxed);
@@ -132,7 +135,7 @@ fn new_slot() -> &'static CallSlot {
         timeout_ns: AtomicU64::new(0),
         in_use: AtomicBool::new(true),
         label_len: AtomicUsize::new(0),
-        label: UnsafeCell::new([0; LABEL_MAX]),
+        label: [const { AtomicU8::new(0) }; LABEL_MAX],
     }))
 }
 
@@ -172,13 +175,20 @@ fn registered() -> impl Iterator<Item = &'static CallSlot> {
 const SIGNALS: [libc::c_int; 5] = [libc::SIGSEGV, libc::SIGBUS, libc::SIGILL, libc::SIGFPE, libc::SIGABRT];
 
 struct OldActions(UnsafeCell<[std::mem::MaybeUninit<libc::sigaction>; SIGNALS.len()]>);
-// Written once under `Once` before the handlers are installed, read only by the handler.
+// SAFETY: entry i is written once, inside install_signal_handlers' Once, by the very sigaction call that
+// installs the handler for SIGNALS[i] (the first `acquire` runs it, before this process makes any FMU
+// call through the harness); after that it is only read, by that handler. No `&mut` to it outlives the
+// Once closure.
 unsafe impl Sync for OldActions {}
 static OLD_ACTIONS: OldActions =
     OldActions(UnsafeCell::new([const { std::mem::MaybeUninit::uninit() }; SIGNALS.len()]));
 
 fn install_signal_handlers() {
     static ONCE: Once = Once::new();
+    // SAFETY: the only `&mut` to OLD_ACTIONS, made once (Once) and before any handler that reads it is
+    // installed; a zeroed sigaction is a valid C struct, and sigemptyset and sigaction get valid pointers
+    // (sigaction fills old[i], a MaybeUninit slot of the right type). The handler only calls
+    // async-signal-safe functions (write(2), sigaction(2)) and atomic loads.
     ONCE.call_once(|| unsafe {
         let old = &mut *OLD_ACTIONS.0.get();
         for (i, &sig) in SIGNALS.iter().enumerate() {
@@ -217,7 +227,8 @@ extern "C" fn on_fatal_signal(sig: libc::c_int, _info: *mut libc::siginfo_t, _ct
         }
         let call = Call::from_u8((state & 0xff) as u8);
         write_stderr(b"harness: FMU ");
-        write_stderr(slot.label());
+        let (label, n) = slot.label();
+        write_stderr(&label[..n]);
         write_stderr(b" crashed in ");
         write_stderr(call.name().as_bytes());
         write_stderr(b" (");
@@ -264,15 +275,18 @@ fn watchdog_loop() {
                 seen[i] = (state, now);
             } else if now.duration_since(seen[i].1) >= Duration::from_nanos(timeout) {
                 let call = Call::from_u8((state & 0xff) as u8);
+                let (label, n) = slot.label();
                 eprintln!(
                     "harness: FMU {} timed out in {} (no return after {:.3} s; per-call timeout)",
-                    String::from_utf8_lossy(slot.label()),
+                    String::from_utf8_lossy(&label[..n]),
                     call.name(),
                     Duration::from_nanos(timeout).as_secs_f64()
                 );
                 // _exit: a thread is stuck inside foreign code, so no destructors or atexit; the
                 // unpacked FMUs are removed first (a mapped library may be unlinked).
                 super::remove_live_dirs();
+                // SAFETY: _exit takes no pointer and does not return; skipping destructors and atexit
+                // handlers is the point (a thread is stuck in foreign code).
                 unsafe { libc::_exit(TIMEOUT_EXIT_CODE) };
             }
         }

@@ -482,6 +482,8 @@ impl Fmu {
             if p.is_null() {
                 "(null)".to_owned()
             } else {
+                // SAFETY: non-NULL, so the NUL-terminated string FMI 2.0 says these functions return (static
+                // in the library, which stays loaded while `self` lives).
                 unsafe { std::ffi::CStr::from_ptr(p) }.to_string_lossy().into_owned()
             }
         };

@@ -88,6 +88,8 @@ pub struct Shm {
 
 // SAFETY: the mapping holds only atomics; it is shared by design.
 unsafe impl Send for Shm {}
+// SAFETY: as for Send: every access to the mapping through `&Shm` is an atomic operation on a Mailbox
+// field, so concurrent use from several threads (or processes) is race-free.
 unsafe impl Sync for Shm {}
 
 impl Shm {
