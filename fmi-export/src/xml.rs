@@ -7,9 +7,19 @@ fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
-/// Shortest text that reads back as the same f64.
-fn num(v: f64) -> String {
-    format!("{v:?}").replace("inf", "INF")
+/// An f64 as an xsd:double literal (XML Schema 1.0 part 2, section 3.2.5): the shortest text that reads
+/// back as the same f64, infinities as `INF` and `-INF`, NaN as `NaN` (Rust's own `inf` is not an
+/// xsd:double). FMI 2.0 and SSP 1.0 type their Real attributes as xsd:double: every XML writer of the
+/// workspace (this module, the harness's SSP writer) spells numbers with this function. Rust's
+/// `str::parse::<f64>` reads all three special spellings back.
+pub fn xsd_double(v: f64) -> String {
+    if v.is_nan() {
+        "NaN".to_owned()
+    } else if v.is_infinite() {
+        (if v > 0.0 { "INF" } else { "-INF" }).to_owned()
+    } else {
+        format!("{v:?}")
+    }
 }
 
 fn causality(c: Causality) -> &'static str {
@@ -133,7 +143,7 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
                 }
             }
             if u.factor != 1.0 {
-                let _ = write!(base, r#" factor="{}""#, num(u.factor));
+                let _ = write!(base, r#" factor="{}""#, xsd_double(u.factor));
             }
             let _ = writeln!(w, r#"    <Unit name="{}"><BaseUnit{base}/></Unit>"#, esc(u.name));
         }
@@ -158,8 +168,13 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
     }
     let _ = writeln!(w, "  </LogCategories>");
     let (t0, t1, h) = info.default_experiment;
-    let _ =
-        writeln!(w, r#"  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>"#, num(t0), num(t1), num(h));
+    let _ = writeln!(
+        w,
+        r#"  <DefaultExperiment startTime="{}" stopTime="{}" stepSize="{}"/>"#,
+        xsd_double(t0),
+        xsd_double(t1),
+        xsd_double(h)
+    );
     let _ = writeln!(w, "  <ModelVariables>");
     for (i, v) in info.variables.iter().enumerate() {
         let _ = writeln!(w, "    <!-- index {} -->", i + 1);
@@ -192,7 +207,7 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
             let _ = write!(attrs, r#" unit="{}""#, esc(u));
         }
         // Integer and Enumeration bounds are xs:int: no decimal point.
-        let bound = |m: f64| if v.ty == VarType::Real { num(m) } else { format!("{}", m as i64) };
+        let bound = |m: f64| if v.ty == VarType::Real { xsd_double(m) } else { format!("{}", m as i64) };
         if let Some(m) = v.min {
             let _ = write!(attrs, r#" min="{}""#, bound(m));
         }
@@ -201,7 +216,7 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
         }
         if let Some(s) = start_of(v) {
             let s = match v.ty {
-                VarType::Real => num(s),
+                VarType::Real => xsd_double(s),
                 VarType::Boolean => (if s != 0.0 { "true" } else { "false" }).to_string(),
                 _ => format!("{}", s as i64),
             };
@@ -369,7 +384,7 @@ pub fn documentation_html<M: Model>() -> String {
             VarType::Boolean => "Boolean".to_string(),
             VarType::Enumeration(t) => format!("Enumeration {t}"),
         };
-        let start = v.start.map(num).unwrap_or_else(|| "(calculated)".into());
+        let start = v.start.map(xsd_double).unwrap_or_else(|| "(calculated)".into());
         let _ = writeln!(
             h,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",

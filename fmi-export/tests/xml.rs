@@ -345,3 +345,20 @@ fn initial_attributes_and_initial_unknowns_of_rarer_rows() {
     assert_eq!(idx("Outputs"), vec![vars["k"].0, vars["y"].0]);
     assert_eq!(idx("InitialUnknowns"), vec![vars["cp"].0, vars["y"].0]);
 }
+
+#[test]
+fn reals_are_written_as_xsd_doubles_that_read_back() {
+    use fmi_export::xml::xsd_double;
+    assert_eq!(xsd_double(f64::INFINITY), "INF");
+    assert_eq!(xsd_double(f64::NEG_INFINITY), "-INF");
+    assert_eq!(xsd_double(f64::NAN), "NaN");
+    assert_eq!(xsd_double(-f64::NAN), "NaN");
+    for (v, text) in [(0.1, "0.1"), (-0.0, "-0.0"), (1e-300, "1e-300"), (2.5e20, "2.5e20"), (-2000.0, "-2000.0")] {
+        assert_eq!(xsd_double(v), text);
+    }
+    for v in [f64::INFINITY, f64::NEG_INFINITY, 0.1 + 0.2, f64::MIN_POSITIVE, 5e-324, f64::MAX, -7.25] {
+        let back: f64 = xsd_double(v).parse().unwrap();
+        assert_eq!(back.to_bits(), v.to_bits(), "{v}");
+    }
+    assert!(xsd_double(f64::NAN).parse::<f64>().unwrap().is_nan());
+}

@@ -4,13 +4,17 @@
 //! `ssc:`, `ssv:` and `oms:`, the `org.openmodelica` annotation with `FixedStepMaster stepSize` as
 //! the first annotation of the system, a typed connector for every connected or bound variable,
 //! inline `ssv:ParameterSet`s, names matching `[a-zA-Z][a-zA-Z0-9_]*`, Reals written with full
-//! precision. The reader is namespace-aware (any prefix), accepts version 1.0 and 2.0 (what
-//! OMSimulator exports), ignores unknown annotations and String connectors, and reads parameter
-//! values inline or from `.ssv` files in the archive.
+//! precision as xsd:double (`INF`, `-INF`, `NaN`: [`fmi_export::xml::xsd_double`]). It is valid
+//! against the SSP 1.0 schema: an Enumeration connector names its type (`ssc:Enumeration name`), which
+//! the root's `ssd:Enumerations` declares with the items of the FMU's modelDescription.xml (OMSimulator
+//! reads that section too). The reader is namespace-aware (any prefix), accepts version 1.0 and 2.0
+//! (what OMSimulator exports), ignores unknown annotations and String connectors, accepts Enumeration
+//! connectors with or without a type name, and reads parameter values inline or from `.ssv` files in
+//! the archive.
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use crate::fmu::{unpack, Causality, Fmu, FmuError, LoadOptions, Value, VarType};
+use crate::fmu::{unpack, Causality, EnumerationType, Fmu, FmuError, LoadOptions, Value, VarType};
 use crate::master::{Component, Connection, Experiment, System};
 
 const NS_SSD: &str = "http://ssp-standard.org/SSP1/SystemStructureDescription";
@@ -71,6 +75,18 @@ pub struct Connector {
     pub kind: ConnectorKind,
     /// Real, Integer, Boolean or Enumeration (String connectors are skipped when reading).
     pub ty: VarType,
+    /// For an Enumeration connector: the name of its type in [`Ssd::enumerations`] (SSP 1.0 requires
+    /// it; a file read may lack it).
+    pub enumeration: Option<String>,
+}
+
+/// An enumeration type of the SSD (`ssd:Enumerations/ssc:Enumeration`), named by Enumeration
+/// connectors.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SspEnumeration {
+    pub name: String,
+    /// (item name, value)
+    pub items: Vec<(String, i32)>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -94,6 +110,8 @@ pub struct Ssd {
     pub system_name: String,
     pub components: Vec<SspComponent>,
     pub connections: Vec<Connection>,
+    /// The enumeration types the connectors name (the root's `ssd:Enumerations`).
+    pub enumerations: Vec<SspEnumeration>,
     pub start_time: Option<f64>,
     pub stop_time: Option<f64>,
     /// FixedStepMaster stepSize of the org.openmodelica annotation.
@@ -119,10 +137,8 @@ fn type_tag(ty: VarType) -> &'static str {
     }
 }
 
-fn fmt_real(v: f64) -> String {
-    // Shortest round-trip text; SSP/XSD doubles accept the exponent form.
-    format!("{v:?}")
-}
+/// Reals in xsd:double form, the same spelling as the FMUs' modelDescription.xml.
+use fmi_export::xml::xsd_double as fmt_real;
 
 impl Ssd {
     /// Serialize to OMSimulator-compatible SSD text. Errors on names OMSimulator would reject,
@@ -135,6 +151,14 @@ impl Ssd {
         for n in [&self.name, &self.system_name] {
             if !valid_name(n) {
                 return Err(format!("name '{n}' does not match [a-zA-Z][a-zA-Z0-9_]*"));
+            }
+        }
+        for (i, e) in self.enumerations.iter().enumerate() {
+            if self.enumerations[..i].iter().any(|f| f.name == e.name) {
+                return Err(format!("enumeration '{}' is declared twice (SSP 1.0: names are unique)", e.name));
+            }
+            if e.items.is_empty() {
+                return Err(format!("enumeration '{}' has no items (SSP 1.0 requires at least one)", e.name));
             }
         }
         let mut x = String::new();
@@ -159,8 +183,35 @@ impl Ssd {
                 if k.ty == VarType::String {
                     return Err(format!("{}.{}: OMSimulator rejects String connectors", c.name, k.name));
                 }
+                if k.kind == ConnectorKind::Unspecified {
+                    return Err(format!(
+                        "{}.{}: connector kind 'unspecified' is not SSP 1.0 (input, output, parameter, \
+                         calculatedParameter or inout)",
+                        c.name, k.name
+                    ));
+                }
+                // SSP 1.0: ssc:Enumeration's required `name` refers to an enumeration of the root's
+                // ssd:Enumerations.
+                let type_name = match (k.ty, &k.enumeration) {
+                    (VarType::Enumeration, Some(t)) if self.enumerations.iter().any(|e| &e.name == t) => {
+                        format!(" name=\"{}\"", esc(t))
+                    }
+                    (VarType::Enumeration, Some(t)) => {
+                        return Err(format!(
+                            "{}.{}: enumeration '{t}' is not declared in the SSD's enumerations",
+                            c.name, k.name
+                        ))
+                    }
+                    (VarType::Enumeration, None) => {
+                        return Err(format!(
+                            "{}.{}: an Enumeration connector needs the name of its enumeration type (SSP 1.0)",
+                            c.name, k.name
+                        ))
+                    }
+                    _ => String::new(),
+                };
                 x.push_str(&format!(
-                    "          <ssd:Connector name=\"{}\" kind=\"{}\"><ssc:{}/></ssd:Connector>\n",
+                    "          <ssd:Connector name=\"{}\" kind=\"{}\"><ssc:{}{type_name}/></ssd:Connector>\n",
                     esc(&k.name),
                     k.kind.as_str(),
                     type_tag(k.ty)
@@ -189,7 +240,11 @@ impl Ssd {
             }
             x.push_str("      </ssd:Component>\n");
         }
-        x.push_str("    </ssd:Elements>\n    <ssd:Connections>\n");
+        x.push_str("    </ssd:Elements>\n");
+        // The schema wants at least one ssd:Connection inside ssd:Connections: none, no element.
+        if !self.connections.is_empty() {
+            x.push_str("    <ssd:Connections>\n");
+        }
         for c in &self.connections {
             x.push_str(&format!(
                 "      <ssd:Connection startElement=\"{}\" startConnector=\"{}\" endElement=\"{}\" endConnector=\"{}\"/>\n",
@@ -199,7 +254,9 @@ impl Ssd {
                 esc(&c.to.1)
             ));
         }
-        x.push_str("    </ssd:Connections>\n");
+        if !self.connections.is_empty() {
+            x.push_str("    </ssd:Connections>\n");
+        }
         // OMSimulator needs this as the first annotation of the system (NOTES.md section 7).
         x.push_str("    <ssd:Annotations>\n      <ssc:Annotation type=\"org.openmodelica\">\n        <oms:Annotations>\n          <oms:SimulationInformation>\n");
         x.push_str(&format!(
@@ -208,6 +265,18 @@ impl Ssd {
         ));
         x.push_str("          </oms:SimulationInformation>\n        </oms:Annotations>\n      </ssc:Annotation>\n    </ssd:Annotations>\n");
         x.push_str("  </ssd:System>\n");
+        // After the system, before DefaultExperiment (the schema's sequence).
+        if !self.enumerations.is_empty() {
+            x.push_str("  <ssd:Enumerations>\n");
+            for e in &self.enumerations {
+                x.push_str(&format!("    <ssc:Enumeration name=\"{}\">\n", esc(&e.name)));
+                for (item, value) in &e.items {
+                    x.push_str(&format!("      <ssc:Item name=\"{}\" value=\"{value}\"/>\n", esc(item)));
+                }
+                x.push_str("    </ssc:Enumeration>\n");
+            }
+            x.push_str("  </ssd:Enumerations>\n");
+        }
         if self.start_time.is_some() || self.stop_time.is_some() {
             x.push_str("  <ssd:DefaultExperiment");
             if let Some(t) = self.start_time {
@@ -275,18 +344,27 @@ impl Ssd {
                             .attribute("kind")
                             .and_then(ConnectorKind::parse)
                             .ok_or_else(|| bad(format!("connector {name}.{cname}: missing or unknown kind")))?;
-                        let ty = c.children().filter(|n| n.is_element()).find_map(|t| match t.tag_name().name() {
-                            "Real" => Some(VarType::Real),
-                            "Integer" => Some(VarType::Integer),
-                            "Boolean" => Some(VarType::Boolean),
-                            "Enumeration" => Some(VarType::Enumeration),
-                            "String" => Some(VarType::String),
-                            _ => None,
+                        let ty = c.children().filter(|n| n.is_element()).find_map(|t| {
+                            let ty = match t.tag_name().name() {
+                                "Real" => VarType::Real,
+                                "Integer" => VarType::Integer,
+                                "Boolean" => VarType::Boolean,
+                                "Enumeration" => VarType::Enumeration,
+                                "String" => VarType::String,
+                                _ => return None,
+                            };
+                            let enumeration =
+                                (ty == VarType::Enumeration).then(|| t.attribute("name").map(str::to_owned)).flatten();
+                            Some((ty, enumeration))
                         });
                         match ty {
-                            Some(VarType::String) => continue, // OMSimulator exports these; we do not use them
-                            Some(ty) => connectors.push(Connector { name: cname, kind, ty }),
-                            None => connectors.push(Connector { name: cname, kind, ty: VarType::Real }),
+                            Some((VarType::String, _)) => continue, // OMSimulator exports these; we do not use them
+                            Some((ty, enumeration)) => {
+                                connectors.push(Connector { name: cname, kind, ty, enumeration })
+                            }
+                            None => {
+                                connectors.push(Connector { name: cname, kind, ty: VarType::Real, enumeration: None })
+                            }
                         }
                     }
                 }
@@ -323,6 +401,25 @@ impl Ssd {
                 connections.push(Connection { from: (se, sc), to: (ee, ec) });
             }
         }
+        // Read leniently (before this section existed the reader ignored it): an enumeration without a
+        // name, or an item without a name or an integer value, is left out.
+        let enumerations = kid(root, NS_SSD, "Enumerations")
+            .map(|es| {
+                es.children()
+                    .filter(|n| is(*n, NS_SSC, "Enumeration"))
+                    .filter_map(|e| {
+                        let items = e
+                            .children()
+                            .filter(|n| is(*n, NS_SSC, "Item"))
+                            .filter_map(|it| {
+                                Some((it.attribute("name")?.to_owned(), it.attribute("value")?.trim().parse().ok()?))
+                            })
+                            .collect();
+                        Some(SspEnumeration { name: e.attribute("name")?.to_owned(), items })
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
         let de = kid(root, NS_SSD, "DefaultExperiment");
         let num = |n: Option<roxmltree::Node<'_, '_>>, a: &str| -> Result<Option<f64>, SspError> {
             match n.and_then(|n| n.attribute(a)) {
@@ -345,6 +442,7 @@ impl Ssd {
             system_name: system.attribute("name").unwrap_or_default().to_owned(),
             components,
             connections,
+            enumerations,
             start_time,
             stop_time,
             step_size,
@@ -436,8 +534,28 @@ pub struct WriteComponent {
     pub parameters: Vec<(String, Value)>,
 }
 
+/// The name under which `ty` (an enumeration type of FMU `model_identifier`) is declared in `list`:
+/// its own name, unless another FMU declared a different type of that name (then
+/// `<modelIdentifier>.<name>`, numbered if even that is taken). Identical types are declared once.
+fn declare_enumeration(list: &mut Vec<SspEnumeration>, model_identifier: &str, ty: &EnumerationType) -> String {
+    let qualified = format!("{model_identifier}.{}", ty.name);
+    let candidates = [ty.name.clone(), qualified.clone()].into_iter().chain((2..).map(|n| format!("{qualified}_{n}")));
+    for name in candidates {
+        match list.iter().find(|e| e.name == name) {
+            Some(e) if e.items == ty.items => return name,
+            Some(_) => continue,
+            None => {
+                list.push(SspEnumeration { name: name.clone(), items: ty.items.clone() });
+                return name;
+            }
+        }
+    }
+    unreachable!("the candidate names are endless")
+}
+
 /// Build the SSD for a system: connectors for every connected variable and every bound
-/// parameter, typed from the FMUs; each FMU stored as `resources/<modelIdentifier>.fmu`.
+/// parameter, typed from the FMUs (an Enumeration connector names its type, declared in the SSD's
+/// enumerations with the FMU's items); each FMU stored as `resources/<modelIdentifier>.fmu`.
 pub fn describe(
     name: &str,
     components: &[WriteComponent],
@@ -446,6 +564,7 @@ pub fn describe(
 ) -> Result<Ssd, SspError> {
     let bad = |problem: String| SspError::Invalid { file: PathBuf::from(name), problem };
     let mut out = Vec::new();
+    let mut enumerations: Vec<SspEnumeration> = Vec::new();
     for c in components {
         let mut connectors: Vec<Connector> = Vec::new();
         let mut add = |var: &str| -> Result<(), SspError> {
@@ -458,9 +577,29 @@ pub fn describe(
                 Causality::Output => ConnectorKind::Output,
                 Causality::Parameter => ConnectorKind::Parameter,
                 Causality::CalculatedParameter => ConnectorKind::CalculatedParameter,
-                _ => ConnectorKind::Unspecified,
+                Causality::Local | Causality::Independent => {
+                    return Err(bad(format!(
+                        "{}: variable '{}' is {:?}: an SSP 1.0 connector is an input, output, parameter or \
+                         calculated parameter of the FMU",
+                        c.name, v.name, v.causality
+                    )))
+                }
             };
-            connectors.push(Connector { name: v.name.clone(), kind, ty: v.ty });
+            let enumeration = match v.ty {
+                VarType::Enumeration => {
+                    let ty = c.fmu.enumeration_type(&v.name).ok_or_else(|| {
+                        bad(format!(
+                            "{}: Enumeration variable '{}' has no type in TypeDefinitions of {}",
+                            c.name,
+                            v.name,
+                            c.fmu.path().display()
+                        ))
+                    })?;
+                    Some(declare_enumeration(&mut enumerations, c.fmu.model_identifier(), ty))
+                }
+                _ => None,
+            };
+            connectors.push(Connector { name: v.name.clone(), kind, ty: v.ty, enumeration });
             Ok(())
         };
         for k in connections {
@@ -494,6 +633,7 @@ pub fn describe(
         system_name: "root".into(),
         components: out,
         connections: connections.to_vec(),
+        enumerations,
         start_time: Some(exp.start_time),
         stop_time: Some(exp.stop_time),
         step_size: Some(exp.step),
@@ -610,6 +750,10 @@ fn resolve(root: &Path, source: &str, archive: &Path) -> Result<PathBuf, SspErro
 mod tests {
     use super::*;
 
+    fn real(name: &str, kind: ConnectorKind) -> Connector {
+        Connector { name: name.into(), kind, ty: VarType::Real, enumeration: None }
+    }
+
     fn sample() -> Ssd {
         Ssd {
             name: "closed_loop".into(),
@@ -620,12 +764,13 @@ mod tests {
                     name: "controller".into(),
                     source: "resources/StageController.fmu".into(),
                     connectors: vec![
-                        Connector { name: "x_meas".into(), kind: ConnectorKind::Input, ty: VarType::Real },
-                        Connector { name: "u".into(), kind: ConnectorKind::Output, ty: VarType::Real },
+                        real("x_meas", ConnectorKind::Input),
+                        real("u", ConnectorKind::Output),
                         Connector {
                             name: "algorithm".into(),
                             kind: ConnectorKind::Parameter,
                             ty: VarType::Enumeration,
+                            enumeration: Some("Algorithm".into()),
                         },
                     ],
                     parameters: vec![
@@ -637,9 +782,14 @@ mod tests {
                     name: "plant".into(),
                     source: "resources/PiezoStage.fmu".into(),
                     connectors: vec![
-                        Connector { name: "u".into(), kind: ConnectorKind::Input, ty: VarType::Real },
-                        Connector { name: "x".into(), kind: ConnectorKind::Output, ty: VarType::Real },
-                        Connector { name: "noise_on".into(), kind: ConnectorKind::Parameter, ty: VarType::Boolean },
+                        real("u", ConnectorKind::Input),
+                        real("x", ConnectorKind::Output),
+                        Connector {
+                            name: "noise_on".into(),
+                            kind: ConnectorKind::Parameter,
+                            ty: VarType::Boolean,
+                            enumeration: None,
+                        },
                     ],
                     parameters: vec![("noise_on".into(), Value::Boolean(false)), ("a0".into(), Value::Real(-2000.0))],
                 },
@@ -648,6 +798,10 @@ mod tests {
                 Connection::new("controller", "u", "plant", "u"),
                 Connection::new("plant", "x", "controller", "x_meas"),
             ],
+            enumerations: vec![SspEnumeration {
+                name: "Algorithm".into(),
+                items: vec![("PID".into(), 1), ("SMC".into(), 2), ("FOSMC".into(), 3)],
+            }],
             start_time: Some(0.0),
             stop_time: Some(2.0),
             step_size: Some(1e-4),
@@ -667,6 +821,89 @@ mod tests {
         assert!(xml.contains("<ssv:Real value=\"0.30000000000000004\"/>"));
         let back = Ssd::from_xml(&xml, Path::new("t.ssd"), &no_resources).unwrap();
         assert_eq!(back, s);
+    }
+
+    #[test]
+    fn enumerations_are_declared_and_named_as_ssp_1_0_requires() {
+        let xml = sample().to_xml().unwrap();
+        assert!(
+            xml.contains(r#"<ssd:Connector name="algorithm" kind="parameter"><ssc:Enumeration name="Algorithm"/>"#),
+            "{xml}"
+        );
+        let decl = "  <ssd:Enumerations>\n    <ssc:Enumeration name=\"Algorithm\">\n      <ssc:Item name=\"PID\" \
+                    value=\"1\"/>\n      <ssc:Item name=\"SMC\" value=\"2\"/>\n      <ssc:Item name=\"FOSMC\" \
+                    value=\"3\"/>\n    </ssc:Enumeration>\n  </ssd:Enumerations>\n";
+        assert!(xml.contains(decl), "{xml}");
+        // The schema's order: System, Enumerations, DefaultExperiment.
+        let at = |s: &str| xml.find(s).unwrap_or_else(|| panic!("{s} missing"));
+        assert!(at("</ssd:System>") < at("<ssd:Enumerations>"));
+        assert!(at("</ssd:Enumerations>") < at("<ssd:DefaultExperiment"));
+        // OMSimulator's annotation is still the system's first annotation.
+        assert!(xml.contains("<ssd:Annotations>\n      <ssc:Annotation type=\"org.openmodelica\">"), "{xml}");
+    }
+
+    #[test]
+    fn writer_refuses_unnamed_undeclared_duplicate_and_empty_enumerations() {
+        let mut s = sample();
+        s.components[0].connectors[2].enumeration = None;
+        let e = s.to_xml().unwrap_err();
+        assert!(e.contains("controller.algorithm") && e.contains("needs the name of its enumeration"), "{e}");
+        let mut s = sample();
+        s.components[0].connectors[2].enumeration = Some("Other".into());
+        let e = s.to_xml().unwrap_err();
+        assert!(e.contains("controller.algorithm") && e.contains("'Other' is not declared"), "{e}");
+        let mut s = sample();
+        s.enumerations.push(s.enumerations[0].clone());
+        assert!(s.to_xml().unwrap_err().contains("'Algorithm' is declared twice"));
+        let mut s = sample();
+        s.enumerations[0].items.clear();
+        assert!(s.to_xml().unwrap_err().contains("'Algorithm' has no items"));
+    }
+
+    #[test]
+    fn same_enumeration_name_with_other_items_gets_a_qualified_name() {
+        let ty = |name: &str, items: &[(&str, i32)]| EnumerationType {
+            name: name.into(),
+            items: items.iter().map(|(n, v)| (n.to_string(), *v)).collect(),
+        };
+        let mut list = Vec::new();
+        let a = ty("Mode", &[("on", 1), ("off", 2)]);
+        let b = ty("Mode", &[("fast", 1)]);
+        assert_eq!(declare_enumeration(&mut list, "A", &a), "Mode");
+        assert_eq!(declare_enumeration(&mut list, "A2", &a), "Mode", "identical types are declared once");
+        assert_eq!(declare_enumeration(&mut list, "B", &b), "B.Mode");
+        assert_eq!(declare_enumeration(&mut list, "B", &ty("Mode", &[("slow", 1)])), "B.Mode_2");
+        assert_eq!(declare_enumeration(&mut list, "B", &b), "B.Mode");
+        let names: Vec<&str> = list.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, ["Mode", "B.Mode", "B.Mode_2"]);
+    }
+
+    #[test]
+    fn infinity_and_nan_are_written_as_xsd_doubles_and_read_back() {
+        let mut s = sample();
+        s.components[1].parameters = vec![
+            ("a".into(), Value::Real(f64::INFINITY)),
+            ("b".into(), Value::Real(f64::NEG_INFINITY)),
+            ("c".into(), Value::Real(f64::NAN)),
+            ("d".into(), Value::Real(-0.0)),
+            ("e".into(), Value::Real(1e-300)),
+        ];
+        let xml = s.to_xml().unwrap();
+        for v in [r#"value="INF""#, r#"value="-INF""#, r#"value="NaN""#, r#"value="-0.0""#, r#"value="1e-300""#] {
+            assert!(xml.contains(&format!("<ssv:Real {v}/>")), "{v}: {xml}");
+        }
+        assert!(!xml.contains("inf\""), "{xml}");
+        let back = Ssd::from_xml(&xml, Path::new("t.ssd"), &no_resources).unwrap();
+        let p = &back.components[1].parameters;
+        assert_eq!(p[0].1, Value::Real(f64::INFINITY));
+        assert_eq!(p[1].1, Value::Real(f64::NEG_INFINITY));
+        assert!(matches!(p[2].1, Value::Real(v) if v.is_nan()));
+        assert!(matches!(p[3].1, Value::Real(v) if v == 0.0 && v.is_sign_negative()));
+        assert_eq!(p[4].1, Value::Real(1e-300));
+        // Files from before (Rust's `inf`) still read.
+        let old = xml.replace(r#"value="INF""#, r#"value="inf""#).replace(r#"value="-INF""#, r#"value="-inf""#);
+        let back = Ssd::from_xml(&old, Path::new("t.ssd"), &no_resources).unwrap();
+        assert_eq!(back.components[1].parameters[..2], p[..2]);
     }
 
     #[test]
@@ -690,11 +927,15 @@ mod tests {
         <a:Connectors>
           <a:Connector name="y" kind="output"><c:Real/></a:Connector>
           <a:Connector name="label" kind="output"><c:String/></a:Connector>
+          <a:Connector name="mode" kind="parameter"><c:Enumeration/></a:Connector>
+          <a:Connector name="mode2" kind="parameter"><c:Enumeration name="M"/></a:Connector>
         </a:Connectors>
         <a:ParameterBindings><a:ParameterBinding prefix="" source="resources/p.ssv"/></a:ParameterBindings>
       </a:Component>
     </a:Elements>
   </a:System>
+  <a:Enumerations><c:Enumeration name="M"><c:Item name="x" value="1"/><c:Item name="y" value=" 7 "/></c:Enumeration>
+    <c:Enumeration><c:Item name="nameless" value="1"/></c:Enumeration></a:Enumerations>
   <a:DefaultExperiment startTime="0.5"/>
 </a:SystemStructureDescription>"#;
         let ssv = r#"<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" name="p">
@@ -710,7 +951,15 @@ mod tests {
         assert_eq!(s.start_time, Some(0.5));
         assert_eq!(s.stop_time, None);
         let p = &s.components[0];
-        assert_eq!(p.connectors.len(), 1, "String connector skipped");
+        assert_eq!(p.connectors.len(), 3, "String connector skipped");
+        // An Enumeration connector without the (SSP 1.0 required) type name is still read, and one with.
+        assert_eq!((p.connectors[1].ty, p.connectors[1].enumeration.as_deref()), (VarType::Enumeration, None));
+        assert_eq!(p.connectors[2].enumeration.as_deref(), Some("M"));
+        assert_eq!(
+            s.enumerations,
+            vec![SspEnumeration { name: "M".into(), items: vec![("x".into(), 1), ("y".into(), 7)] }],
+            "the nameless enumeration is left out"
+        );
         assert_eq!(
             p.parameters,
             vec![("n".into(), Value::Integer(4)), ("mode".into(), Value::Integer(2)), ("k".into(), Value::Real(2.5))]
@@ -741,5 +990,20 @@ mod tests {
         let mut s = sample();
         s.components[1].connectors[0].ty = VarType::String;
         assert!(s.to_xml().unwrap_err().contains("String"));
+    }
+
+    #[test]
+    fn writer_leaves_out_what_the_ssp_1_0_schema_forbids() {
+        // No kind "unspecified" in SSP 1.0.
+        let mut s = sample();
+        s.components[1].connectors[0].kind = ConnectorKind::Unspecified;
+        let e = s.to_xml().unwrap_err();
+        assert!(e.contains("plant.u") && e.contains("'unspecified' is not SSP 1.0"), "{e}");
+        // An empty ssd:Connections is invalid: no connections, no element (and it reads back).
+        let mut s = sample();
+        s.connections.clear();
+        let xml = s.to_xml().unwrap();
+        assert!(!xml.contains("Connections"), "{xml}");
+        assert_eq!(Ssd::from_xml(&xml, Path::new("t.ssd"), &no_resources).unwrap(), s);
     }
 }

@@ -271,6 +271,15 @@ impl Variable {
     }
 }
 
+/// An enumeration type of the model description (`TypeDefinitions/SimpleType` with an `Enumeration`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EnumerationType {
+    /// The SimpleType name, which Enumeration variables give as `declaredType`.
+    pub name: String,
+    /// (item name, value), in declaration order.
+    pub items: Vec<(String, i32)>,
+}
+
 /// The default experiment of the description (all optional).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct DefaultExperiment {
@@ -332,6 +341,10 @@ pub(crate) struct FmuInner {
     pub guid: String,
     pub resource_uri: String,
     pub variables: Vec<Variable>,
+    /// TypeDefinitions' enumeration types, and per variable (0-based ModelVariables index) the
+    /// `declaredType` of an Enumeration variable.
+    pub enumeration_types: Vec<EnumerationType>,
+    pub declared_types: Vec<Option<String>>,
     pub can_get_set_state: bool,
     pub can_handle_variable_step: bool,
     pub default_experiment: DefaultExperiment,
@@ -460,6 +473,8 @@ impl Fmu {
             model_identifier,
             resource_uri,
             variables,
+            enumeration_types: extra.enumeration_types,
+            declared_types: extra.declared_types,
             options: options.clone(),
             _binding: binding,
             _import: import,
@@ -531,6 +546,19 @@ impl Fmu {
     pub fn variables(&self) -> &[Variable] {
         &self.inner.variables
     }
+    /// The enumeration types of TypeDefinitions.
+    pub fn enumeration_types(&self) -> &[EnumerationType] {
+        &self.inner.enumeration_types
+    }
+
+    /// The type of an Enumeration variable (its `declaredType`), None for other variables and for a
+    /// declared type that TypeDefinitions does not define.
+    pub fn enumeration_type(&self, variable: &str) -> Option<&EnumerationType> {
+        let v = self.inner.variables.iter().find(|v| v.name == variable)?;
+        let declared = self.inner.declared_types.get(v.index - 1)?.as_deref()?;
+        self.inner.enumeration_types.iter().find(|t| t.name == declared)
+    }
+
     /// The outputs, in ModelVariables order.
     pub fn outputs(&self) -> impl Iterator<Item = &Variable> {
         self.inner.variables.iter().filter(|v| v.causality == Causality::Output)
@@ -641,6 +669,9 @@ fn file_uri(p: &Path) -> String {
 struct Extras {
     /// Per ModelVariables index (0-based): Enumeration start.
     enum_start: Vec<Option<i32>>,
+    /// Per ModelVariables index (0-based): Enumeration declaredType.
+    declared_types: Vec<Option<String>>,
+    enumeration_types: Vec<EnumerationType>,
     /// (1-based index, dependencies) for ModelStructure/Outputs.
     output_deps: Vec<(usize, Option<Vec<usize>>)>,
 }
@@ -666,9 +697,25 @@ fn description_extras(file: &Path, xml: &str) -> Result<Extras, FmuError> {
             me_only: child(root, "ModelExchange").is_some(),
         });
     }
+    // Read leniently: an Item without a name or an integer value is left out (the schema parse below
+    // judges the file; this only collects what the SSP writer needs).
+    let mut enumeration_types = Vec::new();
+    if let Some(td) = child(root, "TypeDefinitions") {
+        for st in td.children().filter(|c| c.has_tag_name("SimpleType")) {
+            let (Some(name), Some(e)) = (st.attribute("name"), child(st, "Enumeration")) else { continue };
+            let items = e
+                .children()
+                .filter(|c| c.has_tag_name("Item"))
+                .filter_map(|it| Some((it.attribute("name")?.to_owned(), it.attribute("value")?.trim().parse().ok()?)))
+                .collect();
+            enumeration_types.push(EnumerationType { name: name.to_owned(), items });
+        }
+    }
     let mut enum_start = Vec::new();
+    let mut declared_types = Vec::new();
     if let Some(mv) = child(root, "ModelVariables") {
         for sv in mv.children().filter(|c| c.has_tag_name("ScalarVariable")) {
+            declared_types.push(child(sv, "Enumeration").and_then(|e| e.attribute("declaredType")).map(str::to_owned));
             let start = child(sv, "Enumeration").and_then(|e| e.attribute("start")).map(|s| {
                 s.trim().parse::<i32>().map_err(|_| {
                     err(format!(
@@ -699,7 +746,7 @@ fn description_extras(file: &Path, xml: &str) -> Result<Extras, FmuError> {
             output_deps.push((idx, deps));
         }
     }
-    Ok(Extras { enum_start, output_deps })
+    Ok(Extras { enum_start, declared_types, enumeration_types, output_deps })
 }
 
 fn build_variables(file: &Path, md: &schema::Fmi2ModelDescription, extra: &Extras) -> Result<Vec<Variable>, FmuError> {
