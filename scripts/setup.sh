@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Installs what the build and the tests need on a fresh Debian machine (idempotent):
 #   - libclang (the `fmi` crate generates its FMI bindings with bindgen at build time), a C compiler;
-#   - a local Python virtual environment .venv with fmpy (the reference importer the tests compare against).
+#   - a local Python virtual environment .venv with fmpy (the reference importer the tests compare against);
+#   - xmllint (libxml2-utils): the tests validate every XML file the project writes against the official
+#     schemas in ../shared/schemas (harness/tests/schemas.rs).
 # `--build-only` installs only what building needs (the main job: scripts/paper.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -9,7 +11,7 @@ build_only=false
 [ "${1:-}" = "--build-only" ] && build_only=true
 
 pkgs=(libclang-dev gcc)
-$build_only || pkgs+=(python3-venv)
+$build_only || pkgs+=(python3-venv libxml2-utils)
 need_apt=()
 for pkg in "${pkgs[@]}"; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
