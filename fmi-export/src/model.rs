@@ -262,17 +262,17 @@ pub trait Model: Clone + Serialize + DeserializeOwned + 'static {
 /// for one model type cannot be handed to another.
 ///
 /// None of these compiles:
-/// ```compile_fail
+/// ```compile_fail,E0133
 /// # use fmi_export::model::PlainReals;
 /// struct M { x: f64 }
 /// const T: PlainReals<M> = PlainReals::new_unchecked(&[(0, 0)]); // unsafe fn: needs `unsafe`
 /// ```
-/// ```compile_fail
+/// ```compile_fail,E0451
 /// # use fmi_export::model::PlainReals;
 /// struct M { x: f64 }
 /// const T: PlainReals<M> = PlainReals { entries: &[(0, 0)], model: std::marker::PhantomData }; // private
 /// ```
-/// ```compile_fail
+/// ```compile_fail,E0308
 /// # use fmi_export::model::PlainReals;
 /// struct A { x: f64 }
 /// struct B { v: Vec<u8> }
