@@ -688,7 +688,7 @@ pub fn initialized_instance(
     let list = resolve_start_values(fmu, name, start_values)?;
     let inst = fmu.instantiate(name).map_err(|e| CoreError::Setup { component: name.into(), source: Box::new(e) })?;
     let mut s = Slave::Fmu(Box::new(FmuSlave { inst, io: FmuIo::default(), start_values: list }));
-    let init = |f: CallFailure| CoreError::Init { component: name.into(), call: f.call, message: f.message };
+    let init = |f: Box<CallFailure>| CoreError::Init { component: name.into(), call: f.call, message: f.message };
     s.setup(t0, None).map_err(init)?;
     s.enter_init().map_err(init)?;
     s.exit_init(t0).map_err(init)?;
@@ -753,7 +753,7 @@ struct Core {
 impl Core {
     /// Read component c's planned outputs at sample k.
     #[inline]
-    fn read(&mut self, c: usize, k: u64) -> Result<(), CallFailure> {
+    fn read(&mut self, c: usize, k: u64) -> Result<(), Box<CallFailure>> {
         let io = &self.p.io[c];
         let (r, i, b) = (io.out_real, io.out_int, io.out_bool);
         self.p.slaves[c].get_outputs(
@@ -768,7 +768,7 @@ impl Core {
     /// nominal step: the slew limit is per sample (a last step clipped to the stop time is not a
     /// shorter sample).
     #[inline]
-    fn set_inputs(&mut self, c: usize, ts: f64, hooks: bool) -> Result<(), CallFailure> {
+    fn set_inputs(&mut self, c: usize, ts: f64, hooks: bool) -> Result<(), Box<CallFailure>> {
         let io = &mut self.p.io[c];
         if !io.has_inputs {
             return Ok(());
@@ -821,7 +821,9 @@ impl Core {
         }
     }
 
-    fn fail_init(&self, c: usize, f: CallFailure) -> CoreError {
+    // The loop's failures come boxed (a small `Result` on the hot path); here they end.
+    #[allow(clippy::boxed_local)]
+    fn fail_init(&self, c: usize, f: Box<CallFailure>) -> CoreError {
         CoreError::Init { component: self.p.names[c].clone(), call: f.call, message: f.message }
     }
 
@@ -973,7 +975,7 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
             // written when a run ends early between two decimated rows.
             core.fill_row(t);
             pending = true;
-            if k % every == 0 || k == planned || interrupted.is_some() {
+            if k.is_multiple_of(every) || k == planned || interrupted.is_some() {
                 pending = false;
                 if let Err(e) = r.push(&core.row) {
                     rec_err = Some(e);
@@ -1114,15 +1116,17 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
 }
 
 /// The fault for a failed call of component `c` at step k.
+#[allow(clippy::boxed_local)] // see `fail_init`
 fn fault_end(
     name: &str,
     c: usize,
     plant: Option<usize>,
     controller: Option<usize>,
-    f: CallFailure,
+    f: Box<CallFailure>,
     k: u64,
     t: f64,
 ) -> End {
+    let f = *f;
     let fault = match f.plant_fault {
         Some(pf) => pf,
         None => {

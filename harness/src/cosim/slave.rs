@@ -55,25 +55,32 @@ pub(crate) struct CallFailure {
 }
 
 impl CallFailure {
-    fn fmu(call: &'static str, e: FmuError) -> Self {
+    fn fmu(call: &'static str, e: FmuError) -> Box<Self> {
         let log = match &e {
             FmuError::Call(c) => c.log.iter().map(|m| m.to_string()).collect(),
             _ => Vec::new(),
         };
-        CallFailure { call, message: e.to_string(), terminate: false, log, plant_fault: None, status: e.status() }
+        Box::new(CallFailure {
+            call,
+            message: e.to_string(),
+            terminate: false,
+            log,
+            plant_fault: None,
+            status: e.status(),
+        })
     }
-    fn native(call: &'static str, message: String) -> Self {
-        CallFailure { call, message, terminate: false, log: Vec::new(), plant_fault: None, status: None }
+    fn native(call: &'static str, message: String) -> Box<Self> {
+        Box::new(CallFailure { call, message, terminate: false, log: Vec::new(), plant_fault: None, status: None })
     }
-    fn plant(call: &'static str, f: PlantFault) -> Self {
-        CallFailure {
+    fn plant(call: &'static str, f: PlantFault) -> Box<Self> {
+        Box::new(CallFailure {
             call,
             message: f.to_string(),
             terminate: false,
             log: Vec::new(),
             plant_fault: Some(f),
             status: None,
-        }
+        })
     }
 }
 
@@ -110,7 +117,8 @@ pub(crate) enum Slave {
     Endpoint(EndpointSlave),
 }
 
-type R = Result<(), CallFailure>;
+/// Boxed: the error path is cold, and a small `Result` keeps the loop's calls cheap.
+type R = Result<(), Box<CallFailure>>;
 
 impl Slave {
     /// fmi2SetupExperiment and the start values (FMUs); natives take their inputs' starts.
@@ -251,7 +259,7 @@ impl Slave {
     }
 
     /// One value of an FMU variable (unconnected inputs recorded as constants).
-    pub fn get_value(&mut self, v: &Variable) -> Result<f64, CallFailure> {
+    pub fn get_value(&mut self, v: &Variable) -> Result<f64, Box<CallFailure>> {
         match self {
             Slave::Fmu(f) => {
                 f.inst.get_value(v.vr, v.ty).map(Value::as_f64).map_err(|e| CallFailure::fmu("fmi2Get", e))

@@ -488,7 +488,7 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
             Part::Reference(_) => None,
         }),
     };
-    let start = s.metrics.start.unwrap_or_else(|| match period {
+    let start = s.metrics.start.unwrap_or(match period {
         Some(p) if p < duration => start_time + p,
         _ => start_time,
     });
