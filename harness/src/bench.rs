@@ -155,6 +155,13 @@ pub fn fmu_loop(plant: &Fmu, ctrl: &Fmu, steps: u64, ts: f64, record: Option<&Pa
     Ok((report.loop_s, report.final_value("plant", "x").unwrap_or(f64::NAN)))
 }
 
+/// [`fmu_loop`] timed as a whole (setup, the writer's last chunks, teardown included).
+fn whole_run(plant: &Fmu, ctrl: &Fmu, steps: u64, ts: f64, record: Option<&Path>) -> Result<(f64, f64)> {
+    let t0 = Instant::now();
+    let (_, x) = fmu_loop(plant, ctrl, steps, ts, record)?;
+    Ok((t0.elapsed().as_secs_f64(), x))
+}
+
 /// One run of the direct loop (piezo_models, no FMI): (seconds, final x).
 pub fn direct_loop(steps: u64, ts: f64) -> Result<(f64, f64)> {
     let mut c = Controller::new(ControllerConfig::default(), ts).map_err(anyhow::Error::msg)?;
@@ -192,8 +199,15 @@ pub struct BenchReport {
     pub ratio: f64,
     /// The same core loop streaming every row (the paper's 5 columns) to a CSV file.
     pub record_steps_per_s: f64,
-    /// record / no record time per step (target: at most 1.10).
+    /// Time per step of the loop recording every row over the same loop recording nothing (the
+    /// writer formats on the other core; target: at most 1.10).
     pub record_overhead: f64,
+    /// The same for the whole run: from the start until the file is complete and renamed into
+    /// place (the writer's last chunks included).
+    pub record_whole_run_overhead: f64,
+    /// The same core loop with both FMUs isolated (`--isolate`: one child process each, one
+    /// shared-memory round trip per FMU per step).
+    pub isolated_steps_per_s: f64,
     pub steps: u64,
     pub step_s: f64,
     pub repetitions: u32,
@@ -222,17 +236,34 @@ pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<Bench
         crate::experiment::LoadedFmus::load(&fmu_dir.join("PiezoStage.fmu"), &fmu_dir.join("StageController.fmu"))?;
     let tmp = tempfile::tempdir().context("temporary directory for the bench")?;
     let csv = tmp.path().join("trace.csv");
+    let iso_opts = crate::fmu::LoadOptions {
+        isolate: Some(crate::fmu::Isolation {
+            call_timeout: crate::fmu::ISOLATED_CALL_TIMEOUT,
+            exe: crate::fmu::host::harness_exe(),
+        }),
+        ..Default::default()
+    };
+    let load_iso =
+        |n: &str| crate::fmu::Fmu::load(fmu_dir.join(n), &iso_opts).with_context(|| format!("loading {n} isolated"));
+    let (iso_plant, iso_ctrl) = (load_iso("PiezoStage.fmu")?, load_iso("StageController.fmu")?);
     // Warm up (page faults, caches), then alternate so drifts of the machine hit all alike.
     fmu_loop(&fmus.plant, &fmus.controller, steps.min(10_000), ts, None)?;
     fmu_loop(&fmus.plant, &fmus.controller, steps.min(10_000), ts, Some(&csv))?;
     direct_loop(steps.min(10_000), ts)?;
-    let (mut f, mut d, mut r) = (None::<LoopTiming>, None::<LoopTiming>, None::<LoopTiming>);
+    let iso_steps = steps.min(100_000);
+    fmu_loop(&iso_plant, &iso_ctrl, iso_steps.min(10_000), ts, None)?;
+    let (mut f, mut d, mut r, mut i) = (None::<LoopTiming>, None, None, None);
+    let (mut w, mut wr) = (None::<LoopTiming>, None::<LoopTiming>);
     for _ in 0..reps.max(1) {
         keep_best(&mut f, best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts, None), 1, steps)?);
         keep_best(&mut d, best(|| direct_loop(steps, ts), 1, steps)?);
         keep_best(&mut r, best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts, Some(&csv)), 1, steps)?);
+        keep_best(&mut w, best(|| whole_run(&fmus.plant, &fmus.controller, steps, ts, None), 1, steps)?);
+        keep_best(&mut wr, best(|| whole_run(&fmus.plant, &fmus.controller, steps, ts, Some(&csv)), 1, steps)?);
+        keep_best(&mut i, best(|| fmu_loop(&iso_plant, &iso_ctrl, iso_steps, ts, None), 1, iso_steps)?);
     }
     let (f, d, r) = (f.context("no FMU timing")?, d.context("no direct timing")?, r.context("no record timing")?);
+    let i = i.context("no isolated timing")?;
     // The verdict on equality from a short run (the timed runs record nothing).
     let (_, xf) = fmu_loop(&fmus.plant, &fmus.controller, steps.min(5000), ts, None)?;
     let (_, xd) = direct_loop(steps.min(5000), ts)?;
@@ -254,12 +285,16 @@ pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<Bench
         ratio: d.steps_per_s / f.steps_per_s,
         record_steps_per_s: r.steps_per_s,
         record_overhead: r.best_s / f.best_s,
+        record_whole_run_overhead: wr.context("no whole-run timing")?.best_s / w.context("no whole-run timing")?.best_s,
+        isolated_steps_per_s: i.steps_per_s,
         steps,
         step_s: ts,
         repetitions: reps.max(1),
         fmu_ns_per_step: 1e9 * f.best_s / steps as f64,
         direct_ns_per_step: 1e9 * d.best_s / steps as f64,
-        same_result: xf.to_bits() == xd.to_bits() && f.final_x.to_bits() == d.final_x.to_bits(),
+        same_result: xf.to_bits() == xd.to_bits()
+            && f.final_x.to_bits() == d.final_x.to_bits()
+            && (steps != iso_steps || i.final_x.to_bits() == f.final_x.to_bits()),
         paper_suite_s,
         paper_runs_s,
         paper_threads,

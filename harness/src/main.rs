@@ -29,6 +29,9 @@ enum Command {
     Identify(cli::identify::Args),
     /// Play an identification excitation through a plant endpoint and record it
     Excite(cli::excite::Args),
+    /// Serve one FMU instance to a master over shared memory (started by --isolate)
+    #[command(hide = true)]
+    FmuHost(cli::fmu_host::Args),
 }
 
 fn main() {
@@ -43,6 +46,7 @@ fn main() {
         Command::DaqEmulator(a) => cli::daq_emulator::run(a),
         Command::Identify(a) => cli::identify::run(a),
         Command::Excite(a) => cli::excite::run(a),
+        Command::FmuHost(a) => cli::fmu_host::run(a),
     };
     if let Err(e) = result {
         if let Some(s) = e.downcast_ref::<cli::Stopped>() {

@@ -3,7 +3,7 @@
 //!
 //! The CSV layout is fmpy's `write_csv`: a header of double-quoted names, `"time"` first, comma
 //! separated, one row per communication point. fmpy writes values with `%g` (6 significant
-//! digits); we write Reals as the shortest text that round-trips the f64 exactly (ryu), Integers
+//! digits); we write Reals as the shortest text that round-trips the f64 exactly (zmij), Integers
 //! as integers and Booleans as 0/1 (what `%g` makes of numpy booleans), so a file written here
 //! reads in fmpy/numpy (`np.genfromtxt(..., names=True)`) like one of its own.
 //!
@@ -314,7 +314,7 @@ fn write_header(w: &mut impl Write, columns: &[Column]) -> io::Result<()> {
 /// One row as CSV text (the one formatter: files written in memory or streamed look alike).
 #[inline]
 fn format_row(buf: &mut Vec<u8>, row: &[f64], kinds: &[ColumnKind]) {
-    let mut r = ryu::Buffer::new();
+    let mut r = zmij::Buffer::new();
     push_real(buf, &mut r, row[0]);
     for (v, k) in row[1..].iter().zip(kinds) {
         buf.push(b',');
@@ -330,7 +330,7 @@ fn format_row(buf: &mut Vec<u8>, row: &[f64], kinds: &[ColumnKind]) {
 }
 
 #[inline]
-fn push_real(buf: &mut Vec<u8>, r: &mut ryu::Buffer, v: f64) {
+fn push_real(buf: &mut Vec<u8>, r: &mut zmij::Buffer, v: f64) {
     // The shortest decimal that parses back to the same f64; NaN and infinities as numpy reads them.
     if v.is_finite() {
         buf.extend_from_slice(r.format_finite(v).as_bytes());
@@ -425,6 +425,34 @@ impl Recorder {
         Ok(())
     }
 
+    /// Append one row written in place by `fill` (time first, then the columns): no copy
+    /// through an intermediate row.
+    #[inline]
+    pub fn push_with(&mut self, fill: impl FnOnce(&mut [f64])) -> Result<(), RecordError> {
+        self.rows += 1;
+        let w = self.width;
+        match (&mut self.csv, &mut self.mem) {
+            (Some(c), mem) => {
+                let at = c.chunk.len();
+                c.chunk.resize(at + w, 0.0);
+                fill(&mut c.chunk[at..]);
+                if let Some(m) = mem {
+                    m.push_full(&c.chunk[at..]);
+                }
+                if c.chunk.len() >= c.cap {
+                    c.flush_chunk()?;
+                }
+            }
+            (None, Some(m)) => {
+                let at = m.data.len();
+                m.data.resize(at + w, 0.0);
+                fill(&mut m.data[at..]);
+            }
+            (None, None) => {}
+        }
+        Ok(())
+    }
+
     pub fn rows(&self) -> u64 {
         self.rows
     }
@@ -488,8 +516,11 @@ impl CsvStream {
                     let _ = free_tx.send(chunk);
                 }
                 w.write_all(&buf)?;
-                w.flush()?;
-                w.get_ref().sync_data()
+                // Complete and renamed into place, not fsync'ed: an interrupt or a crash of the
+                // harness never leaves a partial file under the name; a crash of the machine may
+                // (as with fmpy's and OMSimulator's result files). A fsync of a trace costs more
+                // than the run that wrote it here.
+                w.flush()
             })
             .map_err(|e| io_err(io::Error::other(format!("cannot start the trace writer: {e}"))))?;
         let chunk = free.recv().map_err(|_| io_err(io::Error::other("trace writer pool")))?;

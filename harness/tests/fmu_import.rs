@@ -11,8 +11,17 @@ fn opts(tmp: &Path) -> LoadOptions {
     LoadOptions { temp_parent: Some(tmp.to_path_buf()), ..Default::default() }
 }
 
+fn isolated(tmp: &Path) -> LoadOptions {
+    let iso = harness::fmu::Isolation {
+        call_timeout: std::time::Duration::from_secs(10),
+        exe: env!("CARGO_BIN_EXE_harness").into(),
+    };
+    LoadOptions { temp_parent: Some(tmp.to_path_buf()), isolate: Some(iso), ..Default::default() }
+}
+
 /// Load `fmu` with the temp parent `tmp`, expect an error containing every `needles`, and
-/// check that the unpack directory is gone.
+/// check that the unpack directory is gone. The same isolated (`--isolate`): the archive is
+/// refused by the master, or what only the binary tells by the child, with the same message.
 fn expect_error(fmu: &Path, tmp: &Path, needles: &[&str]) -> FmuError {
     let before = list_dir(tmp);
     let err = Fmu::load(fmu, &opts(tmp)).expect_err("load must fail");
@@ -22,6 +31,19 @@ fn expect_error(fmu: &Path, tmp: &Path, needles: &[&str]) -> FmuError {
         assert!(msg.contains(n), "message {msg:?} should contain {n:?}");
     }
     assert_eq!(list_dir(tmp), before, "temporary files left behind");
+    let iso = match Fmu::load(fmu, &isolated(tmp)) {
+        Err(e) => e.to_string(),
+        Ok(f) => {
+            let e =
+                harness::fmu::host::HostedInstance::spawn(&f, "i").err().expect("the host must refuse it").to_string();
+            drop(f);
+            e
+        }
+    };
+    for n in needles {
+        assert!(iso.contains(n), "isolated: message {iso:?} should contain {n:?}");
+    }
+    assert_eq!(list_dir(tmp), before, "isolated: temporary files left behind");
     err
 }
 
@@ -203,6 +225,11 @@ fn wrong_guid_is_rejected_at_instantiate_with_the_fmu_log() {
     let fmu = Fmu::load(&f, &opts(&s.tmp)).unwrap();
     let e = fmu.instantiate("g1").unwrap_err().to_string();
     assert!(e.contains("fmi2Instantiate returned NULL") && e.contains("wrong GUID {another-guid}"), "{e}");
+    // Isolated, the child's refusal comes back with the same words.
+    let iso = Fmu::load(&f, &isolated(&s.tmp)).unwrap();
+    let e = harness::fmu::host::HostedInstance::spawn(&iso, "g1").err().unwrap().to_string();
+    assert!(e.contains("fmi2Instantiate returned NULL") && e.contains("wrong GUID {another-guid}"), "{e}");
+    drop(iso);
     drop(fmu);
     assert!(list_dir(&s.tmp).is_empty(), "unpack dir removed with the last handle");
 }

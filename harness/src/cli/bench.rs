@@ -41,9 +41,11 @@ pub fn run(args: Args) -> Result<()> {
         r.direct_steps_per_s, r.direct_ns_per_step
     );
     println!(
-        "  core + FMUs, every row to a CSV file:       {:>12.0} steps/s (x{:.3} the time without recording; target <= 1.10)",
-        r.record_steps_per_s, r.record_overhead
+        "  core + FMUs, every row to a CSV file:       {:>12.0} steps/s (x{:.3} the loop's time without recording, \
+         target <= 1.10; x{:.3} the whole run's, until the file is in place)",
+        r.record_steps_per_s, r.record_overhead, r.record_whole_run_overhead
     );
+    println!("  core + FMUs isolated (2 child processes):  {:>12.0} steps/s (target >= 1M)", r.isolated_steps_per_s);
     println!(
         "  ratio direct / FMU: {:.3} (target <= 1.5); same final x: {}",
         r.ratio,

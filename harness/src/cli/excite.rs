@@ -39,6 +39,8 @@ pub struct Args {
     pub u_start: f64,
     #[command(flatten)]
     pub plant: PlantArgs,
+    #[command(flatten)]
+    pub isolation: crate::cli::IsolateArgs,
     /// Scenario TOML whose [hil] table configures the endpoint (the --plant options override it)
     #[arg(long, value_name = "SCENARIO.toml")]
     pub scenario: Option<PathBuf>,
@@ -99,6 +101,7 @@ fn plant_sim(args: &Args) -> Result<(Component, String)> {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    args.isolation.apply()?;
     let cfg = ExciteConfig {
         duration_s: args.duration,
         ts: args.ts,

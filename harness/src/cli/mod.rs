@@ -3,6 +3,7 @@ pub mod bench;
 pub mod daq_emulator;
 pub mod excite;
 pub mod export_ssp;
+pub mod fmu_host;
 pub mod identify;
 pub mod package;
 pub mod paper;
@@ -25,3 +26,36 @@ impl std::fmt::Display for Stopped {
 }
 
 impl std::error::Error for Stopped {}
+
+/// `--isolate` and `--call-timeout`, for every command that runs FMUs.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct IsolateArgs {
+    /// Run each FMU instance in a child process (`harness fmu-host`): a crash, an abort or a hang
+    /// in an FMU is reported, with what was recorded kept, instead of taking the harness down.
+    /// Results are the same bit for bit.
+    #[arg(long)]
+    pub isolate: bool,
+    /// With --isolate: an FMI call that does not return within this many seconds is a hang, and
+    /// its host process is killed (default 10 s)
+    #[arg(long, value_name = "SECONDS", requires = "isolate")]
+    pub call_timeout: Option<f64>,
+}
+
+impl IsolateArgs {
+    /// Make every FMU this process loads from now on isolated, when asked.
+    pub fn apply(&self) -> anyhow::Result<()> {
+        if !self.isolate {
+            return Ok(());
+        }
+        let call_timeout = match self.call_timeout {
+            None => crate::fmu::ISOLATED_CALL_TIMEOUT,
+            Some(s) if s.is_finite() && s > 0.0 && s < 1e9 => std::time::Duration::from_secs_f64(s),
+            Some(s) => anyhow::bail!("--call-timeout must be a positive number of seconds, got {s}"),
+        };
+        crate::fmu::set_process_isolation(Some(crate::fmu::Isolation {
+            call_timeout,
+            exe: crate::fmu::host::harness_exe(),
+        }));
+        Ok(())
+    }
+}

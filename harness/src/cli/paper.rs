@@ -32,9 +32,12 @@ pub struct Args {
     pub no_traces: bool,
     #[command(flatten)]
     pub plant: PlantArgs,
+    #[command(flatten)]
+    pub isolation: crate::cli::IsolateArgs,
 }
 
 pub fn run(args: Args) -> Result<()> {
+    args.isolation.apply()?;
     let mut o = PaperOptions::new(&args.out);
     o.quick = args.quick;
     o.serial = args.serial;

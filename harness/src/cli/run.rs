@@ -28,9 +28,12 @@ pub struct Args {
     pub record_every: Option<u64>,
     #[command(flatten)]
     pub plant: PlantArgs,
+    #[command(flatten)]
+    pub isolation: crate::cli::IsolateArgs,
 }
 
 pub fn run(args: Args) -> Result<()> {
+    args.isolation.apply()?;
     let mut s = load_scenario_or_ssp(&args.scenario)?;
     if args.scheme.is_some() {
         s.scheme = args.scheme;

@@ -47,9 +47,15 @@ pub struct Args {
     /// Co-simulation scheme (one FMU: no difference; accepted for symmetry with `run`)
     #[arg(long, value_name = "SCHEME", default_value = "gauss-seidel")]
     pub scheme: Scheme,
-    /// End the process when one FMI call takes longer than this many seconds
+    /// A call that does not return within this many seconds is a hang. In process: the harness
+    /// reports it and exits with status 124. With --isolate: the FMU's host process is killed, what
+    /// was recorded is kept (default 10 s)
     #[arg(long, value_name = "SECONDS")]
     pub call_timeout: Option<f64>,
+    /// Run the FMU in a child process (`harness fmu-host`): a crash or a hang in it is reported and
+    /// the rows recorded so far are kept
+    #[arg(long)]
+    pub isolate: bool,
     /// Relative tolerance passed to fmi2SetupExperiment
     #[arg(long)]
     pub tolerance: Option<f64>,
@@ -70,9 +76,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
         Some(s) => bail!("--call-timeout must be a positive number of seconds, got {s}"),
     };
+    crate::cli::IsolateArgs { isolate: args.isolate, call_timeout: args.call_timeout }.apply()?;
     let options = LoadOptions {
         temp_parent: args.temp_dir.clone(),
-        call_timeout,
+        call_timeout: if args.isolate { None } else { call_timeout },
         logging_on: args.debug_logging,
         echo_log: args.log,
         ..Default::default()

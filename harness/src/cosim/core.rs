@@ -9,7 +9,7 @@ use crate::hil::safety::{SafetyConfig, SignalGuard, StuckMonitor};
 use crate::record::{Column, ColumnKind, Columns, RecordError, RecordOutput, Recorder};
 
 use super::hooks::{safe_ramp, LoopMetrics, MetricsAcc, Pacer, SafeStateLog, TimingReport};
-use super::slave::{CallFailure, EndpointSlave, FmuIo, FmuSlave, NativeSlave, Slave};
+use super::slave::{CallFailure, EndpointSlave, FmuIo, FmuSlave, HostSlave, NativeSlave, Slave};
 use super::{End, RunSpec, Scheme, System, TimeGrid, Unit, VarRef};
 
 /// Why a run could not start (a run that started ends in a [`Report`], faults included).
@@ -151,6 +151,8 @@ struct Io {
     read_after: bool,
     /// Anything to set at all.
     has_inputs: bool,
+    /// Only Real inputs and outputs, every input connected, no hooks: the fast path.
+    plain: bool,
 }
 
 const KEEP: usize = usize::MAX;
@@ -558,6 +560,12 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
     }
     for d in &mut io {
         d.has_inputs = !d.in_real.is_empty() || !d.in_int.is_empty() || !d.in_bool.is_empty();
+        d.plain = d.in_int.is_empty()
+            && d.in_bool.is_empty()
+            && d.out_int.0 == d.out_int.1
+            && d.out_bool.0 == d.out_bool.1
+            && d.hooks.is_empty()
+            && d.in_real_src.iter().all(|&s| s != KEEP);
     }
 
     // Column sources.
@@ -620,16 +628,63 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
         slaves.push(match c.unit {
             Unit::Fmu { fmu, start_values } => {
                 let list = resolve_start_values(&fmu, &names[i], &start_values)?;
+                if fmu.isolation().is_some() {
+                    let setup = |e: FmuError| CoreError::Setup { component: names[i].clone(), source: Box::new(e) };
+                    let mut h = crate::fmu::host::HostedInstance::spawn(&fmu, &names[i]).map_err(setup)?;
+                    let io = std::mem::take(&mut fmu_io[i]);
+                    h.configure(crate::fmu::host::HostIo {
+                        in_real: io.in_real,
+                        in_int: io.in_int,
+                        in_bool: io.in_bool,
+                        out_real: io.out_real,
+                        out_int: io.out_int,
+                        out_bool: io.out_bool,
+                    })
+                    .map_err(|e| CoreError::Init {
+                        component: names[i].clone(),
+                        call: "configure",
+                        message: e.message,
+                    })?;
+                    slaves.push(Slave::Hosted(Box::new(HostSlave { h, start_values: list })));
+                    continue;
+                }
                 let inst = fmu
                     .instantiate(&names[i])
                     .map_err(|e| CoreError::Setup { component: names[i].clone(), source: Box::new(e) })?;
-                Slave::Fmu(Box::new(FmuSlave { inst, io: std::mem::take(&mut fmu_io[i]), start_values: list }))
+                Slave::Fmu(FmuSlave { inst, io: std::mem::take(&mut fmu_io[i]), start_values: list })
             }
             Unit::Native(model) => Slave::Native(NativeSlave { model }),
             Unit::Endpoint(ep) => Slave::Endpoint(EndpointSlave { ep, u: 0.0, started: false }),
         });
     }
 
+    // Store the components in execution order, so the loop walks them in sequence without
+    // indexing; component indices below are positions in that order from here on.
+    let pos_of = |c: usize| pos[c];
+    let mut slots: Vec<Option<(String, Slave, Io)>> =
+        names.into_iter().zip(slaves).zip(io).map(|((n, s), i)| Some((n, s, i))).collect();
+    let mut names = Vec::with_capacity(n);
+    let mut slaves = Vec::with_capacity(n);
+    let mut io = Vec::with_capacity(n);
+    for &c in &order {
+        let (nm, sl, i) = slots[c].take().expect("each component once");
+        names.push(nm);
+        slaves.push(sl);
+        io.push(i);
+    }
+    let remap = |s: Src| match s {
+        Src::InReal(c, j) => Src::InReal(pos_of(c), j),
+        Src::InInt(c, j) => Src::InInt(pos_of(c), j),
+        Src::InBool(c, j) => Src::InBool(pos_of(c), j),
+        other => other,
+    };
+    let col_src = col_src.into_iter().map(remap).collect();
+    let constants = constants.into_iter().map(|(k, c, v)| (k, pos_of(c), v)).collect();
+    let plant = plant.map(pos_of);
+    let controller = controller.map(pos_of);
+    let actuation = actuation.map(|(c, j)| (pos_of(c), j));
+    let metric_src = metric_src.map(|(a, b, c, d)| (remap(a), remap(b), remap(c), d.map(remap)));
+    let order = (0..n).collect();
     Ok(Plan {
         names,
         slaves,
@@ -687,7 +742,7 @@ pub fn initialized_instance(
 ) -> Result<crate::fmu::Instance, CoreError> {
     let list = resolve_start_values(fmu, name, start_values)?;
     let inst = fmu.instantiate(name).map_err(|e| CoreError::Setup { component: name.into(), source: Box::new(e) })?;
-    let mut s = Slave::Fmu(Box::new(FmuSlave { inst, io: FmuIo::default(), start_values: list }));
+    let mut s = Slave::Fmu(FmuSlave { inst, io: FmuIo::default(), start_values: list });
     let init = |f: Box<CallFailure>| CoreError::Init { component: name.into(), call: f.call, message: f.message };
     s.setup(t0, None).map_err(init)?;
     s.enter_init().map_err(init)?;
@@ -743,6 +798,108 @@ fn topological_order(
     order
 }
 
+/// One component's step on the fast path: Real inputs only, all connected, no hooks.
+#[inline(always)]
+fn step_plain(sl: &mut Slave, io: &mut Io, real: &mut [f64], k: u64, t: f64, h: f64) -> Result<(), Box<CallFailure>> {
+    let n = io.in_real.len().min(io.in_real_src.len());
+    for j in 0..n {
+        io.in_real[j] = real[io.in_real_src[j]];
+    }
+    let (a, b) = io.out_real;
+    if let Slave::Fmu(f) = sl {
+        if !io.in_real.is_empty() {
+            if let Err(e) = f.inst.set_real(&f.io.in_real, &io.in_real) {
+                return Err(super::slave::fail_set(e));
+            }
+        }
+        if let Err(e) = f.inst.do_step(t, h) {
+            return Err(super::slave::fail_step(&mut f.inst, e));
+        }
+        if io.read_after && a < b {
+            if let Err(e) = f.inst.get_real(&f.io.out_real, &mut real[a..b]) {
+                return Err(super::slave::fail_get(e));
+            }
+        }
+        return Ok(());
+    }
+    if let Slave::Native(n) = sl {
+        if io.has_inputs {
+            n.model.set_inputs(&io.in_real);
+        }
+        if let Err(m) = n.model.do_step(t, h) {
+            return Err(super::slave::fail_native(m));
+        }
+        if io.read_after {
+            n.model.outputs(&mut real[a..b]);
+        }
+        return Ok(());
+    }
+    if io.has_inputs {
+        sl.set_real_inputs(&io.in_real)?;
+    }
+    sl.do_step(k, t, h)?;
+    if io.read_after {
+        sl.get_real_outputs(k + 1, &mut real[a..b])?;
+    }
+    Ok(())
+}
+
+/// One component's step in general: Integer and Boolean values, unconnected native inputs, hooks.
+#[allow(clippy::too_many_arguments)]
+fn step_general(
+    sl: &mut Slave,
+    io: &mut Io,
+    real: &mut [f64],
+    int: &mut [i32],
+    boolean: &mut [i32],
+    safety: &SafetyConfig,
+    k: u64,
+    t: f64,
+    h: f64,
+    ts: f64,
+    hooks: bool,
+) -> Result<(), Box<CallFailure>> {
+    if io.has_inputs {
+        gather(io, real, int, boolean, safety, ts, hooks);
+        sl.set_inputs(&io.in_real, &io.in_int, &io.in_bool)?;
+    }
+    sl.do_step(k, t, h)?;
+    if io.read_after {
+        let (r, i, b) = (io.out_real, io.out_int, io.out_bool);
+        sl.get_outputs(k + 1, &mut real[r.0..r.1], &mut int[i.0..i.1], &mut boolean[b.0..b.1])?;
+    }
+    Ok(())
+}
+
+/// Copy a component's inputs from the buffers, through its hooks (delay, then the actuation
+/// limit: clamp and slew around the last value, per nominal sample `ts`).
+fn gather(io: &mut Io, real: &[f64], int: &[i32], boolean: &[i32], safety: &SafetyConfig, ts: f64, hooks: bool) {
+    for (d, &s) in io.in_real.iter_mut().zip(&io.in_real_src) {
+        if s != KEEP {
+            *d = real[s];
+        }
+    }
+    for (d, &s) in io.in_int.iter_mut().zip(&io.in_int_src) {
+        *d = int[s];
+    }
+    for (d, &s) in io.in_bool.iter_mut().zip(&io.in_bool_src) {
+        *d = boolean[s];
+    }
+    if hooks {
+        for hk in &mut io.hooks {
+            let mut v = io.in_real[hk.j];
+            if let Some(dl) = &mut hk.delay {
+                v = dl.push(v);
+            }
+            if hk.limit {
+                v = safety.limit(v, hk.prev, ts);
+                hk.prev = v;
+            }
+            io.in_real[hk.j] = v;
+        }
+    }
+}
+
 /// The running system.
 struct Core {
     p: Plan,
@@ -752,10 +909,13 @@ struct Core {
 
 impl Core {
     /// Read component c's planned outputs at sample k.
-    #[inline]
+    #[inline(always)]
     fn read(&mut self, c: usize, k: u64) -> Result<(), Box<CallFailure>> {
         let io = &self.p.io[c];
         let (r, i, b) = (io.out_real, io.out_int, io.out_bool);
+        if io.plain {
+            return self.p.slaves[c].get_real_outputs(k, &mut self.p.real[r.0..r.1]);
+        }
         self.p.slaves[c].get_outputs(
             k,
             &mut self.p.real[r.0..r.1],
@@ -767,37 +927,77 @@ impl Core {
     /// Copy c's inputs from the buffers (through its hooks when `hooks`) and set them. `ts` is the
     /// nominal step: the slew limit is per sample (a last step clipped to the stop time is not a
     /// shorter sample).
-    #[inline]
+    #[inline(always)]
     fn set_inputs(&mut self, c: usize, ts: f64, hooks: bool) -> Result<(), Box<CallFailure>> {
-        let io = &mut self.p.io[c];
+        let Plan { slaves, io, real, int, boolean, .. } = &mut self.p;
+        let io = &mut io[c];
         if !io.has_inputs {
             return Ok(());
         }
-        for (d, &s) in io.in_real.iter_mut().zip(&io.in_real_src) {
-            if s != KEEP {
-                *d = self.p.real[s];
+        gather(io, real, int, boolean, &self.safety, ts, hooks);
+        slaves[c].set_inputs(&io.in_real, &io.in_int, &io.in_bool)
+    }
+
+    /// The outputs at t_k of every component not read after its step (see the module
+    /// documentation), in order.
+    #[inline(always)]
+    fn read_deferred(&mut self, k: u64) -> Result<(), (usize, Box<CallFailure>)> {
+        let Plan { slaves, io, real, int, boolean, .. } = &mut self.p;
+        for (c, (sl, io)) in slaves.iter_mut().zip(io.iter()).enumerate() {
+            if io.read_after {
+                continue;
             }
-        }
-        for (d, &s) in io.in_int.iter_mut().zip(&io.in_int_src) {
-            *d = self.p.int[s];
-        }
-        for (d, &s) in io.in_bool.iter_mut().zip(&io.in_bool_src) {
-            *d = self.p.boolean[s];
-        }
-        if hooks {
-            for hk in &mut io.hooks {
-                let mut v = io.in_real[hk.j];
-                if let Some(dl) = &mut hk.delay {
-                    v = dl.push(v);
+            let (r, i, b) = (io.out_real, io.out_int, io.out_bool);
+            let res = if io.plain {
+                if let Slave::Native(n) = sl {
+                    n.model.outputs(&mut real[r.0..r.1]);
+                    continue;
                 }
-                if hk.limit {
-                    v = self.safety.limit(v, hk.prev, ts);
-                    hk.prev = v;
+                sl.get_real_outputs(k, &mut real[r.0..r.1])
+            } else {
+                sl.get_outputs(k, &mut real[r.0..r.1], &mut int[i.0..i.1], &mut boolean[b.0..b.1])
+            };
+            res.map_err(|f| (c, f))?;
+        }
+        Ok(())
+    }
+
+    /// Step k of every component, in order: inputs through the hooks, do_step, and the outputs a
+    /// later component reads in this step (Gauss-Seidel). One pass, one dispatch per component.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn step_all(
+        &mut self,
+        k: u64,
+        t: f64,
+        h: f64,
+        ts: f64,
+        hooks: bool,
+        timed: Option<usize>,
+        mut pacer: Option<&mut Pacer>,
+    ) -> Result<(), (usize, Box<CallFailure>)> {
+        let Plan { slaves, io, real, int, boolean, .. } = &mut self.p;
+        for (c, (sl, io)) in slaves.iter_mut().zip(io.iter_mut()).enumerate() {
+            if timed == Some(c) {
+                // Wall clock only: time the controller's step (overruns).
+                if let Some(p) = pacer.as_deref_mut() {
+                    p.controller_begin();
                 }
-                io.in_real[hk.j] = v;
+                let r = step_general(sl, io, real, int, boolean, &self.safety, k, t, h, ts, hooks);
+                if let Some(p) = pacer.as_deref_mut() {
+                    p.controller_end();
+                }
+                r.map_err(|f| (c, f))?;
+                continue;
             }
+            let r = if io.plain {
+                step_plain(sl, io, real, k, t, h)
+            } else {
+                step_general(sl, io, real, int, boolean, &self.safety, k, t, h, ts, hooks)
+            };
+            r.map_err(|f| (c, f))?;
         }
-        self.p.slaves[c].set_inputs(&io.in_real, &io.in_int, &io.in_bool)
+        Ok(())
     }
 
     #[inline]
@@ -814,10 +1014,17 @@ impl Core {
     }
 
     fn fill_row(&mut self, t: f64) {
-        self.row[0] = t;
-        for j in 0..self.p.col_src.len() {
-            let v = self.value(self.p.col_src[j]);
-            self.row[j + 1] = v;
+        let mut row = std::mem::take(&mut self.row);
+        self.fill_into(&mut row, t);
+        self.row = row;
+    }
+
+    /// A row (time, then the columns) into `dst`.
+    #[inline]
+    fn fill_into(&self, dst: &mut [f64], t: f64) {
+        dst[0] = t;
+        for (d, s) in dst[1..].iter_mut().zip(&self.p.col_src) {
+            *d = self.value(*s);
         }
     }
 
@@ -916,9 +1123,9 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
         }
     }
 
-    let deferred: Vec<usize> = (0..n).filter(|&c| !core.p.io[c].read_after).collect();
     let order = core.p.order.clone();
-    let ctrl = core.p.controller;
+    // The controller's step is timed on wall-clock runs (overruns).
+    let timed = if pacer.is_some() { core.p.controller } else { None };
     let mut stuck = spec.closed_loop.as_ref().map(|_| StuckMonitor::new(&core.safety));
     let measurement = core.p.measurement;
     let actuation = core.p.actuation;
@@ -931,6 +1138,7 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
     let max_misses = core.safety.max_consecutive_misses;
     let progress = spec.progress.as_ref();
     let accumulate = exp.grid == TimeGrid::Accumulate;
+    let extras = stuck.is_some() || metrics.is_some() || rec.is_some() || signals;
 
     let mut k: u64 = 0;
     let mut t = exp.start_time;
@@ -943,47 +1151,57 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
         if let Some(p) = &mut pacer {
             p.wait(k);
         }
-        for &c in &deferred {
-            if let Err(f) = core.read(c, k) {
-                end = Some(fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t));
-                break 'run;
-            }
-        }
-        if let (Some(m), Some(st)) = (measurement, stuck.as_mut()) {
-            let x = core.p.real[m];
-            if x.is_nan() {
-                end = Some(End::Fault { fault: PlantFault::SensorNan { k }, time: t });
-                break 'run;
-            }
-            if let Some((a, j)) = actuation {
-                let u_prev = core.p.io[a].in_real[j];
-                if let Some((samples, du_v)) = st.check(k, x, u_prev) {
-                    end = Some(End::Fault { fault: PlantFault::StuckSensor { k, x_um: x, samples, du_v }, time: t });
-                    break 'run;
-                }
-            }
+        if let Err((c, f)) = core.read_deferred(k) {
+            end = Some(fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t));
+            break 'run;
         }
         t_last = t;
-        if let (Some(acc), Some((r, m, u, s))) = (metrics.as_mut(), metric_src) {
-            let e = core.value(r) - core.value(m);
-            let sg = s.map_or(0.0, |s| core.value(s));
-            acc.push(t, e, core.value(u), sg);
-        }
-        let interrupted = signals.then(SignalGuard::pending).flatten();
-        if let Some(r) = rec.as_mut() {
-            // The row is formed every step (a few loads) so the last complete one can still be
-            // written when a run ends early between two decimated rows.
-            core.fill_row(t);
-            pending = true;
-            if k.is_multiple_of(every) || k == planned || interrupted.is_some() {
-                pending = false;
-                if let Err(e) = r.push(&core.row) {
-                    rec_err = Some(e);
-                    end = Some(End::Fault {
-                        fault: PlantFault::Harness { k, message: "the recorder failed".into() },
-                        time: t,
-                    });
+        let mut interrupted = None;
+        // The hooks at a communication point, all behind one branch: the bench and the tuner's
+        // runs have none of them.
+        if extras {
+            if let (Some(m), Some(st)) = (measurement, stuck.as_mut()) {
+                let x = core.p.real[m];
+                if x.is_nan() {
+                    end = Some(End::Fault { fault: PlantFault::SensorNan { k }, time: t });
                     break 'run;
+                }
+                if let Some((a, j)) = actuation {
+                    let u_prev = core.p.io[a].in_real[j];
+                    if let Some((samples, du_v)) = st.check(k, x, u_prev) {
+                        end =
+                            Some(End::Fault { fault: PlantFault::StuckSensor { k, x_um: x, samples, du_v }, time: t });
+                        break 'run;
+                    }
+                }
+            }
+            if let (Some(acc), Some((r, m, u, s))) = (metrics.as_mut(), metric_src) {
+                let e = core.value(r) - core.value(m);
+                let sg = s.map_or(0.0, |s| core.value(s));
+                acc.push(t, e, core.value(u), sg);
+            }
+            interrupted = signals.then(SignalGuard::pending).flatten();
+            if let Some(r) = rec.as_mut() {
+                let due = every == 1 || k.is_multiple_of(every) || k == planned || interrupted.is_some();
+                let res = if due {
+                    pending = false;
+                    r.push_with(|dst| core.fill_into(dst, t))
+                } else {
+                    // Decimated away: kept aside, so that a run ending before the next recorded
+                    // row can still write its last complete one.
+                    core.fill_row(t);
+                    pending = true;
+                    Ok(())
+                };
+                {
+                    if let Err(e) = res {
+                        rec_err = Some(e);
+                        end = Some(End::Fault {
+                            fault: PlantFault::Harness { k, message: "the recorder failed".into() },
+                            time: t,
+                        });
+                        break 'run;
+                    }
                 }
             }
         }
@@ -1003,33 +1221,13 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
         } else {
             (exp.exact_time(k + 1), exp.step)
         };
-        for &c in &order {
-            if let Err(f) = core.set_inputs(c, exp.step, has_hooks) {
-                end = Some(fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t));
-                break 'run;
-            }
-            let timed = pacer.is_some() && ctrl == Some(c);
-            if timed {
-                pacer.as_mut().expect("timed").controller_begin();
-            }
-            let r = core.p.slaves[c].do_step(k, t, h);
-            if timed {
-                pacer.as_mut().expect("timed").controller_end();
-            }
-            if let Err(f) = r {
-                end = Some(if f.terminate {
-                    End::TerminatedByFmu { component: core.p.names[c].clone(), time: t, log: f.log }
-                } else {
-                    fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t)
-                });
-                break 'run;
-            }
-            if core.p.io[c].read_after {
-                if let Err(f) = core.read(c, k + 1) {
-                    end = Some(fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t));
-                    break 'run;
-                }
-            }
+        if let Err((c, f)) = core.step_all(k, t, h, exp.step, has_hooks, timed, pacer.as_mut()) {
+            end = Some(if f.terminate {
+                End::TerminatedByFmu { component: core.p.names[c].clone(), time: t, log: f.log }
+            } else {
+                fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t)
+            });
+            break 'run;
         }
         if let Some(p) = &mut pacer {
             let run = p.done(k);

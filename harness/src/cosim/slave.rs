@@ -2,6 +2,7 @@
 //! set the planned inputs, step, read the planned outputs, terminate. An enum rather than a trait
 //! object so each call in the loop is a predictable branch, not an indirect call.
 use crate::endpoint::{ClockMode, PlantEndpoint, PlantFault, StartInfo};
+use crate::fmu::host::{HostFailure, HostedInstance};
 use crate::fmu::{FmuError, Instance, Status, Value, Variable};
 
 /// A port of a native model (Real).
@@ -69,6 +70,16 @@ impl CallFailure {
             status: e.status(),
         })
     }
+    fn hosted(call: &'static str, f: HostFailure) -> Box<Self> {
+        Box::new(CallFailure {
+            call,
+            message: f.message,
+            terminate: f.terminate,
+            log: Vec::new(),
+            plant_fault: None,
+            status: f.status,
+        })
+    }
     fn native(call: &'static str, message: String) -> Box<Self> {
         Box::new(CallFailure { call, message, terminate: false, log: Vec::new(), plant_fault: None, status: None })
     }
@@ -82,6 +93,36 @@ impl CallFailure {
             status: None,
         })
     }
+}
+
+/// Cold paths of the core's fast step: the failure of each FMU call.
+#[cold]
+#[inline(never)]
+pub(crate) fn fail_set(e: FmuError) -> Box<CallFailure> {
+    CallFailure::fmu("fmi2SetReal", e)
+}
+
+#[cold]
+#[inline(never)]
+pub(crate) fn fail_get(e: FmuError) -> Box<CallFailure> {
+    CallFailure::fmu("fmi2GetReal", e)
+}
+
+#[cold]
+#[inline(never)]
+pub(crate) fn fail_native(m: String) -> Box<CallFailure> {
+    CallFailure::native("do_step", m)
+}
+
+/// A failed fmi2DoStep; after fmi2Discard, whether the FMU asks to terminate.
+#[cold]
+#[inline(never)]
+pub(crate) fn fail_step(inst: &mut Instance, e: FmuError) -> Box<CallFailure> {
+    let mut c = CallFailure::fmu("fmi2DoStep", e);
+    if c.status == Some(Status::Discard) {
+        c.terminate = inst.wants_to_terminate().unwrap_or(false);
+    }
+    c
 }
 
 /// The planned value references of an FMU component.
@@ -101,6 +142,12 @@ pub(crate) struct FmuSlave {
     pub start_values: Vec<(Variable, Value)>,
 }
 
+/// An FMU instance in a child process (`--isolate`).
+pub(crate) struct HostSlave {
+    pub h: HostedInstance,
+    pub start_values: Vec<(Variable, Value)>,
+}
+
 pub(crate) struct NativeSlave {
     pub model: Box<dyn NativeModel>,
 }
@@ -111,8 +158,10 @@ pub(crate) struct EndpointSlave {
     pub started: bool,
 }
 
+#[allow(clippy::large_enum_variant)] // one per component; the FMU case is the hot one
 pub(crate) enum Slave {
-    Fmu(Box<FmuSlave>),
+    Fmu(FmuSlave),
+    Hosted(Box<HostSlave>),
     Native(NativeSlave),
     Endpoint(EndpointSlave),
 }
@@ -140,6 +189,17 @@ impl Slave {
                 }
                 Ok(())
             }
+            Slave::Hosted(h) => {
+                h.h.setup_experiment(tolerance, t0).map_err(|e| CallFailure::hosted("fmi2SetupExperiment", e))?;
+                for (v, value) in &h.start_values {
+                    h.h.set_value(v.vr, *value).map_err(|e| {
+                        let mut c = CallFailure::hosted("fmi2Set", e);
+                        c.message = format!("setting {} = {}: {}", v.name, value.as_f64(), c.message);
+                        c
+                    })?;
+                }
+                Ok(())
+            }
             Slave::Native(_) | Slave::Endpoint(_) => Ok(()),
         }
     }
@@ -149,6 +209,9 @@ impl Slave {
             Slave::Fmu(f) => {
                 f.inst.enter_initialization_mode().map_err(|e| CallFailure::fmu("fmi2EnterInitializationMode", e))
             }
+            Slave::Hosted(h) => {
+                h.h.enter_initialization_mode().map_err(|e| CallFailure::hosted("fmi2EnterInitializationMode", e))
+            }
             _ => Ok(()),
         }
     }
@@ -157,6 +220,9 @@ impl Slave {
         match self {
             Slave::Fmu(f) => {
                 f.inst.exit_initialization_mode().map_err(|e| CallFailure::fmu("fmi2ExitInitializationMode", e))
+            }
+            Slave::Hosted(h) => {
+                h.h.exit_initialization_mode().map_err(|e| CallFailure::hosted("fmi2ExitInitializationMode", e))
             }
             Slave::Native(n) => n.model.initialize(t0).map_err(|m| CallFailure::native("initialize", m)),
             Slave::Endpoint(_) => Ok(()),
@@ -191,6 +257,10 @@ impl Slave {
                 }
                 Ok(())
             }
+            Slave::Hosted(h) => {
+                h.h.stage_inputs(real, int, boolean);
+                Ok(())
+            }
             Slave::Native(n) => {
                 n.model.set_inputs(real);
                 Ok(())
@@ -202,20 +272,42 @@ impl Slave {
         }
     }
 
+    /// [`Self::set_inputs`] for a component with Real inputs only.
+    #[inline(always)]
+    pub fn set_real_inputs(&mut self, real: &[f64]) -> R {
+        match self {
+            Slave::Fmu(f) => f.inst.set_real(&f.io.in_real, real).map_err(|e| CallFailure::fmu("fmi2SetReal", e)),
+            _ => self.set_inputs(real, &[], &[]),
+        }
+    }
+
+    /// [`Self::get_outputs`] for a component with Real outputs only.
+    #[inline(always)]
+    pub fn get_real_outputs(&mut self, k: u64, real: &mut [f64]) -> R {
+        match self {
+            Slave::Fmu(f) => {
+                if f.io.out_real.is_empty() {
+                    return Ok(());
+                }
+                f.inst.get_real(&f.io.out_real, real).map_err(|e| CallFailure::fmu("fmi2GetReal", e))
+            }
+            Slave::Native(n) => {
+                n.model.outputs(real);
+                Ok(())
+            }
+            _ => self.get_outputs(k, real, &mut [], &mut []),
+        }
+    }
+
     /// One step from t to t + h (step index k for endpoints: actuate sample k).
     #[inline]
     pub fn do_step(&mut self, k: u64, t: f64, h: f64) -> R {
         match self {
             Slave::Fmu(f) => match f.inst.do_step(t, h) {
                 Ok(()) => Ok(()),
-                Err(e) => {
-                    let mut c = CallFailure::fmu("fmi2DoStep", e);
-                    if c.status == Some(Status::Discard) {
-                        c.terminate = f.inst.wants_to_terminate().unwrap_or(false);
-                    }
-                    Err(c)
-                }
+                Err(e) => Err(fail_step(&mut f.inst, e)),
             },
+            Slave::Hosted(s) => s.h.step(t, h).map_err(|e| CallFailure::hosted("fmi2DoStep", e)),
             Slave::Native(n) => n.model.do_step(t, h).map_err(|m| CallFailure::native("do_step", m)),
             Slave::Endpoint(e) => e.ep.actuate(k, e.u).map_err(|f| CallFailure::plant("actuate", f)),
         }
@@ -237,6 +329,7 @@ impl Slave {
                 }
                 Ok(())
             }
+            Slave::Hosted(h) => h.h.read_outputs(real, int, boolean).map_err(|e| CallFailure::hosted("fmi2GetReal", e)),
             Slave::Native(n) => {
                 n.model.outputs(real);
                 Ok(())
@@ -271,6 +364,7 @@ impl Slave {
     pub fn terminate(&mut self) -> R {
         match self {
             Slave::Fmu(f) => f.inst.terminate().map_err(|e| CallFailure::fmu("fmi2Terminate", e)),
+            Slave::Hosted(h) => h.h.terminate().map_err(|e| CallFailure::hosted("fmi2Terminate", e)),
             Slave::Endpoint(e) => e.ep.stop().map_err(|f| CallFailure::native("stop", f.to_string())),
             Slave::Native(_) => Ok(()),
         }

@@ -40,6 +40,7 @@ macro_rules! calls {
 }
 
 calls! {
+    Load = "dlopen (loading the FMU's binary)",
     GetTypesPlatform = "fmi2GetTypesPlatform",
     GetVersion = "fmi2GetVersion",
     SetDebugLogging = "fmi2SetDebugLogging",

@@ -62,6 +62,13 @@ impl Instance {
     pub(super) fn new(fmu: Fmu, name: &str) -> Result<Instance, FmuError> {
         let inner = &fmu.inner;
         let file = inner.path.clone();
+        let Some(fns) = inner.fns else {
+            return Err(FmuError::Unsupported {
+                file,
+                what: "loaded isolated (without its binary): its instances run in `harness fmu-host` child processes"
+                    .into(),
+            });
+        };
         let bad_string =
             |what: &str| FmuError::Unsupported { file: file.clone(), what: format!("{what} contains a NUL byte") };
         let c_name = CString::new(name).map_err(|_| bad_string("the instance name"))?;
@@ -81,7 +88,7 @@ impl Instance {
         // SAFETY: the library's fmi2Instantiate (FMI 2.0 signature); live C strings, and callbacks that
         // outlive the component (boxed and owned by the Instance, or dropped here if it returns NULL).
         let comp = unsafe {
-            (inner.fns.instantiate)(
+            (fns.instantiate)(
                 c_name.as_ptr(),
                 b::fmi2Type_fmi2CoSimulation,
                 c_guid.as_ptr(),
@@ -102,7 +109,7 @@ impl Instance {
             });
         }
         Ok(Instance {
-            fns: inner.fns,
+            fns,
             comp,
             slot,
             seq: 1,

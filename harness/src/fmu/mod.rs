@@ -12,6 +12,7 @@
 //! its import (`Fmi2Import`: schema parse, library path, `Fmi2Binding`) and call the bound function
 //! pointers directly with our own logger (NOTES.md section 3).
 pub mod guard;
+pub mod host;
 mod instance;
 mod logger;
 pub mod unpack;
@@ -30,8 +31,33 @@ pub use instance::{FmuState, Instance};
 pub use logger::LogMessage;
 pub use unpack::UnpackLimits;
 
+/// How `--isolate` runs FMUs: each instance in a child process (`harness fmu-host`), the FMU's
+/// binary never loaded into this process.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Isolation {
+    /// A call that does not return within this time is a hang: the child is killed.
+    pub call_timeout: Duration,
+    /// The executable to start as `EXE fmu-host ...` (the running harness by default).
+    pub exe: PathBuf,
+}
+
+/// The default timeout of one FMI call in an isolated FMU.
+pub const ISOLATED_CALL_TIMEOUT: Duration = Duration::from_secs(10);
+
+static PROCESS_ISOLATION: std::sync::RwLock<Option<Isolation>> = std::sync::RwLock::new(None);
+
+/// Make every later [`LoadOptions::default`] isolated (`--isolate`), or not.
+pub fn set_process_isolation(iso: Option<Isolation>) {
+    *PROCESS_ISOLATION.write().unwrap_or_else(|p| p.into_inner()) = iso;
+}
+
+/// The process-wide isolation setting.
+pub fn process_isolation() -> Option<Isolation> {
+    PROCESS_ISOLATION.read().unwrap_or_else(|p| p.into_inner()).clone()
+}
+
 /// How to load an FMU.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct LoadOptions {
     /// Directory in which the private unpack directory is created (default: the system temp dir).
     pub temp_parent: Option<PathBuf>,
@@ -43,6 +69,22 @@ pub struct LoadOptions {
     pub logging_on: bool,
     /// Echo every FMU log message to stderr as it arrives (they are always kept per instance).
     pub echo_log: bool,
+    /// Isolated: only the description is read here; instances run in child processes.
+    pub isolate: Option<Isolation>,
+}
+
+impl Default for LoadOptions {
+    /// The defaults, isolated when the process is (`--isolate`, [`set_process_isolation`]).
+    fn default() -> Self {
+        LoadOptions {
+            temp_parent: None,
+            limits: UnpackLimits::default(),
+            call_timeout: None,
+            logging_on: false,
+            echo_log: false,
+            isolate: process_isolation(),
+        }
+    }
 }
 
 /// Why an FMU could not be loaded or a call failed. Every message names the file and the problem.
@@ -334,7 +376,8 @@ pub(crate) struct Fns {
 }
 
 pub(crate) struct FmuInner {
-    pub fns: Fns,
+    /// None when isolated (the binary is not loaded here).
+    pub fns: Option<Fns>,
     pub path: PathBuf,
     pub model_name: String,
     pub model_identifier: String,
@@ -350,7 +393,7 @@ pub(crate) struct FmuInner {
     pub default_experiment: DefaultExperiment,
     pub options: LoadOptions,
     // Field order is drop order: the library is closed before the directory is removed.
-    _binding: b::Fmi2Binding,
+    _binding: Option<b::Fmi2Binding>,
     _import: Fmi2Import,
 }
 
@@ -445,16 +488,31 @@ impl Fmu {
         let variables = build_variables(&file, md, &extra)?;
         let resource_uri = file_uri(&import.archive_path().join("resources"));
 
-        let binding = import.binding(&model_identifier).map_err(|e| FmuError::Dlopen {
-            file: file.clone(),
-            library: rel.clone(),
-            message: e.to_string(),
-        })?;
-        let fns = bind_all(&binding).map_err(|missing| FmuError::MissingFunctions {
-            file: file.clone(),
-            library: rel.clone(),
-            missing,
-        })?;
+        // Isolated, the binary is loaded by the child process only (an ELF constructor that
+        // aborts kills the child, not this process).
+        let (binding, fns) = if options.isolate.is_some() {
+            (None, None)
+        } else {
+            // The crash guard is armed before dlopen: a library that aborts while it loads is
+            // named like one that crashes in a call.
+            let label = format!("'{model_identifier}' (loading {})", rel.display());
+            let slot = guard::acquire(&label, options.call_timeout);
+            slot.enter(1, Call::Load);
+            let binding = import.binding(&model_identifier);
+            slot.leave();
+            guard::release(slot);
+            let binding = binding.map_err(|e| FmuError::Dlopen {
+                file: file.clone(),
+                library: rel.clone(),
+                message: e.to_string(),
+            })?;
+            let fns = bind_all(&binding).map_err(|missing| FmuError::MissingFunctions {
+                file: file.clone(),
+                library: rel.clone(),
+                missing,
+            })?;
+            (Some(binding), Some(fns))
+        };
 
         let de = md.default_experiment.as_ref();
         let inner = FmuInner {
@@ -481,12 +539,24 @@ impl Fmu {
         };
         let fmu = Fmu { inner: Arc::new(inner) };
         LIVE_DIRS.lock().unwrap_or_else(|p| p.into_inner()).push(fmu.unpacked_dir().to_path_buf());
-        fmu.check_platform()?;
+        if fmu.inner.fns.is_some() {
+            fmu.check_platform()?;
+        }
         Ok(fmu)
     }
 
+    /// Isolated: loaded without its binary; instances run in child processes.
+    pub fn isolation(&self) -> Option<&Isolation> {
+        self.inner.options.isolate.as_ref()
+    }
+
+    /// The options it was loaded with.
+    pub fn load_options(&self) -> &LoadOptions {
+        &self.inner.options
+    }
+
     fn check_platform(&self) -> Result<(), FmuError> {
-        let fns = self.inner.fns;
+        let Some(fns) = self.inner.fns else { return Ok(()) };
         let label = format!("'{}' (loading)", self.inner.model_identifier);
         let slot = guard::acquire(&label, self.inner.options.call_timeout);
         let read = |call: Call, f: unsafe extern "C" fn() -> *const std::ffi::c_char| {

@@ -78,35 +78,70 @@ pub struct Mailbox {
 
 pub const SIZE: usize = std::mem::size_of::<Mailbox>();
 
+/// A mailbox layout shared by two processes: `repr(C)`, atomics only (so all-zero bytes are a valid
+/// value and every access is race-free), with a magic number and a version at fixed places.
+///
+/// # Safety
+/// Implementors must be `repr(C)` structs of atomics (or arrays of them) only, valid when zeroed.
+pub unsafe trait Layout: Sized {
+    const MAGIC: u64;
+    const VERSION: u32;
+    /// What the file is, for messages ("DAQ mailbox", "FMU host mailbox").
+    const WHAT: &'static str;
+    fn magic(&self) -> &AtomicU64;
+    fn version(&self) -> &AtomicU32;
+}
+
+// SAFETY: Mailbox is repr(C) and holds only atomics.
+unsafe impl Layout for Mailbox {
+    const MAGIC: u64 = MAGIC;
+    const VERSION: u32 = VERSION;
+    const WHAT: &'static str = "DAQ mailbox";
+    fn magic(&self) -> &AtomicU64 {
+        &self.magic
+    }
+    fn version(&self) -> &AtomicU32 {
+        &self.version
+    }
+}
+
+/// A fresh mailbox path `<prefix>-<pid>-<n>-<µs>` under /dev/shm (the temp dir where /dev/shm is
+/// missing).
+pub fn unique_shm_path(prefix: &str) -> PathBuf {
+    static N: AtomicU64 = AtomicU64::new(0);
+    let dir = if Path::new("/dev/shm").is_dir() { PathBuf::from("/dev/shm") } else { std::env::temp_dir() };
+    let n = N.fetch_add(1, Ordering::Relaxed);
+    let nanos = super::rt::now_ns();
+    dir.join(format!("{prefix}-{}-{}-{}", std::process::id(), n, nanos % 1_000_000))
+}
+
+impl Shm<Mailbox> {
+    /// A fresh DAQ mailbox path.
+    pub fn unique_path() -> PathBuf {
+        unique_shm_path("harness-hil")
+    }
+}
+
 /// A mapped mailbox. The creator removes the file when dropped.
-pub struct Shm {
-    ptr: *mut Mailbox,
+pub struct Shm<M: Layout = Mailbox> {
+    ptr: *mut M,
     path: PathBuf,
     owner: bool,
     _file: File,
 }
 
-// SAFETY: the mapping holds only atomics; it is shared by design.
-unsafe impl Send for Shm {}
-// SAFETY: as for Send: every access to the mapping through `&Shm` is an atomic operation on a Mailbox
-// field, so concurrent use from several threads (or processes) is race-free.
-unsafe impl Sync for Shm {}
+// SAFETY: the mapping holds only atomics (Layout's contract); it is shared by design.
+unsafe impl<M: Layout> Send for Shm<M> {}
+// SAFETY: as for Send: every access to the mapping through `&Shm` is an atomic operation on a field
+// of M, so concurrent use from several threads (or processes) is race-free.
+unsafe impl<M: Layout> Sync for Shm<M> {}
 
-impl Shm {
-    /// A fresh mailbox path under /dev/shm (the temp dir where /dev/shm is missing).
-    pub fn unique_path() -> PathBuf {
-        static N: AtomicU64 = AtomicU64::new(0);
-        let dir = if Path::new("/dev/shm").is_dir() { PathBuf::from("/dev/shm") } else { std::env::temp_dir() };
-        let n = N.fetch_add(1, Ordering::Relaxed);
-        let nanos = super::rt::now_ns();
-        dir.join(format!("harness-hil-{}-{}-{}", std::process::id(), n, nanos % 1_000_000))
-    }
-
+impl<M: Layout> Shm<M> {
     /// Create a new zeroed mailbox file (fails if it exists). It is initialised under a temporary
     /// name and renamed into place, so the other side never maps a half-made mailbox.
-    pub fn create(path: &Path) -> anyhow::Result<Shm> {
+    pub fn create(path: &Path) -> anyhow::Result<Shm<M>> {
         if path.exists() {
-            bail!("the DAQ mailbox {} exists already", path.display());
+            bail!("the {} {} exists already", M::WHAT, path.display());
         }
         let tmp = path.with_file_name(format!(
             ".{}.{}.tmp",
@@ -119,9 +154,9 @@ impl Shm {
             .create_new(true)
             .mode(0o600)
             .open(&tmp)
-            .with_context(|| format!("creating the DAQ mailbox {}", tmp.display()))?;
+            .with_context(|| format!("creating the {} {}", M::WHAT, tmp.display()))?;
         let made = file
-            .set_len(SIZE as u64)
+            .set_len(std::mem::size_of::<M>() as u64)
             .with_context(|| format!("sizing {}", tmp.display()))
             .and_then(|()| Self::map(file, path, true));
         let shm = match made {
@@ -131,42 +166,43 @@ impl Shm {
                 return Err(e);
             }
         };
-        shm.mb().version.store(VERSION, Ordering::Relaxed);
-        shm.mb().magic.store(MAGIC, Ordering::Release);
+        shm.mb().version().store(M::VERSION, Ordering::Relaxed);
+        shm.mb().magic().store(M::MAGIC, Ordering::Release);
         if let Err(e) = std::fs::rename(&tmp, path) {
             let _ = std::fs::remove_file(&tmp);
-            bail!("publishing the DAQ mailbox {}: {e}", path.display());
+            bail!("publishing the {} {}: {e}", M::WHAT, path.display());
         }
         Ok(shm)
     }
 
     /// Map an existing mailbox created by the other side.
-    pub fn open(path: &Path) -> anyhow::Result<Shm> {
+    pub fn open(path: &Path) -> anyhow::Result<Shm<M>> {
         let file = OpenOptions::new()
             .read(true)
             .write(true)
             .open(path)
             .with_context(|| format!("opening the DAQ mailbox {} (is the emulator running?)", path.display()))?;
         let len = file.metadata()?.len();
-        if len < SIZE as u64 {
-            bail!("{} is {} bytes, not a DAQ mailbox ({} bytes)", path.display(), len, SIZE);
+        let size = std::mem::size_of::<M>();
+        if len < size as u64 {
+            bail!("{} is {} bytes, not a {} ({} bytes)", path.display(), len, M::WHAT, size);
         }
         let shm = Self::map(file, path, false)?;
-        let magic = shm.mb().magic.load(Ordering::Acquire);
-        let version = shm.mb().version.load(Ordering::Relaxed);
-        if magic != MAGIC || version != VERSION {
-            bail!("{} is not a harness DAQ mailbox of version {VERSION}", path.display());
+        let magic = shm.mb().magic().load(Ordering::Acquire);
+        let version = shm.mb().version().load(Ordering::Relaxed);
+        if magic != M::MAGIC || version != M::VERSION {
+            bail!("{} is not a harness {} of version {}", path.display(), M::WHAT, M::VERSION);
         }
         Ok(shm)
     }
 
-    fn map(file: File, path: &Path, owner: bool) -> anyhow::Result<Shm> {
+    fn map(file: File, path: &Path, owner: bool) -> anyhow::Result<Shm<M>> {
         use std::os::fd::AsRawFd;
-        // SAFETY: mapping SIZE bytes of a file at least that long, shared, read/write.
+        // SAFETY: mapping size_of::<M>() bytes of a file at least that long, shared, read/write.
         let p = unsafe {
             libc::mmap(
                 std::ptr::null_mut(),
-                SIZE,
+                std::mem::size_of::<M>(),
                 libc::PROT_READ | libc::PROT_WRITE,
                 libc::MAP_SHARED,
                 file.as_raw_fd(),
@@ -176,12 +212,12 @@ impl Shm {
         if p == libc::MAP_FAILED {
             bail!("mmap of {} failed: {}", path.display(), std::io::Error::last_os_error());
         }
-        Ok(Shm { ptr: p as *mut Mailbox, path: path.to_path_buf(), owner, _file: file })
+        Ok(Shm { ptr: p as *mut M, path: path.to_path_buf(), owner, _file: file })
     }
 
     #[inline]
-    pub fn mb(&self) -> &Mailbox {
-        // SAFETY: ptr is a live mapping of SIZE bytes, page-aligned, all-atomic content.
+    pub fn mb(&self) -> &M {
+        // SAFETY: ptr is a live mapping of size_of::<M>() bytes, page-aligned, all-atomic content (Layout).
         unsafe { &*self.ptr }
     }
 
@@ -190,10 +226,10 @@ impl Shm {
     }
 }
 
-impl Drop for Shm {
+impl<M: Layout> Drop for Shm<M> {
     fn drop(&mut self) {
         // SAFETY: unmapping the mapping made in `map`.
-        unsafe { libc::munmap(self.ptr as *mut libc::c_void, SIZE) };
+        unsafe { libc::munmap(self.ptr as *mut libc::c_void, std::mem::size_of::<M>()) };
         if self.owner {
             let _ = std::fs::remove_file(&self.path);
         }

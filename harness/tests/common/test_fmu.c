@@ -41,9 +41,17 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const 
   (void)c; (void)on; (void)n; (void)cat; return fmi2OK;
 }
 
+#ifdef ABORT_IN_CONSTRUCTOR
+/* A library that dies while it loads, before any FMI call (dlopen runs its constructors). */
+__attribute__((constructor)) static void die_on_load(void) { abort(); }
+#endif
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String res,
                               const fmi2CallbackFunctions *cb, fmi2Boolean vis, fmi2Boolean log) {
   (void)vis; (void)log; (void)res;
+#ifdef ABORT_IN_INSTANTIATE
+  abort();
+#endif
   if (!cb || !cb->logger) return NULL;
   if (type != fmi2CoSimulation) return NULL;
   if (!guid || strcmp(guid, GUID) != 0) {
