@@ -6,8 +6,8 @@
 //! [`crate::hil::shm::Shm`] as the emulated DAQ does). The master writes a command and its data,
 //! then `req_seq`; the host executes it on its own in-process [`Instance`] and answers with
 //! `resp_seq`. A co-simulation step is one round trip ([`CMD_STEP`]): the planned inputs go in,
-//! the host sets them, calls fmi2DoStep and reads the planned outputs, which come back. Waiting is a
-//! spin, then `sched_yield`, then short naps ([`Backoff`]); while it waits the master checks the
+//! the host sets them, calls fmi2DoStep and reads the planned outputs, which come back. Waiting is
+//! `sched_yield`, then short naps ([`Backoff::yielding`]); while it waits the master checks the
 //! child every few hundred polls (`waitpid(WNOHANG)`) and the call's deadline.
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -249,7 +249,7 @@ impl HostedInstance {
         };
         // Loading (dlopen, the library's constructors) and fmi2Instantiate happen in the child now.
         let t0 = now_ns();
-        let mut b = Backoff::new();
+        let mut b = Backoff::yielding();
         let mut polls = 0u64;
         loop {
             match h.shm.mb().state.load(Ordering::Acquire) {
@@ -328,7 +328,7 @@ impl HostedInstance {
         self.seq += 1;
         mb.cmd.store(cmd, Ordering::Relaxed);
         mb.req_seq.store(self.seq, Ordering::Release);
-        let mut b = Backoff::new();
+        let mut b = Backoff::yielding();
         let mut polls = 0u32;
         let mut t_start = 0u64;
         loop {
@@ -589,7 +589,7 @@ pub fn serve(a: &HostArgs) -> anyhow::Result<()> {
     let (mut out_r, mut out_i, mut out_b) = (Vec::new(), Vec::new(), Vec::new());
     let mut seen = 0u64;
     loop {
-        let mut b = Backoff::new();
+        let mut b = Backoff::yielding();
         let mut polls = 0u64;
         let seq = loop {
             let s = mb.req_seq.load(Ordering::Acquire);

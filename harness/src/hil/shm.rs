@@ -269,21 +269,32 @@ impl Mailbox {
     }
 }
 
-/// Spin briefly, then yield, then nap: both sides share 2 cores with everything else.
+/// How a side of a mailbox waits for the other: spin `spins` times, then `sched_yield` until
+/// `yields`, then 50 µs naps (the other side is busy or gone; the caller's deadline decides).
+///
+/// Both users share 2 cores with everything else. The DAQ mailbox has one peer that answers
+/// within microseconds, so it spins first ([`Backoff::new`]). An FMU host round trip has the
+/// master and two hosts on two cores: whoever waits must hand the core to whoever works, so it
+/// yields at once ([`Backoff::yielding`]; spinning first measured 2.5x fewer steps per second).
 pub struct Backoff {
     n: u32,
+    spins: u32,
+    yields: u32,
 }
 
 impl Backoff {
     pub fn new() -> Self {
-        Backoff { n: 0 }
+        Backoff { n: 0, spins: 64, yields: 2000 }
+    }
+    pub fn yielding() -> Self {
+        Backoff { n: 0, spins: 0, yields: 20_000 }
     }
     #[inline]
     pub fn wait(&mut self) {
         self.n = self.n.saturating_add(1);
-        if self.n < 64 {
+        if self.n <= self.spins {
             std::hint::spin_loop();
-        } else if self.n < 2000 {
+        } else if self.n < self.yields {
             std::thread::yield_now();
         } else {
             std::thread::sleep(std::time::Duration::from_micros(50));
