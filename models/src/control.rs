@@ -1,6 +1,7 @@
 //! The three control laws of the paper as pure state machines of (state, measurement): PID (eq. 44),
-//! SMC (eq. 45) and FOSMC (eqs. 19-22), one control update per sample, output clamped to
-//! [u_min, u_max]. Units (NOTES.md item 1): x, e, sigma in µm, u in V at the DAC, time in s.
+//! SMC (eq. 45) and FOSMC (eqs. 19-22), plus the adaptive FOSMC of the paper's section 6 (AFOSMC, see
+//! [`crate::adaptive`]), one control update per sample, output clamped to [u_min, u_max]. Units
+//! (NOTES.md item 1): x, e, sigma in µm, u in V at the DAC, time in s.
 //!
 //! **The observer loop (NOTES.md item 5).** SMC and FOSMC use h_hat, an internal Duhem observer (the
 //! controller's own copy of eq. 7's hysteresis, parameters [`ControllerConfig::model`]) driven by the
@@ -18,6 +19,7 @@
 //! **Initial conditions.** Zero history, as eq. 12 assumes: e = 0 and all filter/integrator states 0
 //! before the first sample; the observer starts at (u_init, h_init), the plant's state at rest.
 
+use crate::adaptive::{AdaptiveGain, AdaptiveParams};
 use crate::duhem::{hysteresis_jump, DuhemParams, JumpFrom};
 use crate::fal::Fal;
 use crate::oustaloup::{GainConvention, Oustaloup, OustaloupFilter, MAX_N};
@@ -34,6 +36,8 @@ pub enum Algorithm {
     Smc = 2,
     #[default]
     Fosmc = 3,
+    /// FOSMC plus an adaptive estimate of the lumped-disturbance bound ([`crate::adaptive`]).
+    Afosmc = 4,
 }
 
 /// How eq. 44's integral and derivative are discretised (NOTES.md item 11).
@@ -76,7 +80,7 @@ macro_rules! enum_from_i32 {
         }
     };
 }
-enum_from_i32!(Algorithm, "algorithm", 1 => Pid, 2 => Smc, 3 => Fosmc);
+enum_from_i32!(Algorithm, "algorithm", 1 => Pid, 2 => Smc, 3 => Fosmc, 4 => Afosmc);
 enum_from_i32!(PidForm, "PID form", 1 => PerSample, 2 => Continuous);
 enum_from_i32!(SurfaceForm, "surface form", 1 => Literal, 2 => FractionalPi);
 
@@ -105,7 +109,8 @@ pub struct ControllerOutputs {
     /// FOSMC: u1 of eq. 20 (µm/s), with h_hat at the applied u. SMC: the bracket of eq. 45 (µm/s).
     /// PID: the proportional + integral part (V).
     pub u1: f64,
-    /// FOSMC: u2 of eq. 21 (µm/s). SMC: a1 eta sgn(sigma) (µm/s), so that u = (u1 + u2)/a1 when not
+    /// FOSMC: u2 of eq. 21 (µm/s). AFOSMC: u2 of eq. 21 plus the adaptive term phi_hat sat(sigma /
+    /// delta) ([`crate::adaptive`]). SMC: a1 eta sgn(sigma) (µm/s), so that u = (u1 + u2)/a1 when not
     /// clamped. PID: the derivative part (V).
     pub u2: f64,
 }
@@ -156,6 +161,10 @@ pub struct ControllerConfig {
     /// the nominal stage at rest.
     pub u_init: f64,
     pub h_init: f64,
+
+    /// AFOSMC only: the adaptive law of the disturbance-bound estimate (gamma, delta_a, leak, phi_min,
+    /// phi_max, phi_hat0; [`crate::adaptive`], where the defaults are derived).
+    pub adaptive: AdaptiveParams,
 }
 
 impl Default for ControllerConfig {
@@ -186,6 +195,7 @@ impl Default for ControllerConfig {
             model: DuhemParams::nominal(),
             u_init: 0.0,
             h_init: 0.0,
+            adaptive: AdaptiveParams::default(),
         }
     }
 }
@@ -257,6 +267,7 @@ impl ControllerConfig {
         if self.oustaloup_n > MAX_N {
             return Err(format!("oustaloup_n = {} exceeds the maximum {MAX_N}", self.oustaloup_n));
         }
+        self.adaptive.validate()?;
         self.model.validate().map_err(|e| format!("controller model: {e}"))
     }
 
@@ -402,6 +413,8 @@ struct DynState {
     last: ControllerOutputs,
     rejected: u64,
     evaluations: u64,
+    /// AFOSMC: the disturbance-bound estimate phi_hat (µm/s) for the next sample
+    phi_hat: f64,
 }
 
 /// The controller: [`ControllerConfig`] + sample time + state. `Clone` and serde give bit-identical
@@ -416,6 +429,8 @@ pub struct Controller {
     surf: Option<OustaloupFilter>,
     /// FOSMC FractionalPi only: D^r e, for the control-law term
     term: Option<OustaloupFilter>,
+    /// AFOSMC: the adaptive law discretised at ts
+    adapt: AdaptiveGain,
     st: DynState,
 }
 
@@ -425,7 +440,7 @@ impl Controller {
     pub fn new(cfg: ControllerConfig, ts: f64) -> Result<Self, String> {
         cfg.validate()?;
         check_ts(ts)?;
-        let (surf, term) = if cfg.algorithm == Algorithm::Fosmc {
+        let (surf, term) = if matches!(cfg.algorithm, Algorithm::Fosmc | Algorithm::Afosmc) {
             let design = |r| Oustaloup::new(r, cfg.w_low, cfg.w_high, cfg.oustaloup_n, cfg.gain_convention);
             match cfg.surface {
                 SurfaceForm::Literal => (Some(design(cfg.r)?.discretize(ts)?), None),
@@ -442,6 +457,7 @@ impl Controller {
             ts,
             surf,
             term,
+            adapt: AdaptiveGain::new(&cfg.adaptive, ts),
             st: DynState {
                 u_prev: 0.0,
                 h_prev: 0.0,
@@ -450,6 +466,7 @@ impl Controller {
                 last: ControllerOutputs::default(),
                 rejected: 0,
                 evaluations: 0,
+                phi_hat: 0.0,
             },
             cfg,
         };
@@ -480,6 +497,7 @@ impl Controller {
         }
         self.surf = surf;
         self.term = term;
+        self.adapt = AdaptiveGain::new(&self.cfg.adaptive, ts);
         self.ts = ts;
         Ok(())
     }
@@ -498,6 +516,7 @@ impl Controller {
             last: ControllerOutputs { u: u0.clamp(self.cfg.u_min, self.cfg.u_max), h_hat: h0, ..Default::default() },
             rejected: 0,
             evaluations: 0,
+            phi_hat: self.cfg.adaptive.phi_hat0,
         };
     }
 
@@ -521,6 +540,21 @@ impl Controller {
         (self.st.u_prev, self.st.h_prev)
     }
 
+    /// AFOSMC: the disturbance-bound estimate phi_hat (µm/s) the next sample will use (phi_hat0 after
+    /// a reset). 0 for the other algorithms, which have no adaptive term.
+    pub fn phi_hat(&self) -> f64 {
+        if self.cfg.algorithm == Algorithm::Afosmc {
+            self.st.phi_hat
+        } else {
+            0.0
+        }
+    }
+
+    /// AFOSMC: the adaptive law as discretised at the current sample time.
+    pub fn adaptive_gain(&self) -> &AdaptiveGain {
+        &self.adapt
+    }
+
     /// One control update from the inputs at the sample's start; the output is held over the sample.
     pub fn step(&mut self, inp: &ControllerInputs) -> ControllerOutputs {
         let ok = |v: f64| v.is_finite() && v.abs() <= INPUT_LIMIT;
@@ -531,7 +565,8 @@ impl Controller {
         let out = match self.cfg.algorithm {
             Algorithm::Pid => self.step_pid(inp),
             Algorithm::Smc => self.step_smc(inp),
-            Algorithm::Fosmc => self.step_fosmc(inp),
+            Algorithm::Fosmc => self.step_fosmc(inp, false),
+            Algorithm::Afosmc => self.step_fosmc(inp, true),
         };
         self.st.last = out;
         out
@@ -601,7 +636,13 @@ impl Controller {
     /// u2 = k1 Fal(sigma, eps1, delta1) + k2 Fal(sigma, eps2, delta2); x = x_meas.
     /// Anti-windup as SMC's: the fractional operators (whose D^(r-1) is an integral down to w_low) do
     /// not advance on a sample where the output is clamped and e pushes further into the limit.
-    fn step_fosmc(&mut self, inp: &ControllerInputs) -> ControllerOutputs {
+    ///
+    /// `adaptive` (AFOSMC): u2 also carries phi_hat sat(sigma/delta) ([`AdaptiveGain::term`]), and
+    /// phi_hat then advances by the exact sampled adaptive law ([`AdaptiveGain::advance`]), frozen
+    /// like the fractional operators while the output is clamped and e pushes further (adaptive
+    /// windup: the estimate must not grow for want of authority). With phi_hat = 0 nothing is added,
+    /// so the arithmetic is FOSMC's bit for bit.
+    fn step_fosmc(&mut self, inp: &ControllerInputs, adaptive: bool) -> ControllerOutputs {
         let e = inp.x_ref - inp.x_meas;
         let lambda = self.cfg.fosmc_lambda;
         let (sigma, term, y) = match (&self.surf, &self.term) {
@@ -615,7 +656,11 @@ impl Controller {
             // Controller::new always builds the filters for FOSMC
             _ => (e, 0.0, 0.0),
         };
-        let u2 = self.reaching_law(sigma);
+        let mut u2 = self.reaching_law(sigma);
+        let phi_hat = self.st.phi_hat;
+        if adaptive && phi_hat > 0.0 {
+            u2 += self.adapt.term(phi_hat, sigma);
+        }
         let m = self.cfg.model;
         let base = inp.dx_ref - m.a0 * inp.x_meas + term;
         let (u, h) = self.solve(base + u2);
@@ -628,6 +673,9 @@ impl Controller {
                 f.step(e);
             }
             self.st.prev = y;
+            if adaptive {
+                self.st.phi_hat = self.adapt.advance(phi_hat, sigma);
+            }
         }
         ControllerOutputs { u, e, sigma, h_hat: h, u1: base - m.a2 * h, u2 }
     }
@@ -826,6 +874,8 @@ mod tests {
     ///   only its chattering remains, one sample's swing a1 eta gamma Ts = 0.125 µm.
     /// - FOSMC: sigma settles where u2(sigma) = k1 Fal + k2 Fal = d; on the surface
     ///   e = sigma / |1 + lambda (jw)^(r-1)| (amplitude; RMS = amplitude / sqrt 2).
+    /// - AFOSMC: its switching part u2 + u_a >= u2 (phi_hat >= 0), so sigma settles no farther out
+    ///   than FOSMC's: FOSMC's bound holds (item 2 of the Lyapunov argument in `crate::adaptive`).
     /// - PID (per-sample, a linear loop dominated by its integrator): |e| = 18 w / (ki/Ts * G0) with
     ///   G0 = a1/(-a0) = 3.07 µm/V, the stage's gain without the hysteresis' share (a lower bound).
     ///
@@ -840,7 +890,7 @@ mod tests {
                 assert!(p.a1 * c.smc_eta > d, "SMC cannot reject the ZOH deficit at {f_hz} Hz");
                 p.a1 * c.smc_eta * gamma * ts
             }
-            Algorithm::Fosmc => {
+            Algorithm::Fosmc | Algorithm::Afosmc => {
                 let u2 =
                     |s: f64| c.k1 * crate::fal::fal(s, c.eps1, c.delta1) + c.k2 * crate::fal::fal(s, c.eps2, c.delta2);
                 let (mut a, mut b) = (0.0, 100.0);
@@ -869,7 +919,7 @@ mod tests {
             "{:<6} {:>5} {:>10} {:>10} {:>8} {:>10} {:>8} {:>9} {:>7}",
             "alg", "f/Hz", "RMS/µm", "MAX/µm", "MAX/%", "MA/µm", "bound", "evals/st", "rail%"
         );
-        for alg in [Algorithm::Pid, Algorithm::Smc, Algorithm::Fosmc] {
+        for alg in [Algorithm::Pid, Algorithm::Smc, Algorithm::Fosmc, Algorithm::Afosmc] {
             for f in [1.0, 50.0, 100.0] {
                 let periods = if f < 2.0 { 1.0 } else { 10.0 };
                 let r = closed_loop(&cfg(alg), f, TS, periods);
@@ -1016,21 +1066,41 @@ mod tests {
 
     #[test]
     fn serde_and_clone_restore_bit_identically_and_reset_is_fresh() {
-        for alg in [Algorithm::Pid, Algorithm::Smc, Algorithm::Fosmc] {
+        for alg in [Algorithm::Pid, Algorithm::Smc, Algorithm::Fosmc, Algorithm::Afosmc] {
             for surface in [SurfaceForm::Literal, SurfaceForm::FractionalPi] {
                 let cfg = ControllerConfig { algorithm: alg, surface, fosmc_lambda: 0.005, ..Default::default() };
                 let mut c = Controller::new(cfg.clone(), TS).unwrap();
                 let fresh = c.clone();
                 drive(&mut c, 0, 300);
+                if alg == Algorithm::Afosmc {
+                    // mid-adaptation: the estimate is moving, not on a bound
+                    let p = c.config().adaptive;
+                    assert!(c.phi_hat() > p.phi_min && c.phi_hat() < p.phi_max, "{}", c.phi_hat());
+                    let before = c.phi_hat();
+                    let mut probe = c.clone();
+                    drive(&mut probe, 300, 1);
+                    assert_ne!(probe.phi_hat(), before, "phi_hat is not adapting");
+                }
                 let json = serde_json::to_string(&c).unwrap();
                 let mut back: Controller = serde_json::from_str(&json).unwrap();
                 assert_eq!(back, c);
                 let mut cl = c.clone();
-                let a = drive(&mut c, 300, 300);
-                let b = drive(&mut back, 300, 300);
-                let d = drive(&mut cl, 300, 300);
+                let mut a = vec![];
+                let mut b = vec![];
+                let mut d = vec![];
+                for k in 300..600 {
+                    a.push((drive(&mut c, k, 1)[0], c.phi_hat()));
+                    b.push((drive(&mut back, k, 1)[0], back.phi_hat()));
+                    d.push((drive(&mut cl, k, 1)[0], cl.phi_hat()));
+                }
                 for ((x, y), z) in a.iter().zip(&b).zip(&d) {
-                    for (p, q, r) in [(x.u, y.u, z.u), (x.sigma, y.sigma, z.sigma), (x.h_hat, y.h_hat, z.h_hat)] {
+                    for (p, q, r) in [
+                        (x.0.u, y.0.u, z.0.u),
+                        (x.0.sigma, y.0.sigma, z.0.sigma),
+                        (x.0.h_hat, y.0.h_hat, z.0.h_hat),
+                        (x.0.u2, y.0.u2, z.0.u2),
+                        (x.1, y.1, z.1),
+                    ] {
                         assert_eq!(p.to_bits(), q.to_bits());
                         assert_eq!(p.to_bits(), r.to_bits());
                     }
@@ -1073,6 +1143,291 @@ mod tests {
         let err = c.set_sample_time(0.1).unwrap_err();
         assert!(err.contains("Nyquist"), "{err}");
         assert!((c.sample_time() - 1e-4).abs() < 1e-15);
+    }
+
+    // ---- AFOSMC (crate::adaptive) ----
+
+    /// A rest state of the nominal stage: u0 = 5 V held, h0 = f(u0), x0 = (a1 u0 + a2 h0)/(-a0).
+    /// With x_ref = x0, dx_ref = 0 and the observer started there, e = sigma = 0 and every controller
+    /// holds u0: the disturbance tests start from equilibrium, with no approach transient.
+    fn rest() -> (f64, f64, f64) {
+        let p = DuhemParams::nominal();
+        let (u0, h0) = (5.0, p.f(5.0));
+        ((p.a1 * u0 + p.a2 * h0) / -p.a0, u0, h0)
+    }
+
+    struct Trace {
+        e: Vec<f64>,
+        sigma: Vec<f64>,
+        u: Vec<f64>,
+        u1: Vec<f64>,
+        phi_hat: Vec<f64>,
+        x_meas: Vec<f64>,
+    }
+
+    /// Closed loop on `crate::plant::Plant`: reference `r(t)` = (x_d, dx_d), disturbance `phi(t)`
+    /// (µm/s, eq. 7), `delay` samples of computation delay, n samples at TS.
+    fn plant_loop(
+        cfg: &ControllerConfig,
+        plant: crate::plant::PlantConfig,
+        r: impl Fn(f64) -> (f64, f64),
+        phi: impl Fn(f64) -> f64,
+        delay: usize,
+        n: usize,
+    ) -> Trace {
+        let mut p = crate::plant::Plant::new(plant).unwrap();
+        let mut c = Controller::new(cfg.clone(), TS).unwrap();
+        let mut queue = std::collections::VecDeque::from(vec![p.duhem_state().u; delay]);
+        let mut x = p.outputs().x;
+        let mut tr = Trace { e: vec![], sigma: vec![], u: vec![], u1: vec![], phi_hat: vec![], x_meas: vec![] };
+        for k in 0..n {
+            let t = k as f64 * TS;
+            let (x_ref, dx_ref) = r(t);
+            let o = c.step(&ControllerInputs { x_ref, dx_ref, x_meas: x });
+            queue.push_back(o.u);
+            let u = queue.pop_front().unwrap();
+            tr.e.push(o.e);
+            tr.sigma.push(o.sigma);
+            tr.u.push(o.u);
+            tr.u1.push(o.u1);
+            tr.phi_hat.push(c.phi_hat());
+            tr.x_meas.push(x);
+            x = p.step(u, phi(t), TS).x;
+        }
+        tr
+    }
+
+    fn rms(v: &[f64]) -> f64 {
+        (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+    }
+
+    fn at_rest(cfg: ControllerConfig) -> (ControllerConfig, crate::plant::PlantConfig, f64) {
+        let (x0, u0, h0) = rest();
+        let pc = crate::plant::PlantConfig { initial: crate::plant::InitialState { x0, h0, u0 }, ..Default::default() };
+        (ControllerConfig { u_init: u0, h_init: h0, ..cfg }, pc, x0)
+    }
+
+    #[test]
+    fn afosmc_with_zero_gain_is_fosmc_bit_for_bit() {
+        // gamma = 0 and phi_hat0 = phi_min = 0: phi_hat stays 0 and nothing is added, on every path
+        // (both surfaces, the clamp and its anti-windup, a sample-time change, noise, a disturbance).
+        let frozen = AdaptiveParams { gamma: 0.0, phi_min: 0.0, phi_hat0: 0.0, ..AdaptiveParams::default() };
+        for base in [
+            ControllerConfig::default(),
+            ControllerConfig { surface: SurfaceForm::Literal, fosmc_lambda: 0.005, ..Default::default() },
+            ControllerConfig { u_min: 1.0, u_max: 6.0, ..Default::default() },
+        ] {
+            let fos = ControllerConfig { algorithm: Algorithm::Fosmc, ..base.clone() };
+            let afo = ControllerConfig { algorithm: Algorithm::Afosmc, adaptive: frozen, ..base };
+            let mut plant = crate::plant::PlantConfig::default();
+            plant.noise.rms_nm = 4.0;
+            let r = |t: f64| {
+                (18.0 - 18.0 * (2.0 * PI * 50.0 * t).cos(), 18.0 * 2.0 * PI * 50.0 * (2.0 * PI * 50.0 * t).sin())
+            };
+            let phi = |t: f64| if t > 0.1 { 800.0 } else { 0.0 };
+            let a = plant_loop(&fos, plant.clone(), r, phi, 0, 3000);
+            let b = plant_loop(&afo, plant, r, phi, 0, 3000);
+            for (x, y) in [(&a.u, &b.u), (&a.sigma, &b.sigma), (&a.e, &b.e), (&a.u1, &b.u1)] {
+                assert!(
+                    x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits()),
+                    "AFOSMC with gamma = 0 differs from FOSMC"
+                );
+            }
+            assert!(b.phi_hat.iter().all(|&p| p == 0.0));
+        }
+        // and a sample-time change on the controller alone
+        let mut f = Controller::new(ControllerConfig::default(), TS).unwrap();
+        let mut g = Controller::new(
+            ControllerConfig { algorithm: Algorithm::Afosmc, adaptive: frozen, ..Default::default() },
+            TS,
+        )
+        .unwrap();
+        for (k0, ts) in [(0, TS), (300, 2.5e-4), (600, TS)] {
+            f.set_sample_time(ts).unwrap();
+            g.set_sample_time(ts).unwrap();
+            for (x, y) in drive(&mut f, k0, 300).iter().zip(&drive(&mut g, k0, 300)) {
+                assert_eq!(x.u.to_bits(), y.u.to_bits());
+                assert_eq!(x.u2.to_bits(), y.u2.to_bits());
+            }
+        }
+    }
+
+    /// The reaching law u2 of eq. 21 at the defaults, as a function of |sigma|.
+    fn u2_of(c: &ControllerConfig) -> impl Fn(f64) -> f64 {
+        let (k1, k2, e1, e2, d1, d2) = (c.k1, c.k2, c.eps1, c.eps2, c.delta1, c.delta2);
+        move |s: f64| k1 * crate::fal::fal(s, e1, d1) + k2 * crate::fal::fal(s, e2, d2)
+    }
+
+    /// |sigma| where FOSMC alone holds a constant disturbance: u2(sigma) = phi (eq. 36).
+    fn fosmc_equilibrium(c: &ControllerConfig, phi: f64) -> f64 {
+        let u2 = u2_of(c);
+        let (mut a, mut b) = (0.0, 100.0);
+        for _ in 0..200 {
+            let m = 0.5 * (a + b);
+            if u2(m) > phi {
+                b = m
+            } else {
+                a = m
+            }
+        }
+        a
+    }
+
+    #[test]
+    fn afosmc_rejects_a_disturbance_step_better_than_fosmc() {
+        // The ideal plant (the controller's own model, exact ZOH) at rest, then phi steps to 500 µm/s
+        // at t_s = 0.2 s: FOSMC's reaching law holds it only at u2(sigma) = 500 µm/s, |sigma| = 0.80 µm.
+        const PHI: f64 = 500.0;
+        let (fos, plant, x0) = at_rest(ControllerConfig::default());
+        let afo = ControllerConfig { algorithm: Algorithm::Afosmc, ..fos.clone() };
+        let ks = 2000;
+        let n = ks + 10_000;
+        let r = |_t: f64| (x0, 0.0);
+        let phi = |t: f64| if t >= ks as f64 * TS - 1e-12 { PHI } else { 0.0 };
+        let f = plant_loop(&fos, plant.clone(), r, phi, 0, n);
+        let a = plant_loop(&afo, plant, r, phi, 0, n);
+        assert!(a.phi_hat[..=ks].iter().all(|&p| p == 0.0), "no adaptation before the step");
+
+        // The equilibria, from the laws (crate::adaptive item 4): FOSMC at u2(sigma_F) = PHI; AFOSMC at
+        // u2(sigma_A) + phi_hat* = PHI with |sigma_A| = layer(phi_hat*).
+        let gain = AdaptiveGain::new(&afo.adaptive, TS);
+        let sigma_f = fosmc_equilibrium(&fos, PHI);
+        let (phi_star, sigma_a) = gain.equilibrium(PHI, u2_of(&afo));
+        assert!(phi_star > gain.kink() && phi_star < afo.adaptive.phi_max);
+
+        // On the surface e is the same linear filter of sigma for both (e + lambda D^(r-1) e = sigma), so
+        // once both sigmas sit at their equilibria the errors are in the ratio sigma_A/sigma_F. What is
+        // left of the transients (phi_hat settles in t_A = 8/K ~ 16 ms, the double pole at K/2 of the
+        // gamma = K^2/4 design; FOSMC reaches in t_F = 4/K) fades in the fractional memory like
+        // (1 - r) t_tr / tau (a power-law step response t^-(1-r) has g/S = (1 - r)/t): from tau0 = 0.2 s
+        // after the step the ratio is within (1 - r)(t_A + t_F)/tau0 of sigma_A/sigma_F.
+        let k_lin = fos.k1 * fos.delta1.powf(fos.eps1 - 1.0) + fos.k2 * fos.delta2.powf(fos.eps2 - 1.0);
+        let tau0 = 0.2;
+        let tol = (1.0 - fos.r) * (8.0 / k_lin + 4.0 / k_lin) / tau0;
+        let late = ks + (tau0 / TS) as usize..n;
+        let (rf, ra) = (rms(&f.e[late.clone()]), rms(&a.e[late.clone()]));
+        let ratio = ra / rf;
+        let predicted = sigma_a / sigma_f;
+        let (wf, wa) = (rms(&f.e[ks..]), rms(&a.e[ks..]));
+        println!(
+            "phi step {PHI} µm/s: RMS e over the 1 s after the step FOSMC {wf:.4} µm, AFOSMC {wa:.4} µm; \
+             from {tau0} s after it {rf:.4} / {ra:.4} (ratio {ratio:.4}, predicted sigma_A/sigma_F = \
+             {sigma_a:.4}/{sigma_f:.4} = {predicted:.4} +- {:.1} %)",
+            100.0 * tol
+        );
+        assert!(wa < wf, "AFOSMC {wa} not below FOSMC {wf} over the window after the step");
+        assert!((ratio / predicted - 1.0).abs() <= tol, "error ratio {ratio}, predicted {predicted} +- {tol}");
+        // both sigmas at the predicted equilibria (phi > 0 pushes x up: e, sigma < 0)
+        let sig = |t: &Trace| t.sigma[n - 1];
+        assert!((sig(&f) + sigma_f).abs() <= 0.01 * sigma_f, "FOSMC sigma {} vs -{sigma_f}", sig(&f));
+        assert!((sig(&a) + sigma_a).abs() <= 0.01 * sigma_a, "AFOSMC sigma {} vs -{sigma_a}", sig(&a));
+
+        // phi_hat settles at phi_hat* = PHI - u2(sigma_A): the part of the bound the two-power law leaves
+        // at the layer's edge. The equilibrium neglects the control law's lambda D^r e term (and dx/dt,
+        // which decays with e); with |e| <= |sigma_A| on the surface that term is at most
+        // lambda |G_r(0)| sigma_A, G_r(0) the DC gain of the D^r filter: the band.
+        let dr = Oustaloup::new(fos.r, fos.w_low, fos.w_high, fos.oustaloup_n, fos.gain_convention)
+            .unwrap()
+            .discretize(TS)
+            .unwrap();
+        let g0 = dr.freq_response(0.0).0.abs();
+        let band = fos.fosmc_lambda * g0 * sigma_a;
+        let end = a.phi_hat[n - 1];
+        // settling: the last sample outside +-5 % of phi_hat*
+        let settle = a.phi_hat.iter().rposition(|p| (p - phi_star).abs() > 0.05 * phi_star).unwrap() - ks;
+        println!(
+            "phi_hat: {end:.3} µm/s at the end, predicted {phi_star:.3} +- {band:.3} ({:.1} % of |phi|), within 5 % \
+             from {:.1} ms after the step",
+            100.0 * phi_star / PHI,
+            settle as f64 * TS * 1e3
+        );
+        assert!((end - phi_star).abs() <= band, "phi_hat {end} vs {phi_star} +- {band}");
+        assert!(phi_star < PHI && phi_star > 0.5 * PHI);
+    }
+
+    #[test]
+    fn afosmc_noise_alone_keeps_phi_hat_at_its_floor() {
+        // 60 s of 4 nm RMS sensor noise (seeded), no disturbance, the stage at rest.
+        let (cfg, mut plant, x0) = at_rest(ControllerConfig { algorithm: Algorithm::Afosmc, ..Default::default() });
+        plant.noise = crate::plant::NoiseConfig { rms_nm: 4.0, seed: 11 };
+        let n = 600_000;
+        let tr = plant_loop(&cfg, plant, |_| (x0, 0.0), |_| 0.0, 0, n);
+        // The noise on the measured sigma: s_n = 4 nm x ||1 + lambda D^(r-1)||_2 (the discrete filter's H2
+        // norm: the sum of its squared impulse response; its slowest pole is at about w_L = 1 rad/s, so
+        // 40 s of response hold all but e^-80 of it).
+        let mut surf = Oustaloup::new(cfg.r - 1.0, cfg.w_low, cfg.w_high, cfg.oustaloup_n, cfg.gain_convention)
+            .unwrap()
+            .discretize(TS)
+            .unwrap();
+        let h2 = (0..400_000)
+            .map(|k| {
+                let x = if k == 0 { 1.0 } else { 0.0 };
+                let y = x + cfg.fosmc_lambda * surf.step(x);
+                y * y
+            })
+            .sum::<f64>()
+            .sqrt();
+        let s_n = 4e-3 * h2;
+        let p = cfg.adaptive;
+        // The law's premise: the mean drive at phi_min is negative, E|sigma_m| = sqrt(2/pi) s_n < delta_a.
+        assert!((2.0 / PI).sqrt() * s_n < p.delta_a, "delta_a {} below the noise's mean |sigma| ({s_n})", p.delta_a);
+        // Then the projection holds phi_hat at phi_min, and a sample with |sigma_m| > delta_a lifts it by
+        // gamma Ts (|sigma_m| - delta_a) for that sample only. Over N = 6e5 samples |sigma_m| < S = 6 s_n
+        // except with probability N P(|Z| > 6) = 1.2e-3 (two neighbours above 4.5 s_n, whose lifts could
+        // add up to as much: N P(|Z| > 4.5)^2 < 1e-4), so phi_hat <= phi_min + gamma Ts (6 s_n - delta_a).
+        let margin = p.gamma * TS * (6.0 * s_n - p.delta_a);
+        let max = tr.phi_hat.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let lifted = tr.phi_hat.iter().filter(|&&v| v > p.phi_min).count();
+        println!(
+            "noise alone, 60 s: s_n = {:.3} nm (measured sigma RMS {:.3} nm), phi_hat <= {max:.4} µm/s \
+             (margin {margin:.4}), above phi_min in {lifted} of {n} samples",
+            s_n * 1e3,
+            rms(&tr.sigma) * 1e3
+        );
+        assert!(tr.phi_hat.iter().all(|&v| v >= p.phi_min));
+        assert!(max <= p.phi_min + margin, "phi_hat reached {max}, margin {margin}");
+        // the noise did reach the law (the test is not vacuous)
+        assert!(lifted > 0);
+    }
+
+    #[test]
+    fn afosmc_adds_no_chattering_on_the_suite_stage() {
+        // The paper suite's stage at its worst, without noise and converters (so that u's total
+        // variation measures the loop alone): one sample of computation delay, plant a1 -10 %, a2 +10 %,
+        // alpha +10 %, the 1.5 kHz flexure (zeta 0.3) loaded with 500 g (f_n = 1.06 kHz); the paper's
+        // 1 Hz sine and a 500 µm/s phi step at 1 s.
+        let mut plant = crate::plant::PlantConfig::default();
+        plant.flexure.enabled = true;
+        plant.flexure.m_load_kg = 0.5;
+        plant.duhem.a1 *= 0.9;
+        plant.duhem.a2 *= 1.1;
+        plant.duhem.alpha *= 1.1;
+        let r = |t: f64| {
+            let w = 2.0 * PI;
+            (18.0 * (w * t - PI / 2.0).sin() + 18.0, 18.0 * w * (w * t - PI / 2.0).cos())
+        };
+        let phi = |t: f64| if t >= 1.0 { 500.0 } else { 0.0 };
+        let fos = ControllerConfig::default();
+        let afo = ControllerConfig { algorithm: Algorithm::Afosmc, ..Default::default() };
+        let n = 20_000;
+        let f = plant_loop(&fos, plant.clone(), r, phi, 1, n);
+        let a = plant_loop(&afo, plant, r, phi, 1, n);
+        let w = 10_000..n;
+        let tv = |u: &[f64]| u.windows(2).map(|p| (p[1] - p[0]).abs()).sum::<f64>();
+        let (tf, ta) = (tv(&f.u[w.clone()]), tv(&a.u[w.clone()]));
+        let (ef, ea) = (rms(&f.e[w.clone()]), rms(&a.e[w.clone()]));
+        println!(
+            "suite stage, 500 g, 1 Hz, phi step 500 µm/s at 1 s, window 1-2 s: total variation of u FOSMC {tf:.2} V, \
+             AFOSMC {ta:.2} V; RMS e {ef:.4} / {ea:.4} µm; phi_hat at the end {:.1} µm/s",
+            a.phi_hat[n - 1]
+        );
+        // A smooth u that tracks the same reference on the same plant has the same total variation, up
+        // to the adaptive correction's own (about 1 % here). Chattering of amplitude A (V) at f_c adds
+        // 4 A f_c per second; allowing 25 % of the smooth 18 V/s means A f_c <= 1.1 V/s, e.g. at most
+        // 1 mV at the 1.06 kHz flexure mode: a1 A/(2 pi f_c) = 0.9 nm of displacement ripple, below a
+        // strain gauge's 4 nm noise. (kappa = 1/4 gives 1.6x FOSMC's variation here: it fails.)
+        assert!(ta <= 1.25 * tf, "AFOSMC's u varies {ta} V against FOSMC's {tf} V: chattering");
+        assert!(ea < ef, "AFOSMC {ea} µm not better than FOSMC {ef} µm after the step");
     }
 
     #[test]

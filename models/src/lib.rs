@@ -10,6 +10,7 @@ pub mod plant;
 pub mod rng;
 pub mod trajectory;
 
+pub mod adaptive;
 pub mod control;
 pub mod fal;
 pub mod oustaloup;
