@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<fmiModelDescription fmiVersion="2.0" modelName="StageController" guid="{3f9d1c27-8a4e-4b6f-a2d5-7e0c9b1f6a38}" description="Tracking controller for a piezo nanopositioning stage: PID, SMC or fractional-order SMC (Xu et al.)" version="0.1.0" generationTool="fmi-export (piezo-nanopositioning) 0.1.0" variableNamingConvention="flat" numberOfEventIndicators="0">
+<fmiModelDescription fmiVersion="2.0" modelName="StageController" guid="{3f9d1c27-8a4e-4b6f-a2d5-7e0c9b1f6a38}" description="Tracking controller for a piezo nanopositioning stage: PID, SMC, fractional-order SMC (Xu et al.) or adaptive FOSMC" version="0.1.0" generationTool="fmi-export (piezo-nanopositioning) 0.1.0" variableNamingConvention="flat" numberOfEventIndicators="0">
   <CoSimulation modelIdentifier="StageController" needsExecutionTool="false" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="true" providesDirectionalDerivative="false"/>
   <UnitDefinitions>
     <Unit name="V"><BaseUnit kg="1" m="2" s="-3" A="-1"/></Unit>
@@ -17,6 +17,7 @@
     <Unit name="1/V6"><BaseUnit kg="-6" m="-12" s="18" A="6"/></Unit>
     <Unit name="1/V7"><BaseUnit kg="-7" m="-14" s="21" A="7"/></Unit>
     <Unit name="1"><BaseUnit/></Unit>
+    <Unit name="1/s2"><BaseUnit s="-2"/></Unit>
   </UnitDefinitions>
   <TypeDefinitions>
     <SimpleType name="Algorithm">
@@ -24,6 +25,7 @@
         <Item name="PID" value="1" description="eq. 44"/>
         <Item name="SMC" value="2" description="eq. 45"/>
         <Item name="FOSMC" value="3" description="eqs. 19-22"/>
+        <Item name="AFOSMC" value="4" description="eqs. 19-22 + adaptive disturbance bound"/>
       </Enumeration>
     </SimpleType>
     <SimpleType name="PidForm">
@@ -86,11 +88,11 @@
       <Real unit="um/s"/>
     </ScalarVariable>
     <!-- index 9 -->
-    <ScalarVariable name="u2" valueReference="15" description="FOSMC: reaching law u2 of eq. 21; SMC: a1 eta sgn(sigma); PID: D part (V)" causality="output" variability="continuous" initial="calculated">
+    <ScalarVariable name="u2" valueReference="15" description="FOSMC: reaching law u2 of eq. 21; AFOSMC: u2 + phi_hat sat(sigma/delta); SMC: a1 eta sgn(sigma); PID: D part (V)" causality="output" variability="continuous" initial="calculated">
       <Real unit="um/s"/>
     </ScalarVariable>
     <!-- index 10 -->
-    <ScalarVariable name="algorithm" valueReference="20" description="Control law: PID (eq. 44), SMC (eq. 45), FOSMC (eqs. 19-22)" causality="parameter" variability="fixed">
+    <ScalarVariable name="algorithm" valueReference="20" description="Control law: PID (eq. 44), SMC (eq. 45), FOSMC (eqs. 19-22), AFOSMC (FOSMC + adaptive disturbance bound)" causality="parameter" variability="fixed">
       <Enumeration declaredType="Algorithm" start="3"/>
     </ScalarVariable>
     <!-- index 11 -->
@@ -265,6 +267,38 @@
     <ScalarVariable name="h_init" valueReference="101" description="Observer: initial hysteresis state" causality="parameter" variability="fixed">
       <Real unit="V" start="0.0"/>
     </ScalarVariable>
+    <!-- index 54 -->
+    <ScalarVariable name="phi_hat" valueReference="16" description="AFOSMC: estimate of the lumped-disturbance bound after the step (the value the next step uses); 0 for the other algorithms" causality="output" variability="continuous" initial="calculated">
+      <Real unit="um/s"/>
+    </ScalarVariable>
+    <!-- index 55 -->
+    <ScalarVariable name="gamma" valueReference="110" description="AFOSMC adaptation gain: d phi_hat/dt = gamma (|sigma| - delta). Default K^2/4, K = k1 delta1^(eps1-1) + k2 delta2^(eps2-1) = 507 1/s: critically damped adaptation" causality="parameter" variability="fixed">
+      <Real unit="1/s2" start="64000.0"/>
+    </ScalarVariable>
+    <!-- index 56 -->
+    <ScalarVariable name="delta_a" valueReference="111" description="AFOSMC dead zone (floor of the layer delta = max(delta_a, phi_hat Ts/kappa)) against noise. Default 3 x 6.6 nm, the 4 nm sensor noise on sigma" causality="parameter" variability="fixed">
+      <Real unit="um" start="0.02"/>
+    </ScalarVariable>
+    <!-- index 57 -->
+    <ScalarVariable name="leak" valueReference="112" description="AFOSMC leakage towards phi_min (sigma-modification). Default 0: projection and layer already bound and forget" causality="parameter" variability="fixed">
+      <Real unit="1/s" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 58 -->
+    <ScalarVariable name="phi_min" valueReference="113" description="AFOSMC lower projection bound of phi_hat (&gt;= 0). Default 0: no adaptive term without evidence" causality="parameter" variability="fixed">
+      <Real unit="um/s" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 59 -->
+    <ScalarVariable name="phi_max" valueReference="114" description="AFOSMC upper projection bound of phi_hat. Default 0.1 a1 u_max rounded: a 10 % error of a1 at full output" causality="parameter" variability="fixed">
+      <Real unit="um/s" start="6000.0"/>
+    </ScalarVariable>
+    <!-- index 60 -->
+    <ScalarVariable name="phi_hat0" valueReference="115" description="AFOSMC initial phi_hat, in [phi_min, phi_max] (default phi_min)" causality="parameter" variability="fixed">
+      <Real unit="um/s" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 61 -->
+    <ScalarVariable name="kappa" valueReference="116" description="AFOSMC largest per-sample gain of the adaptive term inside its layer, 0 &lt; kappa &lt;= 1. Default: half the largest value that adds no ringing on the paper suite's stage with 500 g" causality="parameter" variability="fixed">
+      <Real unit="1" start="0.1"/>
+    </ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
@@ -274,6 +308,7 @@
       <Unknown index="7" dependencies=""/>
       <Unknown index="8" dependencies=""/>
       <Unknown index="9" dependencies=""/>
+      <Unknown index="54" dependencies=""/>
     </Outputs>
     <InitialUnknowns>
       <Unknown index="4" dependencies=""/>
@@ -282,6 +317,7 @@
       <Unknown index="7" dependencies=""/>
       <Unknown index="8" dependencies=""/>
       <Unknown index="9" dependencies=""/>
+      <Unknown index="54" dependencies=""/>
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>

@@ -1,4 +1,5 @@
-//! StageController: PID, SMC and FOSMC (paper eqs. 19-22, 44, 45) as an FMI 2.0 Co-Simulation FMU.
+//! StageController: PID, SMC, FOSMC (paper eqs. 19-22, 44, 45) and the adaptive FOSMC (AFOSMC,
+//! `piezo_models::adaptive`) as an FMI 2.0 Co-Simulation FMU.
 //!
 //! Control laws: `piezo_models::control`. This file is the variable table and its mapping onto
 //! `ControllerConfig`. One control update per fmi2DoStep, computed from the inputs at the step's start
@@ -22,6 +23,7 @@ pub mod vr {
     pub const H_HAT: u32 = 13;
     pub const U1: u32 = 14;
     pub const U2: u32 = 15;
+    pub const PHI_HAT: u32 = 16;
     pub const ALGORITHM: u32 = 20;
     pub const U_MIN: u32 = 21;
     pub const U_MAX: u32 = 22;
@@ -52,6 +54,13 @@ pub mod vr {
     pub const G0: u32 = 90; // g0..g7 = 90..97
     pub const U_INIT: u32 = 100;
     pub const H_INIT: u32 = 101;
+    pub const GAMMA: u32 = 110;
+    pub const DELTA_A: u32 = 111;
+    pub const LEAK: u32 = 112;
+    pub const PHI_MIN: u32 = 113;
+    pub const PHI_MAX: u32 = 114;
+    pub const PHI_HAT0: u32 = 115;
+    pub const KAPPA: u32 = 116;
 }
 
 macro_rules! par {
@@ -76,8 +85,8 @@ pub const VARIABLES: &[Variable] = &[
     Variable::output("sigma", vr::SIGMA).unit("um").no_feedthrough().describe("Sliding surface (SMC: e + lambda int e; FOSMC: eq. 8 or its fractional-PI form); 0 for PID"),
     Variable::output("h_hat", vr::H_HAT).unit("V").no_feedthrough().describe("Internal Duhem observer state at the applied u"),
     Variable::output("u1", vr::U1).unit("um/s").no_feedthrough().describe("FOSMC: u1 of eq. 20; SMC: the bracket of eq. 45; PID: P+I part (V)"),
-    Variable::output("u2", vr::U2).unit("um/s").no_feedthrough().describe("FOSMC: reaching law u2 of eq. 21; SMC: a1 eta sgn(sigma); PID: D part (V)"),
-    enum_par!("algorithm", vr::ALGORITHM, "Algorithm", 3.0, "Control law: PID (eq. 44), SMC (eq. 45), FOSMC (eqs. 19-22)"),
+    Variable::output("u2", vr::U2).unit("um/s").no_feedthrough().describe("FOSMC: reaching law u2 of eq. 21; AFOSMC: u2 + phi_hat sat(sigma/delta); SMC: a1 eta sgn(sigma); PID: D part (V)"),
+    enum_par!("algorithm", vr::ALGORITHM, "Algorithm", 3.0, "Control law: PID (eq. 44), SMC (eq. 45), FOSMC (eqs. 19-22), AFOSMC (FOSMC + adaptive disturbance bound)"),
     par!("u_min", vr::U_MIN, 0.0, "V", "Lower output limit"),
     par!("u_max", vr::U_MAX, 10.0, "V", "Upper output limit"),
     par!("kp", vr::KP, 0.5030, "V/um", "PID proportional gain (Table 1)"),
@@ -121,10 +130,27 @@ pub const VARIABLES: &[Variable] = &[
     par!("g7", vr::G0 + 7, 0.0, "1/V7", "g7"),
     par!("u_init", vr::U_INIT, 0.0, "V", "Observer: input held before the start"),
     par!("h_init", vr::H_INIT, 0.0, "V", "Observer: initial hysteresis state"),
+    // AFOSMC (piezo_models::adaptive), appended so that the indices of the variables above stay put
+    Variable::output("phi_hat", vr::PHI_HAT).unit("um/s").no_feedthrough().describe("AFOSMC: estimate of the lumped-disturbance bound after the step (the value the next step uses); 0 for the other algorithms"),
+    par!("gamma", vr::GAMMA, 6.4e4, "1/s2", "AFOSMC adaptation gain: d phi_hat/dt = gamma (|sigma| - delta). Default K^2/4, K = k1 delta1^(eps1-1) + k2 delta2^(eps2-1) = 507 1/s: critically damped adaptation"),
+    par!("delta_a", vr::DELTA_A, 0.02, "um", "AFOSMC dead zone (floor of the layer delta = max(delta_a, phi_hat Ts/kappa)) against noise. Default 3 x 6.6 nm, the 4 nm sensor noise on sigma"),
+    par!("leak", vr::LEAK, 0.0, "1/s", "AFOSMC leakage towards phi_min (sigma-modification). Default 0: projection and layer already bound and forget"),
+    par!("phi_min", vr::PHI_MIN, 0.0, "um/s", "AFOSMC lower projection bound of phi_hat (>= 0). Default 0: no adaptive term without evidence"),
+    par!("phi_max", vr::PHI_MAX, 6000.0, "um/s", "AFOSMC upper projection bound of phi_hat. Default 0.1 a1 u_max rounded: a 10 % error of a1 at full output"),
+    par!("phi_hat0", vr::PHI_HAT0, 0.0, "um/s", "AFOSMC initial phi_hat, in [phi_min, phi_max] (default phi_min)"),
+    par!("kappa", vr::KAPPA, 0.1, "1", "AFOSMC largest per-sample gain of the adaptive term inside its layer, 0 < kappa <= 1. Default: half the largest value that adds no ringing on the paper suite's stage with 500 g"),
 ];
 
 const ENUMS: &[EnumType] = &[
-    EnumType { name: "Algorithm", items: &[("PID", 1, "eq. 44"), ("SMC", 2, "eq. 45"), ("FOSMC", 3, "eqs. 19-22")] },
+    EnumType {
+        name: "Algorithm",
+        items: &[
+            ("PID", 1, "eq. 44"),
+            ("SMC", 2, "eq. 45"),
+            ("FOSMC", 3, "eqs. 19-22"),
+            ("AFOSMC", 4, "eqs. 19-22 + adaptive disturbance bound"),
+        ],
+    },
     EnumType {
         name: "PidForm",
         items: &[
@@ -158,6 +184,7 @@ u2 = k1 Fal(sigma, eps1, delta1) + k2 Fal(sigma, eps2, delta2). The default surf
 form sigma = e + lambda D^(r-1) e with term lambda D^r e; the literal form of eq. 8 (sigma = e + lambda D^r e,
 term lambda D^(r+1) e) is available as surface = Literal. Fractional operators: Oustaloup filters
 (eqs. 13-15, band [wL, wH], 2N+1 sections) discretised at the sample time.</li>
+<li><b>AFOSMC</b> (algorithm 4): the FOSMC above plus an adaptive switching term, see below.</li>
 <li><b>SMC</b> (eq. 45): u = (dx_d - a0 x - a2 h_hat + lambda e)/a1 + eta sgn(sigma), sigma = e + lambda int e.</li>
 <li><b>PID</b> (eq. 44), per-sample or continuous discretisation, with anti-windup at the clamp.</li>
 </ul>
@@ -165,13 +192,88 @@ term lambda D^(r+1) e) is available as surface = Literal. Fractional operators: 
 depends on the new u, a1 u + a2 h_hat(u) = v is solved for u by safeguarded Newton iterations.</p>
 <p>Non-finite inputs are rejected: the previous output is held (outputs are never NaN). The output is clamped
 to [u_min, u_max] (default 0-10 V).</p>
+
+<h2>Adaptive FOSMC (algorithm = AFOSMC, 4)</h2>
+<p>The paper's FOSMC is only ultimately bounded and its gains k1, k2 were tuned by trial and error because the
+bound of the lumped disturbance phi (eq. 7) is unknown (Remark 2, section 6). AFOSMC estimates that bound online.
+With Ts the sample time (the communication step):</p>
+<pre>
+a1 u + a2 h_hat(u) = dx_d - a0 x + lambda D^r e + u2(sigma) + u_a        (eqs. 19-21, plus u_a)
+u_a   = phi_hat fal(sigma, 0, delta) = phi_hat sat(sigma/delta)          (Han's fal, eq. 22, exponent 0)
+delta = max(delta_a, phi_hat Ts / kappa)
+d/dt phi_hat = Proj[phi_min, phi_max]( gamma (|sigma| - delta) - leak (phi_hat - phi_min) )
+</pre>
+<ul>
+<li>The adaptation is the dead-zone law of Plestan et al. (Int. J. Control 2010): phi_hat grows while sigma is
+outside the layer and shrinks inside it, so it settles at the smallest gain that holds |sigma| at the layer's
+edge. Leakage (sigma-modification) and projection onto [phi_min, phi_max] keep it bounded.</li>
+<li>One layer is both the switching term's boundary layer and the adaptation's dead zone (Slotine and Coetsee):
+inside it the term is linear and the estimate stops growing.</li>
+<li>The layer widens with phi_hat so that the term's slope adds a per-sample loop gain of at most kappa, however
+large phi_hat gets. A sampled switching gain phi_hat moves sigma by up to phi_hat Ts per sample (the quasi-sliding
+band), and the layer keeps the term linear across it. So the adaptive term does not bring back the chattering the
+two-power law removes. How much gain the loop tolerates depends on the stage. With one sample of computation delay
+alone, g = 1/4 is critically damped (double root of z^2 - z + 1/4); a structural mode lowers the limit. On the
+paper suite's stage (one sample of delay, 10 % model mismatch, 1.5 kHz flexure falling to 1.06 kHz with 500 g,
+16-bit converters; 1 Hz sine, no noise) u's total variation equals FOSMC's up to kappa = 0.2 at every payload. At 500 g it is 1.7x FOSMC's at
+0.225 and 2.4x at 1/4. The default kappa = 0.1 keeps a 2x margin, like the default lambda.</li>
+<li>Sampling: over a sample sigma is held, and the law (a piecewise-linear scalar ODE in phi_hat) is integrated
+exactly, then clamped. The result is unconditionally stable. The adaptation is frozen on samples where u is clamped
+and e pushes further (no adaptive windup). u2 reports the two-power law plus u_a, so u = (u1 + u2)/a1 when not
+clamped.</li>
+</ul>
+<h3>Lyapunov argument (bounded signals)</h3>
+<p>With an exact observer and exact fractional operators, d sigma/dt = -u2(sigma) - u_a - phi(t). Assumptions:
+|phi| &lt;= Phi with phi_min &lt;= Phi &lt;= phi_max (phi lumps external disturbance, model errors, observer and
+Oustaloup residuals). d phi/dt is bounded: in the sampled loop phi moves by at most Ts sup|d phi/dt| per sample, and
+phi_hat can follow a moving bound only as fast as it adapts. u is not clamped (the adaptation is frozen when it is).
+The argument is in continuous time (delta = delta_a).</p>
+<ol>
+<li>Projection: phi_hat stays in [phi_min, phi_max] for any input, so |u_a| &lt;= phi_max.</li>
+<li>Never worse than FOSMC: outside the layer d|sigma|/dt &lt;= -|u2(sigma)| + Phi - phi_min. This gives the paper's
+region (eqs. 36-39) with Phi - phi_min in place of Phi, whatever the adaptation does, and also under noise.</li>
+<li>With sigma_D = sigma - delta sat(sigma/delta) and V = sigma_D^2/2 + (Phi - phi_hat)^2/(2 gamma), outside the
+layer dV/dt &lt;= -|sigma_D| u2(delta) + leak (Phi - phi_min)^2/(4 gamma). The projection only removes terms that
+would increase V. Inside the layer sigma_D = 0 and phi_hat decreases, so V &lt;= max(V on entry,
+(Phi - phi_min)^2/(2 gamma)). With leak = 0, V(t) &lt;= max(V(0), (Phi - phi_min)^2/(2 gamma)): V, sigma and phi_hat
+are bounded (a leak adds a term of order leak/gamma). Once sigma has been in the layer with phi_hat &lt;= Phi,
+|sigma| &lt;= delta + (Phi - phi_min)/sqrt(gamma) from then on. e is bounded because the surface has a stable
+inverse (e = s^(1-r) sigma/(s^(1-r) + lambda)).</li>
+<li>Only ultimately bounded: for a constant phi = +-Phi the equilibrium is |sigma*| = delta + leak (phi_hat* -
+phi_min)/gamma with phi_hat* = Phi - u2(sigma*). phi_hat estimates the part of the bound the two-power law leaves.
+At Phi = 500 um/s with the defaults, |sigma*| is 0.34 um and phi_hat* = 343 um/s, against FOSMC's 0.80 um
+(u2(sigma*) = Phi, eq. 36).</li>
+<li>The projection alone bounds phi_hat and caps the control a faulty sigma can claim at phi_max. The leakage bounds
+it even without projection and forgets at rate leak, at the cost of the bias leak (phi_hat - phi_min)/gamma on
+|sigma*|. The (|sigma| - delta) drive already forgets inside the layer, and above phi_hat = kappa delta_a/Ts the
+layer's own share acts as a leak of rate gamma Ts/kappa. So the default leak is 0.</li>
+<li>Noise and the dead zone: the law sees sigma_m = sigma + nu, with nu the sensor noise through the surface filter
+(RMS s_n = noise x ||1 + lambda D^(r-1)||_2 = 6.6 nm for 4 nm). With no disturbance E|sigma_m| = 0.8 s_n &lt;
+delta_a, so the mean drive at phi_min is negative and the projection holds phi_hat there. A sample above delta_a
+lifts it by gamma Ts (|sigma_m| - delta_a) for that sample only. A noise level above delta_a lifts phi_hat to at most
+about kappa E|sigma_m|/Ts, because the layer grows with it.</li>
+</ol>
+<h3>Defaults (nominal stage, Table 1 gains, Ts = 1e-4 s, 4 nm RMS sensor noise)</h3>
+<ul>
+<li>gamma = 6.4e4 1/s^2: K^2/4 with K = k1 delta1^(eps1-1) + k2 delta2^(eps2-1) = 507 1/s, the two-power law's slope
+in its boundary layers. The linearised (sigma, phi_hat) loop s^2 + K s + gamma is then critically damped, and phi_hat
+settles in about 20 ms.</li>
+<li>delta_a = 0.02 um: 3 s_n (above). 0.27 % of the samples exceed it, each lifting phi_hat by under 0.13 um/s.</li>
+<li>leak = 0 1/s (item 5). phi_min = phi_hat0 = 0: AFOSMC starts as FOSMC (with gamma = 0 it is FOSMC, bit for
+bit).</li>
+<li>phi_max = 6000 um/s: the lumped disturbance of a 10 % error of a1 at full output, 0.1 x 6140 x 10 = 6140 um/s,
+rounded down. u_a then claims at most 1 V.</li>
+<li>kappa = 0.1: half of 0.2, the largest value that adds no ringing on the paper suite's stage with 500 g (above).
+A stage without a structural mode near 1 kHz may use up to 1/4.</li>
+</ul>
+<p>phi_hat is part of the FMU state (get/set/serialize FMU state, fmi2Reset restores phi_hat0).</p>
 "#;
 
 pub const INFO: ModelInfo = ModelInfo {
     model_name: "StageController",
     model_identifier: "StageController",
     guid: "{3f9d1c27-8a4e-4b6f-a2d5-7e0c9b1f6a38}",
-    description: "Tracking controller for a piezo nanopositioning stage: PID, SMC or fractional-order SMC (Xu et al.)",
+    description: "Tracking controller for a piezo nanopositioning stage: PID, SMC, fractional-order SMC (Xu et al.) or adaptive FOSMC",
     version: env!("CARGO_PKG_VERSION"),
     units: &[
         units::V,
@@ -189,6 +291,7 @@ pub const INFO: ModelInfo = ModelInfo {
         Unit::new("1/V6", -6, -12, 18, 6, 1.0),
         Unit::new("1/V7", -7, -14, 21, 7, 1.0),
         Unit::new("1", 0, 0, 0, 0, 1.0),
+        Unit::new("1/s2", 0, 0, -2, 0, 1.0),
     ],
     enumerations: ENUMS,
     log_categories: &[],
@@ -203,13 +306,15 @@ pub struct StageController {
     inp: ControllerInputs,
     ctl: Option<Controller>,
     out: ControllerOutputs,
+    /// output phi_hat (the controller's estimate after the last step)
+    phi_hat: f64,
 }
 
 impl StageController {
     fmi_export::real_fields! { s;
         vr::X_REF => s.inp.x_ref, vr::DX_REF => s.inp.dx_ref, vr::X_MEAS => s.inp.x_meas,
         vr::U => s.out.u, vr::E => s.out.e, vr::SIGMA => s.out.sigma, vr::H_HAT => s.out.h_hat,
-        vr::U1 => s.out.u1, vr::U2 => s.out.u2,
+        vr::U1 => s.out.u1, vr::U2 => s.out.u2, vr::PHI_HAT => s.phi_hat,
         vr::U_MIN => s.cfg.u_min, vr::U_MAX => s.cfg.u_max,
         vr::KP => s.cfg.kp, vr::KI => s.cfg.ki, vr::KD => s.cfg.kd,
         vr::SMC_LAMBDA => s.cfg.smc_lambda, vr::SMC_ETA => s.cfg.smc_eta,
@@ -222,6 +327,9 @@ impl StageController {
         vr::G0 => s.cfg.model.g[0], vr::G0 + 1 => s.cfg.model.g[1], vr::G0 + 2 => s.cfg.model.g[2], vr::G0 + 3 => s.cfg.model.g[3],
         vr::G0 + 4 => s.cfg.model.g[4], vr::G0 + 5 => s.cfg.model.g[5], vr::G0 + 6 => s.cfg.model.g[6], vr::G0 + 7 => s.cfg.model.g[7],
         vr::U_INIT => s.cfg.u_init, vr::H_INIT => s.cfg.h_init,
+        vr::GAMMA => s.cfg.adaptive.gamma, vr::DELTA_A => s.cfg.adaptive.delta_a, vr::LEAK => s.cfg.adaptive.leak,
+        vr::PHI_MIN => s.cfg.adaptive.phi_min, vr::PHI_MAX => s.cfg.adaptive.phi_max, vr::PHI_HAT0 => s.cfg.adaptive.phi_hat0,
+        vr::KAPPA => s.cfg.adaptive.kappa,
     }
 
     /// The configuration the controller is built from at initialisation.
@@ -238,6 +346,16 @@ impl StageController {
             ..Default::default()
         }
     }
+
+    /// phi_hat before initialisation: phi_hat0 for AFOSMC (what `Controller::phi_hat` gives after a
+    /// reset), else 0.
+    fn initial_phi_hat(&self) -> f64 {
+        if self.cfg.algorithm == Algorithm::Afosmc {
+            self.cfg.adaptive.phi_hat0
+        } else {
+            0.0
+        }
+    }
 }
 
 impl Model for StageController {
@@ -245,6 +363,7 @@ impl Model for StageController {
     fmi_export::plain_reals! { StageController;
         vr::X_REF => inp.x_ref, vr::DX_REF => inp.dx_ref, vr::X_MEAS => inp.x_meas,
         vr::U => out.u, vr::E => out.e, vr::SIGMA => out.sigma, vr::H_HAT => out.h_hat, vr::U1 => out.u1, vr::U2 => out.u2,
+        vr::PHI_HAT => phi_hat,
     }
 
     fn instantiate(_resources: Option<&Path>) -> ModelResult<Self> {
@@ -253,10 +372,12 @@ impl Model for StageController {
             inp: ControllerInputs::default(),
             ctl: None,
             out: ControllerOutputs::default(),
+            phi_hat: 0.0,
         };
         // Start values come from the table: the one source of truth.
         fmi_export::apply_table_starts(&mut m)?;
         m.out = m.initial_outputs();
+        m.phi_hat = m.initial_phi_hat();
         Ok(m)
     }
 
@@ -269,6 +390,7 @@ impl Model for StageController {
         *slot = value;
         if self.ctl.is_none() {
             self.out = self.initial_outputs();
+            self.phi_hat = self.initial_phi_hat();
         }
         Ok(())
     }
@@ -286,7 +408,12 @@ impl Model for StageController {
 
     fn set_integer(&mut self, r: u32, v: i32) -> ModelResult {
         match r {
-            vr::ALGORITHM => self.cfg.algorithm = Algorithm::try_from(v)?,
+            vr::ALGORITHM => {
+                self.cfg.algorithm = Algorithm::try_from(v)?;
+                if self.ctl.is_none() {
+                    self.phi_hat = self.initial_phi_hat();
+                }
+            }
             vr::PID_FORM => self.cfg.pid_form = PidForm::try_from(v)?,
             vr::N if (1..=20).contains(&v) => self.cfg.oustaloup_n = v as usize,
             vr::N => return Err(ModelError::error(format!("N = {v} outside 1..=20"))),
@@ -302,6 +429,7 @@ impl Model for StageController {
         let ctl = Controller::new(self.config(), INFO.default_experiment.2)
             .map_err(|e| ModelError::error(format!("invalid parameters: {e}")))?;
         self.out = ctl.last_outputs();
+        self.phi_hat = ctl.phi_hat();
         self.ctl = Some(ctl);
         Ok(())
     }
@@ -312,6 +440,7 @@ impl Model for StageController {
             ctl.set_sample_time(h).map_err(ModelError::error)?;
         }
         self.out = ctl.step(&self.inp);
+        self.phi_hat = ctl.phi_hat();
         Ok(())
     }
 }
@@ -333,7 +462,7 @@ mod tests {
     #[test]
     fn plain_reals_are_plain() {
         assert_eq!(fmi_export::check_plain_reals::<StageController>(1e-4), Vec::<String>::new());
-        assert_eq!(StageController::PLAIN_REALS.len(), 9);
+        assert_eq!(StageController::PLAIN_REALS.len(), 10);
     }
 
     #[test]
@@ -349,7 +478,7 @@ mod tests {
 
     #[test]
     fn steps_match_the_control_law() {
-        for alg in [1, 2, 3] {
+        for alg in [1, 2, 3, 4] {
             let mut m = StageController::instantiate(None).unwrap();
             m.set_integer(vr::ALGORITHM, alg).unwrap();
             m.initialize(0.0).unwrap();
@@ -366,8 +495,96 @@ mod tests {
                 m.do_step(k as f64 * 1e-4, 1e-4).unwrap();
                 let o = c.step(&inp);
                 assert_eq!(m.get_real(vr::U).to_bits(), o.u.to_bits(), "algorithm {alg} step {k}");
+                assert_eq!(m.get_real(vr::PHI_HAT).to_bits(), c.phi_hat().to_bits(), "algorithm {alg} step {k}");
             }
+            // the constant 1 µm error adapts AFOSMC's estimate (and only AFOSMC's)
+            assert_eq!(m.get_real(vr::PHI_HAT) > 0.0, alg == 4, "algorithm {alg}");
         }
+    }
+
+    /// AFOSMC instance stepped with a reference it cannot hold exactly (a constant 0.5 µm error at
+    /// 50 Hz): phi_hat adapts throughout.
+    fn afosmc_step(m: &mut StageController, k: usize) {
+        let t = k as f64 * 1e-4;
+        let w = 2.0 * std::f64::consts::PI * 50.0;
+        m.set_real(vr::X_REF, 18.0 - 18.0 * (w * t).cos()).unwrap();
+        m.set_real(vr::DX_REF, 18.0 * w * (w * t).sin()).unwrap();
+        m.set_real(vr::X_MEAS, 17.5 - 18.0 * (w * t - 0.05).cos()).unwrap();
+        m.do_step(t, 1e-4).unwrap();
+    }
+
+    fn outputs(m: &StageController) -> Vec<u64> {
+        [vr::U, vr::E, vr::SIGMA, vr::H_HAT, vr::U1, vr::U2, vr::PHI_HAT]
+            .iter()
+            .map(|&r| m.get_real(r).to_bits())
+            .collect()
+    }
+
+    #[test]
+    fn afosmc_state_round_trip_and_reset() {
+        let mut m = StageController::instantiate(None).unwrap();
+        m.set_integer(vr::ALGORITHM, 4).unwrap();
+        m.set_real(vr::PHI_HAT0, 12.5).unwrap();
+        assert_eq!(m.get_real(vr::PHI_HAT), 12.5, "before initialisation phi_hat is phi_hat0");
+        m.initialize(0.0).unwrap();
+        assert_eq!(m.get_real(vr::PHI_HAT), 12.5);
+        let pristine = m.clone();
+        for k in 0..400 {
+            afosmc_step(&mut m, k);
+        }
+        let mid = m.get_real(vr::PHI_HAT);
+        assert!(mid > 12.5 && mid < 6000.0, "mid-adaptation: {mid}");
+        // fmi2SerializeFMUstate is serde_json of the model (fmi-export/src/abi.rs); fmi2GetFMUstate a clone
+        let bytes = serde_json::to_vec(&m).unwrap();
+        let mut back: StageController = serde_json::from_slice(&bytes).unwrap();
+        let mut copy = m.clone();
+        assert_eq!(outputs(&back), outputs(&m));
+        for k in 400..800 {
+            afosmc_step(&mut m, k);
+            afosmc_step(&mut back, k);
+            afosmc_step(&mut copy, k);
+            assert_eq!(outputs(&back), outputs(&m), "serialized state, step {k}");
+            assert_eq!(outputs(&copy), outputs(&m), "cloned state, step {k}");
+        }
+        assert_ne!(m.get_real(vr::PHI_HAT), mid, "the continuation adapted");
+        // fmi2Reset restores the instance as instantiated (abi::reset): stepping again repeats the run
+        let mut again = pristine.clone();
+        let mut first = pristine;
+        for k in 0..50 {
+            afosmc_step(&mut first, k);
+            afosmc_step(&mut again, k);
+            assert_eq!(outputs(&first), outputs(&again));
+        }
+    }
+
+    #[test]
+    fn afosmc_parameters_are_validated_by_name() {
+        for (r, v, name) in [
+            (vr::GAMMA, -1.0, "gamma"),
+            (vr::DELTA_A, -0.1, "delta_a"),
+            (vr::LEAK, -2.0, "leak"),
+            (vr::PHI_MIN, -5.0, "phi_min"),
+            (vr::PHI_MAX, 100.0, "phi_hat0"), // phi_hat0 = 200 > phi_max
+            (vr::PHI_HAT0, 7000.0, "phi_hat0"),
+            (vr::KAPPA, 0.0, "kappa"),
+            (vr::KAPPA, 2.0, "kappa"),
+        ] {
+            let mut m = StageController::instantiate(None).unwrap();
+            m.set_integer(vr::ALGORITHM, 4).unwrap();
+            if r == vr::PHI_MAX {
+                m.set_real(vr::PHI_HAT0, 200.0).unwrap();
+            }
+            m.set_real(r, v).unwrap();
+            let e = m.initialize(0.0).unwrap_err();
+            assert!(e.message.contains(name), "{name}: {}", e.message);
+        }
+        // phi_hat is 0 for the other algorithms, whatever phi_hat0
+        let mut m = StageController::instantiate(None).unwrap();
+        m.set_real(vr::PHI_HAT0, 50.0).unwrap();
+        assert_eq!(m.get_real(vr::PHI_HAT), 0.0);
+        m.initialize(0.0).unwrap();
+        afosmc_step(&mut m, 0);
+        assert_eq!(m.get_real(vr::PHI_HAT), 0.0);
     }
 
     #[test]
