@@ -315,8 +315,8 @@ mod tests {
     #[test]
     fn create_open_share_and_remove() {
         let p = Shm::unique_path();
-        let a = Shm::create(&p).unwrap();
-        let b = Shm::open(&p).unwrap();
+        let a = Shm::<Mailbox>::create(&p).unwrap();
+        let b = Shm::<Mailbox>::open(&p).unwrap();
         assert!(b.mb().read_sample().is_none());
         a.mb().publish_sample(7, 1234, ST_OK);
         assert_eq!(b.mb().read_sample(), Some((7, 1234, ST_OK)));
@@ -330,9 +330,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("x");
         std::fs::write(&p, vec![0u8; SIZE]).unwrap();
-        let e = Shm::open(&p).err().unwrap().to_string();
+        let e = Shm::<Mailbox>::open(&p).err().unwrap().to_string();
         assert!(e.contains("not a harness DAQ mailbox"), "{e}");
-        let e = Shm::open(&dir.path().join("missing")).err().unwrap().to_string();
+        let e = Shm::<Mailbox>::open(&dir.path().join("missing")).err().unwrap().to_string();
         assert!(e.contains("is the emulator running"), "{e}");
     }
 }
