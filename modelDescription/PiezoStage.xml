@@ -153,7 +153,7 @@
       <Real unit="1" min="0.0" start="0.3"/>
     </ScalarVariable>
     <!-- index 30 -->
-    <ScalarVariable name="m_load" valueReference="53" description="Payload on the stage" causality="parameter" variability="fixed">
+    <ScalarVariable name="m_load" valueReference="53" description="Payload on the stage (tunable: a change mid-run applies from the next step)" causality="parameter" variability="tunable">
       <Real unit="kg" min="0.0" start="0.0"/>
     </ScalarVariable>
     <!-- index 31 -->

@@ -101,7 +101,11 @@ pub const VARIABLES: &[Variable] = &[
         .describe("Enable the flexure mode (unity DC gain second-order)"),
     coeff!("f_n", vr::F_N, 1500.0, "Hz", "Unloaded natural frequency; loaded: f_n / sqrt(1 + m_load/m_eff)").min(1e-3),
     coeff!("zeta", vr::ZETA, 0.3, "1", "Damping ratio of the flexure mode").min(0.0),
-    coeff!("m_load", vr::M_LOAD, 0.0, "kg", "Payload on the stage").min(0.0),
+    // Tunable: a weight put on mid-run (a payload step) takes effect from the next step.
+    Variable::parameter("m_load", vr::M_LOAD, 0.0)
+        .unit("kg")
+        .describe("Payload on the stage (tunable: a change mid-run applies from the next step)")
+        .min(0.0),
     coeff!("m_eff", vr::M_EFF, 0.5, "kg", "Effective moving mass of the unloaded stage").min(1e-9),
     coeff!("amp_gain", vr::AMP_GAIN, 15.0, "1", "Amplifier gain (stage V per DAC V)"),
     Variable::fixed("amp_saturation", vr::AMP_SATURATION, VarType::Boolean, 0.0)
@@ -263,6 +267,9 @@ impl Model for PiezoStage {
     }
 
     fn set_real(&mut self, r: u32, value: f64) -> ModelResult {
+        if let (vr::M_LOAD, Some(p)) = (r, self.plant.as_mut()) {
+            p.set_payload(value).map_err(ModelError::error)?;
+        }
         let slot = self.real_mut(r).ok_or_else(|| ModelError::error(format!("no Real variable {r}")))?;
         *slot = value;
         if self.plant.is_none() {
@@ -366,6 +373,31 @@ mod tests {
             let o = p.step(u, 0.0, 1e-4);
             assert_eq!(m.get_real(vr::X).to_bits(), o.x.to_bits());
         }
+    }
+
+    #[test]
+    fn a_payload_step_mid_run_is_the_plant_models_set_payload() {
+        let mut m = PiezoStage::instantiate(None).unwrap();
+        m.set_boolean(vr::FLEXURE, true).unwrap();
+        m.initialize(0.0).unwrap();
+        let mut cfg = PlantConfig::default();
+        cfg.flexure.enabled = true;
+        let mut p = Plant::new(cfg).unwrap();
+        for k in 0..400 {
+            if k == 200 {
+                m.set_real(vr::M_LOAD, 0.5).unwrap();
+                p.set_payload(0.5).unwrap();
+            }
+            let u = 4.0 + 3.0 * (k as f64 * 0.05).sin();
+            m.set_real(vr::U, u).unwrap();
+            m.do_step(k as f64 * 1e-4, 1e-4).unwrap();
+            let o = p.step(u, 0.0, 1e-4);
+            assert_eq!(m.get_real(vr::X).to_bits(), o.x.to_bits(), "step {k}");
+        }
+        assert_eq!(m.get_real(vr::M_LOAD), 0.5);
+        // A negative payload mid-run is refused and changes nothing.
+        assert!(m.set_real(vr::M_LOAD, -0.1).unwrap_err().message.contains("m_load"));
+        assert_eq!(m.get_real(vr::M_LOAD), 0.5);
     }
 
     #[test]

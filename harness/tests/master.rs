@@ -181,7 +181,7 @@ fn configuration_errors_are_clear() {
     let m = err(two(vec![Connection::new("a", "count", "b", "u")]));
     assert!(m.contains("cannot connect a Integer to a Real"), "{m}");
     let m = err(two(vec![Connection::new("a", "y", "b", "k")]));
-    assert!(m.contains("not an input"), "{m}");
+    assert!(m.contains("neither an input nor a tunable parameter"), "{m}");
     let m = err(two(vec![Connection::new("a", "y", "c", "u")]));
     assert!(m.contains("no component named 'c'"), "{m}");
     let m = err(two(vec![Connection::new("a", "yy", "b", "u")]));

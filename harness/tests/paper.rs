@@ -34,7 +34,8 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     let a = run_suite(&serial, None).unwrap();
     let b = run_paper(&parallel).unwrap();
     assert_eq!((a.threads, b.threads), (1, 2));
-    assert_eq!(a.runs.len(), 9 + 2 + 18);
+    // Table 2: 4 controllers x 3 sines; triangle: 3; payloads: 2 x 3 x 6; disturbances: 2 + 2 + 1.
+    assert_eq!(a.runs.len(), 12 + 3 + 36 + 5);
     assert!(!a.partial() && !b.partial());
     for (x, y) in a.runs.iter().zip(&b.runs) {
         assert_eq!(x.spec.id, y.spec.id);
@@ -56,7 +57,7 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
 
     let (head, rows) = csv(&std::fs::read_to_string(out.join("table2.csv")).unwrap());
     assert_eq!(head, "controller,frequency_hz,rms_um,max_pct,ma_um");
-    assert_eq!(rows.len(), 9);
+    assert_eq!(rows.len(), 12);
     for r in &rows {
         assert!(CONTROLLERS.contains(&r[0].as_str()), "{r:?}");
         assert!(FREQUENCIES.contains(&r[1].parse::<f64>().unwrap()));
@@ -67,22 +68,48 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     }
     let (head, rows) = csv(&std::fs::read_to_string(out.join("triangle.csv")).unwrap());
     assert_eq!(head, "controller,rms_um,max_pct,ma_um,sigma_bound_um");
-    assert_eq!(rows.iter().map(|r| r[0].as_str()).collect::<Vec<_>>(), ["SMC", "FOSMC"]);
+    assert_eq!(rows.iter().map(|r| r[0].as_str()).collect::<Vec<_>>(), ["SMC", "FOSMC", "AFOSMC"]);
     let (head, rows) = csv(&std::fs::read_to_string(out.join("loads.csv")).unwrap());
     assert_eq!(head, "controller,frequency_hz,payload_g,f_n_hz,rms_um,max_pct,ma_um");
-    assert_eq!(rows.len(), 18);
+    assert_eq!(rows.len(), 36);
     // The flexure mode falls with the payload: f_n / sqrt(1 + m / 0.5 kg).
     let fnz: Vec<f64> = rows[..6].iter().map(|r| r[3].parse().unwrap()).collect();
     assert!(fnz.windows(2).all(|w| w[1] < w[0]) && (fnz[5] - 1500.0 / 2f64.sqrt()).abs() < 0.1, "{fnz:?}");
     for x in &b.runs {
         let rec = Recording::read_csv(out.join("traces").join(format!("{}.csv", x.spec.id))).unwrap();
         assert_eq!(&rec, x.output.recording().unwrap(), "{}: the file holds the run's rows, bit for bit", x.spec.id);
-        assert_eq!(
-            rec.columns().iter().map(|c| c.name.as_str()).collect::<Vec<_>>(),
-            ["x_ref", "x_meas", "u", "e", "sigma"]
-        );
+        let names: Vec<&str> = rec.columns().iter().map(|c| c.name.as_str()).collect();
+        let mut want = vec!["x_ref", "x_meas", "u", "e", "sigma"];
+        match x.spec.group {
+            Group::PhiStep => want.extend(["phi_hat", "plant.phi"]),
+            Group::PayloadStep => want.extend(["phi_hat", "plant.m_load"]),
+            Group::Noise => want.push("phi_hat"),
+            _ if x.spec.controller == "AFOSMC" => want.push("phi_hat"),
+            _ => {}
+        }
+        assert_eq!(names, want, "{}", x.spec.id);
     }
-    for f in ["fig7_sine_1hz", "fig8_sine_50hz", "fig9_sine_100hz", "fig10_rms_max", "fig11_triangle", "fig12_loads"] {
+    // The disturbance table: one row per run, AFOSMC rejecting the phi step better than FOSMC.
+    let (head, rows) = csv(&std::fs::read_to_string(out.join("disturbance.csv")).unwrap());
+    assert_eq!(
+        head,
+        "experiment,controller,rms_before_um,rms_after_um,max_after_um,phi_hat_before_um_s,phi_hat_final_um_s,\
+         phi_hat_max_um_s,phi_hat_rise_s"
+    );
+    assert_eq!(rows.len(), 5);
+    let after = |e: &str, c: &str| -> f64 {
+        rows.iter().find(|r| r[0] == e && r[1] == c).unwrap_or_else(|| panic!("{e} {c}"))[3].parse().unwrap()
+    };
+    assert!(after("phi_step", "AFOSMC") < after("phi_step", "FOSMC"));
+    for f in [
+        "fig7_sine_1hz",
+        "fig8_sine_50hz",
+        "fig9_sine_100hz",
+        "fig10_rms_max",
+        "fig11_triangle",
+        "fig12_loads",
+        "fig13_disturbance",
+    ] {
         let svg = std::fs::read_to_string(out.join(format!("{f}.svg"))).unwrap();
         assert!(svg.starts_with("<svg") && svg.contains("</svg>"), "{f}");
     }

@@ -539,6 +539,31 @@ impl Plant {
         &self.cfg
     }
 
+    /// Change the payload mid-run (a weight put on or taken off the stage): the flexure mode's
+    /// frequency becomes f_n0 / sqrt(1 + m_load/m_eff) from the next step on. The flexure's
+    /// position and velocity carry over unchanged (the model has no momentum exchange at the
+    /// instant the mass changes, and no static weight term: payload enters only through f_n,
+    /// NOTES.md section 2). Without the flexure the payload has no effect.
+    pub fn set_payload(&mut self, m_load_kg: f64) -> Result<(), String> {
+        if !(m_load_kg.is_finite() && m_load_kg >= 0.0) {
+            return Err(format!("payload m_load must be finite and >= 0 kg, got {m_load_kg}"));
+        }
+        if m_load_kg == self.cfg.flexure.m_load_kg {
+            return Ok(());
+        }
+        self.cfg.flexure.m_load_kg = m_load_kg;
+        if let Some(i) = self.flex_idx {
+            let w = 2.0 * std::f64::consts::PI * self.cfg.flexure.f_n_hz();
+            self.lti.a[i + 1][0] = w * w;
+            self.lti.a[i + 1][i] = -w * w;
+            self.lti.a[i + 1][i + 1] = -2.0 * self.cfg.flexure.zeta * w;
+            // The discretisation caches belong to the old mode.
+            self.full.dt = 0.0;
+            self.sub.dt = 0.0;
+        }
+        Ok(())
+    }
+
     /// Eq. 7's state: x (the actuator's x before the flexure), h, and the effective input u_eff =
     /// v_amp/gain that h belongs to.
     pub fn duhem_state(&self) -> DuhemState {
@@ -712,6 +737,32 @@ mod tests {
             assert_eq!(o.h, h);
             assert_eq!(o.v_amp, 15.0 * uk);
         }
+    }
+
+    #[test]
+    fn payload_set_before_the_first_step_equals_a_plant_built_with_it() {
+        let mut cfg = PlantConfig::default();
+        cfg.flexure.enabled = true;
+        let mut loaded = cfg.clone();
+        loaded.flexure.m_load_kg = 0.3;
+        let mut a = Plant::new(cfg.clone()).unwrap();
+        let mut b = Plant::new(loaded).unwrap();
+        a.set_payload(0.3).unwrap();
+        for k in 0..2000 {
+            let u = sine_u(k, 1e-4, 50.0);
+            assert_eq!(a.step(u, 0.0, 1e-4), b.step(u, 0.0, 1e-4), "step {k}");
+        }
+        // Mid-run: the state carries over, the mode changes (the loaded one rings slower).
+        let mut c = Plant::new(cfg).unwrap();
+        for k in 0..1000 {
+            c.step(sine_u(k, 1e-4, 50.0), 0.0, 1e-4);
+        }
+        let before = c.outputs();
+        c.set_payload(0.5).unwrap();
+        assert_eq!(c.outputs(), before);
+        assert!((c.config().flexure.f_n_hz() - 1500.0 / 2f64.sqrt()).abs() < 1e-9);
+        assert!(c.set_payload(-1.0).unwrap_err().contains("m_load"));
+        assert!(c.set_payload(f64::NAN).is_err());
     }
 
     #[test]

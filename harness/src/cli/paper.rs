@@ -63,8 +63,8 @@ pub fn run(args: Args) -> Result<()> {
         for f in FREQUENCIES {
             if let Some(x) = r.find(Group::Table2, c, Some(f), 0.0) {
                 let m = &x.summary().metrics;
-                let (pr, pm) = paper_table2(c, f).unwrap_or((f64::NAN, f64::NAN));
-                println!("  {c:5} {f:5} Hz: {:8.4} / {:6.2}   paper {pr:.4} / {pm:.2}", m.rms_um, m.max_pct);
+                let paper = paper_table2(c, f).map_or("-".to_string(), |(pr, pm)| format!("{pr:.4} / {pm:.2}"));
+                println!("  {c:6} {f:5} Hz: {:8.4} / {:6.2}   paper {paper}", m.rms_um, m.max_pct);
             }
         }
     }

@@ -184,6 +184,13 @@ fn cfg(msg: String) -> CoreError {
     CoreError::Config(msg)
 }
 
+/// A tunable parameter: it may change between steps (FMI 2.0 section 2.2.7), so it can be driven
+/// and recorded like an input.
+fn is_tunable(p: &Port) -> bool {
+    p.causality == Causality::Parameter
+        && p.var.as_ref().is_some_and(|v| v.variability == crate::fmu::Variability::Tunable)
+}
+
 fn ports_of(unit: &Unit) -> Vec<Port> {
     match unit {
         Unit::Fmu { fmu, .. } => fmu
@@ -312,8 +319,12 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
         if !matches!(pa.causality, Causality::Output) {
             return Err(cfg(format!("{label}: the source is not an output (causality {:?})", pa.causality)));
         }
-        if pb.causality != Causality::Input {
-            return Err(cfg(format!("{label}: the target is not an input (causality {:?})", pb.causality)));
+        // A tunable parameter may be driven too (FMI 2.0 lets it change between steps: a payload step).
+        if pb.causality != Causality::Input && !is_tunable(&pb) {
+            return Err(cfg(format!(
+                "{label}: the target is neither an input nor a tunable parameter (causality {:?})",
+                pb.causality
+            )));
         }
         if c.delay > 0 && bb != Some(Buf::Real) {
             return Err(cfg(format!("{label}: only Real connections can be delayed")));
@@ -398,9 +409,9 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
                 if p.ty == VarType::String {
                     return Err(cfg(format!("cannot record String variable {cn}.{vn}")));
                 }
-                if !matches!(p.causality, Causality::Input | Causality::Output) {
+                if !(matches!(p.causality, Causality::Input | Causality::Output) || is_tunable(&p)) {
                     return Err(cfg(format!(
-                        "{cn}.{vn} is a {:?}, not an input or output: only inputs and outputs change during a run",
+                        "{cn}.{vn} is a {:?}, not an input, output or tunable parameter: only those change during a run",
                         p.causality
                     )));
                 }

@@ -77,6 +77,7 @@ impl NativeModel for ModelController {
             NativePort::output("h_hat"),
             NativePort::output("u1"),
             NativePort::output("u2"),
+            NativePort::output("phi_hat"),
         ]
     }
     fn initialize(&mut self, _t0: f64) -> Result<(), String> {
@@ -97,20 +98,23 @@ impl NativeModel for ModelController {
     #[inline]
     fn outputs(&self, out: &mut [f64]) {
         let o = &self.out;
-        out[..6].copy_from_slice(&[o.u, o.e, o.sigma, o.h_hat, o.u1, o.u2]);
+        out[..7].copy_from_slice(&[o.u, o.e, o.sigma, o.h_hat, o.u1, o.u2, self.ctl.phi_hat()]);
     }
 }
 
-/// The PiezoStage model without the FMI layer (inputs u, phi; outputs x, h, v_amp, x_true).
+/// The PiezoStage model without the FMI layer (inputs u, phi and m_load, the FMU's tunable
+/// payload; outputs x, h, v_amp, x_true).
 pub struct ModelPlant {
     pub plant: Plant,
     u: f64,
     phi: f64,
+    m_load: f64,
 }
 
 impl ModelPlant {
     pub fn new(plant: Plant) -> Self {
-        ModelPlant { plant, u: 0.0, phi: 0.0 }
+        let m_load = plant.config().flexure.m_load_kg;
+        ModelPlant { plant, u: 0.0, phi: 0.0, m_load }
     }
 }
 
@@ -122,6 +126,7 @@ impl NativeModel for ModelPlant {
         vec![
             NativePort::input("u", 0.0),
             NativePort::input("phi", 0.0),
+            NativePort::input("m_load", self.m_load),
             NativePort::output("x"),
             NativePort::output("h"),
             NativePort::output("v_amp"),
@@ -129,15 +134,18 @@ impl NativeModel for ModelPlant {
         ]
     }
     fn initialize(&mut self, _t0: f64) -> Result<(), String> {
-        Ok(())
+        self.plant.set_payload(self.m_load)
     }
     #[inline]
     fn set_inputs(&mut self, v: &[f64]) {
         self.u = v[0];
         self.phi = v[1];
+        self.m_load = v[2];
     }
     #[inline]
     fn do_step(&mut self, _t: f64, h: f64) -> Result<(), String> {
+        // As the FMU's fmi2SetReal of m_load does: from this step on.
+        self.plant.set_payload(self.m_load)?;
         self.plant.try_step(self.u, self.phi, h).map(|_| ())
     }
     #[inline]
@@ -178,5 +186,47 @@ impl<F: Fn(f64) -> f64> NativeModel for Signal<F> {
     }
     fn outputs(&self, out: &mut [f64]) {
         out[0] = self.u;
+    }
+}
+
+/// Inputs driven over time (`[plant.inputs]` of a scenario): one output per signal, named by
+/// its target (`plant.phi`), whose value at t is the signal's value at t, as the reference's is,
+/// so the target gets the value at t_k over the step from t_k under either scheme.
+pub struct Schedule {
+    signals: Vec<(String, Trajectory)>,
+    out: Vec<f64>,
+}
+
+impl Schedule {
+    pub fn new(signals: Vec<(String, Trajectory)>) -> Self {
+        let out = vec![0.0; signals.len()];
+        Schedule { signals, out }
+    }
+    fn eval(&mut self, t: f64) {
+        for (o, (_, s)) in self.out.iter_mut().zip(&self.signals) {
+            *o = s.eval(t).0;
+        }
+    }
+}
+
+impl NativeModel for Schedule {
+    fn describe(&self) -> String {
+        let names: Vec<&str> = self.signals.iter().map(|(n, _)| n.as_str()).collect();
+        format!("driven inputs {}", names.join(", "))
+    }
+    fn ports(&self) -> Vec<NativePort> {
+        self.signals.iter().map(|(n, _)| NativePort::output_named(n.clone())).collect()
+    }
+    fn initialize(&mut self, t0: f64) -> Result<(), String> {
+        self.eval(t0);
+        Ok(())
+    }
+    fn set_inputs(&mut self, _values: &[f64]) {}
+    fn do_step(&mut self, t: f64, h: f64) -> Result<(), String> {
+        self.eval(t + h);
+        Ok(())
+    }
+    fn outputs(&self, out: &mut [f64]) {
+        out[..self.out.len()].copy_from_slice(&self.out);
     }
 }

@@ -8,7 +8,7 @@ use crate::fmu::{FmuError, Instance, Status, Value, Variable};
 /// A port of a native model (Real).
 #[derive(Debug, Clone, PartialEq)]
 pub struct NativePort {
-    pub name: &'static str,
+    pub name: std::borrow::Cow<'static, str>,
     pub input: bool,
     /// The input's value until something is connected (inputs only).
     pub start: f64,
@@ -16,10 +16,14 @@ pub struct NativePort {
 
 impl NativePort {
     pub const fn input(name: &'static str, start: f64) -> Self {
-        NativePort { name, input: true, start }
+        NativePort { name: std::borrow::Cow::Borrowed(name), input: true, start }
     }
     pub const fn output(name: &'static str) -> Self {
-        NativePort { name, input: false, start: 0.0 }
+        NativePort { name: std::borrow::Cow::Borrowed(name), input: false, start: 0.0 }
+    }
+    /// An output whose name is made at run time (a driven input's source, `plant.phi`).
+    pub fn output_named(name: String) -> Self {
+        NativePort { name: std::borrow::Cow::Owned(name), input: false, start: 0.0 }
     }
 }
 

@@ -5,11 +5,11 @@ use std::path::Path;
 use anyhow::{anyhow, bail, Context, Result};
 use piezo_models::trajectory::Trajectory;
 
-use super::scenario::{ReferenceSpec, Scenario, LOOP_COLUMNS};
-use crate::cosim::native::Reference;
+use super::scenario::{input_schedules, ReferenceSpec, Scenario, INPUTS_KEY, LOOP_COLUMNS};
+use crate::cosim::native::{Reference, Schedule};
 use crate::cosim::{ClosedLoopSpec, Component, Connection, Experiment, MetricSpec, RunSpec, Scheme, System, TimeGrid};
 use crate::endpoint::PlantEndpoint;
-use crate::fmu::{Causality, Fmu, LoadOptions, Value, VarType};
+use crate::fmu::{Causality, Fmu, LoadOptions, Value, VarType, Variability};
 use crate::hil::{HilConfig, PlantArgs, PlantKind};
 use crate::record::{Columns, RecordSpec};
 
@@ -160,7 +160,12 @@ pub enum Part {
     },
     /// The native reference generator ([`Reference`]).
     Reference(Trajectory),
+    /// Driven inputs (`[plant.inputs]`, [`Schedule`]): outputs named `component.input`.
+    Inputs(Vec<(String, Trajectory)>),
 }
+
+/// The component that drives `[plant.inputs]` and `[controller.inputs]`.
+pub const SCHEDULE: &str = "schedule";
 
 /// A scenario with its FMUs loaded and everything checked: ready to run (more than once).
 #[derive(Clone)]
@@ -186,6 +191,12 @@ pub struct Prepared {
     pub hil: HilConfig,
 }
 
+/// `component.variable` split at the first dot.
+fn split_column(c: &str) -> (String, String) {
+    let (a, b) = c.split_once('.').expect("component.variable");
+    (a.to_string(), b.to_string())
+}
+
 /// The columns a loop alias stands for (see the scenario schema).
 fn alias(name: &str, reference: &str) -> Option<(String, String)> {
     let (c, v) = match name {
@@ -193,7 +204,7 @@ fn alias(name: &str, reference: &str) -> Option<(String, String)> {
         "x_meas" => ("plant", "x"),
         "u_ctrl" => ("controller", "u"),
         "u" => ("plant", "u"),
-        "e" | "sigma" | "h_hat" | "u1" | "u2" => ("controller", name),
+        "e" | "sigma" | "h_hat" | "u1" | "u2" | "phi_hat" => ("controller", name),
         _ => return None,
     };
     Some((c.to_string(), v.to_string()))
@@ -204,7 +215,7 @@ impl Prepared {
     pub fn fmu(&self, component: &str) -> Option<&Fmu> {
         self.parts.iter().find(|(n, _)| n == component).and_then(|(_, p)| match p {
             Part::Fmu { fmu, .. } => Some(fmu),
-            Part::Reference(_) => None,
+            _ => None,
         })
     }
 
@@ -222,7 +233,7 @@ impl Prepared {
             .find(|(n, _)| n == component)
             .map(|(_, p)| match p {
                 Part::Fmu { params, .. } => params.as_slice(),
-                Part::Reference(_) => &[],
+                _ => &[],
             })
             .unwrap_or(&[])
     }
@@ -252,6 +263,7 @@ impl Prepared {
                 match part {
                     Part::Fmu { fmu, params } => Component::fmu(name, fmu.clone(), params.clone()),
                     Part::Reference(t) => Component::native(name, Box::new(Reference::new(t.clone()))),
+                    Part::Inputs(sig) => Component::native(name, Box::new(Schedule::new(sig.clone()))),
                 }
             })
             .collect();
@@ -432,11 +444,48 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         set(&mut parts, "plant", "m_load", v);
     }
     for (table, fmu, tab) in [("plant", &plant_fmu, &s.plant), ("controller", &controller_fmu, &s.controller)] {
-        for (n, v) in tab {
+        for (n, v) in tab.iter().filter(|(n, _)| *n != INPUTS_KEY) {
             let val =
                 parameter_value(fmu, table, n, v).with_context(|| ctx(&format!("in {}", fmu.path().display())))?;
             set(&mut parts, table, n, val);
         }
+    }
+
+    // Driven inputs: one schedule component feeding each named input (or tunable parameter).
+    let mut driven = Vec::new();
+    for (table, fmu, tab) in [("plant", &plant_fmu, &s.plant), ("controller", &controller_fmu, &s.controller)] {
+        for (n, traj) in input_schedules(tab, table).map_err(|e| anyhow!("{}", ctx(&e.to_string())))? {
+            let what = format!("[{table}.{INPUTS_KEY}] {n}");
+            let v = fmu.variable(&n).map_err(|e| anyhow!("{}", ctx(&format!("{what}: {e}"))))?;
+            let tunable = v.causality == Causality::Parameter && v.variability == Variability::Tunable;
+            if v.ty != VarType::Real || !(v.causality == Causality::Input || tunable) {
+                bail!(
+                    "{}",
+                    ctx(&format!(
+                        "{what}: `{n}` of {} is a {:?} {:?} {}; only Real inputs and tunable parameters can be driven",
+                        fmu.path().display(),
+                        v.variability,
+                        v.causality,
+                        v.ty
+                    ))
+                );
+            }
+            if let Some(c) = connections.iter().find(|c| c.to.0 == table && c.to.1 == n) {
+                bail!("{}", ctx(&format!("{what}: {table}.{n} is already driven by {}.{}", c.from.0, c.from.1)));
+            }
+            if table == "plant" && n == "m_load" && (s.payload_g != 0.0 || s.plant.contains_key("m_load")) {
+                bail!("{}", ctx(&format!("{what}: the payload is also given by payload_g or [plant] m_load: use one")));
+            }
+            let src = format!("{table}.{n}");
+            connections.push(Connection::new(SCHEDULE, &src, table, &n));
+            driven.push((src, traj));
+        }
+    }
+    if !driven.is_empty() {
+        if parts.iter().any(|(m, _)| m == SCHEDULE) {
+            bail!("{}", ctx(&format!("a component is named `{SCHEDULE}`, the name driven inputs need")));
+        }
+        parts.push((SCHEDULE.into(), Part::Inputs(driven.clone())));
     }
 
     // The reference: the scenario's (native), the SSP's trajectory FMU, or the paper's 1 Hz sine.
@@ -485,7 +534,7 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         // The SSP's trajectory FMU: its parameters tell the period.
         None => parts.iter().find(|(n, _)| *n == reference_name).and_then(|(_, p)| match p {
             Part::Fmu { params, .. } => reference_of_trajectory_params(params).and_then(|r| r.period()),
-            Part::Reference(_) => None,
+            _ => None,
         }),
     };
     let start = s.metrics.start.unwrap_or(match period {
@@ -510,8 +559,18 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
     // Recorded columns.
     let record = match &s.record {
         None if s.fmu.ssp.is_some() && s.reference.is_none() && has_reference => Columns::InputsAndOutputs,
+        // Every loop column the components have (a third-party controller may lack sigma or
+        // phi_hat), then the driven inputs.
         None => Columns::List(
-            LOOP_COLUMNS.iter().map(|c| (c.to_string(), alias(c, &reference_name).expect("alias"))).collect(),
+            LOOP_COLUMNS
+                .iter()
+                .map(|c| (c.to_string(), alias(c, &reference_name).expect("alias")))
+                .filter(|(_, (c, v))| match parts.iter().find(|(m, _)| m == c) {
+                    Some((_, Part::Fmu { fmu, .. })) => fmu.variable(v).is_ok(),
+                    _ => true,
+                })
+                .chain(driven.iter().map(|(src, _)| (src.clone(), split_column(src))))
+                .collect(),
         ),
         Some(list) if list.iter().any(|c| c == "*") => {
             if list.len() > 1 {
@@ -548,10 +607,14 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
                     _ => None,
                 }) {
                     let v = fmu.variable(&var.1).map_err(|e| anyhow!("{}", ctx(&format!("record `{n}`: {e}"))))?;
-                    if !matches!(v.causality, Causality::Input | Causality::Output) {
+                    let tunable = v.causality == Causality::Parameter && v.variability == Variability::Tunable;
+                    if !(matches!(v.causality, Causality::Input | Causality::Output) || tunable) {
                         bail!(
                             "{}",
-                            ctx(&format!("record `{n}`: `{}` is a {:?}, not an input or output", v.name, v.causality))
+                            ctx(&format!(
+                                "record `{n}`: `{}` is a {:?}, not an input, output or tunable parameter",
+                                v.name, v.causality
+                            ))
                         );
                     }
                 }
@@ -566,6 +629,17 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
     }
 
     let mut hil = plant_args.apply(&s.hil).with_context(|| ctx("[hil] / --plant"))?;
+    if hil.plant != PlantKind::Fmu {
+        if let Some((src, _)) = driven.iter().find(|(src, _)| src.starts_with("plant.")) {
+            bail!(
+                "{}",
+                ctx(&format!(
+                    "[plant.{INPUTS_KEY}] drives {src}, but with --plant {:?} the plant is a DAQ with only u and x",
+                    hil.plant
+                ))
+            );
+        }
+    }
     if hil.plant != PlantKind::Fmu {
         if let Columns::List(cols) = &record {
             if let Some((n, _)) = cols.iter().find(|(_, (c, v))| c == "plant" && !matches!(v.as_str(), "u" | "x")) {

@@ -15,12 +15,12 @@
 //! delay_samples = 0           # computation delay: u computed at t_k is applied from t_(k+d)
 //! payload_g = 0.0             # payload on the stage in grams (the plant FMU's m_load, in kg)
 //! params = "PARAMS.toml"      # identified stage (`harness identify`): a0..g7 of BOTH FMUs
-//! # trace.csv columns after `time`: x_ref dx_ref x_meas u_ctrl u e sigma h_hat u1 u2, or
+//! # trace.csv columns after `time`: x_ref dx_ref x_meas u_ctrl u e sigma h_hat u1 u2 phi_hat, or
 //! # `component.variable` (any input or output: plant.x_true, controller.u1, reference.x_ref),
 //! # or "*" for every input and output of every component. In row t: x_ref, dx_ref and x_meas
 //! # (the reference's and the plant's outputs) are the values at t; u is what the plant got over
 //! # the step ending at t (after the loop's clamp and slew limit and the delay), u_ctrl and
-//! # e sigma h_hat u1 u2 the controller's outputs of its last update (at t - step).
+//! # e sigma h_hat u1 u2 phi_hat the controller's outputs of its last update (at t - step).
 //! record = ["x_ref", "x_meas", "u", "e", "sigma"]   # default: every loop column
 //! record_every = 1            # write every n-th row (metrics always use every row)
 //!
@@ -52,8 +52,15 @@
 //! flexure = true              # numbers, booleans, or enumeration item names as strings
 //! noise_rms = 4.0
 //!
+//! [plant.inputs]              # plant inputs (or tunable parameters) driven over time, by name:
+//! phi = { steps = [[0.0, 0.0], [1.0, 500.0]] }   # value from each time on (a disturbance step)
+//! m_load = { steps = [[0.0, 0.0], [1.0, 0.5]] }  # a payload put on at 1 s (kg)
+//! # or { points = [[t, v], ...] } (linear between the points, held outside), or a number
+//! # (constant). The value at t_k is what the plant gets over the step from t_k; the trace
+//! # records each driven input as `plant.<name>`. ([controller.inputs] works the same way.)
+//!
 //! [controller]                # controller FMU parameters by name
-//! algorithm = "FOSMC"         # PID | SMC | FOSMC (or 1 | 2 | 3)
+//! algorithm = "FOSMC"         # PID | SMC | FOSMC | AFOSMC (or 1 | 2 | 3 | 4)
 //! lambda = 10.0
 //!
 //! [hil]                       # the plant endpoint: fmu (default) | emulated | comedi, with
@@ -80,7 +87,58 @@ fn default_step() -> f64 {
 
 /// The loop columns a scenario may record by their short names (see the schema for what each
 /// holds in a row).
-pub const LOOP_COLUMNS: [&str; 10] = ["x_ref", "dx_ref", "x_meas", "u_ctrl", "u", "e", "sigma", "h_hat", "u1", "u2"];
+pub const LOOP_COLUMNS: [&str; 11] =
+    ["x_ref", "dx_ref", "x_meas", "u_ctrl", "u", "e", "sigma", "h_hat", "u1", "u2", "phi_hat"];
+
+/// The key of a component table that holds its driven inputs (`[plant.inputs]`).
+pub const INPUTS_KEY: &str = "inputs";
+
+/// The driven inputs of a `[plant]` or `[controller]` table (`[plant.inputs]`), as signals of
+/// time, by name; `table` names the table for messages.
+pub fn input_schedules(tab: &toml::Table, table: &str) -> Result<Vec<(String, Trajectory)>> {
+    let Some(v) = tab.get(INPUTS_KEY) else { return Ok(Vec::new()) };
+    let inputs = v
+        .as_table()
+        .ok_or_else(|| anyhow!("[{table}.{INPUTS_KEY}] must be a table of input = signal, got a {}", v.type_str()))?;
+    let points = |name: &str, key: &str, v: &toml::Value| -> Result<Vec<(f64, f64)>> {
+        let bad = || anyhow!("[{table}.{INPUTS_KEY}] {name}.{key} must be a list of [time, value] pairs of numbers");
+        let num = |x: &toml::Value| x.as_float().or_else(|| x.as_integer().map(|i| i as f64));
+        v.as_array()
+            .ok_or_else(bad)?
+            .iter()
+            .map(|p| match p.as_array().map(|a| a.as_slice()) {
+                Some([t, x]) => Ok((num(t).ok_or_else(bad)?, num(x).ok_or_else(bad)?)),
+                _ => Err(bad()),
+            })
+            .collect()
+    };
+    let mut out = Vec::new();
+    for (name, v) in inputs {
+        let traj = match v {
+            toml::Value::Float(_) | toml::Value::Integer(_) => {
+                let x = v.as_float().or_else(|| v.as_integer().map(|i| i as f64)).expect("a number");
+                Trajectory::Steps(vec![(0.0, x)])
+            }
+            toml::Value::Table(t) => {
+                if let Some(k) = t.keys().find(|k| !matches!(k.as_str(), "steps" | "points")) {
+                    bail!("[{table}.{INPUTS_KEY}] {name}: unknown key `{k}` (expected `steps` or `points`)");
+                }
+                match (t.get("steps"), t.get("points")) {
+                    (Some(p), None) => Trajectory::Steps(points(name, "steps", p)?),
+                    (None, Some(p)) => Trajectory::Table(points(name, "points", p)?),
+                    _ => bail!("[{table}.{INPUTS_KEY}] {name}: give exactly one of `steps` or `points`"),
+                }
+            }
+            _ => bail!(
+                "[{table}.{INPUTS_KEY}] {name}: expected a number, {{ steps = [[t, v], ...] }} or {{ points = [[t, v], ...] }}, got a {}",
+                v.type_str()
+            ),
+        };
+        traj.validate().map_err(|e| anyhow!("[{table}.{INPUTS_KEY}] {name}: {e}"))?;
+        out.push((name.clone(), traj));
+    }
+    Ok(out)
+}
 
 /// A scenario file (see the module documentation for the schema).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -311,5 +369,32 @@ impl Scenario {
         } else {
             self.base_dir.join(p)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// The schema's ```toml block: in this module's documentation and in the README, the same.
+    fn toml_block(text: &str) -> String {
+        let a = text.find("```toml\n").expect("a ```toml block") + "```toml\n".len();
+        let b = a + text[a..].find("\n```").expect("the block's end");
+        text[a..b].to_string()
+    }
+
+    #[test]
+    fn the_readme_shows_the_schema_of_this_module() {
+        let src = include_str!("scenario.rs");
+        let doc: Vec<&str> = src
+            .lines()
+            .take_while(|l| l.starts_with("//!"))
+            .map(|l| l.strip_prefix("//! ").unwrap_or(l.trim_start_matches("//!")))
+            .collect();
+        let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
+        let at = readme.find("### Scenario files").expect("the README's scenario section");
+        assert_eq!(
+            toml_block(&readme[at..]),
+            toml_block(&doc.join("\n")),
+            "README.md's scenario schema drifted from harness/src/experiment/scenario.rs: copy the module's block"
+        );
     }
 }

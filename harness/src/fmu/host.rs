@@ -753,11 +753,21 @@ fn put_outputs(mb: &HostBox, r: &[f64], i: &[i32], b: &[i32]) {
     }
 }
 
-/// The path of the running harness, to start as the FMU host (`HARNESS_EXE` overrides: tests run
-/// from their own binaries).
+/// The harness binary to start as the FMU host: `HARNESS_EXE` if set, the running program if it
+/// is the harness, else the `harness` binary next to the running program (test binaries).
 pub fn harness_exe() -> PathBuf {
-    std::env::var_os("HARNESS_EXE")
-        .map(PathBuf::from)
-        .or_else(|| std::env::current_exe().ok())
-        .unwrap_or_else(|| Path::new("harness").to_path_buf())
+    if let Some(p) = std::env::var_os("HARNESS_EXE") {
+        return PathBuf::from(p);
+    }
+    if let Ok(me) = std::env::current_exe() {
+        if me.file_stem().is_some_and(|s| s == "harness") {
+            return me;
+        }
+        // Another program linking the harness library (a test binary in target/<profile>/deps/):
+        // the `harness` binary beside it or one directory up.
+        if let Some(c) = me.ancestors().skip(1).take(2).map(|d| d.join("harness")).find(|c| c.is_file()) {
+            return c;
+        }
+    }
+    Path::new("harness").to_path_buf()
 }

@@ -47,6 +47,14 @@ pub fn export_prepared(p: &Prepared, trajectory_fmu: &Path, out: &Path) -> Resul
                 }
                 comps.push(WriteComponent { name: "trajectory".into(), fmu, parameters });
             }
+            Part::Inputs(sig) => {
+                let names: Vec<&str> = sig.iter().map(|(n, _)| n.as_str()).collect();
+                bail!(
+                    "the scenario drives {} over time ([plant.inputs]); an SSP has no component for that, so it \
+                     cannot be exported",
+                    names.join(", ")
+                );
+            }
         }
     }
     if p.hil.safety != crate::hil::SafetyConfig::default() {

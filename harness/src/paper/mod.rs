@@ -10,6 +10,7 @@
 //! model: a 1.5 kHz flexure mode whose frequency falls with the payload, seeded sensor noise,
 //! 16-bit converters, one sample of computation delay and a plant whose a1, a2, alpha differ from
 //! the controller's internal model.
+pub mod disturbance;
 pub mod export;
 pub mod plot;
 pub mod report;
@@ -28,8 +29,15 @@ use crate::experiment::{
 };
 use crate::hil::{PlantArgs, PlantKind};
 
-/// The three controllers of Table 2, as the controller FMU's `algorithm` items.
-pub const CONTROLLERS: [&str; 3] = ["PID", "SMC", "FOSMC"];
+/// The controllers of Table 2, as the controller FMU's `algorithm` items: the paper's three and
+/// the adaptive FOSMC its section 6 announces.
+pub const CONTROLLERS: [&str; 4] = ["PID", "SMC", "FOSMC", "AFOSMC"];
+/// The paper's own comparison (its Table 2, rankings and improvements).
+pub const PAPER_CONTROLLERS: [&str; 3] = ["PID", "SMC", "FOSMC"];
+/// The triangle runs: the sliding-mode controllers.
+pub const TRIANGLE_CONTROLLERS: [&str; 3] = ["SMC", "FOSMC", "AFOSMC"];
+/// The payload runs: the paper's FOSMC and the adaptive one.
+pub const LOAD_CONTROLLERS: [&str; 2] = ["FOSMC", "AFOSMC"];
 pub const FREQUENCIES: [f64; 3] = [1.0, 50.0, 100.0];
 pub const PAYLOADS_G: [f64; 6] = [0.0, 100.0, 200.0, 300.0, 400.0, 500.0];
 
@@ -72,11 +80,15 @@ impl Default for StageOptions {
 
 /// Which experiment a run belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "snake_case")]
 pub enum Group {
     Table2,
     Triangle,
     Load,
+    /// The disturbance experiments ([`disturbance`]).
+    PhiStep,
+    PayloadStep,
+    Noise,
 }
 
 /// One run of the suite.
@@ -188,6 +200,9 @@ pub fn suite(o: &PaperOptions) -> Result<Vec<RunSpec>> {
         s.name = Some(id.clone());
         s.origin = format!("paper suite run {id}");
         s.controller.insert("algorithm".into(), controller.into());
+        if controller == "AFOSMC" {
+            s.record.get_or_insert_with(Vec::new).push("phi_hat".into());
+        }
         s.reference = Some(match f {
             Some(f) => ReferenceSpec::paper_sine(f),
             None => ReferenceSpec::Triangle { vertices_um: None, segment_s: None },
@@ -199,12 +214,29 @@ pub fn suite(o: &PaperOptions) -> Result<Vec<RunSpec>> {
             add(format!("table2_{c}_{f}hz"), Group::Table2, c, Some(f), 0.0);
         }
     }
-    for c in ["SMC", "FOSMC"] {
+    for c in TRIANGLE_CONTROLLERS {
         add(format!("triangle_{c}"), Group::Triangle, c, None, 0.0);
     }
-    for f in FREQUENCIES {
-        for m in PAYLOADS_G {
-            add(format!("load_FOSMC_{f}hz_{m}g"), Group::Load, "FOSMC", Some(f), m);
+    for c in LOAD_CONTROLLERS {
+        for f in FREQUENCIES {
+            for m in PAYLOADS_G {
+                add(format!("load_{c}_{f}hz_{m}g"), Group::Load, c, Some(f), m);
+            }
+        }
+    }
+    for g in disturbance::GROUPS {
+        for c in disturbance::controllers(g) {
+            let id = disturbance::id(g, c);
+            let mut s = stage_scenario(o, &model, disturbance::duration(g), 0.0);
+            // Without the parameter mismatch: the step is then the lumped disturbance (disturbance.rs).
+            let matched = StageOptions { a1_factor: 1.0, a2_factor: 1.0, alpha_factor: 1.0, ..o.stage.clone() };
+            s.plant = stage_scenario_plant(&matched, &model);
+            s.name = Some(id.clone());
+            s.origin = format!("paper suite run {id}");
+            s.controller.insert("algorithm".into(), (*c).into());
+            s.reference = Some(ReferenceSpec::paper_sine(1.0));
+            disturbance::configure(&mut s, g);
+            runs.push(RunSpec { id, group: g, controller: c, frequency_hz: Some(1.0), payload_g: 0.0, scenario: s });
         }
     }
     Ok(runs)
@@ -292,7 +324,8 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
         let opts = RunOptions {
             handle_signals: true,
             trace: traces.filter(|_| o.traces).map(|t| t.join("traces").join(format!("{}.csv", spec.id))),
-            keep_trace: o.traces,
+            // The disturbance figures are computed from the trace.
+            keep_trace: o.traces || disturbance::GROUPS.contains(&spec.group),
             progress: false,
         };
         let out = run_prepared(&p, &opts).with_context(|| format!("paper run {}", spec.id))?;
@@ -352,7 +385,7 @@ pub fn table2_csv(r: &SuiteResults) -> String {
 
 pub fn triangle_csv(r: &SuiteResults) -> String {
     let mut s = String::from("controller,rms_um,max_pct,ma_um,sigma_bound_um\n");
-    for c in ["SMC", "FOSMC"] {
+    for c in TRIANGLE_CONTROLLERS {
         if let Some(run) = r.find(Group::Triangle, c, None, 0.0) {
             let x = run.summary();
             let m = &x.metrics;
@@ -369,12 +402,14 @@ pub fn loaded_f_n(st: &StageOptions, payload_g: f64) -> f64 {
 
 pub fn loads_csv(r: &SuiteResults) -> String {
     let mut s = String::from("controller,frequency_hz,payload_g,f_n_hz,rms_um,max_pct,ma_um\n");
-    for f in FREQUENCIES {
-        for m in PAYLOADS_G {
-            if let Some(run) = r.find(Group::Load, "FOSMC", Some(f), m) {
-                let x = &run.summary().metrics;
-                let fn_hz = loaded_f_n(&r.options.stage, m);
-                s += &format!("FOSMC,{f},{m},{fn_hz:.1},{:?},{:?},{:?}\n", x.rms_um, x.max_pct, x.ma_um);
+    for c in LOAD_CONTROLLERS {
+        for f in FREQUENCIES {
+            for m in PAYLOADS_G {
+                if let Some(run) = r.find(Group::Load, c, Some(f), m) {
+                    let x = &run.summary().metrics;
+                    let fn_hz = loaded_f_n(&r.options.stage, m);
+                    s += &format!("{c},{f},{m},{fn_hz:.1},{:?},{:?},{:?}\n", x.rms_um, x.max_pct, x.ma_um);
+                }
             }
         }
     }
@@ -391,7 +426,7 @@ pub fn chattering_csv(r: &SuiteResults) -> String {
             }
         }
     }
-    for c in ["SMC", "FOSMC"] {
+    for c in TRIANGLE_CONTROLLERS {
         if let Some(run) = r.find(Group::Triangle, c, None, 0.0) {
             s += &format!("{c},triangle,{:?}\n", run.summary().tv_u_v_per_s);
         }
@@ -414,6 +449,7 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
     put(&mut written, "triangle.csv", &triangle_csv(r))?;
     put(&mut written, "loads.csv", &loads_csv(r))?;
     put(&mut written, "chattering.csv", &chattering_csv(r))?;
+    put(&mut written, "disturbance.csv", &disturbance::csv(r))?;
     let runs: Vec<serde_json::Value> = r
         .runs
         .iter()

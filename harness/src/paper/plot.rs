@@ -6,16 +6,25 @@ use anyhow::{Context, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::{Group, SuiteResults, SuiteRun, CONTROLLERS, FREQUENCIES, PAYLOADS_G};
+use super::{
+    Group, SuiteResults, SuiteRun, CONTROLLERS, FREQUENCIES, LOAD_CONTROLLERS, PAYLOADS_G, TRIANGLE_CONTROLLERS,
+};
 
 const REF: RGBColor = RGBColor(0, 0, 0);
 
-fn color(controller: &str) -> RGBColor {
+pub(crate) fn color(controller: &str) -> RGBColor {
     match controller {
         "PID" => RGBColor(0x1f, 0x77, 0xb4),
         "SMC" => RGBColor(0xd6, 0x27, 0x28),
+        "AFOSMC" => RGBColor(0x94, 0x67, 0xbd),
         _ => RGBColor(0x2c, 0xa0, 0x2c),
     }
+}
+
+/// Halfway to white.
+fn lighter(c: RGBColor) -> RGBColor {
+    let h = |v: u8| v / 2 + 128;
+    RGBColor(h(c.0), h(c.1), h(c.2))
 }
 
 /// Min/max decimation to about `bins` columns, so every peak of a long trace stays visible.
@@ -64,7 +73,7 @@ pub struct Series {
 }
 
 /// One panel of lines.
-fn lines(
+pub(crate) fn lines(
     area: &DrawingArea<SVGBackend, Shift>,
     caption: &str,
     x_desc: &str,
@@ -127,7 +136,7 @@ fn err(tr: &Trace, a: f64, b: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
-fn finish(path: &Path, svg: String) -> Result<PathBuf> {
+pub(crate) fn finish(path: &Path, svg: String) -> Result<PathBuf> {
     crate::util::write_atomic(path, svg.as_bytes())
         .with_context(|| format!("writing the figure {}", path.display()))?;
     Ok(path.to_path_buf())
@@ -221,7 +230,7 @@ fn bars_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
                     .iter()
                     .enumerate()
                     .map(|(i, f)| {
-                        let x = i as f64 + 0.2 + 0.2 * j as f64;
+                        let x = i as f64 + 0.1 + 0.2 * j as f64;
                         let v = val(c, *f);
                         Rectangle::new([(x, 0.0), (x + 0.18, if v.is_finite() { v } else { 0.0 })], col.filled())
                     })
@@ -237,9 +246,10 @@ fn bars_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
     finish(path, svg)
 }
 
-/// Fig. 11: the complex triangular wave, SMC and FOSMC.
+/// Fig. 11: the complex triangular wave, the sliding-mode controllers.
 fn triangle_figure(r: &SuiteResults, path: &Path) -> Result<Option<PathBuf>> {
-    let runs: Vec<&SuiteRun> = ["SMC", "FOSMC"].iter().filter_map(|c| r.find(Group::Triangle, c, None, 0.0)).collect();
+    let runs: Vec<&SuiteRun> =
+        TRIANGLE_CONTROLLERS.iter().filter_map(|c| r.find(Group::Triangle, c, None, 0.0)).collect();
     let Some(first) = runs.first() else { return Ok(None) };
     let mut svg = String::new();
     {
@@ -281,22 +291,28 @@ fn loads_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
         root.fill(&WHITE)?;
         let panels = root.split_evenly((3, 1));
         for (k, f) in FREQUENCIES.iter().enumerate() {
-            let col = |pick: fn(&piezo_models::metrics::Metrics) -> f64| -> Vec<(f64, f64)> {
+            let col = |c: &str, pick: fn(&piezo_models::metrics::Metrics) -> f64| -> Vec<(f64, f64)> {
                 PAYLOADS_G
                     .iter()
-                    .filter_map(|m| {
-                        r.find(Group::Load, "FOSMC", Some(*f), *m).map(|x| (*m, pick(&x.summary().metrics)))
-                    })
+                    .filter_map(|m| r.find(Group::Load, c, Some(*f), *m).map(|x| (*m, pick(&x.summary().metrics))))
                     .collect()
             };
-            let series = [
-                Series { label: "RMS".into(), color: RGBColor(0xd6, 0x27, 0x28), points: col(|m| m.rms_um) },
-                Series { label: "MA".into(), color: RGBColor(0x1f, 0x77, 0xb4), points: col(|m| m.ma_um) },
-            ];
+            // RMS in the controller's colour, MA in a lighter shade of it.
+            let series: Vec<Series> = LOAD_CONTROLLERS
+                .iter()
+                .flat_map(|c| {
+                    let k = color(c);
+                    [
+                        Series { label: format!("{c} RMS"), color: k, points: col(c, |m| m.rms_um) },
+                        Series { label: format!("{c} MA"), color: lighter(k), points: col(c, |m| m.ma_um) },
+                    ]
+                })
+                .filter(|s| !s.points.is_empty())
+                .collect();
             let (y0, y1) = bounds(series.iter().map(|s| s.points.as_slice()));
             let (y0, y1) = (y0.min(0.0), y1.max(1e-6) * 1.1);
             let mut ch = ChartBuilder::on(&panels[k])
-                .caption(format!("Fig. 12({}) FOSMC under payloads, {f} Hz", ["a", "b", "c"][k]), ("sans-serif", 18))
+                .caption(format!("Fig. 12({}) payloads, {f} Hz", ["a", "b", "c"][k]), ("sans-serif", 18))
                 .margin(10)
                 .x_label_area_size(34)
                 .y_label_area_size(64)
@@ -328,5 +344,6 @@ pub fn write_figures(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
     out.push(bars_figure(r, &dir.join("fig10_rms_max.svg"))?);
     out.extend(triangle_figure(r, &dir.join("fig11_triangle.svg"))?);
     out.push(loads_figure(r, &dir.join("fig12_loads.svg"))?);
+    out.extend(super::disturbance::figure(r, &dir.join("fig13_disturbance.svg"))?);
     Ok(out)
 }

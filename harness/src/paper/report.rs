@@ -2,7 +2,10 @@
 //! computed from our runs, a chattering figure per controller, and what matches and what does not.
 use std::fmt::Write as _;
 
-use super::{loaded_f_n, Group, SuiteResults, CONTROLLERS, FREQUENCIES, PAYLOADS_G};
+use super::{
+    loaded_f_n, Group, SuiteResults, CONTROLLERS, FREQUENCIES, LOAD_CONTROLLERS, PAPER_CONTROLLERS, PAYLOADS_G,
+    TRIANGLE_CONTROLLERS,
+};
 
 /// The paper's Table 2: (controller, f Hz, RMS µm, MAX %).
 pub const PAPER_TABLE2: [(&str, f64, f64, f64); 9] = [
@@ -33,9 +36,9 @@ pub fn improvement(a: f64, b: f64) -> f64 {
     100.0 * (a - b) / a
 }
 
-/// Controllers sorted by RMS error at frequency f, best first.
+/// The paper's controllers sorted by RMS error at frequency f, best first.
 pub fn ranking(r: &SuiteResults, f: f64) -> Vec<(&'static str, f64)> {
-    let mut v: Vec<(&'static str, f64)> = CONTROLLERS
+    let mut v: Vec<(&'static str, f64)> = PAPER_CONTROLLERS
         .iter()
         .filter_map(|c| r.find(Group::Table2, c, Some(f), 0.0).map(|x| (*c, x.summary().metrics.rms_um)))
         .collect();
@@ -47,11 +50,11 @@ fn rms(r: &SuiteResults, g: Group, c: &str, f: Option<f64>, m: f64) -> f64 {
     r.find(g, c, f, m).map_or(f64::NAN, |x| x.summary().metrics.rms_um)
 }
 
-/// Half the spread (max - min)/2 of the load runs at frequency f: (MA, RMS).
-pub fn load_fluctuation(r: &SuiteResults, f: f64) -> (f64, f64) {
+/// Half the spread (max - min)/2 of a controller's load runs at frequency f: (MA, RMS).
+pub fn load_fluctuation(r: &SuiteResults, controller: &str, f: f64) -> (f64, f64) {
     let (mut ma, mut rm) = (Vec::new(), Vec::new());
     for m in PAYLOADS_G {
-        if let Some(x) = r.find(Group::Load, "FOSMC", Some(f), m) {
+        if let Some(x) = r.find(Group::Load, controller, Some(f), m) {
             ma.push(x.summary().metrics.ma_um);
             rm.push(x.summary().metrics.rms_um);
         }
@@ -100,7 +103,8 @@ pub fn report(r: &SuiteResults) -> String {
          - {} sample(s) of computation delay between the controller and the DAC;\n\
          - controllers at their FMU defaults: Table 1's gains; FOSMC on the fractional-PI surface with lambda = 10 \
            (Table 1's lambda = 2000 diverges with the literal surface, NOTES.md section 1 item 8), Oustaloup filter with \
-           the standard gain (item 7); SMC sigma = e + lambda int e (item 6); PID in the per-sample form (item 11).\n\n\
+           the standard gain (item 7); SMC sigma = e + lambda int e (item 6); PID in the per-sample form (item 11); AFOSMC is that FOSMC \
+           plus the adaptive term at its FMU defaults (gamma = 6.4e4 1/s^2, delta_a = 0.02 µm, kappa = 0.1; README).\n\n\
          Sample time 0.1 ms. Metrics (eqs. 41-43) on e = x_d - x as the sensor reports it, over the run minus its first \
          period of the reference (1 Hz: {} s runs; 50 and 100 Hz: {} s; triangle: {} s); MAX % is max|e| / 36 µm.\n",
         st.a1_factor,
@@ -140,12 +144,12 @@ pub fn report(r: &SuiteResults) -> String {
         for f in FREQUENCIES {
             if let Some(x) = r.find(Group::Table2, c, Some(f), 0.0) {
                 let m = &x.summary().metrics;
-                let (pr, pm) = paper_table2(c, f).unwrap_or((f64::NAN, f64::NAN));
-                let _ = writeln!(
-                    w,
-                    "| {c} | {f} | {:.4} | {pr:.4} | {:.2} | {pm:.2} | {:.4} |",
-                    m.rms_um, m.max_pct, m.ma_um
-                );
+                let (pr, pm) = match paper_table2(c, f) {
+                    Some((a, b)) => (format!("{a:.4}"), format!("{b:.2}")),
+                    None => ("-".into(), "-".into()),
+                };
+                let _ =
+                    writeln!(w, "| {c} | {f} | {:.4} | {pr} | {:.2} | {pm} | {:.4} |", m.rms_um, m.max_pct, m.ma_um);
             }
         }
     }
@@ -156,9 +160,20 @@ pub fn report(r: &SuiteResults) -> String {
         let order: Vec<&str> = rk.iter().map(|x| x.0).collect();
         let same = order == ["FOSMC", "SMC", "PID"];
         all_match &= same;
+        let afosmc = match (r.find(Group::Table2, "AFOSMC", Some(f), 0.0), rk.iter().find(|x| x.0 == "FOSMC")) {
+            (Some(a), Some(fo)) => {
+                let a = a.summary().metrics.rms_um;
+                format!(
+                    "; AFOSMC {a:.4} µm, {:.1} % {} FOSMC",
+                    improvement(fo.1, a).abs(),
+                    if a < fo.1 { "below" } else { "above" }
+                )
+            }
+            _ => String::new(),
+        };
         let _ = writeln!(
             w,
-            "- {f} Hz: ranking by RMS {} ({}; the paper: FOSMC < SMC < PID).",
+            "- {f} Hz: ranking by RMS {} ({}; the paper: FOSMC < SMC < PID){afosmc}.",
             order.join(" < "),
             if same { "same as the paper" } else { "differs from the paper" }
         );
@@ -230,20 +245,21 @@ pub fn report(r: &SuiteResults) -> String {
     );
     let _ = writeln!(w, "|---|---|---|---|---|");
     let mut bounds = (f64::NAN, f64::NAN);
-    for (i, c) in ["SMC", "FOSMC"].iter().enumerate() {
+    for c in TRIANGLE_CONTROLLERS {
         if let Some(x) = r.find(Group::Triangle, c, None, 0.0) {
             let sm = x.summary();
-            let (pr, pb) = if i == 0 {
-                (PAPER_TRIANGLE_RMS.0, PAPER_SIGMA_BOUND.0)
-            } else {
-                (PAPER_TRIANGLE_RMS.1, PAPER_SIGMA_BOUND.1)
+            let paper = match c {
+                "SMC" => Some((PAPER_TRIANGLE_RMS.0, PAPER_SIGMA_BOUND.0)),
+                "FOSMC" => Some((PAPER_TRIANGLE_RMS.1, PAPER_SIGMA_BOUND.1)),
+                _ => None,
             };
-            if i == 0 {
-                bounds.0 = sm.sigma_max_um;
-            } else {
-                bounds.1 = sm.sigma_max_um;
+            match c {
+                "SMC" => bounds.0 = sm.sigma_max_um,
+                "FOSMC" => bounds.1 = sm.sigma_max_um,
+                _ => {}
             }
-            let _ = writeln!(w, "| {c} | {:.4} | {pr:.4} | +-{:.4} | +-{pb:.4} |", sm.metrics.rms_um, sm.sigma_max_um);
+            let (pr, pb) = paper.map_or(("-".into(), "-".into()), |(a, b)| (format!("{a:.4}"), format!("+-{b:.4}")));
+            let _ = writeln!(w, "| {c} | {:.4} | {pr} | +-{:.4} | {pb} |", sm.metrics.rms_um, sm.sigma_max_um);
         }
     }
     let _ = writeln!(
@@ -254,31 +270,50 @@ pub fn report(r: &SuiteResults) -> String {
         improvement(bounds.0, bounds.1)
     );
 
-    let _ = writeln!(w, "## Payloads (`loads.csv`, Fig. 12), FOSMC\n");
-    let _ =
-        writeln!(w, "| payload (g) | f_n (Hz) | RMS 1 Hz | MA 1 Hz | RMS 50 Hz | MA 50 Hz | RMS 100 Hz | MA 100 Hz |");
-    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|");
-    for m in PAYLOADS_G {
-        let cell = |f: f64| {
-            r.find(Group::Load, "FOSMC", Some(f), m).map_or("- | -".to_string(), |x| {
-                let mm = &x.summary().metrics;
-                format!("{:.4} | {:.4}", mm.rms_um, mm.ma_um)
-            })
-        };
-        let _ = writeln!(w, "| {m} | {:.0} | {} | {} | {} |", loaded_f_n(st, m), cell(1.0), cell(50.0), cell(100.0));
+    let _ = writeln!(w, "## Payloads (`loads.csv`, Fig. 12), FOSMC and AFOSMC\n");
+    let _ = writeln!(
+        w,
+        "| controller | payload (g) | f_n (Hz) | RMS 1 Hz | MA 1 Hz | RMS 50 Hz | MA 50 Hz | RMS 100 Hz | MA 100 Hz |"
+    );
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|");
+    for c in LOAD_CONTROLLERS {
+        for m in PAYLOADS_G {
+            let cell = |f: f64| {
+                r.find(Group::Load, c, Some(f), m).map_or("- | -".to_string(), |x| {
+                    let mm = &x.summary().metrics;
+                    format!("{:.4} | {:.4}", mm.rms_um, mm.ma_um)
+                })
+            };
+            let _ = writeln!(
+                w,
+                "| {c} | {m} | {:.0} | {} | {} | {} |",
+                loaded_f_n(st, m),
+                cell(1.0),
+                cell(50.0),
+                cell(100.0)
+            );
+        }
     }
-    let _ = writeln!(w, "\n| f (Hz) | MA fluctuation ours (+- µm) | RMS fluctuation ours (+- µm) | paper (100 Hz) |");
-    let _ = writeln!(w, "|---|---|---|---|");
-    for f in FREQUENCIES {
-        let (a, b) = load_fluctuation(r, f);
-        let paper = if f == 100.0 {
-            format!("+-{} / +-{}", PAPER_LOAD_FLUCT_100HZ.0, PAPER_LOAD_FLUCT_100HZ.1)
-        } else {
-            "-".into()
-        };
-        let _ = writeln!(w, "| {f} | {a:.4} | {b:.4} | {paper} |");
+    let _ = writeln!(
+        w,
+        "\n| controller | f (Hz) | MA fluctuation ours (+- µm) | RMS fluctuation ours (+- µm) | paper (FOSMC, 100 Hz) |"
+    );
+    let _ = writeln!(w, "|---|---|---|---|---|");
+    for c in LOAD_CONTROLLERS {
+        for f in FREQUENCIES {
+            let (a, b) = load_fluctuation(r, c, f);
+            let paper = if f == 100.0 && c == "FOSMC" {
+                format!("+-{} / +-{}", PAPER_LOAD_FLUCT_100HZ.0, PAPER_LOAD_FLUCT_100HZ.1)
+            } else {
+                "-".into()
+            };
+            let _ = writeln!(w, "| {c} | {f} | {a:.4} | {b:.4} | {paper} |");
+        }
     }
     let _ = writeln!(w, "\n(Fluctuation = half the spread, (max - min) / 2, over the six payloads.)\n");
+
+    s += &super::disturbance::section(r);
+    let w = &mut s;
 
     let _ = writeln!(w, "## Figures\n");
     let _ = writeln!(
@@ -288,6 +323,7 @@ pub fn report(r: &SuiteResults) -> String {
          - `fig10_rms_max.svg`: RMS and MAX bars per controller and frequency;\n\
          - `fig11_triangle.svg`: (a) tracking, (b) errors, (c) sliding surfaces;\n\
          - `fig12_loads.svg`: RMS and MA against the payload at 1, 50 and 100 Hz;\n\
+         - `fig13_disturbance.svg`: error and AFOSMC's phi_hat through the phi and payload steps, phi_hat over the noise run;\n\
          - per-run traces: `traces/<run>.csv` (time, x_ref, x_meas, u, e, sigma).\n"
     );
 
@@ -367,7 +403,7 @@ pub fn report(r: &SuiteResults) -> String {
             String::new()
         }
     );
-    let (_, fl100) = load_fluctuation(r, 100.0);
+    let (_, fl100) = load_fluctuation(r, "FOSMC", 100.0);
     let _ = writeln!(
         w,
         "- Loads: at 100 Hz the RMS error changes by +-{fl100:.4} µm over 0-500 g (the paper: +-0.0059 µm), {}.",
