@@ -1130,7 +1130,12 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
     let measurement = core.p.measurement;
     let actuation = core.p.actuation;
     let mut metrics = match (&core.p.metric_src, spec.closed_loop.as_ref().and_then(|c| c.metrics.as_ref())) {
-        (Some(_), Some(m)) => Some(MetricsAcc::new(m.window, m.range_um, exp.step)),
+        (Some(_), Some(m)) => {
+            let clamp = spec.closed_loop.as_ref().is_some_and(|c| c.limit_actuation);
+            let limits =
+                if clamp { (core.safety.u_min, core.safety.u_max) } else { (f64::NEG_INFINITY, f64::INFINITY) };
+            Some(MetricsAcc::new(m.window, m.range_um, exp.step, limits))
+        }
         _ => None,
     };
     let metric_src = core.p.metric_src;

@@ -67,6 +67,9 @@ pub struct LoopMetrics {
     /// max |sigma| over the window (µm), NaN without a sigma.
     pub sigma_max_um: f64,
     pub window_samples: u64,
+    /// Rows of the window whose applied u sits on a limit of the actuation clamp (u <= u_min or
+    /// u >= u_max of the safety settings; 0 without a clamp).
+    pub saturated_samples: u64,
     /// The window's first and last row times (NaN when empty).
     pub first_s: f64,
     pub last_s: f64,
@@ -80,6 +83,9 @@ pub(crate) struct MetricsAcc {
     pub b: f64,
     pub range: f64,
     pub h: f64,
+    /// The actuation clamp [u_min, u_max] (infinite without one): saturated rows.
+    lim: (f64, f64),
+    sat: u64,
     n: u64,
     sq: f64,
     abs: f64,
@@ -92,13 +98,15 @@ pub(crate) struct MetricsAcc {
 }
 
 impl MetricsAcc {
-    pub fn new(window: (f64, f64), range: f64, h: f64) -> Self {
+    pub fn new(window: (f64, f64), range: f64, h: f64, limits: (f64, f64)) -> Self {
         let tol = 1e-3 * h;
         MetricsAcc {
             a: window.0 - tol,
             b: window.1 + tol,
             range,
             h,
+            lim: limits,
+            sat: 0,
             n: 0,
             sq: 0.0,
             abs: 0.0,
@@ -127,6 +135,7 @@ impl MetricsAcc {
         self.abs += e.abs();
         self.max = if e.abs() > self.max || e.is_nan() { e.abs() } else { self.max };
         self.sigma_max = self.sigma_max.max(sigma.abs());
+        self.sat += u64::from(u <= self.lim.0 || u >= self.lim.1);
         self.u_prev = u;
     }
 
@@ -145,6 +154,7 @@ impl MetricsAcc {
             tv_u_v_per_s,
             sigma_max_um: if has_sigma { self.sigma_max } else { f64::NAN },
             window_samples: self.n,
+            saturated_samples: self.sat,
             first_s: self.first,
             last_s: self.last,
         }

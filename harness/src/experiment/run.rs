@@ -45,6 +45,8 @@ pub struct RunSummary {
     pub tv_u_v_per_s: f64,
     /// max |sigma| over the window (µm).
     pub sigma_max_um: f64,
+    /// Share of the window's rows whose applied u sits on a limit of the loop's clamp (%).
+    pub saturated_pct: f64,
     /// `completed`, or how the run ended (`interrupted at t = ...`, a fault).
     pub stopped: String,
     /// The run did not reach its stop time: the figures cover what was done.
@@ -113,6 +115,11 @@ fn summarize(p: &Prepared, r: &Report) -> RunSummary {
         metrics: m.metrics,
         tv_u_v_per_s: m.tv_u_v_per_s,
         sigma_max_um: m.sigma_max_um,
+        saturated_pct: if m.window_samples > 0 {
+            100.0 * m.saturated_samples as f64 / m.window_samples as f64
+        } else {
+            f64::NAN
+        },
         stopped: r.end.describe(),
         partial,
         t_end_s: r.t_last,
