@@ -707,7 +707,7 @@ impl Fmu {
     }
 }
 
-fn edit_distance(a: &str, b: &str) -> usize {
+pub fn edit_distance(a: &str, b: &str) -> usize {
     let b: Vec<char> = b.chars().collect();
     let mut prev: Vec<usize> = (0..=b.len()).collect();
     for (i, ca) in a.chars().enumerate() {
@@ -739,6 +739,9 @@ fn file_uri(p: &Path) -> String {
 struct Extras {
     /// Per ModelVariables index (0-based): Enumeration start.
     enum_start: Vec<Option<i32>>,
+    /// Per ModelVariables index (0-based): a Real's start as Rust parses it (correctly rounded; the
+    /// schema crate's parse can be one ulp off: it reads 0.503 as 0.5029999999999999).
+    real_start: Vec<Option<f64>>,
     /// Per ModelVariables index (0-based): Enumeration declaredType.
     declared_types: Vec<Option<String>>,
     enumeration_types: Vec<EnumerationType>,
@@ -782,9 +785,12 @@ fn description_extras(file: &Path, xml: &str) -> Result<Extras, FmuError> {
         }
     }
     let mut enum_start = Vec::new();
+    let mut real_start = Vec::new();
     let mut declared_types = Vec::new();
     if let Some(mv) = child(root, "ModelVariables") {
         for sv in mv.children().filter(|c| c.has_tag_name("ScalarVariable")) {
+            real_start
+                .push(child(sv, "Real").and_then(|e| e.attribute("start")).and_then(|s| parse_xsd_double(s.trim())));
             declared_types.push(child(sv, "Enumeration").and_then(|e| e.attribute("declaredType")).map(str::to_owned));
             let start = child(sv, "Enumeration").and_then(|e| e.attribute("start")).map(|s| {
                 s.trim().parse::<i32>().map_err(|_| {
@@ -816,14 +822,26 @@ fn description_extras(file: &Path, xml: &str) -> Result<Extras, FmuError> {
             output_deps.push((idx, deps));
         }
     }
-    Ok(Extras { enum_start, declared_types, enumeration_types, output_deps })
+    Ok(Extras { enum_start, real_start, declared_types, enumeration_types, output_deps })
+}
+
+/// An xsd:double as Rust reads it (NaN, INF, -INF included).
+fn parse_xsd_double(s: &str) -> Option<f64> {
+    match s {
+        "NaN" => Some(f64::NAN),
+        "INF" => Some(f64::INFINITY),
+        "-INF" => Some(f64::NEG_INFINITY),
+        _ => s.parse().ok(),
+    }
 }
 
 fn build_variables(file: &Path, md: &schema::Fmi2ModelDescription, extra: &Extras) -> Result<Vec<Variable>, FmuError> {
     let mut vars = Vec::with_capacity(md.model_variables.variables.len());
     for (i, sv) in md.model_variables.variables.iter().enumerate() {
         let (ty, start) = match &sv.elem {
-            schema::ScalarVariableElement::Real(r) => (VarType::Real, r.start.map(Value::Real)),
+            schema::ScalarVariableElement::Real(r) => {
+                (VarType::Real, r.start.map(|v| Value::Real(extra.real_start.get(i).copied().flatten().unwrap_or(v))))
+            }
             schema::ScalarVariableElement::Integer(r) => (VarType::Integer, r.start.map(Value::Integer)),
             schema::ScalarVariableElement::Boolean(r) => (VarType::Boolean, r.start.map(Value::Boolean)),
             schema::ScalarVariableElement::Enumeration => {
