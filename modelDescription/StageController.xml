@@ -124,7 +124,7 @@
       <Real unit="1/s" start="2500.0"/>
     </ScalarVariable>
     <!-- index 18 -->
-    <ScalarVariable name="smc_eta" valueReference="41" description="SMC switching gain eta (Table 1)" causality="parameter" variability="fixed">
+    <ScalarVariable name="smc_eta" valueReference="41" description="SMC switching gain eta (Table 1): enters as a1 eta inside a1 u + a2 h_hat(u), so it moves u by a1 eta/(a1 + a2 dh/du), about 0.66 eta on the nominal loop's branches (a1 + a2 f1 = 9250, not a1 = 6140)" causality="parameter" variability="fixed">
       <Real unit="V" start="0.225"/>
     </ScalarVariable>
     <!-- index 19 -->

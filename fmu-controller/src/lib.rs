@@ -94,7 +94,7 @@ pub const VARIABLES: &[Variable] = &[
     par!("kd", vr::KD, 0.0015, "V/um", "PID derivative gain (Table 1; per sample in the PerSample form, s x V/um in Continuous)"),
     enum_par!("pid_form", vr::PID_FORM, "PidForm", 1.0, "Discretisation of eq. 44 (NOTES.md item 11)"),
     par!("smc_lambda", vr::SMC_LAMBDA, 2500.0, "1/s", "SMC lambda, sigma = e + lambda int e (Table 1)"),
-    par!("smc_eta", vr::SMC_ETA, 0.225, "V", "SMC switching gain eta (Table 1)"),
+    par!("smc_eta", vr::SMC_ETA, 0.225, "V", "SMC switching gain eta (Table 1): enters as a1 eta inside a1 u + a2 h_hat(u), so it moves u by a1 eta/(a1 + a2 dh/du), about 0.66 eta on the nominal loop's branches (a1 + a2 f1 = 9250, not a1 = 6140)"),
     par!("lambda", vr::LAMBDA, 10.0, "1", "FOSMC lambda. Default 10 with the fractional-PI surface; Table 1's 2000 diverges with the literal surface (NOTES.md item 8)"),
     par!("r", vr::R, 0.6, "1", "Fractional order r, 0 < r < 1 (Table 1)"),
     par!("eps1", vr::EPS1, 2.1, "1", "Two-power reaching law exponent eps1 > 1 (Table 1)"),
@@ -185,7 +185,12 @@ form sigma = e + lambda D^(r-1) e with term lambda D^r e; the literal form of eq
 term lambda D^(r+1) e) is available as surface = Literal. Fractional operators: Oustaloup filters
 (eqs. 13-15, band [wL, wH], 2N+1 sections) discretised at the sample time.</li>
 <li><b>AFOSMC</b> (algorithm 4): the FOSMC above plus an adaptive switching term, see below.</li>
-<li><b>SMC</b> (eq. 45): u = (dx_d - a0 x - a2 h_hat + lambda e)/a1 + eta sgn(sigma), sigma = e + lambda int e.</li>
+<li><b>SMC</b> (eq. 45): a1 u + a2 h_hat(u) = dx_d - a0 x + lambda e + a1 eta sgn(sigma), sigma = e + lambda int e,
+solved for u like the others. Because h_hat moves with u, the step eta makes in u is a1 eta / (a1 + a2 dh/du), not
+eta: where u keeps its direction dh/du is about f1, so a1 + a2 f1 = 9250 (nominal set) rather than a1 = 6140 sets
+the scale and the step is 0.66 eta; just after a reversal dh/du is smaller and the step up to 1.2 eta (nominal set:
+0.85-0.93 eta for a switching sgn). eta is kept as it is (results unchanged); read it as a V-scale gain, not a
+voltage.</li>
 <li><b>PID</b> (eq. 44), per-sample or continuous discretisation, with anti-windup at the clamp.</li>
 </ul>
 <p>h_hat is an internal Duhem observer (eq. 7) driven by the controller's own clamped output. Because h_hat
