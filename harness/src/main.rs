@@ -19,6 +19,12 @@ enum Command {
     Run(cli::run::Args),
     /// Run the paper's experiments (Table 2, triangle, loads) and write the report
     Paper(cli::paper::Args),
+    /// Tune a controller's parameters for the stage (CMA-ES against a stated cost) -> TUNED.toml
+    Tune(cli::tune::Args),
+    /// Monte Carlo over uncertain stages: one scenario on N perturbed plants
+    Robust(cli::robust::Args),
+    /// Join the shards of a `harness robust --shard K/N` study
+    Merge(cli::merge::Args),
     /// Closed-loop benchmark: through the FMUs vs the Rust models directly
     Bench(cli::bench::Args),
     /// Write a self-contained SSP for the paper's 1 Hz FOSMC run
@@ -41,6 +47,9 @@ fn main() {
         Command::Simulate(a) => cli::simulate::run(a),
         Command::Run(a) => cli::run::run(a),
         Command::Paper(a) => cli::paper::run(a),
+        Command::Tune(a) => cli::tune::run(a),
+        Command::Robust(a) => cli::robust::run(a),
+        Command::Merge(a) => cli::merge::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::ExportSsp(a) => cli::export_ssp::run(a),
         Command::DaqEmulator(a) => cli::daq_emulator::run(a),

@@ -5,10 +5,13 @@ pub mod excite;
 pub mod export_ssp;
 pub mod fmu_host;
 pub mod identify;
+pub mod merge;
 pub mod package;
 pub mod paper;
+pub mod robust;
 pub mod run;
 pub mod simulate;
+pub mod tune;
 
 /// A command that ran and stopped early (interrupted, a fault): what was kept, and the exit
 /// status (130 for SIGINT, 143 for SIGTERM, 1 for a fault). `main` prints the one line and exits

@@ -26,6 +26,9 @@ pub struct Args {
     /// Write every n-th row of the trace (the metrics use every row)
     #[arg(long, value_name = "N")]
     pub record_every: Option<u64>,
+    /// A TUNED.toml (`harness tune`): its [controller] table overrides the scenario's controller parameters
+    #[arg(long, value_name = "TUNED.toml")]
+    pub controller_params: Option<PathBuf>,
     #[command(flatten)]
     pub plant: PlantArgs,
     #[command(flatten)]
@@ -44,8 +47,14 @@ pub fn run(args: Args) -> Result<()> {
     if args.record_every.is_some() {
         s.record_every = args.record_every;
     }
+    if let Some(cp) = &args.controller_params {
+        s.apply_controller_params(cp)?;
+    }
     let p = prepare(&s, &args.plant, None)?;
     let mut inputs = vec![args.scenario.as_path()];
+    if let Some(cp) = &args.controller_params {
+        inputs.push(cp);
+    }
     let ssp = s.fmu.ssp.as_ref().map(|f| s.resolve(f));
     if let Some(f) = &ssp {
         inputs.push(f);

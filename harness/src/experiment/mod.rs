@@ -4,10 +4,17 @@
 //! - [`scenario`]: the scenario file's schema and its parsing;
 //! - [`prepare`]: a scenario checked against its FMUs, SSP and command line, as a system and the
 //!   run's settings;
-//! - [`run`]: one prepared scenario through [`crate::cosim`], its summary (metrics.json) and files.
+//! - [`run`]: one prepared scenario through [`crate::cosim`], its summary (metrics.json) and files;
+//! - [`metrics`]: the tuning cost of a run (normalised error, chattering and saturation penalties,
+//!   the failure rule) and quantiles;
+//! - [`tune`]: `harness tune`, the optimiser over the controller's parameters and TUNED.toml;
+//! - [`robust`]: Monte Carlo over uncertain stages (`harness robust`, `harness merge`, shards).
+pub mod metrics;
 pub mod prepare;
+pub mod robust;
 pub mod run;
 pub mod scenario;
+pub mod tune;
 
 pub use prepare::{enumeration_items, parameter_value, prepare, set_param, LoadedFmus, Part, Prepared};
 pub use run::{hil_summary, report_json, run_prepared, write_run_files, RunOptions, RunOutput, RunSummary};

@@ -431,6 +431,15 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
             .with_context(|| ctx("payload_g"))?;
         set(&mut parts, "plant", "m_load", v);
     }
+    if let Some(cp) = &s.controller_params {
+        let path = s.resolve(cp);
+        let t = crate::experiment::tune::read_controller_params(&path).with_context(|| ctx("controller_params"))?;
+        for (n, v) in &t {
+            let val = parameter_value(&controller_fmu, "controller", n, v)
+                .with_context(|| ctx(&format!("controller_params {}", path.display())))?;
+            set(&mut parts, "controller", n, val);
+        }
+    }
     for (table, fmu, tab) in [("plant", &plant_fmu, &s.plant), ("controller", &controller_fmu, &s.controller)] {
         for (n, v) in tab {
             let val =

@@ -15,6 +15,7 @@
 //! delay_samples = 0           # computation delay: u computed at t_k is applied from t_(k+d)
 //! payload_g = 0.0             # payload on the stage in grams (the plant FMU's m_load, in kg)
 //! params = "PARAMS.toml"      # identified stage (`harness identify`): a0..g7 of BOTH FMUs
+//! controller_params = "tuned/fosmc.toml"   # a TUNED.toml (`harness tune`): its [controller] table
 //! # trace.csv columns after `time`: x_ref dx_ref x_meas u_ctrl u e sigma h_hat u1 u2, or
 //! # `component.variable` (any input or output: plant.x_true, controller.u1, reference.x_ref),
 //! # or "*" for every input and output of every component. In row t: x_ref, dx_ref and x_meas
@@ -61,7 +62,8 @@
 //! ```
 //!
 //! Parameter precedence, lowest first: the FMU's start values, the SSP's values, `params`,
-//! `payload_g`, then the `[plant]` / `[controller]` tables. `--plant` and the other command-line
+//! `payload_g`, `controller_params`, then the `[plant]` / `[controller]` tables, then
+//! `--controller-params` of the command line. `--plant` and the other command-line
 //! endpoint options override `[hil]`. The error is `e = x_ref - x_meas` (what the sensor reports,
 //! against the reference at the same instant); metrics are RMS (eq. 41), MAX (eq. 42, in µm and %
 //! of `range_um`) and MA (eq. 43) over the rows of the window.
@@ -104,6 +106,9 @@ pub struct Scenario {
     pub payload_g: f64,
     #[serde(default)]
     pub params: Option<PathBuf>,
+    /// A TUNED.toml whose `[controller]` table sets controller parameters.
+    #[serde(default)]
+    pub controller_params: Option<PathBuf>,
     #[serde(default)]
     pub record: Option<Vec<String>>,
     #[serde(default)]
@@ -270,6 +275,7 @@ impl Scenario {
             delay_samples: 0,
             payload_g: 0.0,
             params: None,
+            controller_params: None,
             record: None,
             record_every: None,
             fmu: FmuPaths::default(),
@@ -311,5 +317,17 @@ impl Scenario {
         } else {
             self.base_dir.join(p)
         }
+    }
+}
+
+impl Scenario {
+    /// Apply a TUNED.toml given on the command line (`--controller-params`): its `[controller]`
+    /// entries override the scenario's.
+    pub fn apply_controller_params(&mut self, path: &Path) -> Result<()> {
+        let t = crate::experiment::tune::read_controller_params(path)?;
+        for (k, v) in t {
+            self.controller.insert(k, v);
+        }
+        Ok(())
     }
 }

@@ -63,8 +63,23 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
+/// A colour per series index (the Table 2 colours first).
+pub fn palette(k: usize) -> RGBColor {
+    const P: [RGBColor; 8] = [
+        RGBColor(0x1f, 0x77, 0xb4),
+        RGBColor(0xd6, 0x27, 0x28),
+        RGBColor(0x2c, 0xa0, 0x2c),
+        RGBColor(0x94, 0x67, 0xbd),
+        RGBColor(0xff, 0x7f, 0x0e),
+        RGBColor(0x8c, 0x56, 0x4b),
+        RGBColor(0xe3, 0x77, 0xc2),
+        RGBColor(0x7f, 0x7f, 0x7f),
+    ];
+    P[k % P.len()]
+}
+
 /// One panel of lines.
-fn lines(
+pub fn lines(
     area: &DrawingArea<SVGBackend, Shift>,
     caption: &str,
     x_desc: &str,

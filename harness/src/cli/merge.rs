@@ -1,0 +1,27 @@
+//! `harness merge --out DIR SHARD_DIR...`: join the shards of a `harness robust --shard K/N` study
+//! into the unsharded result, byte for byte ([`crate::experiment::robust::merge`]).
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Output directory of the joined study
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The shard directories (every K of 0..N once)
+    #[arg(required = true)]
+    pub shards: Vec<PathBuf>,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let sum = crate::experiment::robust::merge(&args.out, &args.shards)?;
+    for s in &sum {
+        println!(
+            "  {:24} median {:.4} µm, p90 {:.4}, p99 {:.4}, worst {:.4}, diverged {:.1} %",
+            s.controller, s.median_rms_um, s.p90_rms_um, s.p99_rms_um, s.worst_rms_um, s.diverged_pct
+        );
+    }
+    println!("merged {} shards into {}", args.shards.len(), args.out.display());
+    Ok(())
+}

@@ -1,0 +1,181 @@
+//! `harness robust SCENARIO --samples N --spread NAME=PCT,... [--controller-params T.toml]
+//! [--shard K/N] --out DIR`: Monte Carlo over uncertain stages ([`crate::experiment::robust`]).
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+
+use crate::experiment::metrics::ReferenceScale;
+use crate::experiment::robust::{self, RobustSpec, Variant};
+use crate::experiment::{prepare, LoadedFmus, Scenario};
+use crate::hil::PlantArgs;
+
+#[derive(clap::Args, Debug)]
+#[command(after_long_help = "Plant parameters are perturbed UNIFORMLY: v = v0 (1 + PCT/100 (2U - 1)) around the \
+scenario's value v0, U uniform in [0, 1) from a generator seeded by (--seed, sample index, parameter name), so \
+sample i is the same stage whatever the sharding. A sample diverged when its run stopped early, a metric is not \
+finite, its RMS exceeds 10 % of the range or TV(u) exceeds 100 x the reference's share (the tuning cost's failure \
+rule); it counts as an infinite RMS in summary.csv.")]
+pub struct Args {
+    /// Scenario file (TOML)
+    pub scenario: PathBuf,
+    /// Number of stage samples
+    #[arg(long)]
+    pub samples: u64,
+    /// Relative spreads of plant FMU parameters, e.g. a1=10%,a2=10%,alpha=10%,f_n=20% (repeatable)
+    #[arg(long, value_name = "NAME=PCT,...", required = true)]
+    pub spread: Vec<String>,
+    /// A TUNED.toml: one controller of the study with its [controller] table (repeatable)
+    #[arg(long, value_name = "T.toml")]
+    pub controller_params: Vec<PathBuf>,
+    /// A controller at its FMU defaults (Table 1): one more controller of the study (repeatable)
+    #[arg(long, value_name = "NAME")]
+    pub controller: Vec<String>,
+    /// Run only shard K of N (samples i with i mod N = K); join with `harness merge`
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Seed of the stage samples
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Worker threads (default: one per core); the result does not depend on it
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Output directory (samples.csv, summary.csv, rms_cdf.svg, robust.json)
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    if args.samples == 0 {
+        bail!("--samples must be at least 1");
+    }
+    let spreads = robust::parse_spreads(&args.spread.join(","))?;
+    let shard = args.shard.as_deref().map(robust::parse_shard).transpose()?;
+    if args.jobs == Some(0) {
+        bail!("--jobs must be at least 1");
+    }
+    for c in &args.controller {
+        crate::experiment::tune::check_controller(c)?;
+    }
+    let mut inputs = vec![args.scenario.as_path()];
+    inputs.extend(args.controller_params.iter().map(PathBuf::as_path));
+    crate::util::refuse_input_as_output(&args.out, &inputs)?;
+    let base = Scenario::load(&args.scenario)?;
+    let fmus = {
+        let dir = crate::cli::package::default_fmu_dir();
+        let p = base.fmu.plant.as_ref().map(|p| base.resolve(p)).unwrap_or_else(|| dir.join("PiezoStage.fmu"));
+        let c =
+            base.fmu.controller.as_ref().map(|p| base.resolve(p)).unwrap_or_else(|| dir.join("StageController.fmu"));
+        LoadedFmus::load(&p, &c)?
+    };
+    if base.fmu.ssp.is_some() {
+        bail!("{}: `harness robust` needs a scenario with FMU paths, not an SSP", args.scenario.display());
+    }
+    robust::check_spreads(&fmus.plant, &spreads)?;
+    let mut variants = Vec::new();
+    let mut add = |label: String, s: &Scenario| -> Result<()> {
+        if label.contains(',') {
+            bail!("controller label `{label}` contains a comma");
+        }
+        let p = prepare(s, &PlantArgs::default(), Some(&fmus))?;
+        let scale = ReferenceScale::of(&p)?;
+        variants.push(Variant { label, prepared: p, scale });
+        Ok(())
+    };
+    for c in &args.controller {
+        let mut s = base.clone();
+        s.controller.insert("algorithm".into(), c.clone().into());
+        add(c.clone(), &s)?;
+    }
+    for t in &args.controller_params {
+        let table = crate::experiment::tune::read_controller_params(t)?;
+        let alg = crate::experiment::tune::algorithm_of(&table, t)?;
+        let mut s = base.clone();
+        s.apply_controller_params(t)?;
+        let name = t.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        add(format!("{alg} ({name})"), &s)?;
+    }
+    if args.controller.is_empty() && args.controller_params.is_empty() {
+        let p = prepare(&base, &PlantArgs::default(), Some(&fmus))?;
+        let alg = match p.params("controller").iter().find(|(n, _)| n == "algorithm") {
+            Some((_, v)) => crate::experiment::tune::CONTROLLERS.get((v.as_f64() as usize).wrapping_sub(1)).copied(),
+            None => Some("FOSMC"),
+        }
+        .unwrap_or("scenario");
+        add(alg.to_string(), &base)?;
+    }
+    let mut labels: Vec<String> = variants.iter().map(|v| v.label.clone()).collect();
+    labels.dedup();
+    if labels.len() != variants.len() {
+        bail!(
+            "two controllers of the study have the same label: {:?}",
+            variants.iter().map(|v| &v.label).collect::<Vec<_>>()
+        );
+    }
+    let spec = RobustSpec {
+        scenario: args.scenario.display().to_string(),
+        samples: args.samples,
+        seed: args.seed,
+        distribution: "uniform".into(),
+        spread: spreads.clone(),
+        controllers: labels,
+        shard,
+        partial: false,
+    };
+    let samples = robust::shard_samples(args.samples, shard);
+    let dir = crate::util::ResultDir::create(&args.out)?;
+    let _signals = crate::hil::safety::SignalGuard::install();
+    let mut b = rayon::ThreadPoolBuilder::new();
+    if let Some(j) = args.jobs {
+        b = b.num_threads(j.clamp(1, crate::paper::max_jobs()));
+    }
+    let pool = b.build().context("starting the worker threads")?;
+    let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+        let b = indicatif::ProgressBar::new((samples.len() * variants.len()) as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("robust [{bar:40}] {pos}/{len} runs, {elapsed} (eta {eta})")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let t0 = std::time::Instant::now();
+    let (rows, skipped) = robust::run_study(&variants, &spreads, args.seed, &samples, Some(&pool), bar.as_ref())?;
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let spec = RobustSpec { partial: skipped, ..spec };
+    let sum = robust::write_study(dir.path(), &spec, &rows)?;
+    let sig = crate::hil::safety::SignalGuard::pending();
+    dir.commit(serde_json::json!({
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "stopped": if skipped { format!("interrupted: {} of {} runs", rows.len(), samples.len() * variants.len()) } else { "completed".into() },
+    }))?;
+    println!(
+        "{} runs ({} samples{} x {} controllers) in {:.2} s",
+        rows.len(),
+        samples.len(),
+        shard.map(|(k, n)| format!(" of shard {k}/{n}")).unwrap_or_default(),
+        variants.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    for s in &sum {
+        println!(
+            "  {:24} median {:.4} µm, p90 {:.4}, p99 {:.4}, worst {:.4}, diverged {:.1} %",
+            s.controller, s.median_rms_um, s.p90_rms_um, s.p99_rms_um, s.worst_rms_um, s.diverged_pct
+        );
+    }
+    println!("wrote {}/samples.csv, summary.csv, rms_cdf.svg, robust.json", args.out.display());
+    if skipped {
+        let sig = sig.unwrap_or(libc::SIGINT);
+        return Err(crate::cli::Stopped {
+            code: 128 + sig,
+            message: format!(
+                "robust: interrupted ({}): kept {} runs in {} (robust.json says partial; merge refuses it)",
+                crate::endpoint::signal_name(sig),
+                rows.len(),
+                args.out.display()
+            ),
+        }
+        .into());
+    }
+    Ok(())
+}

@@ -1,0 +1,187 @@
+//! `harness tune --controller PID|SMC|FOSMC|AFOSMC [--scenario S.toml]... [--free NAME=LO:HI]...
+//! [--budget N] [--objective rms|iae|max] [--chattering-weight W] [--robust N --spread NAME=PCT,...]
+//! [--seed S] [--jobs N] --out TUNED.toml`: see [`crate::experiment::tune`] and the cost in
+//! [`crate::experiment::metrics`].
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use crate::experiment::metrics::{CostWeights, Objective, DEFAULT_CHATTERING_WEIGHT, DEFAULT_SATURATION_WEIGHT};
+use crate::experiment::tune::{self, TuneOptions, DEFAULT_BUDGET, DEFAULT_PERCENTILE, DEFAULT_SEED};
+
+const AFTER: &str = "\
+COST (README \"Tuning\"): for each training scenario s (default: the paper's sines at 1, 50 and 100 Hz and the
+complex triangle on the paper suite's stage: 10 % model mismatch, 1.5 kHz flexure, 4 nm noise, 16-bit converters,
+one sample of delay), run through the closed loop of `harness run`,
+
+    cost   = (1/S) sum_s term_s
+    term_s = ln(m_s / n_s) + W c_s + W_sat a_s
+    m_s    = the objective over the metric window: rms = RMS error (eq. 41), iae = mean |e| (IAE / window
+             length, eq. 43), max = max |e| (eq. 42)
+    n_s    = the same measure of the reference's one-sample increment x_ref(t_k) - x_ref(t_k-1): the error of a
+             controller one sample late; the log makes a relative improvement count alike in every scenario
+    c_s    = max(0, TV(u)_s / TV_ref,s - 1): total variation of the applied u per second above the reference's
+             own share, that of u_ff solving the controller's model a1 u + a2 h(u) = dx_ref - a0 x_ref
+    a_s    = max(0, saturated share of samples - u_ff's share outside 0-10 V)
+    W      = --chattering-weight (default 0.1), W_sat = --saturation-weight (default 10)
+
+A run FAILS when it stops early (fault, safety monitor), a metric is not finite, its RMS exceeds 10 % of the
+range (3.6 µm) or TV(u) exceeds 100 x TV_ref (limit cycle): term_s = 100 + clamp(term_s, 0, 100) (200 if not
+finite). The cost is always finite. With --robust N, each candidate is scored by the --percentile (default 90)
+of its cost over N seeded stage samples drawn uniformly within +-PCT of the plant parameters of --spread (the
+same samples for every candidate).
+
+FREE PARAMETERS (defaults; --free NAME=LO:HI[:log|lin] changes a bound or adds a controller parameter):
+    PID     kp 1e-3:10 log, ki 1e-5:10 log, kd 1e-5:10 log   (per-sample form, Table 1 start)
+    SMC     smc_lambda 10:1e5 log, smc_eta 1e-4:10 log
+    FOSMC   lambda 0.1:1e5 log, r 0.01:0.99 lin, k1 1:1e5 log, k2 1:1e5 log, eps1 1.01:3 lin,
+            eps2 0.01:0.99 lin, delta1 1e-3:10 log, delta2 1e-4:1 log
+    AFOSMC  FOSMC's, plus gamma 1e2:1e8 log, delta_a 1e-3:1 log
+Everything else stays at its FMU default or the scenario's value.
+
+OPTIMISER: CMA-ES (cmaes crate) in normalised coordinates, starting from the scenario's values (Table 1),
+step 0.2, seeded: the same --seed gives the same TUNED.toml for any --jobs. Stops when the next generation would
+exceed --budget, or on convergence. Writes TUNED.toml ([controller] + [tune]: command, seed, budget, final
+cost, metrics per scenario), and beside it <stem>.history.csv and <stem>.convergence.svg.";
+
+#[derive(clap::Args, Debug)]
+#[command(after_long_help = AFTER)]
+pub struct Args {
+    /// The controller to tune: PID, SMC, FOSMC or AFOSMC
+    #[arg(long, value_name = "NAME")]
+    pub controller: String,
+    /// Training scenario (repeatable; default: the paper's sines at 1, 50, 100 Hz and the triangle)
+    #[arg(long, value_name = "S.toml")]
+    pub scenario: Vec<PathBuf>,
+    /// A free parameter NAME=LO:HI[:log|lin] (repeatable; changes a default bound or adds one)
+    #[arg(long, value_name = "NAME=LO:HI")]
+    pub free: Vec<String>,
+    /// Most evaluations of the training set (the starting point included)
+    #[arg(long, default_value_t = DEFAULT_BUDGET)]
+    pub budget: usize,
+    /// Per-scenario measure: rms, iae or max
+    #[arg(long, value_enum, default_value_t = Objective::Rms)]
+    pub objective: Objective,
+    /// Weight W of the chattering penalty (see the cost below)
+    #[arg(long, default_value_t = DEFAULT_CHATTERING_WEIGHT)]
+    pub chattering_weight: f64,
+    /// Weight W_sat of the saturation penalty
+    #[arg(long, default_value_t = DEFAULT_SATURATION_WEIGHT)]
+    pub saturation_weight: f64,
+    /// Score each candidate on N seeded stage samples (needs --spread)
+    #[arg(long, value_name = "N")]
+    pub robust: Option<usize>,
+    /// Relative spreads of plant parameters for --robust, e.g. a1=10%,a2=10%,alpha=10%,f_n=20%
+    #[arg(long, value_name = "NAME=PCT,...", requires = "robust")]
+    pub spread: Option<String>,
+    /// The percentile of the sample costs that scores a candidate with --robust
+    #[arg(long, default_value_t = DEFAULT_PERCENTILE)]
+    pub percentile: f64,
+    /// Seed of the optimiser (and of the --robust samples)
+    #[arg(long, default_value_t = DEFAULT_SEED)]
+    pub seed: u64,
+    /// Worker threads (default: one per core); the result does not depend on it
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Where the FMUs are (packaged there first when missing; default <target>/fmu)
+    #[arg(long)]
+    pub fmu_dir: Option<PathBuf>,
+    /// Output: TUNED.toml (the history CSV and the convergence SVG go beside it)
+    #[arg(long, value_name = "TUNED.toml")]
+    pub out: PathBuf,
+}
+
+impl Args {
+    /// The options these arguments describe (checked: bad input is an error before anything runs).
+    pub fn options(&self) -> Result<TuneOptions> {
+        let mut o = TuneOptions::new(&self.controller, &self.out);
+        o.scenarios = self.scenario.clone();
+        o.free = self.free.iter().map(|f| tune::parse_free(f)).collect::<Result<_>>()?;
+        o.budget = self.budget;
+        o.weights = CostWeights {
+            objective: self.objective,
+            chattering: self.chattering_weight,
+            saturation: self.saturation_weight,
+        };
+        o.robust = match (self.robust, &self.spread) {
+            (Some(n), Some(sp)) => Some((n, crate::experiment::robust::parse_spreads(sp)?)),
+            (Some(n), None) => anyhow::bail!("--robust {n} needs --spread NAME=PCT%,..."),
+            (None, _) => None,
+        };
+        o.spread_text = self.spread.clone();
+        o.percentile = self.percentile;
+        o.seed = self.seed;
+        o.jobs = self.jobs;
+        if let Some(d) = &self.fmu_dir {
+            o.fmu_dir = d.clone();
+            o.fmu_dir_given = true;
+        }
+        o.progress = true;
+        o.check()?;
+        for (w, n) in [(o.weights.chattering, "--chattering-weight"), (o.weights.saturation, "--saturation-weight")] {
+            anyhow::ensure!(w.is_finite() && w >= 0.0, "{n} must be a finite number >= 0, got {w}");
+        }
+        if o.robust.is_some() {
+            anyhow::ensure!(
+                o.percentile > 0.0 && o.percentile <= 100.0,
+                "--percentile must lie in (0, 100], got {}",
+                o.percentile
+            );
+        }
+        Ok(o)
+    }
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let o = args.options()?;
+    let inputs: Vec<&std::path::Path> = o.scenarios.iter().map(PathBuf::as_path).collect();
+    crate::util::refuse_input_as_output(&o.out, &inputs)?;
+    let (h, f) = tune::beside(&o.out);
+    crate::util::refuse_input_as_output(&h, &inputs)?;
+    crate::util::refuse_input_as_output(&f, &inputs)?;
+    crate::paper::ensure_fmus(&o.fmu_dir)?;
+    let _signals = crate::hil::safety::SignalGuard::install();
+    let t0 = std::time::Instant::now();
+    let r = tune::tune(&o)?;
+    let written = tune::write_outputs(&r, &o)?;
+    let best = r.best_record();
+    println!(
+        "{}: cost {:.4} -> {:.4} in {} evaluations ({} generations of {}, {:.1} s); {}",
+        o.controller,
+        r.initial().evaluation.cost,
+        best.evaluation.cost,
+        r.records.len(),
+        r.generations,
+        r.population,
+        t0.elapsed().as_secs_f64(),
+        r.stopped
+    );
+    for (f, v) in r.problem.free.iter().zip(&best.values) {
+        println!("  {} = {v}", f.name);
+    }
+    for oc in &best.evaluation.outcomes {
+        let m = oc.summary.as_ref().map(|s| s.metrics.rms_um).unwrap_or(f64::NAN);
+        println!(
+            "  {:12} RMS {m:.4} µm, term {:.4}{}",
+            oc.label,
+            oc.term.value,
+            oc.term.failed.as_ref().map(|w| format!(" (failed: {w})")).unwrap_or_default()
+        );
+    }
+    for w in &written {
+        println!("wrote {}", w.display());
+    }
+    if let Some(sig) = r.interrupted {
+        return Err(crate::cli::Stopped {
+            code: 128 + sig,
+            message: format!(
+                "tune: interrupted ({}): {} holds the best of {} evaluations, marked as interrupted in [tune] stopped",
+                crate::endpoint::signal_name(sig),
+                o.out.display(),
+                r.records.len()
+            ),
+        }
+        .into());
+    }
+    Ok(())
+}
