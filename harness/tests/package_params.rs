@@ -14,6 +14,7 @@ fn package(dir: &Path, params: &str) -> anyhow::Result<Vec<std::path::PathBuf>> 
         out_dir: Some(dir.join("fmu")),
         debug: cfg!(debug_assertions),
         no_build: false,
+        controller_params: None,
     })
 }
 

@@ -1,9 +1,12 @@
-//! `harness package [--params PARAMS.toml]`: build the FMU cdylibs and write target/fmu/<id>.fmu.
+//! `harness package [--params PARAMS.toml] [--controller-params TUNED.toml]`: build the FMU cdylibs and
+//! write target/fmu/<id>.fmu.
 //!
 //! modelDescription.xml and documentation/index.html come from the very binary being packaged (its
 //! `fmi_export_model_description` symbol renders the variable table), so an FMU cannot ship a description
 //! that disagrees with its code. With `--params`, the identified values become the start values in the XML
-//! and `resources/start_values.txt`, which the FMU applies at fmi2Instantiate.
+//! and `resources/start_values.txt`, which the FMU applies at fmi2Instantiate. With `--controller-params`,
+//! the `[controller]` table of a TUNED.toml (`harness tune`) becomes the StageController's start values the
+//! same way (enumeration items by name or number).
 use crate::params::StageParams;
 use crate::util::{workspace_root, write_atomic};
 use anyhow::{bail, Context, Result};
@@ -22,6 +25,9 @@ pub struct Args {
     /// Identified stage parameters: both FMUs carry them as defaults
     #[arg(long)]
     pub params: Option<PathBuf>,
+    /// A TUNED.toml (`harness tune`): its [controller] table becomes the StageController's start values
+    #[arg(long, value_name = "TUNED.toml")]
+    pub controller_params: Option<PathBuf>,
     /// Output directory (default: <target>/fmu)
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
@@ -65,17 +71,76 @@ pub fn package(args: &Args) -> Result<Vec<PathBuf>> {
     let mut parts = Vec::new();
     for (id, krate, takes_params) in FMUS {
         let lib = lib_dir.join(format!("lib{id}.so"));
-        let ov = if takes_params { overrides.as_str() } else { "" };
-        let (xml, doc) = describe_library(&lib, ov).with_context(|| format!("packaging {id}"))?;
+        let mut ov = if takes_params { overrides.clone() } else { String::new() };
+        if let (Some(cp), "StageController") = (&args.controller_params, id) {
+            let (xml, _) = describe_library(&lib, &ov).with_context(|| format!("packaging {id}"))?;
+            ov += &controller_overrides(cp, &xml)?;
+        }
+        let (xml, doc) =
+            describe_library(&lib, &ov).with_context(|| format!("packaging {id}")).with_context(|| {
+                match (&args.controller_params, id) {
+                    (Some(cp), "StageController") => format!("--controller-params {}", cp.display()),
+                    _ => String::new(),
+                }
+            })?;
         parts.push((id, krate, lib, ov, xml, doc));
     }
     for (id, krate, lib, ov, xml, doc) in parts {
         let path = out_dir.join(format!("{id}.fmu"));
         let extra = extra_resources(krate);
-        package_one(id, &lib, ov, &xml, &doc, &extra, &path).with_context(|| format!("packaging {id}"))?;
+        package_one(id, &lib, &ov, &xml, &doc, &extra, &path).with_context(|| format!("packaging {id}"))?;
         written.push(path);
     }
     Ok(written)
+}
+
+/// `name = value` lines of a TUNED.toml's `[controller]` table, enumeration items by name resolved
+/// with the controller's description `xml`.
+fn controller_overrides(path: &Path, xml: &str) -> Result<String> {
+    let table = crate::experiment::tune::read_controller_params(path)?;
+    let doc = roxmltree::Document::parse(xml).context("the controller's model description")?;
+    let items = |var: &str| -> Vec<(String, i64)> {
+        let declared = doc
+            .descendants()
+            .filter(|n| n.has_tag_name("ScalarVariable") && n.attribute("name") == Some(var))
+            .flat_map(|n| n.children())
+            .find(|c| c.has_tag_name("Enumeration"))
+            .and_then(|c| c.attribute("declaredType"));
+        let Some(declared) = declared else { return Vec::new() };
+        doc.descendants()
+            .filter(|n| n.has_tag_name("SimpleType") && n.attribute("name") == Some(declared))
+            .flat_map(|n| n.descendants())
+            .filter(|n| n.has_tag_name("Item"))
+            .filter_map(|n| Some((n.attribute("name")?.to_string(), n.attribute("value")?.parse().ok()?)))
+            .collect()
+    };
+    let mut s = String::new();
+    for (k, v) in &table {
+        let text = match v {
+            toml::Value::Float(f) => format!("{f:?}"),
+            toml::Value::Integer(i) => i.to_string(),
+            toml::Value::Boolean(b) => b.to_string(),
+            toml::Value::String(name) => {
+                let it = items(k);
+                match it.iter().find(|(n, _)| n.eq_ignore_ascii_case(name)) {
+                    Some((_, i)) => i.to_string(),
+                    None if it.is_empty() => {
+                        bail!("{}: [controller] {k} = \"{name}\": `{k}` is not an enumeration", path.display())
+                    }
+                    None => bail!(
+                        "{}: [controller] {k} = \"{name}\" is not an item ({})",
+                        path.display(),
+                        it.iter().map(|(n, i)| format!("{n} = {i}")).collect::<Vec<_>>().join(", ")
+                    ),
+                }
+            }
+            other => {
+                bail!("{}: [controller] {k} = {other}: expected a number, a boolean or an item name", path.display())
+            }
+        };
+        s += &format!("{k} = {text}\n");
+    }
+    Ok(s)
 }
 
 fn build(debug: bool) -> Result<()> {
