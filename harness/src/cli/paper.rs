@@ -30,6 +30,24 @@ pub struct Args {
     /// Do not write per-run traces and figures
     #[arg(long)]
     pub no_traces: bool,
+    /// Table 1's gains only: no tuned columns, held-out seeds or Monte Carlo
+    #[arg(long)]
+    pub no_tuned: bool,
+    /// Tune every controller afresh (`harness tune`, written to DIR/tuned/) instead of reading the committed files
+    #[arg(long, conflicts_with = "no_tuned")]
+    pub retune: bool,
+    /// The budget of --retune (evaluations per controller; the committed files use 2000)
+    #[arg(long, requires = "retune", default_value_t = crate::experiment::tune::DEFAULT_BUDGET)]
+    pub tune_budget: usize,
+    /// Where the tuned files are (<controller>.toml; default: the repository's scenarios/tuned)
+    #[arg(long, value_name = "DIR")]
+    pub tuned_dir: Option<PathBuf>,
+    /// A TUNED.toml that replaces the tuned file of its algorithm (repeatable)
+    #[arg(long, value_name = "TUNED.toml")]
+    pub controller_params: Vec<PathBuf>,
+    /// Stage samples of the Monte Carlo (default 200; 50 with --quick)
+    #[arg(long, value_name = "N")]
+    pub robust_samples: Option<usize>,
     #[command(flatten)]
     pub plant: PlantArgs,
     #[command(flatten)]
@@ -45,6 +63,16 @@ pub fn run(args: Args) -> Result<()> {
     o.params = args.params;
     o.plant = args.plant;
     o.traces = !args.no_traces;
+    o.tuned = !args.no_tuned;
+    o.retune = args.retune;
+    o.tune_budget = args.tune_budget;
+    o.controller_params = args.controller_params;
+    o.robust_samples = args.robust_samples;
+    if let Some(d) = args.tuned_dir {
+        o.tuned_dir = d;
+    }
+    anyhow::ensure!(o.tune_budget >= 1, "--tune-budget must be at least 1 evaluation, got 0");
+    anyhow::ensure!(o.robust_samples != Some(0), "--robust-samples must be at least 1");
     if let Some(d) = args.fmu_dir {
         o.fmu_dir = d;
     }
@@ -64,7 +92,13 @@ pub fn run(args: Args) -> Result<()> {
             if let Some(x) = r.find(Group::Table2, c, Some(f), 0.0) {
                 let m = &x.summary().metrics;
                 let (pr, pm) = paper_table2(c, f).unwrap_or((f64::NAN, f64::NAN));
-                println!("  {c:5} {f:5} Hz: {:8.4} / {:6.2}   paper {pr:.4} / {pm:.2}", m.rms_um, m.max_pct);
+                let tuned = r
+                    .find_gains(crate::paper::Gains::Tuned, Group::Table2, c, Some(f), 0.0)
+                    .map(|t| {
+                        format!("   tuned {:8.4} / {:6.2}", t.summary().metrics.rms_um, t.summary().metrics.max_pct)
+                    })
+                    .unwrap_or_default();
+                println!("  {c:5} {f:5} Hz: {:8.4} / {:6.2}   paper {pr:.4} / {pm:.2}{tuned}", m.rms_um, m.max_pct);
             }
         }
     }

@@ -6,6 +6,11 @@
 //! shared closed loop with its own FMU instances, so runs are independent: they run in parallel
 //! (rayon) and give bit-identical results to a serial run.
 //!
+//! Beside Table 1's gains, every controller runs with gains tuned by `harness tune` (the same
+//! optimiser, budget, training set and cost for all; the committed `scenarios/tuned/*.toml`, or
+//! retuned with `--retune`): tuned Table 2, triangle and payloads, held-out noise seeds and a Monte
+//! Carlo of stages ([`crate::experiment::robust`]) for both gain sets.
+//!
 //! The plant is a "credible stage" ([`StageOptions`], NOTES.md section 2), not the controller's own
 //! model: a 1.5 kHz flexure mode whose frequency falls with the payload, seeded sensor noise,
 //! 16-bit converters, one sample of computation delay and a plant whose a1, a2, alpha differ from
@@ -32,6 +37,18 @@ use crate::hil::{PlantArgs, PlantKind};
 pub const CONTROLLERS: [&str; 3] = ["PID", "SMC", "FOSMC"];
 pub const FREQUENCIES: [f64; 3] = [1.0, 50.0, 100.0];
 pub const PAYLOADS_G: [f64; 6] = [0.0, 100.0, 200.0, 300.0, 400.0, 500.0];
+/// The controllers with tuned gains (AFOSMC, the paper's future item, beside the three of Table 2).
+pub const TUNED_CONTROLLERS: [&str; 4] = ["PID", "SMC", "FOSMC", "AFOSMC"];
+/// Noise seeds of the held-out runs (the suite and the tuning use seed 1).
+pub const HELDOUT_SEEDS: [i32; 3] = [2, 3, 4];
+/// The Monte Carlo of stages: relative spreads (%) of plant parameters, on the 100 Hz sine.
+pub const ROBUST_SPREAD: [(&str, f64); 4] = [("a1", 10.0), ("a2", 10.0), ("alpha", 10.0), ("f_n", 20.0)];
+pub const ROBUST_FREQUENCY_HZ: f64 = 100.0;
+/// Stage samples of the Monte Carlo (`--quick`: [`ROBUST_SAMPLES_QUICK`]).
+pub const ROBUST_SAMPLES: usize = 200;
+pub const ROBUST_SAMPLES_QUICK: usize = 50;
+/// Seed of the Monte Carlo's stage samples.
+pub const ROBUST_SEED: u64 = 1;
 
 /// The plant options of the suite (stated in the report).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -77,6 +94,29 @@ pub enum Group {
     Table2,
     Triangle,
     Load,
+    /// Table 2's sines with other noise seeds.
+    HeldOut,
+    /// The Monte Carlo of stages.
+    Robust,
+}
+
+/// Which gains a run uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Gains {
+    /// The FMU defaults (Table 1's gains, FOSMC with lambda = 10).
+    Table1,
+    /// The tuned file of the controller.
+    Tuned,
+}
+
+impl Gains {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Gains::Table1 => "table1",
+            Gains::Tuned => "tuned",
+        }
+    }
 }
 
 /// One run of the suite.
@@ -89,6 +129,13 @@ pub struct RunSpec {
     /// None for the triangle.
     pub frequency_hz: Option<f64>,
     pub payload_g: f64,
+    pub gains: Gains,
+    /// The plant's noise seed.
+    pub seed: i32,
+    /// The Monte Carlo sample (Group::Robust).
+    pub sample: Option<u64>,
+    /// Record its trace (traces/<id>.csv) when the suite writes traces.
+    pub trace: bool,
     pub scenario: Scenario,
 }
 
@@ -109,6 +156,18 @@ pub struct PaperOptions {
     pub progress: bool,
     /// Write per-run traces and figures (the tables and report are always written).
     pub traces: bool,
+    /// Run the tuned columns (held-out seeds and the Monte Carlo too).
+    pub tuned: bool,
+    /// Where the tuned parameter files are (`<controller in lower case>.toml`).
+    pub tuned_dir: PathBuf,
+    /// TUNED.toml files that replace the tuned file of their algorithm.
+    pub controller_params: Vec<PathBuf>,
+    /// Tune every controller afresh (into DIR/tuned/) instead of reading the committed files.
+    pub retune: bool,
+    /// The budget of `--retune` (the committed files use the default).
+    pub tune_budget: usize,
+    /// Stage samples of the Monte Carlo (None: 200, 50 with quick).
+    pub robust_samples: Option<usize>,
 }
 
 impl PaperOptions {
@@ -124,8 +183,85 @@ impl PaperOptions {
             stage: StageOptions::default(),
             progress: true,
             traces: true,
+            tuned: true,
+            tuned_dir: crate::util::workspace_root().join("scenarios").join("tuned"),
+            controller_params: Vec::new(),
+            retune: false,
+            tune_budget: crate::experiment::tune::DEFAULT_BUDGET,
+            robust_samples: None,
         }
     }
+
+    pub fn robust_samples(&self) -> usize {
+        self.robust_samples.unwrap_or(if self.quick { ROBUST_SAMPLES_QUICK } else { ROBUST_SAMPLES })
+    }
+}
+
+/// The tuned gains of one controller, as the suite uses them.
+#[derive(Debug, Clone)]
+pub struct TunedEntry {
+    pub controller: &'static str,
+    /// The file (absolute; the suite's scenarios name it in `controller_params`).
+    pub path: PathBuf,
+    /// As shown in the report.
+    pub shown: String,
+    pub table: toml::Table,
+    /// The whole file when `harness tune` wrote it.
+    pub file: Option<crate::experiment::tune::TunedFile>,
+}
+
+/// The tuned file of every tuned controller: `--controller-params` files by their algorithm, else
+/// `<tuned_dir>/<controller>.toml`; with `--retune`, tuned now into `retune_dir/tuned/`.
+pub fn tuned_entries(o: &PaperOptions, retune_dir: Option<&Path>) -> Result<Vec<TunedEntry>> {
+    use crate::experiment::tune;
+    let mut given: Vec<(String, PathBuf)> = Vec::new();
+    for p in &o.controller_params {
+        let t = tune::read_controller_params(p)?;
+        let alg = tune::algorithm_of(&t, p)?;
+        if let Some((_, q)) = given.iter().find(|(a, _)| *a == alg) {
+            bail!("--controller-params: {} and {} are both {alg}", q.display(), p.display());
+        }
+        given.push((alg, p.clone()));
+    }
+    let mut out = Vec::new();
+    for c in TUNED_CONTROLLERS {
+        let stem = format!("{}.toml", c.to_lowercase());
+        let path = if let Some((_, p)) = given.iter().find(|(a, _)| a == c) {
+            p.clone()
+        } else if o.retune {
+            let dir = retune_dir.context("--retune needs a directory for the tuned files")?.join("tuned");
+            let mut to = tune::TuneOptions::new(c, &dir.join(&stem));
+            to.fmu_dir = o.fmu_dir.clone();
+            to.budget = o.tune_budget;
+            to.jobs = if o.serial { Some(1) } else { o.jobs };
+            to.progress = o.progress;
+            to.recorded_out = Some(o.out.join("tuned").join(&stem));
+            let r = tune::tune(&to).with_context(|| format!("--retune {c}"))?;
+            if r.interrupted.is_some() {
+                bail!("--retune {c}: interrupted");
+            }
+            tune::write_outputs(&r, &to)?;
+            dir.join(&stem)
+        } else {
+            o.tuned_dir.join(&stem)
+        };
+        if !path.is_file() {
+            bail!(
+                "no tuned parameters for {c}: {} is missing (run `harness paper --retune`, or `harness tune --controller {c}                  --out {}`, or give --controller-params)",
+                path.display(),
+                path.display()
+            );
+        }
+        let table = tune::read_controller_params(&path)?;
+        let alg = tune::algorithm_of(&table, &path)?;
+        if alg != c {
+            bail!("{}: its [controller] algorithm is {alg}, expected {c}", path.display());
+        }
+        let file = tune::read_tuned(&path).ok();
+        let abs = path.canonicalize().with_context(|| format!("cannot resolve {}", path.display()))?;
+        out.push(TunedEntry { controller: c, path: abs, shown: path.display().to_string(), table, file });
+    }
+    Ok(out)
 }
 
 /// Run lengths (s): the first period of the reference is dropped from the metrics (NOTES.md
@@ -179,35 +315,147 @@ pub fn stage_scenario_plant(st: &StageOptions, model: &DuhemParams) -> toml::Tab
     p
 }
 
-/// The runs of the suite, in report order.
-pub fn suite(o: &PaperOptions) -> Result<Vec<RunSpec>> {
+/// The runs of the suite, in report order (the tuned ones when `tuned` is given).
+pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>) -> Result<Vec<RunSpec>> {
     let model = base_model(o.params.as_deref())?;
     let mut runs = Vec::new();
-    let mut add = |id: String, group, controller: &'static str, f: Option<f64>, payload_g: f64| {
-        let mut s = stage_scenario(o, &model, duration(f, o.quick), payload_g);
-        s.name = Some(id.clone());
-        s.origin = format!("paper suite run {id}");
-        s.controller.insert("algorithm".into(), controller.into());
-        s.reference = Some(match f {
+    struct Run {
+        id: String,
+        group: Group,
+        controller: &'static str,
+        f: Option<f64>,
+        payload_g: f64,
+        gains: Gains,
+        seed: i32,
+        sample: Option<u64>,
+    }
+    let mut add = |r: Run, plant: &[(&str, f64)]| -> Result<()> {
+        let mut s = stage_scenario(o, &model, duration(r.f, o.quick), r.payload_g);
+        s.name = Some(r.id.clone());
+        s.origin = format!("paper suite run {}", r.id);
+        s.controller.insert("algorithm".into(), r.controller.into());
+        if r.gains == Gains::Tuned {
+            let e = tuned
+                .and_then(|t| t.iter().find(|e| e.controller == r.controller))
+                .with_context(|| format!("no tuned gains for {}", r.controller))?;
+            s.controller_params = Some(e.path.clone());
+        }
+        s.plant.insert("seed".into(), i64::from(r.seed).into());
+        for (n, v) in plant {
+            s.plant.insert((*n).into(), (*v).into());
+        }
+        s.reference = Some(match r.f {
             Some(f) => ReferenceSpec::paper_sine(f),
             None => ReferenceSpec::Triangle { vertices_um: None, segment_s: None },
         });
-        runs.push(RunSpec { id, group, controller, frequency_hz: f, payload_g, scenario: s });
+        let trace = matches!(r.group, Group::Table2 | Group::Triangle | Group::Load);
+        runs.push(RunSpec {
+            id: r.id,
+            group: r.group,
+            controller: r.controller,
+            frequency_hz: r.f,
+            payload_g: r.payload_g,
+            gains: r.gains,
+            seed: r.seed,
+            sample: r.sample,
+            trace,
+            scenario: s,
+        });
+        Ok(())
+    };
+    let seed = o.stage.seed;
+    let run = |id: String, group, controller, f, payload_g, gains| Run {
+        id,
+        group,
+        controller,
+        f,
+        payload_g,
+        gains,
+        seed,
+        sample: None,
     };
     for f in FREQUENCIES {
         for c in CONTROLLERS {
-            add(format!("table2_{c}_{f}hz"), Group::Table2, c, Some(f), 0.0);
+            add(run(format!("table2_{c}_{f}hz"), Group::Table2, c, Some(f), 0.0, Gains::Table1), &[])?;
         }
     }
     for c in ["SMC", "FOSMC"] {
-        add(format!("triangle_{c}"), Group::Triangle, c, None, 0.0);
+        add(run(format!("triangle_{c}"), Group::Triangle, c, None, 0.0, Gains::Table1), &[])?;
     }
     for f in FREQUENCIES {
         for m in PAYLOADS_G {
-            add(format!("load_FOSMC_{f}hz_{m}g"), Group::Load, "FOSMC", Some(f), m);
+            add(run(format!("load_FOSMC_{f}hz_{m}g"), Group::Load, "FOSMC", Some(f), m, Gains::Table1), &[])?;
+        }
+    }
+    if tuned.is_none() {
+        return Ok(runs);
+    }
+    for f in FREQUENCIES {
+        for c in TUNED_CONTROLLERS {
+            add(run(format!("tuned_table2_{c}_{f}hz"), Group::Table2, c, Some(f), 0.0, Gains::Tuned), &[])?;
+        }
+    }
+    for c in ["SMC", "FOSMC", "AFOSMC"] {
+        add(run(format!("tuned_triangle_{c}"), Group::Triangle, c, None, 0.0, Gains::Tuned), &[])?;
+    }
+    for f in FREQUENCIES {
+        for m in PAYLOADS_G {
+            add(run(format!("tuned_load_FOSMC_{f}hz_{m}g"), Group::Load, "FOSMC", Some(f), m, Gains::Tuned), &[])?;
+        }
+    }
+    for gains in [Gains::Table1, Gains::Tuned] {
+        for c in TUNED_CONTROLLERS {
+            for f in FREQUENCIES {
+                for sd in HELDOUT_SEEDS {
+                    let id = format!("heldout_{}_{c}_{f}hz_seed{sd}", gains.as_str());
+                    add(
+                        Run {
+                            id,
+                            group: Group::HeldOut,
+                            controller: c,
+                            f: Some(f),
+                            payload_g: 0.0,
+                            gains,
+                            seed: sd,
+                            sample: None,
+                        },
+                        &[],
+                    )?;
+                }
+            }
+        }
+    }
+    // The Monte Carlo: the same draw as `harness robust` (crate::experiment::robust) around the
+    // suite's plant values.
+    let spreads = robust_spreads();
+    let plant0 = stage_scenario_plant(&o.stage, &model);
+    let fmu_start = |n: &str| -> f64 {
+        match n {
+            "f_n" => o.stage.f_n_hz,
+            _ => plant0.get(n).and_then(|v| v.as_float()).unwrap_or(f64::NAN),
+        }
+    };
+    let base: Vec<f64> = spreads.iter().map(|s| fmu_start(&s.name)).collect();
+    for gains in [Gains::Table1, Gains::Tuned] {
+        for c in TUNED_CONTROLLERS {
+            for i in 0..o.robust_samples() as u64 {
+                let v = crate::experiment::robust::sample_values(ROBUST_SEED, i, &spreads, &base);
+                let plant: Vec<(&str, f64)> = spreads.iter().map(|s| s.name.as_str()).zip(v).collect();
+                let id = format!("robust_{}_{c}_{i}", gains.as_str());
+                let f = Some(ROBUST_FREQUENCY_HZ);
+                add(
+                    Run { id, group: Group::Robust, controller: c, f, payload_g: 0.0, gains, seed, sample: Some(i) },
+                    &plant,
+                )?;
+            }
         }
     }
     Ok(runs)
+}
+
+/// [`ROBUST_SPREAD`] as spreads.
+pub fn robust_spreads() -> Vec<crate::experiment::robust::Spread> {
+    ROBUST_SPREAD.iter().map(|(n, p)| crate::experiment::robust::Spread { name: (*n).into(), pct: *p }).collect()
 }
 
 /// A finished run of the suite.
@@ -231,16 +479,39 @@ pub struct SuiteResults {
     pub endpoint: String,
     pub wall_s: f64,
     pub threads: usize,
+    /// The tuned gains the suite used (empty without them).
+    pub tuned: Vec<TunedEntry>,
 }
 
 impl SuiteResults {
+    /// A run with Table 1's gains.
     pub fn find(&self, group: Group, controller: &str, f: Option<f64>, payload_g: f64) -> Option<&SuiteRun> {
+        self.find_gains(Gains::Table1, group, controller, f, payload_g)
+    }
+
+    pub fn find_gains(
+        &self,
+        gains: Gains,
+        group: Group,
+        controller: &str,
+        f: Option<f64>,
+        payload_g: f64,
+    ) -> Option<&SuiteRun> {
         self.runs.iter().find(|r| {
-            r.spec.group == group
+            r.spec.gains == gains
+                && r.spec.group == group
                 && r.spec.controller == controller
                 && r.spec.frequency_hz == f
                 && r.spec.payload_g == payload_g
         })
+    }
+
+    /// The runs of a group with these gains and controller (held-out seeds, Monte Carlo samples).
+    pub fn all(&self, gains: Gains, group: Group, controller: &str) -> Vec<&SuiteRun> {
+        self.runs
+            .iter()
+            .filter(|r| r.spec.gains == gains && r.spec.group == group && r.spec.controller == controller)
+            .collect()
     }
 }
 
@@ -262,7 +533,17 @@ pub fn max_jobs() -> usize {
 
 /// Run the suite; with `traces`, each run's trace streams to `traces/<id>.csv` under it.
 pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults> {
-    let specs = suite(o)?;
+    let retune_tmp;
+    let retune_dir = match traces {
+        Some(t) => Some(t),
+        None if o.retune => {
+            retune_tmp = tempfile::tempdir().context("a directory for --retune")?;
+            Some(retune_tmp.path())
+        }
+        None => None,
+    };
+    let tuned = if o.tuned { tuned_entries(o, retune_dir)? } else { Vec::new() };
+    let specs = suite(o, o.tuned.then_some(tuned.as_slice()))?;
     let first = specs.first().context("empty suite")?;
     // Resolve the endpoint once: hardware runs one experiment at a time.
     let hil = o.plant.apply(&first.scenario.hil)?;
@@ -289,10 +570,11 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
             return Ok(None);
         }
         let p = prepare(&spec.scenario, &o.plant, Some(&fmus))?;
+        let keep = o.traces && spec.trace;
         let opts = RunOptions {
             handle_signals: true,
-            trace: traces.filter(|_| o.traces).map(|t| t.join("traces").join(format!("{}.csv", spec.id))),
-            keep_trace: o.traces,
+            trace: traces.filter(|_| keep).map(|t| t.join("traces").join(format!("{}.csv", spec.id))),
+            keep_trace: keep,
             progress: false,
         };
         let out = run_prepared(&p, &opts).with_context(|| format!("paper run {}", spec.id))?;
@@ -326,7 +608,7 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
         }
     }
     let endpoint = runs.first().map(|r| r.output.summary.endpoint.clone()).unwrap_or_default();
-    Ok(SuiteResults { runs, skipped, options: o.clone(), endpoint, wall_s, threads })
+    Ok(SuiteResults { runs, skipped, options: o.clone(), endpoint, wall_s, threads, tuned })
 }
 
 impl SuiteResults {
@@ -399,6 +681,146 @@ pub fn chattering_csv(r: &SuiteResults) -> String {
     s
 }
 
+/// table2_tuned.csv: the columns of table2.csv, the tuned gains' rows.
+pub fn table2_tuned_csv(r: &SuiteResults) -> String {
+    let mut s = String::from("controller,frequency_hz,rms_um,max_pct,ma_um\n");
+    for f in FREQUENCIES {
+        for c in TUNED_CONTROLLERS {
+            if let Some(run) = r.find_gains(Gains::Tuned, Group::Table2, c, Some(f), 0.0) {
+                let m = &run.summary().metrics;
+                s += &format!("{c},{f},{:?},{:?},{:?}\n", m.rms_um, m.max_pct, m.ma_um);
+            }
+        }
+    }
+    s
+}
+
+/// triangle_tuned.csv: the columns of triangle.csv, the tuned gains' rows.
+pub fn triangle_tuned_csv(r: &SuiteResults) -> String {
+    let mut s = String::from("controller,rms_um,max_pct,ma_um,sigma_bound_um\n");
+    for c in ["SMC", "FOSMC", "AFOSMC"] {
+        if let Some(run) = r.find_gains(Gains::Tuned, Group::Triangle, c, None, 0.0) {
+            let x = run.summary();
+            let m = &x.metrics;
+            s += &format!("{c},{:?},{:?},{:?},{:?}\n", m.rms_um, m.max_pct, m.ma_um, x.sigma_max_um);
+        }
+    }
+    s
+}
+
+/// loads_tuned.csv: the columns of loads.csv, the tuned FOSMC.
+pub fn loads_tuned_csv(r: &SuiteResults) -> String {
+    let mut s = String::from("controller,frequency_hz,payload_g,f_n_hz,rms_um,max_pct,ma_um\n");
+    for f in FREQUENCIES {
+        for m in PAYLOADS_G {
+            if let Some(run) = r.find_gains(Gains::Tuned, Group::Load, "FOSMC", Some(f), m) {
+                let x = &run.summary().metrics;
+                let fn_hz = loaded_f_n(&r.options.stage, m);
+                s += &format!("FOSMC,{f},{m},{fn_hz:.1},{:?},{:?},{:?}\n", x.rms_um, x.max_pct, x.ma_um);
+            }
+        }
+    }
+    s
+}
+
+/// heldout.csv: Table 2's sines with other noise seeds, both gain sets.
+pub fn heldout_csv(r: &SuiteResults) -> String {
+    let mut s = String::from("controller,gains,frequency_hz,seed,rms_um,max_pct,ma_um\n");
+    for gains in [Gains::Table1, Gains::Tuned] {
+        for c in TUNED_CONTROLLERS {
+            for x in r.all(gains, Group::HeldOut, c) {
+                let m = &x.summary().metrics;
+                s += &format!(
+                    "{c},{},{},{},{:?},{:?},{:?}\n",
+                    gains.as_str(),
+                    x.spec.frequency_hz.unwrap_or(f64::NAN),
+                    x.spec.seed,
+                    m.rms_um,
+                    m.max_pct,
+                    m.ma_um
+                );
+            }
+        }
+    }
+    s
+}
+
+/// Mean RMS of the held-out seeds at one frequency.
+pub fn heldout_mean_rms(r: &SuiteResults, gains: Gains, c: &str, f: f64) -> f64 {
+    let v: Vec<f64> = r
+        .all(gains, Group::HeldOut, c)
+        .iter()
+        .filter(|x| x.spec.frequency_hz == Some(f))
+        .map(|x| x.summary().metrics.rms_um)
+        .collect();
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+/// The Monte Carlo as a `harness robust` study: one controller per (controller, gains).
+pub fn robust_study(
+    r: &SuiteResults,
+) -> Result<(crate::experiment::robust::RobustSpec, Vec<crate::experiment::robust::SampleRow>)> {
+    use crate::experiment::robust::{RobustSpec, SampleRow};
+    let mut labels = Vec::new();
+    let mut rows = Vec::new();
+    let fmus =
+        LoadedFmus::load(&r.options.fmu_dir.join("PiezoStage.fmu"), &r.options.fmu_dir.join("StageController.fmu"))?;
+    for gains in [Gains::Table1, Gains::Tuned] {
+        for c in TUNED_CONTROLLERS {
+            let runs = r.all(gains, Group::Robust, c);
+            let Some(first) = runs.first() else { continue };
+            let p = prepare(&first.spec.scenario, &PlantArgs::default(), Some(&fmus))?;
+            let scale = crate::experiment::metrics::ReferenceScale::of(&p)?;
+            let j = labels.len();
+            labels.push(format!("{c} {}", gains.as_str()));
+            for x in runs {
+                let sm = x.summary();
+                let values = robust_spreads()
+                    .iter()
+                    .map(|sp| x.spec.scenario.plant.get(&sp.name).and_then(|v| v.as_float()).unwrap_or(f64::NAN))
+                    .collect();
+                rows.push(SampleRow {
+                    sample: x.spec.sample.unwrap_or(0),
+                    variant: j,
+                    values,
+                    rms_um: sm.metrics.rms_um,
+                    max_pct: sm.metrics.max_pct,
+                    ma_um: sm.metrics.ma_um,
+                    diverged: crate::experiment::metrics::failure(sm, &scale).is_some(),
+                });
+            }
+        }
+    }
+    let spec = RobustSpec {
+        scenario: format!("paper suite: {} Hz sine on the suite's stage", ROBUST_FREQUENCY_HZ),
+        samples: r.options.robust_samples() as u64,
+        seed: ROBUST_SEED,
+        distribution: "uniform".into(),
+        spread: robust_spreads(),
+        controllers: labels,
+        shard: None,
+        partial: r.partial(),
+    };
+    Ok((spec, rows))
+}
+
+/// robustness.csv (exact columns `controller,gains,samples,median_rms_um,p90_rms_um,worst_rms_um,diverged_pct`).
+pub fn robustness_csv(sum: &[crate::experiment::robust::SummaryRow]) -> String {
+    let mut s = String::from("controller,gains,samples,median_rms_um,p90_rms_um,worst_rms_um,diverged_pct\n");
+    for x in sum {
+        let (c, g) = x.controller.split_once(' ').unwrap_or((x.controller.as_str(), ""));
+        s += &format!(
+            "{c},{g},{},{:?},{:?},{:?},{:?}\n",
+            x.samples, x.median_rms_um, x.p90_rms_um, x.worst_rms_um, x.diverged_pct
+        );
+    }
+    s
+}
+
 /// Write every output file (tables, runs.json, figures, report) into `dir` (the traces were
 /// streamed there by the runs); returns the files written.
 pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
@@ -414,13 +836,39 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
     put(&mut written, "triangle.csv", &triangle_csv(r))?;
     put(&mut written, "loads.csv", &loads_csv(r))?;
     put(&mut written, "chattering.csv", &chattering_csv(r))?;
+    let mut robustness = Vec::new();
+    if !r.tuned.is_empty() {
+        put(&mut written, "table2_tuned.csv", &table2_tuned_csv(r))?;
+        put(&mut written, "triangle_tuned.csv", &triangle_tuned_csv(r))?;
+        put(&mut written, "loads_tuned.csv", &loads_tuned_csv(r))?;
+        put(&mut written, "heldout.csv", &heldout_csv(r))?;
+        let (spec, rows) = robust_study(r)?;
+        let rd = dir.join("robustness");
+        std::fs::create_dir_all(&rd).with_context(|| format!("creating {}", rd.display()))?;
+        robustness = crate::experiment::robust::write_study(&rd, &spec, &rows)?;
+        for f in ["samples.csv", "summary.csv", "robust.json", "rms_cdf.svg"] {
+            written.push(rd.join(f));
+        }
+        put(&mut written, "robustness.csv", &robustness_csv(&robustness))?;
+        // The tuned files used, beside the results (with --retune they were written there).
+        for e in &r.tuned {
+            let to = dir.join("tuned").join(format!("{}.toml", e.controller.to_lowercase()));
+            if to != e.path && !to.exists() {
+                let text = std::fs::read(&e.path).with_context(|| format!("reading {}", e.path.display()))?;
+                crate::util::write_atomic(&to, &text)?;
+            }
+            written.push(to);
+        }
+    }
     let runs: Vec<serde_json::Value> = r
         .runs
         .iter()
+        .filter(|x| x.spec.group != Group::Robust)
         .map(|x| {
             serde_json::json!({
                 "id": x.spec.id, "group": x.spec.group, "controller": x.spec.controller,
                 "frequency_hz": x.spec.frequency_hz, "payload_g": x.spec.payload_g,
+                "gains": x.spec.gains, "seed": x.spec.seed,
                 "summary": x.output.summary,
             })
         })
@@ -429,12 +877,12 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
         "endpoint": r.endpoint, "partial": r.partial(), "skipped": r.skipped, "runs": runs });
     put(&mut written, "runs.json", &serde_json::to_string_pretty(&json)?)?;
     if r.options.traces {
-        for x in &r.runs {
+        for x in r.runs.iter().filter(|x| x.spec.trace) {
             written.push(dir.join("traces").join(format!("{}.csv", x.spec.id)));
         }
         written.extend(plot::write_figures(r, dir)?);
     }
-    put(&mut written, "report.md", &report::report(r))?;
+    put(&mut written, "report.md", &report::report(r, &robustness))?;
     Ok(written)
 }
 

@@ -2,7 +2,7 @@
 //! computed from our runs, a chattering figure per controller, and what matches and what does not.
 use std::fmt::Write as _;
 
-use super::{loaded_f_n, Group, SuiteResults, CONTROLLERS, FREQUENCIES, PAYLOADS_G};
+use super::{loaded_f_n, Gains, Group, SuiteResults, CONTROLLERS, FREQUENCIES, PAYLOADS_G, TUNED_CONTROLLERS};
 
 /// The paper's Table 2: (controller, f Hz, RMS µm, MAX %).
 pub const PAPER_TABLE2: [(&str, f64, f64, f64); 9] = [
@@ -63,7 +63,7 @@ pub fn load_fluctuation(r: &SuiteResults, f: f64) -> (f64, f64) {
     (half(&ma), half(&rm))
 }
 
-pub fn report(r: &SuiteResults) -> String {
+pub fn report(r: &SuiteResults, robustness: &[crate::experiment::robust::SummaryRow]) -> String {
     let o = &r.options;
     let st = &o.stage;
     let mut s = String::new();
@@ -280,6 +280,9 @@ pub fn report(r: &SuiteResults) -> String {
     }
     let _ = writeln!(w, "\n(Fluctuation = half the spread, (max - min) / 2, over the six payloads.)\n");
 
+    if !r.tuned.is_empty() {
+        tuned_sections(w, r, robustness);
+    }
     let _ = writeln!(w, "## Figures\n");
     let _ = writeln!(
         w,
@@ -288,7 +291,8 @@ pub fn report(r: &SuiteResults) -> String {
          - `fig10_rms_max.svg`: RMS and MAX bars per controller and frequency;\n\
          - `fig11_triangle.svg`: (a) tracking, (b) errors, (c) sliding surfaces;\n\
          - `fig12_loads.svg`: RMS and MA against the payload at 1, 50 and 100 Hz;\n\
-         - per-run traces: `traces/<run>.csv` (time, x_ref, x_meas, u, e, sigma).\n"
+         - per-run traces: `traces/<run>.csv` (time, x_ref, x_meas, u, e, sigma; `tuned_*` for the tuned gains);\n\
+         - `robustness/rms_cdf.svg`: the Monte Carlo's RMS distribution per controller and gain set.\n"
     );
 
     let _ = writeln!(w, "## What matches the paper, what does not, and why\n");
@@ -379,4 +383,267 @@ pub fn report(r: &SuiteResults) -> String {
         }
     );
     s
+}
+
+fn rms_g(r: &SuiteResults, gains: Gains, g: Group, c: &str, f: Option<f64>, m: f64) -> f64 {
+    r.find_gains(gains, g, c, f, m).map_or(f64::NAN, |x| x.summary().metrics.rms_um)
+}
+
+/// The tuned half of the report: the tuned Table 2 beside Table 1's gains and the paper, the
+/// improvements, the gains, the triangle's surface bounds, the payloads, held-out seeds and the
+/// Monte Carlo.
+fn tuned_sections(w: &mut String, r: &SuiteResults, robustness: &[crate::experiment::robust::SummaryRow]) {
+    let _ = writeln!(w, "## Tuned gains: the comparison on equal terms (`table2_tuned.csv`)\n");
+    let budget = r.tuned.iter().filter_map(|e| e.file.as_ref().map(|f| f.tune.budget)).collect::<Vec<_>>();
+    let _ = writeln!(
+        w,
+        "Table 1's gains were never tuned for this stage. Here every controller is tuned by `harness tune` with the same \
+         optimiser (CMA-ES, seed 1), the same budget ({}), the same training set (the sines at 1, 50 and 100 Hz and the \
+         triangle on the stage above, noise seed {}) and the same cost (`harness tune --help`: the mean over the \
+         scenarios of ln(RMS / the error of one sample of lag), plus penalties for control variation above the \
+         reference's own share and for saturation; failed runs cost at least 100). The files, each with the command that \
+         wrote it:\n",
+        if budget.windows(2).all(|b| b[0] == b[1]) && !budget.is_empty() {
+            format!("{} evaluations each", budget[0])
+        } else {
+            format!("{budget:?} evaluations")
+        },
+        r.options.stage.seed
+    );
+    for e in &r.tuned {
+        match &e.file {
+            Some(f) => {
+                let _ = writeln!(
+                    w,
+                    "- {}: `{}` (`{}`; cost {:.4} from {:.4} at Table 1's gains, {} evaluations, {})",
+                    e.controller,
+                    e.shown,
+                    f.tune.command,
+                    f.tune.final_cost,
+                    f.tune.initial_cost,
+                    f.tune.evaluations,
+                    f.tune.stopped
+                );
+            }
+            None => {
+                let _ = writeln!(w, "- {}: `{}` (not written by `harness tune`)", e.controller, e.shown);
+            }
+        }
+    }
+    let _ = writeln!(w, "\nRMS µm / MAX %, tuned against Table 1's gains and the paper:\n");
+    let _ = writeln!(w, "| controller | f (Hz) | tuned RMS | Table 1 RMS | paper RMS | tuned MAX | Table 1 MAX | paper MAX | tuned MA |");
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|");
+    for c in TUNED_CONTROLLERS {
+        for f in FREQUENCIES {
+            let Some(t) = r.find_gains(Gains::Tuned, Group::Table2, c, Some(f), 0.0) else { continue };
+            let tm = &t.summary().metrics;
+            let (o1, om) = r.find(Group::Table2, c, Some(f), 0.0).map_or(("-".to_string(), "-".to_string()), |x| {
+                (format!("{:.4}", x.summary().metrics.rms_um), format!("{:.2}", x.summary().metrics.max_pct))
+            });
+            let (pr, pm) = paper_table2(c, f)
+                .map_or(("-".to_string(), "-".to_string()), |p| (format!("{:.4}", p.0), format!("{:.2}", p.1)));
+            let _ = writeln!(
+                w,
+                "| {c} | {f} | {:.4} | {o1} | {pr} | {:.2} | {om} | {pm} | {:.4} |",
+                tm.rms_um, tm.max_pct, tm.ma_um
+            );
+        }
+    }
+    let _ = writeln!(w);
+    for f in FREQUENCIES {
+        let mut v: Vec<(&str, f64)> =
+            CONTROLLERS.iter().map(|c| (*c, rms_g(r, Gains::Tuned, Group::Table2, c, Some(f), 0.0))).collect();
+        v.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let order: Vec<&str> = v.iter().map(|x| x.0).collect();
+        let _ = writeln!(
+            w,
+            "- {f} Hz, tuned: ranking by RMS {} ({}; the paper: FOSMC < SMC < PID); tuned AFOSMC {:.4} µm.",
+            order.join(" < "),
+            if order == ["FOSMC", "SMC", "PID"] { "same as the paper" } else { "differs from the paper" },
+            rms_g(r, Gains::Tuned, Group::Table2, "AFOSMC", Some(f), 0.0)
+        );
+    }
+    let _ = writeln!(w, "\n### Improvement of FOSMC in RMS error, tuned gains\n");
+    let _ = writeln!(
+        w,
+        "| f (Hz) | tuned vs PID | tuned vs SMC | Table 1 vs PID | Table 1 vs SMC | paper vs PID | paper vs SMC |"
+    );
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|");
+    for f in FREQUENCIES {
+        let t = |c| rms_g(r, Gains::Tuned, Group::Table2, c, Some(f), 0.0);
+        let o = |c| rms_g(r, Gains::Table1, Group::Table2, c, Some(f), 0.0);
+        let p = |c| paper_table2(c, f).map_or(f64::NAN, |x| x.0);
+        let _ = writeln!(
+            w,
+            "| {f} | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {:.2} % |",
+            improvement(t("PID"), t("FOSMC")),
+            improvement(t("SMC"), t("FOSMC")),
+            improvement(o("PID"), o("FOSMC")),
+            improvement(o("SMC"), o("FOSMC")),
+            improvement(p("PID"), p("FOSMC")),
+            improvement(p("SMC"), p("FOSMC"))
+        );
+    }
+    let _ = writeln!(w, "\n(Negative: FOSMC has the larger error.)\n");
+
+    let _ = writeln!(w, "### The tuned gains\n");
+    let _ = writeln!(w, "| controller | parameter | Table 1 (FMU default) | tuned | bounds |");
+    let _ = writeln!(w, "|---|---|---|---|---|");
+    for e in &r.tuned {
+        match &e.file {
+            Some(f) => {
+                for p in &f.tune.free {
+                    let _ = writeln!(
+                        w,
+                        "| {} | {} | {} | {:.6e} | {} .. {} ({}) |",
+                        e.controller,
+                        p.name,
+                        p.initial,
+                        p.tuned,
+                        p.lo,
+                        p.hi,
+                        if p.scale == crate::experiment::tune::Scale::Log { "log" } else { "lin" }
+                    );
+                }
+            }
+            None => {
+                for (k, v) in &e.table {
+                    let _ = writeln!(w, "| {} | {k} | - | {v} | - |", e.controller);
+                }
+            }
+        }
+    }
+
+    let _ = writeln!(w, "\n### Triangle and sliding-surface bounds, tuned (`triangle_tuned.csv`)\n");
+    let _ = writeln!(w, "| controller | tuned RMS (µm) | Table 1 RMS (µm) | tuned max abs(sigma) (µm) | Table 1 max abs(sigma) (µm) | paper bound (µm) |");
+    let _ = writeln!(w, "|---|---|---|---|---|---|");
+    for c in ["SMC", "FOSMC", "AFOSMC"] {
+        let Some(t) = r.find_gains(Gains::Tuned, Group::Triangle, c, None, 0.0) else { continue };
+        let o = r.find(Group::Triangle, c, None, 0.0);
+        let paper = match c {
+            "SMC" => format!("+-{}", PAPER_SIGMA_BOUND.0),
+            "FOSMC" => format!("+-{}", PAPER_SIGMA_BOUND.1),
+            _ => "-".into(),
+        };
+        let _ = writeln!(
+            w,
+            "| {c} | {:.4} | {} | +-{:.4} | {} | {paper} |",
+            t.summary().metrics.rms_um,
+            o.map_or("-".into(), |x| format!("{:.4}", x.summary().metrics.rms_um)),
+            t.summary().sigma_max_um,
+            o.map_or("-".into(), |x| format!("+-{:.4}", x.summary().sigma_max_um)),
+        );
+    }
+    let _ = writeln!(
+        w,
+        "\nThe tuned surfaces are different signals again (each controller's own lambda and r), so the bounds say how \
+         tightly each tuned law holds its own surface, not which tracks better.\n"
+    );
+
+    let _ = writeln!(w, "### Payloads, tuned FOSMC (`loads_tuned.csv`)\n");
+    let _ = writeln!(w, "| f (Hz) | RMS 0 g | RMS 500 g | RMS fluctuation tuned (+- µm) | Table 1 (+- µm) |");
+    let _ = writeln!(w, "|---|---|---|---|---|");
+    for f in FREQUENCIES {
+        let v: Vec<f64> =
+            PAYLOADS_G.iter().map(|m| rms_g(r, Gains::Tuned, Group::Load, "FOSMC", Some(f), *m)).collect();
+        let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+        let _ = writeln!(
+            w,
+            "| {f} | {:.4} | {:.4} | {:.4} | {:.4} |",
+            v[0],
+            v[v.len() - 1],
+            (hi - lo) / 2.0,
+            load_fluctuation(r, f).1
+        );
+    }
+
+    let _ = writeln!(w, "\n## Held-out conditions\n");
+    let _ = writeln!(
+        w,
+        "The tuning saw noise seed {} only. Mean RMS (µm) over noise seeds {:?} (`heldout.csv`), Table 1 / tuned:\n",
+        r.options.stage.seed,
+        super::HELDOUT_SEEDS
+    );
+    let _ = writeln!(w, "| controller | 1 Hz | 50 Hz | 100 Hz |");
+    let _ = writeln!(w, "|---|---|---|---|");
+    for c in TUNED_CONTROLLERS {
+        let cell = |f| {
+            format!(
+                "{:.4} / {:.4}",
+                super::heldout_mean_rms(r, Gains::Table1, c, f),
+                super::heldout_mean_rms(r, Gains::Tuned, c, f)
+            )
+        };
+        let _ = writeln!(w, "| {c} | {} | {} | {} |", cell(1.0), cell(50.0), cell(100.0));
+    }
+    let spread: Vec<String> = super::ROBUST_SPREAD.iter().map(|(n, p)| format!("{n} +-{p} %")).collect();
+    let _ = writeln!(
+        w,
+        "\n**Monte Carlo of stages** (`robustness.csv`, `robustness/`): {} stages drawn uniformly with {} around the \
+         suite's plant (the draw of `harness robust`, seed {}), {} Hz sine, every controller with both gain sets. A \
+         sample diverged when its run failed by the tuning cost's rule (stopped early, RMS above 3.6 µm, or a limit \
+         cycle); it counts as an infinite RMS.\n",
+        r.options.robust_samples(),
+        spread.join(", "),
+        super::ROBUST_SEED,
+        super::ROBUST_FREQUENCY_HZ
+    );
+    let _ = writeln!(w, "| controller | gains | median RMS (µm) | p90 RMS (µm) | worst RMS (µm) | diverged |");
+    let _ = writeln!(w, "|---|---|---|---|---|---|");
+    for x in robustness {
+        let (c, g) = x.controller.split_once(' ').unwrap_or((x.controller.as_str(), ""));
+        let _ = writeln!(
+            w,
+            "| {c} | {g} | {:.4} | {:.4} | {:.4} | {:.1} % |",
+            x.median_rms_um, x.p90_rms_um, x.worst_rms_um, x.diverged_pct
+        );
+    }
+    let _ = writeln!(w);
+    let _ = writeln!(w, "### What the tuned comparison shows\n");
+    let t100 = |c| rms_g(r, Gains::Tuned, Group::Table2, c, Some(100.0), 0.0);
+    let best100 = ["PID", "SMC", "FOSMC"].iter().min_by(|a, b| t100(a).total_cmp(&t100(b))).copied().unwrap_or("-");
+    let _ = writeln!(
+        w,
+        "- On equal terms the paper's ordering {} at 100 Hz: tuned FOSMC {:.4} µm, SMC {:.4} µm, PID {:.4} µm (best: {best100}). \
+         Most of Table 1's gap was the gains, not the control law: tuning lowered PID's 100 Hz RMS {:.0}-fold and \
+         FOSMC's {:.1}-fold.",
+        if best100 == "FOSMC" && t100("SMC") < t100("PID") { "holds" } else { "does not hold" },
+        t100("FOSMC"),
+        t100("SMC"),
+        t100("PID"),
+        rms_g(r, Gains::Table1, Group::Table2, "PID", Some(100.0), 0.0) / t100("PID"),
+        rms_g(r, Gains::Table1, Group::Table2, "FOSMC", Some(100.0), 0.0) / t100("FOSMC"),
+    );
+    let (_, fl_t) = {
+        let v: Vec<f64> =
+            PAYLOADS_G.iter().map(|m| rms_g(r, Gains::Tuned, Group::Load, "FOSMC", Some(1.0), *m)).collect();
+        let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+        (lo, (hi - lo) / 2.0)
+    };
+    let _ = writeln!(
+        w,
+        "- The tuning saw one stage only. Its gains are tighter and keep less margin: the tuned FOSMC's 1 Hz RMS moves by \
+         +-{fl_t:.4} µm over the payloads (Table 1's: +-{:.4} µm), where the flexure mode falls to {:.0} Hz, outside the \
+         tuned stage's. The Monte Carlo (f_n within +-20 %) shows the same trade where it bites: {}.",
+        load_fluctuation(r, 1.0).1,
+        loaded_f_n(&r.options.stage, 500.0),
+        {
+            let d: Vec<String> = robustness
+                .iter()
+                .filter(|x| x.diverged_pct > 0.0)
+                .map(|x| format!("{} diverges on {:.1} % of the stages", x.controller, x.diverged_pct))
+                .collect();
+            if d.is_empty() {
+                "no controller diverged on any stage".to_string()
+            } else {
+                d.join(", ")
+            }
+        }
+    );
+    let _ = writeln!(
+        w,
+        "- Tuning for the spread instead (`harness tune --robust N --spread a1=10%,a2=10%,alpha=10%,f_n=20%`, scored by \
+         the p90 of the cost over the samples) is the remedy the tuner offers; the committed files do not use it, so \
+         that every controller is tuned alike and cheaply.\n"
+    );
 }
