@@ -1,7 +1,8 @@
 //! `harness bench`: the closed loop (FOSMC controller + plant, 1 Hz paper sine, h = 1e-4 s) through
 //! the co-simulation core and the FMI C ABI of the packaged FMUs, and the same loop calling the Rust
-//! models directly, in one run; the same core loop recording every sample to a CSV file; plus the
-//! wall time of the paper suite.
+//! models directly, in one run; the same core loop recording every sample to a CSV file; the
+//! tuner's evaluations of the default training set per second, on one thread and on all (the
+//! speed-up), measured in the same run; plus the wall time of the paper suite.
 //!
 //! Both loops do the same work per step: evaluate the reference ([`SineSamples`]), one controller
 //! update, one plant step. Through the core that is six FMI calls per step (set x_ref/dx_ref/x_meas,
@@ -208,6 +209,12 @@ pub struct BenchReport {
     /// The same core loop with both FMUs isolated (`--isolate`: one child process each, one
     /// shared-memory round trip per FMU per step).
     pub isolated_steps_per_s: f64,
+    /// `harness tune`: evaluations of the default training set (FOSMC candidates) per second on all
+    /// worker threads.
+    pub tune_evals_per_s: f64,
+    /// The same on all threads over one thread (target >= 1.8 on 2 cores).
+    pub tune_speedup: f64,
+    pub tune_threads: usize,
     pub steps: u64,
     pub step_s: f64,
     pub repetitions: u32,
@@ -230,6 +237,17 @@ fn keep_best(best: &mut Option<LoopTiming>, t: LoopTiming) {
 
 /// Measure the loops (interleaved repetitions) and optionally the paper suite.
 pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<BenchReport> {
+    bench_with(fmu_dir, steps, reps, paper, crate::fmu::host::harness_exe())
+}
+
+/// [`bench`] with the `harness` executable that hosts the isolated FMUs (a test binary is not one).
+pub fn bench_with(
+    fmu_dir: &Path,
+    steps: u64,
+    reps: u32,
+    paper: bool,
+    host_exe: std::path::PathBuf,
+) -> Result<BenchReport> {
     let ts = 1e-4;
     crate::paper::ensure_fmus(fmu_dir)?;
     let fmus =
@@ -237,10 +255,7 @@ pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<Bench
     let tmp = tempfile::tempdir().context("temporary directory for the bench")?;
     let csv = tmp.path().join("trace.csv");
     let iso_opts = crate::fmu::LoadOptions {
-        isolate: Some(crate::fmu::Isolation {
-            call_timeout: crate::fmu::ISOLATED_CALL_TIMEOUT,
-            exe: crate::fmu::host::harness_exe(),
-        }),
+        isolate: Some(crate::fmu::Isolation { call_timeout: crate::fmu::ISOLATED_CALL_TIMEOUT, exe: host_exe }),
         ..Default::default()
     };
     let load_iso =
@@ -267,6 +282,7 @@ pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<Bench
     // The verdict on equality from a short run (the timed runs record nothing).
     let (_, xf) = fmu_loop(&fmus.plant, &fmus.controller, steps.min(5000), ts, None)?;
     let (_, xd) = direct_loop(steps.min(5000), ts)?;
+    let (tune_evals_per_s, tune_speedup, tune_threads) = tune_rate(fmu_dir, reps)?;
     let (mut paper_suite_s, mut paper_runs_s, mut paper_threads) = (None, None, None);
     if paper {
         let out = tmp.path().join("paper");
@@ -287,6 +303,9 @@ pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<Bench
         record_overhead: r.best_s / f.best_s,
         record_whole_run_overhead: wr.context("no whole-run timing")?.best_s / w.context("no whole-run timing")?.best_s,
         isolated_steps_per_s: i.steps_per_s,
+        tune_evals_per_s,
+        tune_speedup,
+        tune_threads,
         steps,
         step_s: ts,
         repetitions: reps.max(1),
@@ -299,6 +318,47 @@ pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<Bench
         paper_runs_s,
         paper_threads,
     })
+}
+
+/// The tuner's evaluation rate: 16 fixed FOSMC candidates of the default training set evaluated on
+/// one thread and on all threads (best of `reps` each, alternating); (evaluations/s on all threads,
+/// speed-up, threads). The two must give the same costs, bit for bit.
+pub fn tune_rate(fmu_dir: &Path, reps: u32) -> Result<(f64, f64, usize)> {
+    use rayon::prelude::*;
+    let o = crate::experiment::tune::TuneOptions {
+        fmu_dir: fmu_dir.to_path_buf(),
+        ..crate::experiment::tune::TuneOptions::new("FOSMC", Path::new("unused.toml"))
+    };
+    let problem = o.problem()?;
+    let cands: Vec<Vec<f64>> = (0..16)
+        .map(|k| {
+            problem
+                .free
+                .iter()
+                .enumerate()
+                .map(|(j, f)| f.value(((k * 7 + j * 3) % 16) as f64 / 15.0 * 0.5 + 0.25))
+                .collect()
+        })
+        .collect();
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().context("one worker thread")?;
+    let all = rayon::ThreadPoolBuilder::new().build().context("worker threads")?;
+    let time = |pool: &rayon::ThreadPool| -> (f64, Vec<u64>) {
+        let t0 = Instant::now();
+        let c: Vec<u64> = pool.install(|| cands.par_iter().map(|x| problem.evaluate(x).cost.to_bits()).collect());
+        (t0.elapsed().as_secs_f64(), c)
+    };
+    let (mut t1, mut tn) = (f64::INFINITY, f64::INFINITY);
+    let mut costs = None;
+    for _ in 0..reps.max(1) {
+        let (a, ca) = time(&one);
+        let (b, cb) = time(&all);
+        anyhow::ensure!(ca == cb, "tune_rate: one thread and all threads gave different costs");
+        costs.get_or_insert(ca);
+        t1 = t1.min(a);
+        tn = tn.min(b);
+    }
+    let n = cands.len() as f64;
+    Ok((n / tn, t1 / tn, all.current_num_threads()))
 }
 
 #[cfg(test)]

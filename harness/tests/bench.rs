@@ -3,7 +3,7 @@
 //! documented keys. No assertion on timing.
 mod paper_support;
 
-use harness::bench::{bench, direct_loop, fmu_loop};
+use harness::bench::{bench_with, direct_loop, fmu_loop};
 use harness::experiment::LoadedFmus;
 use paper_support::fmu_dir;
 
@@ -30,9 +30,18 @@ fn fmu_and_direct_loops_agree_bit_for_bit_and_recording_changes_nothing() {
 
 #[test]
 fn json_report_has_the_documented_keys() {
-    let r = bench(fmu_dir(), 2000, 1, false).unwrap();
+    // The isolated loop's FMU hosts are the harness binary (this test binary cannot serve them).
+    let r = bench_with(fmu_dir(), 2000, 1, false, env!("CARGO_BIN_EXE_harness").into()).unwrap();
     let v = serde_json::to_value(&r).unwrap();
-    for k in ["fmu_steps_per_s", "direct_steps_per_s", "ratio", "record_steps_per_s", "record_overhead"] {
+    for k in [
+        "fmu_steps_per_s",
+        "direct_steps_per_s",
+        "ratio",
+        "record_steps_per_s",
+        "record_overhead",
+        "tune_evals_per_s",
+        "tune_speedup",
+    ] {
         let x = v[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {v}"));
         assert!(x.is_finite() && x > 0.0, "{k}: {v}");
     }

@@ -47,6 +47,11 @@ pub fn run(args: Args) -> Result<()> {
     );
     println!("  core + FMUs isolated (2 child processes):  {:>12.0} steps/s (target >= 1M)", r.isolated_steps_per_s);
     println!(
+        "tune: {:.1} evaluations of the default training set per second on {} threads, speed-up x{:.2} over one thread \
+         (target >= 1.8)",
+        r.tune_evals_per_s, r.tune_threads, r.tune_speedup
+    );
+    println!(
         "  ratio direct / FMU: {:.3} (target <= 1.5); same final x: {}",
         r.ratio,
         if r.same_result { "yes" } else { "NO" }
