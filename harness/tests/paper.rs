@@ -13,6 +13,8 @@ fn options(out: &std::path::Path) -> PaperOptions {
     o.quick = true;
     o.fmu_dir = fmu_dir().to_path_buf();
     o.progress = false;
+    // A small Monte Carlo: the suite's structure, not its statistics, is under test here.
+    o.robust_samples = Some(4);
     o
 }
 
@@ -34,7 +36,12 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     let a = run_suite(&serial, None).unwrap();
     let b = run_paper(&parallel).unwrap();
     assert_eq!((a.threads, b.threads), (1, 2));
-    assert_eq!(a.runs.len(), 9 + 2 + 18);
+    // Table 1: 9 + 2 + 18; tuned: 12 Table 2 (AFOSMC too), 3 triangle, 18 loads; held out: 2 gain sets x 4
+    // controllers x 3 frequencies x 3 seeds; Monte Carlo: 2 x 4 x 4 samples.
+    assert_eq!(a.runs.len(), 9 + 2 + 18 + 12 + 3 + 18 + 72 + 32);
+    assert_eq!(a.tuned.len(), 4);
+    // Traces for Table 2, the triangle and the loads, both gain sets; none for held-out seeds and samples.
+    assert_eq!(b.runs.iter().filter(|x| x.spec.trace).count(), 29 + 12 + 3 + 18);
     assert!(!a.partial() && !b.partial());
     for (x, y) in a.runs.iter().zip(&b.runs) {
         assert_eq!(x.spec.id, y.spec.id);
@@ -74,7 +81,7 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     // The flexure mode falls with the payload: f_n / sqrt(1 + m / 0.5 kg).
     let fnz: Vec<f64> = rows[..6].iter().map(|r| r[3].parse().unwrap()).collect();
     assert!(fnz.windows(2).all(|w| w[1] < w[0]) && (fnz[5] - 1500.0 / 2f64.sqrt()).abs() < 0.1, "{fnz:?}");
-    for x in &b.runs {
+    for x in b.runs.iter().filter(|x| x.spec.trace) {
         let rec = Recording::read_csv(out.join("traces").join(format!("{}.csv", x.spec.id))).unwrap();
         assert_eq!(&rec, x.output.recording().unwrap(), "{}: the file holds the run's rows, bit for bit", x.spec.id);
         assert_eq!(
@@ -86,7 +93,55 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
         let svg = std::fs::read_to_string(out.join(format!("{f}.svg"))).unwrap();
         assert!(svg.starts_with("<svg") && svg.contains("</svg>"), "{f}");
     }
+    let (head, rows) = csv(&std::fs::read_to_string(out.join("table2_tuned.csv")).unwrap());
+    assert_eq!(head, "controller,frequency_hz,rms_um,max_pct,ma_um");
+    assert_eq!(rows.len(), 12);
+    let (head, rows) = csv(&std::fs::read_to_string(out.join("robustness.csv")).unwrap());
+    assert_eq!(head, "controller,gains,samples,median_rms_um,p90_rms_um,worst_rms_um,diverged_pct");
+    assert_eq!(
+        rows.iter().map(|r| format!("{} {} {}", r[0], r[1], r[2])).collect::<Vec<_>>(),
+        [
+            "PID table1 4",
+            "SMC table1 4",
+            "FOSMC table1 4",
+            "AFOSMC table1 4",
+            "PID tuned 4",
+            "SMC tuned 4",
+            "FOSMC tuned 4",
+            "AFOSMC tuned 4"
+        ]
+    );
+    for f in ["pid", "smc", "fosmc", "afosmc"] {
+        assert!(out.join("tuned").join(format!("{f}.toml")).is_file(), "the tuned file {f}.toml beside the results");
+    }
+    // The tuned runs use the tuned gains: the committed file's 1 Hz RMS (full-length training run)
+    // differs from Table 1's, and the Table 1 rows are those of a suite without tuned runs.
+    let mut plain = options(&out);
+    plain.tuned = false;
+    let p = run_suite(&plain, None).unwrap();
+    assert_eq!(p.runs.len(), 9 + 2 + 18);
+    assert_eq!(harness::paper::table2_csv(&p), harness::paper::table2_csv(&a));
+    for c in CONTROLLERS {
+        for f in FREQUENCIES {
+            let g = |gains| a.find_gains(gains, Group::Table2, c, Some(f), 0.0).unwrap().summary().metrics.rms_um;
+            assert_ne!(
+                g(harness::paper::Gains::Tuned),
+                g(harness::paper::Gains::Table1),
+                "{c} {f} Hz: the tuned gains were applied"
+            );
+        }
+    }
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in [
+        "## Tuned gains",
+        "### Improvement of FOSMC in RMS error, tuned",
+        "### The tuned gains",
+        "sigma",
+        "Monte Carlo",
+        "## Held-out",
+    ] {
+        assert!(report.contains(needle), "report.md lacks {needle}");
+    }
     for needle in ["## Table 2", "0.4704", "59.17", "## Chattering", "+-0.8446", "## Payloads", "What matches"] {
         assert!(report.contains(needle), "report.md lacks {needle}");
     }

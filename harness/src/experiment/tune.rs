@@ -368,7 +368,13 @@ impl Problem {
     /// The starting values: the first scenario's (its value, or the FMU's start), inside the bounds.
     pub fn initial_values(&self) -> Result<Vec<f64>> {
         let p = &self.items[0].prepared;
-        self.free.iter().map(|f| Ok(f.value(f.z(super::metrics::param_f64(p, "controller", &f.name)?)))).collect()
+        self.free
+            .iter()
+            .map(|f| {
+                let v = super::metrics::param_f64(p, "controller", &f.name)?.clamp(f.lo, f.hi);
+                Ok(if f.integer { v.round() } else { v })
+            })
+            .collect()
     }
 
     fn candidate(&self, p: &Prepared, values: &[f64]) -> Result<Prepared> {

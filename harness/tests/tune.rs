@@ -1,0 +1,417 @@
+//! `harness tune`, `harness robust` and `harness merge`: tuning lowers the cost from Table 1's
+//! gains; the tuned PID does not limit-cycle; the same seed gives the same files on one thread or
+//! many; bounds hold; each committed `scenarios/tuned/*.toml` is what its recorded command gives;
+//! a spread on a parameter the loop ignores spreads nothing; shards merge into the unsharded
+//! result byte for byte; bad input is refused, named, and leaves no file.
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use clap::Parser;
+use harness::experiment::robust;
+use harness::experiment::tune::{self, TuneOptions};
+use harness::experiment::{prepare, run_prepared, LoadedFmus, RunOptions};
+use harness::hil::PlantArgs;
+
+/// The FMUs, packaged once per test binary (release libraries in an optimised test build).
+fn fmu_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("harness-tune-fmus");
+        let args = harness::cli::package::Args {
+            out_dir: Some(out.clone()),
+            debug: cfg!(debug_assertions),
+            ..Default::default()
+        };
+        harness::cli::package::package(&args).expect("harness package builds the FMUs");
+        out
+    })
+}
+
+fn options(controller: &str, out: &Path, budget: usize) -> TuneOptions {
+    let mut o = TuneOptions::new(controller, out);
+    o.fmu_dir = fmu_dir().to_path_buf();
+    o.budget = budget;
+    o.recorded_out = Some(PathBuf::from("tuned.toml"));
+    o
+}
+
+fn files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .map(|r| r.flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect())
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+#[test]
+fn tuning_from_table1_lowers_the_cost_same_files_for_any_thread_count_within_bounds() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A small budget: the start and three generations of 10 (FOSMC, 8 free parameters).
+    let budget = 31;
+    let (a, b) = (tmp.path().join("one"), tmp.path().join("two"));
+    let mut serial = options("FOSMC", &a.join("tuned.toml"), budget);
+    serial.jobs = Some(1);
+    let mut parallel = options("FOSMC", &b.join("tuned.toml"), budget);
+    parallel.jobs = Some(2);
+    let ra = tune::tune(&serial).unwrap();
+    let rb = tune::tune(&parallel).unwrap();
+    tune::write_outputs(&ra, &serial).unwrap();
+    tune::write_outputs(&rb, &parallel).unwrap();
+    for f in ["tuned.toml", "tuned.history.csv", "tuned.convergence.svg"] {
+        let (x, y) = (std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap());
+        assert!(x == y, "{f} differs between one thread and two");
+    }
+    assert_eq!(ra.records.len(), budget, "the start plus 3 generations of 10");
+    // Evaluation 0 is Table 1's gains (the FMU defaults), and the result is strictly better.
+    let init = &ra.records[0];
+    let fmu = harness::fmu::Fmu::load(fmu_dir().join("StageController.fmu"), &Default::default()).unwrap();
+    for (f, v) in ra.problem.free.iter().zip(&init.values) {
+        assert_eq!(*v, fmu.variable(&f.name).unwrap().start.unwrap().as_f64(), "{} starts at Table 1's value", f.name);
+    }
+    let best = ra.best_record();
+    assert!(
+        best.evaluation.cost < init.evaluation.cost,
+        "{} is not below Table 1's {}",
+        best.evaluation.cost,
+        init.evaluation.cost
+    );
+    // Every evaluated candidate respects the bounds.
+    for r in &ra.records {
+        for (f, v) in ra.problem.free.iter().zip(&r.values) {
+            assert!(*v >= f.lo && *v <= f.hi, "{} = {v} outside [{}, {}]", f.name, f.lo, f.hi);
+        }
+    }
+    // The file holds the [controller] table of the best evaluation and its cost.
+    let file = tune::read_tuned(&a.join("tuned.toml")).unwrap();
+    assert_eq!(file.tune.final_cost, best.evaluation.cost);
+    assert_eq!(file.tune.initial_cost, init.evaluation.cost);
+    assert_eq!(file.controller["algorithm"].as_str(), Some("FOSMC"));
+    for (f, v) in ra.problem.free.iter().zip(&best.values) {
+        assert_eq!(file.controller[&f.name].as_float(), Some(*v), "{}", f.name);
+    }
+    let hist = std::fs::read_to_string(a.join("tuned.history.csv")).unwrap();
+    assert_eq!(hist.lines().count(), budget + 1);
+    assert!(hist.starts_with("evaluation,generation,cost,nominal_cost,failed_runs,best_cost,lambda,r,k1,k2,"));
+}
+
+/// The paper suite's 1 Hz run (the tuning's first training scenario) with a [controller] table.
+fn one_hz_rms(table: Option<&Path>) -> f64 {
+    let s = tune::default_training(fmu_dir()).into_iter().next().unwrap();
+    assert_eq!(s.0, "sine_1hz");
+    let mut sc = s.1;
+    sc.controller.insert("algorithm".into(), "PID".into());
+    if let Some(t) = table {
+        sc.apply_controller_params(t).unwrap();
+    }
+    let fmus = LoadedFmus::load(&fmu_dir().join("PiezoStage.fmu"), &fmu_dir().join("StageController.fmu")).unwrap();
+    let p = prepare(&sc, &PlantArgs::default(), Some(&fmus)).unwrap();
+    run_prepared(&p, &RunOptions::default()).unwrap().summary.metrics.rms_um
+}
+
+#[test]
+fn the_tuned_pid_does_not_limit_cycle() {
+    let t1 = one_hz_rms(None);
+    let tuned = one_hz_rms(Some(&repo().join("scenarios/tuned/pid.toml")));
+    // The criterion: below a tenth of Table 1's RMS (which limit-cycles at several µm).
+    assert!(tuned < 0.1 * t1, "tuned PID {tuned} µm against Table 1's {t1} µm at 1 Hz");
+}
+
+/// Split a recorded command into words (single quotes as `TuneOptions::command` writes them).
+fn words(cmd: &str) -> Vec<String> {
+    let (mut out, mut cur, mut quoted, mut any) = (Vec::new(), String::new(), false, false);
+    for c in cmd.chars() {
+        match c {
+            '\'' => {
+                quoted = !quoted;
+                any = true;
+            }
+            ' ' if !quoted => {
+                if any || !cur.is_empty() {
+                    out.push(std::mem::take(&mut cur));
+                }
+                any = false;
+            }
+            c => cur.push(c),
+        }
+    }
+    if any || !cur.is_empty() {
+        out.push(cur);
+    }
+    out
+}
+
+#[derive(Parser)]
+struct TuneCommand {
+    #[command(subcommand)]
+    cmd: Sub,
+}
+#[derive(clap::Subcommand)]
+enum Sub {
+    Tune(harness::cli::tune::Args),
+}
+
+#[test]
+fn each_committed_tuned_file_is_what_its_recorded_command_gives() {
+    let dir = repo().join("scenarios/tuned");
+    let mut seen = Vec::new();
+    for c in tune::CONTROLLERS {
+        let path = dir.join(format!("{}.toml", c.to_lowercase()));
+        let file = tune::read_tuned(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+        // The recorded command, parsed as `harness tune` parses it, names these settings.
+        let w = words(&file.tune.command);
+        assert_eq!(w[0], "harness", "{}", file.tune.command);
+        let Sub::Tune(args) =
+            TuneCommand::try_parse_from(&w).unwrap_or_else(|e| panic!("{}: {e}", file.tune.command)).cmd;
+        let mut o = args.options().unwrap();
+        assert_eq!(o.out, PathBuf::from(format!("scenarios/tuned/{}.toml", c.to_lowercase())));
+        assert_eq!((o.controller.as_str(), o.seed, o.budget), (c, file.tune.seed, file.tune.budget));
+        o.fmu_dir = fmu_dir().to_path_buf();
+        let problem = o.problem().unwrap();
+        // The bounds and the start the file records are the command's.
+        for (f, r) in problem.free.iter().zip(&file.tune.free) {
+            assert_eq!((&f.name, f.lo, f.hi, f.scale), (&r.name, r.lo, r.hi, r.scale));
+        }
+        assert_eq!(problem.initial_values().unwrap(), file.tune.free.iter().map(|f| f.initial).collect::<Vec<_>>());
+        // Re-evaluating the file's [controller] values gives the recorded cost and metrics exactly.
+        let values: Vec<f64> =
+            problem.free.iter().map(|f| file.controller[&f.name].as_float().expect("a number")).collect();
+        let e = problem.evaluate(&values);
+        assert_eq!(
+            e.cost.to_bits(),
+            file.tune.final_cost.to_bits(),
+            "{c}: {} vs recorded {}",
+            e.cost,
+            file.tune.final_cost
+        );
+        for (oc, rec) in e.outcomes.iter().zip(&file.tune.scenario) {
+            assert_eq!(oc.label, rec.name);
+            assert_eq!(oc.summary.as_ref().unwrap().metrics.rms_um.to_bits(), rec.rms_um.to_bits(), "{c} {}", rec.name);
+        }
+        // The optimiser's path: a run of the same command cut to the start and two generations
+        // reproduces the first rows of the committed history exactly.
+        let hist = std::fs::read_to_string(dir.join(&file.tune.history)).unwrap();
+        let lambda = file.tune.population;
+        let mut short = o.clone();
+        short.budget = 1 + 2 * lambda;
+        short.jobs = None;
+        short.recorded_out = Some(o.out.clone());
+        let r = tune::tune(&short).unwrap();
+        let head: Vec<&str> = hist.lines().take(2 + 2 * lambda).collect();
+        let again = r.history_csv();
+        let mine: Vec<&str> = again.lines().collect();
+        assert_eq!(mine.len(), head.len());
+        // Columns except best_cost (the same up to the cut) and everything else bit for bit.
+        assert_eq!(mine, head, "{c}: the first generations differ from {}", file.tune.history);
+        seen.push(c);
+    }
+    assert_eq!(seen, tune::CONTROLLERS);
+}
+
+/// A short scenario on the test FMUs: `body`'s top-level keys come first, then [fmu], then its tables.
+fn scenario(dir: &Path, body: &str) -> PathBuf {
+    let d = fmu_dir();
+    let split = body.find("\n[").map_or(if body.starts_with('[') { 0 } else { body.len() }, |i| i + 1);
+    let split = if body.starts_with('[') { 0 } else { split };
+    let (top, tables) = body.split_at(split);
+    let text = format!(
+        "duration = 0.3\n{top}\n[fmu]\nplant = {:?}\ncontroller = {:?}\n{tables}\n",
+        d.join("PiezoStage.fmu").display().to_string(),
+        d.join("StageController.fmu").display().to_string()
+    );
+    let p = dir.join("s.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn robust_args(s: &Path, out: &Path, spread: &str, shard: Option<&str>) -> harness::cli::robust::Args {
+    harness::cli::robust::Args {
+        scenario: s.to_path_buf(),
+        samples: 7,
+        spread: vec![spread.into()],
+        controller_params: Vec::new(),
+        controller: vec!["FOSMC".into(), "SMC".into()],
+        shard: shard.map(str::to_string),
+        seed: 3,
+        jobs: Some(2),
+        out: out.to_path_buf(),
+    }
+}
+
+#[test]
+fn robust_spreads_only_what_matters_and_shards_merge_into_the_unsharded_result() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A 50 Hz sine, no flexure mode: the mode's damping zeta cannot affect the loop.
+    let s = scenario(
+        tmp.path(),
+        "[reference]\nkind = \"sine\"\nfrequency_hz = 50.0\n[plant]\nflexure = false\nnoise_rms = 2.0\n",
+    );
+    let irrelevant = tmp.path().join("zeta");
+    harness::cli::robust::run(robust_args(&s, &irrelevant, "zeta=50%", None)).unwrap();
+    let (spec, rows) = robust::read_study(&irrelevant).unwrap();
+    assert_eq!(rows.len(), 14);
+    let zetas: Vec<f64> = rows.iter().filter(|r| r.variant == 0).map(|r| r.values[0]).collect();
+    assert!(zetas.windows(2).any(|w| w[0] != w[1]), "zeta was drawn: {zetas:?}");
+    assert!(zetas.iter().all(|z| (0.15..=0.45).contains(z)), "within 0.3 +- 50 %: {zetas:?}");
+    for j in 0..spec.controllers.len() {
+        let rms: Vec<u64> = rows.iter().filter(|r| r.variant == j).map(|r| r.rms_um.to_bits()).collect();
+        assert!(rms.windows(2).all(|w| w[0] == w[1]), "{}: zeta changed the RMS", spec.controllers[j]);
+    }
+    // The same study over a1, which the loop sees, does spread (so the check above can fail).
+    let relevant = tmp.path().join("a1");
+    harness::cli::robust::run(robust_args(&s, &relevant, "a1=20%", None)).unwrap();
+    let (_, rows) = robust::read_study(&relevant).unwrap();
+    let rms: Vec<f64> = rows.iter().filter(|r| r.variant == 0).map(|r| r.rms_um).collect();
+    assert!(rms.windows(2).any(|w| w[0] != w[1]), "{rms:?}");
+    let summary = std::fs::read_to_string(relevant.join("summary.csv")).unwrap();
+    assert!(summary.starts_with("controller,samples,median_rms_um,p90_rms_um,p99_rms_um,worst_rms_um,diverged_pct\n"));
+
+    // Three shards of the a1 study, merged: the unsharded files byte for byte.
+    let shards: Vec<PathBuf> = (0..3).map(|k| tmp.path().join(format!("shard{k}"))).collect();
+    for (k, d) in shards.iter().enumerate() {
+        harness::cli::robust::run(robust_args(&s, d, "a1=20%", Some(&format!("{k}/3")))).unwrap();
+    }
+    let merged = tmp.path().join("merged");
+    // Given in another order: the result does not depend on it.
+    robust::merge(&merged, &[shards[2].clone(), shards[0].clone(), shards[1].clone()]).unwrap();
+    for f in ["samples.csv", "summary.csv", "rms_cdf.svg", "robust.json"] {
+        let (x, y) = (std::fs::read(relevant.join(f)).unwrap(), std::fs::read(merged.join(f)).unwrap());
+        assert!(x == y, "{f}: merged differs from unsharded");
+    }
+    // A missing shard is refused, and nothing is written.
+    let none = tmp.path().join("incomplete");
+    let e = robust::merge(&none, &shards[..2]).unwrap_err();
+    assert!(format!("{e:#}").contains("missing shard"), "{e:#}");
+    assert!(!none.exists());
+}
+
+fn tune_args(extra: &[&str], out: &Path) -> harness::cli::tune::Args {
+    let mut w = vec!["harness", "tune"];
+    w.extend_from_slice(extra);
+    let o = out.display().to_string();
+    w.extend(["--out", o.as_str()]);
+    let Sub::Tune(a) = TuneCommand::try_parse_from(&w).unwrap().cmd;
+    let mut a = a;
+    a.fmu_dir = Some(fmu_dir().to_path_buf());
+    a
+}
+
+/// Each bad input: an error naming `needle`, and no file at all in the output directory.
+fn refused(extra: &[&str], needles: &[&str]) {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("tuned.toml");
+    let e = harness::cli::tune::run(tune_args(extra, &out)).unwrap_err();
+    let msg = format!("{e:#}");
+    for n in needles {
+        assert!(msg.contains(n), "{extra:?}: `{msg}` lacks `{n}`");
+    }
+    assert_eq!(files(tmp.path()), Vec::<String>::new(), "{extra:?} left files");
+}
+
+#[test]
+fn bad_input_is_named_and_leaves_no_file() {
+    refused(&["--controller", "FOSMC", "--free", "lambdaa=1:10"], &["lambdaa", "lambda"]);
+    refused(&["--controller", "FOSMC", "--free", "lambda=10:1"], &["lambda=10:1", "LO = 10", "below HI"]);
+    refused(&["--controller", "FOSMC", "--free", "lambda=5:5"], &["lambda=5:5", "below HI"]);
+    refused(&["--controller", "PID", "--free", "kp=0:inf"], &["kp=0:inf", "finite"]);
+    refused(&["--controller", "PID", "--free", "kp=NaN:1"], &["kp=NaN:1", "finite"]);
+    refused(&["--controller", "PID", "--budget", "0"], &["--budget", "0"]);
+    refused(&["--controller", "FOSCM"], &["FOSCM", "did you mean FOSMC"]);
+    refused(&["--controller", "PID", "--robust", "4", "--spread", "a1=-10%"], &["a1=-10%", "negative"]);
+    refused(&["--controller", "PID", "--robust", "4", "--spread", "a1=10"], &["a1=10", "%"]);
+    refused(&["--controller", "PID", "--robust", "4", "--spread", "a11=10%"], &["a11", "a1"]);
+
+    // robust: a shard K >= N, a negative spread, an unknown parameter: errors, and no directory.
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scenario(tmp.path(), "");
+    for (spread, shard, needles) in [
+        ("a1=10%", Some("3/3"), vec!["--shard", "3/3", "below N"]),
+        ("a1=-5%", None, vec!["a1=-5%", "negative"]),
+        ("alph=5%", None, vec!["alph", "alpha"]),
+    ] {
+        let out = tmp.path().join("out");
+        let e = harness::cli::robust::run(robust_args(&s, &out, spread, shard)).unwrap_err();
+        let msg = format!("{e:#}");
+        for n in needles {
+            assert!(msg.contains(n), "`{msg}` lacks `{n}`");
+        }
+        assert!(!out.exists(), "{spread} {shard:?} left {}", out.display());
+    }
+    assert_eq!(files(tmp.path()), ["s.toml"]);
+
+    // Through the binary: a non-zero exit status and the message on stderr.
+    let exe = env!("CARGO_BIN_EXE_harness");
+    let out = tmp.path().join("t.toml");
+    let r = std::process::Command::new(exe)
+        .args(["tune", "--controller", "PID", "--free", "kd=1:0.5", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!r.status.success());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("kd=1:0.5"), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(!out.exists());
+}
+
+#[test]
+fn controller_params_reach_run_and_package() {
+    let tmp = tempfile::tempdir().unwrap();
+    let tuned = repo().join("scenarios/tuned/smc.toml");
+    let table = tune::read_controller_params(&tuned).unwrap();
+    // The scenario key and the [controller] table with the same values run the same loop.
+    let by_key = scenario(tmp.path(), &format!("controller_params = {:?}\n", tuned.display().to_string()));
+    let by_table = tmp.path().join("t.toml");
+    let mut text = std::fs::read_to_string(&by_key)
+        .unwrap()
+        .replace(&format!("controller_params = {:?}\n", tuned.display().to_string()), "");
+    text += "[controller]\n";
+    for (k, v) in &table {
+        text += &format!("{k} = {v}\n");
+    }
+    std::fs::write(&by_table, text).unwrap();
+    let fmus = LoadedFmus::load(&fmu_dir().join("PiezoStage.fmu"), &fmu_dir().join("StageController.fmu")).unwrap();
+    let run = |p: &Path| {
+        let s = harness::experiment::Scenario::load(p).unwrap();
+        let p = prepare(&s, &PlantArgs::default(), Some(&fmus)).unwrap();
+        run_prepared(&p, &RunOptions::default()).unwrap().summary
+    };
+    let (a, b) = (run(&by_key), run(&by_table));
+    assert_eq!(a.metrics, b.metrics);
+    let plain = scenario(tmp.path(), "");
+    assert_ne!(run(&plain).metrics, a.metrics, "the tuned SMC differs from the default FOSMC");
+
+    // package --controller-params: the tuned values are the StageController's start values.
+    let out = tmp.path().join("fmu");
+    harness::cli::package::package(&harness::cli::package::Args {
+        out_dir: Some(out.clone()),
+        debug: cfg!(debug_assertions),
+        controller_params: Some(tuned.clone()),
+        ..Default::default()
+    })
+    .unwrap();
+    let fmu = harness::fmu::Fmu::load(out.join("StageController.fmu"), &Default::default()).unwrap();
+    for (k, v) in &table {
+        let start = fmu.variable(k).unwrap().start.unwrap().as_f64();
+        match v {
+            toml::Value::Float(f) => assert_eq!(start, *f, "{k}"),
+            toml::Value::String(s) => assert_eq!((k.as_str(), s.as_str(), start), ("algorithm", "SMC", 2.0)),
+            _ => panic!("{k} = {v}"),
+        }
+    }
+    // A bad table fails packaging and writes nothing.
+    let bad = tmp.path().join("bad.toml");
+    std::fs::write(&bad, "[controller]\nalgorithm = \"SMC\"\nsmc_etta = 0.3\n").unwrap();
+    let out2 = tmp.path().join("fmu2");
+    let e = harness::cli::package::package(&harness::cli::package::Args {
+        out_dir: Some(out2.clone()),
+        debug: cfg!(debug_assertions),
+        controller_params: Some(bad),
+        no_build: true,
+        ..Default::default()
+    })
+    .unwrap_err();
+    assert!(format!("{e:#}").contains("smc_etta"), "{e:#}");
+    assert!(!out2.exists());
+}
