@@ -1,8 +1,9 @@
 //! Identification excitation (as in the paper's Fig. 6): decaying sinusoids of several frequencies
 //! about the middle of the voltage range, so that one record holds nested minor loops of every
 //! amplitude from full stroke down to a tenth of it, at rates from quasi-static to well into the
-//! pole of eq. 7. [`record`] plays a signal through a plant (FMU, model or endpoint) in the
-//! co-simulation core and records time, u, x.
+//! pole of eq. 7. [`stream`] plays it through a plant (FMU, model or endpoint) in the
+//! co-simulation core and streams time, u, x to a CSV (memory does not grow with the record's
+//! length); [`record`] plays a given sequence and keeps the record in memory.
 //!
 //! Shape: a half-cosine ramp from `u_start` to the centre, then for each frequency f_i a whole
 //! number of cycles (at least two) of centre + A(t) sin(2 pi f_i t), A decaying exponentially from `amplitude` to
@@ -15,7 +16,9 @@ use std::f64::consts::PI;
 
 use anyhow::{bail, Result};
 
-use crate::cosim::{ClosedLoopSpec, Component, Connection, Experiment, NativeModel, NativePort, RunSpec, System};
+use crate::cosim::{
+    ClosedLoopSpec, Component, Connection, Experiment, NativeModel, NativePort, Report, RunSpec, System,
+};
 use crate::hil::safety::SafetyConfig;
 use crate::identify::Record;
 use crate::record::{Columns, RecordSpec};
@@ -103,6 +106,57 @@ impl ExciteConfig {
             }
         }
         self.segments()?;
+        let n = self.n_samples();
+        if n < 2 {
+            bail!("excitation of {} s at ts = {} s has fewer than 2 samples", self.duration_s, self.ts);
+        }
+        if n > crate::cosim::MAX_STEPS {
+            bail!(
+                "excitation of {} s at ts = {} s is {n:e} samples, more than {:e}",
+                self.duration_s,
+                self.ts,
+                crate::cosim::MAX_STEPS as f64
+            );
+        }
+        Ok(())
+    }
+
+    /// An upper bound of |du/dt| over the whole excitation, V/s: A (2 pi f + |ln decay_to| / len) on
+    /// each sinusoid (the envelope's and the carrier's slopes at their largest), pi |centre - start|
+    /// / (2 ramp_s) on the half-cosine ramps (a jump of one sample when there is no ramp).
+    pub fn max_slope_v_per_s(&self) -> Result<f64> {
+        let mut m: f64 = 0.0;
+        for (_, len, f) in self.segments()? {
+            m = m.max(self.amplitude_v * (2.0 * PI * f + self.decay_to.ln().abs() / len));
+        }
+        let jump = (self.centre_v - self.u_start_v).abs();
+        m = m.max(if self.ramp_s > 0.0 { PI * jump / (2.0 * self.ramp_s) } else { jump / self.ts });
+        Ok(m)
+    }
+
+    /// The excitation must reach the stage as it is: within the loop's output range and below its
+    /// slew limit (`[hil.safety]`), so the u recorded is the u applied.
+    pub fn check_limits(&self, safety: &SafetyConfig) -> Result<()> {
+        let (lo, hi) = (
+            (self.centre_v - self.amplitude_v).min(self.u_start_v).max(self.u_min_v),
+            (self.centre_v + self.amplitude_v).max(self.u_start_v).min(self.u_max_v),
+        );
+        if lo < safety.u_min || hi > safety.u_max {
+            bail!(
+                "the excitation spans {lo}..{hi} V, outside the loop's output range {}..{} V ([hil.safety] u_min, \
+                 u_max): it would be clipped, and the record would not hold the input the stage got",
+                safety.u_min,
+                safety.u_max
+            );
+        }
+        let slope = self.max_slope_v_per_s()?;
+        if slope > safety.slew_v_per_s {
+            bail!(
+                "the excitation slews at up to {slope:.0} V/s, above the loop's slew limit of {} V/s ([hil.safety] \
+                 slew_v_per_s): lower --amplitude or the highest of --freqs, or lengthen the ramps",
+                safety.slew_v_per_s
+            );
+        }
         Ok(())
     }
 
@@ -133,39 +187,98 @@ impl ExciteConfig {
     }
 
     /// Number of samples.
-    pub fn n_samples(&self) -> usize {
-        (self.duration_s / self.ts).round() as usize
+    pub fn n_samples(&self) -> u64 {
+        let n = (self.duration_s / self.ts).round();
+        if n.is_finite() && n >= 0.0 {
+            n.min(u64::MAX as f64) as u64
+        } else {
+            0
+        }
     }
 }
 
-/// The excitation sampled at k ts, k = 0..n_samples (each value held over its sample).
-pub fn excitation(cfg: &ExciteConfig) -> Result<Vec<f64>> {
-    cfg.validate()?;
-    let n = cfg.n_samples();
-    let segs = cfg.segments()?;
-    let t_end = segs.last().map_or(cfg.ramp_s, |(t0, len, _)| t0 + len);
-    let ramp = |from: f64, to: f64, s: f64| from + (to - from) * 0.5 * (1.0 - (PI * s.clamp(0.0, 1.0)).cos());
-    let mut u = Vec::with_capacity(n);
-    for k in 0..n {
+/// The excitation as a function of the sample index (computed on the fly: no table of samples).
+#[derive(Clone, Debug)]
+struct Shape {
+    cfg: ExciteConfig,
+    segs: Vec<(f64, f64, f64)>,
+    t_end: f64,
+}
+
+impl Shape {
+    fn new(cfg: &ExciteConfig) -> Result<Shape> {
+        cfg.validate()?;
+        let segs = cfg.segments()?;
+        let t_end = segs.last().map_or(cfg.ramp_s, |(t0, len, _)| t0 + len);
+        Ok(Shape { cfg: cfg.clone(), segs, t_end })
+    }
+
+    /// u at sample k (held over the sample).
+    #[inline]
+    fn value(&self, k: u64) -> f64 {
+        let cfg = &self.cfg;
         let t = k as f64 * cfg.ts;
+        let ramp = |from: f64, to: f64, s: f64| from + (to - from) * 0.5 * (1.0 - (PI * s.clamp(0.0, 1.0)).cos());
         let v = if t < cfg.ramp_s {
             ramp(cfg.u_start_v, cfg.centre_v, t / cfg.ramp_s.max(f64::MIN_POSITIVE))
-        } else if t >= t_end {
+        } else if t >= self.t_end {
             if cfg.ramp_s > 0.0 {
-                ramp(cfg.centre_v, cfg.u_start_v, (t - t_end) / cfg.ramp_s)
+                ramp(cfg.centre_v, cfg.u_start_v, (t - self.t_end) / cfg.ramp_s)
             } else {
                 cfg.u_start_v
             }
         } else {
-            let &(t0, len, f) = segs.iter().rev().find(|(t0, _, _)| t >= *t0).unwrap_or(&segs[0]);
+            let &(t0, len, f) = self.segs.iter().rev().find(|(t0, _, _)| t >= *t0).unwrap_or(&self.segs[0]);
             let tau = t - t0;
             // A(t) = amplitude * decay_to^(tau/len).
             let env = cfg.amplitude_v * cfg.decay_to.powf(tau / len);
             cfg.centre_v + env * (2.0 * PI * f * tau).sin()
         };
-        u.push(v.clamp(cfg.u_min_v, cfg.u_max_v));
+        v.clamp(cfg.u_min_v, cfg.u_max_v)
     }
-    Ok(u)
+}
+
+/// The excitation sampled at k ts, k = 0..n_samples (each value held over its sample), in memory:
+/// at most [`crate::record::DEFAULT_MEMORY_LIMIT`] of it ([`stream`] has no such limit).
+pub fn excitation(cfg: &ExciteConfig) -> Result<Vec<f64>> {
+    let shape = Shape::new(cfg)?;
+    let n = cfg.n_samples();
+    let bytes = n.saturating_mul(8);
+    if bytes > crate::record::DEFAULT_MEMORY_LIMIT {
+        bail!(
+            "an excitation of {n} samples needs {} in memory, more than the {} allowed here",
+            crate::record::human_bytes(bytes),
+            crate::record::human_bytes(crate::record::DEFAULT_MEMORY_LIMIT)
+        );
+    }
+    Ok((0..n).map(|k| shape.value(k)).collect())
+}
+
+/// The excitation as a component: output `u` at t_k is its sample k.
+struct Source {
+    shape: Shape,
+    k: u64,
+}
+
+impl NativeModel for Source {
+    fn describe(&self) -> String {
+        "identification excitation".into()
+    }
+    fn ports(&self) -> Vec<NativePort> {
+        vec![NativePort::output("u")]
+    }
+    fn initialize(&mut self, _t0: f64) -> std::result::Result<(), String> {
+        self.k = 0;
+        Ok(())
+    }
+    fn set_inputs(&mut self, _values: &[f64]) {}
+    fn do_step(&mut self, _t: f64, _h: f64) -> std::result::Result<(), String> {
+        self.k += 1;
+        Ok(())
+    }
+    fn outputs(&self, out: &mut [f64]) {
+        out[0] = self.shape.value(self.k);
+    }
 }
 
 /// A fixed input sequence as a component: output `u` at t_k is `u[k]` (held after the end).
@@ -195,11 +308,64 @@ impl NativeModel for Sequence {
     }
 }
 
-/// Play `u` (one value per sample from t0, step ts) through `plant` (a component named `plant`
-/// with input u and output x) in the one loop, with the safety limits `safety`, and record x. Row
-/// k of the result holds the u actually applied from t0 + k ts (after the clamp and slew limit)
-/// and the x measured at that instant, before u[k] acts. A fault ends the run in the safe state and
-/// is an error.
+/// Play `n` samples of `source` (output `u`) through `plant` (a component named `plant` with input
+/// u and output x) in the one loop, with the safety limits `safety`, recording time, u, x as
+/// `record` says. Row k holds the u applied from t0 + k ts and the x measured at that instant,
+/// before u[k] acts: the layout `harness identify` reads. The source must respect the limits
+/// (the callers check), so that the u recorded is the u the stage got. A fault ends the run in the
+/// safe state, an interrupt at the next sample; either way the rows so far are kept.
+#[allow(clippy::too_many_arguments)]
+fn play(
+    plant: Component,
+    source: Box<dyn NativeModel>,
+    n: u64,
+    t0: f64,
+    ts: f64,
+    safety: SafetyConfig,
+    rt: crate::hil::rt::RtConfig,
+    mut record: RecordSpec,
+) -> Result<Report> {
+    if n < 2 {
+        bail!("an excitation needs at least 2 samples, got {n}");
+    }
+    let system = System {
+        // The plant first: the source, read at the start of each step, hands it u[k] over step k.
+        components: vec![plant, Component::native("excitation", source)],
+        connections: vec![Connection::new("excitation", "u", "plant", "u")],
+    };
+    record.columns = Columns::List(vec![
+        ("u".into(), ("excitation".into(), "u".into())),
+        ("x".into(), ("plant".into(), "x".into())),
+    ]);
+    // Rows t_0 .. t_(n-1): n samples.
+    let mut spec = RunSpec::new(Experiment::new(t0, t0 + (n - 1) as f64 * ts, ts), record);
+    let mut cl = ClosedLoopSpec::standard(safety);
+    cl.controller = "excitation".into();
+    spec.closed_loop = Some(cl);
+    spec.rt = rt;
+    spec.interruptible = true;
+    Ok(crate::cosim::run(system, &spec)?)
+}
+
+/// Play the excitation `cfg` through `plant`, streaming time, u, x to the CSV `out` (written
+/// through a temporary file; a record that stopped early goes beside an earlier file of that name,
+/// see [`crate::util::partial_path`]). Returns the run's report: how it ended, the rows kept.
+pub fn stream(
+    plant: Component,
+    cfg: &ExciteConfig,
+    safety: SafetyConfig,
+    rt: crate::hil::rt::RtConfig,
+    out: &std::path::Path,
+) -> Result<Report> {
+    let shape = Shape::new(cfg)?;
+    cfg.check_limits(&safety)?;
+    let source = Box::new(Source { shape, k: 0 });
+    play(plant, source, cfg.n_samples(), 0.0, cfg.ts, safety, rt, RecordSpec::to_csv(Columns::None, out))
+}
+
+/// Play `u` (one value per sample from t0, step ts) through `plant` as [`stream`] does, and return
+/// the record in memory. `u` must stay within the limits of `safety` (range, and slew per sample).
+/// A run that did not complete is an error.
 pub fn record(
     plant: Component,
     u: &[f64],
@@ -211,29 +377,28 @@ pub fn record(
     if u.is_empty() {
         bail!("the excitation has no samples");
     }
+    let du = safety.slew_v_per_s * ts * (1.0 + 1e-12);
+    if let Some(k) = u.iter().position(|v| !(*v >= safety.u_min && *v <= safety.u_max)) {
+        bail!("input sample {k} ({} V) is outside the loop's output range {}..{} V", u[k], safety.u_min, safety.u_max);
+    }
+    if let Some(k) = u.windows(2).position(|w| (w[1] - w[0]).abs() > du) {
+        bail!(
+            "input samples {k} -> {}: a step of {} V, more than the slew limit allows in one sample ({} V)",
+            k + 1,
+            u[k + 1] - u[k],
+            safety.slew_v_per_s * ts
+        );
+    }
     let n = u.len();
-    let system = System {
-        // The plant first: the sequence, read at the start of each step, hands it u[k] over step k.
-        components: vec![plant, Component::native("excitation", Box::new(Sequence { u: u.to_vec(), k: 0 }))],
-        connections: vec![Connection::new("excitation", "u", "plant", "u")],
-    };
-    let cols =
-        Columns::List(vec![("u".into(), ("plant".into(), "u".into())), ("x".into(), ("plant".into(), "x".into()))]);
-    let mut spec = RunSpec::new(Experiment::new(t0, t0 + n as f64 * ts, ts), RecordSpec::in_memory(cols));
-    let mut cl = ClosedLoopSpec::standard(safety);
-    cl.controller = "excitation".into();
-    spec.closed_loop = Some(cl);
-    spec.rt = rt;
-    spec.interruptible = true;
-    let report = crate::cosim::run(system, &spec)?;
+    let source = Box::new(Sequence { u: u.to_vec(), k: 0 });
+    let report = play(plant, source, n as u64, t0, ts, safety, rt, RecordSpec::in_memory(Columns::None))?;
     if !report.end.is_completed() {
         bail!("{}: recording stopped at step {} of {n}: {}", report.endpoint, report.steps, report.end.describe());
     }
     let rec = report.record.recording.as_ref().ok_or_else(|| anyhow::anyhow!("no recording"))?;
     let (uc, xc) = (rec.column("u").unwrap_or_default(), rec.column("x").unwrap_or_default());
-    if uc.len() != n + 1 || xc.len() != n + 1 {
+    if uc.len() != n || xc.len() != n {
         bail!("internal: {} rows recorded for {n} samples", uc.len());
     }
-    // Row k+1's u is what was applied over step k; row k's x was measured at t_k.
-    Ok(Record::new(report.endpoint.clone(), t0, ts, uc[1..].to_vec(), xc[..n].to_vec()))
+    Ok(Record::new(report.endpoint.clone(), t0, ts, uc, xc))
 }

@@ -48,12 +48,31 @@ fn main() {
         Command::Excite(a) => cli::excite::run(a),
         Command::FmuHost(a) => cli::fmu_host::run(a),
     };
-    if let Err(e) = result {
-        if let Some(s) = e.downcast_ref::<cli::Stopped>() {
-            eprintln!("{s}");
-            std::process::exit(s.code);
-        }
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
-    }
+    let code = match result {
+        Ok(()) => 0,
+        Err(e) => match e.downcast_ref::<cli::Stopped>() {
+            Some(s) => {
+                eprintln!("{s}");
+                s.code
+            }
+            // A command that failed because it was interrupted (a child killed by the same Ctrl-C)
+            // still exits as interrupted.
+            None => match harness::hil::safety::SignalGuard::pending() {
+                Some(sig) => {
+                    eprintln!(
+                        "interrupted ({}): {}; nothing was kept",
+                        harness::endpoint::signal_name(sig),
+                        cli::error_chain(&e)
+                    );
+                    128 + sig
+                }
+                None => {
+                    eprintln!("error: {}", cli::error_chain(&e));
+                    1
+                }
+            },
+        },
+    };
+    cli::report_peak_rss();
+    std::process::exit(code);
 }

@@ -233,9 +233,56 @@ impl Table {
     }
 }
 
-/// Largest CSV file the harness reads (a measured record of an hour at 10 kHz with a few columns
-/// is well below).
-pub const MAX_CSV_BYTES: u64 = 4 << 30;
+/// Largest CSV file the harness reads whole (a reference table, a trace read back): 1 GiB, up to
+/// a few GB of values in memory.
+pub const MAX_CSV_BYTES: u64 = 1 << 30;
+
+/// Longest line a CSV may have here (a header of many quoted names is a few kB).
+pub const MAX_CSV_LINE_BYTES: usize = 1 << 20;
+
+/// A reader that ends with an error once more than `max_total` bytes were read, or a line longer
+/// than `max_line` bytes: what keeps a CSV reader's memory bounded on a device, a pipe or a binary
+/// file (`/dev/zero` has no line ends at all).
+pub struct BoundedReader<R> {
+    inner: R,
+    read: u64,
+    line: usize,
+    max_total: u64,
+    max_line: usize,
+}
+
+impl<R: io::Read> BoundedReader<R> {
+    pub fn new(inner: R, max_total: u64, max_line: usize) -> Self {
+        BoundedReader { inner, read: 0, line: 0, max_total, max_line }
+    }
+}
+
+impl<R: io::Read> io::Read for BoundedReader<R> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read += n as u64;
+        if self.read > self.max_total {
+            return Err(io::Error::other(format!(
+                "more than {}, the most a CSV may have here",
+                human_bytes(self.max_total)
+            )));
+        }
+        for &b in &buf[..n] {
+            if b == b'\n' {
+                self.line = 0;
+            } else {
+                self.line += 1;
+                if self.line > self.max_line {
+                    return Err(io::Error::other(format!(
+                        "a line longer than {} (is this a CSV text file?)",
+                        human_bytes(self.max_line as u64)
+                    )));
+                }
+            }
+        }
+        Ok(n)
+    }
+}
 
 /// Read a numeric CSV with a header line (through the `csv` crate: quoted names such as
 /// `"x[1,2]"` stay one column). Blank lines are skipped; every value must parse as a number
@@ -252,8 +299,8 @@ pub fn read_table(path: &Path) -> Result<Table, RecordError> {
         )));
     }
     let file = std::fs::File::open(path).map_err(io_err)?;
-    // Bounded even for a device or a pipe (`identify /dev/zero`).
-    let limited = io::Read::take(file, MAX_CSV_BYTES + 1);
+    // Bounded even for a device or a pipe (`/dev/zero`).
+    let limited = BoundedReader::new(file, MAX_CSV_BYTES, MAX_CSV_LINE_BYTES);
     let mut rd = csv::ReaderBuilder::new().has_headers(true).flexible(true).trim(csv::Trim::All).from_reader(limited);
     let perr = |line: usize, problem: String| RecordError::Parse { file: path.to_owned(), line, problem };
     let names: Vec<String> = match rd.headers() {
@@ -284,13 +331,6 @@ pub fn read_table(path: &Path) -> Result<Table, RecordError> {
                 s.parse::<f64>().map_err(|_| perr(line, format!("column '{}': '{s}' is not a number", names[j])))?;
             data.push(v);
         }
-    }
-    if rd.position().byte() > MAX_CSV_BYTES {
-        return Err(RecordError::Limit(format!(
-            "{}: more than the {} GiB a CSV may have here",
-            path.display(),
-            MAX_CSV_BYTES >> 30
-        )));
     }
     Ok(Table { names, data })
 }
@@ -458,9 +498,19 @@ impl Recorder {
     }
 
     /// Complete the file (everything pushed so far) and rename it into place.
-    pub fn finish(mut self) -> Result<RecordOutput, RecordError> {
+    pub fn finish(self) -> Result<RecordOutput, RecordError> {
+        self.finish_as(false)
+    }
+
+    /// Complete the file of a run that stopped early: renamed into place when nothing is there,
+    /// else beside it ([`crate::util::partial_path`]), so an earlier result survives.
+    pub fn finish_partial(self) -> Result<RecordOutput, RecordError> {
+        self.finish_as(true)
+    }
+
+    fn finish_as(mut self, partial: bool) -> Result<RecordOutput, RecordError> {
         let file = match self.csv.take() {
-            Some(c) => Some(c.finish()?),
+            Some(c) => Some(c.finish(partial)?),
             None => None,
         };
         Ok(RecordOutput { rows: self.rows, recording: self.mem.take(), file })
@@ -478,7 +528,7 @@ impl CsvStream {
             if need > free {
                 return Err(RecordError::Limit(format!(
                     "{}: {planned_rows} rows of {} columns need about {}, but only {} are free on that disk: \
-                     record fewer columns or decimate (record_every / --record-every)",
+                     record less: fewer columns, a shorter run, or decimated rows (record_every / --record-every where the command has it)",
                     dest.display(),
                     columns.len() + 1,
                     human_bytes(need),
@@ -552,7 +602,7 @@ impl CsvStream {
         RecordError::Io { file: self.dest.clone(), source: e }
     }
 
-    fn finish(mut self) -> Result<PathBuf, RecordError> {
+    fn finish(mut self, partial: bool) -> Result<PathBuf, RecordError> {
         if !self.chunk.is_empty() {
             let rest = std::mem::take(&mut self.chunk);
             if let Some(tx) = &self.tx {
@@ -570,8 +620,10 @@ impl CsvStream {
         res.map_err(|source| RecordError::Io { file: self.dest.clone(), source })?;
         let io_err = |source| RecordError::Io { file: self.dest.clone(), source };
         std::fs::set_permissions(&self.tmp, std::os::unix::fs::PermissionsExt::from_mode(0o644)).map_err(io_err)?;
-        std::fs::rename(&self.tmp, &self.dest).map_err(io_err)?;
-        Ok(std::mem::take(&mut self.dest))
+        let dest = if partial { crate::util::partial_path(&self.dest) } else { self.dest.clone() };
+        std::fs::rename(&self.tmp, &dest).map_err(|source| RecordError::Io { file: dest.clone(), source })?;
+        self.dest = PathBuf::new();
+        Ok(dest)
     }
 }
 

@@ -15,6 +15,69 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// Largest text input (a scenario, a PARAMS.toml) the harness reads: 16 MiB, thousands of times
+/// what any of them holds.
+pub const MAX_TEXT_BYTES: u64 = 16 << 20;
+
+/// Read a UTF-8 text input (`what` names it in messages) of at most `max` bytes. Bounded for devices
+/// and pipes too (`/dev/zero` is an error, not a process that grows until it is killed).
+pub fn read_text(path: &Path, what: &str, max: u64) -> Result<String> {
+    let f = std::fs::File::open(path).with_context(|| format!("cannot read {what} {}", path.display()))?;
+    if f.metadata().is_ok_and(|m| m.is_dir()) {
+        anyhow::bail!("cannot read {what} {}: it is a directory", path.display());
+    }
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut std::io::Read::take(f, max + 1), &mut bytes)
+        .with_context(|| format!("cannot read {what} {}", path.display()))?;
+    if bytes.len() as u64 > max {
+        anyhow::bail!(
+            "{what} {} is larger than {}, the most this command reads: is it the right file?",
+            path.display(),
+            crate::record::human_bytes(max)
+        );
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        anyhow::anyhow!(
+            "{what} {} is not UTF-8 text (invalid byte at offset {})",
+            path.display(),
+            e.utf8_error().valid_up_to()
+        )
+    })
+}
+
+/// An error and its sources as one line, each text once (a message that already quotes its
+/// source is not followed by it again).
+pub fn error_text(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut out = String::new();
+    let mut cur = Some(e);
+    while let Some(c) = cur {
+        let s = c.to_string();
+        if !s.is_empty() && !out.contains(&s) {
+            if !out.is_empty() {
+                out.push_str(": ");
+            }
+            out.push_str(&s);
+        }
+        cur = c.source();
+    }
+    out
+}
+
+/// Where the result of a run that stopped early (interrupted, a fault) goes: `dest` when nothing
+/// is there, else beside it as `<stem>.partial.<ext>` (`<name>.partial` for a directory), so that
+/// an earlier result under the final name survives.
+pub fn partial_path(dest: &Path) -> std::path::PathBuf {
+    if std::fs::symlink_metadata(dest).is_err() {
+        return dest.to_path_buf();
+    }
+    let stem = dest.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "result".into());
+    let name = match dest.extension() {
+        Some(ext) if !dest.is_dir() => format!("{stem}.partial.{}", ext.to_string_lossy()),
+        _ => format!("{}.partial", dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or(stem)),
+    };
+    dest.with_file_name(name)
+}
+
 /// The workspace root (where `cargo run -p harness` was built from).
 pub fn workspace_root() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_default()
@@ -79,6 +142,20 @@ impl ResultDir {
         self.tmp.join(rel)
     }
 
+    /// The destination.
+    pub fn dest(&self) -> &Path {
+        &self.dest
+    }
+
+    /// [`ResultDir::commit`] for a run that stopped early: into the destination when nothing is
+    /// there, else beside it ([`partial_path`]), so an earlier result survives. Returns where.
+    pub fn commit_partial(mut self, extra: serde_json::Value) -> Result<std::path::PathBuf> {
+        self.dest = partial_path(&self.dest);
+        let dest = self.dest.clone();
+        self.commit(extra)?;
+        Ok(dest)
+    }
+
     /// Write the manifest (`extra` is merged in: the command, how the run ended) and swap the
     /// directory into place. Returns the files, relative to the result directory.
     pub fn commit(mut self, extra: serde_json::Value) -> Result<Vec<String>> {
@@ -134,19 +211,28 @@ fn collect_files(dir: &Path, rel: &Path, out: &mut Vec<String>) -> Result<()> {
     Ok(())
 }
 
+/// Whether two paths name the same file (by canonical path; a path that does not exist yet by
+/// its directory's canonical path and its name).
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    match (canonical_or_planned(a), canonical_or_planned(b)) {
+        (Some(x), Some(y)) => x == y,
+        _ => false,
+    }
+}
+
+fn canonical_or_planned(p: &Path) -> Option<std::path::PathBuf> {
+    if let Ok(c) = p.canonicalize() {
+        return Some(c);
+    }
+    let parent = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    Some(parent.canonicalize().ok()?.join(p.file_name()?))
+}
+
 /// Refuse to write `output` when it is one of the command's `inputs` (by canonical path).
 pub fn refuse_input_as_output(output: &Path, inputs: &[&Path]) -> Result<()> {
-    let canon = |p: &Path| -> Option<std::path::PathBuf> {
-        if let Ok(c) = p.canonicalize() {
-            return Some(c);
-        }
-        // Not there yet: its directory's canonical form plus the name.
-        let parent = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        Some(parent.canonicalize().ok()?.join(p.file_name()?))
-    };
-    let Some(out) = canon(output) else { return Ok(()) };
+    let Some(out) = canonical_or_planned(output) else { return Ok(()) };
     for i in inputs {
-        if let Some(ci) = canon(i) {
+        if let Some(ci) = canonical_or_planned(i) {
             if ci == out || ci.starts_with(&out) && out.is_dir() {
                 anyhow::bail!(
                     "{} is an input of this command ({}); writing the output there would destroy it: choose another output",

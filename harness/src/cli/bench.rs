@@ -26,6 +26,8 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     anyhow::ensure!(args.steps > 0, "--steps must be at least 1");
     let dir = args.fmu_dir.unwrap_or_else(crate::cli::package::default_fmu_dir);
+    // Ctrl-C ends the measurement between repetitions (the FMUs' unpack directories removed).
+    let _signals = crate::hil::safety::SignalGuard::install();
     let r = crate::bench::bench(&dir, args.steps, args.repetitions, !args.no_paper)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);

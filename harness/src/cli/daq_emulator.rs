@@ -72,7 +72,7 @@ fn default_fmu(name: &str) -> Option<PathBuf> {
 fn hil_config(args: &Args) -> anyhow::Result<HilConfig> {
     let mut cfg = match &args.scenario {
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text = crate::util::read_text(p, "scenario", crate::util::MAX_TEXT_BYTES)?;
             HilConfig::from_toml_str(&text).with_context(|| format!("in {}", p.display()))?
         }
         None => HilConfig::default(),
@@ -118,9 +118,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let parent = args.parent_pid;
+    let _signals = if parent.is_some() {
+        // Started by a run: Ctrl-C is for it (it stops at a step boundary, then ends this emulator).
+        crate::hil::safety::ignore_sigint();
+        None
+    } else {
+        // By hand: Ctrl-C ends serving, and the mailbox this emulator created is removed.
+        Some(crate::hil::safety::SignalGuard::install())
+    };
+    let interrupted = crate::hil::safety::SignalGuard::pending;
     // SAFETY: getppid has no preconditions.
-    let alive = move || parent.is_none_or(|p| unsafe { libc::getppid() } as u32 == p);
-    let summary = serve(&shm, ecfg, plant.as_mut(), &alive)?;
+    let alive = move || parent.is_none_or(|p| unsafe { libc::getppid() } as u32 == p) && interrupted().is_none();
+    let served = serve(&shm, ecfg, plant.as_mut(), &alive);
+    if let (Some(sig), true) = (interrupted(), by_hand) {
+        drop(shm);
+        return Err(crate::cli::Stopped {
+            code: 128 + sig,
+            message: format!(
+                "daq-emulator: interrupted ({}): stopped serving {}{}",
+                crate::endpoint::signal_name(sig),
+                path.display(),
+                if path.exists() { "" } else { " (mailbox removed)" }
+            ),
+        }
+        .into());
+    }
+    let summary = served?;
     if by_hand {
         eprintln!(
             "daq-emulator: {} samples answered, {} plant steps, {} dropped{}",

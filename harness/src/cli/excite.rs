@@ -2,10 +2,10 @@
 //! the paper's Fig. 6) through a plant endpoint and record time,u,x for `harness identify`.
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 
 use crate::cosim::native::ModelPlant;
-use crate::cosim::Component;
+use crate::cosim::{Component, End};
 use crate::excite::{self, ExciteConfig};
 use crate::fmu::{Fmu, Value};
 use crate::hil::{self, EndpointContext, HilConfig, PlantArgs};
@@ -54,12 +54,12 @@ pub struct Args {
     /// For --plant fmu: stage parameters of the simulated plant (default: the nominal stage)
     #[arg(long, value_name = "PARAMS.toml")]
     pub params: Option<PathBuf>,
-    /// For --plant fmu: sensor noise of the simulated plant, nm RMS
-    #[arg(long, default_value_t = 0.0)]
-    pub noise_nm: f64,
-    /// For --plant fmu: noise seed
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// For --plant fmu: sensor noise of the simulated plant, nm RMS (default 0)
+    #[arg(long)]
+    pub noise_nm: Option<f64>,
+    /// For --plant fmu: noise seed (default 1)
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 /// The simulated plant behind `--plant fmu`: the plant FMU if there is one, else the pure model.
@@ -81,8 +81,9 @@ fn plant_sim(args: &Args) -> Result<(Component, String)> {
                 }
             }
         }
-        ov.push(("noise_rms".into(), Value::Real(args.noise_nm)));
-        ov.push(("seed".into(), Value::Integer(i32::try_from(args.seed).context("--seed must fit an FMU Integer")?)));
+        ov.push(("noise_rms".into(), Value::Real(args.noise_nm.unwrap_or(0.0))));
+        let seed = args.seed.unwrap_or(1);
+        ov.push(("seed".into(), Value::Integer(i32::try_from(seed).context("--seed must fit an FMU Integer")?)));
         let fmu = Fmu::load(&path, &Default::default()).with_context(|| format!("loading {}", path.display()))?;
         Ok((Component::fmu("plant", fmu, ov), format!("plant FMU {}", path.display())))
     } else {
@@ -90,8 +91,8 @@ fn plant_sim(args: &Args) -> Result<(Component, String)> {
         if let Some(s) = &stage {
             cfg.duhem = s.duhem.to_params()?;
         }
-        cfg.noise.rms_nm = args.noise_nm;
-        cfg.noise.seed = args.seed;
+        cfg.noise.rms_nm = args.noise_nm.unwrap_or(0.0);
+        cfg.noise.seed = args.seed.unwrap_or(1);
         let plant = piezo_models::plant::Plant::new(cfg).map_err(anyhow::Error::msg)?;
         Ok((
             Component::native("plant", Box::new(ModelPlant::new(plant))),
@@ -112,39 +113,79 @@ pub fn run(args: Args) -> Result<()> {
         u_start_v: args.u_start,
         ..ExciteConfig::default()
     };
-    let u = excite::excitation(&cfg)?;
+    cfg.validate()?;
+    let mut inputs: Vec<&std::path::Path> = Vec::new();
+    inputs.extend(args.scenario.as_deref());
+    inputs.extend(args.params.as_deref());
+    inputs.extend(args.plant_fmu.as_deref());
+    crate::util::refuse_input_as_output(&args.out, &inputs)?;
     let base = match &args.scenario {
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text = crate::util::read_text(p, "scenario", crate::util::MAX_TEXT_BYTES)?;
             HilConfig::from_toml_str(&text).with_context(|| format!("in {}", p.display()))?
         }
         None => HilConfig::default(),
     };
     let hil_cfg = args.plant.apply(&base)?;
+    cfg.check_limits(&hil_cfg.safety)?;
+    if hil_cfg.plant != hil::PlantKind::Fmu {
+        let sim_only = [
+            ("--plant-fmu", args.plant_fmu.is_some()),
+            ("--pure-model", args.pure_model),
+            ("--params", args.params.is_some()),
+            ("--noise-nm", args.noise_nm.is_some()),
+            ("--seed", args.seed.is_some()),
+        ];
+        if let Some((o, _)) = sim_only.iter().find(|(_, on)| *on) {
+            bail!("{o} applies to the simulated plant (--plant fmu) only: the stage behind a DAQ is the real one");
+        }
+    }
     let (plant, what) = if hil_cfg.plant == hil::PlantKind::Fmu {
         plant_sim(&args)?
     } else {
-        let ctx = EndpointContext { n_samples: u.len() as u64, ..Default::default() };
+        let ctx = EndpointContext { n_samples: cfg.n_samples(), ..Default::default() };
         let ep = hil::build_endpoint_from_config(&hil_cfg, ctx)?;
         let what = ep.describe();
         (Component::endpoint("plant", ep), what)
     };
     let _signals = crate::hil::safety::SignalGuard::install();
-    let mut rec = excite::record(plant, &u, 0.0, cfg.ts, hil_cfg.safety.clone(), hil_cfg.rt.clone())?;
-    rec.source = what;
-    crate::identify::write_csv(&args.out, &rec)?;
-    let (lo, hi) = rec.x.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    let report = excite::stream(plant, &cfg, hil_cfg.safety.clone(), hil_cfg.rt.clone(), &args.out)?;
+    let file = report.record.file.clone().unwrap_or_else(|| args.out.clone());
+    match &report.end {
+        End::Completed => {}
+        End::TerminatedByFmu { component, time, .. } => {
+            bail!(
+                "excite: {component} asked to terminate at t = {} s; the record is incomplete ({})",
+                crate::cosim::fmt_time(*time),
+                report.kept()
+            )
+        }
+        other => {
+            let earlier = if file != args.out {
+                format!(" ({} holds an earlier record, left as it was)", args.out.display())
+            } else {
+                String::new()
+            };
+            return Err(crate::cli::Stopped {
+                code: other.exit_code(),
+                message: format!(
+                    "excite: stopped through {what}: {}; {}, of {} planned{earlier}",
+                    other.describe(),
+                    report.kept(),
+                    cfg.n_samples()
+                ),
+            }
+            .into());
+        }
+    }
     println!(
-        "excite: {} samples ({} s at {} s) through {}: u {}..{} V, x {:.3}..{:.3} µm; wrote {}",
-        rec.len(),
+        "excite: {} samples ({} s at {} s) through {what}: u {}..{} V; wrote {}",
+        report.record.rows,
         cfg.duration_s,
         cfg.ts,
-        rec.source,
         cfg.centre_v - cfg.amplitude_v,
         cfg.centre_v + cfg.amplitude_v,
-        lo,
-        hi,
-        args.out.display()
+        file.display()
     );
     Ok(())
 }

@@ -32,11 +32,12 @@ pub fn run(args: Args) -> Result<()> {
     anyhow::ensure!(args.stop_time > 0.0 && args.stop_time.is_finite(), "--stop-time must be > 0");
     let dir = args.fmu_dir.unwrap_or_else(crate::cli::package::default_fmu_dir);
     crate::paper::ensure_fmus(&dir)?;
+    let fmus: Vec<PathBuf> = crate::cli::package::FMUS.iter().map(|(id, _, _)| dir.join(format!("{id}.fmu"))).collect();
+    let mut inputs: Vec<&std::path::Path> = fmus.iter().map(PathBuf::as_path).collect();
+    inputs.extend(args.scenario.as_deref());
+    crate::util::refuse_input_as_output(&args.out, &inputs)?;
     let s = match &args.scenario {
-        Some(p) => {
-            crate::util::refuse_input_as_output(&args.out, &[p])?;
-            crate::experiment::Scenario::load(p)?
-        }
+        Some(p) => crate::experiment::Scenario::load(p)?,
         None => {
             let stage = crate::paper::StageOptions::default();
             crate::paper::export::paper_fosmc_scenario(&dir, (!args.ideal).then_some(&stage), args.stop_time)

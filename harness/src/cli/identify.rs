@@ -3,13 +3,14 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 
 use crate::identify::{self, Columns, FitOptions, ReadOptions};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Record to fit: CSV with a header, columns time (s), u (V at the DAC), x (µm)
+    /// Record to fit: CSV with a header, columns time (s), u (V at the DAC), x (µm); at most
+    /// 2,000,000 rows (the fit's memory grows with the record: decimate longer ones)
     pub data: PathBuf,
     /// PARAMS.toml to write ([duhem] and the [fit] report)
     #[arg(long, value_name = "PARAMS.toml")]
@@ -58,11 +59,42 @@ pub fn run(args: Args) -> Result<()> {
             bail!("--figure {}: only SVG is written; name the file *.svg", fig.display());
         }
     }
+    // Inputs are never outputs (by canonical path), and the two outputs are different files.
+    let mut inputs = vec![args.data.as_path()];
+    inputs.extend(args.holdout.as_deref());
+    crate::util::refuse_input_as_output(&args.out, &inputs)?;
+    if let Some(fig) = &args.figure {
+        crate::util::refuse_input_as_output(fig, &inputs)?;
+        if crate::util::same_file(fig, &args.out) {
+            bail!("--figure and --out are the same file {}: choose two names", fig.display());
+        }
+    }
     let cols = Columns { time: args.time_col.clone(), u: args.u_col.clone(), x: args.x_col.clone() };
     let ropts = ReadOptions { dt_tol: args.dt_tol, assume_uniform: args.assume_uniform };
+    let _signals = crate::hil::safety::SignalGuard::install();
     let rec = identify::read_csv(&args.data, &cols, &ropts)?;
-    let opts = FitOptions { p: args.p, q: args.q, range_um: args.range_um, ..FitOptions::default() };
-    let fit = identify::identify(&rec, &opts).with_context(|| format!("identifying {}", args.data.display()))?;
+    for w in identify::warnings(&rec) {
+        eprintln!("warning: {w}");
+    }
+    let opts =
+        FitOptions { p: args.p, q: args.q, range_um: args.range_um, interruptible: true, ..FitOptions::default() };
+    let fit = match identify::identify(&rec, &opts) {
+        Ok(f) => f,
+        Err(identify::FitError::Interrupted { signal, stage }) => {
+            return Err(crate::cli::Stopped {
+                code: 128 + signal,
+                message: format!(
+                    "identify: interrupted ({}) during the fit {stage}: nothing written ({} is written only \
+                     for a finished fit{})",
+                    crate::endpoint::signal_name(signal),
+                    args.out.display(),
+                    if args.out.exists() { "; the existing file is left as it was" } else { "" }
+                ),
+            }
+            .into())
+        }
+        Err(e) => return Err(anyhow::Error::new(e).context(format!("identifying {}", args.data.display()))),
+    };
     let m = &fit.metrics;
     let p = &fit.params;
     println!(
@@ -95,6 +127,9 @@ pub fn run(args: Args) -> Result<()> {
     let mut sp = identify::stage_params(&fit, args.range_um);
     if let Some(h) = &args.holdout {
         let hold = identify::read_csv(h, &cols, &ropts)?;
+        for w in identify::warnings(&hold) {
+            eprintln!("warning: {w}");
+        }
         identify::check_record(&hold, 1)?;
         // Its initial state was not measured: fit x0 and h0 alone (least squares), the model fixed.
         let init = identify::fit::initial_state(p, &hold.u, &hold.x, hold.ts);

@@ -27,6 +27,33 @@ impl std::fmt::Display for Stopped {
 
 impl std::error::Error for Stopped {}
 
+/// An error and its causes on one line, each cause once: a context that already quotes its cause
+/// (`cannot open x: No such file or directory (os error 2)`) is not followed by the cause again.
+pub fn error_chain(e: &anyhow::Error) -> String {
+    crate::util::error_text(e.as_ref())
+}
+
+/// Environment variable: when set, the harness prints its peak resident memory (VmHWM of
+/// /proc/self/status) to stderr as its last line, `peak RSS: N kB` (the memory-bound tests read it).
+pub const PEAK_RSS_ENV: &str = "HARNESS_REPORT_PEAK_RSS";
+
+/// VmHWM of /proc/self/status in kB (peak resident set size), if the system has it.
+pub fn peak_rss_kb() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// Print the peak RSS line when [`PEAK_RSS_ENV`] is set.
+pub fn report_peak_rss() {
+    if std::env::var_os(PEAK_RSS_ENV).is_some() {
+        match peak_rss_kb() {
+            Some(kb) => eprintln!("peak RSS: {kb} kB"),
+            None => eprintln!("peak RSS: unknown (no VmHWM in /proc/self/status)"),
+        }
+    }
+}
+
 /// `--isolate` and `--call-timeout`, for every command that runs FMUs.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct IsolateArgs {

@@ -31,6 +31,9 @@ pub struct Args {
     /// Do not run cargo; package the libraries already built
     #[arg(long)]
     pub no_build: bool,
+    /// Accept --params with an unstable stage (a0 >= 0), which is otherwise an error
+    #[arg(long, requires = "params")]
+    pub allow_unstable: bool,
 }
 
 pub fn target_dir() -> PathBuf {
@@ -52,7 +55,13 @@ pub fn run(args: Args) -> Result<()> {
 /// Build (unless `no_build`) and package every FMU; returns the written paths.
 pub fn package(args: &Args) -> Result<Vec<PathBuf>> {
     let overrides = match &args.params {
-        Some(p) => StageParams::load(p)?.duhem.overrides_text(),
+        Some(p) => {
+            let sp = StageParams::load(p)?;
+            if !args.allow_unstable {
+                crate::params::check_stable(sp.duhem.a0, &p.display().to_string(), "pass --allow-unstable")?;
+            }
+            sp.duhem.overrides_text()
+        }
         None => String::new(),
     };
     if !args.no_build {

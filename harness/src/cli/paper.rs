@@ -68,24 +68,34 @@ pub fn run(args: Args) -> Result<()> {
             }
         }
     }
+    let at = r.written_to.clone().unwrap_or_else(|| o.out.clone());
     println!(
         "{} runs in {:.2} s on {} thread(s) ({:.2} s in total); wrote {}/report.md",
         r.runs.len(),
         r.wall_s,
         r.threads,
         t0.elapsed().as_secs_f64(),
-        o.out.display()
+        at.display()
     );
     if r.partial() {
-        let sig = crate::hil::safety::SignalGuard::pending().unwrap_or(libc::SIGINT);
+        // Interrupted, or (hardware) a run ended on a fault.
+        let (code, why) = match crate::hil::safety::SignalGuard::pending() {
+            Some(sig) => (128 + sig, format!("interrupted ({})", crate::endpoint::signal_name(sig))),
+            None => (1, "a run stopped early".to_string()),
+        };
+        let earlier = if at != o.out {
+            format!("; {} holds an earlier result, left as it was", o.out.display())
+        } else {
+            String::new()
+        };
         return Err(crate::cli::Stopped {
-            code: 128 + sig,
+            code,
             message: format!(
-                "paper: interrupted ({}): kept {} complete runs and {} partial ones in {} (report.md, runs.json and manifest.json say which); {} runs not started",
-                crate::endpoint::signal_name(sig),
+                "paper: {why}: kept {} complete runs and {} partial ones in {} (report.md, runs.json and \
+                 manifest.json say which); {} runs not started{earlier}",
                 r.runs.iter().filter(|x| !x.output.summary.partial).count(),
                 r.runs.iter().filter(|x| x.output.summary.partial).count(),
-                o.out.display(),
+                at.display(),
                 r.skipped.len()
             ),
         }

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 
-use crate::cosim::{Scheme, TimeGrid};
+use crate::cosim::{End, Scheme, TimeGrid};
 use crate::experiment::{load_scenario_or_ssp, prepare, run_prepared, write_run_files, RunOptions};
 use crate::hil::PlantArgs;
 
@@ -45,11 +45,18 @@ pub fn run(args: Args) -> Result<()> {
         s.record_every = args.record_every;
     }
     let p = prepare(&s, &args.plant, None)?;
-    let mut inputs = vec![args.scenario.as_path()];
-    let ssp = s.fmu.ssp.as_ref().map(|f| s.resolve(f));
-    if let Some(f) = &ssp {
-        inputs.push(f);
+    // Every input the run reads stays out of the directory it replaces.
+    let mut files: Vec<std::path::PathBuf> = vec![args.scenario.clone()];
+    files.extend(s.fmu.ssp.as_ref().map(|f| s.resolve(f)));
+    files.extend(s.params.as_ref().map(|f| s.resolve(f)));
+    if let Some(crate::experiment::ReferenceSpec::Table { file: Some(f), .. }) = &s.reference {
+        files.push(s.resolve(f));
     }
+    files.extend(p.parts.iter().filter_map(|(_, part)| match part {
+        crate::experiment::Part::Fmu { fmu, .. } => Some(fmu.path().to_path_buf()),
+        _ => None,
+    }));
+    let inputs: Vec<&std::path::Path> = files.iter().map(|f| f.as_path()).collect();
     crate::util::refuse_input_as_output(&args.out, &inputs)?;
     let dir = crate::util::ResultDir::create(&args.out)?;
     let _signals = crate::hil::safety::SignalGuard::install();
@@ -57,12 +64,15 @@ pub fn run(args: Args) -> Result<()> {
         RunOptions { handle_signals: true, trace: Some(dir.file("trace.csv")), keep_trace: false, progress: true };
     let out = run_prepared(&p, &opts)?;
     write_run_files(&out, dir.path())?;
-    dir.commit(serde_json::json!({
+    let early = matches!(out.report.end, End::Interrupted { .. } | End::Fault { .. });
+    let extra = serde_json::json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "scenario": args.scenario.display().to_string(),
         "stopped": out.summary.stopped,
-    }))
-    .with_context(|| format!("writing {}", args.out.display()))?;
+    });
+    // A run that stopped early does not replace an earlier result: it goes beside it.
+    let at = if early { dir.commit_partial(extra) } else { dir.commit(extra).map(|_| args.out.clone()) }
+        .with_context(|| format!("writing {}", args.out.display()))?;
     let sm = &out.summary;
     let m = &sm.metrics;
     println!(
@@ -73,22 +83,32 @@ pub fn run(args: Args) -> Result<()> {
         "window {:.4}..{:.4} s: RMS {:.4} µm, MAX {:.4} µm ({:.3} %), MA {:.4} µm, max|sigma| {:.4} µm, TV(u) {:.1} V/s",
         sm.window_start_s, sm.window_end_s, m.rms_um, m.max_um, m.max_pct, m.ma_um, sm.sigma_max_um, sm.tv_u_v_per_s
     );
-    println!("wrote {}/trace.csv and metrics.json", args.out.display());
+    println!("wrote {}/trace.csv and metrics.json", at.display());
     for w in &out.report.warnings {
         eprintln!("warning: {w}");
     }
-    if out.report.endpoint != "plant FMU" || !out.report.end.is_completed() {
+    if out.report.endpoint != "plant FMU" || early {
         print!("{}", crate::experiment::hil_summary(&out.report));
     }
-    if !out.report.end.is_completed() && !matches!(out.report.end, crate::cosim::End::TerminatedByFmu { .. }) {
+    if early {
+        let r = &out.report;
+        let rows = match r.record.rows {
+            0 => "no complete row".to_string(),
+            1 => "1 complete row".to_string(),
+            n => format!("{n} complete rows up to t = {} s", crate::cosim::fmt_time(r.t_last)),
+        };
+        let earlier = if at != args.out {
+            format!("; {} holds an earlier result, left as it was", args.out.display())
+        } else {
+            String::new()
+        };
         return Err(crate::cli::Stopped {
-            code: out.report.end.exit_code(),
+            code: r.end.exit_code(),
             message: format!(
-                "the run stopped early: {}; kept {} complete rows up to t = {} s in {}/trace.csv (metrics.json says \"partial\": true)",
-                out.report.end.describe(),
-                out.report.record.rows,
-                out.report.t_last,
-                args.out.display()
+                "the run stopped early: {}; kept {rows} in {}/trace.csv, metrics over the data up to its end \
+                 (metrics.json: \"partial\": true){earlier}",
+                r.end.describe(),
+                at.display(),
             ),
         }
         .into());

@@ -4,8 +4,8 @@
 //! (t0 and each t0 + k*H), and the result is written in fmpy's CSV layout, streamed to the file
 //! as the run goes (memory does not grow with the run). fmpy writes no file unless asked (it
 //! plots); we default to `<modelIdentifier>_out.csv` in the current directory. The step must
-//! divide the run: with a remainder the run ends at the last whole step (fmpy's rule), which
-//! is reported.
+//! divide the run (an error names the last whole step otherwise); `--time-grid accumulate`
+//! goes to the stop time with a last, shorter step.
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -25,7 +25,9 @@ pub struct Args {
     /// Start time in s (default: DefaultExperiment startTime, else 0)
     #[arg(long)]
     pub start_time: Option<f64>,
-    /// Communication step (= output interval) in s (default: DefaultExperiment stepSize)
+    /// Communication step (= output interval) in s (default: DefaultExperiment stepSize). It must
+    /// divide the run into whole steps (an error otherwise), and be no longer than the run; with
+    /// --time-grid accumulate the run goes to the stop time with a last, shorter step instead
     #[arg(long)]
     pub step: Option<f64>,
     /// Start value or parameter, NAME=VALUE (repeatable)
@@ -121,8 +123,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         TimeGrid::Accumulate => stop_time,
     };
     if (reached - stop_time).abs() > 1e-9 * stop_time.abs().max(step) {
-        eprintln!(
-            "warning: --step {step} s does not divide the run: it ends at t = {reached} s, the last whole step before {stop_time} s"
+        bail!(
+            "--step {step} s does not divide the run {start_time} .. {stop_time} s ({:.4} steps): the last whole \
+             step ends at t = {reached} s. Choose a step that divides the run, --stop-time {reached}, or \
+             --time-grid accumulate (a last, shorter step to the stop time)",
+            (stop_time - start_time) / step
         );
     }
     let columns = if record.is_empty() {
@@ -152,12 +157,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             return Err(crate::cli::Stopped {
                 code: other.exit_code(),
                 message: format!(
-                    "{}: stopped: {}; kept {} complete rows up to t = {} s in {}",
+                    "{}: stopped: {}; {}{}",
                     args.fmu.display(),
                     other.describe(),
-                    report.record.rows,
-                    report.t_last,
-                    output.display()
+                    report.kept(),
+                    match &report.record.file {
+                        Some(f) if f != &output =>
+                            format!(" ({} holds an earlier result, left as it was)", output.display()),
+                        _ => String::new(),
+                    }
                 ),
             }
             .into());

@@ -21,7 +21,7 @@ pub enum CoreError {
     Setup { component: String, source: Box<FmuError> },
     #[error("component '{component}': {call} failed during initialisation: {message}")]
     Init { component: String, call: &'static str, message: String },
-    #[error("{0}")]
+    #[error(transparent)]
     Record(#[from] RecordError),
 }
 
@@ -55,6 +55,22 @@ pub struct Report {
 }
 
 impl Report {
+    /// What a run that stopped early kept, for the one line a command prints: the complete rows
+    /// and where they are.
+    pub fn kept(&self) -> String {
+        let rows = self.record.rows;
+        let at = match &self.record.file {
+            Some(f) => format!(" in {}", f.display()),
+            None => String::new(),
+        };
+        match rows {
+            0 if at.is_empty() => "no complete row was recorded".into(),
+            0 => format!("no complete row was recorded (the file{at} holds the header only)"),
+            1 => format!("kept 1 complete row (t = {} s){at}", super::fmt_time(self.t_last)),
+            n => format!("kept {n} complete rows up to t = {} s{at}", super::fmt_time(self.t_last)),
+        }
+    }
+
     /// The last value of a Real output the loop read.
     pub fn final_value(&self, component: &str, variable: &str) -> Option<f64> {
         self.final_outputs.iter().find(|((c, v), _)| c == component && v == variable).map(|(_, x)| *x)
@@ -1289,7 +1305,12 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
                 drop(r);
                 return Err(CoreError::Record(e));
             }
-            r.finish()?
+            // A run that stopped early (interrupted, a fault) does not replace an earlier result.
+            if matches!(end, End::Interrupted { .. } | End::Fault { .. }) {
+                r.finish_partial()?
+            } else {
+                r.finish()?
+            }
         }
         None => RecordOutput::default(),
     };

@@ -13,28 +13,9 @@ use crate::fmu::{Causality, Fmu, LoadOptions, Value, VarType};
 use crate::hil::{HilConfig, PlantArgs, PlantKind};
 use crate::record::{Columns, RecordSpec};
 
-/// Enumeration item names of one variable, read from the unpacked modelDescription.xml (the fmu
-/// module keeps only the integer values).
+/// Enumeration item names of one variable (from the FMU's TypeDefinitions).
 pub fn enumeration_items(fmu: &Fmu, var: &str) -> Vec<(String, i32)> {
-    let Ok(xml) = std::fs::read_to_string(fmu.unpacked_dir().join("modelDescription.xml")) else {
-        return Vec::new();
-    };
-    let Ok(doc) = roxmltree::Document::parse(&xml) else {
-        return Vec::new();
-    };
-    let declared = doc
-        .descendants()
-        .filter(|n| n.has_tag_name("ScalarVariable") && n.attribute("name") == Some(var))
-        .flat_map(|n| n.children())
-        .find(|c| c.has_tag_name("Enumeration"))
-        .and_then(|c| c.attribute("declaredType"));
-    let Some(declared) = declared else { return Vec::new() };
-    doc.descendants()
-        .filter(|n| n.has_tag_name("SimpleType") && n.attribute("name") == Some(declared))
-        .flat_map(|n| n.descendants())
-        .filter(|n| n.has_tag_name("Item"))
-        .filter_map(|n| Some((n.attribute("name")?.to_string(), n.attribute("value")?.parse().ok()?)))
-        .collect()
+    fmu.enumeration_type(var).map(|t| t.items.clone()).unwrap_or_default()
 }
 
 /// A TOML value as the FMU parameter `name` needs it. Unknown names (with suggestions), inputs,
@@ -58,15 +39,7 @@ pub fn parameter_value(fmu: &Fmu, table: &str, name: &str, v: &toml::Value) -> R
             Value::Integer(i32::try_from(*i).map_err(|_| bad("a 32-bit integer"))?)
         }
         (VarType::Enumeration, toml::Value::String(s)) => {
-            let items = enumeration_items(fmu, name);
-            let hit = items.iter().find(|(n, _)| n.eq_ignore_ascii_case(s));
-            match hit {
-                Some((_, i)) => Value::Integer(*i),
-                None => bail!(
-                    "[{table}] {name}: `{s}` is not an item of this enumeration (items: {})",
-                    items.iter().map(|(n, i)| format!("{n} = {i}")).collect::<Vec<_>>().join(", ")
-                ),
-            }
+            Value::Integer(fmu.enumeration_value(name, s).map_err(|e| anyhow!("[{table}] {name}: {e}"))?)
         }
         (VarType::Boolean, toml::Value::Boolean(b)) => Value::Boolean(*b),
         (VarType::Real, _) => return Err(bad("a number")),
@@ -439,6 +412,19 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         }
     }
 
+    // Plant sanity: the plant's a0 as it will run (the tables, params, or the FMU's default).
+    let a0 = parts
+        .iter()
+        .find(|(n, _)| n == "plant")
+        .and_then(|(_, p)| match p {
+            Part::Fmu { params, .. } => params.iter().find(|(n, _)| n == "a0").map(|(_, v)| v.as_f64()),
+            _ => None,
+        })
+        .or_else(|| plant_fmu.variable("a0").ok().and_then(|v| v.start).map(|v| v.as_f64()));
+    if let (Some(a0), false) = (a0, s.allow_unstable) {
+        crate::params::check_stable(a0, &ctx("the plant"), "set allow_unstable = true in the scenario")?;
+    }
+
     // The reference: the scenario's (native), the SSP's trajectory FMU, or the paper's 1 Hz sine.
     let reference_spec = match (&s.reference, has_reference) {
         (Some(r), _) => Some(r.clone()),
@@ -480,14 +466,26 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         TimeGrid::Exact => experiment.exact_time(n_steps),
         TimeGrid::Accumulate => experiment.stop_time,
     };
-    let period = match &reference_spec {
-        Some(r) => r.period(),
-        // The SSP's trajectory FMU: its parameters tell the period.
-        None => parts.iter().find(|(n, _)| *n == reference_name).and_then(|(_, p)| match p {
-            Part::Fmu { params, .. } => reference_of_trajectory_params(params).and_then(|r| r.period()),
+    // The reference as a scenario spells it, or what the SSP's trajectory FMU's parameters describe.
+    let reference_described = reference_spec.clone().or_else(|| {
+        parts.iter().find(|(n, _)| *n == reference_name).and_then(|(_, p)| match p {
+            Part::Fmu { params, .. } => reference_of_trajectory_params(params),
             Part::Reference(_) => None,
-        }),
-    };
+        })
+    });
+    if let Some(ReferenceSpec::Sine { frequency_hz, .. }) = &reference_described {
+        let nyquist = 0.5 / step;
+        if *frequency_hz >= nyquist {
+            bail!(
+                "{}",
+                ctx(&format!(
+                    "[reference] frequency_hz = {frequency_hz} Hz is not below the Nyquist frequency {nyquist} Hz of \
+                     steps of {step} s: the sampled reference would alias"
+                ))
+            );
+        }
+    }
+    let period = reference_described.as_ref().and_then(|r| r.period());
     let start = s.metrics.start.unwrap_or(match period {
         Some(p) if p < duration => start_time + p,
         _ => start_time,

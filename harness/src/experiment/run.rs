@@ -108,7 +108,14 @@ fn summarize(p: &Prepared, r: &Report) -> RunSummary {
         scheme: p.scheme.as_str().into(),
         time_grid: p.experiment.grid.as_str().into(),
         window_start_s: if m.window_samples > 0 { m.first_s } else { p.window.0 },
-        window_end_s: if m.window_samples > 0 { m.last_s } else { p.window.1 },
+        // What the metrics cover: the window's rows up to the true end of the data.
+        window_end_s: if m.window_samples > 0 {
+            m.last_s
+        } else if partial {
+            r.t_last.min(p.window.1)
+        } else {
+            p.window.1
+        },
         window_samples: m.window_samples,
         metrics: m.metrics,
         tv_u_v_per_s: m.tv_u_v_per_s,

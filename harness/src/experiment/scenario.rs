@@ -23,6 +23,7 @@
 //! # e sigma h_hat u1 u2 the controller's outputs of its last update (at t - step).
 //! record = ["x_ref", "x_meas", "u", "e", "sigma"]   # default: every loop column
 //! record_every = 1            # write every n-th row (metrics always use every row)
+//! allow_unstable = false      # a plant with a0 >= 0 (unstable) is an error unless this is true
 //!
 //! [fmu]                       # default: <target>/fmu/PiezoStage.fmu and StageController.fmu
 //! plant = "../target/fmu/PiezoStage.fmu"
@@ -36,7 +37,7 @@
 //! [reference]                 # default: the paper's 1 Hz sine
 //! kind = "sine"               # sine | triangle | steps | table
 //! amplitude = 18.0            # sine: amplitude sin(2 pi frequency_hz t + phase) + offset, µm
-//! frequency_hz = 1.0          # (default 1 Hz)
+//! frequency_hz = 1.0          # (default 1 Hz; below the Nyquist frequency 1 / (2 step))
 //! phase = -1.5707963267948966
 //! offset = 18.0
 //! # triangle: vertices_um = [0, 20, 8, 36, 14, 28, 4, 16], segment_s = 0.2 (the defaults)
@@ -67,7 +68,7 @@
 //! of `range_um`) and MA (eq. 43) over the rows of the window.
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, bail, Result};
 use piezo_models::trajectory::{ComplexTriangle, Trajectory};
 use serde::{Deserialize, Serialize};
 
@@ -108,6 +109,9 @@ pub struct Scenario {
     pub record: Option<Vec<String>>,
     #[serde(default)]
     pub record_every: Option<u64>,
+    /// Run a plant whose a0 >= 0 (an unstable stage), otherwise an error.
+    #[serde(default)]
+    pub allow_unstable: bool,
     #[serde(default)]
     pub fmu: FmuPaths,
     #[serde(default)]
@@ -272,6 +276,7 @@ impl Scenario {
             params: None,
             record: None,
             record_every: None,
+            allow_unstable: false,
             fmu: FmuPaths::default(),
             reference: None,
             metrics: MetricWindow::default(),
@@ -285,7 +290,7 @@ impl Scenario {
 
     /// Read and parse a scenario file; errors name the file (and the key, for a typo).
     pub fn load(path: &Path) -> Result<Scenario> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read scenario {}", path.display()))?;
+        let text = crate::util::read_text(path, "scenario", crate::util::MAX_TEXT_BYTES)?;
         let mut s = Scenario::parse(&text, &path.display().to_string())?;
         s.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         if s.name.is_none() {

@@ -504,7 +504,8 @@ impl Fmu {
             let binding = binding.map_err(|e| FmuError::Dlopen {
                 file: file.clone(),
                 library: rel.clone(),
-                message: e.to_string(),
+                // With its sources: the dlerror text is one (libloading says only "dlopen failed").
+                message: crate::util::error_text(&e),
             })?;
             let fns = bind_all(&binding).map_err(|missing| FmuError::MissingFunctions {
                 file: file.clone(),
@@ -681,7 +682,30 @@ impl Fmu {
         Ok(v)
     }
 
-    /// Parse a textual value for a variable (`1.5`, `3`, `true`/`false`/`1`/`0`).
+    /// The value of an Enumeration variable's item, by name (case-insensitive); the error lists
+    /// the items.
+    pub fn enumeration_value(&self, variable: &str, item: &str) -> Result<i32, FmuError> {
+        let items = self.enumeration_type(variable).map(|t| t.items.as_slice()).unwrap_or(&[]);
+        match items.iter().find(|(n, _)| n.eq_ignore_ascii_case(item.trim())) {
+            Some((_, v)) => Ok(*v),
+            None => Err(FmuError::TypeMismatch {
+                file: self.inner.path.clone(),
+                name: variable.to_owned(),
+                expected: if items.is_empty() {
+                    "an integer (its enumeration type lists no items)".into()
+                } else {
+                    format!(
+                        "one of its items: {}",
+                        items.iter().map(|(n, i)| format!("{n} = {i}")).collect::<Vec<_>>().join(", ")
+                    )
+                },
+                actual: format!("an Enumeration given '{}'", item.trim()),
+            }),
+        }
+    }
+
+    /// Parse a textual value for a variable (`1.5`, `3`, `true`/`false`/`1`/`0`, an Enumeration's
+    /// item name or value).
     pub fn parse_value(&self, name: &str, text: &str) -> Result<Value, FmuError> {
         let v = self.variable(name)?;
         let bad = |expected: &str| FmuError::TypeMismatch {
@@ -693,7 +717,11 @@ impl Fmu {
         let t = text.trim();
         match v.ty {
             VarType::Real => t.parse::<f64>().map(Value::Real).map_err(|_| bad("Real")),
-            VarType::Integer | VarType::Enumeration => t.parse::<i32>().map(Value::Integer).map_err(|_| bad("Integer")),
+            VarType::Integer => t.parse::<i32>().map(Value::Integer).map_err(|_| bad("Integer")),
+            VarType::Enumeration => match t.parse::<i32>() {
+                Ok(i) => Ok(Value::Integer(i)),
+                Err(_) => self.enumeration_value(name, t).map(Value::Integer),
+            },
             VarType::Boolean => match t {
                 "true" | "1" => Ok(Value::Boolean(true)),
                 "false" | "0" => Ok(Value::Boolean(false)),

@@ -35,6 +35,17 @@ impl Default for UnpackLimits {
 
 const DIR_PREFIX: &str = "harness-fmu-";
 
+/// Whether no process `pid` exists (kill(pid, 0) fails with ESRCH; a process of another user
+/// exists). Also what tells a stale DAQ mailbox of a killed emulator.
+pub fn process_gone(pid: i32) -> bool {
+    if pid <= 0 {
+        return true;
+    }
+    // SAFETY: kill with signal 0 sends nothing; it only checks whether the process exists.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == -1 && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH)
+}
+
 /// Remove `harness-fmu-<pid>-*` directories under `parent` whose process no longer exists (left by a
 /// run that crashed inside an FMU). Best effort: errors are ignored.
 pub fn sweep_stale_dirs(parent: &Path) {
@@ -43,10 +54,7 @@ pub fn sweep_stale_dirs(parent: &Path) {
         let name = e.file_name();
         let Some(rest) = name.to_str().and_then(|n| n.strip_prefix(DIR_PREFIX)) else { continue };
         let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<i32>().ok()) else { continue };
-        // SAFETY: kill with signal 0 only checks whether the process exists.
-        let gone =
-            unsafe { libc::kill(pid, 0) } == -1 && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH);
-        if gone && e.file_type().is_ok_and(|t| t.is_dir()) {
+        if process_gone(pid) && e.file_type().is_ok_and(|t| t.is_dir()) {
             let _ = fs::remove_dir_all(e.path());
         }
     }

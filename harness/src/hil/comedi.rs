@@ -70,6 +70,8 @@ impl Comedi {
         let path = library_path(configured);
         // SAFETY: loading a shared library runs its initialisers; comedilib's are benign.
         let lib = unsafe { libloading::Library::new(&path) }.map_err(|e| {
+            // libloading's message is "dlopen failed"; the reason (dlerror) is its source.
+            let e = crate::util::error_text(&e);
             anyhow::anyhow!(
                 "`--plant comedi:` needs comedilib, which could not be loaded from `{}` ({e}). \
                  Install it (Debian/Ubuntu: `apt-get install libcomedi0`; other systems: the \

@@ -433,12 +433,34 @@ pub struct EmulatedEndpoint {
     thread_summary: Option<EmulatorSummary>,
 }
 
+/// Why a mailbox no emulator serves any more is stale: its emulator exited, failed, or was killed
+/// (its pid is gone), or it never started one. None while an emulator may still serve it.
+fn stale(shm: &Shm) -> Option<String> {
+    let mb = shm.mb();
+    let pid = mb.emulator_pid.load(Ordering::Relaxed);
+    match mb.emulator_state.load(Ordering::Acquire) {
+        shm::EMU_EXITED => Some(format!("its emulator (pid {pid}) has exited")),
+        shm::EMU_FAILED => Some(format!("its emulator (pid {pid}) failed")),
+        // pid 0: an emulator is starting on it (it publishes its pid first thing).
+        _ if pid != 0 && crate::fmu::unpack::process_gone(pid as i32) => {
+            Some(format!("its emulator (pid {pid}) is gone, killed without removing it"))
+        }
+        _ => None,
+    }
+}
+
 impl EmulatedEndpoint {
     /// Attach to `cfg.device` (an emulator started by hand) or start one as a child process of
     /// `exe` (default: the running executable) with `cfg`'s profile, faults and clock.
     pub fn connect(cfg: &HilConfig, exe: Option<&Path>) -> anyhow::Result<EmulatedEndpoint> {
         if let Some(dev) = &cfg.device {
             let shm = Shm::open(Path::new(dev))?;
+            if let Some(why) = stale(&shm) {
+                bail!(
+                    "{dev} is a stale DAQ mailbox: {why}. Start an emulator on it (harness daq-emulator --shm {dev}), \
+                     or remove the file"
+                );
+            }
             return Self::attach(shm, Host::External, cfg);
         }
         let ecfg = EmulatorConfig::from_hil(cfg)?;
@@ -573,10 +595,12 @@ impl EmulatedEndpoint {
         self.last_u = self.scaling.dac_volts_to_controller(self.ao.code_volts(code));
     }
 
-    fn emulator_gone(&self) -> Option<&'static str> {
+    fn emulator_gone(&self) -> Option<String> {
         match self.shm.mb().emulator_state.load(Ordering::Acquire) {
-            shm::EMU_FAILED => Some("the emulator failed (see its messages)"),
-            shm::EMU_EXITED => Some("the emulator exited"),
+            shm::EMU_FAILED => Some("the emulator failed (see its messages)".into()),
+            shm::EMU_EXITED => Some("the emulator exited".into()),
+            // Started by hand: nothing tells its death but its pid.
+            _ if matches!(self.host, Some(Host::External)) => stale(&self.shm),
             _ => None,
         }
     }

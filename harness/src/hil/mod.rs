@@ -379,8 +379,55 @@ impl PlantArgs {
             c.rt = rt::RtConfig::disabled();
         }
         c.faults = apply_overrides(&c.faults, &self.faults).context("in --fault")?;
+        self.check_applicable(c.plant)?;
         c.validate()?;
         Ok(c)
+    }
+
+    /// Options that do not apply to the chosen plant are errors (rather than silently nothing).
+    fn check_applicable(&self, kind: PlantKind) -> anyhow::Result<()> {
+        let plant = match kind {
+            PlantKind::Fmu => "--plant fmu (the simulated plant FMU)",
+            PlantKind::Emulated => "--plant emulated",
+            PlantKind::Comedi => "--plant comedi",
+        };
+        let comedi = [
+            ("--ai-subdevice", self.ai_subdevice.is_some()),
+            ("--ai-channel", self.ai_channel.is_some()),
+            ("--ai-range", self.ai_range.is_some()),
+            ("--ao-subdevice", self.ao_subdevice.is_some()),
+            ("--ao-channel", self.ao_channel.is_some()),
+            ("--ao-range", self.ao_range.is_some()),
+            ("--comedi-lib", self.comedi_lib.is_some()),
+        ];
+        let emulator = [
+            ("--fault", !self.faults.is_empty()),
+            ("--daq-profile", self.daq_profile.is_some()),
+            ("--clock", self.clock.is_some()),
+        ];
+        let daq = [
+            ("--sensor-gain", self.sensor_gain.is_some()),
+            ("--sensor-offset", self.sensor_offset.is_some()),
+            ("--dac-gain", self.dac_gain.is_some()),
+            ("--dac-offset", self.dac_offset.is_some()),
+        ];
+        let given = |opts: &[(&'static str, bool)]| opts.iter().find(|(_, on)| *on).map(|(n, _)| *n);
+        if kind != PlantKind::Comedi {
+            if let Some(o) = given(&comedi) {
+                bail!("{o} applies to a Comedi card (--plant comedi:/dev/comediN) only, not to {plant}");
+            }
+        }
+        if kind != PlantKind::Emulated {
+            if let Some(o) = given(&emulator) {
+                bail!("{o} applies to the emulated DAQ (--plant emulated) only, not to {plant}");
+            }
+        }
+        if kind == PlantKind::Fmu {
+            if let Some(o) = given(&daq) {
+                bail!("{o} applies to a DAQ plant (--plant emulated or comedi:DEVICE) only, not to {plant}");
+            }
+        }
+        Ok(())
     }
 }
 

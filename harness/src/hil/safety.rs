@@ -173,6 +173,16 @@ impl SignalGuard {
     }
 }
 
+/// Ignore SIGINT for the rest of the process: for the children a master starts (`fmu-host`, the
+/// DAQ emulator), which share the terminal's process group. Ctrl-C then reaches the master, which
+/// stops at the next step boundary and ends them, instead of killing them under it mid-step.
+pub fn ignore_sigint() {
+    // SAFETY: SIG_IGN is a valid disposition for SIGINT; no handler code runs.
+    unsafe {
+        libc::signal(libc::SIGINT, libc::SIG_IGN);
+    }
+}
+
 impl Drop for SignalGuard {
     fn drop(&mut self) {
         for (sig, prev) in self.old.drain(..) {

@@ -100,6 +100,43 @@ pub enum DataError {
     BadStep { file: String, ts: f64 },
     #[error("{file}: u has {nu} samples but x has {nx}")]
     LengthMismatch { file: String, nu: usize, nx: usize },
+    #[error("{file}: --{a} and --{b} both name column `{column}`: they must be different columns")]
+    SameColumn { file: String, column: String, a: &'static str, b: &'static str },
+    #[error(
+        "{file}: more than {max} data rows, the most a fit takes here (see `harness identify --help`): \
+         decimate the record or fit a part of it"
+    )]
+    TooManyRows { file: String, max: usize },
+}
+
+/// What looks wrong in a record without making it unusable: one line each, for the command to
+/// print as warnings. The units are the harness's: u in V at the DAC (0-10 V, before the 15x
+/// amplifier), x in µm.
+pub fn warnings(rec: &Record) -> Vec<String> {
+    let mut w = Vec::new();
+    let range = |v: &[f64]| v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    let (u_lo, u_hi) = range(&rec.u);
+    if u_lo < 0.0 || u_hi > 10.0 {
+        w.push(format!(
+            "{}: u spans {u_lo} .. {u_hi} V, outside the stage's 0-10 V: u must be the DAC voltage (before the \
+             15x amplifier), in V",
+            rec.source
+        ));
+    }
+    let (x_lo, x_hi) = range(&rec.x);
+    // A stage moves micrometres (the nominal one 36 µm over 0-9 V); a span under 10 nm is the
+    // sensor noise of a stage at rest, or x in metres (36 µm = 3.6e-5).
+    if x_hi - x_lo < 0.01 {
+        w.push(format!(
+            "{}: x spans only {:e} µm ({x_lo} .. {x_hi}): x must be in µm (is it in metres or millimetres?)",
+            rec.source,
+            x_hi - x_lo
+        ));
+    }
+    if !rec.u.is_empty() && rec.u == rec.x {
+        w.push(format!("{}: the u and x columns hold the same values: is one column given twice?", rec.source));
+    }
+    w
 }
 
 /// Read `path` (CSV with a header; lines starting with `#` are comments) into a uniform record.
@@ -107,11 +144,17 @@ pub fn read_csv(path: &Path, cols: &Columns, opts: &ReadOptions) -> Result<Recor
     let file = path.display().to_string();
     let io = |message: String| DataError::Io { file: file.clone(), message };
     let f = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
+    if f.metadata().is_ok_and(|m| m.is_dir()) {
+        return Err(io("it is a directory".into()));
+    }
+    // Bounded for devices and pipes too: the rows a fit can take, a few hundred bytes each.
+    let max_bytes = (crate::identify::fit::MAX_FIT_SAMPLES as u64 + 1) * 1024;
+    let bounded = crate::record::BoundedReader::new(f, max_bytes, crate::record::MAX_CSV_LINE_BYTES);
     let mut rdr = csv::ReaderBuilder::new()
         .comment(Some(b'#'))
         .trim(csv::Trim::All)
         .flexible(false)
-        .from_reader(std::io::BufReader::new(f));
+        .from_reader(std::io::BufReader::new(bounded));
     let csv_err = |e: csv::Error| {
         let line = e.position().map(|p| p.line()).unwrap_or(0);
         match e.kind() {
@@ -128,6 +171,15 @@ pub fn read_csv(path: &Path, cols: &Columns, opts: &ReadOptions) -> Result<Recor
             option,
         })
     };
+    for (a, b, oa, ob) in [
+        (&cols.time, &cols.u, "time-col", "u-col"),
+        (&cols.time, &cols.x, "time-col", "x-col"),
+        (&cols.u, &cols.x, "u-col", "x-col"),
+    ] {
+        if a == b {
+            return Err(DataError::SameColumn { file: file.clone(), column: a.clone(), a: oa, b: ob });
+        }
+    }
     let idx = [find(&cols.time, "time-col")?, find(&cols.u, "u-col")?, find(&cols.x, "x-col")?];
     let names = [&cols.time, &cols.u, &cols.x];
 
@@ -148,6 +200,9 @@ pub fn read_csv(path: &Path, cols: &Columns, opts: &ReadOptions) -> Result<Recor
             if !v.is_finite() {
                 return Err(DataError::NotFinite { file: file.clone(), line, column: name.to_string(), value: *v });
             }
+        }
+        if t.len() >= crate::identify::fit::MAX_FIT_SAMPLES {
+            return Err(DataError::TooManyRows { file: file.clone(), max: crate::identify::fit::MAX_FIT_SAMPLES });
         }
         t.push(vals[0]);
         u.push(vals[1]);
@@ -217,15 +272,4 @@ pub fn check_record(rec: &Record, n_params: usize) -> Result<(), DataError> {
         });
     }
     Ok(())
-}
-
-/// Write a record as CSV `time,u,x` (shortest round-trip number formatting).
-pub fn write_csv(path: &Path, rec: &Record) -> anyhow::Result<()> {
-    let mut s = String::with_capacity(rec.len() * 48 + 16);
-    s.push_str("time,u,x\n");
-    for k in 0..rec.len() {
-        use std::fmt::Write;
-        let _ = writeln!(s, "{},{},{}", rec.time(k), rec.u[k], rec.x[k]);
-    }
-    crate::util::write_atomic(path, s.as_bytes())
 }

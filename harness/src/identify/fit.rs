@@ -42,13 +42,29 @@ pub struct FitOptions {
     pub alpha_grid: Vec<f64>,
     /// Upper bound on LM residual evaluations.
     pub max_evaluations: usize,
+    /// Stop at the next stage or Jacobian on SIGINT/SIGTERM (the flag of
+    /// [`crate::hil::safety::SignalGuard`], which the command line installs): [`FitError::Interrupted`].
+    pub interruptible: bool,
+}
+
+/// Most samples a fit takes: the Jacobian (n x parameters), the equation-error matrix and its SVD
+/// hold about [`fit_bytes_per_sample`] bytes per sample, so this is about 1.3 GB at p = 3, q = 2
+/// (an hour at 10 kHz is 36 M samples: decimate such a record first).
+pub const MAX_FIT_SAMPLES: usize = 2_000_000;
+
+/// Bytes of memory a fit needs per sample (the matrices that grow with the record): the Jacobian
+/// (n_params columns), the equation-error matrix and the SVD's copy and U factor (3 x its columns),
+/// the model output, residual and input/output copies (about 8 vectors).
+pub fn fit_bytes_per_sample(p: usize, q: usize) -> usize {
+    let lay = Layout::new(p.min(MAX_COEFFS - 1), q.min(MAX_COEFFS - 1));
+    8 * (lay.n() + 3 * (2 + lay.nb() + 1) + 8)
 }
 
 impl Default for FitOptions {
     fn default() -> Self {
         // Log-spaced 0.01 .. 10 1/V: memory lengths 1/alpha from 100 V down to 0.1 V.
         let alpha_grid = (0..13).map(|i| 0.01 * 10f64.powf(i as f64 / 4.0)).collect();
-        FitOptions { p: 3, q: 2, range_um: 36.0, alpha_grid, max_evaluations: 400 }
+        FitOptions { p: 3, q: 2, range_um: 36.0, alpha_grid, max_evaluations: 400, interruptible: false }
     }
 }
 
@@ -245,6 +261,7 @@ struct Problem<'a> {
     ts: f64,
     th: DVector<f64>,
     res: DVector<f64>,
+    interruptible: bool,
 }
 
 impl Problem<'_> {
@@ -274,6 +291,10 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
         Some(self.res.clone())
     }
     fn jacobian(&self) -> Option<DMatrix<f64>> {
+        if self.interruptible && crate::hil::safety::SignalGuard::pending().is_some() {
+            // LM ends with TerminationReason::User; `identify` reports the interrupt.
+            return None;
+        }
         let (_, j) = simulate(self.lay, self.th.as_slice(), self.u, self.ts, true);
         let mut j = j?;
         j.neg_mut();
@@ -296,6 +317,15 @@ pub enum FitError {
     NoInitialGuess(String),
     #[error("the fit ended at an invalid model ({0}): the record does not determine the model; use a richer excitation or lower orders")]
     Invalid(String),
+    #[error(
+        "{n} samples is more than the {max} a fit takes here (it needs about {} per sample, {} in all): \
+         decimate the record or fit a part of it",
+        crate::record::human_bytes(*bytes_per_sample as u64),
+        crate::record::human_bytes((*n as u64).saturating_mul(*bytes_per_sample as u64))
+    )]
+    TooLong { n: usize, max: usize, bytes_per_sample: usize },
+    #[error("interrupted ({}) during the fit {stage}", crate::endpoint::signal_name(*signal))]
+    Interrupted { signal: i32, stage: &'static str },
 }
 
 /// Equation-error initial guess at a fixed alpha: the exact ZOH form of eq. 40,
@@ -374,11 +404,25 @@ pub fn identify(rec: &Record, opts: &FitOptions) -> Result<FitResult, FitError> 
     let lay = Layout::new(opts.p, opts.q);
     let np = lay.n();
     check_record(rec, np)?;
+    if rec.len() > MAX_FIT_SAMPLES {
+        return Err(FitError::TooLong {
+            n: rec.len(),
+            max: MAX_FIT_SAMPLES,
+            bytes_per_sample: fit_bytes_per_sample(opts.p, opts.q),
+        });
+    }
+    let interrupted = |stage: &'static str| -> Result<(), FitError> {
+        match crate::hil::safety::SignalGuard::pending().filter(|_| opts.interruptible) {
+            Some(signal) => Err(FitError::Interrupted { signal, stage }),
+            None => Ok(()),
+        }
+    };
     let t_start = Instant::now();
 
     // 1. Initial guess: the best simulation error over the alpha grid of equation-error fits.
     let mut best: Option<(f64, Vec<f64>)> = None;
     for &alpha in &opts.alpha_grid {
+        interrupted("(initial guess)")?;
         if let Some(th) = equation_error_guess(&lay, alpha, rec) {
             let s = sse(&lay, &th, rec);
             if best.as_ref().is_none_or(|(b, _)| s < *b) {
@@ -401,6 +445,7 @@ pub fn identify(rec: &Record, opts: &FitOptions) -> Result<FitResult, FitError> 
         ts: rec.ts,
         th: DVector::from_vec(th0.clone()),
         res: DVector::zeros(n),
+        interruptible: opts.interruptible,
     };
     problem.eval();
     let patience = opts.max_evaluations.div_ceil(np + 1).max(1);
@@ -410,6 +455,7 @@ pub fn identify(rec: &Record, opts: &FitOptions) -> Result<FitResult, FitError> 
         .with_gtol(1e-14)
         .with_patience(patience)
         .minimize(problem);
+    interrupted("(Levenberg-Marquardt)")?;
     let mut th: Vec<f64> = problem.th.as_slice().to_vec();
     let mut termination = format!("{:?}", report.termination);
     if sse(&lay, &th, rec) > sse0 {

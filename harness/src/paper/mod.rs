@@ -231,6 +231,9 @@ pub struct SuiteResults {
     pub endpoint: String,
     pub wall_s: f64,
     pub threads: usize,
+    /// Where `run_paper` put the results: the output directory, or beside it
+    /// ([`crate::util::partial_path`]) for an interrupted suite when an earlier result is there.
+    pub written_to: Option<PathBuf>,
 }
 
 impl SuiteResults {
@@ -326,7 +329,7 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
         }
     }
     let endpoint = runs.first().map(|r| r.output.summary.endpoint.clone()).unwrap_or_default();
-    Ok(SuiteResults { runs, skipped, options: o.clone(), endpoint, wall_s, threads })
+    Ok(SuiteResults { runs, skipped, options: o.clone(), endpoint, wall_s, threads, written_to: None })
 }
 
 impl SuiteResults {
@@ -446,21 +449,26 @@ pub fn run_paper(o: &PaperOptions) -> Result<SuiteResults> {
     }
     ensure_fmus(&o.fmu_dir)?;
     let dir = crate::util::ResultDir::create(&o.out)?;
-    let r = run_suite(o, Some(dir.path()))?;
+    let mut r = run_suite(o, Some(dir.path()))?;
     write_outputs(&r, dir.path())?;
-    let stopped = if r.partial() {
-        format!(
+    let extra = |stopped: String| {
+        serde_json::json!({
+            "command": std::env::args().collect::<Vec<_>>().join(" "),
+            "stopped": stopped,
+        })
+    };
+    r.written_to = Some(if r.partial() {
+        let stopped = format!(
             "interrupted: {} of {} runs complete, {} skipped",
             r.runs.iter().filter(|x| !x.output.summary.partial).count(),
             r.runs.len() + r.skipped.len(),
             r.skipped.len()
-        )
+        );
+        // An interrupted suite does not replace an earlier result: it goes beside it.
+        dir.commit_partial(extra(stopped))?
     } else {
-        "completed".into()
-    };
-    dir.commit(serde_json::json!({
-        "command": std::env::args().collect::<Vec<_>>().join(" "),
-        "stopped": stopped,
-    }))?;
+        dir.commit(extra("completed".into()))?;
+        o.out.clone()
+    });
     Ok(r)
 }
