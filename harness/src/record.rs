@@ -386,6 +386,14 @@ fn push_real(buf: &mut Vec<u8>, r: &mut zmij::Buffer, v: f64) {
 /// Rows per chunk handed to the writer thread, and chunks in the pool (allocated before the run).
 const CHUNK_ROWS: usize = 2048;
 const POOL: usize = 8;
+/// The writer thread's output buffers: its BufWriter and its formatting buffer (64 KiB each).
+const WRITER_BUFFERS: usize = 2 << 16;
+
+/// Memory a streamed recording of `columns` value columns holds, whatever the run's length: the
+/// chunk pool (plus the chunk being filled) and the writer's buffers.
+pub fn stream_memory_bytes(columns: usize) -> u64 {
+    ((POOL + 1) * CHUNK_ROWS * (columns + 1) * 8 + WRITER_BUFFERS) as u64
+}
 
 struct CsvStream {
     chunk: Vec<f64>,

@@ -20,10 +20,18 @@ fn pure_loop_tracks_the_paper_sine() {
     assert_eq!(t[19_999], 19_999.0 * TS);
     assert_eq!(t[20_000], 2.0);
     let (r, x) = (col(&rep, "x_ref"), col(&rep, "x_meas"));
-    // The reaching law's balance point on the ideal plant is tens of nm (tests/fmpy_closed_loop
-    // derives 0.027 µm RMS); 0.1 µm of max error over the second period leaves 4x.
-    let e_max = (10_000..t.len()).map(|i| (r[i] - x[i]).abs()).fold(0.0, f64::max);
-    assert!(e_max < 0.1, "FOSMC max |e| over the second period {e_max} µm");
+    // The reaching law's balance point against the ZOH rate deficit, through the surface's inverse
+    // (hil_support::fosmc_tracking_prediction), over the second period; the 1.5 covers what that
+    // figure leaves out (sigma's harmonics), so twice the error fails.
+    let e: Vec<f64> = (10_000..t.len() - 1).map(|i| r[i] - x[i]).collect();
+    let e_max = e.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let rms = (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt();
+    let (p_max, p_rms) = fosmc_tracking_prediction(TS, 1.0);
+    println!("FOSMC max |e| {e_max:.5} µm (predicted {p_max:.5}), RMS {rms:.5} µm (predicted {p_rms:.5})");
+    assert!(e_max < 1.5 * p_max, "FOSMC max |e| over the second period {e_max} µm, predicted {p_max} µm");
+    assert!(rms < 1.5 * p_rms, "FOSMC RMS e over the second period {rms} µm, predicted {p_rms} µm");
+    // And the loop does track: an open or miswired loop errs by the reference's 12.7 µm RMS.
+    assert!(rms > 0.25 * p_rms, "RMS e {rms} µm: far below what the sampled loop can do");
     assert!(!rep.timing.wall_clock);
     // A simulated plant has no safe state to ramp to.
     assert!(rep.safe_state.is_none());
@@ -171,10 +179,6 @@ fn plant_args_override_the_scenario() {
         "2",
         "--sensor-gain",
         "5",
-        "--fault",
-        "noise_nm=3.5",
-        "--fault",
-        "stall_at=42",
         "--no-rt",
     ])
     .unwrap();
@@ -185,16 +189,41 @@ fn plant_args_override_the_scenario() {
     assert_eq!(c.comedi.ai_range, 2);
     assert_eq!(c.comedi.ao_range, 1);
     assert_eq!(c.scaling.sensor_gain_um_per_v, 5.0);
+    assert!(!c.rt.sched_fifo);
+    // Emulator faults override the scenario's [hil.faults] (and apply to the emulated DAQ only).
+    let cli =
+        Cli::try_parse_from(["x", "--plant", "emulated", "--fault", "noise_nm=3.5", "--fault", "stall_at=42"]).unwrap();
+    let base = HilConfig::from_toml_str("[hil.faults]\nnoise_nm = 1.0\nseed = 9\n").unwrap();
+    let c = cli.plant.apply(&base).unwrap();
+    assert_eq!(c.plant, PlantKind::Emulated);
     assert_eq!(c.faults.noise_nm, 3.5);
     assert_eq!(c.faults.stall_at, Some(42));
-    assert!(!c.rt.sched_fifo);
+    assert_eq!(c.faults.seed, 9, "what the command line does not set stays as the scenario has it");
 
     assert!(Cli::try_parse_from(["x", "--plant", "hardware"]).is_err());
-    let cli = Cli::try_parse_from(["x", "--fault", "nois_nm=1"]).unwrap();
+    let cli = Cli::try_parse_from(["x", "--plant", "emulated", "--fault", "nois_nm=1"]).unwrap();
     let e = cli.plant.apply(&HilConfig::default()).unwrap_err();
     assert!(format!("{e:#}").contains("nois_nm"), "{e:#}");
     let cli = Cli::try_parse_from(["x", "--plant", "emulated:/dev/shm/x"]).unwrap();
     assert_eq!(cli.plant.apply(&HilConfig::default()).unwrap().device.as_deref(), Some("/dev/shm/x"));
+}
+
+#[test]
+fn plant_options_that_do_not_apply_are_errors() {
+    for (args, option, plant) in [
+        (&["--fault", "noise_nm=1"][..], "--fault", "--plant fmu"),
+        (&["--plant", "comedi:/dev/comedi0", "--fault", "noise_nm=1"][..], "--fault", "--plant comedi"),
+        (&["--daq-profile", "16bit"][..], "--daq-profile", "--plant fmu"),
+        (&["--clock", "wall"][..], "--clock", "--plant fmu"),
+        (&["--plant", "emulated", "--ai-channel", "3"][..], "--ai-channel", "--plant emulated"),
+        (&["--ao-range", "0"][..], "--ao-range", "--plant fmu"),
+        (&["--comedi-lib", "/x.so"][..], "--comedi-lib", "--plant fmu"),
+        (&["--sensor-gain", "4"][..], "--sensor-gain", "--plant fmu"),
+    ] {
+        let cli = Cli::try_parse_from(std::iter::once("x").chain(args.iter().copied())).unwrap();
+        let e = format!("{:#}", cli.plant.apply(&HilConfig::default()).unwrap_err());
+        assert!(e.contains(option) && e.contains(plant) && e.contains("only"), "{args:?}: {e}");
+    }
 }
 
 #[test]

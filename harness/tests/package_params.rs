@@ -13,7 +13,7 @@ fn package(dir: &Path, params: &str) -> anyhow::Result<Vec<std::path::PathBuf>> 
         params: Some(p),
         out_dir: Some(dir.join("fmu")),
         debug: cfg!(debug_assertions),
-        no_build: false,
+        ..Default::default()
     })
 }
 

@@ -3,6 +3,7 @@
 //! pure models, the SSP round trip, a GUID mismatch, and `harness simulate` against fmpy (from the
 //! .venv that scripts/setup.sh creates).
 mod common;
+mod hil_support;
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -70,11 +71,6 @@ fn cols(list: &[(&str, &str)]) -> Columns {
     Columns::List(list.iter().map(|(c, v)| (format!("{c}.{v}"), (c.to_string(), v.to_string()))).collect())
 }
 
-/// The ZOH rate ratio gamma = (1 - e^(a0 Ts)) / (-a0 Ts) (NOTES.md item 12).
-fn gamma(a0: f64, ts: f64) -> f64 {
-    (1.0 - (a0 * ts).exp()) / (-a0 * ts)
-}
-
 #[test]
 fn paper_closed_loop_through_the_fmus_equals_the_model_loop_and_tracks() {
     let tmp = tempfile::tempdir().unwrap();
@@ -110,16 +106,17 @@ fn paper_closed_loop_through_the_fmus_equals_the_model_loop_and_tracks() {
     let (xr, x, u) =
         (rec.column("trajectory.x_ref").unwrap(), rec.column("plant.x").unwrap(), rec.column("controller.u").unwrap());
     // The reference spans 0..36 µm (RMS about 12.7 µm about its mean): an open or miswired loop
-    // errs by that much. Closed, on the ideal nominal stage, FOSMC's error is bounded by the
-    // reaching law's balance point against the ZOH rate deficit (tests/fmpy_closed_loop.rs):
-    // |sigma| <= ((1 - gamma)/gamma max|dx_d| / k2)^(1/eps2), with e = sigma / (1 + lambda D^(r-1)).
-    let c = piezo_models::control::ControllerConfig::default();
-    let g = gamma(piezo_models::duhem::DuhemParams::nominal().a0, ts);
-    let bound = ((1.0 - g) / g * 36.0 * std::f64::consts::PI / c.k2).powf(1.0 / c.eps2);
+    // errs by that much. Closed, on the ideal nominal stage, FOSMC's error is the reaching law's
+    // balance point against the ZOH rate deficit through the surface's inverse
+    // (hil_support::fosmc_tracking_prediction, within 10 % of the runs); the 1.5 covers what that
+    // figure leaves out, so twice the error fails. The window 0.1..1 s leaves out the start from
+    // rest, where dx_d and so sigma are small: its RMS is a little above the whole period's.
+    let (_, predicted) = hil_support::fosmc_tracking_prediction(ts, 1.0);
     let err: Vec<f64> = xr.iter().zip(&x).skip(1000).map(|(r, y)| r - y).collect();
     let rms = (err.iter().map(|e| e * e).sum::<f64>() / err.len() as f64).sqrt();
-    println!("closed loop RMS error {rms:.4} µm (derived bound {bound:.4} µm)");
-    assert!(rms < bound, "RMS error {rms} µm above the balance-point bound {bound} µm");
+    println!("closed loop RMS error {rms:.5} µm (predicted {predicted:.5} µm)");
+    assert!(rms < 1.5 * predicted, "RMS error {rms} µm, predicted {predicted} µm");
+    assert!(rms > 0.25 * predicted, "RMS error {rms} µm: far below what the sampled loop can do");
     assert!(u.iter().all(|v| (0.0..=10.0).contains(v)), "u stays in its 0-10 V range");
 }
 

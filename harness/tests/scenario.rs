@@ -8,6 +8,7 @@ use std::process::Command;
 
 use harness::cosim::{Component, Connection, End, Experiment, NativeModel, NativePort, RunSpec, System};
 use harness::experiment::{prepare, run_prepared, RunOptions, Scenario};
+use harness::fmu::Value;
 use harness::hil::PlantArgs;
 use harness::record::{Columns, RecordSpec, Recording};
 use paper_support::{fmu_dir, list, scenario_file};
@@ -127,19 +128,46 @@ fn run_writes_trace_and_metrics_inside_out_only() {
 #[test]
 fn payload_params_and_overrides_reach_the_fmus() {
     let tmp = tempfile::tempdir().unwrap();
-    let run = |body: &str| {
+    let keep = RunOptions { keep_trace: true, ..Default::default() };
+    let prepared = |body: &str| {
         let s = Scenario::load(&scenario_file(tmp.path(), "x.toml", body)).unwrap();
-        let p = prepare(&s, &PlantArgs::default(), None).unwrap();
-        run_prepared(&p, &RunOptions::default()).unwrap().summary.metrics.rms_um
+        prepare(&s, &PlantArgs::default(), None).unwrap()
     };
+    let run = |body: &str| run_prepared(&prepared(body), &keep).unwrap();
     let base = "duration = 0.05\n[reference]\nkind = \"sine\"\nfrequency_hz = 100.0\n[plant]\nflexure = true\n";
     let a = run(base);
-    let b = run(&base.replace("duration = 0.05\n", "duration = 0.05\npayload_g = 500.0\n"));
-    assert_ne!(a, b, "a 500 g payload lowers the flexure mode and changes the error");
-    let c = run(&format!("{base}a1 = 5000.0\n"));
-    assert_ne!(a, c, "a plant override changes the run");
+    // payload_g is the plant FMU's m_load in kg: the same run, bit for bit, as setting m_load.
+    let payload = base.replace("duration = 0.05\n", "duration = 0.05\npayload_g = 500.0\n");
+    let p = prepared(&payload);
+    assert!(p.params("plant").contains(&("m_load".into(), Value::Real(0.5))), "{:?}", p.params("plant"));
+    let b = run_prepared(&p, &keep).unwrap();
+    let b2 = run(&format!("{base}m_load = 0.5\n"));
+    assert_eq!(b.recording(), b2.recording(), "payload_g = 500 sets m_load = 0.5 kg");
+    // 500 g lowers the flexure mode (f_n / sqrt(1 + m_load / m_eff)) towards the loop's band: the
+    // 100 Hz error grows (the paper's Fig. 12; loads.csv of the suite).
+    let (ma, mb) = (a.summary.metrics, b.summary.metrics);
+    assert!(mb.rms_um > ma.rms_um, "payload: RMS {} µm, without {} µm", mb.rms_um, ma.rms_um);
+
+    // A [plant] override reaches the plant FMU only, as a start value: the run equals, bit for bit,
+    // the same loop built by hand with that start value on the plant component.
+    let pc = prepared(&format!("{base}a1 = 5000.0\n"));
+    assert!(pc.params("plant").contains(&("a1".into(), Value::Real(5000.0))));
+    assert!(!pc.params("controller").iter().any(|(n, _)| n == "a1"), "the controller's model keeps its a1");
+    let c = run_prepared(&pc, &keep).unwrap();
+    let by_hand = {
+        let mut q = prepared(base);
+        for (name, part) in &mut q.parts {
+            if let (true, harness::experiment::Part::Fmu { params, .. }) = (name == "plant", part) {
+                params.push(("a1".into(), Value::Real(5000.0)));
+            }
+        }
+        run_prepared(&q, &keep).unwrap()
+    };
+    assert_eq!(c.recording(), by_hand.recording());
+    assert_ne!(c.recording(), a.recording(), "the weaker plant changes the run");
     // A scenario is deterministic.
-    assert_eq!(a, run(base));
+    assert_eq!(a.recording(), run(base).recording());
+    assert_eq!(ma, run(base).summary.metrics);
 }
 
 #[test]

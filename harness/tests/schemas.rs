@@ -123,6 +123,7 @@ fn packaged() -> &'static (PathBuf, PathBuf) {
             out_dir: Some(out.to_path_buf()),
             debug: cfg!(debug_assertions),
             no_build,
+            allow_unstable: false,
         };
         harness::cli::package::package(&args(&plain, None, false)).expect("harness package builds the FMUs");
         let params = root.join("PARAMS.toml");

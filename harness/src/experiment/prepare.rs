@@ -449,18 +449,19 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
     if !start_time.is_finite() {
         bail!("{}", ctx("start_time must be finite"));
     }
-    let mut experiment = Experiment::new(start_time, start_time + duration, step);
-    experiment.grid = grid;
-    let n_steps = experiment.steps().map_err(|e| anyhow!("{}", ctx(&e)))?;
-    if n_steps == 0 {
-        bail!("{}", ctx(&format!("duration {duration} s is shorter than one step of {step} s")));
-    }
-    // Distinct time stamps: t0 + k h must move at every step.
+    // Distinct time stamps: t0 + k h must move at every step (checked first: at such a start
+    // time the duration itself rounds away).
     if start_time + step == start_time || (start_time + duration) - step == start_time + duration {
         bail!(
             "{}",
             ctx(&format!("start_time {start_time} s is too large for steps of {step} s: time stamps would repeat"))
         );
+    }
+    let mut experiment = Experiment::new(start_time, start_time + duration, step);
+    experiment.grid = grid;
+    let n_steps = experiment.steps().map_err(|e| anyhow!("{}", ctx(&e)))?;
+    if n_steps == 0 {
+        bail!("{}", ctx(&format!("duration {duration} s is shorter than one step of {step} s")));
     }
     let t_end = match grid {
         TimeGrid::Exact => experiment.exact_time(n_steps),

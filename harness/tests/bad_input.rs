@@ -1,0 +1,501 @@
+//! The catalogue of bad and extreme inputs of issue 12, through the `harness` command as a user
+//! runs it: each gets a non-zero exit and a message naming the problem (or, where the run can go
+//! on, a one-line warning), and nothing is written where it should not be (the working directory
+//! and the private temporary directory are compared before and after). Plus the memory bound of a
+//! long run, measured as the child's peak resident set size (VmHWM of /proc/self/status).
+mod hil_support;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// A working directory with its own TMPDIR (FMU unpack directories go there).
+struct Work {
+    _tmp: tempfile::TempDir,
+    dir: PathBuf,
+    tmpdir: PathBuf,
+}
+
+impl Work {
+    fn new() -> Work {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("work");
+        let tmpdir = tmp.path().join("tmp");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::create_dir_all(&tmpdir).unwrap();
+        Work { _tmp: tmp, dir, tmpdir }
+    }
+
+    fn path(&self, rel: &str) -> PathBuf {
+        self.dir.join(rel)
+    }
+
+    fn write(&self, rel: &str, text: &str) -> PathBuf {
+        let p = self.path(rel);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    fn harness(&self, args: &[&str]) -> Output {
+        Command::new(env!("CARGO_BIN_EXE_harness"))
+            .current_dir(&self.dir)
+            .env("TMPDIR", &self.tmpdir)
+            .env_remove("HARNESS_COMEDI_LIB")
+            .args(args)
+            .output()
+            .unwrap()
+    }
+
+    /// Every file under the working directory (relative, sorted), and the temp dir's entries.
+    fn snapshot(&self) -> (Vec<String>, Vec<String>) {
+        (list(&self.dir), list(&self.tmpdir))
+    }
+
+    /// Run a command that must fail: exit 1, every needle in stderr, nothing written anywhere.
+    fn refused(&self, args: &[&str], needles: &[&str]) -> String {
+        let before = self.snapshot();
+        let o = self.harness(args);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(1), "{args:?} must fail with status 1\n{err}");
+        for n in needles {
+            assert!(err.contains(n), "{args:?}: `{n}` missing from:\n{err}");
+        }
+        assert!(err.starts_with("error: "), "{args:?}: one error line:\n{err}");
+        assert_eq!(self.snapshot(), before, "{args:?} wrote or left files");
+        err
+    }
+}
+
+fn list(dir: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    fn walk(base: &Path, d: &Path, out: &mut Vec<String>) {
+        for e in std::fs::read_dir(d).unwrap().flatten() {
+            let p = e.path();
+            out.push(p.strip_prefix(base).unwrap().display().to_string());
+            if p.is_dir() {
+                walk(base, &p, out);
+            }
+        }
+    }
+    walk(dir, dir, &mut out);
+    out.sort();
+    out
+}
+
+fn fmu(name: &str) -> String {
+    hil_support::packaged_fmus().join(format!("{name}.fmu")).display().to_string()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Free bytes where the working directory is (for runs sized to exceed it whatever the machine).
+fn free_bytes(dir: &Path) -> u64 {
+    harness::record::free_bytes(dir).expect("statvfs of the test directory")
+}
+
+fn peak_rss_kb(o: &Output) -> u64 {
+    let err = stderr(o);
+    let line = err.lines().rev().find(|l| l.starts_with("peak RSS: ")).unwrap_or_else(|| panic!("no peak RSS:\n{err}"));
+    line.trim_start_matches("peak RSS: ").trim_end_matches(" kB").parse().unwrap()
+}
+
+// ---- 1. allocation aborts ----
+
+#[test]
+fn a_run_larger_than_the_disk_is_a_clear_error_not_an_allocation_abort() {
+    let w = Work::new();
+    let free = free_bytes(&w.dir);
+    // simulate PiezoStage records 4 outputs + time, about 20 characters each: make the file 10x
+    // the free space, whatever the machine.
+    let step = 1e-9;
+    let stop = (10.0 * free as f64 / 100.0 * step).max(1.0).to_string();
+    let before = w.snapshot();
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_harness"));
+    cmd.current_dir(&w.dir).env("TMPDIR", &w.tmpdir).env(harness::cli::PEAK_RSS_ENV, "1");
+    let o = cmd
+        .args(["simulate", &fmu("PiezoStage"), "--stop-time", &stop, "--step", "1e-9", "--output", "r.csv"])
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("r.csv") && err.contains("are free on that disk"), "{err}");
+    assert_eq!(err.matches("are free on that disk").count(), 1, "the cause once: {err}");
+    assert_eq!(w.snapshot(), before);
+    // Checked before the run, so nothing was allocated for it: the process stays at its base
+    // size (a few MB; the old recorder reserved the whole table, 40 GB here).
+    assert!(peak_rss_kb(&o) < 64 * 1024, "peak RSS {} kB", peak_rss_kb(&o));
+
+    // excite --duration 1e5 --ts 1e-5 (1e10 samples): time, u, x, 60 bytes a row.
+    let duration = (10.0 * free as f64 / 60.0 * 1e-5).max(1e5).to_string();
+    let err = w.refused(&["excite", "--out", "d.csv", "--duration", &duration, "--ts", "1e-5"], &["d.csv", "are free"]);
+    assert!(!err.contains("memory allocation"), "{err}");
+}
+
+// ---- 4. an input is never an output ----
+
+#[test]
+fn an_input_is_never_overwritten_by_an_output() {
+    let w = Work::new();
+    let o = w.harness(&["excite", "--out", "data.csv", "--duration", "3", "--pure-model"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let data = std::fs::read(w.path("data.csv")).unwrap();
+    w.refused(&["identify", "data.csv", "--out", "data.csv"], &["data.csv is an input of this command"]);
+    // Another spelling of the same file is the same file (canonical paths).
+    std::fs::create_dir(w.path("sub")).unwrap();
+    w.refused(&["identify", "sub/../data.csv", "--out", "./data.csv"], &["is an input"]);
+    w.refused(&["identify", "data.csv", "--out", "h.csv", "--holdout", "h.csv"], &["h.csv is an input"]);
+    w.refused(&["identify", "data.csv", "--out", "p.toml", "--figure", "p.toml"], &["only SVG"]);
+    w.refused(&["identify", "data.csv", "--out", "f.svg", "--figure", "f.svg"], &["same file"]);
+    w.refused(&["excite", "--out", "data.csv", "--pure-model", "--params", "data.csv"], &["is an input"]);
+    let fmu_path = fmu("PiezoStage");
+    w.refused(
+        &["simulate", &fmu_path, "--stop-time", "0.01", "--step", "1e-3", "--output", &fmu_path],
+        &["is an input of this command"],
+    );
+    // A scenario's own directory as --out (it holds the scenario): refused.
+    w.write("s.toml", "duration = 0.01\n");
+    w.refused(&["run", "s.toml", "--out", "."], &["is an input of this command"]);
+    assert_eq!(std::fs::read(w.path("data.csv")).unwrap(), data, "the measured record is intact");
+}
+
+// ---- 5. reference tables by column name ----
+
+#[test]
+fn reference_tables_are_read_by_column_name() {
+    let w = Work::new();
+    // x_ref is not the second column, and a decoy column sits before it.
+    let mut t = String::from("time,x_meas,x_ref\n");
+    for k in 0..=10 {
+        t += &format!("{},{},{}\n", k as f64 * 0.001, 99.0, 2.0 * k as f64);
+    }
+    w.write("ref.csv", &t);
+    // Columns the other way round.
+    let mut t2 = String::from("\"x_ref\",\"time\"\n");
+    for k in 0..=10 {
+        t2 += &format!("{},{}\n", 2.0 * k as f64, k as f64 * 0.001);
+    }
+    w.write("ref2.csv", &t2);
+    for (name, file) in [("a", "ref.csv"), ("b", "ref2.csv")] {
+        w.write(
+            &format!("{name}.toml"),
+            &format!("duration = 0.01\nrecord = [\"x_ref\"]\n[reference]\nkind = \"table\"\nfile = \"{file}\"\n"),
+        );
+        let o = w.harness(&["run", &format!("{name}.toml"), "--out", name]);
+        assert!(o.status.success(), "{file}: {}", stderr(&o));
+        let rec = harness::record::Recording::read_csv(w.path(&format!("{name}/trace.csv"))).unwrap();
+        // Linear in the table: x_ref(t) = 2000 t µm, not the decoy 99 nor the time column.
+        for (t, x) in rec.time().iter().zip(rec.column("x_ref").unwrap()) {
+            assert!((x - 2000.0 * t).abs() < 1e-9, "{file}: x_ref({t}) = {x}");
+        }
+    }
+    w.write("nox.csv", "time,x\n0,0\n1,1\n");
+    w.write("c.toml", "duration = 0.01\n[reference]\nkind = \"table\"\nfile = \"nox.csv\"\n");
+    w.refused(&["run", "c.toml", "--out", "c"], &["no column named `x_ref`", "`time`, `x`"]);
+    // A table that is no text file at all.
+    w.write("z.toml", "duration = 0.01\n[reference]\nkind = \"table\"\nfile = \"/dev/zero\"\n");
+    w.refused(&["run", "z.toml", "--out", "z"], &["/dev/zero", "line longer than"]);
+}
+
+// ---- 6. memory does not grow with the run ----
+
+#[test]
+fn memory_does_not_grow_with_the_run_length() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    let run = |name: &str, duration: f64| {
+        w.write(&format!("{name}.toml"), &format!("duration = {duration}\nrecord = [\"x_meas\"]\n"));
+        let o = Command::new(env!("CARGO_BIN_EXE_harness"))
+            .current_dir(&w.dir)
+            .env("TMPDIR", &w.tmpdir)
+            .env(harness::cli::PEAK_RSS_ENV, "1")
+            .args(["run", &format!("{name}.toml"), "--out", name])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        peak_rss_kb(&o)
+    };
+    // 10 k samples, then 20 M (the issue's figure; an hour of HIL at 10 kHz is 36 M).
+    let short = run("short", 1.0);
+    let long = run("long", 2000.0);
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(w.path("long/metrics.json")).unwrap()).unwrap();
+    assert_eq!(m["samples"], 20_000_000);
+    assert_eq!(m["window_samples"], 20_000_001 - 10_000, "the metrics saw every row after the first period");
+    // The trace is complete: its last row is t = 2000 s, newline-terminated.
+    let trace = w.path("long/trace.csv");
+    let len = std::fs::metadata(&trace).unwrap().len();
+    let mut f = std::fs::File::open(&trace).unwrap();
+    std::io::Seek::seek(&mut f, std::io::SeekFrom::Start(len - 64)).unwrap();
+    let mut tail = String::new();
+    std::io::Read::read_to_string(&mut f, &mut tail).unwrap();
+    let last = tail.lines().last().unwrap();
+    let t_last: f64 = last.split(',').next().unwrap().parse().unwrap();
+    assert!(tail.ends_with('\n') && (t_last - 2000.0).abs() < 1e-9, "{tail}");
+    std::fs::remove_file(&trace).unwrap();
+    // The bound: what a streamed recording holds whatever the length (its chunk pool and the
+    // writer's buffers, all of it touched by the long run and only part by the short one), plus
+    // 1 MiB for the allocator's page granularity. Holding even 0.1 byte per sample would add 2 MB;
+    // the old recorder held 120-190.
+    let pool_kb = harness::record::stream_memory_bytes(1) / 1024;
+    let bound = short + pool_kb + 1024;
+    println!(
+        "peak RSS: 10 k samples {short} kB, 20 M samples {long} kB (bound {bound} kB: + pool {pool_kb} kB + 1 MiB)"
+    );
+    assert!(long <= bound, "20 M samples: peak RSS {long} kB, above {bound} kB ({short} kB for 10 k samples)");
+}
+
+// ---- 7. --jobs is bounded ----
+
+#[test]
+fn jobs_is_capped_with_a_message() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    let o = w.harness(&["paper", "--quick", "--no-traces", "--jobs", "99999999999", "--out", "p"]);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    let cap = harness::paper::max_jobs();
+    assert!(err.contains(&format!("--jobs 99999999999 is more than 4 per core: using {cap}")), "{err}");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains(&format!("on {cap} thread(s)")), "{out}");
+    w.refused(&["paper", "--jobs", "0", "--out", "q"], &["--jobs must be at least 1"]);
+}
+
+// ---- validation: scenario keys, plant sanity, time grid ----
+
+#[test]
+fn bad_scenarios_are_errors_naming_the_problem_and_write_nothing() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    let cases: &[(&str, &str, &[&str])] = &[
+        ("input", "duration = 0.01\n[plant]\nu = 1.0\n", &["[plant] u", "is an input"]),
+        ("dup", "duration = 0.01\nrecord = [\"u\", \"e\", \"u\"]\n", &["`u` is listed twice"]),
+        (
+            "window",
+            "duration = 0.01\n[metrics]\nstart = 0.005\nend = 0.02\n",
+            &["metric window [0.005, 0.02] s lies partly outside the run [0, 0.01] s"],
+        ),
+        (
+            "unstable",
+            "duration = 0.01\n[plant]\na0 = 150.0\n",
+            &["a0 = 150 1/s is not a stable pole", "allow_unstable"],
+        ),
+        ("marginal", "duration = 0.01\n[plant]\na0 = 0.0\n", &["a0 = 0 1/s is not a stable pole"]),
+        (
+            "nyquist",
+            "duration = 0.01\nstep = 1e-3\n[reference]\nkind = \"sine\"\nfrequency_hz = 600.0\n",
+            &["frequency_hz = 600 Hz is not below the Nyquist frequency 500 Hz"],
+        ),
+        ("grid", "duration = 0.01\nstart_time = 1e15\n", &["start_time 1000000000000000 s is too large", "repeat"]),
+        ("typo", "duration = 0.01\n[reference]\nkind = \"sine\"\nfrequncy_hz = 1.0\n", &["frequncy_hz"]),
+        ("empty", "", &["`duration` is missing"]),
+    ];
+    for (name, body, needles) in cases {
+        w.write(&format!("{name}.toml"), body);
+        let mut n: Vec<&str> = needles.to_vec();
+        n.push(name);
+        w.refused(&["run", &format!("{name}.toml"), "--out", &format!("out_{name}")], &n);
+    }
+    // Forced, the unstable plant runs (and its metrics say what it did).
+    w.write("forced.toml", "duration = 0.01\nallow_unstable = true\n[plant]\na0 = 150.0\n");
+    let o = w.harness(&["run", "forced.toml", "--out", "forced"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // A sine without frequency_hz is the documented default, 18 sin(2 pi 1 Hz t - pi/2) + 18.
+    w.write("sine.toml", "duration = 0.01\nrecord = [\"x_ref\"]\n[reference]\nkind = \"sine\"\n");
+    let o = w.harness(&["run", "sine.toml", "--out", "sine"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rec = harness::record::Recording::read_csv(w.path("sine/trace.csv")).unwrap();
+    for (t, x) in rec.time().iter().zip(rec.column("x_ref").unwrap()) {
+        let want = 18.0 * (2.0 * std::f64::consts::PI * t - std::f64::consts::FRAC_PI_2).sin() + 18.0;
+        assert!((x - want).abs() < 1e-12, "x_ref({t}) = {x}, want {want}");
+    }
+    // Text inputs are bounded: a device is not read until memory runs out.
+    w.refused(&["run", "/dev/zero", "--out", "zero"], &["/dev/zero", "larger than"]);
+}
+
+#[test]
+fn an_unstable_stage_is_not_packaged_unless_forced() {
+    let w = Work::new();
+    let params = "[duhem]\na0 = 50.0\na1 = 6140.0\na2 = 3380.0\nalpha = 0.3\nf = [0.0, 1.0]\ng = [0.1]\n";
+    w.write("P.toml", params);
+    // --no-build: the check comes before anything is built or written.
+    w.refused(
+        &["package", "--params", "P.toml", "--out-dir", "fmu", "--no-build"],
+        &["P.toml", "a0 = 50 1/s is not a stable pole", "--allow-unstable"],
+    );
+    // --allow-unstable without --params: a usage error (clap's status 2), nothing written.
+    let o = w.harness(&["package", "--allow-unstable", "--out-dir", "fmu", "--no-build"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--params"), "{}", stderr(&o));
+    assert!(!w.path("fmu").exists());
+}
+
+// ---- validation: simulate ----
+
+#[test]
+fn simulate_steps_start_values_and_output() {
+    let w = Work::new();
+    let p = fmu("PiezoStage");
+    w.refused(&["simulate", &p, "--stop-time", "0.1", "--step", "1", "--output", "a.csv"], &["longer than the run"]);
+    w.refused(
+        &["simulate", &p, "--stop-time", "0.1", "--step", "0.03", "--output", "a.csv"],
+        &["does not divide the run", "0.09 s", "--time-grid accumulate"],
+    );
+    // With the accumulated grid the run goes to the stop time with a last, shorter step.
+    let o = w.harness(&[
+        "simulate",
+        &p,
+        "--stop-time",
+        "0.1",
+        "--step",
+        "0.03",
+        "--time-grid",
+        "accumulate",
+        "--output",
+        "deep/er/acc.csv",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // --output created its parent directories.
+    let t = harness::record::Recording::read_csv(w.path("deep/er/acc.csv")).unwrap().time();
+    assert_eq!(t.len(), 5);
+    assert_eq!(*t.last().unwrap(), 0.1);
+    assert!((t[4] - t[3] - 0.01).abs() < 1e-12, "last step 0.01 s: {t:?}");
+    // Enumeration items by name, as scenarios take them; a wrong one lists them.
+    let x_of = |model: &str, out: &str| {
+        let o = w.harness(&[
+            "simulate",
+            &p,
+            "--stop-time",
+            "0.01",
+            "--step",
+            "1e-3",
+            "--start",
+            "u=5",
+            "--start",
+            model,
+            "--output",
+            out,
+        ]);
+        assert!(o.status.success(), "{model}: {}", stderr(&o));
+        harness::record::Recording::read_csv(w.path(out)).unwrap().column("x").unwrap()
+    };
+    let by_name = x_of("model=ThirdOrder", "n.csv");
+    assert_eq!(by_name, x_of("model=2", "v.csv"), "ThirdOrder is item 2");
+    assert_ne!(by_name, x_of("model=Duhem", "d.csv"), "the item reached the FMU");
+    w.refused(
+        &["simulate", &p, "--stop-time", "0.01", "--step", "1e-3", "--start", "model=Thrid", "--output", "e.csv"],
+        &["'model'", "'Thrid'", "Duhem = 1", "ThirdOrder = 2"],
+    );
+    // Causes once: `No such file or directory (os error 2)` is not repeated.
+    let err = w.refused(&["simulate", "missing.fmu"], &["missing.fmu", "No such file or directory"]);
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
+}
+
+// ---- validation: identify ----
+
+#[test]
+fn identify_warns_about_units_and_columns_and_bounds_its_input() {
+    let w = Work::new();
+    let o = w.harness(&["excite", "--out", "d.csv", "--duration", "3", "--pure-model"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = harness::record::read_table(&w.path("d.csv")).unwrap();
+    let (t, u, x) = (table.column("time").unwrap(), table.column("u").unwrap(), table.column("x").unwrap());
+    let write = |name: &str, f: &dyn Fn(usize) -> (f64, f64)| {
+        let mut s = String::from("time,u,x\n");
+        for k in 0..t.len() {
+            let (a, b) = f(k);
+            s += &format!("{},{a},{b}\n", t[k]);
+        }
+        w.write(name, &s);
+    };
+    write("metres.csv", &|k| (u[k], x[k] * 1e-6));
+    write("amplified.csv", &|k| (15.0 * u[k], x[k]));
+    write("twice.csv", &|k| (u[k], u[k]));
+    for (file, needle) in [
+        ("metres.csv", "x must be in µm"),
+        ("amplified.csv", "outside the stage's 0-10 V"),
+        ("twice.csv", "the u and x columns hold the same values"),
+    ] {
+        let o = w.harness(&["identify", file, "--out", &format!("{file}.toml")]);
+        let err = stderr(&o);
+        let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning: ")).collect();
+        assert!(warnings.len() == 1 && warnings[0].contains(needle) && warnings[0].contains(file), "{file}: {err}");
+    }
+    // The clean record has no warning.
+    let o = w.harness(&["identify", "d.csv", "--out", "clean.toml"]);
+    assert!(o.status.success() && !stderr(&o).contains("warning"), "{}", stderr(&o));
+    w.refused(&["identify", "d.csv", "--out", "p.toml", "--u-col", "x"], &["--u-col and --x-col both name column `x`"]);
+    w.refused(&["identify", "d.csv", "--out", "p.toml", "--x-col", "time"], &["--time-col and --x-col"]);
+    // Bounded input: a device with no line ends, a directory.
+    w.refused(&["identify", "/dev/zero", "--out", "p.toml"], &["/dev/zero", "line longer than"]);
+    w.refused(&["identify", ".", "--out", "p.toml"], &["directory"]);
+}
+
+// ---- validation: HIL ----
+
+#[test]
+fn hil_options_that_do_not_apply_and_missing_or_stale_hardware_are_named() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    w.write("s.toml", "duration = 0.01\n");
+    w.refused(&["run", "s.toml", "--out", "o", "--fault", "noise_nm=3"], &["--fault", "--plant emulated", "only"]);
+    w.refused(
+        &["run", "s.toml", "--out", "o", "--plant", "emulated", "--ai-channel", "99"],
+        &["--ai-channel", "Comedi"],
+    );
+    w.refused(&["excite", "--out", "d.csv", "--plant", "emulated", "--noise-nm", "3"], &["--noise-nm", "--plant fmu"]);
+    // The dlopen reason is kept.
+    w.refused(
+        &["run", "s.toml", "--out", "o", "--plant", "comedi:/dev/comedi0", "--comedi-lib", "/nonexistent/libcomedi.so"],
+        &["/nonexistent/libcomedi.so", "cannot open shared object file", "libcomedi0"],
+    );
+    // A channel the card does not have (the stub libcomedi: 16 AI channels).
+    let stub = hil_support::build_stub(&w.tmpdir, &[]);
+    let stub_copy = w.path("libcomedi_stub.so");
+    std::fs::rename(&stub, &stub_copy).unwrap();
+    let lib = stub_copy.display().to_string();
+    w.refused(
+        &[
+            "run",
+            "s.toml",
+            "--out",
+            "o",
+            "--plant",
+            "comedi:/dev/comedi_stub0",
+            "--comedi-lib",
+            &lib,
+            "--ai-channel",
+            "99",
+        ],
+        &["channel 99 does not exist", "16 channels"],
+    );
+    // A stale mailbox: its emulator was killed (SIGKILL: it could not remove the file).
+    let mailbox = harness::hil::shm::Shm::unique_path();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_harness"))
+        .args(["daq-emulator", "--profile", "16bit", "--shm"])
+        .arg(&mailbox)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    for _ in 0..1000 {
+        if mailbox.exists() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    // Ready: the emulator has published its pid.
+    let shm = harness::hil::shm::Shm::<harness::hil::shm::Mailbox>::open(&mailbox).unwrap();
+    for _ in 0..1000 {
+        if shm.mb().emulator_state.load(std::sync::atomic::Ordering::Acquire) == harness::hil::shm::EMU_READY {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    drop(shm);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(mailbox.exists(), "a killed emulator leaves its mailbox");
+    let dev = format!("emulated:{}", mailbox.display());
+    w.refused(&["run", "s.toml", "--out", "o", "--plant", &dev], &["is a stale DAQ mailbox", "is gone"]);
+    let _ = std::fs::remove_file(&mailbox);
+}
