@@ -1,0 +1,349 @@
+//! SIGINT and SIGTERM sent to a running `harness` (simulate, run, paper, excite, identify): it stops
+//! at the next step boundary, writes complete files of what was done marked as partial (beside an
+//! earlier result, which survives), removes its unpack directories, prints one line saying what was
+//! kept and exits 130 / 143. No file under a final name is ever truncated.
+//!
+//! The signal is sent once the child is provably mid-run (its streamed trace has data on disk, a
+//! suite run has finished, the fit has used a second of CPU), never after a fixed sleep; timeouts
+//! only keep a broken child from hanging the test.
+mod hil_support;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use harness::record::{read_table, Table};
+
+struct Work {
+    _tmp: tempfile::TempDir,
+    dir: PathBuf,
+    tmpdir: PathBuf,
+}
+
+impl Work {
+    fn new() -> Work {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("work");
+        let tmpdir = tmp.path().join("tmp");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::create_dir_all(&tmpdir).unwrap();
+        Work { _tmp: tmp, dir, tmpdir }
+    }
+    fn path(&self, rel: &str) -> PathBuf {
+        self.dir.join(rel)
+    }
+    fn cmd(&self, args: &[&str]) -> Command {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_harness"));
+        c.current_dir(&self.dir).env("TMPDIR", &self.tmpdir).args(args);
+        c
+    }
+    fn run(&self, args: &[&str]) -> Output {
+        let o = self.cmd(args).output().unwrap();
+        assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        o
+    }
+    fn spawn(&self, args: &[&str]) -> Child {
+        self.cmd(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+    }
+    /// Nothing left in the private temp dir: the FMUs' unpack directories were removed.
+    fn assert_temp_clean(&self) {
+        let left: Vec<_> = std::fs::read_dir(&self.tmpdir).unwrap().flatten().map(|e| e.file_name()).collect();
+        assert!(left.is_empty(), "left in TMPDIR: {left:?}");
+    }
+}
+
+/// Poll `cond` until it holds; a child that never gets there fails the test after a minute.
+fn wait_for(what: &str, child: &mut Child, mut cond: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !cond() {
+        if let Some(st) = child.try_wait().unwrap() {
+            panic!("the child exited ({st}) before {what}");
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+fn signal(child: &Child, sig: &str) {
+    let st = Command::new("kill").arg(format!("-{sig}")).arg(child.id().to_string()).status().unwrap();
+    assert!(st.success());
+}
+
+fn finish(child: Child) -> (Option<i32>, String) {
+    let o = child.wait_with_output().unwrap();
+    (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+/// A streamed file in `dir` that is being written: `.<name>.partial-*` with data on disk.
+fn streaming(dir: &Path, name: &str) -> bool {
+    let prefix = format!(".{name}.partial-");
+    std::fs::read_dir(dir).map_or(false, |rd| {
+        rd.flatten()
+            .any(|e| e.file_name().to_string_lossy().starts_with(&prefix) && e.metadata().is_ok_and(|m| m.len() > 0))
+    })
+}
+
+/// Entries of `dir` whose names start with a dot (the harness' temporary files and directories).
+fn hidden(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect()
+}
+
+/// The one line the command printed (besides warnings).
+fn one_line(stderr: &str) -> &str {
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.starts_with("warning: ")).collect();
+    assert_eq!(lines.len(), 1, "one line saying what was kept, got:\n{stderr}");
+    lines[0]
+}
+
+/// `kept N complete rows up to t = T s` in a message.
+fn kept(line: &str) -> (usize, f64) {
+    let rest = line.split("kept ").nth(1).unwrap_or_else(|| panic!("no `kept` in {line}"));
+    let n: usize = rest.split(' ').next().unwrap().parse().unwrap();
+    let t: f64 = rest.split("up to t = ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+    (n, t)
+}
+
+/// A complete CSV: every line ends, every row has every column, time increases by `step`.
+fn complete(path: &Path, step: f64) -> Table {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(bytes.last(), Some(&b'\n'), "{} ends mid-line", path.display());
+    let t = read_table(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let time = t.column("time").unwrap();
+    for (k, w) in time.windows(2).enumerate() {
+        assert!((w[1] - w[0] - step).abs() < 1e-9, "{}: rows {k}, {}: {} -> {}", path.display(), k + 1, w[0], w[1]);
+    }
+    t
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// Every file of a directory with its bytes (to compare before and after).
+fn contents(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v = Vec::new();
+    fn walk(base: &Path, d: &Path, v: &mut Vec<(String, Vec<u8>)>) {
+        for e in std::fs::read_dir(d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(base, &p, v);
+            } else {
+                v.push((p.strip_prefix(base).unwrap().display().to_string(), std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    walk(dir, dir, &mut v);
+    v.sort();
+    v
+}
+
+#[test]
+fn interrupted_simulate_keeps_the_earlier_result_and_writes_a_complete_partial_one() {
+    let w = Work::new();
+    let fmu = hil_support::packaged_fmus().join("PiezoStage.fmu").display().to_string();
+    w.run(&["simulate", &fmu, "--stop-time", "0.01", "--step", "1e-4", "--start", "u=5", "--output", "r.csv"]);
+    let earlier = std::fs::read(w.path("r.csv")).unwrap();
+    for (sig, code, out) in [("INT", 130, "r.csv"), ("TERM", 143, "fresh.csv")] {
+        // 1e7 steps: seconds of work, interrupted as soon as the trace has data on disk.
+        let mut child =
+            w.spawn(&["simulate", &fmu, "--stop-time", "1000", "--step", "1e-4", "--start", "u=5", "--output", out]);
+        wait_for("the trace streams", &mut child, || streaming(&w.dir, out));
+        signal(&child, sig);
+        let (status, err) = finish(child);
+        assert_eq!(status, Some(code), "{err}");
+        let line = one_line(&err);
+        assert!(line.contains(&format!("interrupted at t = ")) && line.contains(&format!("(SIG{sig})")), "{line}");
+        let (n, t_end) = kept(line);
+        // A fresh name gets the partial result itself; an earlier result stays, the partial one
+        // goes beside it.
+        let partial = if out == "r.csv" { "r.partial.csv" } else { out };
+        assert!(line.ends_with(&format!("in {partial}")) == (out != "r.csv"), "{line}");
+        if out == "r.csv" {
+            assert!(line.contains("r.partial.csv (r.csv holds an earlier result, left as it was)"), "{line}");
+        }
+        let table = complete(&w.path(partial), 1e-4);
+        assert_eq!(table.rows(), n, "the rows the message says");
+        assert!(n > 1000, "interrupted mid-run, after the first flush: {n} rows");
+        // The message gives t to the nanosecond (fmt_time).
+        assert!((table.column("time").unwrap().last().unwrap() - t_end).abs() < 1e-9);
+        assert!(hidden(&w.dir).is_empty(), "temporary files left: {:?}", hidden(&w.dir));
+        w.assert_temp_clean();
+    }
+    assert_eq!(std::fs::read(w.path("r.csv")).unwrap(), earlier, "the earlier result survives, whole");
+}
+
+#[test]
+fn interrupted_run_writes_partial_files_with_the_true_end_as_metric_window() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    std::fs::write(w.path("short.toml"), "duration = 0.01\n").unwrap();
+    w.run(&["run", "short.toml", "--out", "out"]);
+    let earlier = contents(&w.path("out"));
+    // 1000 s of the paper's 1 Hz sine: the metric window starts after the first period.
+    std::fs::write(w.path("long.toml"), "duration = 1000.0\n[metrics]\nstart = 0.001\n").unwrap();
+    for (sig, code, out) in [("INT", 130, "out"), ("TERM", 143, "fresh")] {
+        let mut child = w.spawn(&["run", "long.toml", "--out", out]);
+        wait_for("the trace streams", &mut child, || {
+            std::fs::read_dir(&w.dir).unwrap().flatten().any(|e| {
+                e.file_name().to_string_lossy().starts_with(&format!(".{out}.partial-"))
+                    && streaming(&e.path(), "trace.csv")
+            })
+        });
+        signal(&child, sig);
+        let (status, err) = finish(child);
+        assert_eq!(status, Some(code), "{err}");
+        let line = one_line(&err);
+        assert!(line.contains(&format!("interrupted at t = ")) && line.contains(&format!("(SIG{sig})")), "{line}");
+        let (n, t_end) = kept(line);
+        let at = if out == "out" { "out.partial" } else { out };
+        assert!(line.contains(&format!("in {at}/trace.csv")), "{line}");
+        assert_eq!(line.contains("out holds an earlier result, left as it was"), out == "out", "{line}");
+        let dir = w.path(at);
+        let m = json(&dir.join("metrics.json"));
+        assert_eq!(m["partial"], true);
+        assert_eq!(m["stopped"].as_str().unwrap(), format!("interrupted at t = {t_end} s (SIG{sig})"));
+        let t_data = m["t_end_s"].as_f64().unwrap();
+        assert!((t_data - t_end).abs() < 1e-9, "{t_data} vs {t_end}");
+        assert_eq!(m["window_end_s"].as_f64(), Some(t_data), "the metric window ends where the data end");
+        assert_eq!(m["samples"].as_u64(), Some(n as u64 - 1));
+        let manifest = json(&dir.join("manifest.json"));
+        assert_eq!(manifest["stopped"], m["stopped"]);
+        let mut files: Vec<&str> = manifest["files"].as_array().unwrap().iter().map(|f| f.as_str().unwrap()).collect();
+        files.sort();
+        assert_eq!(files, ["metrics.json", "trace.csv"]);
+        // The trace is complete, and the metrics are its rows' over [start, true end], exactly.
+        let tr = complete(&dir.join("trace.csv"), 1e-4);
+        assert_eq!(tr.rows(), n);
+        let (time, r, x) = (tr.column("time").unwrap(), tr.column("x_ref").unwrap(), tr.column("x_meas").unwrap());
+        let e: Vec<f64> = (0..n).filter(|&i| time[i] >= 0.001 - 1e-7).map(|i| r[i] - x[i]).collect();
+        assert_eq!(m["window_samples"].as_u64(), Some(e.len() as u64));
+        let mm = piezo_models::metrics::metrics(&e, 36.0);
+        assert_eq!(m["rms_um"].as_f64(), Some(mm.rms_um));
+        assert_eq!(m["max_um"].as_f64(), Some(mm.max_um));
+        assert!(hidden(&w.dir).is_empty(), "temporary files left: {:?}", hidden(&w.dir));
+        w.assert_temp_clean();
+    }
+    assert_eq!(contents(&w.path("out")), earlier, "the earlier result survives, whole");
+}
+
+#[test]
+fn interrupted_paper_keeps_complete_runs_and_the_earlier_suite() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    w.run(&["paper", "--quick", "--out", "p"]);
+    let earlier = contents(&w.path("p"));
+    // One run at a time: SIGINT as soon as the first one is complete (its trace in place).
+    let mut child = w.spawn(&["paper", "--serial", "--out", "p"]);
+    wait_for("a run completes", &mut child, || {
+        std::fs::read_dir(&w.dir).unwrap().flatten().any(|e| {
+            e.file_name().to_string_lossy().starts_with(".p.partial-")
+                && std::fs::read_dir(e.path().join("traces"))
+                    .is_ok_and(|rd| rd.flatten().any(|t| t.path().extension().is_some_and(|x| x == "csv")))
+        })
+    });
+    signal(&child, "INT");
+    let (status, err) = finish(child);
+    assert_eq!(status, Some(130), "{err}");
+    let line = one_line(&err);
+    assert!(line.starts_with("paper: interrupted (SIGINT): kept "), "{line}");
+    assert!(line.contains("in p.partial") && line.contains("p holds an earlier result, left as it was"), "{line}");
+    assert_eq!(contents(&w.path("p")), earlier, "the earlier suite survives, whole");
+
+    let dir = w.path("p.partial");
+    let runs = json(&dir.join("runs.json"));
+    assert_eq!(runs["partial"], true);
+    let done = runs["runs"].as_array().unwrap();
+    let skipped = runs["skipped"].as_array().unwrap();
+    assert_eq!(done.len() + skipped.len(), 29, "every run is accounted for");
+    assert!(
+        !done.is_empty() && !skipped.is_empty(),
+        "interrupted mid-suite: {} run, {} skipped",
+        done.len(),
+        skipped.len()
+    );
+    let partial = done.iter().filter(|r| r["summary"]["partial"] == true).count();
+    assert!(partial <= 1, "one run at a time: at most one was cut");
+    assert!(
+        line.contains(&format!("kept {} complete runs and {partial} partial ones", done.len() - partial)),
+        "{line}"
+    );
+    assert!(line.contains(&format!("{} runs not started", skipped.len())), "{line}");
+    // Every trace of a run is complete: its rows are t_0 .. t_k for the k steps it did.
+    for r in done {
+        let id = r["id"].as_str().unwrap();
+        let tr = complete(&dir.join(format!("traces/{id}.csv")), 1e-4);
+        assert_eq!(tr.rows() as u64, r["summary"]["samples"].as_u64().unwrap() + 1, "{id}");
+        if r["summary"]["partial"] == true {
+            assert!(r["summary"]["stopped"].as_str().unwrap().starts_with("interrupted at t = "), "{id}");
+            assert_eq!(r["summary"]["window_end_s"], r["summary"]["t_end_s"], "{id}");
+        }
+    }
+    // The manifest lists exactly the files there, and says how the suite ended.
+    let manifest = json(&dir.join("manifest.json"));
+    assert!(manifest["stopped"].as_str().unwrap().starts_with("interrupted: "), "{manifest}");
+    let mut listed: Vec<String> =
+        manifest["files"].as_array().unwrap().iter().map(|f| f.as_str().unwrap().to_string()).collect();
+    listed.push("manifest.json".into());
+    listed.sort();
+    let present: Vec<String> = contents(&dir).into_iter().map(|(n, _)| n).collect();
+    assert_eq!(listed, present);
+    assert!(present.contains(&"report.md".to_string()) && present.contains(&"table2.csv".to_string()));
+    assert!(hidden(&w.dir).is_empty(), "temporary files left: {:?}", hidden(&w.dir));
+    w.assert_temp_clean();
+}
+
+#[test]
+fn interrupted_excite_keeps_a_complete_record() {
+    let w = Work::new();
+    w.run(&["excite", "--out", "d.csv", "--duration", "3", "--pure-model"]);
+    let earlier = std::fs::read(w.path("d.csv")).unwrap();
+    let mut child = w.spawn(&["excite", "--out", "d.csv", "--duration", "5000", "--pure-model"]);
+    wait_for("the record streams", &mut child, || streaming(&w.dir, "d.csv"));
+    signal(&child, "TERM");
+    let (status, err) = finish(child);
+    assert_eq!(status, Some(143), "{err}");
+    let line = one_line(&err);
+    assert!(line.starts_with("excite: stopped through pure plant model: interrupted at t = "), "{line}");
+    assert!(line.contains("in d.partial.csv, of 50000000 planned (d.csv holds an earlier record"), "{line}");
+    let (n, t_end) = kept(line);
+    let t = complete(&w.path("d.partial.csv"), 1e-4);
+    assert_eq!(t.names, ["time", "u", "x"]);
+    assert_eq!(t.rows(), n);
+    assert!((t.column("time").unwrap().last().unwrap() - t_end).abs() < 1e-9);
+    assert_eq!(std::fs::read(w.path("d.csv")).unwrap(), earlier);
+    assert!(hidden(&w.dir).is_empty(), "temporary files left: {:?}", hidden(&w.dir));
+}
+
+/// CPU time a process has used, from /proc/PID/stat (utime + stime, in clock ticks of 10 ms).
+fn cpu_ticks(pid: u32) -> u64 {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // After the command name in parentheses: state is field 3, utime 14, stime 15.
+    let rest = s.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    f.get(11).and_then(|u| u.parse::<u64>().ok()).unwrap_or(0)
+        + f.get(12).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0)
+}
+
+#[test]
+fn interrupted_identify_writes_nothing_and_says_so() {
+    let w = Work::new();
+    // 500 k samples: the fit takes many seconds of CPU (the reading a small part of one).
+    w.run(&["excite", "--out", "d.csv", "--duration", "50", "--pure-model"]);
+    std::fs::write(w.path("p.toml"), "# an earlier result\n").unwrap();
+    let mut child = w.spawn(&["identify", "d.csv", "--out", "p.toml"]);
+    let pid = child.id();
+    wait_for("the fit runs", &mut child, || cpu_ticks(pid) >= 100);
+    signal(&child, "INT");
+    let (status, err) = finish(child);
+    assert_eq!(status, Some(130), "{err}");
+    let line = one_line(&err);
+    assert!(line.starts_with("identify: interrupted (SIGINT) during the fit"), "{line}");
+    assert!(line.contains("nothing written") && line.contains("the existing file is left as it was"), "{line}");
+    assert_eq!(std::fs::read_to_string(w.path("p.toml")).unwrap(), "# an earlier result\n");
+    assert!(hidden(&w.dir).is_empty(), "temporary files left: {:?}", hidden(&w.dir));
+}
