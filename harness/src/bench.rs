@@ -256,7 +256,14 @@ pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<Bench
     let (mut w, mut wr) = (None::<LoopTiming>, None::<LoopTiming>);
     for _ in 0..reps.max(1) {
         if let Some(sig) = crate::hil::safety::SignalGuard::pending() {
-            anyhow::bail!("interrupted ({}) before the measurements were done", crate::endpoint::signal_name(sig));
+            return Err(crate::cli::Stopped {
+                code: 128 + sig,
+                message: format!(
+                    "bench: interrupted ({}) between repetitions: nothing measured is reported",
+                    crate::endpoint::signal_name(sig)
+                ),
+            }
+            .into());
         }
         keep_best(&mut f, best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts, None), 1, steps)?);
         keep_best(&mut d, best(|| direct_loop(steps, ts), 1, steps)?);

@@ -12,7 +12,8 @@
 //! destination and hands the chunk back. So memory does not grow with the run's length, the loop
 //! never allocates, formats or writes, and a full pool (the disk slower than the loop) only
 //! makes the loop wait. When the run ends, however it ends, the file is completed and renamed
-//! into place: an existing file of that name is replaced only by a complete one.
+//! into place: an existing file of that name is replaced only by a complete one, and only by a
+//! run that completed ([`Recorder::finish_partial`] puts the rest beside it).
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
@@ -764,6 +765,50 @@ mod tests {
         drop(rec);
         assert_eq!(std::fs::read(&p).unwrap(), expect);
         assert_eq!(list(p.parent().unwrap()), vec!["s.csv".to_string()]);
+    }
+
+    #[test]
+    fn a_partial_recording_goes_beside_an_earlier_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("r.csv");
+        let cols = vec![Column::real("a")];
+        let write = |partial: bool, rows: u64| {
+            let mut rec = Recorder::start(cols.clone(), &RecordSpec::to_csv(Columns::Outputs, &p), rows).unwrap();
+            for i in 0..rows {
+                rec.push(&[i as f64, 1.0]).unwrap();
+            }
+            if partial {
+                rec.finish_partial().unwrap()
+            } else {
+                rec.finish().unwrap()
+            }
+        };
+        // Nothing there yet: a partial recording takes the name itself.
+        assert_eq!(write(true, 3).file.as_deref(), Some(p.as_path()));
+        let out = write(false, 5);
+        assert_eq!(out.file.as_deref(), Some(p.as_path()));
+        let complete = std::fs::read(&p).unwrap();
+        // An earlier result there: the partial one goes beside it, the earlier one stays whole.
+        let out = write(true, 2);
+        assert_eq!(out.file.as_deref(), Some(dir.path().join("r.partial.csv").as_path()));
+        assert_eq!(std::fs::read(&p).unwrap(), complete);
+        assert_eq!(Recording::read_csv(dir.path().join("r.partial.csv")).unwrap().len(), 2);
+        assert_eq!(list(dir.path()), vec!["r.csv".to_string(), "r.partial.csv".to_string()]);
+    }
+
+    #[test]
+    fn bounded_reader_stops_long_lines_and_large_inputs() {
+        use std::io::Read;
+        let mut buf = Vec::new();
+        let e = BoundedReader::new(std::io::repeat(0), 1 << 30, 1000).read_to_end(&mut buf).unwrap_err();
+        assert!(e.to_string().contains("a line longer than"), "{e}");
+        assert!(buf.len() < 1 << 16, "stopped within a buffer of the limit: {} bytes", buf.len());
+        let lines = std::io::repeat(b'\n');
+        let e = BoundedReader::new(lines, 10_000, 1000).read_to_end(&mut Vec::new()).unwrap_err();
+        assert!(e.to_string().contains("more than"), "{e}");
+        let mut ok = String::new();
+        BoundedReader::new(&b"time,x\n0,1\n"[..], 100, 10).read_to_string(&mut ok).unwrap();
+        assert_eq!(ok, "time,x\n0,1\n");
     }
 
     #[test]

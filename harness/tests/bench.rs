@@ -30,6 +30,8 @@ fn fmu_and_direct_loops_agree_bit_for_bit_and_recording_changes_nothing() {
 
 #[test]
 fn json_report_has_the_documented_keys() {
+    // The isolated loop starts `harness fmu-host` children: the harness binary, not this test's.
+    std::env::set_var("HARNESS_EXE", env!("CARGO_BIN_EXE_harness"));
     let r = bench(fmu_dir(), 2000, 1, false).unwrap();
     let v = serde_json::to_value(&r).unwrap();
     for k in ["fmu_steps_per_s", "direct_steps_per_s", "ratio", "record_steps_per_s", "record_overhead"] {

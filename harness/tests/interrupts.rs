@@ -77,7 +77,7 @@ fn finish(child: Child) -> (Option<i32>, String) {
 /// A streamed file in `dir` that is being written: `.<name>.partial-*` with data on disk.
 fn streaming(dir: &Path, name: &str) -> bool {
     let prefix = format!(".{name}.partial-");
-    std::fs::read_dir(dir).map_or(false, |rd| {
+    std::fs::read_dir(dir).is_ok_and(|rd| {
         rd.flatten()
             .any(|e| e.file_name().to_string_lossy().starts_with(&prefix) && e.metadata().is_ok_and(|m| m.len() > 0))
     })
@@ -157,7 +157,7 @@ fn interrupted_simulate_keeps_the_earlier_result_and_writes_a_complete_partial_o
         let (status, err) = finish(child);
         assert_eq!(status, Some(code), "{err}");
         let line = one_line(&err);
-        assert!(line.contains(&format!("interrupted at t = ")) && line.contains(&format!("(SIG{sig})")), "{line}");
+        assert!(line.contains("interrupted at t = ") && line.contains(&format!("(SIG{sig})")), "{line}");
         let (n, t_end) = kept(line);
         // A fresh name gets the partial result itself; an earlier result stays, the partial one
         // goes beside it.
@@ -198,7 +198,7 @@ fn interrupted_run_writes_partial_files_with_the_true_end_as_metric_window() {
         let (status, err) = finish(child);
         assert_eq!(status, Some(code), "{err}");
         let line = one_line(&err);
-        assert!(line.contains(&format!("interrupted at t = ")) && line.contains(&format!("(SIG{sig})")), "{line}");
+        assert!(line.contains("interrupted at t = ") && line.contains(&format!("(SIG{sig})")), "{line}");
         let (n, t_end) = kept(line);
         let at = if out == "out" { "out.partial" } else { out };
         assert!(line.contains(&format!("in {at}/trace.csv")), "{line}");
@@ -346,4 +346,77 @@ fn interrupted_identify_writes_nothing_and_says_so() {
     assert!(line.contains("nothing written") && line.contains("the existing file is left as it was"), "{line}");
     assert_eq!(std::fs::read_to_string(w.path("p.toml")).unwrap(), "# an earlier result\n");
     assert!(hidden(&w.dir).is_empty(), "temporary files left: {:?}", hidden(&w.dir));
+}
+
+/// Ctrl-C at a terminal signals the whole foreground process group: the run and the children it
+/// started (the DAQ emulator of `--plant emulated`, the FMU hosts of `--isolate`). The run must
+/// still stop at a step boundary as interrupted, not as a crashed child or an emulator that went
+/// silent.
+#[test]
+fn ctrl_c_to_the_process_group_interrupts_runs_with_child_processes() {
+    use std::os::unix::process::CommandExt;
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    std::fs::write(w.path("long.toml"), "duration = 1000.0\n").unwrap();
+    for (out, extra) in [("emulated", &["--plant", "emulated"][..]), ("isolated", &["--isolate"][..])] {
+        let mut args = vec!["run", "long.toml", "--out", out];
+        args.extend_from_slice(extra);
+        let mut cmd = w.cmd(&args);
+        cmd.process_group(0).stdout(Stdio::piped()).stderr(Stdio::piped());
+        let mut child = cmd.spawn().unwrap();
+        wait_for("the trace streams", &mut child, || {
+            std::fs::read_dir(&w.dir).unwrap().flatten().any(|e| {
+                e.file_name().to_string_lossy().starts_with(&format!(".{out}.partial-"))
+                    && streaming(&e.path(), "trace.csv")
+            })
+        });
+        // The group's id is the run's pid (process_group(0)).
+        let st = Command::new("kill").arg("-INT").arg("--").arg(format!("-{}", child.id())).status().unwrap();
+        assert!(st.success());
+        let (status, err) = finish(child);
+        assert_eq!(status, Some(130), "{out}: {err}");
+        let line =
+            err.lines().rev().find(|l| l.starts_with("the run stopped early")).unwrap_or_else(|| panic!("{err}"));
+        assert!(line.contains("interrupted at t = ") && line.contains("(SIGINT)"), "{out}: {line}");
+        let m = json(&w.path(out).join("metrics.json"));
+        assert_eq!(m["partial"], true);
+        assert!(m["stopped"].as_str().unwrap().starts_with("interrupted at t = "), "{out}: {m}");
+        complete(&w.path(out).join("trace.csv"), 1e-4);
+        assert!(hidden(&w.dir).is_empty(), "temporary files left: {:?}", hidden(&w.dir));
+        w.assert_temp_clean();
+    }
+}
+
+#[test]
+fn interrupted_soak_and_bench_stop_cleanly() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    // The wall-clock soak against its emulator, recorded into --out.
+    let mut child = w.spawn(&["daq-emulator", "--soak", "600", "--no-rt", "--rate", "2000", "--out", "soak"]);
+    wait_for("the soak trace streams", &mut child, || {
+        std::fs::read_dir(&w.dir).unwrap().flatten().any(|e| {
+            e.file_name().to_string_lossy().starts_with(".soak.partial-") && streaming(&e.path(), "soak_trace.csv")
+        })
+    });
+    signal(&child, "TERM");
+    let (status, err) = finish(child);
+    assert_eq!(status, Some(143), "{err}");
+    let line = err.lines().rev().find(|l| l.starts_with("the soak ended early")).unwrap_or_else(|| panic!("{err}"));
+    assert!(line.contains("interrupted at t = ") && line.contains("in soak/soak_trace.csv"), "{line}");
+    let (n, _) = kept(line);
+    assert_eq!(complete(&w.path("soak/soak_trace.csv"), 5e-4).rows(), n);
+    let manifest = json(&w.path("soak/manifest.json"));
+    assert!(manifest["stopped"].as_str().unwrap().starts_with("interrupted at t = "), "{manifest}");
+    // bench: stops between its repetitions, reports nothing, leaves nothing (its scratch files
+    // and the FMUs' unpack directories are in TMPDIR).
+    let mut child = w.spawn(&["bench", "--no-paper", "--repetitions", "1000"]);
+    let tmpdir = w.tmpdir.clone();
+    wait_for("bench streams its recorded loop", &mut child, || {
+        std::fs::read_dir(&tmpdir).unwrap().flatten().any(|e| e.path().is_dir() && streaming(&e.path(), "trace.csv"))
+    });
+    signal(&child, "INT");
+    let (status, err) = finish(child);
+    assert_eq!(status, Some(130), "{err}");
+    assert_eq!(one_line(&err), "bench: interrupted (SIGINT) between repetitions: nothing measured is reported");
+    w.assert_temp_clean();
 }

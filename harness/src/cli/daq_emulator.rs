@@ -231,13 +231,34 @@ fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
         cfg.profile.resolve().map_err(anyhow::Error::msg)?.name
     );
     print!("{}", crate::experiment::hil_summary(&report));
+    let mut at = None;
     if let Some(d) = dir {
         let json = serde_json::to_string_pretty(&crate::experiment::report_json(&report))?;
         crate::util::write_atomic(&d.file("soak_report.json"), json.as_bytes())?;
-        d.commit(serde_json::json!({"command": "daq-emulator --soak", "stopped": report.end.describe()}))?;
+        let extra = serde_json::json!({"command": "daq-emulator --soak", "stopped": report.end.describe()});
+        // A soak that ended early does not replace an earlier one: it goes beside it.
+        at = Some(if report.end.is_completed() {
+            let dest = d.dest().to_path_buf();
+            d.commit(extra)?;
+            dest
+        } else {
+            d.commit_partial(extra)?
+        });
     }
     if !report.end.is_completed() {
-        bail!("the soak ended early: {}", report.end.describe());
+        return Err(crate::cli::Stopped {
+            code: report.end.exit_code(),
+            message: format!(
+                "the soak ended early: {}; {}",
+                report.end.describe(),
+                match &at {
+                    Some(a) =>
+                        format!("kept {} in {}/soak_trace.csv (and soak_report.json)", report.kept_rows(), a.display()),
+                    None => "nothing was recorded (no --out)".into(),
+                }
+            ),
+        }
+        .into());
     }
     Ok(())
 }

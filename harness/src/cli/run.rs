@@ -92,11 +92,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     if early {
         let r = &out.report;
-        let rows = match r.record.rows {
-            0 => "no complete row".to_string(),
-            1 => "1 complete row".to_string(),
-            n => format!("{n} complete rows up to t = {} s", crate::cosim::fmt_time(r.t_last)),
-        };
+        let rows = r.kept_rows();
         let earlier = if at != args.out {
             format!("; {} holds an earlier result, left as it was", args.out.display())
         } else {

@@ -56,18 +56,24 @@ pub struct Report {
 
 impl Report {
     /// What a run that stopped early kept, for the one line a command prints: the complete rows
-    /// and where they are.
+    /// and the file they are in.
     pub fn kept(&self) -> String {
-        let rows = self.record.rows;
-        let at = match &self.record.file {
-            Some(f) => format!(" in {}", f.display()),
-            None => String::new(),
-        };
-        match rows {
-            0 if at.is_empty() => "no complete row was recorded".into(),
-            0 => format!("no complete row was recorded (the file{at} holds the header only)"),
-            1 => format!("kept 1 complete row (t = {} s){at}", super::fmt_time(self.t_last)),
-            n => format!("kept {n} complete rows up to t = {} s{at}", super::fmt_time(self.t_last)),
+        match &self.record.file {
+            Some(f) if self.record.rows == 0 => {
+                format!("no complete row was recorded ({} holds the header only)", f.display())
+            }
+            Some(f) => format!("kept {} in {}", self.kept_rows(), f.display()),
+            None if self.record.rows == 0 => "no complete row was recorded".into(),
+            None => format!("kept {}", self.kept_rows()),
+        }
+    }
+
+    /// `N complete rows up to t = T s` (`no complete row`).
+    pub fn kept_rows(&self) -> String {
+        match self.record.rows {
+            0 => "no complete row".into(),
+            1 => format!("1 complete row (t = {} s)", super::fmt_time(self.t_last)),
+            n => format!("{n} complete rows up to t = {} s", super::fmt_time(self.t_last)),
         }
     }
 

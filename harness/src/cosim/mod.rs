@@ -65,7 +65,9 @@
 //! terminate (fmpy's rule: the run ends at the last completed point); on a fault (an FMU error,
 //! a sensor fault, missed deadlines); or on SIGINT/SIGTERM at the next step boundary. In every
 //! case the rows recorded so far are written out completely, and plant endpoints are put in the
-//! safe state (hold, then a bounded ramp to 0 V).
+//! safe state (hold, then a bounded ramp to 0 V). The trace of a run that stopped early (a fault,
+//! an interrupt) does not replace an earlier file of its name: it goes beside it
+//! ([`crate::util::partial_path`]); [`Report::kept`] says where.
 mod core;
 mod hooks;
 pub mod native;
