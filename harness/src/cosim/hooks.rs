@@ -185,7 +185,7 @@ pub(crate) fn safe_ramp(
     let mut log = SafeStateLog {
         start_k,
         hold_samples: hold,
-        u: Vec::with_capacity((hold + ramp + 1) as usize),
+        u: Vec::with_capacity(((hold + ramp + 1) as usize).min(1 << 20)),
         ..Default::default()
     };
     let ts_ns = (ts * 1e9).round() as u64;

@@ -4,6 +4,9 @@ use std::sync::atomic::{AtomicI32, Ordering};
 
 use serde::{Deserialize, Serialize};
 
+/// Longest hold, and longest ramp to 0 V, of the safe state (s).
+pub const MAX_SAFE_STATE_S: f64 = 600.0;
+
 /// Limits and fault thresholds of the closed loop.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -64,8 +67,17 @@ impl SafetyConfig {
                 return Err(format!("safety.{name} must be > 0, got {v}"));
             }
         }
-        if !(self.hold_s >= 0.0 && self.hold_s.is_finite()) {
-            return Err(format!("safety.hold_s must be >= 0, got {}", self.hold_s));
+        if !(self.hold_s >= 0.0 && self.hold_s <= MAX_SAFE_STATE_S) {
+            return Err(format!("safety.hold_s must be in [0, {MAX_SAFE_STATE_S}] s, got {}", self.hold_s));
+        }
+        // The safe-state ramp from either end of the range to 0 V is logged sample by sample.
+        let ramp_s = self.u_min.abs().max(self.u_max.abs()) / self.ramp_v_per_s;
+        if ramp_s > MAX_SAFE_STATE_S {
+            return Err(format!(
+                "safety.ramp_v_per_s = {} V/s would take {ramp_s:.0} s to ramp from the output range's end to 0 V, \
+                 more than {MAX_SAFE_STATE_S} s",
+                self.ramp_v_per_s
+            ));
         }
         if !(self.overrun_fraction > 0.0 && self.overrun_fraction.is_finite()) {
             return Err(format!("safety.overrun_fraction must be > 0, got {}", self.overrun_fraction));
