@@ -81,7 +81,7 @@ impl DuhemToml {
 /// a0 (1/s) must be a stable pole: x' = a0 x + ... grows as e^(a0 t) for a0 >= 0, which no stage
 /// does (the nominal one has a0 = -2000 1/s). `what` says where the value came from.
 pub fn check_stable(a0: f64, what: &str, how_to_force: &str) -> Result<()> {
-    if !(a0 < 0.0) {
+    if a0.is_nan() || a0 >= 0.0 {
         bail!(
             "{what}: a0 = {a0} 1/s is not a stable pole: with a0 >= 0 the displacement grows without bound \
              (as e^(a0 t)), which no stage does (the nominal a0 is -2000 1/s); {how_to_force} to use it anyway"

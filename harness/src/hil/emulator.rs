@@ -630,7 +630,7 @@ impl EmulatedEndpoint {
                 }
                 if let Some(why) = self.emulator_gone() {
                     self.dead = true;
-                    return Err(PlantFault::NoAnswer { k, what: why.into() });
+                    return Err(PlantFault::NoAnswer { k, what: why });
                 }
                 if now - t_start > self.answer_timeout_ns {
                     self.dead = true;
@@ -722,7 +722,7 @@ impl PlantEndpoint for EmulatedEndpoint {
                     _ => {
                         self.stale_reads += 1;
                         if let Some(why) = self.emulator_gone() {
-                            return Err(PlantFault::NoAnswer { k, what: why.into() });
+                            return Err(PlantFault::NoAnswer { k, what: why });
                         }
                         if now.saturating_sub(self.last_fresh_ns) > self.answer_timeout_ns {
                             return Err(PlantFault::NoAnswer {
