@@ -197,6 +197,40 @@ fn reference_tables_are_read_by_column_name() {
     w.refused(&["run", "z.toml", "--out", "z"], &["/dev/zero", "line longer than"]);
 }
 
+// ---- CSV reading through the csv crate ----
+
+#[test]
+fn quoted_column_names_with_commas_and_quotes_are_one_column() {
+    let w = Work::new();
+    let o = w.harness(&["excite", "--out", "d.csv", "--duration", "3", "--pure-model"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = w.harness(&["identify", "d.csv", "--out", "plain.toml"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The same record under names a comma split would cut (`x[1,2]`, `u, "V"`), in another order,
+    // with a decoy column between them.
+    let table = harness::record::read_table(&w.path("d.csv")).unwrap();
+    let (t, u, x) = (table.column("time").unwrap(), table.column("u").unwrap(), table.column("x").unwrap());
+    let mut s = String::from("\"x[1,2]\",\"t [s]\",\"decoy\",\"u, \"\"V\"\"\"\n");
+    for k in 0..t.len() {
+        s += &format!("{},{},99,{}\n", x[k], t[k], u[k]);
+    }
+    w.write("q.csv", &s);
+    let cols = ["--time-col", "t [s]", "--u-col", "u, \"V\"", "--x-col", "x[1,2]"];
+    let mut args = vec!["identify", "q.csv", "--out", "quoted.toml"];
+    args.extend_from_slice(&cols);
+    let o = w.harness(&args);
+    assert!(o.status.success() && !stderr(&o).contains("warning"), "{}", stderr(&o));
+    let duhem = |f: &str| -> toml::Value {
+        let v: toml::Value = toml::from_str(&std::fs::read_to_string(w.path(f)).unwrap()).unwrap();
+        v["duhem"].clone()
+    };
+    assert_eq!(duhem("quoted.toml"), duhem("plain.toml"), "the same columns were read");
+    // A name that is a piece of a quoted one is not a column; the error lists the names whole.
+    let mut args = vec!["identify", "q.csv", "--out", "r.toml", "--time-col", "t [s]", "--u-col", "u, \"V\""];
+    args.extend_from_slice(&["--x-col", "x[1"]);
+    w.refused(&args, &["q.csv", "no column `x[1`", "`x[1,2]`, `t [s]`, `decoy`, `u, \"V\"`"]);
+}
+
 // ---- 6. memory does not grow with the run ----
 
 #[test]
@@ -245,6 +279,60 @@ fn memory_does_not_grow_with_the_run_length() {
     assert!(long <= bound, "20 M samples: peak RSS {long} kB, above {bound} kB ({short} kB for 10 k samples)");
 }
 
+#[test]
+fn record_every_decimates_the_file_not_the_run_or_the_metrics() {
+    let w = Work::new();
+    let p = fmu("PiezoStage");
+    let sim = |every: &str, out: &str| {
+        let o = w.harness(&[
+            "simulate",
+            &p,
+            "--stop-time",
+            "0.01",
+            "--step",
+            "1e-4",
+            "--start",
+            "u=5",
+            "--record-every",
+            every,
+            "--output",
+            out,
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        harness::record::read_table(&w.path(out)).unwrap()
+    };
+    let (all, some) = (sim("1", "all.csv"), sim("7", "some.csv"));
+    // Rows 0, 7, ..., 98 and the last (100), each the same as in the full file.
+    let keep: Vec<usize> = (0..=100).filter(|k| k % 7 == 0 || *k == 100).collect();
+    assert_eq!(some.rows(), keep.len());
+    for name in ["time", "x"] {
+        let (a, s) = (all.column(name).unwrap(), some.column(name).unwrap());
+        let picked: Vec<u64> = keep.iter().map(|&k| a[k].to_bits()).collect();
+        assert_eq!(s.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), picked, "{name}");
+    }
+    w.refused(
+        &["simulate", &p, "--stop-time", "0.01", "--record-every", "0", "--output", "z.csv"],
+        &["--record-every"],
+    );
+    // A scenario: trace.csv has every 10th row, the metrics are those of every row.
+    hil_support::packaged_fmus();
+    w.write("d1.toml", "duration = 0.1\n");
+    w.write("d10.toml", "duration = 0.1\nrecord_every = 10\n");
+    for name in ["d1", "d10"] {
+        let o = w.harness(&["run", &format!("{name}.toml"), "--out", name]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let rows = |d: &str| harness::record::read_table(&w.path(&format!("{d}/trace.csv"))).unwrap().rows();
+    assert_eq!((rows("d1"), rows("d10")), (1001, 101));
+    let metrics = |d: &str| {
+        let mut m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(w.path(&format!("{d}/metrics.json"))).unwrap()).unwrap();
+        m.as_object_mut().unwrap().remove("name");
+        m
+    };
+    assert_eq!(metrics("d10"), metrics("d1"));
+}
+
 // ---- 7. --jobs is bounded ----
 
 #[test]
@@ -287,6 +375,13 @@ fn bad_scenarios_are_errors_naming_the_problem_and_write_nothing() {
             &["frequency_hz = 600 Hz is not below the Nyquist frequency 500 Hz"],
         ),
         ("grid", "duration = 0.01\nstart_time = 1e15\n", &["start_time 1000000000000000 s is too large", "repeat"]),
+        // The safe state logs its hold and ramp sample by sample: bounded, not an allocation abort.
+        ("hold", "duration = 0.01\n[hil.safety]\nhold_s = 1e12\n", &["safety.hold_s must be in [0, 600] s"]),
+        (
+            "ramp",
+            "duration = 0.01\n[hil.safety]\nramp_v_per_s = 1e-9\n",
+            &["safety.ramp_v_per_s = 0.000000001 V/s would take", "more than 600 s"],
+        ),
         ("typo", "duration = 0.01\n[reference]\nkind = \"sine\"\nfrequncy_hz = 1.0\n", &["frequncy_hz"]),
         ("empty", "", &["`duration` is missing"]),
     ];
@@ -402,9 +497,9 @@ fn identify_warns_about_units_and_columns_and_bounds_its_input() {
     let (t, u, x) = (table.column("time").unwrap(), table.column("u").unwrap(), table.column("x").unwrap());
     let write = |name: &str, f: &dyn Fn(usize) -> (f64, f64)| {
         let mut s = String::from("time,u,x\n");
-        for k in 0..t.len() {
+        for (k, tk) in t.iter().enumerate() {
             let (a, b) = f(k);
-            s += &format!("{},{a},{b}\n", t[k]);
+            s += &format!("{tk},{a},{b}\n");
         }
         w.write(name, &s);
     };
