@@ -48,8 +48,9 @@ pub struct FitOptions {
 }
 
 /// Most samples a fit takes: the Jacobian (n x parameters), the equation-error matrix and its SVD
-/// hold about [`fit_bytes_per_sample`] bytes per sample, so this is about 1.3 GB at p = 3, q = 2
-/// (an hour at 10 kHz is 36 M samples: decimate such a record first).
+/// hold at most [`fit_bytes_per_sample`] bytes per sample (368 at p = 3, q = 2), so this is under
+/// 0.8 GB (measured: 263 MB peak for 1.5 M samples). An hour at 10 kHz is 36 M samples: decimate
+/// such a record first.
 pub const MAX_FIT_SAMPLES: usize = 2_000_000;
 
 /// Bytes of memory a fit needs per sample (the matrices that grow with the record): the Jacobian
