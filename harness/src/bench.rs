@@ -270,6 +270,16 @@ pub fn bench_with(
     let (mut f, mut d, mut r, mut i) = (None::<LoopTiming>, None, None, None);
     let (mut w, mut wr) = (None::<LoopTiming>, None::<LoopTiming>);
     for _ in 0..reps.max(1) {
+        if let Some(sig) = crate::hil::safety::SignalGuard::pending() {
+            return Err(crate::cli::Stopped {
+                code: 128 + sig,
+                message: format!(
+                    "bench: interrupted ({}) between repetitions: nothing measured is reported",
+                    crate::endpoint::signal_name(sig)
+                ),
+            }
+            .into());
+        }
         keep_best(&mut f, best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts, None), 1, steps)?);
         keep_best(&mut d, best(|| direct_loop(steps, ts), 1, steps)?);
         keep_best(&mut r, best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts, Some(&csv)), 1, steps)?);

@@ -124,6 +124,7 @@ fn packaged() -> &'static (PathBuf, PathBuf) {
             debug: cfg!(debug_assertions),
             no_build,
             controller_params: None,
+            allow_unstable: false,
         };
         harness::cli::package::package(&args(&plain, None, false)).expect("harness package builds the FMUs");
         let params = root.join("PARAMS.toml");

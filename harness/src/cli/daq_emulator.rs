@@ -72,7 +72,7 @@ fn default_fmu(name: &str) -> Option<PathBuf> {
 fn hil_config(args: &Args) -> anyhow::Result<HilConfig> {
     let mut cfg = match &args.scenario {
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text = crate::util::read_text(p, "scenario", crate::util::MAX_TEXT_BYTES)?;
             HilConfig::from_toml_str(&text).with_context(|| format!("in {}", p.display()))?
         }
         None => HilConfig::default(),
@@ -118,9 +118,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let parent = args.parent_pid;
+    let _signals = if parent.is_some() {
+        // Started by a run: Ctrl-C is for it (it stops at a step boundary, then ends this emulator).
+        crate::hil::safety::ignore_sigint();
+        None
+    } else {
+        // By hand: Ctrl-C ends serving, and the mailbox this emulator created is removed.
+        Some(crate::hil::safety::SignalGuard::install())
+    };
+    let interrupted = crate::hil::safety::SignalGuard::pending;
     // SAFETY: getppid has no preconditions.
-    let alive = move || parent.is_none_or(|p| unsafe { libc::getppid() } as u32 == p);
-    let summary = serve(&shm, ecfg, plant.as_mut(), &alive)?;
+    let alive = move || parent.is_none_or(|p| unsafe { libc::getppid() } as u32 == p) && interrupted().is_none();
+    let served = serve(&shm, ecfg, plant.as_mut(), &alive);
+    if let (Some(sig), true) = (interrupted(), by_hand) {
+        drop(shm);
+        return Err(crate::cli::Stopped {
+            code: 128 + sig,
+            message: format!(
+                "daq-emulator: interrupted ({}): stopped serving {}{}",
+                crate::endpoint::signal_name(sig),
+                path.display(),
+                if path.exists() { "" } else { " (mailbox removed)" }
+            ),
+        }
+        .into());
+    }
+    let summary = served?;
     if by_hand {
         eprintln!(
             "daq-emulator: {} samples answered, {} plant steps, {} dropped{}",
@@ -208,13 +231,34 @@ fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
         cfg.profile.resolve().map_err(anyhow::Error::msg)?.name
     );
     print!("{}", crate::experiment::hil_summary(&report));
+    let mut at = None;
     if let Some(d) = dir {
         let json = serde_json::to_string_pretty(&crate::experiment::report_json(&report))?;
         crate::util::write_atomic(&d.file("soak_report.json"), json.as_bytes())?;
-        d.commit(serde_json::json!({"command": "daq-emulator --soak", "stopped": report.end.describe()}))?;
+        let extra = serde_json::json!({"command": "daq-emulator --soak", "stopped": report.end.describe()});
+        // A soak that ended early does not replace an earlier one: it goes beside it.
+        at = Some(if report.end.is_completed() {
+            let dest = d.dest().to_path_buf();
+            d.commit(extra)?;
+            dest
+        } else {
+            d.commit_partial(extra)?
+        });
     }
     if !report.end.is_completed() {
-        bail!("the soak ended early: {}", report.end.describe());
+        return Err(crate::cli::Stopped {
+            code: report.end.exit_code(),
+            message: format!(
+                "the soak ended early: {}; {}",
+                report.end.describe(),
+                match &at {
+                    Some(a) =>
+                        format!("kept {} in {}/soak_trace.csv (and soak_report.json)", report.kept_rows(), a.display()),
+                    None => "nothing was recorded (no --out)".into(),
+                }
+            ),
+        }
+        .into());
     }
     Ok(())
 }

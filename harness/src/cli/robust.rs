@@ -50,9 +50,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let spreads = robust::parse_spreads(&args.spread.join(","))?;
     let shard = args.shard.as_deref().map(robust::parse_shard).transpose()?;
-    if args.jobs == Some(0) {
-        bail!("--jobs must be at least 1");
-    }
+    let jobs = crate::paper::cap_jobs(args.jobs)?;
     for c in &args.controller {
         crate::experiment::tune::check_controller(c)?;
     }
@@ -125,8 +123,8 @@ pub fn run(args: Args) -> Result<()> {
     let dir = crate::util::ResultDir::create(&args.out)?;
     let _signals = crate::hil::safety::SignalGuard::install();
     let mut b = rayon::ThreadPoolBuilder::new();
-    if let Some(j) = args.jobs {
-        b = b.num_threads(j.clamp(1, crate::paper::max_jobs()));
+    if let Some(j) = jobs {
+        b = b.num_threads(j);
     }
     let pool = b.build().context("starting the worker threads")?;
     let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
@@ -145,10 +143,12 @@ pub fn run(args: Args) -> Result<()> {
     let spec = RobustSpec { partial: skipped, ..spec };
     let sum = robust::write_study(dir.path(), &spec, &rows)?;
     let sig = crate::hil::safety::SignalGuard::pending();
-    dir.commit(serde_json::json!({
+    let extra = serde_json::json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "stopped": if skipped { format!("interrupted: {} of {} runs", rows.len(), samples.len() * variants.len()) } else { "completed".into() },
-    }))?;
+    });
+    // An interrupted study does not replace an earlier one: it goes beside it.
+    let at = if skipped { dir.commit_partial(extra)? } else { dir.commit(extra).map(|_| args.out.clone())? };
     println!(
         "{} runs ({} samples{} x {} controllers) in {:.2} s",
         rows.len(),
@@ -163,16 +163,21 @@ pub fn run(args: Args) -> Result<()> {
             s.controller, s.median_rms_um, s.p90_rms_um, s.p99_rms_um, s.worst_rms_um, s.diverged_pct
         );
     }
-    println!("wrote {}/samples.csv, summary.csv, rms_cdf.svg, robust.json", args.out.display());
+    println!("wrote {}/samples.csv, summary.csv, rms_cdf.svg, robust.json", at.display());
     if skipped {
         let sig = sig.unwrap_or(libc::SIGINT);
         return Err(crate::cli::Stopped {
             code: 128 + sig,
             message: format!(
-                "robust: interrupted ({}): kept {} runs in {} (robust.json says partial; merge refuses it)",
+                "robust: interrupted ({}): kept {} runs in {} (robust.json says partial; merge refuses it){}",
                 crate::endpoint::signal_name(sig),
                 rows.len(),
-                args.out.display()
+                at.display(),
+                if at != args.out {
+                    format!("; {} holds an earlier result, left as it was", args.out.display())
+                } else {
+                    String::new()
+                }
             ),
         }
         .into());

@@ -111,7 +111,7 @@ impl Args {
         o.spread_text = self.spread.clone();
         o.percentile = self.percentile;
         o.seed = self.seed;
-        o.jobs = self.jobs;
+        o.jobs = crate::paper::cap_jobs(self.jobs)?;
         if let Some(d) = &self.fmu_dir {
             o.fmu_dir = d.clone();
             o.fmu_dir_given = true;
@@ -175,10 +175,15 @@ pub fn run(args: Args) -> Result<()> {
         return Err(crate::cli::Stopped {
             code: 128 + sig,
             message: format!(
-                "tune: interrupted ({}): {} holds the best of {} evaluations, marked as interrupted in [tune] stopped",
+                "tune: interrupted ({}): {} holds the best of {} evaluations, marked as interrupted in [tune] stopped{}",
                 crate::endpoint::signal_name(sig),
-                o.out.display(),
-                r.records.len()
+                written[0].display(),
+                r.records.len(),
+                if written[0] != o.out {
+                    format!("; {} holds an earlier result, left as it was", o.out.display())
+                } else {
+                    String::new()
+                }
             ),
         }
         .into());

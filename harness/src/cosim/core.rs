@@ -21,7 +21,7 @@ pub enum CoreError {
     Setup { component: String, source: Box<FmuError> },
     #[error("component '{component}': {call} failed during initialisation: {message}")]
     Init { component: String, call: &'static str, message: String },
-    #[error("{0}")]
+    #[error(transparent)]
     Record(#[from] RecordError),
 }
 
@@ -55,6 +55,28 @@ pub struct Report {
 }
 
 impl Report {
+    /// What a run that stopped early kept, for the one line a command prints: the complete rows
+    /// and the file they are in.
+    pub fn kept(&self) -> String {
+        match &self.record.file {
+            Some(f) if self.record.rows == 0 => {
+                format!("no complete row was recorded ({} holds the header only)", f.display())
+            }
+            Some(f) => format!("kept {} in {}", self.kept_rows(), f.display()),
+            None if self.record.rows == 0 => "no complete row was recorded".into(),
+            None => format!("kept {}", self.kept_rows()),
+        }
+    }
+
+    /// `N complete rows up to t = T s` (`no complete row`).
+    pub fn kept_rows(&self) -> String {
+        match self.record.rows {
+            0 => "no complete row".into(),
+            1 => format!("1 complete row (t = {} s)", super::fmt_time(self.t_last)),
+            n => format!("{n} complete rows up to t = {} s", super::fmt_time(self.t_last)),
+        }
+    }
+
     /// The last value of a Real output the loop read.
     pub fn final_value(&self, component: &str, variable: &str) -> Option<f64> {
         self.final_outputs.iter().find(|((c, v), _)| c == component && v == variable).map(|(_, x)| *x)
@@ -1305,7 +1327,12 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
                 drop(r);
                 return Err(CoreError::Record(e));
             }
-            r.finish()?
+            // A run that stopped early (interrupted, a fault) does not replace an earlier result.
+            if matches!(end, End::Interrupted { .. } | End::Fault { .. }) {
+                r.finish_partial()?
+            } else {
+                r.finish()?
+            }
         }
         None => RecordOutput::default(),
     };

@@ -992,11 +992,13 @@ pub fn write_outputs(r: &TuneResult, o: &TuneOptions) -> Result<Vec<PathBuf>> {
     );
     let history = r.history_csv();
     let svg = r.convergence_svg()?;
-    let (h, f) = beside(&o.out);
-    crate::util::write_atomic(&o.out, text.as_bytes())?;
+    // An interrupted tuning does not replace an earlier result: it goes beside it.
+    let out = if r.interrupted.is_some() { crate::util::partial_path(&o.out) } else { o.out.clone() };
+    let (h, f) = beside(&out);
+    crate::util::write_atomic(&out, text.as_bytes())?;
     crate::util::write_atomic(&h, history.as_bytes())?;
     crate::util::write_atomic(&f, svg.as_bytes())?;
-    Ok(vec![o.out.clone(), h, f])
+    Ok(vec![out, h, f])
 }
 
 /// Read TUNED.toml (or any file with a `[controller]` table and optionally `[tune]`): the

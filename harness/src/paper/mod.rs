@@ -535,6 +535,9 @@ pub struct SuiteResults {
     pub threads: usize,
     /// The tuned gains the suite used (empty without them).
     pub tuned: Vec<TunedEntry>,
+    /// Where `run_paper` put the results: the output directory, or beside it
+    /// ([`crate::util::partial_path`]) for an interrupted suite when an earlier result is there.
+    pub written_to: Option<PathBuf>,
 }
 
 impl SuiteResults {
@@ -583,6 +586,20 @@ pub fn ensure_fmus(dir: &Path) -> Result<()> {
 /// Most worker threads `--jobs` may ask for: 4 per core (more only adds overhead).
 pub fn max_jobs() -> usize {
     4 * std::thread::available_parallelism().map_or(2, |n| n.get())
+}
+
+/// `--jobs` as every parallel command takes it: 0 is an error, more than [`max_jobs`] is capped
+/// with a one-line warning.
+pub fn cap_jobs(jobs: Option<usize>) -> Result<Option<usize>> {
+    match jobs {
+        Some(0) => anyhow::bail!("--jobs must be at least 1"),
+        Some(j) if j > max_jobs() => {
+            let cap = max_jobs();
+            eprintln!("warning: --jobs {j} is more than 4 per core: using {cap}");
+            Ok(Some(cap))
+        }
+        j => Ok(j),
+    }
 }
 
 /// Run the suite; with `traces`, each run's trace streams to `traces/<id>.csv` under it.
@@ -663,7 +680,7 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
         }
     }
     let endpoint = runs.first().map(|r| r.output.summary.endpoint.clone()).unwrap_or_default();
-    Ok(SuiteResults { runs, skipped, options: o.clone(), endpoint, wall_s, threads, tuned })
+    Ok(SuiteResults { runs, skipped, options: o.clone(), endpoint, wall_s, threads, tuned, written_to: None })
 }
 
 impl SuiteResults {
@@ -954,21 +971,26 @@ pub fn run_paper(o: &PaperOptions) -> Result<SuiteResults> {
     }
     ensure_fmus(&o.fmu_dir)?;
     let dir = crate::util::ResultDir::create(&o.out)?;
-    let r = run_suite(o, Some(dir.path()))?;
+    let mut r = run_suite(o, Some(dir.path()))?;
     write_outputs(&r, dir.path())?;
-    let stopped = if r.partial() {
-        format!(
+    let extra = |stopped: String| {
+        serde_json::json!({
+            "command": std::env::args().collect::<Vec<_>>().join(" "),
+            "stopped": stopped,
+        })
+    };
+    r.written_to = Some(if r.partial() {
+        let stopped = format!(
             "interrupted: {} of {} runs complete, {} skipped",
             r.runs.iter().filter(|x| !x.output.summary.partial).count(),
             r.runs.len() + r.skipped.len(),
             r.skipped.len()
-        )
+        );
+        // An interrupted suite does not replace an earlier result: it goes beside it.
+        dir.commit_partial(extra(stopped))?
     } else {
-        "completed".into()
-    };
-    dir.commit(serde_json::json!({
-        "command": std::env::args().collect::<Vec<_>>().join(" "),
-        "stopped": stopped,
-    }))?;
+        dir.commit(extra("completed".into()))?;
+        o.out.clone()
+    });
     Ok(r)
 }
