@@ -482,8 +482,10 @@ fn complete_csv(path: &Path) -> usize {
     let bytes = std::fs::read(path).unwrap();
     assert_eq!(bytes.last(), Some(&b'\n'), "{} ends mid-line", path.display());
     // The csv reader refuses a row with another number of fields than the header.
-    csv::Reader::from_reader(&bytes[..])
-        .records()
-        .map(|r| r.unwrap_or_else(|e| panic!("{}: {e}", path.display())))
-        .count()
+    let mut n = 0;
+    for r in csv::Reader::from_reader(&bytes[..]).records() {
+        r.unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        n += 1;
+    }
+    n
 }
