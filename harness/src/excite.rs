@@ -254,13 +254,14 @@ pub fn excitation(cfg: &ExciteConfig) -> Result<Vec<f64>> {
     Ok((0..n).map(|k| shape.value(k)).collect())
 }
 
-/// The excitation as a component: output `u` at t_k is its sample k.
-struct Source {
-    shape: Shape,
+/// The excitation as a component: output `u` at t_k is `sample(k)` (a shape, or a fixed
+/// sequence held after its end).
+struct Source<F: Fn(u64) -> f64> {
+    sample: F,
     k: u64,
 }
 
-impl NativeModel for Source {
+impl<F: Fn(u64) -> f64 + Send> NativeModel for Source<F> {
     fn describe(&self) -> String {
         "identification excitation".into()
     }
@@ -277,34 +278,7 @@ impl NativeModel for Source {
         Ok(())
     }
     fn outputs(&self, out: &mut [f64]) {
-        out[0] = self.shape.value(self.k);
-    }
-}
-
-/// A fixed input sequence as a component: output `u` at t_k is `u[k]` (held after the end).
-struct Sequence {
-    u: Vec<f64>,
-    k: usize,
-}
-
-impl NativeModel for Sequence {
-    fn describe(&self) -> String {
-        "identification excitation".into()
-    }
-    fn ports(&self) -> Vec<NativePort> {
-        vec![NativePort::output("u")]
-    }
-    fn initialize(&mut self, _t0: f64) -> std::result::Result<(), String> {
-        self.k = 0;
-        Ok(())
-    }
-    fn set_inputs(&mut self, _values: &[f64]) {}
-    fn do_step(&mut self, _t: f64, _h: f64) -> std::result::Result<(), String> {
-        self.k += 1;
-        Ok(())
-    }
-    fn outputs(&self, out: &mut [f64]) {
-        out[0] = self.u[self.k.min(self.u.len() - 1)];
+        out[0] = (self.sample)(self.k);
     }
 }
 
@@ -359,7 +333,7 @@ pub fn stream(
 ) -> Result<Report> {
     let shape = Shape::new(cfg)?;
     cfg.check_limits(&safety)?;
-    let source = Box::new(Source { shape, k: 0 });
+    let source = Box::new(Source { sample: move |k| shape.value(k), k: 0 });
     play(plant, source, cfg.n_samples(), 0.0, cfg.ts, safety, rt, RecordSpec::to_csv(Columns::None, out))
 }
 
@@ -390,7 +364,8 @@ pub fn record(
         );
     }
     let n = u.len();
-    let source = Box::new(Sequence { u: u.to_vec(), k: 0 });
+    let u = u.to_vec();
+    let source = Box::new(Source { sample: move |k| u[(k as usize).min(u.len() - 1)], k: 0 });
     let report = play(plant, source, n as u64, t0, ts, safety, rt, RecordSpec::in_memory(Columns::None))?;
     if !report.end.is_completed() {
         bail!("{}: recording stopped at step {} of {n}: {}", report.endpoint, report.steps, report.end.describe());

@@ -4,82 +4,12 @@
 //! and the private temporary directory are compared before and after). Plus the memory bound of a
 //! long run, measured as the child's peak resident set size (VmHWM of /proc/self/status).
 mod hil_support;
+mod work_support;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
-/// A working directory with its own TMPDIR (FMU unpack directories go there).
-struct Work {
-    _tmp: tempfile::TempDir,
-    dir: PathBuf,
-    tmpdir: PathBuf,
-}
-
-impl Work {
-    fn new() -> Work {
-        let tmp = tempfile::tempdir().unwrap();
-        let dir = tmp.path().join("work");
-        let tmpdir = tmp.path().join("tmp");
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::create_dir_all(&tmpdir).unwrap();
-        Work { _tmp: tmp, dir, tmpdir }
-    }
-
-    fn path(&self, rel: &str) -> PathBuf {
-        self.dir.join(rel)
-    }
-
-    fn write(&self, rel: &str, text: &str) -> PathBuf {
-        let p = self.path(rel);
-        std::fs::write(&p, text).unwrap();
-        p
-    }
-
-    fn harness(&self, args: &[&str]) -> Output {
-        Command::new(env!("CARGO_BIN_EXE_harness"))
-            .current_dir(&self.dir)
-            .env("TMPDIR", &self.tmpdir)
-            .env_remove("HARNESS_COMEDI_LIB")
-            .args(args)
-            .output()
-            .unwrap()
-    }
-
-    /// Every file under the working directory (relative, sorted), and the temp dir's entries.
-    fn snapshot(&self) -> (Vec<String>, Vec<String>) {
-        (list(&self.dir), list(&self.tmpdir))
-    }
-
-    /// Run a command that must fail: exit 1, every needle in stderr, nothing written anywhere.
-    fn refused(&self, args: &[&str], needles: &[&str]) -> String {
-        let before = self.snapshot();
-        let o = self.harness(args);
-        let err = String::from_utf8_lossy(&o.stderr).into_owned();
-        assert_eq!(o.status.code(), Some(1), "{args:?} must fail with status 1\n{err}");
-        for n in needles {
-            assert!(err.contains(n), "{args:?}: `{n}` missing from:\n{err}");
-        }
-        assert!(err.starts_with("error: "), "{args:?}: one error line:\n{err}");
-        assert_eq!(self.snapshot(), before, "{args:?} wrote or left files");
-        err
-    }
-}
-
-fn list(dir: &Path) -> Vec<String> {
-    let mut out = Vec::new();
-    fn walk(base: &Path, d: &Path, out: &mut Vec<String>) {
-        for e in std::fs::read_dir(d).unwrap().flatten() {
-            let p = e.path();
-            out.push(p.strip_prefix(base).unwrap().display().to_string());
-            if p.is_dir() {
-                walk(base, &p, out);
-            }
-        }
-    }
-    walk(dir, dir, &mut out);
-    out.sort();
-    out
-}
+use work_support::Work;
 
 fn fmu(name: &str) -> String {
     hil_support::packaged_fmus().join(format!("{name}.fmu")).display().to_string()

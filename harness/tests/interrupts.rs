@@ -1,57 +1,21 @@
 //! SIGINT and SIGTERM sent to a running `harness` (simulate, run, paper, excite, identify, tune,
-//! robust, daq-emulator --soak, bench): it stops
-//! at the next step boundary, writes complete files of what was done marked as partial (beside an
-//! earlier result, which survives), removes its unpack directories, prints one line saying what was
-//! kept and exits 130 / 143. No file under a final name is ever truncated.
+//! robust, daq-emulator --soak, bench): it stops at the next step boundary, writes complete files
+//! of what was done marked as partial (beside an earlier result, which survives), removes its
+//! unpack directories, prints one line saying what was kept and exits 130 / 143. No file under a
+//! final name is ever truncated.
 //!
 //! The signal is sent once the child is provably mid-run (its streamed trace has data on disk, a
 //! suite run has finished, the fit has used a second of CPU), never after a fixed sleep; timeouts
 //! only keep a broken child from hanging the test.
 mod hil_support;
+mod work_support;
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use harness::record::{read_table, Table};
-
-struct Work {
-    _tmp: tempfile::TempDir,
-    dir: PathBuf,
-    tmpdir: PathBuf,
-}
-
-impl Work {
-    fn new() -> Work {
-        let tmp = tempfile::tempdir().unwrap();
-        let dir = tmp.path().join("work");
-        let tmpdir = tmp.path().join("tmp");
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::create_dir_all(&tmpdir).unwrap();
-        Work { _tmp: tmp, dir, tmpdir }
-    }
-    fn path(&self, rel: &str) -> PathBuf {
-        self.dir.join(rel)
-    }
-    fn cmd(&self, args: &[&str]) -> Command {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_harness"));
-        c.current_dir(&self.dir).env("TMPDIR", &self.tmpdir).args(args);
-        c
-    }
-    fn run(&self, args: &[&str]) -> Output {
-        let o = self.cmd(args).output().unwrap();
-        assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
-        o
-    }
-    fn spawn(&self, args: &[&str]) -> Child {
-        self.cmd(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
-    }
-    /// Nothing left in the private temp dir: the FMUs' unpack directories were removed.
-    fn assert_temp_clean(&self) {
-        let left: Vec<_> = std::fs::read_dir(&self.tmpdir).unwrap().flatten().map(|e| e.file_name()).collect();
-        assert!(left.is_empty(), "left in TMPDIR: {left:?}");
-    }
-}
+use work_support::Work;
 
 /// Poll `cond` until it holds; a child that never gets there fails the test after a minute.
 fn wait_for(what: &str, child: &mut Child, mut cond: impl FnMut() -> bool) {
