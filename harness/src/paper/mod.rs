@@ -259,7 +259,8 @@ pub fn tuned_entries(o: &PaperOptions, retune_dir: Option<&Path>) -> Result<Vec<
         };
         if !path.is_file() {
             bail!(
-                "no tuned parameters for {c}: {} is missing (run `harness paper --retune`, or `harness tune --controller {c}                  --out {}`, or give --controller-params)",
+                "no tuned parameters for {c}: {} is missing (run `harness paper --retune`, or `harness tune --controller {c} \
+                 --out {}`, or give --controller-params)",
                 path.display(),
                 path.display()
             );
@@ -271,7 +272,10 @@ pub fn tuned_entries(o: &PaperOptions, retune_dir: Option<&Path>) -> Result<Vec<
         }
         let file = tune::read_tuned(&path).ok();
         let abs = path.canonicalize().with_context(|| format!("cannot resolve {}", path.display()))?;
-        out.push(TunedEntry { controller: c, path: abs, shown: path.display().to_string(), table, file });
+        // The committed files by their path in the repository, others as given.
+        let root = crate::util::workspace_root();
+        let shown = abs.strip_prefix(&root).unwrap_or(&path).display().to_string();
+        out.push(TunedEntry { controller: c, path: abs, shown, table, file });
     }
     Ok(out)
 }
