@@ -6,7 +6,6 @@ mod common;
 mod hil_support;
 
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use harness::cosim::native::{ModelController, ModelPlant, Reference};
 use harness::cosim::{Component, Connection, End, Experiment, RunSpec, Scheme, System};
@@ -16,17 +15,7 @@ use harness::ssp::{describe, write_ssp, SspPackage, WriteComponent};
 
 /// Package the FMUs once per test binary.
 fn fmu_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("harness-real-fmus");
-        let args = harness::cli::package::Args {
-            out_dir: Some(out.clone()),
-            debug: cfg!(debug_assertions),
-            ..Default::default()
-        };
-        harness::cli::package::package(&args).expect("harness package builds the FMUs");
-        out
-    })
+    hil_support::fresh_fmus("harness-real-fmus")
 }
 
 fn load(name: &str, tmp: &Path) -> Fmu {

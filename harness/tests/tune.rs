@@ -3,8 +3,9 @@
 //! many; bounds hold; each committed `scenarios/tuned/*.toml` is what its recorded command gives;
 //! a spread on a parameter the loop ignores spreads nothing; shards merge into the unsharded
 //! result byte for byte; bad input is refused, named, and leaves no file.
+mod hil_support;
+
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use clap::Parser;
 use harness::experiment::robust;
@@ -14,17 +15,7 @@ use harness::hil::PlantArgs;
 
 /// The FMUs, packaged once per test binary (release libraries in an optimised test build).
 fn fmu_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("harness-tune-fmus");
-        let args = harness::cli::package::Args {
-            out_dir: Some(out.clone()),
-            debug: cfg!(debug_assertions),
-            ..Default::default()
-        };
-        harness::cli::package::package(&args).expect("harness package builds the FMUs");
-        out
-    })
+    hil_support::fresh_fmus("harness-tune-fmus")
 }
 
 fn options(controller: &str, out: &Path, budget: usize) -> TuneOptions {

@@ -664,16 +664,7 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
                 if fmu.isolation().is_some() {
                     let setup = |e: FmuError| CoreError::Setup { component: names[i].clone(), source: Box::new(e) };
                     let mut h = crate::fmu::host::HostedInstance::spawn(&fmu, &names[i]).map_err(setup)?;
-                    let io = std::mem::take(&mut fmu_io[i]);
-                    h.configure(crate::fmu::host::HostIo {
-                        in_real: io.in_real,
-                        in_int: io.in_int,
-                        in_bool: io.in_bool,
-                        out_real: io.out_real,
-                        out_int: io.out_int,
-                        out_bool: io.out_bool,
-                    })
-                    .map_err(|e| CoreError::Init {
+                    h.configure(std::mem::take(&mut fmu_io[i])).map_err(|e| CoreError::Init {
                         component: names[i].clone(),
                         call: "configure",
                         message: e.message,

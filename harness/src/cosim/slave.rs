@@ -129,16 +129,9 @@ pub(crate) fn fail_step(inst: &mut Instance, e: FmuError) -> Box<CallFailure> {
     c
 }
 
-/// The planned value references of an FMU component.
-#[derive(Debug, Default, Clone)]
-pub(crate) struct FmuIo {
-    pub in_real: Vec<u32>,
-    pub in_int: Vec<u32>,
-    pub in_bool: Vec<u32>,
-    pub out_real: Vec<u32>,
-    pub out_int: Vec<u32>,
-    pub out_bool: Vec<u32>,
-}
+/// The planned value references of an FMU component: the same plan whether it runs in this
+/// process or in a `harness fmu-host` child.
+pub(crate) use crate::fmu::host::HostIo as FmuIo;
 
 pub(crate) struct FmuSlave {
     pub inst: Instance,

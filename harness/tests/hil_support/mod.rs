@@ -207,6 +207,23 @@ pub fn packaged_fmus() -> PathBuf {
     dir
 }
 
+/// FMUs packaged from this build into a private directory of the test binary (`subdir` under
+/// CARGO_TARGET_TMPDIR), once per binary: for tests whose results must come from the current
+/// code, which `packaged_fmus` (packaged only when missing) does not promise.
+pub fn fresh_fmus(subdir: &str) -> &'static Path {
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join(subdir);
+        let args = harness::cli::package::Args {
+            out_dir: Some(out.clone()),
+            debug: cfg!(debug_assertions),
+            ..Default::default()
+        };
+        harness::cli::package::package(&args).expect("harness package builds the FMUs");
+        out
+    })
+}
+
 /// The tracking error FOSMC (default gains, fractional-PI surface) settles to on the ideal nominal
 /// stage following the paper's sine 18 sin(2 pi f t - pi/2) + 18 µm at sample time `ts`:
 /// (max |e|, RMS e) over whole periods, in µm. Derivation (tests/fmpy_closed_loop.rs):
