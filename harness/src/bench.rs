@@ -20,7 +20,7 @@ use serde::Serialize;
 
 use crate::cosim::{Component, Connection, Experiment, NativeModel, NativePort, RunSpec, System};
 use crate::fmu::Fmu;
-use crate::record::{Columns, RecordSpec};
+use crate::record::{Columns, RecordSpec, Recorder, Recording};
 
 /// One loop's measurement.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -156,8 +156,39 @@ pub fn fmu_loop(plant: &Fmu, ctrl: &Fmu, steps: u64, ts: f64, record: Option<&Pa
     Ok((report.loop_s, report.final_value("plant", "x").unwrap_or(f64::NAN)))
 }
 
+/// The rows of a bench run (the paper's columns), kept in memory.
+fn recorded_rows(plant: &Fmu, ctrl: &Fmu, steps: u64, ts: f64) -> Result<Recording> {
+    let exp = Experiment::new(0.0, steps as f64 * ts, ts);
+    let report =
+        crate::cosim::run(system(plant, ctrl, ts)?, &RunSpec::new(exp, RecordSpec::in_memory(paper_columns())))?;
+    anyhow::ensure!(report.end.is_completed(), "bench loop: {}", report.end.describe());
+    report.record.recording.context("bench loop: no rows kept")
+}
+
+/// The recorder's CSV path alone: `rows` pushed as fast as it takes them into a new file `csv`,
+/// timed until the file is complete and in place; (seconds, NaN). The file is removed afterwards
+/// (untimed), so no run pays for freeing an earlier one.
+fn writer_only(rows: &Recording, csv: &Path) -> Result<(f64, f64)> {
+    let _ = std::fs::remove_file(csv);
+    let t0 = Instant::now();
+    let spec = RecordSpec::to_csv(Columns::Outputs, csv);
+    let mut r = Recorder::start(rows.columns().to_vec(), &spec, rows.len() as u64)?;
+    for k in 0..rows.len() {
+        r.push(rows.row(k))?;
+    }
+    r.finish()?;
+    let dt = t0.elapsed().as_secs_f64();
+    std::fs::remove_file(csv).with_context(|| format!("removing {}", csv.display()))?;
+    Ok((dt, f64::NAN))
+}
+
 /// [`fmu_loop`] timed as a whole (setup, the writer's last chunks, teardown included).
+/// A recording goes to a new file: the earlier one is removed first, untimed (freeing its
+/// blocks is the file system's cost of replacing a file, several ms here, not the recorder's).
 fn whole_run(plant: &Fmu, ctrl: &Fmu, steps: u64, ts: f64, record: Option<&Path>) -> Result<(f64, f64)> {
+    if let Some(p) = record {
+        let _ = std::fs::remove_file(p);
+    }
     let t0 = Instant::now();
     let (_, x) = fmu_loop(plant, ctrl, steps, ts, record)?;
     Ok((t0.elapsed().as_secs_f64(), x))
@@ -206,6 +237,10 @@ pub struct BenchReport {
     /// The same for the whole run: from the start until the file is complete and renamed into
     /// place (the writer's last chunks included).
     pub record_whole_run_overhead: f64,
+    /// The trace writer alone: the rows of a recorded bench run pushed into the recorder as fast
+    /// as it takes them, until the file is in place. A recorded run longer than the chunk pool
+    /// (16 k rows) cannot go faster than this.
+    pub record_writer_rows_per_s: f64,
     /// The same core loop with both FMUs isolated (`--isolate`: one child process each, one
     /// shared-memory round trip per FMU per step).
     pub isolated_steps_per_s: f64,
@@ -268,7 +303,8 @@ pub fn bench_with(
     let iso_steps = steps.min(100_000);
     fmu_loop(&iso_plant, &iso_ctrl, iso_steps.min(10_000), ts, None)?;
     let (mut f, mut d, mut r, mut i) = (None::<LoopTiming>, None, None, None);
-    let (mut w, mut wr) = (None::<LoopTiming>, None::<LoopTiming>);
+    let (mut w, mut wr, mut wr_only) = (None::<LoopTiming>, None::<LoopTiming>, None::<LoopTiming>);
+    let rows = recorded_rows(&fmus.plant, &fmus.controller, steps, ts)?;
     for _ in 0..reps.max(1) {
         if let Some(sig) = crate::hil::safety::SignalGuard::pending() {
             return Err(crate::cli::Stopped {
@@ -286,6 +322,7 @@ pub fn bench_with(
         keep_best(&mut w, best(|| whole_run(&fmus.plant, &fmus.controller, steps, ts, None), 1, steps)?);
         keep_best(&mut wr, best(|| whole_run(&fmus.plant, &fmus.controller, steps, ts, Some(&csv)), 1, steps)?);
         keep_best(&mut i, best(|| fmu_loop(&iso_plant, &iso_ctrl, iso_steps, ts, None), 1, iso_steps)?);
+        keep_best(&mut wr_only, best(|| writer_only(&rows, &tmp.path().join("writer.csv")), 1, rows.len() as u64)?);
     }
     let (f, d, r) = (f.context("no FMU timing")?, d.context("no direct timing")?, r.context("no record timing")?);
     let i = i.context("no isolated timing")?;
@@ -312,6 +349,7 @@ pub fn bench_with(
         record_steps_per_s: r.steps_per_s,
         record_overhead: r.best_s / f.best_s,
         record_whole_run_overhead: wr.context("no whole-run timing")?.best_s / w.context("no whole-run timing")?.best_s,
+        record_writer_rows_per_s: wr_only.context("no writer timing")?.steps_per_s,
         isolated_steps_per_s: i.steps_per_s,
         tune_evals_per_s,
         tune_speedup,

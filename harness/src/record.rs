@@ -387,19 +387,29 @@ fn push_real(buf: &mut Vec<u8>, r: &mut zmij::Buffer, v: f64) {
 /// Rows per chunk handed to the writer thread, and chunks in the pool (allocated before the run).
 const CHUNK_ROWS: usize = 2048;
 const POOL: usize = 8;
-/// The writer thread's output buffers: its BufWriter and its formatting buffer (64 KiB each).
-const WRITER_BUFFERS: usize = 2 << 16;
+/// The writer thread formats into one buffer and writes it out in blocks of this size.
+const WRITE_BLOCK: usize = 1 << 18;
+/// The longest text of one value and its separator: 24 characters of zmij (`-1.2345678901234567e-308`)
+/// or an i64, and a comma.
+const ROW_TEXT_MAX: usize = 26;
 
 /// Memory a streamed recording of `columns` value columns holds, whatever the run's length: the
 /// chunk pool (plus the chunk being filled) and the writer's buffers.
 pub fn stream_memory_bytes(columns: usize) -> u64 {
-    ((POOL + 1) * CHUNK_ROWS * (columns + 1) * 8 + WRITER_BUFFERS) as u64
+    // The writer's buffer: a block and the row that crosses it.
+    ((POOL + 1) * CHUNK_ROWS * (columns + 1) * 8 + WRITE_BLOCK + ROW_TEXT_MAX * (columns + 1)) as u64
 }
+
+/// A chunk of rows: always `cap` values long (filled in place, so a row costs no length
+/// bookkeeping), of which the first `.1` hold rows.
+type Chunk = (Vec<f64>, usize);
 
 struct CsvStream {
     chunk: Vec<f64>,
+    /// Values in `chunk` so far.
+    at: usize,
     cap: usize,
-    tx: Option<SyncSender<Vec<f64>>>,
+    tx: Option<SyncSender<Chunk>>,
     free: Receiver<Vec<f64>>,
     join: Option<JoinHandle<io::Result<()>>>,
     tmp: PathBuf,
@@ -422,6 +432,8 @@ pub struct Recorder {
     mem: Option<Recording>,
     csv: Option<CsvStream>,
     rows: u64,
+    /// The row slot when the rows go nowhere.
+    spare: Vec<f64>,
 }
 
 impl Recorder {
@@ -450,7 +462,7 @@ impl Recorder {
             Some(dest) => Some(CsvStream::start(dest, &columns, planned_rows)?),
             None => None,
         };
-        Ok(Recorder { columns, width, mem, csv, rows: 0 })
+        Ok(Recorder { columns, width, mem, csv, rows: 0, spare: vec![0.0; width] })
     }
 
     pub fn columns(&self) -> &[Column] {
@@ -466,38 +478,44 @@ impl Recorder {
             m.push_full(row);
         }
         if let Some(c) = &mut self.csv {
-            c.chunk.extend_from_slice(row);
-            if c.chunk.len() >= c.cap {
+            c.chunk[c.at..c.at + row.len()].copy_from_slice(row);
+            c.at += row.len();
+            if c.at >= c.cap {
                 c.flush_chunk()?;
             }
         }
         Ok(())
     }
 
-    /// Append one row written in place by `fill` (time first, then the columns): no copy
-    /// through an intermediate row.
-    #[inline]
-    pub fn push_with(&mut self, fill: impl FnOnce(&mut [f64])) -> Result<(), RecordError> {
-        self.rows += 1;
+    /// The slot of the next row (time first, then the columns), to be written in place and then
+    /// appended by [`Recorder::commit_row`]: no copy through an intermediate row.
+    #[inline(always)]
+    pub fn row_slot(&mut self) -> &mut [f64] {
         let w = self.width;
         match (&mut self.csv, &mut self.mem) {
-            (Some(c), mem) => {
-                let at = c.chunk.len();
-                c.chunk.resize(at + w, 0.0);
-                fill(&mut c.chunk[at..]);
-                if let Some(m) = mem {
-                    m.push_full(&c.chunk[at..]);
-                }
-                if c.chunk.len() >= c.cap {
-                    c.flush_chunk()?;
-                }
-            }
+            (Some(c), _) => &mut c.chunk[c.at..c.at + w],
             (None, Some(m)) => {
                 let at = m.data.len();
                 m.data.resize(at + w, 0.0);
-                fill(&mut m.data[at..]);
+                &mut m.data[at..]
             }
-            (None, None) => {}
+            (None, None) => &mut self.spare,
+        }
+    }
+
+    /// Append the row written into [`Recorder::row_slot`].
+    #[inline]
+    pub fn commit_row(&mut self) -> Result<(), RecordError> {
+        self.rows += 1;
+        if let Some(c) = &mut self.csv {
+            let row = &c.chunk[c.at..c.at + self.width];
+            if let Some(m) = &mut self.mem {
+                m.push_full(row);
+            }
+            c.at += self.width;
+            if c.at >= c.cap {
+                c.flush_chunk()?;
+            }
         }
         Ok(())
     }
@@ -550,40 +568,40 @@ impl CsvStream {
         let file = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp).map_err(io_err)?;
         let width = columns.len() + 1;
         let cap = CHUNK_ROWS * width;
-        let (tx, rx) = sync_channel::<Vec<f64>>(POOL);
+        let (tx, rx) = sync_channel::<Chunk>(POOL);
         let (free_tx, free) = sync_channel::<Vec<f64>>(POOL + 1);
         for _ in 0..POOL {
-            let _ = free_tx.send(Vec::with_capacity(cap));
+            let _ = free_tx.send(vec![0.0; cap]);
         }
         let kinds: Vec<ColumnKind> = columns.iter().map(|c| c.kind).collect();
         let header_cols = columns.to_vec();
         let join = std::thread::Builder::new()
             .name("trace-writer".into())
             .spawn(move || -> io::Result<()> {
-                let mut w = BufWriter::with_capacity(1 << 16, file);
-                write_header(&mut w, &header_cols)?;
-                let mut buf = Vec::with_capacity(1 << 16);
-                while let Ok(mut chunk) = rx.recv() {
-                    for row in chunk.chunks_exact(width) {
+                // Formatted straight into one buffer and written in large blocks: formatting is
+                // the writer's whole cost, so no second copy through a BufWriter.
+                let mut w = file;
+                let mut buf = Vec::with_capacity(WRITE_BLOCK + ROW_TEXT_MAX * width);
+                write_header(&mut buf, &header_cols)?;
+                while let Ok((chunk, n)) = rx.recv() {
+                    for row in chunk[..n].chunks_exact(width) {
                         format_row(&mut buf, row, &kinds);
-                        if buf.len() > (1 << 15) {
+                        if buf.len() >= WRITE_BLOCK {
                             w.write_all(&buf)?;
                             buf.clear();
                         }
                     }
-                    chunk.clear();
                     let _ = free_tx.send(chunk);
                 }
-                w.write_all(&buf)?;
                 // Complete and renamed into place, not fsync'ed: an interrupt or a crash of the
                 // harness never leaves a partial file under the name; a crash of the machine may
                 // (as with fmpy's and OMSimulator's result files). A fsync of a trace costs more
                 // than the run that wrote it here.
-                w.flush()
+                w.write_all(&buf)
             })
             .map_err(|e| io_err(io::Error::other(format!("cannot start the trace writer: {e}"))))?;
         let chunk = free.recv().map_err(|_| io_err(io::Error::other("trace writer pool")))?;
-        Ok(CsvStream { chunk, cap, tx: Some(tx), free, join: Some(join), tmp, dest: dest.to_owned() })
+        Ok(CsvStream { chunk, at: 0, cap, tx: Some(tx), free, join: Some(join), tmp, dest: dest.to_owned() })
     }
 
     fn flush_chunk(&mut self) -> Result<(), RecordError> {
@@ -592,8 +610,9 @@ impl CsvStream {
             Err(_) => return Err(self.writer_error()),
         };
         let full = std::mem::replace(&mut self.chunk, next);
+        let n = std::mem::take(&mut self.at);
         if let Some(tx) = &self.tx {
-            if tx.send(full).is_err() {
+            if tx.send((full, n)).is_err() {
                 return Err(self.writer_error());
             }
         }
@@ -612,8 +631,8 @@ impl CsvStream {
     }
 
     fn finish(mut self, partial: bool) -> Result<PathBuf, RecordError> {
-        if !self.chunk.is_empty() {
-            let rest = std::mem::take(&mut self.chunk);
+        if self.at > 0 {
+            let rest = (std::mem::take(&mut self.chunk), self.at);
             if let Some(tx) = &self.tx {
                 if tx.send(rest).is_err() {
                     return Err(self.writer_error());

@@ -39,6 +39,9 @@ fn json_report_has_the_documented_keys() {
         "ratio",
         "record_steps_per_s",
         "record_overhead",
+        "record_whole_run_overhead",
+        "record_writer_rows_per_s",
+        "isolated_steps_per_s",
         "tune_evals_per_s",
         "tune_speedup",
     ] {

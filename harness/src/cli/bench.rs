@@ -47,6 +47,12 @@ pub fn run(args: Args) -> Result<()> {
          target <= 1.10; x{:.3} the whole run's, until the file is in place)",
         r.record_steps_per_s, r.record_overhead, r.record_whole_run_overhead
     );
+    println!(
+        "  the trace writer alone (CSV text, on the other core):  {:>7.0} rows/s (x{:.2} the loop's steps/s; a recorded \
+         run past the 16 k-row pool goes no faster than the writer)",
+        r.record_writer_rows_per_s,
+        r.record_writer_rows_per_s / r.fmu_steps_per_s
+    );
     println!("  core + FMUs isolated (2 child processes):  {:>12.0} steps/s (target >= 1M)", r.isolated_steps_per_s);
     println!(
         "tune: {:.1} evaluations of the default training set per second on {} threads, speed-up x{:.2} over one thread \

@@ -924,11 +924,37 @@ fn gather(io: &mut Io, real: &[f64], int: &[i32], boolean: &[i32], safety: &Safe
     }
 }
 
+/// A row's sources as plain copies, grouped by buffer (built from `col_src` once the constants
+/// are read): the recorder's per-row cost is one copy per column, not a `Src` match and a call.
+/// Positions count the time column (0).
+#[derive(Debug, Default)]
+struct RowGather {
+    out_real: Vec<(usize, usize)>,
+    in_real: Vec<(usize, usize, usize)>,
+    /// Integer, Boolean and constant columns (rare): through [`Core::value`].
+    other: Vec<(usize, Src)>,
+}
+
+impl RowGather {
+    fn new(col_src: &[Src]) -> Self {
+        let mut g = RowGather::default();
+        for (k, s) in col_src.iter().enumerate() {
+            match *s {
+                Src::OutReal(i) => g.out_real.push((k + 1, i)),
+                Src::InReal(c, j) => g.in_real.push((k + 1, c, j)),
+                other => g.other.push((k + 1, other)),
+            }
+        }
+        g
+    }
+}
+
 /// The running system.
 struct Core {
     p: Plan,
     safety: SafetyConfig,
     row: Vec<f64>,
+    gather: RowGather,
 }
 
 impl Core {
@@ -1044,11 +1070,18 @@ impl Core {
     }
 
     /// A row (time, then the columns) into `dst`.
-    #[inline]
+    #[inline(always)]
     fn fill_into(&self, dst: &mut [f64], t: f64) {
         dst[0] = t;
-        for (d, s) in dst[1..].iter_mut().zip(&self.p.col_src) {
-            *d = self.value(*s);
+        let g = &self.gather;
+        for &(d, i) in &g.out_real {
+            dst[d] = self.p.real[i];
+        }
+        for &(d, c, j) in &g.in_real {
+            dst[d] = self.p.io[c].in_real[j];
+        }
+        for &(d, s) in &g.other {
+            dst[d] = self.value(s);
         }
     }
 
@@ -1100,6 +1133,7 @@ impl Core {
             let val = self.p.slaves[c].get_value(&v).map_err(|f| self.fail_init(c, f))?;
             self.p.col_src[k] = Src::Const(val);
         }
+        self.gather = RowGather::new(&self.p.col_src);
         Ok(())
     }
 }
@@ -1115,7 +1149,7 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
     safety.validate().map_err(cfg)?;
     let plan = plan(system, spec)?;
     let width = plan.columns.len() + 1;
-    let mut core = Core { p: plan, safety, row: vec![0.0; width] };
+    let mut core = Core { p: plan, safety, row: vec![0.0; width], gather: RowGather::default() };
     core.initialize(spec)?;
 
     let planned_rows = if spec.record.records() { planned / every + 2 } else { 0 };
@@ -1214,7 +1248,8 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
                 let due = every == 1 || k.is_multiple_of(every) || k == planned || interrupted.is_some();
                 let res = if due {
                     pending = false;
-                    r.push_with(|dst| core.fill_into(dst, t))
+                    core.fill_into(r.row_slot(), t);
+                    r.commit_row()
                 } else {
                     // Decimated away: kept aside, so that a run ending before the next recorded
                     // row can still write its last complete one.
