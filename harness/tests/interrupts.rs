@@ -34,6 +34,14 @@ fn signal(child: &Child, sig: &str) {
     assert!(st.success());
 }
 
+/// Send `sig`, wait, and check the exit status is `code`: the command's stderr.
+fn stop(child: Child, sig: &str, code: i32) -> String {
+    signal(&child, sig);
+    let (status, err) = finish(child);
+    assert_eq!(status, Some(code), "{err}");
+    err
+}
+
 fn finish(child: Child) -> (Option<i32>, String) {
     let o = child.wait_with_output().unwrap();
     (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
@@ -118,9 +126,7 @@ fn interrupted_simulate_keeps_the_earlier_result_and_writes_a_complete_partial_o
         let mut child =
             w.spawn(&["simulate", &fmu, "--stop-time", "1000", "--step", "1e-4", "--start", "u=5", "--output", out]);
         wait_for("the trace streams", &mut child, || streaming(&w.dir, out));
-        signal(&child, sig);
-        let (status, err) = finish(child);
-        assert_eq!(status, Some(code), "{err}");
+        let err = stop(child, sig, code);
         let line = one_line(&err);
         assert!(line.contains("interrupted at t = ") && line.contains(&format!("(SIG{sig})")), "{line}");
         let (n, t_end) = kept(line);
@@ -159,9 +165,7 @@ fn interrupted_run_writes_partial_files_with_the_true_end_as_metric_window() {
                     && streaming(&e.path(), "trace.csv")
             })
         });
-        signal(&child, sig);
-        let (status, err) = finish(child);
-        assert_eq!(status, Some(code), "{err}");
+        let err = stop(child, sig, code);
         let line = one_line(&err);
         assert!(line.contains("interrupted at t = ") && line.contains(&format!("(SIG{sig})")), "{line}");
         let (n, t_end) = kept(line);
@@ -211,9 +215,7 @@ fn interrupted_paper_keeps_complete_runs_and_the_earlier_suite() {
                     .is_ok_and(|rd| rd.flatten().any(|t| t.path().extension().is_some_and(|x| x == "csv")))
         })
     });
-    signal(&child, "INT");
-    let (status, err) = finish(child);
-    assert_eq!(status, Some(130), "{err}");
+    let err = stop(child, "INT", 130);
     let line = one_line(&err);
     assert!(line.starts_with("paper: interrupted (SIGINT): kept "), "{line}");
     assert!(line.contains("in p.partial") && line.contains("p holds an earlier result, left as it was"), "{line}");
@@ -270,9 +272,7 @@ fn interrupted_excite_keeps_a_complete_record() {
     let earlier = std::fs::read(w.path("d.csv")).unwrap();
     let mut child = w.spawn(&["excite", "--out", "d.csv", "--duration", "5000", "--pure-model"]);
     wait_for("the record streams", &mut child, || streaming(&w.dir, "d.csv"));
-    signal(&child, "TERM");
-    let (status, err) = finish(child);
-    assert_eq!(status, Some(143), "{err}");
+    let err = stop(child, "TERM", 143);
     let line = one_line(&err);
     assert!(line.starts_with("excite: stopped through pure plant model: interrupted at t = "), "{line}");
     assert!(line.contains("in d.partial.csv, of 50000000 planned (d.csv holds an earlier record"), "{line}");
@@ -304,9 +304,7 @@ fn interrupted_identify_writes_nothing_and_says_so() {
     let mut child = w.spawn(&["identify", "d.csv", "--out", "p.toml"]);
     let pid = child.id();
     wait_for("the fit runs", &mut child, || cpu_ticks(pid) >= 100);
-    signal(&child, "INT");
-    let (status, err) = finish(child);
-    assert_eq!(status, Some(130), "{err}");
+    let err = stop(child, "INT", 130);
     let line = one_line(&err);
     assert!(line.starts_with("identify: interrupted (SIGINT) during the fit"), "{line}");
     assert!(line.contains("nothing written") && line.contains("the existing file is left as it was"), "{line}");
@@ -364,9 +362,7 @@ fn interrupted_soak_and_bench_stop_cleanly() {
             e.file_name().to_string_lossy().starts_with(".soak.partial-") && streaming(&e.path(), "soak_trace.csv")
         })
     });
-    signal(&child, "TERM");
-    let (status, err) = finish(child);
-    assert_eq!(status, Some(143), "{err}");
+    let err = stop(child, "TERM", 143);
     let line = err.lines().rev().find(|l| l.starts_with("the soak ended early")).unwrap_or_else(|| panic!("{err}"));
     assert!(line.contains("interrupted at t = ") && line.contains("in soak/soak_trace.csv"), "{line}");
     let (n, _) = kept(line);
@@ -380,9 +376,7 @@ fn interrupted_soak_and_bench_stop_cleanly() {
     wait_for("bench streams its recorded loop", &mut child, || {
         std::fs::read_dir(&tmpdir).unwrap().flatten().any(|e| e.path().is_dir() && streaming(&e.path(), "trace.csv"))
     });
-    signal(&child, "INT");
-    let (status, err) = finish(child);
-    assert_eq!(status, Some(130), "{err}");
+    let err = stop(child, "INT", 130);
     assert_eq!(one_line(&err), "bench: interrupted (SIGINT) between repetitions: nothing measured is reported");
     w.assert_temp_clean();
 }
@@ -397,9 +391,7 @@ fn interrupted_tune_and_robust_keep_the_earlier_result_and_write_theirs_beside_i
     let pid = child.id();
     // A generation of the default training set takes seconds of CPU: past 2 s one is done.
     wait_for("the tuning runs", &mut child, || cpu_ticks(pid) >= 200);
-    signal(&child, "INT");
-    let (status, err) = finish(child);
-    assert_eq!(status, Some(130), "{err}");
+    let err = stop(child, "INT", 130);
     let line = one_line(&err);
     assert!(
         line.starts_with("tune: interrupted (SIGINT): ") && line.contains("t.partial.toml holds the best of"),
@@ -424,9 +416,7 @@ fn interrupted_tune_and_robust_keep_the_earlier_result_and_write_theirs_beside_i
     let mut child = w.spawn(&[&study[..], &["--samples", "100000"]].concat());
     let pid = child.id();
     wait_for("the study runs", &mut child, || cpu_ticks(pid) >= 100);
-    signal(&child, "TERM");
-    let (status, err) = finish(child);
-    assert_eq!(status, Some(143), "{err}");
+    let err = stop(child, "TERM", 143);
     let line = one_line(&err);
     assert!(line.starts_with("robust: interrupted (SIGTERM): kept ") && line.contains("in r.partial"), "{line}");
     assert!(line.contains("r holds an earlier result, left as it was"), "{line}");
