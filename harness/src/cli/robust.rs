@@ -18,12 +18,18 @@ rule); it counts as an infinite RMS in summary.csv.")]
 pub struct Args {
     /// Scenario file (TOML)
     pub scenario: PathBuf,
-    /// Number of stage samples
+    /// Number of stage samples (default with --uncertainty: the set's test_stages)
     #[arg(long)]
-    pub samples: u64,
+    pub samples: Option<u64>,
     /// Relative spreads of plant FMU parameters, e.g. a1=10%,a2=10%,alpha=10%,f_n=20% (repeatable)
-    #[arg(long, value_name = "NAME=PCT,...", required = true)]
+    #[arg(long, value_name = "NAME=PCT,...", required_unless_present = "uncertainty", conflicts_with = "uncertainty")]
     pub spread: Vec<String>,
+    /// Draw the stages from an uncertainty set (e.g. scenarios/uncertainty.toml) instead of --spread
+    #[arg(long, value_name = "FILE")]
+    pub uncertainty: Option<PathBuf>,
+    /// The set's split to draw from: test (judging, the default) or train (the tuner's stages)
+    #[arg(long, value_enum, default_value = "test", requires = "uncertainty")]
+    pub split: crate::experiment::uncertainty::Split,
     /// A TUNED.toml: one controller of the study with its [controller] table (repeatable)
     #[arg(long, value_name = "T.toml")]
     pub controller_params: Vec<PathBuf>,
@@ -45,10 +51,20 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    if args.samples == 0 {
+    if args.samples == Some(0) {
         bail!("--samples must be at least 1");
     }
-    let spreads = robust::parse_spreads(&args.spread.join(","))?;
+    if args.samples.is_some_and(|n| n > robust::MAX_SAMPLES) {
+        bail!(
+            "--samples {} is more than the {} stages a study may have",
+            args.samples.unwrap_or(0),
+            robust::MAX_SAMPLES
+        );
+    }
+    if args.uncertainty.is_none() && args.samples.is_none() {
+        bail!("--samples N is needed with --spread");
+    }
+    let spreads = if args.spread.is_empty() { Vec::new() } else { robust::parse_spreads(&args.spread.join(","))? };
     let shard = args.shard.as_deref().map(robust::parse_shard).transpose()?;
     let jobs = crate::paper::cap_jobs(args.jobs)?;
     for c in &args.controller {
@@ -56,6 +72,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let mut inputs = vec![args.scenario.as_path()];
     inputs.extend(args.controller_params.iter().map(PathBuf::as_path));
+    inputs.extend(args.uncertainty.as_deref());
     crate::util::refuse_input_as_output(&args.out, &inputs)?;
     let base = Scenario::load(&args.scenario)?;
     let fmus = {
@@ -68,7 +85,9 @@ pub fn run(args: Args) -> Result<()> {
     if base.fmu.ssp.is_some() {
         bail!("{}: `harness robust` needs a scenario with FMU paths, not an SSP", args.scenario.display());
     }
-    robust::check_spreads(&fmus.plant, &spreads)?;
+    if !spreads.is_empty() {
+        robust::check_spreads(&fmus.plant, &spreads)?;
+    }
     let mut variants = Vec::new();
     let mut add = |label: String, s: &Scenario| -> Result<()> {
         if label.contains(',') {
@@ -101,6 +120,26 @@ pub fn run(args: Args) -> Result<()> {
         .unwrap_or("scenario");
         add(alg.to_string(), &base)?;
     }
+    if let Some(v) = variants.iter().find(|v| v.prepared.hil.plant != crate::hil::PlantKind::Fmu) {
+        bail!(
+            "{}: the plant is a DAQ ([hil] plant = {:?}): the drawn stages cannot reach it, every sample would be \
+             the same stage; run the study on the plant FMU",
+            args.scenario.display(),
+            v.prepared.hil.plant
+        );
+    }
+    let draws = match &args.uncertainty {
+        Some(u) => robust::Draws::Set {
+            set: crate::experiment::uncertainty::load(u, &variants[0].prepared)?,
+            split: args.split,
+        },
+        None => robust::Draws::Spread { spreads: spreads.clone(), seed: args.seed },
+    };
+    let n_samples = match (&draws, args.samples) {
+        (_, Some(n)) => n,
+        (robust::Draws::Set { set, .. }, None) => set.test_stages,
+        (robust::Draws::Spread { .. }, None) => unreachable!("checked above"),
+    };
     let mut labels: Vec<String> = variants.iter().map(|v| v.label.clone()).collect();
     labels.dedup();
     if labels.len() != variants.len() {
@@ -109,17 +148,8 @@ pub fn run(args: Args) -> Result<()> {
             variants.iter().map(|v| &v.label).collect::<Vec<_>>()
         );
     }
-    let spec = RobustSpec {
-        scenario: args.scenario.display().to_string(),
-        samples: args.samples,
-        seed: args.seed,
-        distribution: "uniform".into(),
-        spread: spreads.clone(),
-        controllers: labels,
-        shard,
-        partial: false,
-    };
-    let samples = robust::shard_samples(args.samples, shard);
+    let spec = RobustSpec::new(args.scenario.display().to_string(), n_samples, &draws, labels, shard);
+    let samples = robust::shard_samples(n_samples, shard);
     let dir = crate::util::ResultDir::create(&args.out)?;
     let _signals = crate::hil::safety::SignalGuard::install();
     let mut b = rayon::ThreadPoolBuilder::new();
@@ -136,7 +166,7 @@ pub fn run(args: Args) -> Result<()> {
         b
     });
     let t0 = std::time::Instant::now();
-    let (rows, skipped) = robust::run_study(&variants, &spreads, args.seed, &samples, Some(&pool), bar.as_ref())?;
+    let (rows, skipped) = robust::run_study(&variants, &draws, &samples, Some(&pool), bar.as_ref())?;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }

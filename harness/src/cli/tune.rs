@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use crate::experiment::metrics::{CostWeights, Objective, DEFAULT_CHATTERING_WEIGHT, DEFAULT_SATURATION_WEIGHT};
-use crate::experiment::tune::{self, TuneOptions, DEFAULT_BUDGET, DEFAULT_PERCENTILE, DEFAULT_SEED};
+use crate::experiment::tune::{self, TuneOptions, DEFAULT_BUDGET, DEFAULT_SEED};
 
 const AFTER: &str = "\
 COST (README \"Tuning\"): for each training scenario s (default: the paper's sines at 1, 50 and 100 Hz and the
@@ -68,18 +68,27 @@ pub struct Args {
     /// Weight W_sat of the saturation penalty
     #[arg(long, default_value_t = DEFAULT_SATURATION_WEIGHT)]
     pub saturation_weight: f64,
-    /// Score each candidate on N seeded stage samples (needs --spread)
+    /// Tune on the training scenarios alone, on the nominal stage (the single-stage tuning)
+    #[arg(long, conflicts_with_all = ["robust", "spread", "uncertainty", "percentile"])]
+    pub nominal: bool,
+    /// The uncertainty set whose training stages score a candidate (default scenarios/uncertainty.toml)
+    #[arg(long, value_name = "FILE", conflicts_with = "spread")]
+    pub uncertainty: Option<PathBuf>,
+    /// Number of robust stages besides the nominal one (default: the set's train_stages, 16)
     #[arg(long, value_name = "N")]
     pub robust: Option<usize>,
-    /// Relative spreads of plant parameters for --robust, e.g. a1=10%,a2=10%,alpha=10%,f_n=20%
+    /// Instead of an uncertainty set: relative spreads of plant parameters, e.g. a1=10%,a2=10%,f_n=20%
     #[arg(long, value_name = "NAME=PCT,...", requires = "robust")]
     pub spread: Option<String>,
-    /// The percentile of the sample costs that scores a candidate with --robust
-    #[arg(long, default_value_t = DEFAULT_PERCENTILE)]
-    pub percentile: f64,
-    /// Seed of the optimiser (and of the --robust samples)
-    #[arg(long, default_value_t = DEFAULT_SEED)]
-    pub seed: u64,
+    /// The percentile of the stage costs that scores a candidate (a number in (0, 100], or max)
+    #[arg(long, value_name = "P|max")]
+    pub percentile: Option<String>,
+    /// Seed of the optimiser, one run (and of --spread's samples)
+    #[arg(long, conflicts_with = "seeds")]
+    pub seed: Option<u64>,
+    /// Seeds of the optimiser, one run each, the best by training cost kept (default 1,2,3)
+    #[arg(long, value_name = "S,S,...", value_delimiter = ',')]
+    pub seeds: Vec<u64>,
     /// Worker threads (default: one per core); the result does not depend on it
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -103,14 +112,23 @@ impl Args {
             chattering: self.chattering_weight,
             saturation: self.saturation_weight,
         };
-        o.robust = match (self.robust, &self.spread) {
-            (Some(n), Some(sp)) => Some((n, crate::experiment::robust::parse_spreads(sp)?)),
-            (Some(n), None) => anyhow::bail!("--robust {n} needs --spread NAME=PCT%,..."),
-            (None, _) => None,
+        o.training = match (&self.spread, &self.uncertainty, self.nominal) {
+            (_, _, true) => tune::Training::Nominal,
+            (Some(sp), _, _) => tune::Training::Spread(crate::experiment::robust::parse_spreads(sp)?),
+            (None, Some(u), _) => tune::Training::Uncertainty(u.clone()),
+            (None, None, _) => o.training.clone(),
         };
+        o.stages = self.robust;
         o.spread_text = self.spread.clone();
-        o.percentile = self.percentile;
-        o.seed = self.seed;
+        if let Some(p) = &self.percentile {
+            o.percentile = parse_percentile(p)?;
+        }
+        o.seeds = match (self.seed, self.seeds.is_empty(), self.nominal) {
+            (Some(s), _, _) => vec![s],
+            (None, false, _) => self.seeds.clone(),
+            (None, true, true) => vec![DEFAULT_SEED],
+            (None, true, false) => tune::DEFAULT_SEEDS.to_vec(),
+        };
         o.jobs = crate::paper::cap_jobs(self.jobs)?;
         if let Some(d) = &self.fmu_dir {
             o.fmu_dir = d.clone();
@@ -121,15 +139,19 @@ impl Args {
         for (w, n) in [(o.weights.chattering, "--chattering-weight"), (o.weights.saturation, "--saturation-weight")] {
             anyhow::ensure!(w.is_finite() && w >= 0.0, "{n} must be a finite number >= 0, got {w}");
         }
-        if o.robust.is_some() {
-            anyhow::ensure!(
-                o.percentile > 0.0 && o.percentile <= 100.0,
-                "--percentile must lie in (0, 100], got {}",
-                o.percentile
-            );
-        }
         Ok(o)
     }
+}
+
+/// `--percentile P` (0 < P <= 100) or `max` (= 100).
+pub fn parse_percentile(p: &str) -> Result<f64> {
+    if p.eq_ignore_ascii_case("max") {
+        return Ok(100.0);
+    }
+    let v: f64 =
+        p.trim().parse().map_err(|_| anyhow::anyhow!("--percentile `{p}`: expected a number in (0, 100] or max"))?;
+    anyhow::ensure!(v > 0.0 && v <= 100.0, "--percentile must lie in (0, 100] (or max), got {p}");
+    Ok(v)
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -145,17 +167,36 @@ pub fn run(args: Args) -> Result<()> {
     let r = tune::tune(&o)?;
     let written = tune::write_outputs(&r, &o)?;
     let best = r.best_record();
+    let kept = r.chosen_run();
     println!(
-        "{}: cost {:.4} -> {:.4} in {} evaluations ({} generations of {}, {:.1} s); {}",
+        "{}: cost {:.4} -> {:.4} in {} evaluations over {} seed(s), {:.1} s; kept seed {} ({} generations, first population {}): {}",
         o.controller,
         r.initial().evaluation.cost,
         best.evaluation.cost,
-        r.records.len(),
-        r.generations,
-        r.population,
+        r.evaluations(),
+        r.runs.len(),
         t0.elapsed().as_secs_f64(),
-        r.stopped
+        kept.seed,
+        kept.generations,
+        kept.population,
+        kept.stopped
     );
+    for run in &r.runs {
+        println!(
+            "  seed {}: cost {:.4} after {} evaluations",
+            run.seed,
+            run.records[run.best].evaluation.cost,
+            run.records.len()
+        );
+    }
+    if let Some(why) = &best.evaluation.infeasible {
+        println!("  warning: no candidate held on every training stage; the best fails at {why}");
+    }
+    for (f, v) in r.problem.free.iter().zip(&best.values) {
+        if !f.at_bound(*v).is_empty() {
+            println!("  note: {} = {v} ends on its {} bound", f.name, f.at_bound(*v));
+        }
+    }
     for (f, v) in r.problem.free.iter().zip(&best.values) {
         println!("  {} = {v}", f.name);
     }
@@ -178,7 +219,7 @@ pub fn run(args: Args) -> Result<()> {
                 "tune: interrupted ({}): {} holds the best of {} evaluations, marked as interrupted in [tune] stopped{}",
                 crate::endpoint::signal_name(sig),
                 written[0].display(),
-                r.records.len(),
+                r.evaluations(),
                 if written[0] != o.out {
                     format!("; {} holds an earlier result, left as it was", o.out.display())
                 } else {

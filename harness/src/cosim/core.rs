@@ -199,7 +199,17 @@ struct Plan {
     controller: Option<usize>,
     measurement: Option<usize>,
     actuation: Option<(usize, usize)>,
-    metric_src: Option<(Src, Src, Src, Option<Src>)>,
+    metric_src: Option<MetricSrc>,
+}
+
+/// Where the metrics hook reads its values (the closed loop's metric spec, resolved).
+#[derive(Debug, Clone, Copy)]
+struct MetricSrc {
+    reference: Src,
+    measured: Src,
+    u: Src,
+    sigma: Option<Src>,
+    truth: Option<Src>,
 }
 
 fn cfg(msg: String) -> CoreError {
@@ -447,7 +457,12 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
                 let i = comp(&v.0)?;
                 Ok((i, port(i, &v.1)?.clone()))
             };
-            Some((r(&m.reference)?, r(&m.measured)?, m.sigma.as_ref().map(r).transpose()?))
+            Some((
+                r(&m.reference)?,
+                r(&m.measured)?,
+                m.sigma.as_ref().map(r).transpose()?,
+                m.truth.as_ref().map(r).transpose()?,
+            ))
         }
         None => None,
     };
@@ -477,8 +492,10 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
     if let Some((m, x)) = &meas_ref {
         want(&mut fetch, *m, x);
     }
-    if let Some((_, _, Some((i, p)))) = &metric_refs {
-        want(&mut fetch, *i, p);
+    if let Some((_, _, sigma, truth)) = &metric_refs {
+        for (i, p) in sigma.iter().chain(truth) {
+            want(&mut fetch, *i, p);
+        }
     }
 
     let mut io: Vec<Io> = (0..n).map(|_| Io::default()).collect();
@@ -643,11 +660,12 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
     let mut scratch = Vec::new();
     let measurement = meas_ref.as_ref().map(|(m, x)| slot[&(*m, Buf::Real, x.key)]);
     let metric_src = match (&metric_refs, actuation) {
-        (Some((r, m, s)), Some((p, j))) => {
+        (Some((r, m, s, x)), Some((p, j))) => {
             let rs = src_of(r.0, &r.1, &mut scratch, 0);
             let ms = src_of(m.0, &m.1, &mut scratch, 0);
             let ss = s.as_ref().map(|s| src_of(s.0, &s.1, &mut scratch, 0));
-            Some((rs, ms, Src::InReal(p, j), ss))
+            let xs = x.as_ref().map(|x| src_of(x.0, &x.1, &mut scratch, 0));
+            Some(MetricSrc { reference: rs, measured: ms, u: Src::InReal(p, j), sigma: ss, truth: xs })
         }
         _ => None,
     };
@@ -707,7 +725,13 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
     let plant = plant.map(pos_of);
     let controller = controller.map(pos_of);
     let actuation = actuation.map(|(c, j)| (pos_of(c), j));
-    let metric_src = metric_src.map(|(a, b, c, d)| (remap(a), remap(b), remap(c), d.map(remap)));
+    let metric_src = metric_src.map(|m| MetricSrc {
+        reference: remap(m.reference),
+        measured: remap(m.measured),
+        u: remap(m.u),
+        sigma: m.sigma.map(remap),
+        truth: m.truth.map(remap),
+    });
     let order = (0..n).collect();
     Ok(Plan {
         names,
@@ -1192,7 +1216,7 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
             let clamp = spec.closed_loop.as_ref().is_some_and(|c| c.limit_actuation);
             let limits =
                 if clamp { (core.safety.u_min, core.safety.u_max) } else { (f64::NEG_INFINITY, f64::INFINITY) };
-            Some(MetricsAcc::new(m.window, m.range_um, exp.step, limits))
+            Some(MetricsAcc::new(m.window, m.range_um, exp.step, limits, m.band_hz))
         }
         _ => None,
     };
@@ -1238,10 +1262,12 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
                     }
                 }
             }
-            if let (Some(acc), Some((r, m, u, s))) = (metrics.as_mut(), metric_src) {
-                let e = core.value(r) - core.value(m);
-                let sg = s.map_or(0.0, |s| core.value(s));
-                acc.push(t, e, core.value(u), sg);
+            if let (Some(acc), Some(ms)) = (metrics.as_mut(), metric_src) {
+                let r = core.value(ms.reference);
+                let e = r - core.value(ms.measured);
+                let e_true = ms.truth.map_or(f64::NAN, |x| r - core.value(x));
+                let sg = ms.sigma.map_or(0.0, |s| core.value(s));
+                acc.push(t, e, e_true, core.value(ms.u), sg);
             }
             interrupted = signals.then(SignalGuard::pending).flatten();
             if let Some(r) = rec.as_mut() {
@@ -1362,7 +1388,7 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
         }
         None => RecordOutput::default(),
     };
-    let has_sigma = metric_src.is_some_and(|m| m.3.is_some());
+    let has_sigma = metric_src.is_some_and(|m| m.sigma.is_some());
     Ok(Report {
         end,
         steps: k,

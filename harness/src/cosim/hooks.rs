@@ -56,6 +56,12 @@ pub struct MetricSpec {
     pub window: (f64, f64),
     /// MAX % = max|e| / range_um * 100.
     pub range_um: f64,
+    /// The plant's true position (`plant.x_true`), for the error without sensor noise and
+    /// quantisation (None: a DAQ plant, or a plant FMU without it).
+    pub truth: Option<VarRef>,
+    /// Upper edge of the reference's band (Hz): the share of u's and e's power above it tells an
+    /// oscillation of the loop from tracking (see [`LoopMetrics::u_hf_share`]).
+    pub band_hz: f64,
 }
 
 /// What the metrics hook measured.
@@ -73,6 +79,96 @@ pub struct LoopMetrics {
     /// The window's first and last row times (NaN when empty).
     pub first_s: f64,
     pub last_s: f64,
+    /// RMS and max of x_ref - x_true over the window (µm; NaN without a truth).
+    pub rms_true_um: f64,
+    pub max_true_um: f64,
+    /// Share of the applied u's variance above the reference's band (0..1): the power a
+    /// second-order Butterworth high-pass at `band_hz` lets through over u's variance.
+    pub u_hf_share: f64,
+    /// The same share of the measured error e.
+    pub e_hf_share: f64,
+}
+
+/// A second-order Butterworth high-pass (bilinear transform), started at rest on its first input.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct HighPass {
+    b0: f64,
+    a1: f64,
+    a2: f64,
+    x1: f64,
+    x2: f64,
+    y1: f64,
+    y2: f64,
+    started: bool,
+}
+
+impl HighPass {
+    pub fn new(cutoff_hz: f64, h: f64) -> Self {
+        // Above Nyquist nothing passes: a cutoff just below it keeps the filter stable.
+        let k = (std::f64::consts::PI * (cutoff_hz * h).min(0.499)).tan();
+        let r2 = std::f64::consts::SQRT_2;
+        let norm = 1.0 / (1.0 + r2 * k + k * k);
+        HighPass {
+            b0: norm,
+            a1: 2.0 * (k * k - 1.0) * norm,
+            a2: (1.0 - r2 * k + k * k) * norm,
+            x1: 0.0,
+            x2: 0.0,
+            y1: 0.0,
+            y2: 0.0,
+            started: false,
+        }
+    }
+
+    /// The filtered value of the next sample (b1 = -2 b0, b2 = b0).
+    #[inline]
+    pub fn push(&mut self, x: f64) -> f64 {
+        if !self.started {
+            (self.x1, self.x2, self.started) = (x, x, true);
+        }
+        let y = self.b0 * (x - 2.0 * self.x1 + self.x2) - self.a1 * self.y1 - self.a2 * self.y2;
+        (self.x2, self.x1, self.y2, self.y1) = (self.x1, x, self.y1, y);
+        y
+    }
+}
+
+/// Variance and high-passed power of a signal over the window.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BandShare {
+    hp: HighPass,
+    n: u64,
+    sum: f64,
+    sq: f64,
+    hp_sq: f64,
+}
+
+impl BandShare {
+    fn new(cutoff_hz: f64, h: f64) -> Self {
+        BandShare { hp: HighPass::new(cutoff_hz, h), n: 0, sum: 0.0, sq: 0.0, hp_sq: 0.0 }
+    }
+
+    #[inline]
+    fn push(&mut self, x: f64) {
+        let y = self.hp.push(x);
+        self.n += 1;
+        self.sum += x;
+        self.sq += x * x;
+        self.hp_sq += y * y;
+    }
+
+    /// High-passed power over the variance (0 for a constant signal, NaN when empty).
+    fn share(&self) -> f64 {
+        if self.n == 0 {
+            return f64::NAN;
+        }
+        let n = self.n as f64;
+        let var = (self.sq / n - (self.sum / n).powi(2)).max(0.0);
+        if var > 0.0 {
+            (self.hp_sq / n / var).min(1.0)
+        } else {
+            0.0
+        }
+    }
 }
 
 /// Running sums in the same order as [`piezo_models::metrics::metrics`], so the figures are
@@ -95,10 +191,14 @@ pub(crate) struct MetricsAcc {
     sigma_max: f64,
     first: f64,
     last: f64,
+    true_sq: f64,
+    true_max: f64,
+    u_band: BandShare,
+    e_band: BandShare,
 }
 
 impl MetricsAcc {
-    pub fn new(window: (f64, f64), range: f64, h: f64, limits: (f64, f64)) -> Self {
+    pub fn new(window: (f64, f64), range: f64, h: f64, limits: (f64, f64), band_hz: f64) -> Self {
         let tol = 1e-3 * h;
         MetricsAcc {
             a: window.0 - tol,
@@ -116,11 +216,17 @@ impl MetricsAcc {
             sigma_max: 0.0,
             first: f64::NAN,
             last: f64::NAN,
+            true_sq: 0.0,
+            true_max: 0.0,
+            u_band: BandShare::new(band_hz, h),
+            e_band: BandShare::new(band_hz, h),
         }
     }
 
+    /// One row: the measured error e, the true error (x_ref - x_true; NaN without a truth), the
+    /// applied u and sigma.
     #[inline]
-    pub fn push(&mut self, t: f64, e: f64, u: f64, sigma: f64) {
+    pub fn push(&mut self, t: f64, e: f64, e_true: f64, u: f64, sigma: f64) {
         if !(t >= self.a && t <= self.b) {
             return;
         }
@@ -137,6 +243,10 @@ impl MetricsAcc {
         self.sigma_max = self.sigma_max.max(sigma.abs());
         self.sat += u64::from(u <= self.lim.0 || u >= self.lim.1);
         self.u_prev = u;
+        self.true_sq += e_true * e_true;
+        self.true_max = if e_true.abs() > self.true_max || e_true.is_nan() { e_true.abs() } else { self.true_max };
+        self.u_band.push(u);
+        self.e_band.push(e);
     }
 
     pub fn finish(&self, has_sigma: bool) -> LoopMetrics {
@@ -157,6 +267,10 @@ impl MetricsAcc {
             saturated_samples: self.sat,
             first_s: self.first,
             last_s: self.last,
+            rms_true_um: if self.n == 0 { f64::NAN } else { (self.true_sq / self.n as f64).sqrt() },
+            max_true_um: if self.n == 0 { f64::NAN } else { self.true_max },
+            u_hf_share: self.u_band.share(),
+            e_hf_share: self.e_band.share(),
         }
     }
 }

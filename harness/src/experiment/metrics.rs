@@ -76,6 +76,19 @@ pub const DEFAULT_CHATTERING_WEIGHT: f64 = 0.1;
 /// Default `--saturation-weight`.
 pub const DEFAULT_SATURATION_WEIGHT: f64 = 10.0;
 
+/// Lowest upper edge of a reference's band (Hz): above the 100 Hz sine's third harmonic, below the
+/// flexure modes (1-1.5 kHz) at which a loop with too much gain oscillates.
+pub const BAND_MIN_HZ: f64 = 400.0;
+
+/// The upper edge of a reference's band: four times a sine's frequency, at least [`BAND_MIN_HZ`]
+/// (the triangle's and the tables' content lies far below it).
+pub fn band_hz(reference: Option<&super::scenario::ReferenceSpec>) -> f64 {
+    match reference {
+        Some(super::scenario::ReferenceSpec::Sine { frequency_hz, .. }) => (4.0 * frequency_hz).max(BAND_MIN_HZ),
+        _ => BAND_MIN_HZ,
+    }
+}
+
 /// The weights of the cost.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CostWeights {
@@ -233,30 +246,82 @@ pub struct Term {
     pub failed: Option<String>,
 }
 
-/// Why a run counts as failed (module documentation), or None.
-pub fn failure(s: &RunSummary, scale: &ReferenceScale) -> Option<String> {
+/// What a run's own signals say of it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[serde(tag = "verdict", content = "why", rename_all = "lowercase")]
+pub enum Verdict {
+    /// Tracking.
+    Ok,
+    /// Still near the reference, but the loop oscillates: more than [`HF_SHARE_LIMIT`] of u's
+    /// variance above the reference's band, or TV(u) above [`LIMIT_CYCLE_TV_RATIO`] times the
+    /// reference's share.
+    Degraded(String),
+    /// Not tracking: stopped early (a fault, the safety monitor), a metric not finite, or the RMS
+    /// error above [`FAIL_RMS_SHARE`] of the range.
+    Diverged(String),
+}
+
+impl Verdict {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Verdict::Ok => "ok",
+            Verdict::Degraded(_) => "degraded",
+            Verdict::Diverged(_) => "diverged",
+        }
+    }
+    /// Why it is not ok (None when ok).
+    pub fn reason(&self) -> Option<String> {
+        match self {
+            Verdict::Ok => None,
+            Verdict::Degraded(w) | Verdict::Diverged(w) => Some(w.clone()),
+        }
+    }
+}
+
+/// A run whose applied u has more than this share of its variance above the reference's band
+/// oscillates. Derived from the paper suite's runs (`harness/tests/verdict.rs` checks both sides):
+/// the limit cycles of the single-stage tuned FOSMC (400-500 g) and AFOSMC (200-500 g) and Table
+/// 1's PID put 4-36 % there; tracking runs at most 0.9 % (Table 1's FOSMC at every payload: at most
+/// 0.47 %, the 100 Hz sine, whose own harmonics lie above the band's edge). 2 % is 2x below the
+/// weakest limit cycle and 2x above the worst clean run.
+pub const HF_SHARE_LIMIT: f64 = 0.02;
+
+/// The verdict of a run from its error and control signals (see [`Verdict`]).
+pub fn classify(s: &RunSummary, scale: &ReferenceScale) -> Verdict {
     let m = &s.metrics;
     if s.partial || s.stopped != "completed" {
-        return Some(format!("stopped early: {}", s.stopped));
+        return Verdict::Diverged(format!("stopped early: {}", s.stopped));
     }
     if ![m.rms_um, m.max_um, m.ma_um, s.tv_u_v_per_s].iter().all(|v| v.is_finite()) {
-        return Some("a metric is not finite".into());
+        return Verdict::Diverged("a metric is not finite".into());
     }
     if m.rms_um > FAIL_RMS_SHARE * scale.range_um {
-        return Some(format!(
+        return Verdict::Diverged(format!(
             "RMS error {:.3} µm above {:.0} % of the {} µm range",
             m.rms_um,
             100.0 * FAIL_RMS_SHARE,
             scale.range_um
         ));
     }
+    if s.u_hf_share > HF_SHARE_LIMIT {
+        return Verdict::Degraded(format!(
+            "oscillation: {:.1} % of u's variance above the reference's band (limit {:.0} %)",
+            100.0 * s.u_hf_share,
+            100.0 * HF_SHARE_LIMIT
+        ));
+    }
     if s.tv_u_v_per_s > LIMIT_CYCLE_TV_RATIO * scale.tv_ref_v_per_s {
-        return Some(format!(
+        return Verdict::Degraded(format!(
             "limit cycle: TV(u) {:.0} V/s above {LIMIT_CYCLE_TV_RATIO} x the reference's {:.1} V/s",
             s.tv_u_v_per_s, scale.tv_ref_v_per_s
         ));
     }
-    None
+    Verdict::Ok
+}
+
+/// Why a run counts as failed (degraded or diverged), or None.
+pub fn failure(s: &RunSummary, scale: &ReferenceScale) -> Option<String> {
+    classify(s, scale).reason()
 }
 
 /// term_s of one run.

@@ -14,7 +14,9 @@ pub mod prepare;
 pub mod robust;
 pub mod run;
 pub mod scenario;
+pub mod stats;
 pub mod tune;
+pub mod uncertainty;
 
 pub use prepare::{enumeration_items, parameter_value, prepare, set_param, LoadedFmus, Part, Prepared};
 pub use run::{hil_summary, report_json, run_prepared, write_run_files, RunOptions, RunOutput, RunSummary};

@@ -164,6 +164,19 @@ pub struct Prepared {
     pub hil: HilConfig,
 }
 
+/// Put `n` samples of computation delay on the controller.u -> plant.u connection.
+fn set_delay(connections: &mut [Connection], n: u32) -> Result<()> {
+    if n > 1000 {
+        bail!("delay_samples must be at most 1000");
+    }
+    let c = connections
+        .iter_mut()
+        .find(|c| c.from == ("controller".to_string(), "u".to_string()) && c.to.0 == "plant")
+        .ok_or_else(|| anyhow!("delay_samples needs a connection controller.u -> plant.u"))?;
+    c.delay = n;
+    Ok(())
+}
+
 /// `component.variable` split at the first dot.
 fn split_column(c: &str) -> (String, String) {
     let (a, b) = c.split_once('.').expect("component.variable");
@@ -221,6 +234,13 @@ impl Prepared {
         Ok(())
     }
 
+    /// The computation delay (samples) on the controller.u -> plant.u connection.
+    pub fn set_delay_samples(&mut self, n: u32) -> Result<()> {
+        set_delay(&mut self.connections, n)?;
+        self.delay_samples = n;
+        Ok(())
+    }
+
     /// The system to run: the parts, with the plant replaced by `endpoint` when given (HIL).
     pub fn system(&self, endpoint: Option<Box<dyn PlantEndpoint>>) -> System {
         let mut endpoint = endpoint;
@@ -246,6 +266,8 @@ impl Prepared {
     /// The run's settings with this recording (the closed-loop hooks, metrics, real time).
     pub fn run_spec(&self, record: RecordSpec) -> RunSpec {
         let has_sigma = self.controller_fmu().variable("sigma").is_ok();
+        let has_truth = self.hil.plant == PlantKind::Fmu
+            && self.fmu("plant").is_some_and(|f| f.variable("x_true").is_ok_and(|v| v.causality == Causality::Output));
         let mut cl = ClosedLoopSpec::standard(self.hil.safety.clone());
         cl.metrics = Some(MetricSpec {
             reference: (self.reference.clone(), "x_ref".into()),
@@ -253,6 +275,8 @@ impl Prepared {
             sigma: has_sigma.then(|| ("controller".into(), "sigma".into())),
             window: self.window,
             range_um: self.range_um,
+            truth: has_truth.then(|| ("plant".into(), "x_true".into())),
+            band_hz: super::metrics::band_hz(self.reference_spec.as_ref()),
         });
         cl.ramp_at_end = self.hil.plant != PlantKind::Fmu;
         let mut spec = RunSpec::new(self.experiment, record);
@@ -369,15 +393,8 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         grid = g;
         semantics_from = "the scenario".into();
     }
-    if s.delay_samples > 1000 {
-        bail!("{}", ctx("delay_samples must be at most 1000"));
-    }
     if s.delay_samples > 0 {
-        let c = connections
-            .iter_mut()
-            .find(|c| c.from == ("controller".to_string(), "u".to_string()) && c.to.0 == "plant")
-            .ok_or_else(|| anyhow!("{}", ctx("delay_samples needs a connection controller.u -> plant.u")))?;
-        c.delay = s.delay_samples;
+        set_delay(&mut connections, s.delay_samples).map_err(|e| anyhow!("{}", ctx(&e.to_string())))?;
     }
 
     // Parameters: params file, payload, tables.

@@ -26,9 +26,10 @@ use anyhow::{anyhow, bail, Context, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::metrics::{failure, param_f64, quantile, ReferenceScale};
+use super::metrics::{param_f64, quantile, ReferenceScale};
 use super::prepare::Prepared;
 use super::run::{run_prepared, RunOptions, RunSummary};
+use super::uncertainty::{Split, UncertaintySet};
 use crate::fmu::{Causality, Fmu, VarType};
 
 /// One relative spread of a plant parameter.
@@ -117,6 +118,41 @@ pub fn perturbed(p: &Prepared, spreads: &[Spread], values: &[f64]) -> Result<Pre
     Ok(q)
 }
 
+/// What the stages of a study are drawn from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Draws {
+    /// `--spread`: relative uniform spreads around each controller's scenario values.
+    Spread { spreads: Vec<Spread>, seed: u64 },
+    /// One split of an uncertainty set (its stages are the same for every controller).
+    Set { set: UncertaintySet, split: Split },
+}
+
+impl Draws {
+    /// The names of the drawn values, in column order.
+    pub fn names(&self) -> Vec<String> {
+        match self {
+            Draws::Spread { spreads, .. } => spreads.iter().map(|s| s.name.clone()).collect(),
+            Draws::Set { set, .. } => set.entries.iter().map(|e| e.name.clone()).collect(),
+        }
+    }
+
+    /// Stage `i` of variant `v`: the drawn values and its run.
+    pub fn stage(&self, v: &Variant, i: u64) -> Result<(Vec<f64>, Prepared)> {
+        match self {
+            Draws::Spread { spreads, seed } => {
+                let values = sample_values(*seed, i, spreads, &base_values(&v.prepared, spreads)?);
+                let q = perturbed(&v.prepared, spreads, &values)?;
+                Ok((values, q))
+            }
+            Draws::Set { set, split } => {
+                let st = set.draw(*split, i);
+                let q = set.apply(&v.prepared, &st)?;
+                Ok((st.values.into_iter().map(|x| x.1).collect(), q))
+            }
+        }
+    }
+}
+
 /// One controller of a study: a label and the prepared scenario it runs.
 #[derive(Clone)]
 pub struct Variant {
@@ -138,6 +174,56 @@ pub struct RobustSpec {
     pub shard: Option<(u64, u64)>,
     /// Not every sample of the shard ran (SIGINT/SIGTERM).
     pub partial: bool,
+    /// The uncertainty set drawn from (its file, seed and every entry's law and unit), and the
+    /// split; None with `--spread`.
+    #[serde(default)]
+    pub uncertainty: Option<serde_json::Value>,
+    #[serde(default)]
+    pub split: Option<String>,
+    /// The drawn values' names (samples.csv's columns; the spreads' names with `--spread`).
+    #[serde(default)]
+    pub parameters: Vec<String>,
+}
+
+/// Most samples a study may have.
+pub const MAX_SAMPLES: u64 = 100_000_000;
+
+impl RobustSpec {
+    /// The study of `samples` stages drawn by `draws`.
+    pub fn new(
+        scenario: String,
+        samples: u64,
+        draws: &Draws,
+        controllers: Vec<String>,
+        shard: Option<(u64, u64)>,
+    ) -> RobustSpec {
+        let (seed, spread, uncertainty, split) = match draws {
+            Draws::Spread { spreads, seed } => (*seed, spreads.clone(), None, None),
+            Draws::Set { set, split } => (set.seed, Vec::new(), Some(set.describe()), Some(split.as_str().to_string())),
+        };
+        RobustSpec {
+            scenario,
+            samples,
+            seed,
+            distribution: if uncertainty.is_some() { "uncertainty set" } else { "uniform" }.into(),
+            spread,
+            controllers,
+            shard,
+            partial: false,
+            parameters: if uncertainty.is_some() { draws.names() } else { Vec::new() },
+            uncertainty,
+            split,
+        }
+    }
+
+    /// The drawn values' names.
+    pub fn parameter_names(&self) -> Vec<String> {
+        if self.parameters.is_empty() {
+            self.spread.iter().map(|s| s.name.clone()).collect()
+        } else {
+            self.parameters.clone()
+        }
+    }
 }
 
 /// One run of a study.
@@ -151,6 +237,29 @@ pub struct SampleRow {
     pub max_pct: f64,
     pub ma_um: f64,
     pub diverged: bool,
+    /// The run oscillated (see [`super::metrics::Verdict`]).
+    pub degraded: bool,
+    pub rms_true_um: f64,
+    pub max_true_pct: f64,
+}
+
+impl SampleRow {
+    /// A row from a run's summary and its verdict.
+    pub fn of(sample: u64, variant: usize, values: Vec<f64>, s: &RunSummary, scale: &ReferenceScale) -> SampleRow {
+        let v = super::metrics::classify(s, scale);
+        SampleRow {
+            sample,
+            variant,
+            values,
+            rms_um: s.metrics.rms_um,
+            max_pct: s.metrics.max_pct,
+            ma_um: s.metrics.ma_um,
+            diverged: matches!(v, super::metrics::Verdict::Diverged(_)),
+            degraded: matches!(v, super::metrics::Verdict::Degraded(_)),
+            rms_true_um: s.rms_true_um,
+            max_true_pct: s.max_true_pct,
+        }
+    }
 }
 
 /// The samples of shard (K, N) of `n` samples.
@@ -175,47 +284,32 @@ pub fn parse_shard(s: &str) -> Result<(u64, u64)> {
     Ok((k, n))
 }
 
-/// Run one (variant, sample) of a study.
-pub fn run_sample(v: &Variant, spreads: &[Spread], values: &[f64]) -> Result<RunSummary> {
-    let q = perturbed(&v.prepared, spreads, values)?;
-    Ok(run_prepared(&q, &RunOptions::default())?.summary)
-}
-
 /// Run the study's samples (`samples`, sorted) for every variant, in parallel on `pool` (or
 /// serially), skipping what is left after SIGINT/SIGTERM (the bool: some were skipped). Rows are in
 /// (variant, sample) order, whatever the threads did.
 pub fn run_study(
     variants: &[Variant],
-    spreads: &[Spread],
-    seed: u64,
+    draws: &Draws,
     samples: &[u64],
     pool: Option<&rayon::ThreadPool>,
     bar: Option<&indicatif::ProgressBar>,
 ) -> Result<(Vec<SampleRow>, bool)> {
-    let base: Vec<Vec<f64>> = variants.iter().map(|v| base_values(&v.prepared, spreads)).collect::<Result<_>>()?;
+    let names = draws.names();
     let jobs: Vec<(usize, u64)> = (0..variants.len()).flat_map(|j| samples.iter().map(move |&i| (j, i))).collect();
     let one = |&(j, i): &(usize, u64)| -> Result<Option<SampleRow>> {
         if crate::hil::safety::SignalGuard::pending().is_some() {
             return Ok(None);
         }
         let v = &variants[j];
-        let values = sample_values(seed, i, spreads, &base[j]);
-        let s = run_sample(v, spreads, &values).with_context(|| {
-            let drawn: Vec<String> = spreads.iter().zip(&values).map(|(s, x)| format!("{} = {x}", s.name)).collect();
+        let (values, q) = draws.stage(v, i)?;
+        let s = run_prepared(&q, &RunOptions::default()).map(|o| o.summary).with_context(|| {
+            let drawn: Vec<String> = names.iter().zip(&values).map(|(n, x)| format!("{n} = {x}")).collect();
             format!("robust sample {i} ({}), {}", drawn.join(", "), v.label)
         })?;
         if let Some(b) = bar {
             b.inc(1);
         }
-        Ok(Some(SampleRow {
-            sample: i,
-            variant: j,
-            values,
-            rms_um: s.metrics.rms_um,
-            max_pct: s.metrics.max_pct,
-            ma_um: s.metrics.ma_um,
-            diverged: failure(&s, &v.scale).is_some(),
-        }))
+        Ok(Some(SampleRow::of(i, j, values, &s, &v.scale)))
     };
     let out: Vec<Result<Option<SampleRow>>> = match pool {
         Some(p) => p.install(|| jobs.par_iter().map(one).collect()),
@@ -242,12 +336,27 @@ pub struct SummaryRow {
     pub p99_rms_um: f64,
     pub worst_rms_um: f64,
     pub diverged_pct: f64,
+    /// Share of the runs that oscillated (degraded, not diverged).
+    pub degraded_pct: f64,
+    /// 95 % Clopper-Pearson intervals of the two rates (%).
+    pub diverged_ci_lo_pct: f64,
+    pub diverged_ci_hi_pct: f64,
+    pub degraded_ci_lo_pct: f64,
+    pub degraded_ci_hi_pct: f64,
+    /// Median RMS of x_ref - x_true (the error without sensor noise; diverged runs +inf).
+    pub median_rms_true_um: f64,
 }
 
 /// The summary of one controller's rows (diverged runs count as +inf RMS).
 pub fn summarize(label: &str, rows: &[&SampleRow]) -> SummaryRow {
     let rms: Vec<f64> = rows.iter().map(|r| if r.diverged { f64::INFINITY } else { r.rms_um }).collect();
-    let div = rows.iter().filter(|r| r.diverged).count();
+    let rms_true: Vec<f64> = rows.iter().map(|r| if r.diverged { f64::INFINITY } else { r.rms_true_um }).collect();
+    let n = rows.len() as u64;
+    let div = rows.iter().filter(|r| r.diverged).count() as u64;
+    let deg = rows.iter().filter(|r| r.degraded).count() as u64;
+    let pct = |k: u64| if n == 0 { f64::NAN } else { 100.0 * k as f64 / n as f64 };
+    let (dv_lo, dv_hi) = super::stats::clopper_pearson(div, n, 0.95);
+    let (dg_lo, dg_hi) = super::stats::clopper_pearson(deg, n, 0.95);
     SummaryRow {
         controller: label.to_string(),
         samples: rows.len(),
@@ -255,22 +364,40 @@ pub fn summarize(label: &str, rows: &[&SampleRow]) -> SummaryRow {
         p90_rms_um: quantile(&rms, 0.9),
         p99_rms_um: quantile(&rms, 0.99),
         worst_rms_um: quantile(&rms, 1.0),
-        diverged_pct: if rows.is_empty() { f64::NAN } else { 100.0 * div as f64 / rows.len() as f64 },
+        diverged_pct: pct(div),
+        degraded_pct: pct(deg),
+        diverged_ci_lo_pct: 100.0 * dv_lo,
+        diverged_ci_hi_pct: 100.0 * dv_hi,
+        degraded_ci_lo_pct: 100.0 * dg_lo,
+        degraded_ci_hi_pct: 100.0 * dg_hi,
+        median_rms_true_um: quantile(&rms_true, 0.5),
     }
 }
 
+/// The columns after the drawn values.
+const SAMPLE_TAIL: &str = "rms_um,max_pct,ma_um,diverged,degraded,rms_true_um,max_true_pct";
+
 fn samples_csv(spec: &RobustSpec, rows: &[SampleRow]) -> String {
     let mut s = String::from("sample,controller");
-    for sp in &spec.spread {
-        s += &format!(",{}", sp.name);
+    for n in spec.parameter_names() {
+        s += &format!(",{n}");
     }
-    s += ",rms_um,max_pct,ma_um,diverged\n";
+    s += &format!(",{SAMPLE_TAIL}\n");
     for r in rows {
         s += &format!("{},{}", r.sample, spec.controllers[r.variant]);
         for v in &r.values {
             s += &format!(",{v:?}");
         }
-        s += &format!(",{:?},{:?},{:?},{}\n", r.rms_um, r.max_pct, r.ma_um, u8::from(r.diverged));
+        s += &format!(
+            ",{:?},{:?},{:?},{},{},{:?},{:?}\n",
+            r.rms_um,
+            r.max_pct,
+            r.ma_um,
+            u8::from(r.diverged),
+            u8::from(r.degraded),
+            r.rms_true_um,
+            r.max_true_pct
+        );
     }
     s
 }
@@ -285,11 +412,26 @@ pub fn summary(spec: &RobustSpec, rows: &[SampleRow]) -> Vec<SummaryRow> {
 }
 
 fn summary_csv(rows: &[SummaryRow]) -> String {
-    let mut s = String::from("controller,samples,median_rms_um,p90_rms_um,p99_rms_um,worst_rms_um,diverged_pct\n");
+    let mut s = String::from(
+        "controller,samples,median_rms_um,p90_rms_um,p99_rms_um,worst_rms_um,diverged_pct,degraded_pct,\
+         diverged_ci_lo_pct,diverged_ci_hi_pct,degraded_ci_lo_pct,degraded_ci_hi_pct,median_rms_true_um\n",
+    );
     for r in rows {
         s += &format!(
-            "{},{},{:?},{:?},{:?},{:?},{:?}\n",
-            r.controller, r.samples, r.median_rms_um, r.p90_rms_um, r.p99_rms_um, r.worst_rms_um, r.diverged_pct
+            "{},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?}\n",
+            r.controller,
+            r.samples,
+            r.median_rms_um,
+            r.p90_rms_um,
+            r.p99_rms_um,
+            r.worst_rms_um,
+            r.diverged_pct,
+            r.degraded_pct,
+            r.diverged_ci_lo_pct,
+            r.diverged_ci_hi_pct,
+            r.degraded_ci_lo_pct,
+            r.degraded_ci_hi_pct,
+            r.median_rms_true_um
         );
     }
     s
@@ -364,14 +506,19 @@ pub fn read_study(dir: &Path) -> Result<(RobustSpec, Vec<SampleRow>)> {
     if head != want.trim_end() {
         bail!("{}: header `{head}` does not match robust.json's study", cp.display());
     }
-    let np = spec.spread.len();
+    let np = spec.parameter_names().len();
     let mut rows = Vec::new();
     for (n, l) in lines.enumerate() {
         let f: Vec<&str> = l.split(',').collect();
         let bad = || anyhow!("{} line {}: cannot read `{l}`", cp.display(), n + 2);
-        if f.len() != 2 + np + 4 {
+        if f.len() != 2 + np + 7 {
             return Err(bad());
         }
+        let flag = |s: &str| match s {
+            "0" => Ok(false),
+            "1" => Ok(true),
+            _ => Err(bad()),
+        };
         let num = |s: &str| s.parse::<f64>().map_err(|_| bad());
         let variant = spec.controllers.iter().position(|c| c == f[1]).ok_or_else(bad)?;
         rows.push(SampleRow {
@@ -381,11 +528,10 @@ pub fn read_study(dir: &Path) -> Result<(RobustSpec, Vec<SampleRow>)> {
             rms_um: num(f[2 + np])?,
             max_pct: num(f[3 + np])?,
             ma_um: num(f[4 + np])?,
-            diverged: match f[5 + np] {
-                "0" => false,
-                "1" => true,
-                _ => return Err(bad()),
-            },
+            diverged: flag(f[5 + np])?,
+            degraded: flag(f[6 + np])?,
+            rms_true_um: num(f[7 + np])?,
+            max_true_pct: num(f[8 + np])?,
         });
     }
     Ok((spec, rows))

@@ -53,6 +53,23 @@ pub struct RunSummary {
     pub partial: bool,
     /// Time of the last complete row.
     pub t_end_s: f64,
+    /// RMS of x_ref - x_true over the window (µm): the error without sensor noise and
+    /// quantisation (NaN on a DAQ plant).
+    #[serde(default = "nan")]
+    pub rms_true_um: f64,
+    /// max |x_ref - x_true| over the window, in % of the range.
+    #[serde(default = "nan")]
+    pub max_true_pct: f64,
+    /// Share of the applied u's variance above the reference's band (0..1).
+    #[serde(default = "nan")]
+    pub u_hf_share: f64,
+    /// Share of the measured error's variance above the reference's band (0..1).
+    #[serde(default = "nan")]
+    pub e_hf_share: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// What one run produced.
@@ -130,6 +147,10 @@ fn summarize(p: &Prepared, r: &Report) -> RunSummary {
         stopped: r.end.describe(),
         partial,
         t_end_s: r.t_last,
+        rms_true_um: m.rms_true_um,
+        max_true_pct: if p.range_um > 0.0 { 100.0 * m.max_true_um / p.range_um } else { f64::NAN },
+        u_hf_share: m.u_hf_share,
+        e_hf_share: m.e_hf_share,
     }
 }
 

@@ -25,11 +25,12 @@ use anyhow::{anyhow, bail, Context, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::metrics::{quantile, rejected_term, term, CostWeights, ReferenceScale, Term};
+use super::metrics::{quantile, rejected_term, term, CostWeights, ReferenceScale, Term, FAIL_COST};
 use super::prepare::{prepare, LoadedFmus, Prepared};
 use super::robust::{base_values, check_spreads, perturbed, sample_values, Spread};
 use super::run::{run_prepared, RunOptions, RunSummary};
 use super::scenario::{ReferenceSpec, Scenario};
+use super::uncertainty::{Split, Stage, UncertaintySet};
 use crate::fmu::{Causality, Fmu, VarType};
 use crate::hil::PlantArgs;
 
@@ -270,24 +271,50 @@ pub fn default_training(fmu_dir: &Path) -> Vec<(String, Scenario)> {
     out
 }
 
-/// Robust scoring: N stage samples per candidate, scored by a percentile of their costs.
+/// How a candidate's runs become its cost.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Scoring {
+    /// The mean term over the training scenarios on the nominal stage alone (`--nominal`).
+    Nominal,
+    /// A percentile over the stages (`percentile` 100 is the worst stage); a candidate that fails
+    /// on any stage at any reference is infeasible ([`infeasible_cost`]).
+    Robust(RobustScoring),
+}
+
+/// Robust scoring: the stages a candidate is scored on and how.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobustScoring {
+    /// The stages besides the nominal one (training stages of the uncertainty set, or `--spread`
+    /// samples).
     pub samples: usize,
+    /// `--spread` (legacy shorthand; empty with an uncertainty set).
     pub spreads: Vec<Spread>,
     pub percentile: f64,
+    /// Seed of the stage draws.
     pub seed: u64,
+    /// The uncertainty set's file (None: `--spread`).
+    pub uncertainty: Option<String>,
+    /// The nominal stage counts in the percentile (with an uncertainty set).
+    pub include_nominal: bool,
+}
+
+/// One stage of the training set: its draw and its prepared runs, one per training scenario.
+#[derive(Clone)]
+pub struct TrainStage {
+    pub stage: Stage,
+    pub runs: Vec<Prepared>,
 }
 
 /// The tuning problem: training set, free parameters, cost.
 pub struct Problem {
     pub controller: String,
     pub free: Vec<FreeParam>,
+    /// The training scenarios on the nominal stage.
     pub items: Vec<TrainItem>,
     pub weights: CostWeights,
-    pub robust: Option<RobustScoring>,
-    /// Per item, per robust sample: the perturbed scenario.
-    robust_items: Vec<Vec<Prepared>>,
+    pub scoring: Scoring,
+    /// The robust stages (empty with [`Scoring::Nominal`]).
+    pub stages: Vec<TrainStage>,
 }
 
 /// One scenario's outcome in an evaluation (on the nominal stage).
@@ -301,29 +328,74 @@ pub struct Outcome {
 /// The result of evaluating one candidate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Evaluation {
-    /// What the optimiser minimises: the nominal cost, or the percentile of the sample costs.
+    /// What the optimiser minimises: the nominal cost, or the percentile of the stage costs.
     pub cost: f64,
+    /// NaN when racing stopped the candidate before the nominal stage.
     pub nominal_cost: f64,
+    /// The nominal stage's runs (a summary of None: not run, or rejected).
     pub outcomes: Vec<Outcome>,
-    /// The cost on each robust stage sample (empty without --robust).
+    /// The cost on each robust stage (NaN: not run, racing stopped the candidate first).
     pub sample_costs: Vec<f64>,
+    /// The first failed run of an infeasible candidate: "stage, scenario: why".
+    pub infeasible: Option<String>,
+    /// Racing stopped the candidate: its cost is a lower bound above the race's cut.
+    pub raced: bool,
+    /// Runs done.
+    pub runs: usize,
 }
 
 impl Evaluation {
     pub fn failed_runs(&self) -> usize {
         self.outcomes.iter().filter(|o| o.term.failed.is_some()).count()
     }
+
+    /// Fully evaluated and no run failed.
+    pub fn feasible(&self) -> bool {
+        self.infeasible.is_none() && !self.raced
+    }
+}
+
+/// How one generation is raced: the stages in this order (hardest first), and a candidate stops
+/// once the lower bound of its percentile exceeds `cut` (the previous generation's median).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RacePlan {
+    /// Indices into the scored stages (0 = the nominal stage with an uncertainty set).
+    pub order: Vec<usize>,
+    pub cut: f64,
+}
+
+/// The cost of an infeasible candidate: above every feasible cost (a feasible cost is a mean of
+/// logarithms and penalties, far below [`FAIL_COST`]), graded so the search can climb out: by the
+/// share of the runs it survived before the first failure and by how badly that run failed.
+pub fn infeasible_cost(survived: usize, total: usize, failed: &Term) -> f64 {
+    let how_bad = if failed.value.is_finite() { (failed.value - FAIL_COST).clamp(0.0, FAIL_COST) } else { FAIL_COST };
+    let left = (total - survived.min(total)) as f64 / total.max(1) as f64;
+    FAIL_COST + 0.5 * FAIL_COST * left + 0.5 * how_bad
+}
+
+/// The lower bound of the type-7 `q`-quantile of `n` values from the `known` ones: the quantile is
+/// at least the order statistic below its position, which is at least the same-ranked-from-the-top
+/// value of any subset (None while too few are known).
+pub fn quantile_lower_bound(known: &[f64], n: usize, q: f64) -> Option<f64> {
+    let lo = ((n - 1) as f64 * q.clamp(0.0, 1.0)).floor() as usize;
+    let from_top = n - lo; // s[lo] is the from_top-th largest of all n
+    if known.len() < from_top {
+        return None;
+    }
+    let mut s = known.to_vec();
+    s.sort_by(|a, b| b.total_cmp(a));
+    Some(s[from_top - 1])
 }
 
 impl Problem {
     /// Build the problem: prepare every scenario (FMUs loaded once), set the algorithm, compute
-    /// the reference scales, resolve the free parameters and the robust samples.
+    /// the reference scales, resolve the free parameters and the robust stages.
     pub fn build(
         controller: &str,
         scenarios: Vec<(String, Scenario)>,
         free: &[FreeSpec],
         weights: CostWeights,
-        robust: Option<RobustScoring>,
+        robust: Option<(RobustScoring, Option<UncertaintySet>)>,
         fmus: &LoadedFmus,
     ) -> Result<Problem> {
         check_controller(controller)?;
@@ -338,31 +410,78 @@ impl Problem {
             s.controller.insert("algorithm".into(), controller.into());
             let p =
                 prepare(&s, &PlantArgs::default(), Some(fmus)).with_context(|| format!("tuning scenario {label}"))?;
+            if p.hil.plant != crate::hil::PlantKind::Fmu {
+                bail!(
+                    "tuning scenario {label}: the plant is a DAQ ([hil] plant = {:?}): tuning runs the plant FMU",
+                    p.hil.plant
+                );
+            }
             let scale = ReferenceScale::of(&p)?;
             items.push(TrainItem { label, prepared: p, scale });
         }
         if items.is_empty() {
             bail!("no training scenario");
         }
-        let mut robust_items = Vec::new();
-        if let Some(r) = &robust {
-            if r.samples == 0 {
-                bail!("--robust must be at least 1 sample");
-            }
-            if !(r.percentile > 0.0 && r.percentile <= 100.0) {
-                bail!("--percentile must lie in (0, 100], got {}", r.percentile);
-            }
-            check_spreads(&fmus.plant, &r.spreads)?;
-            for it in &items {
-                let base = base_values(&it.prepared, &r.spreads)?;
-                let mut v = Vec::with_capacity(r.samples);
-                for i in 0..r.samples as u64 {
-                    v.push(perturbed(&it.prepared, &r.spreads, &sample_values(r.seed, i, &r.spreads, &base))?);
+        let mut stages = Vec::new();
+        let scoring = match robust {
+            None => Scoring::Nominal,
+            Some((r, set)) => {
+                if r.samples == 0 {
+                    bail!("--robust must be at least 1 sample");
                 }
-                robust_items.push(v);
+                if !(r.percentile > 0.0 && r.percentile <= 100.0) {
+                    bail!("--percentile must lie in (0, 100] (or max), got {}", r.percentile);
+                }
+                match &set {
+                    Some(set) => {
+                        for stage in set.stages(Split::Train, r.samples as u64) {
+                            let runs = items.iter().map(|it| set.apply(&it.prepared, &stage)).collect::<Result<_>>()?;
+                            stages.push(TrainStage { stage, runs });
+                        }
+                    }
+                    None => {
+                        check_spreads(&fmus.plant, &r.spreads)?;
+                        let bases: Vec<Vec<f64>> =
+                            items.iter().map(|it| base_values(&it.prepared, &r.spreads)).collect::<Result<_>>()?;
+                        for i in 0..r.samples as u64 {
+                            let mut runs = Vec::new();
+                            let mut values = Vec::new();
+                            for (it, base) in items.iter().zip(&bases) {
+                                let v = sample_values(r.seed, i, &r.spreads, base);
+                                runs.push(perturbed(&it.prepared, &r.spreads, &v)?);
+                                values = r.spreads.iter().map(|s| s.name.clone()).zip(v).collect();
+                            }
+                            let stage = Stage { split: "spread".into(), index: i, seed: r.seed, values };
+                            stages.push(TrainStage { stage, runs });
+                        }
+                    }
+                }
+                Scoring::Robust(r)
             }
+        };
+        Ok(Problem { controller: controller.into(), free, items, weights, scoring, stages })
+    }
+
+    /// The robust settings (None with [`Scoring::Nominal`]).
+    pub fn robust(&self) -> Option<&RobustScoring> {
+        match &self.scoring {
+            Scoring::Robust(r) => Some(r),
+            Scoring::Nominal => None,
         }
-        Ok(Problem { controller: controller.into(), free, items, weights, robust, robust_items })
+    }
+
+    /// The stages that count in the percentile: (index into the nominal-first list, runs).
+    fn scored(&self) -> Vec<&[Prepared]> {
+        let nominal: Vec<&[Prepared]> = match self.robust() {
+            Some(r) if r.include_nominal => vec![&[]],
+            _ => Vec::new(),
+        };
+        nominal.into_iter().chain(self.stages.iter().map(|s| s.runs.as_slice())).collect()
+    }
+
+    /// The number of scored stages.
+    pub fn scored_len(&self) -> usize {
+        self.scored().len()
     }
 
     /// The starting values: the first scenario's (its value, or the FMU's start), inside the bounds.
@@ -397,36 +516,135 @@ impl Problem {
         }
     }
 
-    /// Evaluate one candidate (values in the order of [`Problem::free`]); its runs go through the
-    /// current rayon pool.
-    pub fn evaluate(&self, values: &[f64]) -> Evaluation {
-        let n = self.items.len();
-        let samples = self.robust.as_ref().map_or(0, |r| r.samples);
-        // Job j < n: the nominal stage of item j; then sample i of item j at n + i n + j.
-        let results: Vec<(Option<RunSummary>, Term)> = (0..n * (1 + samples))
-            .into_par_iter()
-            .map(|job| {
-                let (j, i) = (job % n, job / n);
-                let it = &self.items[j];
-                let p = if i == 0 { &it.prepared } else { &self.robust_items[j][i - 1] };
-                self.run_one(p, &it.scale, values)
-            })
-            .collect();
-        let mean = |terms: &[(Option<RunSummary>, Term)]| terms.iter().map(|t| t.1.value).sum::<f64>() / n as f64;
-        let nominal_cost = mean(&results[..n]);
-        let sample_costs: Vec<f64> = (0..samples).map(|i| mean(&results[(i + 1) * n..(i + 2) * n])).collect();
-        let cost = match &self.robust {
-            Some(r) => quantile(&sample_costs, r.percentile / 100.0),
-            None => nominal_cost,
-        };
-        let outcomes = results
+    fn outcomes(&self, results: Vec<(Option<RunSummary>, Term)>) -> Vec<Outcome> {
+        results
             .into_iter()
-            .take(n)
             .zip(&self.items)
             .map(|((summary, term), it)| Outcome { label: it.label.clone(), summary, term })
-            .collect();
-        Evaluation { cost, nominal_cost, outcomes, sample_costs }
+            .collect()
     }
+
+    /// Evaluate one candidate (values in the order of [`Problem::free`]) with the natural stage
+    /// order and no cut.
+    pub fn evaluate(&self, values: &[f64]) -> Evaluation {
+        let plan = RacePlan { order: (0..self.scored_len()).collect(), cut: f64::INFINITY };
+        self.evaluate_raced(values, &plan)
+    }
+
+    /// Evaluate one candidate. Nominal scoring: the scenarios in parallel on the current rayon
+    /// pool, the mean term. Robust scoring: the nominal stage, then the stages in the plan's
+    /// order, one run after another, stopping at the first failed run (infeasible) or once the
+    /// percentile's lower bound is above the plan's cut (raced); the outcome depends on the
+    /// candidate and the plan alone, never on the threads.
+    pub fn evaluate_raced(&self, values: &[f64], plan: &RacePlan) -> Evaluation {
+        let n = self.items.len();
+        let Some(r) = self.robust() else {
+            let results: Vec<(Option<RunSummary>, Term)> = (0..n)
+                .into_par_iter()
+                .map(|j| self.run_one(&self.items[j].prepared, &self.items[j].scale, values))
+                .collect();
+            let cost = results.iter().map(|t| t.1.value).sum::<f64>() / n as f64;
+            return Evaluation {
+                cost,
+                nominal_cost: cost,
+                outcomes: self.outcomes(results),
+                sample_costs: Vec::new(),
+                infeasible: None,
+                raced: false,
+                runs: n,
+            };
+        };
+        let scored = self.scored();
+        let total = n * (scored.len() + usize::from(!r.include_nominal));
+        let mut runs = 0;
+        let mut sample_costs = vec![f64::NAN; scored.len()];
+        let mut eval = Evaluation {
+            cost: f64::NAN,
+            nominal_cost: f64::NAN,
+            outcomes: Vec::new(),
+            sample_costs: Vec::new(),
+            infeasible: None,
+            raced: false,
+            runs: 0,
+        };
+        // The stage list: the nominal one first (always run: its outcomes are the record's), then
+        // the scored ones in the plan's order.
+        let nominal_slot = r.include_nominal.then_some(0);
+        let mut sequence: Vec<Option<usize>> = vec![None];
+        sequence.extend(plan.order.iter().filter(|&&k| Some(k) != nominal_slot).map(|&k| Some(k)));
+        for slot in sequence {
+            let mut terms = Vec::with_capacity(n);
+            let mut results = Vec::with_capacity(n);
+            for j in 0..n {
+                let p = match slot {
+                    Some(k) if Some(k) != nominal_slot => &scored[k][j],
+                    _ => &self.items[j].prepared,
+                };
+                let (summary, t) = self.run_one(p, &self.items[j].scale, values);
+                runs += 1;
+                if let Some(why) = &t.failed {
+                    let stage = match slot {
+                        Some(k) if Some(k) != nominal_slot => {
+                            self.stages[k - usize::from(r.include_nominal)].stage.label()
+                        }
+                        _ => "nominal".into(),
+                    };
+                    eval.infeasible = Some(format!("{stage}, {}: {why}", self.items[j].label));
+                    eval.cost = infeasible_cost(runs - 1, total, &t);
+                }
+                terms.push(t.value);
+                results.push((summary, t));
+                if eval.infeasible.is_some() {
+                    break;
+                }
+            }
+            let stage_cost = terms.iter().sum::<f64>() / n as f64;
+            if slot.is_none() {
+                eval.nominal_cost = if terms.len() == n { stage_cost } else { f64::NAN };
+                while results.len() < n {
+                    // Not run (the candidate failed before): no term, no failure of its own.
+                    results.push((None, Term { value: f64::NAN, failed: None, ..rejected_term(String::new()) }));
+                }
+                eval.outcomes = self.outcomes(results);
+                if let Some(k) = nominal_slot {
+                    sample_costs[k] = eval.nominal_cost;
+                }
+            } else if let Some(k) = slot {
+                if terms.len() == n {
+                    sample_costs[k] = stage_cost;
+                }
+            }
+            if eval.infeasible.is_some() {
+                break;
+            }
+            let known: Vec<f64> = sample_costs.iter().copied().filter(|c| !c.is_nan()).collect();
+            if let Some(lb) = quantile_lower_bound(&known, scored.len(), r.percentile / 100.0) {
+                if lb > plan.cut && known.len() < scored.len() {
+                    eval.raced = true;
+                    eval.cost = lb;
+                    break;
+                }
+            }
+        }
+        if eval.infeasible.is_none() && !eval.raced {
+            eval.cost = quantile(&sample_costs, r.percentile / 100.0);
+        }
+        eval.sample_costs = sample_costs;
+        eval.runs = runs;
+        eval
+    }
+}
+
+/// What a candidate is trained on.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Training {
+    /// The nominal stage and training stages of an uncertainty set (the default:
+    /// `scenarios/uncertainty.toml`).
+    Uncertainty(PathBuf),
+    /// `--robust N --spread ...`: N samples of relative spreads around the training scenarios.
+    Spread(Vec<Spread>),
+    /// `--nominal`: the training scenarios alone.
+    Nominal,
 }
 
 /// Everything `harness tune` needs.
@@ -436,11 +654,15 @@ pub struct TuneOptions {
     /// Training scenario files (empty: the default training set).
     pub scenarios: Vec<PathBuf>,
     pub free: Vec<FreeSpec>,
+    /// Evaluations per seed.
     pub budget: usize,
     pub weights: CostWeights,
-    pub robust: Option<(usize, Vec<Spread>)>,
+    pub training: Training,
+    /// Robust stages besides the nominal one (None: the uncertainty set's `train_stages`).
+    pub stages: Option<usize>,
     pub percentile: f64,
-    pub seed: u64,
+    /// Seeds of the optimiser: one run each, the best by training cost kept.
+    pub seeds: Vec<u64>,
     pub jobs: Option<usize>,
     /// Where TUNED.toml goes (the history and figure beside it).
     pub out: PathBuf,
@@ -454,7 +676,11 @@ pub struct TuneOptions {
     pub fmu_dir_given: bool,
 }
 
+/// Default `--seeds` of robust tuning.
+pub const DEFAULT_SEEDS: [u64; 3] = [1, 2, 3];
+
 impl TuneOptions {
+    /// Robust tuning on the committed uncertainty set, three seeds.
     pub fn new(controller: &str, out: &Path) -> Self {
         TuneOptions {
             controller: controller.into(),
@@ -462,9 +688,10 @@ impl TuneOptions {
             free: Vec::new(),
             budget: DEFAULT_BUDGET,
             weights: CostWeights::default(),
-            robust: None,
+            training: Training::Uncertainty(super::uncertainty::default_path()),
+            stages: None,
             percentile: DEFAULT_PERCENTILE,
-            seed: DEFAULT_SEED,
+            seeds: DEFAULT_SEEDS.to_vec(),
             jobs: None,
             out: out.to_path_buf(),
             fmu_dir: crate::cli::package::default_fmu_dir(),
@@ -473,6 +700,11 @@ impl TuneOptions {
             spread_text: None,
             fmu_dir_given: false,
         }
+    }
+
+    /// Today's single-stage tuning (`--nominal`, one seed).
+    pub fn nominal(controller: &str, out: &Path) -> Self {
+        TuneOptions { training: Training::Nominal, seeds: vec![DEFAULT_SEED], ..TuneOptions::new(controller, out) }
     }
 
     /// The command that reproduces this run, every setting explicit (the thread count is left out:
@@ -499,14 +731,29 @@ impl TuneOptions {
             self.weights.chattering,
             self.weights.saturation
         );
-        if let Some((n, _)) = &self.robust {
-            c += &format!(
-                " --robust {n} --spread {} --percentile {}",
-                q(self.spread_text.as_deref().unwrap_or("")),
-                self.percentile
-            );
+        let root = crate::util::workspace_root();
+        match &self.training {
+            Training::Nominal => c += " --nominal",
+            Training::Uncertainty(p) => {
+                let shown = p.strip_prefix(&root).unwrap_or(p);
+                c += &format!(" --uncertainty {}", q(&shown.display().to_string()));
+                if let Some(n) = self.stages {
+                    c += &format!(" --robust {n}");
+                }
+            }
+            Training::Spread(_) => {
+                c += &format!(
+                    " --robust {} --spread {}",
+                    self.stages.unwrap_or(0),
+                    q(self.spread_text.as_deref().unwrap_or(""))
+                )
+            }
         }
-        c += &format!(" --seed {}", self.seed);
+        if self.training != Training::Nominal {
+            c += &format!(" --percentile {}", self.percentile);
+        }
+        let seeds: Vec<String> = self.seeds.iter().map(u64::to_string).collect();
+        c += &format!(" --seeds {}", seeds.join(","));
         if self.fmu_dir_given {
             c += &format!(" --fmu-dir {}", q(&self.fmu_dir.display().to_string()));
         }
@@ -521,13 +768,34 @@ impl TuneOptions {
         if self.budget == 0 {
             bail!("--budget must be at least 1 evaluation, got 0");
         }
-        if let Some((n, spreads)) = &self.robust {
-            if *n == 0 {
-                bail!("--robust must be at least 1 sample, got 0");
-            }
+        if self.budget > MAX_BUDGET {
+            bail!("--budget {} is more than the {MAX_BUDGET} evaluations a run may have", self.budget);
+        }
+        if self.stages == Some(0) {
+            bail!("--robust must be at least 1 stage, got 0");
+        }
+        if self.stages.is_some_and(|n| n > MAX_STAGES) {
+            bail!(
+                "--robust {} is more than the {MAX_STAGES} stages a candidate may be run on",
+                self.stages.unwrap_or(0)
+            );
+        }
+        if let Training::Spread(spreads) = &self.training {
             if spreads.is_empty() {
-                bail!("--robust {n} needs --spread NAME=PCT%,...");
+                bail!("--spread: no NAME=PCT% given");
             }
+            if self.stages.is_none() {
+                bail!("--spread needs --robust N (the number of stage samples)");
+            }
+        }
+        if self.training != Training::Nominal && !(self.percentile > 0.0 && self.percentile <= 100.0) {
+            bail!("--percentile must lie in (0, 100] (or max), got {}", self.percentile);
+        }
+        if self.seeds.is_empty() {
+            bail!("--seeds: no seed given");
+        }
+        if let Some(d) = self.seeds.iter().enumerate().find(|(i, s)| self.seeds[..*i].contains(s)) {
+            bail!("--seeds: seed {} is given twice", d.1);
         }
         if self.jobs == Some(0) {
             bail!("--jobs must be at least 1");
@@ -550,44 +818,104 @@ impl TuneOptions {
                 })
                 .collect::<Result<Vec<_>>>()?
         };
-        let robust = self.robust.as_ref().map(|(n, sp)| RobustScoring {
-            samples: *n,
-            spreads: sp.clone(),
-            percentile: self.percentile,
-            seed: self.seed,
-        });
+        let robust = match &self.training {
+            Training::Nominal => None,
+            Training::Spread(sp) => Some((
+                RobustScoring {
+                    samples: self.stages.unwrap_or(0),
+                    spreads: sp.clone(),
+                    percentile: self.percentile,
+                    seed: self.seeds[0],
+                    uncertainty: None,
+                    include_nominal: false,
+                },
+                None,
+            )),
+            Training::Uncertainty(path) => {
+                // Resolved against the first training scenario on the nominal stage.
+                let first = scenarios.first().context("no training scenario")?;
+                let base = prepare(&first.1, &PlantArgs::default(), Some(&fmus))
+                    .with_context(|| format!("tuning scenario {}", first.0))?;
+                let file = super::uncertainty::UncertaintyFile::load(path)?;
+                let root = crate::util::workspace_root();
+                let shown = path.strip_prefix(&root).unwrap_or(path).display().to_string();
+                let set = file.resolve(&shown, &base)?;
+                let n = self.stages.unwrap_or(set.train_stages as usize);
+                if n == 0 || n > MAX_STAGES {
+                    bail!("{shown}: train_stages must lie in 1..={MAX_STAGES}, got {n}");
+                }
+                Some((
+                    RobustScoring {
+                        samples: n,
+                        spreads: Vec::new(),
+                        percentile: self.percentile,
+                        seed: set.seed,
+                        uncertainty: Some(shown),
+                        include_nominal: true,
+                    },
+                    Some(set),
+                ))
+            }
+        };
         Problem::build(&self.controller, scenarios, &self.free, self.weights, robust, &fmus)
     }
 }
+
+/// Most `--budget` (evaluations per seed): far beyond what CMA-ES needs for these problems.
+pub const MAX_BUDGET: usize = 1_000_000;
+/// Most robust stages per candidate.
+pub const MAX_STAGES: usize = 10_000;
 
 /// One evaluation of the run, as the history lists it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvalRecord {
     pub generation: usize,
+    /// The optimiser's seed and its restart (0: the first CMA-ES run).
+    pub seed: u64,
+    pub restart: usize,
     pub values: Vec<f64>,
     pub evaluation: Evaluation,
+}
+
+/// One seed's run of the optimiser (with its IPOP restarts).
+pub struct SeedRun {
+    pub seed: u64,
+    pub records: Vec<EvalRecord>,
+    /// Index of the best record (the first of equal costs; never a raced one).
+    pub best: usize,
+    pub generations: usize,
+    /// The first run's population (each restart doubles it).
+    pub population: usize,
+    pub restarts: usize,
+    pub stopped: String,
 }
 
 /// What a tuning run produced.
 pub struct TuneResult {
     pub problem: Problem,
-    pub records: Vec<EvalRecord>,
-    /// Index of the best record (the first of equal costs).
-    pub best: usize,
-    pub generations: usize,
-    pub population: usize,
-    pub stopped: String,
+    /// One per seed, in the order given.
+    pub runs: Vec<SeedRun>,
+    /// The run kept: the lowest training cost of the seeds' results.
+    pub chosen: usize,
     /// SIGINT/SIGTERM stopped the run.
     pub interrupted: Option<i32>,
     pub command: String,
 }
 
 impl TuneResult {
+    pub fn chosen_run(&self) -> &SeedRun {
+        &self.runs[self.chosen]
+    }
     pub fn best_record(&self) -> &EvalRecord {
-        &self.records[self.best]
+        let r = self.chosen_run();
+        &r.records[r.best]
     }
     pub fn initial(&self) -> &EvalRecord {
-        &self.records[0]
+        &self.runs[0].records[0]
+    }
+    /// Evaluations of every seed.
+    pub fn evaluations(&self) -> usize {
+        self.runs.iter().map(|r| r.records.len()).sum()
     }
 }
 
@@ -604,6 +932,8 @@ fn mirror(x: f64) -> f64 {
 struct Objective<'a> {
     problem: &'a Problem,
     log: Mutex<Vec<(Vec<f64>, Evaluation)>>,
+    /// The race of the running generation (set before it starts).
+    plan: Mutex<RacePlan>,
     stop: AtomicBool,
     bar: Option<&'a indicatif::ProgressBar>,
     best: Mutex<f64>,
@@ -611,11 +941,12 @@ struct Objective<'a> {
 
 impl Objective<'_> {
     fn eval(&self, values: Vec<f64>) -> f64 {
-        let e = self.problem.evaluate(&values);
+        let plan = self.plan.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        let e = self.problem.evaluate_raced(&values, &plan);
         let c = e.cost;
         if let Some(b) = self.bar {
             let mut best = self.best.lock().unwrap_or_else(|p| p.into_inner());
-            if c < *best {
+            if c < *best && e.feasible() {
                 *best = c;
                 b.set_message(format!("{c:.4}"));
             }
@@ -646,20 +977,134 @@ fn order_generation(v: &mut [(Vec<f64>, Evaluation)]) {
     });
 }
 
+/// The best record: the lowest cost of the fully evaluated ones (the first of equal costs).
+fn best_of(records: &[EvalRecord]) -> usize {
+    records
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| !r.evaluation.raced)
+        .min_by(|a, b| a.1.evaluation.cost.total_cmp(&b.1.evaluation.cost).then(a.0.cmp(&b.0)))
+        .map(|(i, _)| i)
+        .unwrap_or(0)
+}
+
+/// The next generation's race: the scored stages hardest first for the best so far, cut at the
+/// median cost of the generation just done (the candidates above it are the worse half, whose
+/// exact costs CMA-ES weighs least).
+fn race_plan(problem: &Problem, records: &[EvalRecord], last_generation: &[f64]) -> RacePlan {
+    let k = problem.scored_len();
+    let mut order: Vec<usize> = (0..k).collect();
+    if let Some(best) = records.get(best_of(records)) {
+        let c = &best.evaluation.sample_costs;
+        order.sort_by(|&a, &b| {
+            let (x, y) = (c.get(a).copied().unwrap_or(f64::NAN), c.get(b).copied().unwrap_or(f64::NAN));
+            y.total_cmp(&x).then(a.cmp(&b))
+        });
+    }
+    let cut = if last_generation.is_empty() { f64::INFINITY } else { quantile(last_generation, 0.5) };
+    RacePlan { order, cut }
+}
+
+/// Seed of restart `r` of a seed's run (restart 0 is the seed itself).
+fn restart_seed(seed: u64, r: usize) -> u64 {
+    seed ^ (r as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
+/// One seed's run: CMA-ES from the starting point, then IPOP restarts (population doubled, mean
+/// drawn uniformly in the normalised box) while the budget allows another generation.
+fn run_seed(obj: &Objective<'_>, pool: &rayon::ThreadPool, x0: &[f64], seed: u64, budget: usize) -> Result<SeedRun> {
+    let problem = obj.problem;
+    let z0: Vec<f64> = problem.free.iter().zip(x0).map(|(f, v)| f.z(*v)).collect();
+    *obj.plan.lock().unwrap_or_else(|p| p.into_inner()) =
+        RacePlan { order: (0..problem.scored_len()).collect(), cut: f64::INFINITY };
+    // Evaluation 0: the starting point.
+    let first = pool.install(|| problem.evaluate(x0));
+    if let Some(b) = obj.bar {
+        b.inc(1);
+    }
+    let mut records = vec![EvalRecord { generation: 0, seed, restart: 0, values: x0.to_vec(), evaluation: first }];
+    let mut stopped = String::new();
+    let (mut generations, mut population, mut restarts) = (0, 0, 0);
+    let mut last_gen: Vec<f64> = Vec::new();
+    'restarts: for r in 0.. {
+        if crate::hil::safety::SignalGuard::pending().is_some() || budget <= 1 {
+            break;
+        }
+        let mean = if r == 0 {
+            z0.clone()
+        } else {
+            let mut g = piezo_models::rng::Rng::new(restart_seed(seed, r));
+            (0..z0.len()).map(|_| g.uniform()).collect()
+        };
+        let mut opts = cmaes::CMAESOptions::new(mean, SIGMA0)
+            .seed(restart_seed(seed, r))
+            .tol_fun(1e-7)
+            .tol_fun_hist(1e-9)
+            .tol_x(1e-7);
+        if r > 0 {
+            opts.population_size = population << r;
+        }
+        let mut cm = opts.build(obj).map_err(|e| anyhow!("CMA-ES options: {e:?}"))?;
+        let lambda = cm.parameters().lambda();
+        if r == 0 {
+            population = lambda;
+        }
+        loop {
+            if records.len() + lambda > budget {
+                stopped = format!(
+                    "budget: {} evaluations, the next generation of {lambda} would exceed {budget}",
+                    records.len()
+                );
+                break 'restarts;
+            }
+            *obj.plan.lock().unwrap_or_else(|p| p.into_inner()) = race_plan(problem, &records, &last_gen);
+            let end = pool.install(|| cm.next_parallel());
+            let mut gen: Vec<(Vec<f64>, Evaluation)> =
+                std::mem::take(&mut *obj.log.lock().unwrap_or_else(|p| p.into_inner()));
+            if obj.stop.load(Ordering::Relaxed) {
+                break 'restarts; // an interrupted generation is dropped whole
+            }
+            generations += 1;
+            order_generation(&mut gen);
+            last_gen = gen.iter().map(|g| g.1.cost).collect();
+            records.extend(gen.into_iter().map(|(values, evaluation)| EvalRecord {
+                generation: generations,
+                seed,
+                restart: r,
+                values,
+                evaluation,
+            }));
+            if let Some(t) = end {
+                let why: Vec<String> = t.reasons.iter().map(|x| format!("{x:?}")).collect();
+                stopped = format!("converged ({}) after {} evaluations", why.join(", "), records.len());
+                restarts = r + 1;
+                last_gen.clear();
+                continue 'restarts; // IPOP: a new run with twice the population
+            }
+        }
+    }
+    if budget == 1 {
+        stopped = "budget: 1 evaluation (the starting point)".into();
+    }
+    if restarts > 0 {
+        stopped = format!("{stopped} ({restarts} IPOP restart(s) before)");
+    }
+    let best = best_of(&records);
+    Ok(SeedRun { seed, records, best, generations, population, restarts, stopped })
+}
+
 /// Run the tuning (nothing is written: see [`write_outputs`]).
 pub fn tune(o: &TuneOptions) -> Result<TuneResult> {
     o.check()?;
     let problem = o.problem()?;
     let x0: Vec<f64> = problem.initial_values()?;
-    let z0: Vec<f64> = problem.free.iter().zip(&x0).map(|(f, v)| f.z(*v)).collect();
-    let dim = problem.free.len();
     let mut b = rayon::ThreadPoolBuilder::new();
     if let Some(j) = o.jobs {
         b = b.num_threads(j.clamp(1, crate::paper::max_jobs()));
     }
     let pool = b.build().context("starting the worker threads")?;
     let bar = if o.progress && std::io::IsTerminal::is_terminal(&std::io::stderr()) {
-        let b = indicatif::ProgressBar::new(o.budget as u64);
+        let b = indicatif::ProgressBar::new((o.budget * o.seeds.len()) as u64);
         b.set_style(
             indicatif::ProgressStyle::with_template(
                 "{prefix} [{bar:40}] {pos}/{len} evaluations, best cost {msg}, {elapsed} (eta {eta})",
@@ -674,75 +1119,37 @@ pub fn tune(o: &TuneOptions) -> Result<TuneResult> {
     let obj = Objective {
         problem: &problem,
         log: Mutex::new(Vec::new()),
+        plan: Mutex::new(RacePlan { order: Vec::new(), cut: f64::INFINITY }),
         stop: AtomicBool::new(false),
         bar: bar.as_ref(),
         best: Mutex::new(f64::INFINITY),
     };
-    // Evaluation 0: the starting point.
-    let first = pool.install(|| obj.problem.evaluate(&x0));
-    if let Some(b) = &bar {
-        b.set_message(format!("{:.4}", first.cost));
-        b.inc(1);
-    }
-    *obj.best.lock().unwrap_or_else(|p| p.into_inner()) = first.cost;
-    let mut records = vec![EvalRecord { generation: 0, values: x0.clone(), evaluation: first }];
-    let mut stopped = String::new();
-    let mut generations = 0;
-    let mut population = 0;
-    if crate::hil::safety::SignalGuard::pending().is_none() && o.budget > 1 {
-        let opts = cmaes::CMAESOptions::new(z0, SIGMA0).seed(o.seed).tol_fun(1e-7).tol_fun_hist(1e-9).tol_x(1e-7);
-        let mut cm = opts.build(&obj).map_err(|e| anyhow!("CMA-ES options: {e:?}"))?;
-        population = cm.parameters().lambda();
-        loop {
-            if records.len() + population > o.budget {
-                stopped = format!(
-                    "budget: {} evaluations, the next generation of {population} would exceed {}",
-                    records.len(),
-                    o.budget
-                );
-                break;
-            }
-            let end = pool.install(|| cm.next_parallel());
-            let mut gen: Vec<(Vec<f64>, Evaluation)> =
-                std::mem::take(&mut *obj.log.lock().unwrap_or_else(|p| p.into_inner()));
-            if obj.stop.load(Ordering::Relaxed) {
-                break; // an interrupted generation is dropped whole
-            }
-            generations += 1;
-            order_generation(&mut gen);
-            records.extend(gen.into_iter().map(|(values, evaluation)| EvalRecord {
-                generation: generations,
-                values,
-                evaluation,
-            }));
-            if let Some(t) = end {
-                let why: Vec<String> = t.reasons.iter().map(|r| format!("{r:?}")).collect();
-                stopped = format!("converged ({}) after {} evaluations", why.join(", "), records.len());
-                break;
-            }
+    let mut runs = Vec::new();
+    for &seed in &o.seeds {
+        if !runs.is_empty() && crate::hil::safety::SignalGuard::pending().is_some() {
+            break;
         }
-    } else if o.budget == 1 {
-        stopped = "budget: 1 evaluation (the starting point)".into();
+        runs.push(run_seed(&obj, &pool, &x0, seed, o.budget)?);
     }
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
     let interrupted = crate::hil::safety::SignalGuard::pending();
-    if let Some(sig) = interrupted {
-        stopped = format!(
+    if let (Some(sig), Some(last)) = (interrupted, runs.last_mut()) {
+        last.stopped = format!(
             "interrupted ({}) after {} evaluations: the best so far",
             crate::endpoint::signal_name(sig),
-            records.len()
+            last.records.len()
         );
     }
-    let _ = dim;
-    let best = records
-        .iter()
-        .enumerate()
-        .min_by(|a, b| a.1.evaluation.cost.total_cmp(&b.1.evaluation.cost).then(a.0.cmp(&b.0)))
-        .map(|(i, _)| i)
+    let chosen = (0..runs.len())
+        .min_by(|&a, &b| {
+            let c = |i: usize| runs[i].records[runs[i].best].evaluation.cost;
+            c(a).total_cmp(&c(b)).then(a.cmp(&b))
+        })
         .unwrap_or(0);
-    Ok(TuneResult { problem, records, best, generations, population, stopped, interrupted, command: o.command() })
+    let _ = FAIL_COST;
+    Ok(TuneResult { problem, runs, chosen, interrupted, command: o.command() })
 }
 
 /// The `[tune]` table of TUNED.toml.
@@ -775,6 +1182,46 @@ pub struct TuneRecord {
     pub figure: String,
     pub free: Vec<FreeRecord>,
     pub scenario: Vec<ScenarioRecord>,
+    /// `uncertainty`, `spread` or `nominal`.
+    #[serde(default)]
+    pub training_mode: String,
+    /// The uncertainty set's file ("" without one).
+    #[serde(default)]
+    pub uncertainty: String,
+    /// The seeds of the optimiser (one run each) and what each found.
+    #[serde(default)]
+    pub seeds: Vec<u64>,
+    #[serde(default)]
+    pub seed_run: Vec<SeedRecord>,
+    /// The stages the result was scored on, with every drawn value and the result's cost there.
+    #[serde(default)]
+    pub stage: Vec<StageRecord>,
+    /// Free parameters whose result lies on (within 1 % of the range of) a bound.
+    #[serde(default)]
+    pub at_bound: Vec<String>,
+}
+
+/// One seed's run in TUNED.toml.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SeedRecord {
+    pub seed: u64,
+    pub evaluations: usize,
+    pub restarts: usize,
+    pub final_cost: f64,
+    pub stopped: String,
+    pub values: Vec<f64>,
+}
+
+/// One training stage in TUNED.toml: split, index, seed and drawn values (names in the set's
+/// order), and the result's cost on it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StageRecord {
+    pub split: String,
+    pub index: u64,
+    pub seed: u64,
+    pub cost: f64,
+    pub names: Vec<String>,
+    pub values: Vec<f64>,
 }
 
 /// A free parameter's bounds, start and result.
@@ -786,7 +1233,27 @@ pub struct FreeRecord {
     pub scale: Scale,
     pub initial: f64,
     pub tuned: f64,
+    /// "lower" or "upper" when the result lies within 1 % of the range of that bound, else "".
+    #[serde(default)]
+    pub at_bound: String,
 }
+
+impl FreeParam {
+    /// "lower", "upper" or "" (module documentation of [`FreeRecord::at_bound`]).
+    pub fn at_bound(&self, v: f64) -> &'static str {
+        let z = self.z(v);
+        if z <= AT_BOUND {
+            "lower"
+        } else if z >= 1.0 - AT_BOUND {
+            "upper"
+        } else {
+            ""
+        }
+    }
+}
+
+/// A result within this share of the (normalised) range of a bound is flagged as on the bound.
+pub const AT_BOUND: f64 = 0.01;
 
 /// A training scenario's figures for the tuned gains (and the starting point's).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -847,27 +1314,27 @@ impl TuneResult {
                 command: self.command.clone(),
                 controller: p.controller.clone(),
                 optimiser: format!(
-                    "CMA-ES (cmaes crate 0.2), population {}, initial step {SIGMA0} in normalised coordinates, \
-                     mirror boundaries",
-                    self.population
+                    "CMA-ES (cmaes crate 0.2) with IPOP restarts (population doubled), first population {}, \
+                     initial step {SIGMA0} in normalised coordinates, mirror boundaries, racing",
+                    self.chosen_run().population
                 ),
-                seed: o.seed,
+                seed: self.chosen_run().seed,
                 budget: o.budget,
-                evaluations: self.records.len(),
-                generations: self.generations,
-                population: self.population,
-                stopped: self.stopped.clone(),
+                evaluations: self.evaluations(),
+                generations: self.chosen_run().generations,
+                population: self.chosen_run().population,
+                stopped: self.chosen_run().stopped.clone(),
                 objective: p.weights.objective.as_str().into(),
                 chattering_weight: p.weights.chattering,
                 saturation_weight: p.weights.saturation,
-                robust_samples: p.robust.as_ref().map_or(0, |r| r.samples),
-                robust_percentile: p.robust.as_ref().map(|r| r.percentile),
-                spread: p.robust.as_ref().map(|r| r.spreads.clone()).unwrap_or_default(),
+                robust_samples: p.robust().map_or(0, |r| r.samples),
+                robust_percentile: p.robust().map(|r| r.percentile),
+                spread: p.robust().map(|r| r.spreads.clone()).unwrap_or_default(),
                 training: p.items.iter().map(|i| i.label.clone()).collect(),
                 initial_cost: init.evaluation.cost,
                 final_cost: best.evaluation.cost,
                 final_nominal_cost: best.evaluation.nominal_cost,
-                best_evaluation: self.best,
+                best_evaluation: self.chosen_run().best,
                 history: name(&h),
                 figure: name(&fig),
                 free: p
@@ -881,6 +1348,7 @@ impl TuneResult {
                         scale: f.scale,
                         initial: init.values[k],
                         tuned: best.values[k],
+                        at_bound: f.at_bound(best.values[k]).into(),
                     })
                     .collect(),
                 scenario: best
@@ -902,66 +1370,129 @@ impl TuneResult {
                         initial_rms_um: metric(i, |s| s.metrics.rms_um),
                     })
                     .collect(),
+                training_mode: match p.robust() {
+                    None => "nominal",
+                    Some(r) if r.uncertainty.is_some() => "uncertainty",
+                    Some(_) => "spread",
+                }
+                .into(),
+                uncertainty: p.robust().and_then(|r| r.uncertainty.clone()).unwrap_or_default(),
+                seeds: self.runs.iter().map(|r| r.seed).collect(),
+                seed_run: self
+                    .runs
+                    .iter()
+                    .map(|r| SeedRecord {
+                        seed: r.seed,
+                        evaluations: r.records.len(),
+                        restarts: r.restarts,
+                        final_cost: r.records[r.best].evaluation.cost,
+                        stopped: r.stopped.clone(),
+                        values: r.records[r.best].values.clone(),
+                    })
+                    .collect(),
+                stage: self.stage_records(),
+                at_bound: p
+                    .free
+                    .iter()
+                    .zip(&best.values)
+                    .filter(|(f, v)| !f.at_bound(**v).is_empty())
+                    .map(|(f, v)| {
+                        format!(
+                            "{} = {v} ({} bound {})",
+                            f.name,
+                            f.at_bound(*v),
+                            if f.at_bound(*v) == "lower" { f.lo } else { f.hi }
+                        )
+                    })
+                    .collect(),
             },
         }
     }
 
-    /// The cost history: one row per evaluation.
+    /// The scored stages with the result's cost on each.
+    fn stage_records(&self) -> Vec<StageRecord> {
+        let p = &self.problem;
+        let Some(r) = p.robust() else { return Vec::new() };
+        let costs = &self.best_record().evaluation.sample_costs;
+        let nominal = r.include_nominal.then(Stage::nominal);
+        nominal
+            .into_iter()
+            .chain(p.stages.iter().map(|s| s.stage.clone()))
+            .zip(costs)
+            .map(|(st, c)| StageRecord {
+                split: st.split.clone(),
+                index: st.index,
+                seed: st.seed,
+                cost: *c,
+                names: st.values.iter().map(|v| v.0.clone()).collect(),
+                values: st.values.iter().map(|v| v.1).collect(),
+            })
+            .collect()
+    }
+
+    /// The cost history: one row per evaluation of every seed (evaluation numbered per seed).
     pub fn history_csv(&self) -> String {
         let mut s = String::from("evaluation,generation,cost,nominal_cost,failed_runs,best_cost");
         for f in &self.problem.free {
             s += &format!(",{}", f.name);
         }
-        s.push('\n');
-        let mut best = f64::INFINITY;
-        for (i, r) in self.records.iter().enumerate() {
-            best = best.min(r.evaluation.cost);
-            s += &format!(
-                "{i},{},{:?},{:?},{},{best:?}",
-                r.generation,
-                r.evaluation.cost,
-                r.evaluation.nominal_cost,
-                r.evaluation.failed_runs()
-            );
-            for v in &r.values {
-                s += &format!(",{v:?}");
+        s += ",seed,restart,raced,feasible,runs\n";
+        for run in &self.runs {
+            let mut best = f64::INFINITY;
+            for (i, r) in run.records.iter().enumerate() {
+                let e = &r.evaluation;
+                if !e.raced {
+                    best = best.min(e.cost);
+                }
+                s += &format!("{i},{},{:?},{:?},{},{best:?}", r.generation, e.cost, e.nominal_cost, e.failed_runs());
+                for v in &r.values {
+                    s += &format!(",{v:?}");
+                }
+                s +=
+                    &format!(",{},{},{},{},{}\n", r.seed, r.restart, u8::from(e.raced), u8::from(e.feasible()), e.runs);
             }
-            s.push('\n');
         }
         s
     }
 
-    /// The convergence figure: best cost so far and each generation's best against evaluations.
+    /// The convergence figure: each seed's best cost so far, and the kept seed's best of each
+    /// generation, against evaluations.
     pub fn convergence_svg(&self) -> Result<String> {
         use plotters::prelude::*;
-        let mut best = f64::INFINITY;
-        let mut so_far = Vec::new();
-        let mut gen_best: Vec<(f64, f64)> = Vec::new();
-        for (i, r) in self.records.iter().enumerate() {
-            best = best.min(r.evaluation.cost);
-            so_far.push((i as f64, best));
-            let c = r.evaluation.cost;
-            match gen_best.last_mut() {
-                Some(last) if self.records[i - 1].generation == r.generation => last.1 = last.1.min(c),
-                _ => gen_best.push((i as f64, c)),
+        let mut series = Vec::new();
+        let mut top = f64::NEG_INFINITY;
+        for (k, run) in self.runs.iter().enumerate() {
+            let mut best = f64::INFINITY;
+            let mut so_far = Vec::new();
+            let mut gen_best: Vec<(f64, f64)> = Vec::new();
+            for (i, r) in run.records.iter().enumerate() {
+                let c = r.evaluation.cost;
+                if !r.evaluation.raced {
+                    best = best.min(c);
+                }
+                so_far.push((i as f64, best));
+                match gen_best.last_mut() {
+                    Some(last) if i > 0 && run.records[i - 1].generation == r.generation => last.1 = last.1.min(c),
+                    _ => gen_best.push((i as f64, c)),
+                }
             }
+            top = gen_best.iter().skip(1).map(|p| p.1).fold(so_far.first().map_or(top, |p| p.1.max(top)), f64::max);
+            if k == self.chosen {
+                series.push(("best cost of each generation".to_string(), gen_best));
+            }
+            series.push((format!("best cost so far, seed {}", run.seed), so_far));
         }
         // Failures (cost >= 100) would flatten the picture: clip them to the top of the range.
-        let top = gen_best.iter().skip(1).map(|p| p.1).fold(so_far.first().map_or(1.0, |p| p.1), f64::max);
         let top = top.min(super::metrics::FAIL_COST);
-        let clip = |v: Vec<(f64, f64)>| v.into_iter().map(|(x, y)| (x, y.min(top))).collect();
-        let series = vec![
-            crate::paper::plot::Series {
-                label: "best cost of each generation".into(),
-                color: crate::paper::plot::palette(0),
-                points: clip(gen_best),
-            },
-            crate::paper::plot::Series {
-                label: "best cost so far".into(),
-                color: crate::paper::plot::palette(1),
-                points: clip(so_far),
-            },
-        ];
+        let series: Vec<crate::paper::plot::Series> = series
+            .into_iter()
+            .enumerate()
+            .map(|(k, (label, pts))| crate::paper::plot::Series {
+                label,
+                color: crate::paper::plot::palette(k),
+                points: pts.into_iter().map(|(x, y)| (x, y.min(top))).collect(),
+            })
+            .collect();
         let mut svg = String::new();
         {
             let root = SVGBackend::with_string(&mut svg, (900, 520)).into_drawing_area();
@@ -969,7 +1500,7 @@ impl TuneResult {
             let title = format!(
                 "harness tune --controller {}: {} evaluations (costs above {top:.2} drawn at the top)",
                 self.problem.controller,
-                self.records.len()
+                self.evaluations()
             );
             crate::paper::plot::lines(&root, &title, "evaluation", "cost", &series)?;
             root.present()?;

@@ -17,6 +17,7 @@
 //! the controller's internal model.
 pub mod disturbance;
 pub mod export;
+pub mod margins;
 pub mod plot;
 pub mod report;
 
@@ -29,6 +30,7 @@ use piezo_models::duhem::DuhemParams;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::experiment::uncertainty::{Split, UncertaintySet};
 use crate::experiment::{
     prepare, run_prepared, LoadedFmus, ReferenceSpec, RunOptions, RunOutput, RunSummary, Scenario,
 };
@@ -49,14 +51,20 @@ pub const PAYLOADS_G: [f64; 6] = [0.0, 100.0, 200.0, 300.0, 400.0, 500.0];
 pub const TUNED_CONTROLLERS: [&str; 4] = ["PID", "SMC", "FOSMC", "AFOSMC"];
 /// Noise seeds of the held-out runs (the suite and the tuning use seed 1).
 pub const HELDOUT_SEEDS: [i32; 3] = [2, 3, 4];
-/// The Monte Carlo of stages: relative spreads (%) of plant parameters, on the 100 Hz sine.
-pub const ROBUST_SPREAD: [(&str, f64); 4] = [("a1", 10.0), ("a2", 10.0), ("alpha", 10.0), ("f_n", 20.0)];
-pub const ROBUST_FREQUENCY_HZ: f64 = 100.0;
-/// Stage samples of the Monte Carlo (`--quick`: [`ROBUST_SAMPLES_QUICK`]).
+/// Test stages of the uncertainty set the comparison is judged on (`--robust-samples`; `--quick`:
+/// [`ROBUST_SAMPLES_QUICK`]).
 pub const ROBUST_SAMPLES: usize = 200;
 pub const ROBUST_SAMPLES_QUICK: usize = 50;
-/// Seed of the Monte Carlo's stage samples.
-pub const ROBUST_SEED: u64 = 1;
+/// The references of the test set: Table 2's sines and the triangle (None).
+pub const TEST_REFERENCES: [Option<f64>; 4] = [Some(1.0), Some(50.0), Some(100.0), None];
+
+/// A reference's short label (`1hz`, `50hz`, `100hz`, `triangle`).
+pub fn reference_label(f: Option<f64>) -> String {
+    match f {
+        Some(f) => format!("{f}hz"),
+        None => "triangle".into(),
+    }
+}
 
 /// The plant options of the suite (stated in the report).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -144,8 +152,10 @@ pub struct RunSpec {
     pub gains: Gains,
     /// The plant's noise seed.
     pub seed: i32,
-    /// The Monte Carlo sample (Group::Robust).
+    /// The test-set sample (Group::Robust).
     pub sample: Option<u64>,
+    /// The test stage it runs on (Group::Robust): applied to the prepared scenario.
+    pub stage: Option<crate::experiment::uncertainty::Stage>,
     /// Record its trace (traces/<id>.csv) when the suite writes traces.
     pub trace: bool,
     pub scenario: Scenario,
@@ -178,8 +188,10 @@ pub struct PaperOptions {
     pub retune: bool,
     /// The budget of `--retune` (the committed files use the default).
     pub tune_budget: usize,
-    /// Stage samples of the Monte Carlo (None: 200, 50 with quick).
+    /// Test stages (None: 200, 50 with quick).
     pub robust_samples: Option<usize>,
+    /// The uncertainty set of the test stages.
+    pub uncertainty: PathBuf,
 }
 
 impl PaperOptions {
@@ -201,6 +213,7 @@ impl PaperOptions {
             retune: false,
             tune_budget: crate::experiment::tune::DEFAULT_BUDGET,
             robust_samples: None,
+            uncertainty: crate::experiment::uncertainty::default_path(),
         }
     }
 
@@ -332,7 +345,7 @@ pub fn stage_scenario_plant(st: &StageOptions, model: &DuhemParams) -> toml::Tab
 }
 
 /// The runs of the suite, in report order (the tuned ones when `tuned` is given).
-pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>) -> Result<Vec<RunSpec>> {
+pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>, set: Option<&UncertaintySet>) -> Result<Vec<RunSpec>> {
     let model = base_model(o.params.as_deref())?;
     let mut runs = Vec::new();
     struct Run {
@@ -344,6 +357,7 @@ pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>) -> Result<Vec<RunSp
         gains: Gains,
         seed: i32,
         sample: Option<u64>,
+        stage: Option<crate::experiment::uncertainty::Stage>,
     }
     let mut add = |r: Run, plant: &[(&str, f64)]| -> Result<()> {
         let mut s = stage_scenario(o, &model, duration(r.f, o.quick), r.payload_g);
@@ -377,6 +391,7 @@ pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>) -> Result<Vec<RunSp
             gains: r.gains,
             seed: r.seed,
             sample: r.sample,
+            stage: r.stage,
             trace,
             scenario: s,
         });
@@ -392,6 +407,7 @@ pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>) -> Result<Vec<RunSp
         gains,
         seed,
         sample: None,
+        stage: None,
     };
     for f in FREQUENCIES {
         for c in CONTROLLERS {
@@ -442,6 +458,7 @@ pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>) -> Result<Vec<RunSp
                             gains,
                             seed: sd,
                             sample: None,
+                            stage: None,
                         },
                         &[],
                     )?;
@@ -449,28 +466,31 @@ pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>) -> Result<Vec<RunSp
             }
         }
     }
-    // The Monte Carlo: the same draw as `harness robust` (crate::experiment::robust) around the
-    // suite's plant values.
-    let spreads = robust_spreads();
-    let plant0 = stage_scenario_plant(&o.stage, &model);
-    let fmu_start = |n: &str| -> f64 {
-        match n {
-            "f_n" => o.stage.f_n_hz,
-            _ => plant0.get(n).and_then(|v| v.as_float()).unwrap_or(f64::NAN),
-        }
-    };
-    let base: Vec<f64> = spreads.iter().map(|s| fmu_start(&s.name)).collect();
-    for gains in [Gains::Table1, Gains::Tuned] {
-        for c in TUNED_CONTROLLERS {
-            for i in 0..o.robust_samples() as u64 {
-                let v = crate::experiment::robust::sample_values(ROBUST_SEED, i, &spreads, &base);
-                let plant: Vec<(&str, f64)> = spreads.iter().map(|s| s.name.as_str()).zip(v).collect();
-                let id = format!("robust_{}_{c}_{i}", gains.as_str());
-                let f = Some(ROBUST_FREQUENCY_HZ);
-                add(
-                    Run { id, group: Group::Robust, controller: c, f, payload_g: 0.0, gains, seed, sample: Some(i) },
-                    &plant,
-                )?;
+    // The test set: every controller with both gain sets at every reference on the same test
+    // stages of the uncertainty set (drawn as `harness robust --uncertainty` draws them).
+    if let Some(set) = set {
+        for gains in [Gains::Table1, Gains::Tuned] {
+            for c in TUNED_CONTROLLERS {
+                for f in TEST_REFERENCES {
+                    for st in set.stages(Split::Test, o.robust_samples() as u64) {
+                        let i = st.index;
+                        let id = format!("robust_{}_{c}_{}_{i}", gains.as_str(), reference_label(f));
+                        let sample = Some(i);
+                        let stage = Some(st);
+                        let r = Run {
+                            id,
+                            group: Group::Robust,
+                            controller: c,
+                            f,
+                            payload_g: 0.0,
+                            gains,
+                            seed,
+                            sample,
+                            stage,
+                        };
+                        add(r, &[])?;
+                    }
+                }
             }
         }
     }
@@ -503,6 +523,7 @@ fn disturbance_runs(o: &PaperOptions, model: &DuhemParams) -> Vec<RunSpec> {
                 gains: Gains::Table1,
                 seed,
                 sample: None,
+                stage: None,
                 trace: true,
                 scenario: s,
             });
@@ -511,9 +532,15 @@ fn disturbance_runs(o: &PaperOptions, model: &DuhemParams) -> Vec<RunSpec> {
     runs
 }
 
-/// [`ROBUST_SPREAD`] as spreads.
-pub fn robust_spreads() -> Vec<crate::experiment::robust::Spread> {
-    ROBUST_SPREAD.iter().map(|(n, p)| crate::experiment::robust::Spread { name: (*n).into(), pct: *p }).collect()
+/// The uncertainty set of the test stages, resolved against the suite's nominal stage.
+pub fn test_set(o: &PaperOptions, fmus: &LoadedFmus) -> Result<UncertaintySet> {
+    let model = base_model(o.params.as_deref())?;
+    let mut s = stage_scenario(o, &model, duration(Some(1.0), o.quick), 0.0);
+    s.reference = Some(ReferenceSpec::paper_sine(1.0));
+    let base = prepare(&s, &PlantArgs::default(), Some(fmus))?;
+    let root = crate::util::workspace_root();
+    let shown = o.uncertainty.strip_prefix(&root).unwrap_or(&o.uncertainty).display().to_string();
+    crate::experiment::uncertainty::UncertaintyFile::load(&o.uncertainty)?.resolve(&shown, &base)
 }
 
 /// A finished run of the suite.
@@ -542,6 +569,12 @@ pub struct SuiteResults {
     /// Where `run_paper` put the results: the output directory, or beside it
     /// ([`crate::util::partial_path`]) for an interrupted suite when an earlier result is there.
     pub written_to: Option<PathBuf>,
+    /// The uncertainty set of the test stages (None without the tuned comparison or on a DAQ).
+    pub set: Option<UncertaintySet>,
+    /// Experiments not run, and why (a DAQ plant).
+    pub skipped_experiments: Vec<(String, String)>,
+    /// The empirical stability margins ([`margins`]; empty without the test set).
+    pub margins: Vec<margins::Margin>,
 }
 
 impl SuiteResults {
@@ -618,12 +651,17 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
         None => None,
     };
     let tuned = if o.tuned { tuned_entries(o, retune_dir)? } else { Vec::new() };
-    let specs = suite(o, o.tuned.then_some(tuned.as_slice()))?;
-    let first = specs.first().context("empty suite")?;
     // Resolve the endpoint once: hardware runs one experiment at a time.
-    let hil = o.plant.apply(&first.scenario.hil)?;
+    let model = base_model(o.params.as_deref())?;
+    let hil = o.plant.apply(&stage_scenario(o, &model, 1.0, 0.0).hil)?;
     let sim = hil.plant == PlantKind::Fmu;
     let fmus = LoadedFmus::load(&o.fmu_dir.join("PiezoStage.fmu"), &o.fmu_dir.join("StageController.fmu"))?;
+    let set = if o.tuned && sim { Some(test_set(o, &fmus)?) } else { None };
+    let specs = suite(o, o.tuned.then_some(tuned.as_slice()), set.as_ref())?;
+    let (specs, skipped_experiments) = if sim { (specs, Vec::new()) } else { daq_runs(specs, hil.plant) };
+    if specs.is_empty() {
+        bail!("empty suite");
+    }
     let serial = o.serial || !sim || o.jobs == Some(1);
     let bar = if o.progress && std::io::stderr().is_terminal() {
         let b = indicatif::ProgressBar::new(specs.len() as u64);
@@ -645,6 +683,10 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
             return Ok(None);
         }
         let p = prepare(&spec.scenario, &o.plant, Some(&fmus))?;
+        let p = match (&spec.stage, &set) {
+            (Some(st), Some(set)) => set.apply(&p, st)?,
+            _ => p,
+        };
         let keep = o.traces && spec.trace;
         let opts = RunOptions {
             handle_signals: true,
@@ -684,7 +726,59 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
         }
     }
     let endpoint = runs.first().map(|r| r.output.summary.endpoint.clone()).unwrap_or_default();
-    Ok(SuiteResults { runs, skipped, options: o.clone(), endpoint, wall_s, threads, tuned, written_to: None })
+    let mut r = SuiteResults {
+        runs,
+        skipped,
+        options: o.clone(),
+        endpoint,
+        wall_s,
+        threads,
+        tuned,
+        written_to: None,
+        set,
+        skipped_experiments,
+        margins: Vec::new(),
+    };
+    if r.set.is_some() && !r.partial() {
+        let mut b = rayon::ThreadPoolBuilder::new();
+        b = b.num_threads(if serial { 1 } else { o.jobs.unwrap_or(0).min(max_jobs()) });
+        let pool = b.build().context("starting the worker threads")?;
+        r.margins = margins::margins(&r, &pool)?;
+        r.wall_s = t0.elapsed().as_secs_f64();
+    }
+    Ok(r)
+}
+
+/// The runs a DAQ plant can run (Table 2 and the triangle, with both gain sets), and each
+/// experiment it cannot with the reason: a DAQ has only u and x, so nothing reaches the stage's
+/// parameters (payloads, noise seeds, the test stages) or its other inputs (phi, the payload step).
+pub fn daq_runs(specs: Vec<RunSpec>, plant: PlantKind) -> (Vec<RunSpec>, Vec<(String, String)>) {
+    let why = |g: Group| -> Option<&'static str> {
+        match g {
+            Group::Table2 | Group::Triangle => None,
+            Group::Load => Some("the payload is a plant parameter (m_load), which a DAQ plant does not take"),
+            Group::HeldOut => Some("the noise seed is a plant parameter, which a DAQ plant does not take"),
+            Group::Robust => Some("the test stages set plant parameters, which a DAQ plant does not take"),
+            Group::PhiStep | Group::PayloadStep => {
+                Some("it drives plant inputs over time ([plant.inputs]), and a DAQ plant has only u and x")
+            }
+            Group::Noise => Some("it sets the sensor noise, a plant parameter a DAQ plant does not take"),
+        }
+    };
+    let mut skipped: Vec<(String, String)> = Vec::new();
+    let mut kept = Vec::new();
+    for spec in specs {
+        match why(spec.group) {
+            None => kept.push(spec),
+            Some(w) => {
+                let name = format!("{:?} ({} gains)", spec.group, spec.gains.as_str()).to_lowercase();
+                if !skipped.iter().any(|(n, _)| *n == name) {
+                    skipped.push((name, format!("{w} (--plant {plant:?})")));
+                }
+            }
+        }
+    }
+    (kept, skipped)
 }
 
 impl SuiteResults {
@@ -840,62 +934,140 @@ pub fn heldout_mean_rms(r: &SuiteResults, gains: Gains, c: &str, f: f64) -> f64 
     }
 }
 
-/// The Monte Carlo as a `harness robust` study: one controller per (controller, gains).
+/// The test set as a `harness robust` study: one controller per (controller, gains, reference).
 pub fn robust_study(
     r: &SuiteResults,
-) -> Result<(crate::experiment::robust::RobustSpec, Vec<crate::experiment::robust::SampleRow>)> {
-    use crate::experiment::robust::{RobustSpec, SampleRow};
+) -> Result<Option<(crate::experiment::robust::RobustSpec, Vec<crate::experiment::robust::SampleRow>)>> {
+    use crate::experiment::robust::{Draws, RobustSpec, SampleRow};
+    let Some(set) = &r.set else { return Ok(None) };
     let mut labels = Vec::new();
     let mut rows = Vec::new();
     let fmus =
         LoadedFmus::load(&r.options.fmu_dir.join("PiezoStage.fmu"), &r.options.fmu_dir.join("StageController.fmu"))?;
     for gains in [Gains::Table1, Gains::Tuned] {
         for c in TUNED_CONTROLLERS {
-            let runs = r.all(gains, Group::Robust, c);
-            let Some(first) = runs.first() else { continue };
-            let p = prepare(&first.spec.scenario, &PlantArgs::default(), Some(&fmus))?;
-            let scale = crate::experiment::metrics::ReferenceScale::of(&p)?;
-            let j = labels.len();
-            labels.push(format!("{c} {}", gains.as_str()));
-            for x in runs {
-                let sm = x.summary();
-                let values = robust_spreads()
-                    .iter()
-                    .map(|sp| x.spec.scenario.plant.get(&sp.name).and_then(|v| v.as_float()).unwrap_or(f64::NAN))
-                    .collect();
-                rows.push(SampleRow {
-                    sample: x.spec.sample.unwrap_or(0),
-                    variant: j,
-                    values,
-                    rms_um: sm.metrics.rms_um,
-                    max_pct: sm.metrics.max_pct,
-                    ma_um: sm.metrics.ma_um,
-                    diverged: crate::experiment::metrics::failure(sm, &scale).is_some(),
+            for f in TEST_REFERENCES {
+                let runs: Vec<&SuiteRun> =
+                    r.all(gains, Group::Robust, c).into_iter().filter(|x| x.spec.frequency_hz == f).collect();
+                let Some(first) = runs.first() else { continue };
+                let p = prepare(&first.spec.scenario, &PlantArgs::default(), Some(&fmus))?;
+                let scale = crate::experiment::metrics::ReferenceScale::of(&p)?;
+                let j = labels.len();
+                labels.push(format!("{c} {} {}", gains.as_str(), reference_label(f)));
+                for x in runs {
+                    let values =
+                        x.spec.stage.as_ref().map(|st| st.values.iter().map(|v| v.1).collect()).unwrap_or_default();
+                    rows.push(SampleRow::of(x.spec.sample.unwrap_or(0), j, values, x.summary(), &scale));
+                }
+            }
+        }
+    }
+    let draws = Draws::Set { set: set.clone(), split: Split::Test };
+    let mut spec = RobustSpec::new(
+        "paper suite: the test stages at 1, 50, 100 Hz and the triangle".into(),
+        r.options.robust_samples() as u64,
+        &draws,
+        labels,
+        None,
+    );
+    spec.partial = r.partial();
+    Ok(Some((spec, rows)))
+}
+
+/// robustness.csv: columns `controller,gains,samples,median_rms_um,p90_rms_um,worst_rms_um,diverged_pct`,
+/// then `reference,degraded_pct`, the 95 % Clopper-Pearson intervals of both rates and the median
+/// true RMS.
+pub fn robustness_csv(sum: &[crate::experiment::robust::SummaryRow]) -> String {
+    let mut s = String::from(
+        "controller,gains,samples,median_rms_um,p90_rms_um,worst_rms_um,diverged_pct,reference,degraded_pct,\
+         diverged_ci_lo_pct,diverged_ci_hi_pct,degraded_ci_lo_pct,degraded_ci_hi_pct,median_rms_true_um\n",
+    );
+    for x in sum {
+        let mut it = x.controller.split(' ');
+        let (c, g, f) = (it.next().unwrap_or(""), it.next().unwrap_or(""), it.next().unwrap_or(""));
+        s += &format!(
+            "{c},{g},{},{:?},{:?},{:?},{:?},{f},{:?},{:?},{:?},{:?},{:?},{:?}\n",
+            x.samples,
+            x.median_rms_um,
+            x.p90_rms_um,
+            x.worst_rms_um,
+            x.diverged_pct,
+            x.degraded_pct,
+            x.diverged_ci_lo_pct,
+            x.diverged_ci_hi_pct,
+            x.degraded_ci_lo_pct,
+            x.degraded_ci_hi_pct,
+            x.median_rms_true_um
+        );
+    }
+    s
+}
+
+/// One paired comparison on the test set: a controller's RMS over FOSMC's (same gains, same
+/// reference, same stages).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Paired {
+    pub controller: &'static str,
+    pub gains: Gains,
+    pub reference: String,
+    pub stages: usize,
+    pub median_ratio: f64,
+    pub ci_lo: f64,
+    pub ci_hi: f64,
+}
+
+/// Every controller against FOSMC on the test set, per gain set and reference (bootstrap seed 1).
+pub fn paired(r: &SuiteResults) -> Vec<Paired> {
+    let rms = |gains, c, f| -> Vec<(u64, f64)> {
+        let mut v: Vec<(u64, f64)> = r
+            .all(gains, Group::Robust, c)
+            .into_iter()
+            .filter(|x| x.spec.frequency_hz == f)
+            .map(|x| (x.spec.sample.unwrap_or(0), x.summary().metrics.rms_um))
+            .collect();
+        v.sort_by_key(|x| x.0);
+        v
+    };
+    let mut out = Vec::new();
+    for gains in [Gains::Table1, Gains::Tuned] {
+        for f in TEST_REFERENCES {
+            let base = rms(gains, "FOSMC", f);
+            for c in TUNED_CONTROLLERS.into_iter().filter(|c| *c != "FOSMC") {
+                let other = rms(gains, c, f);
+                if other.is_empty() || other.iter().map(|x| x.0).ne(base.iter().map(|x| x.0)) {
+                    continue;
+                }
+                let a: Vec<f64> = other.iter().map(|x| x.1).collect();
+                let b: Vec<f64> = base.iter().map(|x| x.1).collect();
+                let (m, lo, hi) = crate::experiment::stats::paired_median_ratio(&a, &b, 0.95, 1);
+                out.push(Paired {
+                    controller: c,
+                    gains,
+                    reference: reference_label(f),
+                    stages: a.len(),
+                    median_ratio: m,
+                    ci_lo: lo,
+                    ci_hi: hi,
                 });
             }
         }
     }
-    let spec = RobustSpec {
-        scenario: format!("paper suite: {} Hz sine on the suite's stage", ROBUST_FREQUENCY_HZ),
-        samples: r.options.robust_samples() as u64,
-        seed: ROBUST_SEED,
-        distribution: "uniform".into(),
-        spread: robust_spreads(),
-        controllers: labels,
-        shard: None,
-        partial: r.partial(),
-    };
-    Ok((spec, rows))
+    out
 }
 
-/// robustness.csv (exact columns `controller,gains,samples,median_rms_um,p90_rms_um,worst_rms_um,diverged_pct`).
-pub fn robustness_csv(sum: &[crate::experiment::robust::SummaryRow]) -> String {
-    let mut s = String::from("controller,gains,samples,median_rms_um,p90_rms_um,worst_rms_um,diverged_pct\n");
-    for x in sum {
-        let (c, g) = x.controller.split_once(' ').unwrap_or((x.controller.as_str(), ""));
+/// paired.csv.
+pub fn paired_csv(rows: &[Paired]) -> String {
+    let mut s = String::from("controller,versus,gains,reference,stages,median_ratio,ci_lo,ci_hi\n");
+    for p in rows {
         s += &format!(
-            "{c},{g},{},{:?},{:?},{:?},{:?}\n",
-            x.samples, x.median_rms_um, x.p90_rms_um, x.worst_rms_um, x.diverged_pct
+            "{},FOSMC,{},{},{},{:?},{:?},{:?}\n",
+            p.controller,
+            p.gains.as_str(),
+            p.reference,
+            p.stages,
+            p.median_ratio,
+            p.ci_lo,
+            p.ci_hi
         );
     }
     s
@@ -923,14 +1095,19 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
         put(&mut written, "triangle_tuned.csv", &triangle_tuned_csv(r))?;
         put(&mut written, "loads_tuned.csv", &loads_tuned_csv(r))?;
         put(&mut written, "heldout.csv", &heldout_csv(r))?;
-        let (spec, rows) = robust_study(r)?;
-        let rd = dir.join("robustness");
-        std::fs::create_dir_all(&rd).with_context(|| format!("creating {}", rd.display()))?;
-        robustness = crate::experiment::robust::write_study(&rd, &spec, &rows)?;
-        for f in ["samples.csv", "summary.csv", "robust.json", "rms_cdf.svg"] {
-            written.push(rd.join(f));
+        if let Some((spec, rows)) = robust_study(r)? {
+            let rd = dir.join("robustness");
+            std::fs::create_dir_all(&rd).with_context(|| format!("creating {}", rd.display()))?;
+            robustness = crate::experiment::robust::write_study(&rd, &spec, &rows)?;
+            for f in ["samples.csv", "summary.csv", "robust.json", "rms_cdf.svg"] {
+                written.push(rd.join(f));
+            }
+            put(&mut written, "robustness.csv", &robustness_csv(&robustness))?;
+            put(&mut written, "paired.csv", &paired_csv(&paired(r)))?;
         }
-        put(&mut written, "robustness.csv", &robustness_csv(&robustness))?;
+        if !r.margins.is_empty() {
+            put(&mut written, "margins.csv", &margins::csv(&r.margins))?;
+        }
         // The tuned files used, beside the results (with --retune they were written there).
         for e in &r.tuned {
             let to = dir.join("tuned").join(format!("{}.toml", e.controller.to_lowercase()));

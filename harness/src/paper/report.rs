@@ -613,28 +613,7 @@ fn tuned_sections(w: &mut String, r: &SuiteResults, robustness: &[crate::experim
         };
         let _ = writeln!(w, "| {c} | {} | {} | {} |", cell(1.0), cell(50.0), cell(100.0));
     }
-    let spread: Vec<String> = super::ROBUST_SPREAD.iter().map(|(n, p)| format!("{n} +-{p} %")).collect();
-    let _ = writeln!(
-        w,
-        "\n**Monte Carlo of stages** (`robustness.csv`, `robustness/`): {} stages drawn uniformly with {} around the \
-         suite's plant (the draw of `harness robust`, seed {}), {} Hz sine, every controller with both gain sets. A \
-         sample diverged when its run failed by the tuning cost's rule (stopped early, RMS above 3.6 µm, or a limit \
-         cycle); it counts as an infinite RMS.\n",
-        r.options.robust_samples(),
-        spread.join(", "),
-        super::ROBUST_SEED,
-        super::ROBUST_FREQUENCY_HZ
-    );
-    let _ = writeln!(w, "| controller | gains | median RMS (µm) | p90 RMS (µm) | worst RMS (µm) | diverged |");
-    let _ = writeln!(w, "|---|---|---|---|---|---|");
-    for x in robustness {
-        let (c, g) = x.controller.split_once(' ').unwrap_or((x.controller.as_str(), ""));
-        let _ = writeln!(
-            w,
-            "| {c} | {g} | {:.4} | {:.4} | {:.4} | {:.1} % |",
-            x.median_rms_um, x.p90_rms_um, x.worst_rms_um, x.diverged_pct
-        );
-    }
+    test_set_section(w, r, robustness);
     let _ = writeln!(w);
     let _ = writeln!(w, "### What the tuned comparison shows\n");
     let t100 = |c| rms_g(r, Gains::Tuned, Group::Table2, c, Some(100.0), 0.0);
@@ -657,30 +636,207 @@ fn tuned_sections(w: &mut String, r: &SuiteResults, robustness: &[crate::experim
         let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
         (lo, (hi - lo) / 2.0)
     };
+    let kept_mode =
+        r.tuned.iter().filter_map(|e| e.file.as_ref()).map(|f| f.tune.training_mode.clone()).collect::<Vec<_>>();
     let _ = writeln!(
         w,
-        "- The tuning saw one stage only. Its gains are tighter and keep less margin: the tuned FOSMC's 1 Hz RMS moves by \
-         +-{fl_t:.4} µm over the payloads (Table 1's: +-{:.4} µm), where the flexure mode falls to {:.0} Hz, outside the \
-         tuned stage's. The Monte Carlo (f_n within +-20 %) shows the same trade where it bites: {}.",
+        "- The tuned files were tuned on {} (training mode per file: {}); the test set above is what judges them. \
+         The tuned FOSMC's 1 Hz RMS moves by +-{fl_t:.4} µm over the payloads of the suite's stage (Table 1's: +-{:.4} \
+         µm), where the flexure mode falls to {:.0} Hz.\n",
+        if kept_mode.iter().all(|m| m == "uncertainty") {
+            "the nominal stage and the uncertainty set's training stages (p90 of the stage costs, infeasible on any failure)"
+        } else {
+            "different protocols"
+        },
+        kept_mode.join(", "),
         load_fluctuation(r, "FOSMC", 1.0).1,
         loaded_f_n(&r.options.stage, 500.0),
-        {
-            let d: Vec<String> = robustness
-                .iter()
-                .filter(|x| x.diverged_pct > 0.0)
-                .map(|x| format!("{} diverges on {:.1} % of the stages", x.controller, x.diverged_pct))
-                .collect();
-            if d.is_empty() {
-                "no controller diverged on any stage".to_string()
-            } else {
-                d.join(", ")
-            }
-        }
     );
+}
+
+/// The test set's section: per controller, gains and reference the median, p90 and worst RMS and
+/// the failure rates with 95 % intervals; FOSMC's paired improvement over each controller; the
+/// ordering; where the in-sample Table 2 disagrees; the acceptance of the tuned files.
+fn test_set_section(w: &mut String, r: &SuiteResults, robustness: &[crate::experiment::robust::SummaryRow]) {
+    let Some(set) = &r.set else { return };
     let _ = writeln!(
         w,
-        "- Tuning for the spread instead (`harness tune --robust N --spread a1=10%,a2=10%,alpha=10%,f_n=20%`, scored by \
-         the p90 of the cost over the samples) is the remedy the tuner offers; the committed files do not use it, so \
-         that every controller is tuned alike and cheaply.\n"
+        "\n### Judged on stages the tuning never saw (`robustness.csv`, `paired.csv`, `robustness/`)\n\n\
+         {} test stages drawn from `{}` (split `test`, seed {}; the tuning's training stages are split `train`, and no \
+         test stage equals a training stage), every controller with Table 1's and the tuned gains at 1, 50, 100 Hz and \
+         on the triangle. The set: {}. A run is **degraded** when its loop oscillates (more than {:.0} % of u's variance \
+         above the reference's band, or TV(u) above {} x the reference's share) and **diverged** when it stops \
+         tracking (a fault, a non-finite metric, RMS above {:.0} % of the range, counted as an infinite RMS). Rates \
+         with 95 % Clopper-Pearson intervals.\n",
+        r.options.robust_samples(),
+        set.source,
+        set.seed,
+        set.entries
+            .iter()
+            .map(|e| match &e.dist {
+                crate::experiment::uncertainty::Dist::Uniform { lo, hi } => format!("{} uniform in [{lo:.4}, {hi:.4}] {}", e.name, e.unit),
+                crate::experiment::uncertainty::Dist::Choice { values } => format!("{} one of {values:?} {}", e.name, e.unit),
+                crate::experiment::uncertainty::Dist::Seed => format!("{} a fresh seed", e.name),
+            })
+            .collect::<Vec<_>>()
+            .join("; "),
+        100.0 * crate::experiment::metrics::HF_SHARE_LIMIT,
+        crate::experiment::metrics::LIMIT_CYCLE_TV_RATIO,
+        100.0 * crate::experiment::metrics::FAIL_RMS_SHARE,
     );
+    let _ = writeln!(w, "| controller | gains | reference | median RMS (µm) | p90 | worst | median true RMS | degraded % [95 % CI] | diverged % [95 % CI] |");
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|");
+    let parts = |x: &crate::experiment::robust::SummaryRow| {
+        let mut it = x.controller.split(' ');
+        (it.next().unwrap_or("").to_string(), it.next().unwrap_or("").to_string(), it.next().unwrap_or("").to_string())
+    };
+    for x in robustness {
+        let (c, g, f) = parts(x);
+        let _ = writeln!(
+            w,
+            "| {c} | {g} | {f} | {:.4} | {:.4} | {:.4} | {:.4} | {:.1} [{:.1}, {:.1}] | {:.1} [{:.1}, {:.1}] |",
+            x.median_rms_um,
+            x.p90_rms_um,
+            x.worst_rms_um,
+            x.median_rms_true_um,
+            x.degraded_pct,
+            x.degraded_ci_lo_pct,
+            x.degraded_ci_hi_pct,
+            x.diverged_pct,
+            x.diverged_ci_lo_pct,
+            x.diverged_ci_hi_pct
+        );
+    }
+    let find = |c: &str, g: &str, f: &str| {
+        robustness.iter().find(|x| parts(x) == (c.to_string(), g.to_string(), f.to_string()))
+    };
+    let refs: Vec<String> = super::TEST_REFERENCES.iter().map(|f| super::reference_label(*f)).collect();
+    let _ = writeln!(w, "\n**Ordering on the test set** (by median RMS, best first):\n");
+    for g in ["table1", "tuned"] {
+        for f in &refs {
+            let mut v: Vec<(&str, f64)> =
+                TUNED_CONTROLLERS.iter().filter_map(|c| find(c, g, f).map(|x| (*c, x.median_rms_um))).collect();
+            v.sort_by(|a, b| a.1.total_cmp(&b.1));
+            let order: Vec<String> = v.iter().map(|(c, m)| format!("{c} {m:.4}")).collect();
+            let _ = writeln!(w, "- {g} gains, {f}: {}", order.join(" < "));
+        }
+    }
+    let paired = super::paired(r);
+    let _ = writeln!(
+        w,
+        "\n**FOSMC against each controller on the same stages** (`paired.csv`): the median over the stages of that \
+         controller's RMS over FOSMC's, with a bootstrap 95 % interval; FOSMC's improvement is 1 - 1/ratio (a diverged \
+         run counts as an infinite RMS).\n"
+    );
+    let _ = writeln!(w, "| versus | gains | reference | median ratio [95 % CI] | FOSMC's improvement [95 % CI] |");
+    let _ = writeln!(w, "|---|---|---|---|---|");
+    let imp = |x: f64| 100.0 * (1.0 - 1.0 / x);
+    for p in &paired {
+        let _ = writeln!(
+            w,
+            "| {} | {} | {} | {:.3} [{:.3}, {:.3}] | {:.1} % [{:.1}, {:.1}] |",
+            p.controller,
+            p.gains.as_str(),
+            p.reference,
+            p.median_ratio,
+            p.ci_lo,
+            p.ci_hi,
+            imp(p.median_ratio),
+            imp(p.ci_lo),
+            imp(p.ci_hi)
+        );
+    }
+    // Where the in-sample tuned Table 2 (the nominal stage) and the test set order differently.
+    let _ = writeln!(w, "\n**In-sample Table 2 against the test set** (tuned gains):\n");
+    let mut any = false;
+    for f in FREQUENCIES {
+        let mut nominal: Vec<(&str, f64)> =
+            TUNED_CONTROLLERS.iter().map(|c| (*c, rms_g(r, Gains::Tuned, Group::Table2, c, Some(f), 0.0))).collect();
+        nominal.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let fl = super::reference_label(Some(f));
+        let mut test: Vec<(&str, f64)> =
+            TUNED_CONTROLLERS.iter().filter_map(|c| find(c, "tuned", &fl).map(|x| (*c, x.median_rms_um))).collect();
+        test.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let a: Vec<&str> = nominal.iter().map(|x| x.0).collect();
+        let b: Vec<&str> = test.iter().map(|x| x.0).collect();
+        if a != b {
+            any = true;
+            let _ = writeln!(
+                w,
+                "- {f} Hz: Table 2 (nominal stage) orders {}, the test set's medians {}.",
+                a.join(" < "),
+                b.join(" < ")
+            );
+        }
+    }
+    if !any {
+        let _ = writeln!(
+            w,
+            "- The tuned Table 2 and the test set's medians order the controllers alike at 1, 50 and 100 Hz."
+        );
+    }
+    if !r.margins.is_empty() {
+        let _ = writeln!(
+            w,
+            "\n**Empirical stability margins** (`margins.csv`): the plant's gain (a1 and a2 together) scaled down and up, \
+             and samples of delay added, until the first run at any of the four references degrades or diverges \
+             (bisection to {:.0} %; searched within 1/{} to {} x and up to {} extra samples; the worst test stage is the \
+             one with the largest RMS over the reference's median).\n",
+            100.0 * super::margins::GAIN_TOL,
+            super::margins::GAIN_SPAN,
+            super::margins::GAIN_SPAN,
+            super::margins::MAX_EXTRA_DELAY
+        );
+        let _ = writeln!(w, "| controller | gains | stage | gain down to | gain up to | extra delay (samples) |");
+        let _ = writeln!(w, "|---|---|---|---|---|---|");
+        for m in &r.margins {
+            let (d, u, x) = if m.extra_delay_samples < 0 {
+                ("fails as is".to_string(), "-".to_string(), "-".to_string())
+            } else {
+                (format!("{:.3}", m.gain_down), format!("{:.3}", m.gain_up), m.extra_delay_samples.to_string())
+            };
+            let _ = writeln!(w, "| {} | {} | {} | {d} | {u} | {x} |", m.controller, m.gains.as_str(), m.stage);
+        }
+    }
+    let _ = writeln!(w, "\n**Acceptance of the tuned files on the test set:**\n");
+    for c in TUNED_CONTROLLERS {
+        let mut fails = Vec::new();
+        let mut worse = Vec::new();
+        for f in &refs {
+            if let Some(x) = find(c, "tuned", f) {
+                if x.degraded_pct > 0.0 || x.diverged_pct > 0.0 {
+                    fails.push(format!(
+                        "{f}: degraded {:.1} % [{:.1}, {:.1}], diverged {:.1} % [{:.1}, {:.1}]",
+                        x.degraded_pct,
+                        x.degraded_ci_lo_pct,
+                        x.degraded_ci_hi_pct,
+                        x.diverged_pct,
+                        x.diverged_ci_lo_pct,
+                        x.diverged_ci_hi_pct
+                    ));
+                }
+                if let Some(t1) = find(c, "table1", f) {
+                    if !(x.median_rms_um < t1.median_rms_um) {
+                        worse
+                            .push(format!("{f} ({:.4} against Table 1's {:.4} µm)", x.median_rms_um, t1.median_rms_um));
+                    }
+                }
+            }
+        }
+        let _ = writeln!(
+            w,
+            "- {c}: {}; {}.",
+            if fails.is_empty() {
+                "no failure on any test stage at any reference".to_string()
+            } else {
+                format!("fails on test stages at {}", fails.join("; "))
+            },
+            if worse.is_empty() {
+                "its median is below Table 1's at every reference".to_string()
+            } else {
+                format!("its median is not below Table 1's at {}", worse.join(", "))
+            }
+        );
+    }
+    let _ = writeln!(w);
 }
