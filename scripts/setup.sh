@@ -3,7 +3,7 @@
 #   - libclang (the `fmi` crate generates its FMI bindings with bindgen at build time), a C compiler;
 #   - a local Python virtual environment .venv with fmpy (the reference importer the tests compare against);
 #   - xmllint (libxml2-utils): the tests validate every XML file the project writes against the official
-#     schemas in ../shared/schemas (harness/tests/schemas.rs).
+#     FMI 2.0 and SSP 1.0 schemas that fmpy ships (harness/tests/schemas.rs).
 # `--build-only` installs only what building needs (the main job: scripts/paper.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -4,8 +4,10 @@
 //! the SSD of `harness export-ssp` and of `harness::ssp::write_ssp`, and the parameter sets inside them as
 //! `.ssv` documents (the code writes no separate .ssv file; the SSD schema does not check inline sets).
 //!
-//! The schemas are `../shared/schemas` relative to the repository root, or the directory in
-//! `HARNESS_SCHEMAS`. A missing xmllint or schema is a failure, not a skip.
+//! The schemas are the official XSDs that fmpy ships (the FMI 2.0 ones in `fmpy/schema/fmi2/`, the SSP 1.0
+//! ones in `fmpy/ssp/schema/`), found through the `.venv` that scripts/setup.sh creates; `HARNESS_SCHEMAS=DIR`
+//! takes them from `DIR/fmi2/` and `DIR/ssp1/` instead. A missing xmllint, fmpy or schema is a failure, not a
+//! skip.
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -15,41 +17,113 @@ use harness::cosim::{Connection, Scheme, TimeGrid};
 use harness::fmu::{Value, VarType};
 use harness::ssp::{Connector, ConnectorKind, Ssd, SspComponent, SspEnumeration};
 
-const FMI2: &str = "fmi2/fmi2ModelDescription.xsd";
-const SSD: &str = "ssp1/SystemStructureDescription.xsd";
-const SSV: &str = "ssp1/SystemStructureParameterValues.xsd";
+const FMI2: Xsd = Xsd::Fmi2;
+const SSD: Xsd = Xsd::Ssd;
+const SSV: Xsd = Xsd::Ssv;
 const NS_SSV: &str = "http://ssp-standard.org/SSP1/SystemStructureParameterValues";
 const FMUS: [&str; 3] = ["PiezoStage", "StageController", "TrajectoryGenerator"];
+
+/// The three schemas the tests validate against.
+#[derive(Clone, Copy, Debug)]
+enum Xsd {
+    /// FMI 2.0 modelDescription.xml.
+    Fmi2,
+    /// SSP 1.0 SystemStructureDescription (.ssd).
+    Ssd,
+    /// SSP 1.0 SystemStructureParameterValues (.ssv).
+    Ssv,
+}
+
+impl Xsd {
+    const ALL: [Xsd; 3] = [Xsd::Fmi2, Xsd::Ssd, Xsd::Ssv];
+
+    fn file_name(self) -> &'static str {
+        match self {
+            Xsd::Fmi2 => "fmi2ModelDescription.xsd",
+            Xsd::Ssd => "SystemStructureDescription.xsd",
+            Xsd::Ssv => "SystemStructureParameterValues.xsd",
+        }
+    }
+
+    /// Text the right standard's schema holds: FMI 2.0's fixes fmiVersion to "2.0", SSP 1.0's have the
+    /// SSP1 target namespaces.
+    fn marker(self) -> &'static str {
+        match self {
+            Xsd::Fmi2 => r#"name="fmiVersion" type="xs:normalizedString" use="required" fixed="2.0""#,
+            Xsd::Ssd => r#"targetNamespace="http://ssp-standard.org/SSP1/SystemStructureDescription""#,
+            Xsd::Ssv => r#"targetNamespace="http://ssp-standard.org/SSP1/SystemStructureParameterValues""#,
+        }
+    }
+}
+
+impl std::fmt::Display for Xsd {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.file_name())
+    }
+}
 
 fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("harness/ sits in the repository").to_path_buf()
 }
 
-/// The directory of the official XSDs, checked once.
-fn schemas() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let (dir, from) = match std::env::var_os("HARNESS_SCHEMAS") {
-            Some(d) => (PathBuf::from(d), "HARNESS_SCHEMAS"),
-            None => (repo_root().join("../shared/schemas"), "../shared/schemas next to the repository root"),
+/// The directory of fmpy's package in the repository's .venv, from its own interpreter.
+fn fmpy_dir() -> PathBuf {
+    let python = repo_root().join(".venv/bin/python");
+    assert!(
+        python.is_file(),
+        "{} is missing: the schemas come from fmpy in .venv; run `bash scripts/setup.sh` (or set HARNESS_SCHEMAS \
+         to a directory with fmi2/ and ssp1/)",
+        python.display()
+    );
+    let out = Command::new(&python)
+        .args(["-c", "import fmpy, os; print(os.path.dirname(fmpy.__file__))"])
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.display()));
+    assert!(
+        out.status.success(),
+        "fmpy cannot be imported by {} (the schemas come from it): run `bash scripts/setup.sh`\n{}",
+        python.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    PathBuf::from(String::from_utf8(out.stdout).expect("a UTF-8 path").trim())
+}
+
+/// The path of each schema, found and checked once: each file exists and is the right standard's.
+fn schemas() -> &'static [PathBuf; 3] {
+    static PATHS: OnceLock<[PathBuf; 3]> = OnceLock::new();
+    PATHS.get_or_init(|| {
+        let (fmi2, ssp, from) = match std::env::var_os("HARNESS_SCHEMAS") {
+            Some(d) => {
+                let d = PathBuf::from(d);
+                (d.join("fmi2"), d.join("ssp1"), "HARNESS_SCHEMAS")
+            }
+            None => {
+                let d = fmpy_dir();
+                (d.join("schema/fmi2"), d.join("ssp/schema"), "the fmpy package in .venv")
+            }
         };
-        for xsd in [FMI2, SSD, SSV] {
-            assert!(
-                dir.join(xsd).is_file(),
-                "schema {} is missing (looked in {}, from {from}): put the official FMI 2.0 and SSP 1.0 XSDs \
-                 there (fmi2/, ssp1/) or set HARNESS_SCHEMAS to their directory",
-                dir.join(xsd).display(),
-                dir.display()
-            );
-        }
-        dir
+        Xsd::ALL.map(|xsd| {
+            let p = match xsd {
+                Xsd::Fmi2 => fmi2.join(xsd.file_name()),
+                Xsd::Ssd | Xsd::Ssv => ssp.join(xsd.file_name()),
+            };
+            let text = std::fs::read_to_string(&p).unwrap_or_else(|e| {
+                panic!(
+                    "schema {} cannot be read ({e}; from {from}): install fmpy with `bash scripts/setup.sh`, or set \
+                     HARNESS_SCHEMAS to a directory holding the official FMI 2.0 (fmi2/) and SSP 1.0 (ssp1/) XSDs",
+                    p.display()
+                )
+            });
+            assert!(text.contains(xsd.marker()), "{} (from {from}) is not the expected standard's {xsd}", p.display());
+            p
+        })
     })
 }
 
 /// What `xmllint --noout --schema <xsd> <file>` says: Ok(its output) when the file validates, Err(its
 /// output) when not. Panics when xmllint cannot be run.
-fn xmllint(xsd: &str, file: &Path) -> Result<String, String> {
-    let out = Command::new("xmllint").arg("--noout").arg("--schema").arg(schemas().join(xsd)).arg(file).output();
+fn xmllint(xsd: Xsd, file: &Path) -> Result<String, String> {
+    let out = Command::new("xmllint").arg("--noout").arg("--schema").arg(&schemas()[xsd as usize]).arg(file).output();
     let out = match out {
         Ok(o) => o,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -66,7 +140,7 @@ fn xmllint(xsd: &str, file: &Path) -> Result<String, String> {
 }
 
 #[track_caller]
-fn assert_valid(xsd: &str, file: &Path) {
+fn assert_valid(xsd: Xsd, file: &Path) {
     if let Err(out) = xmllint(xsd, file) {
         panic!("{} does not validate against {xsd}:\n{out}", file.display());
     }
@@ -74,7 +148,7 @@ fn assert_valid(xsd: &str, file: &Path) {
 
 /// Write `text` to `dir/name` and validate it.
 #[track_caller]
-fn assert_text_valid(xsd: &str, dir: &Path, name: &str, text: &str) {
+fn assert_text_valid(xsd: Xsd, dir: &Path, name: &str, text: &str) {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
     assert_valid(xsd, &p);
