@@ -1,5 +1,5 @@
 //! OMSimulator's result is reproduced: `harness run` of the `.ssp` in
-//! `../shared/fixtures/omsimulator/` (exported by the harness, run by OMSimulator 3.0.0, its
+//! `harness/tests/fixtures/omsimulator/` (exported by the harness, run by OMSimulator 3.0.0, its
 //! README says how) gives OMSimulator's trace, every input and output of every component in every
 //! row, to 1e-9 relative. The file has OMSimulator's fixed-step master annotation and no harness
 //! annotation, so the harness runs it as OMSimulator does: Jacobi, accumulated time, a last step
@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 fn fixture_dir() -> PathBuf {
     let d = std::env::var_os("HARNESS_OMS_FIXTURE")
         .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/omsimulator"));
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/omsimulator"));
     assert!(
         d.join("closed_loop.ssp").is_file() && d.join("closed_loop_oms.csv.gz").is_file(),
         "the OMSimulator fixture is missing at {} (set HARNESS_OMS_FIXTURE to its directory)",
