@@ -24,7 +24,7 @@
     <SimpleType name="PlantModel">
       <Enumeration>
         <Item name="Duhem" value="1" description="eq. 7: first-order linear part driven by the Duhem hysteresis"/>
-        <Item name="ThirdOrder" value="2" description="corrected eq. 4: third-order electromechanical model (NOTES.md item 3)"/>
+        <Item name="ThirdOrder" value="2" description="corrected eq. 4: third-order electromechanical model (the printed eq. 4 lacks one derivative order in each of its first three terms)"/>
       </Enumeration>
     </SimpleType>
   </TypeDefinitions>

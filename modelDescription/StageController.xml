@@ -116,7 +116,7 @@
       <Real unit="V/um" start="0.0015"/>
     </ScalarVariable>
     <!-- index 16 -->
-    <ScalarVariable name="pid_form" valueReference="33" description="Discretisation of eq. 44 (NOTES.md item 11)" causality="parameter" variability="fixed">
+    <ScalarVariable name="pid_form" valueReference="33" description="Discretisation of eq. 44, which the paper does not state" causality="parameter" variability="fixed">
       <Enumeration declaredType="PidForm" start="1"/>
     </ScalarVariable>
     <!-- index 17 -->
@@ -128,7 +128,7 @@
       <Real unit="V" start="0.225"/>
     </ScalarVariable>
     <!-- index 19 -->
-    <ScalarVariable name="lambda" valueReference="50" description="FOSMC lambda. Default 10 with the fractional-PI surface; Table 1's 2000 diverges with the literal surface (NOTES.md item 8)" causality="parameter" variability="fixed">
+    <ScalarVariable name="lambda" valueReference="50" description="FOSMC lambda. Default 10 with the fractional-PI surface; Table 1's 2000 diverges with the literal surface" causality="parameter" variability="fixed">
       <Real unit="1" start="10.0"/>
     </ScalarVariable>
     <!-- index 20 -->
@@ -172,11 +172,11 @@
       <Integer min="1" max="20" start="1"/>
     </ScalarVariable>
     <!-- index 30 -->
-    <ScalarVariable name="gain_convention" valueReference="61" description="Constant of eq. 13 (NOTES.md item 7)" causality="parameter" variability="fixed">
+    <ScalarVariable name="gain_convention" valueReference="61" description="Constant of eq. 13 (as printed it is right only when wL wH = 1)" causality="parameter" variability="fixed">
       <Enumeration declaredType="OustaloupGain" start="2"/>
     </ScalarVariable>
     <!-- index 31 -->
-    <ScalarVariable name="surface" valueReference="62" description="FOSMC sliding surface (NOTES.md item 8)" causality="parameter" variability="fixed">
+    <ScalarVariable name="surface" valueReference="62" description="FOSMC sliding surface (the literal eq. 8 diverges at Table 1's lambda = 2000)" causality="parameter" variability="fixed">
       <Enumeration declaredType="Surface" start="2"/>
     </ScalarVariable>
     <!-- index 32 -->

@@ -56,12 +56,12 @@ const PLANT_MODEL: EnumType = EnumType {
     name: "PlantModel",
     items: &[
         ("Duhem", 1, "eq. 7: first-order linear part driven by the Duhem hysteresis"),
-        ("ThirdOrder", 2, "corrected eq. 4: third-order electromechanical model (NOTES.md item 3)"),
+        ("ThirdOrder", 2, "corrected eq. 4: third-order electromechanical model (the printed eq. 4 lacks one derivative order in each of its first three terms)"),
     ],
 };
 
 /// The variable table: the one source of truth for modelDescription.xml. Start values are the nominal
-/// stage of NOTES.md section 2 (a test checks they equal `PlantConfig::default()`).
+/// stage of docs/design.md, "The nominal stage" (a test checks they equal `PlantConfig::default()`).
 pub const VARIABLES: &[Variable] = &[
     Variable::input("u", vr::U, 0.0)
         .unit("V")
@@ -154,7 +154,8 @@ The result is exact for a staircase input at any step size.</p>
 <p><b>Options</b> (all off by default): a flexure mode with unity DC gain whose natural frequency falls with
 payload, f_n / sqrt(1 + m_load/m_eff); the amplifier (gain 15, 0-150 V saturation, slew limit); DAC
 quantisation of u and ADC quantisation of x; seeded white sensor noise; initial state; the third-order
-electromechanical model of eq. 4 (corrected, NOTES.md item 3).</p>
+electromechanical model of eq. 4, corrected (as printed, each of its first three terms lacks one derivative
+order).</p>
 <p>Units: x in um, u in V at the DAC (0-10 V before the 15x amplifier), h in V.</p>
 "#;
 
