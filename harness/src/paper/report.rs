@@ -88,22 +88,22 @@ pub fn report(r: &SuiteResults, robustness: &[crate::experiment::robust::Summary
     let model = match &o.params {
         Some(p) => format!("the identified parameters of `{}`", p.display()),
         None => {
-            "the nominal set of NOTES.md section 2 (a0 = -2000 1/s, a1 = 6140, a2 = 3380 µm/(V s), alpha = 0.30 1/V)"
+            "the nominal set of docs/design.md, \"The nominal stage\" (a0 = -2000 1/s, a1 = 6140, a2 = 3380 µm/(V s), alpha = 0.30 1/V)"
                 .into()
         }
     };
     let _ = writeln!(
         w,
         "The controller's internal model uses {model}. The plant is deliberately not that model \
-         (NOTES.md section 2), so no controller is tested against its own model:\n\n\
+         (docs/design.md, \"The credible stage of `harness paper`\"), so no controller is tested against its own model:\n\n\
          - model mismatch: plant a1 = {:.2} x, a2 = {:.2} x, alpha = {:.2} x the controller's values;\n\
          - flexure mode {}: f_n = {} Hz unloaded, zeta = {}, f_n / sqrt(1 + m_load / m_eff) with m_eff = {} kg \
            ({:.0} Hz at 500 g);\n\
          - sensor noise {} nm RMS (white, Gaussian, seed {}), {}-bit DAC over 0-10 V, {}-bit ADC over -40..40 µm;\n\
          - {} sample(s) of computation delay between the controller and the DAC;\n\
          - controllers at their FMU defaults: Table 1's gains; FOSMC on the fractional-PI surface with lambda = 10 \
-           (Table 1's lambda = 2000 diverges with the literal surface, NOTES.md section 1 item 8), Oustaloup filter with \
-           the standard gain (item 7); SMC sigma = e + lambda int e (item 6); PID in the per-sample form (item 11); AFOSMC is that FOSMC \
+           (Table 1's lambda = 2000 diverges with the literal surface, \"FOSMC surface\" in docs/design.md), Oustaloup filter with \
+           the standard gain (\"Oustaloup gain\"); SMC sigma = e + lambda int e (\"SMC's surface and eta\"); PID in the per-sample form (\"PID form\"); AFOSMC is that FOSMC \
            plus the adaptive term at its FMU defaults (gamma = 6.4e4 1/s^2, delta_a = 0.02 µm, kappa = 0.1; README).\n\n\
          Sample time 0.1 ms. Metrics (eqs. 41-43) on e = x_d - x as the sensor reports it, over the run minus its first \
          period of the reference (1 Hz: {} s runs; 50 and 100 Hz: {} s; triangle: {} s); MAX % is max|e| / 36 µm.\n",
@@ -347,19 +347,19 @@ pub fn report(r: &SuiteResults, robustness: &[crate::experiment::robust::Summary
     );
     let _ = writeln!(
         w,
-        "Absolute values are not expected to match, for reasons that lie in the paper (NOTES.md sections 1-2):\n\n\
+        "Absolute values are not expected to match, for reasons that lie in the paper (docs/design.md, sections 1-2):\n\n\
          1. **No identified parameters.** The paper gives no a0, a1, a2, alpha, f, g for its stage; ours is a nominal \
             36 µm stage chosen to behave plausibly. Every error figure scales with how far the real stage is from the \
             controller's model, and that distance is unknown. Here it is the stated mismatch plus the unmodelled \
             flexure, delay, noise and quantisation.\n\
          2. **The FOSMC as printed cannot run.** With Table 1's lambda = 2000 the literal surface (eq. 8) and its \
-            D^(r+1) e term diverge within samples at 10 kHz (item 8); we run the fractional-PI variant with lambda = 10. \
+            D^(r+1) e term diverge within samples at 10 kHz (\"FOSMC surface\"); we run the fractional-PI variant with lambda = 10. \
             That is a different controller from the paper's, tuned for margin, not for the paper's 6.4 nm at 1 Hz, \
             which is at the level of our sensor noise (4 nm RMS) plus one sample of delay at 1 Hz.\n\
          3. **PID form unstated.** Table 1's gains in the per-sample form are stable on the ideal plant but sit close to \
-            a limit cycle with one sample of delay or a flexure mode (item 11); a PID whose error grows only 2.4x from \
+            a limit cycle with one sample of delay or a flexure mode (\"PID form\"); a PID whose error grows only 2.4x from \
             1 to 100 Hz, as in Table 2, is not what a linear loop does on this kind of plant. {pid_note}\n\
-         4. **The SMC surface (eq. 45) is not defined** (item 6); sigma = e + lambda int e with lambda = 2500 is our \
+         4. **The SMC surface (eq. 45) is not defined** (\"SMC's surface and eta\"); sigma = e + lambda int e with lambda = 2500 is our \
             choice, so its sigma bound is not comparable with the paper's in absolute terms.\n\
          5. **Loads.** Our payload only lowers the flexure mode (f_n / sqrt(1 + m/m_eff)); the paper's stage may also \
             change its static gain and damping.\n\
