@@ -1,4 +1,4 @@
-//! StageController's adaptive FOSMC (algorithm 4, issue 11) through the packaged FMU in fmpy
+//! StageController's adaptive FOSMC (algorithm 4) through the packaged FMU in fmpy
 //! (tests/python/afosmc_state.py): closed loop with PiezoStage and a 500 µm/s step on the plant's `phi`,
 //! the FMU state (fmi2GetFMUstate, fmi2SerializeFMUstate, fmi2DeSerializeFMUstate into fresh instances,
 //! fmi2SetFMUstate) taken mid-adaptation, and fmi2Reset.

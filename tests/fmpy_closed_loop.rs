@@ -6,7 +6,7 @@
 //! The RMS bounds are derived from the loop, not fitted to a run. On the ideal plant (the nominal stage,
 //! every option off, the controller's model = the plant's, so h_hat = h) with u held over each sample,
 //! x_{k+1} = x_k + gamma Ts (a0 x_k + a1 u_k + a2 h_k), gamma = (1 - e^(a0 Ts)) / (-a0 Ts) = 0.906
-//! (NOTES.md item 12): the plant realises only gamma of the rate the controller commands, so a rate
+//! (docs/design.md, "Zero-order hold"): the plant realises only gamma of the rate the controller commands, so a rate
 //! deficit (1 - gamma) dx_d remains for the feedback to absorb.
 //! - PID (per-sample form): quasi-static, the integrator must add du = Ts dx_d / G per sample, G the
 //!   slope of the static map (a1 + a2 dh/du)/|a0|, so |e| = Ts |dx_d| / (ki G) <= Ts max|dx_d| / (ki G_lo),

@@ -33,7 +33,7 @@ fn fmpy_simulate_prints_no_warning() {
 }
 
 /// PiezoStage under fmpy.simulate_fmu at h = 1e-4 s, u given as an input signal, equals the exact ZOH
-/// solution (u-domain RK4 jump of h, closed-form linear step) to better than 1e-6 um (issue 2).
+/// solution (u-domain RK4 jump of h, closed-form linear step) to better than 1e-6 um.
 #[test]
 fn piezo_stage_in_fmpy_matches_the_exact_zoh_solution() {
     let v = alone();

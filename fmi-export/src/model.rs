@@ -46,7 +46,7 @@ pub struct Variable {
     pub unit: Option<&'static str>,
     pub description: &'static str,
     /// For outputs: the inputs this output depends on directly. `Some(&[])` declares `dependencies=""`
-    /// (no direct feedthrough), which keeps importers from seeing a false algebraic loop (NOTES.md section 3).
+    /// (no direct feedthrough), which keeps importers from seeing a false algebraic loop (docs/design.md, "FMI pitfalls").
     pub dependencies: Option<&'static [&'static str]>,
 }
 

@@ -43,7 +43,7 @@ pub enum fmi2StatusKind {
     Terminated = 3,
 }
 
-/// The logger is variadic (printf-style); we always call it with a "%s" format (NOTES.md section 3).
+/// The logger is variadic (printf-style); we always call it with a "%s" format (docs/design.md, "FMI pitfalls").
 pub type fmi2CallbackLogger =
     Option<unsafe extern "C" fn(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...)>;
 pub type fmi2CallbackAllocateMemory = Option<unsafe extern "C" fn(usize, usize) -> *mut c_void>;

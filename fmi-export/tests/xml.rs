@@ -1,5 +1,5 @@
-//! modelDescription.xml generated from a variable table: well-formed, what importers check (NOTES.md
-//! section 3), start-value overrides, and `check_table` on a deliberately broken table.
+//! modelDescription.xml generated from a variable table: well-formed, what importers check
+//! (docs/design.md, "FMI pitfalls"), start-value overrides, and `check_table` on a deliberately broken table.
 mod common; // every test binary links the C logger, which needs its Rust half
 #[path = "common/models.rs"]
 mod models;

@@ -1,5 +1,5 @@
 //! The plant as an endpoint of the closed loop: the plant FMU, the emulated DAQ card, or Comedi
-//! hardware, all behind one sample protocol (issue 3, NOTES.md section 5).
+//! hardware, all behind one sample protocol (docs/design.md, "DAQ and real time").
 //!
 //! Protocol for a run of N samples at period `ts` starting at `t0`: `start` once, then for each
 //! k in 0..N: `measure(k)` (x at t_k = t0 + k ts, in µm), then `actuate(k, u)` (u in controller
@@ -146,8 +146,8 @@ pub trait PlantEndpoint {
 ///
 /// x_um = sensor_gain_um_per_v * v_adc + sensor_offset_um (the stage's sensor conditioner);
 /// v_dac = dac_gain * u + dac_offset_v (u is the controller's output in V, before the 15x
-/// amplifier, NOTES.md section 1 item 1). Defaults: 4 µm/V, so a 0-40 µm stroke is 0-10 V at the
-/// ADC and one 12-bit LSB of a +-10 V range is 19.5 nm (NOTES.md section 1 item 13); DAC 1:1.
+/// amplifier, docs/design.md, "Units"). Defaults: 4 µm/V, so a 0-40 µm stroke is 0-10 V at the
+/// ADC and one 12-bit LSB of a +-10 V range is 19.5 nm (docs/design.md, "Smaller slips"); DAC 1:1.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scaling {

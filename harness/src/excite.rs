@@ -44,14 +44,14 @@ pub struct ExciteConfig {
     pub u_start_v: f64,
     /// Ramp time to and from the centre, s.
     pub ramp_s: f64,
-    /// Allowed input range, V (the stage's 0-10 V at the DAC, NOTES.md item 1).
+    /// Allowed input range, V (the stage's 0-10 V at the DAC, docs/design.md, "Units").
     pub u_min_v: f64,
     pub u_max_v: f64,
 }
 
 impl Default for ExciteConfig {
     fn default() -> Self {
-        // 0..9 V: the nominal stage's 36 µm range with 1 V of headroom (NOTES.md section 2).
+        // 0..9 V: the nominal stage's 36 µm range with 1 V of headroom (docs/design.md, "The nominal stage").
         ExciteConfig {
             duration_s: 8.0,
             ts: 1e-4,

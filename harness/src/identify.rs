@@ -1,4 +1,4 @@
-//! Identification of the Duhem model (eq. 7) from a measured record (paper section 4.2, issue 4).
+//! Identification of the Duhem model (eq. 7) from a measured record (paper section 4.2).
 //!
 //! [`read_csv`] reads and checks `time,u,x`; [`identify`] fits eq. 7 of orders p, q; [`stage_params`]
 //! turns the result into a PARAMS.toml (with a `[fit]` report table); [`write_figure`] draws Fig. 6.

@@ -1,6 +1,6 @@
 //! SSP 1.0 system descriptions (`SystemStructure.ssd` in a `.ssp` zip with `resources/*.fmu`).
 //!
-//! The writer emits what OMSimulator runs (NOTES.md section 7): the literal prefixes `ssd:`,
+//! The writer emits what OMSimulator runs (docs/design.md, "SSP and OMSimulator"): the literal prefixes `ssd:`,
 //! `ssc:`, `ssv:` and `oms:`, the `org.openmodelica` annotation with `FixedStepMaster stepSize` as
 //! the first annotation of the system, a typed connector for every connected or bound variable,
 //! inline `ssv:ParameterSet`s, names matching `[a-zA-Z][a-zA-Z0-9_]*`, Reals written with full
@@ -282,7 +282,7 @@ impl Ssd {
         if !self.connections.is_empty() {
             x.push_str("    </ssd:Connections>\n");
         }
-        // OMSimulator needs this as the first annotation of the system (NOTES.md section 7).
+        // OMSimulator needs this as the first annotation of the system (docs/design.md, "SSP and OMSimulator").
         x.push_str("    <ssd:Annotations>\n      <ssc:Annotation type=\"org.openmodelica\">\n        <oms:Annotations>\n          <oms:SimulationInformation>\n");
         x.push_str(&format!(
             "            <oms:FixedStepMaster description=\"oms-ma\" stepSize=\"{}\"/>\n",

@@ -1,4 +1,4 @@
-//! The catalogue of bad and extreme inputs of issue 12, through the `harness` command as a user
+//! The catalogue of bad and extreme inputs, through the `harness` command as a user
 //! runs it: each gets a non-zero exit and a message naming the problem (or, where the run can go
 //! on, a one-line warning), and nothing is written where it should not be (the working directory
 //! and the private temporary directory are compared before and after). Plus the memory bound of a

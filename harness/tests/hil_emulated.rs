@@ -73,7 +73,7 @@ fn lockstep_16bit_reproduces_pure_cosimulation() {
     let p = ConverterProfile::pci1716();
     let s = harness::endpoint::Scaling::default();
     let adc_lsb_um = p.ai().lsb() * s.sensor_gain_um_per_v; // 1.22 nm
-    let dac_lsb_um = p.ao().lsb() * 3.07; // static gain of the nominal stage, NOTES.md section 2
+    let dac_lsb_um = p.ao().lsb() * 3.07; // static gain of the nominal stage, docs/design.md
     let q = adc_lsb_um + dac_lsb_um;
     let (xh, xp) = (col(&hil, "x_meas"), col(&pure, "x_meas"));
     let dx = max_abs_diff(&xh, &xp);

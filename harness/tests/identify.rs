@@ -1,4 +1,4 @@
-//! Identification of eq. 7 (issue 4): data from the plant model with known parameters, recorded
+//! Identification of eq. 7: data from the plant model with known parameters, recorded
 //! through the excitation recorder, are identified back.
 use harness::cosim::native::ModelPlant;
 use harness::cosim::Component;

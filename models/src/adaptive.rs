@@ -6,7 +6,7 @@
 //!
 //! # The law
 //!
-//! AFOSMC is the FOSMC of eqs. 19-22 (fractional-PI surface by default, NOTES.md item 8) with one more
+//! AFOSMC is the FOSMC of eqs. 19-22 (fractional-PI surface by default, docs/design.md, "FOSMC surface") with one more
 //! term inside the 1/a1, like k1 and k2 (µm/s):
 //!
 //! ```text
@@ -54,7 +54,7 @@
 //!
 //! # Lyapunov argument (bounded signals)
 //!
-//! With the observer exact (h_hat = h, NOTES.md item 5) and the fractional operators exact
+//! With the observer exact (h_hat = h, docs/design.md, "The observer in the control law") and the fractional operators exact
 //! (d/dt lambda D^(r-1) e = lambda D^r e), eq. 7 and (A1) give, for the fractional-PI surface
 //! sigma = e + lambda D^(r-1) e (e = x_d - x, so phi enters with a minus sign):
 //!

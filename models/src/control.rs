@@ -1,9 +1,9 @@
 //! The three control laws of the paper as pure state machines of (state, measurement): PID (eq. 44),
 //! SMC (eq. 45) and FOSMC (eqs. 19-22), plus the adaptive FOSMC of the paper's section 6 (AFOSMC, see
 //! [`crate::adaptive`]), one control update per sample, output clamped to [u_min, u_max]. Units
-//! (NOTES.md item 1): x, e, sigma in µm, u in V at the DAC, time in s.
+//! (docs/design.md, "Units"): x, e, sigma in µm, u in V at the DAC, time in s.
 //!
-//! **The observer loop (NOTES.md item 5).** SMC and FOSMC use h_hat, an internal Duhem observer (the
+//! **The observer loop (docs/design.md, "The observer in the control law").** SMC and FOSMC use h_hat, an internal Duhem observer (the
 //! controller's own copy of eq. 7's hysteresis, parameters [`ControllerConfig::model`]) driven by the
 //! controller's own clamped output. Under a zero-order hold h changes only at the input's jump, so
 //! h_hat after this sample depends on this sample's u: `u = (v - a2 h_hat(u)) / a1` is algebraic in
@@ -40,10 +40,10 @@ pub enum Algorithm {
     Afosmc = 4,
 }
 
-/// How eq. 44's integral and derivative are discretised (NOTES.md item 11).
+/// How eq. 44's integral and derivative are discretised (docs/design.md, "PID form").
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum PidForm {
-    /// The gains are per-sample coefficients (NOTES.md item 4):
+    /// The gains are per-sample coefficients (docs/design.md, "Eq. 40 (identification)"):
     /// `u_k = kp e_k + ki sum_{j<=k} e_j + kd (e_k - e_{k-1})`. The default, with Table 1's gains.
     /// The closed loop therefore changes with the sample time (ki/Ts and kd*Ts are the equivalent
     /// continuous gains; see [`ControllerConfig::pid_continuous_equivalent`]).
@@ -54,11 +54,11 @@ pub enum PidForm {
     Continuous = 2,
 }
 
-/// The FOSMC sliding surface (NOTES.md item 8).
+/// The FOSMC sliding surface (docs/design.md, "FOSMC surface").
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum SurfaceForm {
     /// Eq. 8/20 as printed: sigma = e + lambda D^r e, control-law term lambda D^(r+1) e (the
-    /// backward difference of the Oustaloup output). Unstable at Table 1's lambda = 2000 (NOTES item 8);
+    /// backward difference of the Oustaloup output). Unstable at Table 1's lambda = 2000;
     /// it works only for lambda below about 0.01 at Ts = 1e-4 s.
     Literal = 1,
     /// sigma = e + lambda D^(r-1) e, control-law term lambda D^r e: the fractional generalisation of
@@ -134,7 +134,7 @@ pub struct ControllerConfig {
     pub smc_eta: f64,
 
     /// FOSMC lambda. Default 10 with the fractional-PI surface; Table 1's value is 2000, which only
-    /// the literal surface would use and which diverges there (NOTES.md item 8). Larger lambda tracks
+    /// the literal surface would use and which diverges there (docs/design.md, "FOSMC surface"). Larger lambda tracks
     /// better on an ideal plant (30: 0.29 µm RMS at 100 Hz against 0.51), but on the nominal stage with
     /// a 1.5 kHz flexure mode, one sample of delay and a 10-20 % model mismatch together, 30 diverges
     /// while 10 and 20 hold: 10 keeps a margin of about 2x.
@@ -148,7 +148,7 @@ pub struct ControllerConfig {
     pub delta2: f64,
     pub k1: f64,
     pub k2: f64,
-    /// Oustaloup band (rad/s) and N (paper: 1, 1000, 1) and gain convention (NOTES.md item 7)
+    /// Oustaloup band (rad/s) and N (paper: 1, 1000, 1) and gain convention (docs/design.md, "Oustaloup gain")
     pub w_low: f64,
     pub w_high: f64,
     pub oustaloup_n: usize,
@@ -295,7 +295,7 @@ pub struct ObserverSolution {
 }
 
 /// Solves `a1 u + a2 h(u) = v`, h(u) = hysteresis_jump(p, u_prev, u, h_prev), for u clamped to
-/// [u_min, u_max] (NOTES.md item 5).
+/// [u_min, u_max] (docs/design.md, "The observer in the control law").
 ///
 /// With G(u) = u + (a2/a1) h(u) - v/a1, increasing for sane parameters (G' = 1 + (a2/a1) dh/du > 0),
 /// the clamped root is u_min if G(u_min) >= 0, u_max if G(u_max) <= 0, else the root. Newton from a
@@ -608,7 +608,7 @@ impl Controller {
         ControllerOutputs { u, e, sigma: 0.0, h_hat: h, u1: pi, u2: d }
     }
 
-    /// Eq. 45 with sigma = e + lambda int e (NOTES.md item 6): a1 u + a2 h_hat(u) =
+    /// Eq. 45 with sigma = e + lambda int e (docs/design.md, "SMC's surface and eta"): a1 u + a2 h_hat(u) =
     /// dx_d - a0 x + lambda e + a1 eta sgn(sigma), sgn(0) = 0. The integral (rectangle rule) is frozen
     /// while the output is clamped and e pushes further into the limit.
     fn step_smc(&mut self, inp: &ControllerInputs) -> ControllerOutputs {
@@ -867,7 +867,7 @@ mod tests {
 
     /// RMS bounds for the ideal plant, from the one error source left when the plant is the
     /// controller's own model: the zero-order hold. Held over a sample, u realises only gamma =
-    /// (1 - e^(a0 Ts))/(-a0 Ts) = 0.906 of the commanded rate (NOTES.md item 12) and uses dx_d at the
+    /// (1 - e^(a0 Ts))/(-a0 Ts) = 0.906 of the commanded rate (docs/design.md, "Zero-order hold") and uses dx_d at the
     /// sample's start instead of its mean, a disturbance on de/dt of amplitude
     /// d = 18 w sqrt((1 - gamma)^2 + (w Ts/2)^2) (1121 µm/s at 100 Hz).
     /// - SMC: while a1 eta > d (1381 > 1121 µm/s up to 100 Hz) the switching term holds sigma at 0 and

@@ -1,4 +1,4 @@
-//! The Duhem hysteresis model of the paper (eq. 7) under a zero-order-hold input (NOTES.md section 2).
+//! The Duhem hysteresis model of the paper (eq. 7) under a zero-order-hold input (docs/design.md, "The Duhem model under a zero-order hold").
 //!
 //! ```text
 //! dx/dt = a0 x + a1 u + a2 h + phi
@@ -78,7 +78,7 @@ fn horner(c: &[f64; MAX_COEFFS], n: usize, u: f64) -> f64 {
 }
 
 impl DuhemParams {
-    /// The nominal 36 µm stage of NOTES.md section 2 (p = 3, q = 2).
+    /// The nominal 36 µm stage of docs/design.md, "The nominal stage" (p = 3, q = 2).
     pub fn nominal() -> Self {
         let mut f = [0.0; MAX_COEFFS];
         f[..4].copy_from_slice(&[-1.975, 0.92, 0.012, -0.0002]);
@@ -120,7 +120,7 @@ impl DuhemParams {
             }
         }
         if self.a1 == 0.0 {
-            // The controllers divide by a1 (eq. 19-21; NOTES.md item 2).
+            // The controllers divide by a1 (eq. 19-21; docs/design.md, "Sign of a1").
             return Err("Duhem parameter a1 must be non-zero".into());
         }
         if self.alpha < 0.0 {
@@ -397,7 +397,7 @@ pub fn hysteresis_jump(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> f64 {
 }
 
 /// [`hysteresis_jump`] and dh1/du1 = s alpha (f(u1) - h1) + g(u1) (the u-domain ODE at u1), for the
-/// Newton solve of the observer loop (NOTES.md item 5). At u1 == u0 the derivative is one-sided; the
+/// Newton solve of the observer loop (docs/design.md, "The observer in the control law"). At u1 == u0 the derivative is one-sided; the
 /// increasing branch (s = +1) is returned.
 #[inline]
 pub fn hysteresis_jump_with_derivative(p: &DuhemParams, u0: f64, u1: f64, h0: f64) -> (f64, f64) {
@@ -697,7 +697,7 @@ mod tests {
 
     #[test]
     fn static_map_sanity() {
-        // 1 Hz sine 0..9 V at 10 kHz: x spans about 0..36 µm (NOTES.md section 2).
+        // 1 Hz sine 0..9 V at 10 kHz: x spans about 0..36 µm (the nominal stage).
         let p = DuhemParams::nominal();
         let ts = 1e-4;
         let n = 30_000;

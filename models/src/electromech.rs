@@ -1,4 +1,4 @@
-//! The third-order electromechanical model: the paper's eq. 4 as corrected in NOTES.md item 3,
+//! The third-order electromechanical model: the paper's eq. 4 as corrected in docs/design.md, "Eq. 4 (third-order model)",
 //!
 //! ```text
 //! x''' + (1/(R0 C) + b/m) x'' + (b/(m R0 C) + (k C + Gem^2)/(m C)) x' + k/(m R0 C) x
@@ -12,7 +12,7 @@
 //! ```
 //!
 //! with a0 = -k/D, a1 = 1e6 kv Gem/D and a2 h = -1e6 Gem H/D: eq. 5 is exactly this with tau2 = tau3 = 0
-//! (the reduction of section 2 neglects m and b R0 C; it gives a1 > 0, a2 < 0 for H, NOTES.md item 2;
+//! (the reduction of section 2 neglects m and b R0 C; it gives a1 > 0, a2 < 0 for H, docs/design.md, "Sign of a1";
 //! our h is -H up to scale, so a2 > 0 in the nominal set). The plant therefore runs the third-order
 //! model with the Duhem operator h and the Duhem set's a0, a1, a2, and takes tau2, tau3 from the
 //! physical parameters here. [`ElectromechParams::from_duhem`] picks physical parameters that reduce
@@ -46,7 +46,7 @@ pub struct ElectromechParams {
 
 impl Default for ElectromechParams {
     /// Physical parameters matching the nominal Duhem set: k = 4.44e7 N/m and m = 0.5 kg (a 1.5 kHz
-    /// mechanical mode, the flexure defaults), zeta 0.3, C = 3.6 µF (NOTES.md section 2), kv = 15.
+    /// mechanical mode, the flexure defaults), zeta 0.3, C = 3.6 µF, kv = 15.
     fn default() -> Self {
         Self::from_duhem(&DuhemParams::nominal(), 15.0, 4.44e7, 3.6e-6, 1500.0, 0.3)
             .expect("nominal electromechanical parameters are consistent")

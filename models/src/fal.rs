@@ -1,4 +1,4 @@
-//! Han's `fal` function, the two-power reaching law's building block (paper eq. 22, NOTES.md item 9).
+//! Han's `fal` function, the two-power reaching law's building block (paper eq. 22, docs/design.md, "Fal").
 //!
 //! `fal(s, eps, delta) = |s|^eps sgn(s)` for `|s| > delta`, and `s / delta^(1 - eps)` inside the
 //! boundary layer. Both branches equal `delta^eps` at `|s| = delta`, so the function is continuous and

@@ -1,7 +1,7 @@
 //! Physics and control laws of the piezo nanopositioning stage (paper eqs. 5-45), in pure safe Rust:
 //! no FFI, no I/O. The FMUs, the harness' direct (no-FMI) loop and the identification all call these.
 //!
-//! Units throughout (NOTES.md section 1, item 1): x, e, sigma in µm; u in V at the DAC (0-10 V) before
+//! Units throughout (docs/design.md, "Units"): x, e, sigma in µm; u in V at the DAC (0-10 V) before
 //! the 15x amplifier; time in s.
 pub mod duhem;
 pub mod electromech;

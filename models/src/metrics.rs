@@ -9,14 +9,14 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
     pub rms_um: f64,
-    /// max|e| / range * 100 (NOTES.md item 10: range = 36 µm for the paper's stage).
+    /// max|e| / range * 100 (docs/design.md, "MAX % and the metric window": range = 36 µm for the paper's stage).
     pub max_pct: f64,
     pub ma_um: f64,
     pub max_um: f64,
 }
 
 /// Metrics of an error sequence (µm) over the window the caller passes (e.g. without the first period
-/// of the reference, NOTES.md item 10). An empty slice gives NaN everywhere; a range <= 0 or not
+/// of the reference). An empty slice gives NaN everywhere; a range <= 0 or not
 /// finite gives max_pct = NaN.
 pub fn metrics(err: &[f64], range_um: f64) -> Metrics {
     if err.is_empty() {

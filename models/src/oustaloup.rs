@@ -15,10 +15,10 @@
 //!   the filter matches |jw|^r across the band;
 //! - [`GainConvention::Paper`]: eq. 13 literally, K = (sqrt(wL wH)/wH)^r. That equals wL^r only when
 //!   wL wH = 1; with wL = 1, wH = 1000 it approximates (s/31.6)^r, 31.6^r = 7.94x too small at r = 0.6
-//!   (NOTES.md item 7).
+//!   (docs/design.md, "Oustaloup gain").
 //!
 //! Any r in (-1, 1) works: r < 0 gives a band-limited fractional integral (the fractional-PI surface
-//! uses D^(r-1), NOTES.md item 8). Outside [wL, wH] the approximation flattens out: O(0) = K and
+//! uses D^(r-1), docs/design.md, "FOSMC surface"). Outside [wL, wH] the approximation flattens out: O(0) = K and
 //! O(inf) = K (wH/wL)^r.
 //!
 //! **Discretisation.** Each of the 2N+1 first-order sections is mapped with the bilinear (Tustin)
@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 /// Largest N accepted (2N+1 = 41 sections): far beyond what is useful, it bounds the work per step.
 pub const MAX_N: usize = 20;
 
-/// Which constant gain eq. 13 uses (NOTES.md item 7).
+/// Which constant gain eq. 13 uses (docs/design.md, "Oustaloup gain").
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum GainConvention {
     /// Eq. 13 literally: K = (sqrt(wL wH)/wH)^r.

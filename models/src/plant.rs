@@ -1,6 +1,6 @@
 //! The whole stage as the plant FMU runs it: one [`Plant::step`] per communication step.
 //!
-//! Signal chain over a step [t, t+h) with the DAC input u held (zero-order hold, NOTES.md section 2):
+//! Signal chain over a step [t, t+h) with the DAC input u held (zero-order hold, docs/design.md, "The Duhem model under a zero-order hold"):
 //!
 //! 1. DAC quantisation of u (optional).
 //! 2. Amplifier: v = gain u, clamped to [v_min, v_max] (optional), slew-limited (optional). The
@@ -37,7 +37,7 @@ pub enum PlantModel {
     /// Eq. 7 (first order in x).
     #[default]
     Duhem,
-    /// The corrected eq. 4 (NOTES.md item 3), see [`crate::electromech`].
+    /// The corrected eq. 4 (docs/design.md, "Eq. 4 (third-order model)"), see [`crate::electromech`].
     ThirdOrder,
 }
 
@@ -109,7 +109,7 @@ impl QuantizerConfig {
     }
 
     /// ADC default, in µm: 16 bits over -40..40 µm (a +-10 V input with a 4 µm/V sensor; with 12 bits
-    /// this is the PCI-1710's 19.5 nm LSB, NOTES.md item 13).
+    /// this is the PCI-1710's 19.5 nm LSB).
     pub fn adc_default() -> Self {
         Self { enabled: false, bits: 16, min: -40.0, max: 40.0 }
     }
@@ -543,7 +543,7 @@ impl Plant {
     /// frequency becomes f_n0 / sqrt(1 + m_load/m_eff) from the next step on. The flexure's
     /// position and velocity carry over unchanged (the model has no momentum exchange at the
     /// instant the mass changes, and no static weight term: payload enters only through f_n,
-    /// NOTES.md section 2). Without the flexure the payload has no effect.
+    /// docs/design.md, "The credible stage of `harness paper`"). Without the flexure the payload has no effect.
     pub fn set_payload(&mut self, m_load_kg: f64) -> Result<(), String> {
         if !(m_load_kg.is_finite() && m_load_kg >= 0.0) {
             return Err(format!("payload m_load must be finite and >= 0 kg, got {m_load_kg}"));

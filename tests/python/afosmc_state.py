@@ -1,5 +1,5 @@
 """StageController with algorithm = AFOSMC in a closed loop with PiezoStage, in fmpy (FMU2Slave), and its
-FMU state through the C ABI of the packaged FMUs (issue 11):
+FMU state through the C ABI of the packaged FMUs:
 
 1. run the loop with a disturbance step on the plant's `phi` input (0 -> PHI um/s at T_STEP) for N1 steps,
    so that the controller's phi_hat is adapting;

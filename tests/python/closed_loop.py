@@ -1,5 +1,5 @@
 """Closed loop of the two FMUs in a short fmpy master: StageController then PiezoStage, each an
-fmpy.fmi2.FMU2Slave, one communication step h = 1e-4 s per sample (issue 2, "Tests").
+fmpy.fmi2.FMU2Slave, one communication step h = 1e-4 s per sample.
 
 Per sample k, t_k = k h (never accumulated):
     x_meas = plant x at t_k;  controller: set x_ref(t_k), dx_ref(t_k), x_meas; doStep(t_k, h); get u
@@ -8,7 +8,7 @@ Per sample k, t_k = k h (never accumulated):
 Reference x_ref = 18 sin(2 pi f t - pi/2) + 18 um (the paper's test signal). The controller's u is computed
 from the inputs at t_k and held over [t_k, t_k+1): no computation delay.
 
-Metrics (eqs. 41-43): RMS, MAX (um and % of the 36 um range, NOTES.md item 10), MA of e_k over the window
+Metrics (eqs. 41-43): RMS, MAX (um and % of the 36 um range, docs/design.md, "MAX % and the metric window"), MA of e_k over the window
 t_k in [1/f, 1/f + W): the first period is dropped (transient from rest), W = max(1, ceil(0.1 f))
 periods (1 Hz: 1 s; 50 Hz: 5 periods; 100 Hz: 10 periods) unless --periods is given.
 

@@ -11,7 +11,7 @@ import sys
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 FMU_DIR = os.environ.get("PIEZO_FMU_DIR") or os.path.join(
     os.environ.get("CARGO_TARGET_DIR") or os.path.join(ROOT, "target"), "fmu")
-RANGE_UM = 36.0  # stroke of the paper's stage: MAX % = max|e| / 36 um (NOTES.md item 10)
+RANGE_UM = 36.0  # stroke of the paper's stage: MAX % = max|e| / 36 um (docs/design.md, "MAX % and the metric window")
 
 
 def fmu_path(name):

@@ -1,4 +1,4 @@
-//! `harness identify DATA.csv --out PARAMS.toml`: fit eq. 7 to a measured record (issue 4).
+//! `harness identify DATA.csv --out PARAMS.toml`: fit eq. 7 to a measured record.
 // Negated comparisons are deliberate: they also reject NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 use std::path::PathBuf;

@@ -31,7 +31,7 @@
 //!
 //! - **Jacobi** (`--scheme jacobi`): no component is read after its step, so every input over
 //!   step k is its source's output at t_k, whatever the order. This is OMSimulator's fixed-step
-//!   master (NOTES.md section 7): a controller's u, computed from x(t_k) during step k, reaches
+//!   master (docs/design.md, "SSP and OMSimulator"): a controller's u, computed from x(t_k) during step k, reaches
 //!   the plant over step k+1 (one sample of delay).
 //! - **Gauss-Seidel** (`--scheme gauss-seidel`, the default): components run in order, and a
 //!   component whose outputs a later component in the order reads is read right after its step,

@@ -48,7 +48,7 @@
 //! [metrics]
 //! start = 1.0                 # s: window start (default: one period of a sine or triangle, else t0)
 //! end = 2.0                   # s: window end (default: the end of the run)
-//! range_um = 36.0             # MAX % = max|e| / range_um * 100 (NOTES.md section 1 item 10)
+//! range_um = 36.0             # MAX % = max|e| / range_um * 100 (docs/design.md, "MAX % and the metric window")
 //!
 //! [plant]                     # plant FMU parameters by variable name (checked against the FMU):
 //! flexure = true              # numbers, booleans, or enumeration item names as strings

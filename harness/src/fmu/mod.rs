@@ -10,7 +10,7 @@
 //! The `fmi` crate's own `Instance` is not used: its logger shim panics on an unknown status and
 //! cannot be replaced, and its status conversion panics on an out-of-range return value. We use
 //! its import (`Fmi2Import`: schema parse, library path, `Fmi2Binding`) and call the bound function
-//! pointers directly with our own logger (NOTES.md section 3).
+//! pointers directly with our own logger (docs/design.md, "FMI pitfalls").
 pub mod guard;
 pub mod host;
 mod instance;

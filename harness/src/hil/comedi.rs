@@ -1,5 +1,5 @@
 //! Comedi backend: comedilib (`libcomedi.so.0`) loaded at run time with libloading, so the harness
-//! builds and runs where it is not installed (NOTES.md section 5: there is no comedi crate).
+//! builds and runs where it is not installed (there is no comedi crate).
 //!
 //! The library path is, in order: `hil.comedi.library` / `--comedi-lib`, the environment variable
 //! `HARNESS_COMEDI_LIB`, then `libcomedi.so.0`. Raw codes are converted with the device's own

@@ -20,7 +20,7 @@ pub struct ConverterProfile {
 }
 
 impl ConverterProfile {
-    /// PCI-1710: 12-bit AI at +-10 V (range 4), 12-bit AO at 0-10 V (NOTES.md section 5).
+    /// PCI-1710: 12-bit AI at +-10 V (range 4), 12-bit AO at 0-10 V (docs/design.md, "DAQ and real time").
     pub fn pci1710() -> Self {
         ConverterProfile {
             name: "pci1710".into(),

@@ -1,4 +1,4 @@
-//! Hardware in the loop (issue 3, NOTES.md section 5): the emulated DAQ card and its shared-memory
+//! Hardware in the loop (docs/design.md, "DAQ and real time"): the emulated DAQ card and its shared-memory
 //! mailbox, the Comedi backend, the real-time helpers and the safety monitor, plus the scenario's
 //! `[hil]` table ([`HilConfig`]) and the `--plant` command-line options ([`PlantArgs`]) that
 //! `harness run` and `harness paper` flatten into their arguments.
@@ -53,7 +53,7 @@ pub enum PlantKind {
 }
 
 /// Comedi subdevices, channels and ranges. `None` subdevice = the first of its type
-/// (comedi_find_subdevice_by_type). Defaults are the PCI-1710 profile (NOTES.md section 5): AI
+/// (comedi_find_subdevice_by_type). Defaults are the PCI-1710 profile: AI
 /// subdevice 0 range 4 (+-10 V), AO subdevice 1 range 1 (0-10 V), ground reference.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -1,5 +1,5 @@
 //! Real-time helpers: the monotonic clock, absolute sleeps on a fixed grid, SCHED_FIFO, mlockall
-//! and CPU affinity (NOTES.md section 5). Each is applied when permitted; otherwise a warning is
+//! and CPU affinity (docs/design.md, "DAQ and real time"). Each is applied when permitted; otherwise a warning is
 //! recorded and the loop runs as a plain loop.
 use serde::{Deserialize, Serialize};
 

@@ -1,5 +1,5 @@
 //! Safety: output limits, the stuck-sensor monitor, the SIGINT/SIGTERM flag and the safe-state
-//! ramp parameters. The same monitor runs for every endpoint (issue 3, "The real-time loop").
+//! ramp parameters. The same monitor runs for every endpoint.
 use std::sync::atomic::{AtomicI32, Ordering};
 
 use serde::{Deserialize, Serialize};
@@ -15,7 +15,7 @@ pub struct SafetyConfig {
     pub u_min: f64,
     pub u_max: f64,
     /// Slew limit of the output, V/s. Default 10000 V/s = 1 V per sample at 10 kHz: above the
-    /// 2.8 V/ms a full-stroke 100 Hz sine needs at the DAC (NOTES.md section 2), so it only stops
+    /// 2.8 V/ms a full-stroke 100 Hz sine needs at the DAC (docs/design.md, "The credible stage of `harness paper`"), so it only stops
     /// wild jumps.
     pub slew_v_per_s: f64,
     /// Safe state: hold the last output this long, then ramp to 0 V at `ramp_v_per_s`.
@@ -27,7 +27,7 @@ pub struct SafetyConfig {
     pub max_consecutive_drops: u64,
     /// A reading bit-identical for this many samples while the output spans at least
     /// `stuck_min_du_v` is a stuck sensor (0 disables the check). A moving stage changes its
-    /// reading by many LSBs per 0.05 V (3 µm/V static gain, NOTES.md section 2).
+    /// reading by many LSBs per 0.05 V (3 µm/V static gain, docs/design.md, "The nominal stage").
     pub stuck_window: u64,
     pub stuck_min_du_v: f64,
     /// A controller step longer than this fraction of the period counts as an overrun.

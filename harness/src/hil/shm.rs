@@ -1,5 +1,5 @@
 //! The shared-memory mailbox between the harness and the emulated DAQ card: a file in /dev/shm
-//! mapped by both processes, holding only atomics (NOTES.md section 5: a round trip costs about
+//! mapped by both processes, holding only atomics (a round trip costs about
 //! 0.35 µs here, against 47 µs for loopback UDP).
 //!
 //! Lock-step: the harness writes the DAC register, then a request "sample k" (req_k, then req_seq

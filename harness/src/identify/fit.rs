@@ -8,7 +8,7 @@
 //! * **a2 = a1**: h is an input-referred voltage, x_static = (a1 / -a0) (u + h), as H(q)/kv in eq. 4;
 //! * **f1 = 0** (when p >= 1): the linear part of the anhysteretic curve sits in a1, so h carries only
 //!   the hysteresis. This also makes |a2 dh/du| small against a1, which helps the controller's
-//!   observer loop (NOTES.md item 5).
+//!   observer loop (docs/design.md, "The observer in the control law").
 //!
 //! What is identifiable, in terms of any parameter set (see [`canonical`]): a0, alpha,
 //! a1 + a2 f1, a2 f_i (i != 1), a2 (g0 - f1), a2 g_j (j >= 1). For p = 0 there is no b-freedom and
@@ -36,7 +36,7 @@ pub struct FitOptions {
     pub p: usize,
     /// Order of g (eq. 6).
     pub q: usize,
-    /// Range for MAX % (eq. 42; NOTES.md item 10: 36 µm).
+    /// Range for MAX % (eq. 42; docs/design.md, "MAX % and the metric window": 36 µm).
     pub range_um: f64,
     /// Values of alpha (1/V) tried for the initial guess.
     pub alpha_grid: Vec<f64>,

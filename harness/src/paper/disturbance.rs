@@ -1,4 +1,4 @@
-//! What the adaptive FOSMC is for (issue 11): a lumped-disturbance step, a payload step and a long
+//! What the adaptive FOSMC is for: a lumped-disturbance step, a payload step and a long
 //! run with sensor noise only, FOSMC against AFOSMC with the same base gains. `disturbance.csv`, a
 //! section of report.md and `fig13_disturbance.svg`.
 //!
@@ -14,7 +14,7 @@
 //!   fixed two-power law holds only at u2(sigma) = phi, |sigma| = 0.80 µm (eq. 36).
 //! - **payload step**: [`PAYLOAD_STEP_KG`] put on the stage at [`STEP_AT_S`] (the plant FMU's tunable
 //!   `m_load`): the flexure mode falls from 1.5 kHz to 1.06 kHz mid-run. That is all a payload does
-//!   in this model (NOTES.md section 2); the paper's Fig. 12 shows little effect either.
+//!   in this model (docs/design.md, "The nominal stage"); the paper's Fig. 12 shows little effect either.
 //! - **noise only**: 60 s holding 18 µm (reached by a 1 s ramp) with the suite's 4 nm RMS sensor
 //!   noise and no disturbance: phi_hat must not drift up (the dead zone delta_a, models::adaptive
 //!   item 6).

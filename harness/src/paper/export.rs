@@ -1,6 +1,6 @@
 //! `harness export-ssp`: a scenario as a self-contained SSP 1.0 file (its FMUs in resources/,
 //! parameter values inline, the reference as a TrajectoryGenerator FMU), for the harness and for
-//! OMSimulator (NOTES.md section 7). The harness's own annotation carries the scheme, the time
+//! OMSimulator (docs/design.md, "SSP and OMSimulator"). The harness's own annotation carries the scheme, the time
 //! grid and the computation delay, so `harness run` of the SSP is the scenario's run sample for
 //! sample; OMSimulator ignores it and runs its own master (Jacobi), which for the paper suite's
 //! one sample of delay is the same loop.

@@ -11,7 +11,7 @@
 //! retuned with `--retune`): tuned Table 2, triangle and payloads, held-out noise seeds and a Monte
 //! Carlo of stages ([`crate::experiment::robust`]) for both gain sets.
 //!
-//! The plant is a "credible stage" ([`StageOptions`], NOTES.md section 2), not the controller's own
+//! The plant is a "credible stage" ([`StageOptions`], docs/design.md, "The credible stage of `harness paper`"), not the controller's own
 //! model: a 1.5 kHz flexure mode whose frequency falls with the payload, seeded sensor noise,
 //! 16-bit converters, one sample of computation delay and a plant whose a1, a2, alpha differ from
 //! the controller's internal model.
@@ -280,8 +280,8 @@ pub fn tuned_entries(o: &PaperOptions, retune_dir: Option<&Path>) -> Result<Vec<
     Ok(out)
 }
 
-/// Run lengths (s): the first period of the reference is dropped from the metrics (NOTES.md
-/// section 1 item 10), so a run is one period plus the window.
+/// Run lengths (s): the first period of the reference is dropped from the metrics (docs/design.md,
+/// "MAX % and the metric window"), so a run is one period plus the window.
 pub fn duration(frequency_hz: Option<f64>, quick: bool) -> f64 {
     match (frequency_hz, quick) {
         (Some(f), false) if f <= 1.0 => 2.0,
