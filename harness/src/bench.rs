@@ -250,6 +250,12 @@ pub struct BenchReport {
     /// The same on all threads over one thread (target >= 1.8 on 2 cores).
     pub tune_speedup: f64,
     pub tune_threads: usize,
+    /// A robust tune (FOSMC, nominal + 16 training stages, four references, one seed): evaluations
+    /// per second on all threads over its first generations, and the runs one evaluation took on
+    /// average (68 without racing). A budget of 2000 takes about 2000 / this many seconds, or
+    /// less: later generations race fewer candidates away but fail fewer too.
+    pub robust_tune_evals_per_s: f64,
+    pub robust_tune_runs_per_eval: f64,
     pub steps: u64,
     pub step_s: f64,
     pub repetitions: u32,
@@ -330,6 +336,7 @@ pub fn bench_with(
     let (_, xf) = fmu_loop(&fmus.plant, &fmus.controller, steps.min(5000), ts, None)?;
     let (_, xd) = direct_loop(steps.min(5000), ts)?;
     let (tune_evals_per_s, tune_speedup, tune_threads) = tune_rate(fmu_dir, reps)?;
+    let (robust_tune_evals_per_s, robust_tune_runs_per_eval) = robust_tune_rate(fmu_dir, ROBUST_TUNE_BENCH_BUDGET)?;
     let (mut paper_suite_s, mut paper_runs_s, mut paper_threads) = (None, None, None);
     if paper {
         let out = tmp.path().join("paper");
@@ -352,6 +359,8 @@ pub fn bench_with(
         record_writer_rows_per_s: wr_only.context("no writer timing")?.steps_per_s,
         isolated_steps_per_s: i.steps_per_s,
         tune_evals_per_s,
+        robust_tune_evals_per_s,
+        robust_tune_runs_per_eval,
         tune_speedup,
         tune_threads,
         steps,
@@ -375,7 +384,7 @@ pub fn tune_rate(fmu_dir: &Path, reps: u32) -> Result<(f64, f64, usize)> {
     use rayon::prelude::*;
     let o = crate::experiment::tune::TuneOptions {
         fmu_dir: fmu_dir.to_path_buf(),
-        ..crate::experiment::tune::TuneOptions::new("FOSMC", Path::new("unused.toml"))
+        ..crate::experiment::tune::TuneOptions::nominal("FOSMC", Path::new("unused.toml"))
     };
     let problem = o.problem()?;
     let cands: Vec<Vec<f64>> = (0..16)
@@ -408,6 +417,26 @@ pub fn tune_rate(fmu_dir: &Path, reps: u32) -> Result<(f64, f64, usize)> {
     let n = cands.len() as f64;
     Ok((n / tn, t1 / tn, all.current_num_threads()))
 }
+
+/// A robust tune's rate: FOSMC on the nominal stage and the 16 training stages of the committed
+/// uncertainty set at the four references, one seed, `budget` evaluations (the start and whole
+/// generations), on all threads, racing as `harness tune` does; (evaluations/s, runs per
+/// evaluation: 68 without racing).
+pub fn robust_tune_rate(fmu_dir: &Path, budget: usize) -> Result<(f64, f64)> {
+    let mut o = crate::experiment::tune::TuneOptions::new("FOSMC", Path::new("unused.toml"));
+    o.fmu_dir = fmu_dir.to_path_buf();
+    o.seeds = vec![crate::experiment::tune::DEFAULT_SEED];
+    o.budget = budget;
+    let t0 = Instant::now();
+    let r = crate::experiment::tune::tune(&o)?;
+    let dt = t0.elapsed().as_secs_f64();
+    let recs = &r.chosen_run().records;
+    let runs: usize = recs.iter().map(|x| x.evaluation.runs).sum();
+    Ok((recs.len() as f64 / dt, runs as f64 / recs.len() as f64))
+}
+
+/// Evaluations of [`robust_tune_rate`] in `harness bench` (the start and six generations of 10).
+pub const ROBUST_TUNE_BENCH_BUDGET: usize = 61;
 
 #[cfg(test)]
 mod tests {

@@ -244,3 +244,60 @@ pub fn refuse_input_as_output(output: &Path, inputs: &[&Path]) -> Result<()> {
     }
     Ok(())
 }
+
+/// Replace several files as one result: every file is written beside its destination first, then
+/// all are renamed into place; if a rename fails, the ones already replaced get their earlier
+/// content back and the new files are removed, so a result of several files is never half new.
+/// A destination that exists and is not a regular file (a directory, a device) is refused first.
+pub fn write_atomic_all(files: &[(&Path, &[u8])]) -> Result<()> {
+    for (p, _) in files {
+        if let Ok(m) = std::fs::symlink_metadata(p) {
+            if !m.file_type().is_file() {
+                anyhow::bail!("cannot write {}: it exists and is not a regular file", p.display());
+            }
+        }
+    }
+    let mut staged = Vec::with_capacity(files.len());
+    for (p, bytes) in files {
+        let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let mut tmp = tempfile::NamedTempFile::new_in(dir).with_context(|| format!("cannot write {}", p.display()))?;
+        std::io::Write::write_all(&mut tmp, bytes).with_context(|| format!("cannot write {}", p.display()))?;
+        tmp.as_file().sync_all().with_context(|| format!("cannot write {}", p.display()))?;
+        tmp.as_file().set_permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644))?;
+        // The earlier content, to put back if a later file cannot be replaced.
+        let old = std::fs::read(p).ok();
+        staged.push((*p, tmp, old));
+    }
+    let mut done: Vec<(&Path, Option<Vec<u8>>)> = Vec::new();
+    for (p, tmp, old) in staged {
+        if let Err(e) = tmp.persist(p) {
+            for (q, prev) in done {
+                let _ = match prev {
+                    Some(b) => std::fs::write(q, b),
+                    None => std::fs::remove_file(q),
+                };
+            }
+            return Err(anyhow::anyhow!("cannot write {}: {}", p.display(), e.error))
+                .context("nothing was replaced: the earlier result is as it was");
+        }
+        done.push((p, old));
+    }
+    Ok(())
+}
+
+/// SHA-256 of a file's content, in hex (a study's inputs are identified by content, not by path).
+pub fn sha256_file(path: &Path) -> Result<String> {
+    use sha2::Digest;
+    let mut f = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut h = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = std::io::Read::read(&mut f, &mut buf).with_context(|| format!("cannot read {}", path.display()))?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}

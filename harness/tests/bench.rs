@@ -44,6 +44,8 @@ fn json_report_has_the_documented_keys() {
         "isolated_steps_per_s",
         "tune_evals_per_s",
         "tune_speedup",
+        "robust_tune_evals_per_s",
+        "robust_tune_runs_per_eval",
     ] {
         let x = v[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {v}"));
         assert!(x.is_finite() && x > 0.0, "{k}: {v}");

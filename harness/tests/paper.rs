@@ -38,8 +38,8 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     assert_eq!((a.threads, b.threads), (1, 2));
     // Table 1: 12 Table 2 (4 controllers x 3 sines), 3 triangle, 36 loads (2 x 3 x 6), 5 disturbance runs;
     // tuned: 12 Table 2, 3 triangle, 36 loads; held out: 2 gain sets x 4 controllers x 3 frequencies x 3
-    // seeds; Monte Carlo: 2 x 4 x 4 samples.
-    assert_eq!(a.runs.len(), 12 + 3 + 36 + 5 + 12 + 3 + 36 + 72 + 32);
+    // seeds; the test set: 2 gain sets x 4 controllers x 4 references x 4 stages.
+    assert_eq!(a.runs.len(), 12 + 3 + 36 + 5 + 12 + 3 + 36 + 72 + 128);
     assert_eq!(a.tuned.len(), 4);
     // Traces for Table 2, the triangle, the loads (both gain sets) and the disturbance runs; none for
     // held-out seeds and samples.
@@ -64,7 +64,7 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     assert_eq!(listed, on_disk);
 
     let (head, rows) = csv(&std::fs::read_to_string(out.join("table2.csv")).unwrap());
-    assert_eq!(head, "controller,frequency_hz,rms_um,max_pct,ma_um");
+    assert_eq!(head, "controller,frequency_hz,rms_um,max_pct,ma_um,rms_true_um,max_true_pct");
     assert_eq!(rows.len(), 12);
     for r in &rows {
         assert!(CONTROLLERS.contains(&r[0].as_str()), "{r:?}");
@@ -122,23 +122,44 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
         assert!(svg.starts_with("<svg") && svg.contains("</svg>"), "{f}");
     }
     let (head, rows) = csv(&std::fs::read_to_string(out.join("table2_tuned.csv")).unwrap());
-    assert_eq!(head, "controller,frequency_hz,rms_um,max_pct,ma_um");
+    assert_eq!(head, "controller,frequency_hz,rms_um,max_pct,ma_um,rms_true_um,max_true_pct");
     assert_eq!(rows.len(), 12);
     let (head, rows) = csv(&std::fs::read_to_string(out.join("robustness.csv")).unwrap());
-    assert_eq!(head, "controller,gains,samples,median_rms_um,p90_rms_um,worst_rms_um,diverged_pct");
     assert_eq!(
-        rows.iter().map(|r| format!("{} {} {}", r[0], r[1], r[2])).collect::<Vec<_>>(),
-        [
-            "PID table1 4",
-            "SMC table1 4",
-            "FOSMC table1 4",
-            "AFOSMC table1 4",
-            "PID tuned 4",
-            "SMC tuned 4",
-            "FOSMC tuned 4",
-            "AFOSMC tuned 4"
-        ]
+        head,
+        "controller,gains,samples,median_rms_um,p90_rms_um,worst_rms_um,diverged_pct,reference,degraded_pct,\
+         diverged_ci_lo_pct,diverged_ci_hi_pct,degraded_ci_lo_pct,degraded_ci_hi_pct,median_rms_true_um"
     );
+    let mut want = Vec::new();
+    for g in ["table1", "tuned"] {
+        for c in CONTROLLERS {
+            for f in ["1hz", "50hz", "100hz", "triangle"] {
+                want.push(format!("{c} {g} 4 {f}"));
+            }
+        }
+    }
+    assert_eq!(rows.iter().map(|r| format!("{} {} {} {}", r[0], r[1], r[2], r[7])).collect::<Vec<_>>(), want);
+    // The intervals hold the rates; a rate of 0 of 4 has the Clopper-Pearson upper bound 1 - 0.025^(1/4).
+    for r in &rows {
+        let v: Vec<f64> = [6, 8, 9, 10, 11, 12].iter().map(|&i| r[i].parse().unwrap()).collect();
+        assert!(v[2] <= v[0] && v[0] <= v[3], "diverged {} outside [{}, {}]: {r:?}", v[0], v[2], v[3]);
+        assert!(v[4] <= v[1] && v[1] <= v[5], "degraded {} outside [{}, {}]: {r:?}", v[1], v[4], v[5]);
+        if v[0] == 0.0 {
+            assert!((v[3] - 100.0 * (1.0 - 0.025f64.powf(0.25))).abs() < 1e-9, "{r:?}");
+        }
+    }
+    let (head, rows) = csv(&std::fs::read_to_string(out.join("paired.csv")).unwrap());
+    assert_eq!(head, "controller,versus,gains,reference,stages,median_ratio,ci_lo,ci_hi");
+    assert_eq!(rows.len(), 2 * 4 * 3, "PID, SMC, AFOSMC against FOSMC, 2 gain sets, 4 references");
+    let (head, rows) = csv(&std::fs::read_to_string(out.join("margins.csv")).unwrap());
+    assert_eq!(head, "controller,gains,stage,gain_down,gain_up,extra_delay_samples");
+    assert!(rows.len() >= 8 && rows.len() <= 16, "nominal and worst stage per controller and gain set: {rows:?}");
+    for r in &rows {
+        let (d, u): (f64, f64) = (r[3].parse().unwrap(), r[4].parse().unwrap());
+        let x: i64 = r[5].parse().unwrap();
+        // A stage that holds as it is holds over a bracket around 1; one that fails has none.
+        assert!((x >= 0 && d <= 1.0 && u >= 1.0) || (x == -1 && d.is_nan() && u.is_nan()), "{r:?}");
+    }
     for f in ["pid", "smc", "fosmc", "afosmc"] {
         assert!(out.join("tuned").join(format!("{f}.toml")).is_file(), "the tuned file {f}.toml beside the results");
     }
@@ -184,4 +205,39 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     let tri = |c| b.find(Group::Triangle, c, None, 0.0).unwrap().summary().metrics.rms_um;
     assert!(tri("FOSMC") < tri("SMC"));
     assert!(report.contains("FOSMC better, as in the paper"));
+}
+
+#[test]
+fn a_daq_plant_runs_what_a_daq_can_and_names_what_it_skips() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("paper");
+    let r = std::process::Command::new(env!("CARGO_BIN_EXE_harness"))
+        .args(["paper", "--quick", "--plant", "emulated", "--fmu-dir"])
+        .arg(fmu_dir())
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&r.stdout), String::from_utf8_lossy(&r.stderr));
+    assert!(r.status.success(), "exit {:?}\n{stdout}\n{stderr}", r.status);
+    // Table 2 and the triangle with both gain sets ran on the emulated DAQ.
+    let (_, rows) = csv(&std::fs::read_to_string(out.join("table2.csv")).unwrap());
+    assert_eq!(rows.len(), 12);
+    let (_, rows) = csv(&std::fs::read_to_string(out.join("table2_tuned.csv")).unwrap());
+    assert_eq!(rows.len(), 12);
+    let (_, rows) = csv(&std::fs::read_to_string(out.join("triangle_tuned.csv")).unwrap());
+    assert_eq!(rows.len(), 3);
+    // What needs plant parameters or inputs is skipped, by name and why, on the terminal and in the report.
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for (what, why) in [
+        ("load (table1 gains)", "m_load"),
+        ("heldout (tuned gains)", "noise seed"),
+        ("robust (tuned gains)", "test stages"),
+        ("phistep (table1 gains)", "[plant.inputs]"),
+    ] {
+        assert!(stdout.contains(&format!("skipped {what}: ")) && stdout.contains(why), "{what}: {stdout}");
+        assert!(report.contains(&format!("- {what}: ")), "{what} in report.md");
+    }
+    let (_, rows) = csv(&std::fs::read_to_string(out.join("loads.csv")).unwrap());
+    assert!(rows.is_empty(), "no payload rows on a DAQ");
 }

@@ -18,8 +18,9 @@ fn fmu_dir() -> &'static Path {
     hil_support::fresh_fmus("harness-tune-fmus")
 }
 
+/// Single-stage tuning (`--nominal`), as fast as a run of the optimiser gets.
 fn options(controller: &str, out: &Path, budget: usize) -> TuneOptions {
-    let mut o = TuneOptions::new(controller, out);
+    let mut o = TuneOptions::nominal(controller, out);
     o.fmu_dir = fmu_dir().to_path_buf();
     o.budget = budget;
     o.recorded_out = Some(PathBuf::from("tuned.toml"));
@@ -56,9 +57,10 @@ fn tuning_from_table1_lowers_the_cost_same_files_for_any_thread_count_within_bou
         let (x, y) = (std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap());
         assert!(x == y, "{f} differs between one thread and two");
     }
-    assert_eq!(ra.records.len(), budget, "the start plus 3 generations of 10");
+    let records = &ra.chosen_run().records;
+    assert_eq!(records.len(), budget, "the start plus 3 generations of 10");
     // Evaluation 0 is Table 1's gains (the FMU defaults), and the result is strictly better.
-    let init = &ra.records[0];
+    let init = &records[0];
     let fmu = harness::fmu::Fmu::load(fmu_dir().join("StageController.fmu"), &Default::default()).unwrap();
     for (f, v) in ra.problem.free.iter().zip(&init.values) {
         assert_eq!(*v, fmu.variable(&f.name).unwrap().start.unwrap().as_f64(), "{} starts at Table 1's value", f.name);
@@ -71,7 +73,7 @@ fn tuning_from_table1_lowers_the_cost_same_files_for_any_thread_count_within_bou
         init.evaluation.cost
     );
     // Every evaluated candidate respects the bounds.
-    for r in &ra.records {
+    for r in records {
         for (f, v) in ra.problem.free.iter().zip(&r.values) {
             assert!(*v >= f.lo && *v <= f.hi, "{} = {v} outside [{}, {}]", f.name, f.lo, f.hi);
         }
@@ -159,7 +161,12 @@ fn each_committed_tuned_file_is_what_its_recorded_command_gives() {
             TuneCommand::try_parse_from(&w).unwrap_or_else(|e| panic!("{}: {e}", file.tune.command)).cmd;
         let mut o = args.options().unwrap();
         assert_eq!(o.out, PathBuf::from(format!("scenarios/tuned/{}.toml", c.to_lowercase())));
-        assert_eq!((o.controller.as_str(), o.seed, o.budget), (c, file.tune.seed, file.tune.budget));
+        // The recorded paths are relative to the repository.
+        if let tune::Training::Uncertainty(p) = &mut o.training {
+            *p = repo().join(&*p);
+        }
+        assert_eq!((o.controller.as_str(), &o.seeds, o.budget), (c, &file.tune.seeds, file.tune.budget));
+        assert!(o.seeds.contains(&file.tune.seed), "the kept seed is one of the seeds");
         o.fmu_dir = fmu_dir().to_path_buf();
         let problem = o.problem().unwrap();
         // The bounds and the start the file records are the command's.
@@ -185,8 +192,10 @@ fn each_committed_tuned_file_is_what_its_recorded_command_gives() {
         // The optimiser's path: a run of the same command cut to the start and two generations
         // reproduces the first rows of the committed history exactly.
         let hist = std::fs::read_to_string(dir.join(&file.tune.history)).unwrap();
+        // The first seed's first population (the kept seed's is recorded; all seeds start alike).
         let lambda = file.tune.population;
         let mut short = o.clone();
+        short.seeds.truncate(1);
         short.budget = 1 + 2 * lambda;
         short.jobs = None;
         short.recorded_out = Some(o.out.clone());
@@ -221,8 +230,10 @@ fn scenario(dir: &Path, body: &str) -> PathBuf {
 fn robust_args(s: &Path, out: &Path, spread: &str, shard: Option<&str>) -> harness::cli::robust::Args {
     harness::cli::robust::Args {
         scenario: s.to_path_buf(),
-        samples: 7,
+        samples: Some(7),
         spread: vec![spread.into()],
+        uncertainty: None,
+        split: harness::experiment::uncertainty::Split::Test,
         controller_params: Vec::new(),
         controller: vec!["FOSMC".into(), "SMC".into()],
         shard: shard.map(str::to_string),
@@ -405,4 +416,93 @@ fn controller_params_reach_run_and_package() {
     .unwrap_err();
     assert!(format!("{e:#}").contains("smc_etta"), "{e:#}");
     assert!(!out2.exists());
+}
+
+#[test]
+fn robust_tuning_same_files_for_any_thread_count_records_every_seed_and_stage() {
+    let tmp = tempfile::tempdir().unwrap();
+    // SMC (2 free parameters, population 6): the start and two generations per seed, on the
+    // nominal stage and 2 training stages of the committed uncertainty set.
+    let (a, b) = (tmp.path().join("one"), tmp.path().join("two"));
+    let mk = |dir: &Path, jobs| {
+        let mut o = TuneOptions::new("SMC", &dir.join("tuned.toml"));
+        o.fmu_dir = fmu_dir().to_path_buf();
+        o.budget = 13;
+        o.stages = Some(2);
+        o.seeds = vec![1, 2];
+        o.jobs = Some(jobs);
+        o.recorded_out = Some(PathBuf::from("tuned.toml"));
+        o
+    };
+    let (oa, ob) = (mk(&a, 1), mk(&b, 2));
+    let (ra, rb) = (tune::tune(&oa).unwrap(), tune::tune(&ob).unwrap());
+    tune::write_outputs(&ra, &oa).unwrap();
+    tune::write_outputs(&rb, &ob).unwrap();
+    for f in ["tuned.toml", "tuned.history.csv", "tuned.convergence.svg"] {
+        assert!(
+            std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
+            "{f} differs between one thread and two"
+        );
+    }
+    let file = tune::read_tuned(&a.join("tuned.toml")).unwrap();
+    let t = &file.tune;
+    assert_eq!(t.training_mode, "uncertainty");
+    assert_eq!(t.uncertainty, "scenarios/uncertainty.toml");
+    assert_eq!(t.seeds, [1, 2]);
+    assert_eq!(t.seed_run.iter().map(|s| (s.seed, s.evaluations)).collect::<Vec<_>>(), [(1, 13), (2, 13)]);
+    // The kept seed is the one with the lower training cost, and its values are the [controller]'s.
+    let kept = t.seed_run.iter().min_by(|x, y| x.final_cost.total_cmp(&y.final_cost)).unwrap();
+    assert_eq!((t.seed, t.final_cost), (kept.seed, kept.final_cost));
+    for (f, v) in ra.problem.free.iter().zip(&kept.values) {
+        assert_eq!(file.controller[&f.name].as_float(), Some(*v));
+    }
+    // The stages it was scored on: the nominal one and train 0, 1 with every drawn value, split and seed.
+    assert_eq!(
+        t.stage.iter().map(|s| format!("{} {}", s.split, s.index)).collect::<Vec<_>>(),
+        ["nominal 0", "train 0", "train 1"]
+    );
+    assert!(t.stage[1..].iter().all(|s| s.seed == 1 && s.names.len() == 11 && s.values.len() == 11));
+    // The cost is the p90 of the stage costs (type 7 over 3: 0.2 of the way from the middle to the
+    // largest) when feasible, and more than every feasible cost when not.
+    let best = ra.best_record();
+    if best.evaluation.feasible() {
+        let mut c = best.evaluation.sample_costs.clone();
+        c.sort_by(f64::total_cmp);
+        assert!((best.evaluation.cost - (c[1] + 0.8 * (c[2] - c[1]))).abs() < 1e-12, "{:?}", best.evaluation);
+    }
+    let all: Vec<&tune::Evaluation> = ra.runs.iter().flat_map(|r| r.records.iter().map(|x| &x.evaluation)).collect();
+    let worst_feasible = all.iter().filter(|e| e.feasible()).map(|e| e.cost).fold(f64::NEG_INFINITY, f64::max);
+    for e in all.iter().filter(|e| e.infeasible.is_some()) {
+        assert!(e.cost > worst_feasible && e.cost >= 100.0, "{e:?}");
+    }
+    // The history: each seed's rows with its seed column.
+    let hist = std::fs::read_to_string(a.join("tuned.history.csv")).unwrap();
+    assert!(hist.lines().next().unwrap().ends_with(",smc_lambda,smc_eta,seed,restart,raced,feasible,runs"));
+    assert_eq!(hist.lines().filter(|l| l.split(',').nth(7) == Some("2")).count(), 13);
+}
+
+#[test]
+fn racing_bounds_and_infeasible_costs() {
+    use tune::{infeasible_cost, quantile_lower_bound};
+    // The p90 of 17 values is at least the third largest of any subset of them.
+    let all: Vec<f64> = (0..17).map(|i| ((i * 7) % 17) as f64).collect();
+    let q = harness::experiment::metrics::quantile(&all, 0.9);
+    for k in 3..=17 {
+        let lb = quantile_lower_bound(&all[..k], 17, 0.9).unwrap();
+        assert!(lb <= q, "{k}: {lb} > {q}");
+    }
+    assert_eq!(quantile_lower_bound(&all[..2], 17, 0.9), None);
+    assert_eq!(quantile_lower_bound(&all, 17, 1.0), Some(16.0));
+    // An infeasible candidate costs more the sooner it fails and the worse it fails.
+    let failed = |v| harness::experiment::metrics::Term {
+        value: v,
+        normalised: 1.0,
+        chattering: 0.0,
+        saturation: 0.0,
+        failed: Some("x".into()),
+    };
+    assert!(infeasible_cost(0, 68, &failed(150.0)) > infeasible_cost(10, 68, &failed(150.0)));
+    assert!(infeasible_cost(10, 68, &failed(180.0)) > infeasible_cost(10, 68, &failed(150.0)));
+    assert!(infeasible_cost(67, 68, &failed(100.0)) > 100.0);
+    assert!(infeasible_cost(0, 68, &failed(f64::NAN)) <= 200.0);
 }

@@ -60,6 +60,13 @@ pub fn run(args: Args) -> Result<()> {
         r.tune_evals_per_s, r.tune_threads, r.tune_speedup
     );
     println!(
+        "robust tune (FOSMC, nominal + 16 training stages, 4 references): {:.2} evaluations/s, {:.1} runs per \
+         evaluation of 68 (racing); budget 2000 ~ {:.0} s (target <= 120 s)",
+        r.robust_tune_evals_per_s,
+        r.robust_tune_runs_per_eval,
+        2000.0 / r.robust_tune_evals_per_s
+    );
+    println!(
         "  ratio direct / FMU: {:.3} (target <= 1.5); same final x: {}",
         r.ratio,
         if r.same_result { "yes" } else { "NO" }

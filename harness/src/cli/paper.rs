@@ -45,14 +45,20 @@ pub struct Args {
     /// A TUNED.toml that replaces the tuned file of its algorithm (repeatable)
     #[arg(long, value_name = "TUNED.toml")]
     pub controller_params: Vec<PathBuf>,
-    /// Stage samples of the Monte Carlo (default 200; 50 with --quick)
+    /// Test stages the comparison is judged on (default 200; 50 with --quick)
     #[arg(long, value_name = "N")]
     pub robust_samples: Option<usize>,
+    /// The uncertainty set the test stages are drawn from (default scenarios/uncertainty.toml)
+    #[arg(long, value_name = "FILE")]
+    pub uncertainty: Option<PathBuf>,
     #[command(flatten)]
     pub plant: PlantArgs,
     #[command(flatten)]
     pub isolation: crate::cli::IsolateArgs,
 }
+
+/// Most `--robust-samples`: the suite holds its runs in memory (about 3 kB each, 32 runs a stage).
+pub const MAX_TEST_STAGES: usize = 10_000;
 
 pub fn run(args: Args) -> Result<()> {
     args.isolation.apply()?;
@@ -73,6 +79,15 @@ pub fn run(args: Args) -> Result<()> {
     }
     anyhow::ensure!(o.tune_budget >= 1, "--tune-budget must be at least 1 evaluation, got 0");
     anyhow::ensure!(o.robust_samples != Some(0), "--robust-samples must be at least 1");
+    anyhow::ensure!(
+        o.robust_samples.is_none_or(|n| n <= MAX_TEST_STAGES),
+        "--robust-samples {} is more than the {MAX_TEST_STAGES} test stages one suite runs (shard a larger test set \
+         with `harness robust --uncertainty ... --shard K/N`)",
+        o.robust_samples.unwrap_or(0)
+    );
+    if let Some(u) = args.uncertainty {
+        o.uncertainty = u;
+    }
     if let Some(d) = args.fmu_dir {
         o.fmu_dir = d;
     }
@@ -95,6 +110,9 @@ pub fn run(args: Args) -> Result<()> {
                 println!("  {c:6} {f:5} Hz: {:8.4} / {:6.2}   paper {paper}{tuned}", m.rms_um, m.max_pct);
             }
         }
+    }
+    for (name, why) in &r.skipped_experiments {
+        println!("skipped {name}: {why}");
     }
     let at = r.written_to.clone().unwrap_or_else(|| o.out.clone());
     println!(

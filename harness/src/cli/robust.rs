@@ -70,11 +70,13 @@ pub fn run(args: Args) -> Result<()> {
     for c in &args.controller {
         crate::experiment::tune::check_controller(c)?;
     }
+    let base = Scenario::load(&args.scenario)?;
+    let named = base.files();
     let mut inputs = vec![args.scenario.as_path()];
     inputs.extend(args.controller_params.iter().map(PathBuf::as_path));
     inputs.extend(args.uncertainty.as_deref());
+    inputs.extend(named.iter().map(PathBuf::as_path));
     crate::util::refuse_input_as_output(&args.out, &inputs)?;
-    let base = Scenario::load(&args.scenario)?;
     let fmus = {
         let dir = crate::cli::package::default_fmu_dir();
         let p = base.fmu.plant.as_ref().map(|p| base.resolve(p)).unwrap_or_else(|| dir.join("PiezoStage.fmu"));
@@ -148,7 +150,14 @@ pub fn run(args: Args) -> Result<()> {
             variants.iter().map(|v| &v.label).collect::<Vec<_>>()
         );
     }
-    let spec = RobustSpec::new(args.scenario.display().to_string(), n_samples, &draws, labels, shard);
+    let mut files: Vec<PathBuf> = vec![args.scenario.clone()];
+    files.extend(base.files());
+    files.extend(args.controller_params.iter().cloned());
+    files.extend(args.uncertainty.iter().cloned());
+    files.extend([fmus.plant.path().to_path_buf(), fmus.controller.path().to_path_buf()]);
+    let file_refs: Vec<&std::path::Path> = files.iter().map(PathBuf::as_path).collect();
+    let spec = RobustSpec::new(args.scenario.display().to_string(), n_samples, &draws, labels, shard)
+        .with_inputs(&file_refs)?;
     let samples = robust::shard_samples(n_samples, shard);
     let dir = crate::util::ResultDir::create(&args.out)?;
     let _signals = crate::hil::safety::SignalGuard::install();

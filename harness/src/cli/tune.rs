@@ -10,11 +10,16 @@ use crate::experiment::metrics::{CostWeights, Objective, DEFAULT_CHATTERING_WEIG
 use crate::experiment::tune::{self, TuneOptions, DEFAULT_BUDGET, DEFAULT_SEED};
 
 const AFTER: &str = "\
-COST (README \"Tuning\"): for each training scenario s (default: the paper's sines at 1, 50 and 100 Hz and the
-complex triangle on the paper suite's stage: 10 % model mismatch, 1.5 kHz flexure, 4 nm noise, 16-bit converters,
-one sample of delay), run through the closed loop of `harness run`,
+TRAINING (README \"Tuning\"): by default a candidate runs the training scenarios (the paper's sines at 1, 50 and
+100 Hz and the complex triangle) on the nominal stage (the paper suite's: 10 % model mismatch, 1.5 kHz flexure,
+4 nm noise, 16-bit converters, one sample of delay) and on the 16 training stages of the uncertainty set
+scenarios/uncertainty.toml (split `train`: model +-10 % around the controller's, hysteresis shape +-10 %,
+payload 0-500 g, flexure damping 0.2-0.5, amplifier gain +-5 %, 1-2 samples of delay, 2-6 nm noise); the test
+stages that `harness paper` judges on are another split and never tuned on. --robust N changes the number of
+stages, --uncertainty FILE the set; --robust N --spread NAME=PCT,... draws N stages by relative spreads instead;
+--nominal tunes on the nominal stage alone.
 
-    cost   = (1/S) sum_s term_s
+COST per run s:
     term_s = ln(m_s / n_s) + W c_s + W_sat a_s
     m_s    = the objective over the metric window: rms = RMS error (eq. 41), iae = mean |e| (IAE / window
              length, eq. 43), max = max |e| (eq. 42)
@@ -24,12 +29,13 @@ one sample of delay), run through the closed loop of `harness run`,
              own share, that of u_ff solving the controller's model a1 u + a2 h(u) = dx_ref - a0 x_ref
     a_s    = max(0, saturated share of samples - u_ff's share outside 0-10 V)
     W      = --chattering-weight (default 0.1), W_sat = --saturation-weight (default 10)
-
-A run FAILS when it stops early (fault, safety monitor), a metric is not finite, its RMS exceeds 10 % of the
-range (3.6 µm) or TV(u) exceeds 100 x TV_ref (limit cycle): term_s = 100 + clamp(term_s, 0, 100) (200 if not
-finite). The cost is always finite. With --robust N, each candidate is scored by the --percentile (default 90)
-of its cost over N seeded stage samples drawn uniformly within +-PCT of the plant parameters of --spread (the
-same samples for every candidate).
+A stage's cost is the mean term over the scenarios; a candidate's cost is the --percentile (default 90, or max)
+of its stage costs. A run FAILS when it diverges (stops early, a metric not finite, RMS above 10 % of the 36 µm
+range) or degrades (more than 2 % of u's variance above the reference's band: an oscillation; or TV(u) above
+100 x TV_ref). A candidate with a failed run on any stage is INFEASIBLE: it costs 100-200 (above every feasible
+cost), graded by how many runs it survived and how badly it failed, and its evaluation stops there (racing; a
+candidate whose percentile can no longer reach the previous generation's median stops too). --nominal: the mean
+term over the scenarios, a failed run adding 100 + clamp(term, 0, 100).
 
 FREE PARAMETERS (defaults; --free NAME=LO:HI[:log|lin] changes a bound or adds a controller parameter):
     PID     kp 1e-3:10 log, ki 1e-5:10 log, kd 1e-5:10 log   (per-sample form, Table 1 start)
@@ -37,12 +43,14 @@ FREE PARAMETERS (defaults; --free NAME=LO:HI[:log|lin] changes a bound or adds a
     FOSMC   lambda 0.1:1e5 log, r 0.01:0.99 lin, k1 1:1e5 log, k2 1:1e5 log, eps1 1.01:3 lin,
             eps2 0.01:0.99 lin, delta1 1e-3:10 log, delta2 1e-4:1 log
     AFOSMC  FOSMC's, plus gamma 1e2:1e8 log, delta_a 1e-3:1 log
-Everything else stays at its FMU default or the scenario's value.
+Everything else stays at its FMU default or the scenario's value. A result within 1 % of a bound is flagged.
 
-OPTIMISER: CMA-ES (cmaes crate) in normalised coordinates, starting from the scenario's values (Table 1),
-step 0.2, seeded: the same --seed gives the same TUNED.toml for any --jobs. Stops when the next generation would
-exceed --budget, or on convergence. Writes TUNED.toml ([controller] + [tune]: command, seed, budget, final
-cost, metrics per scenario), and beside it <stem>.history.csv and <stem>.convergence.svg.";
+OPTIMISER: CMA-ES (cmaes crate) in normalised coordinates, starting from the scenario's values (Table 1), step
+0.2, with IPOP restarts (population doubled, a random start) while the budget allows; one run per seed of
+--seeds (default 1,2,3; --seed S for one), the lowest training cost kept, every seed's result recorded. The same
+seeds give the same TUNED.toml for any --jobs. --budget is per seed. Writes TUNED.toml ([controller] + [tune]:
+command, seeds, stages with every drawn value, costs, bounds, metrics per scenario), and beside it
+<stem>.history.csv (every seed's evaluations) and <stem>.convergence.svg.";
 
 #[derive(clap::Args, Debug)]
 #[command(after_long_help = AFTER)]
@@ -156,11 +164,12 @@ pub fn parse_percentile(p: &str) -> Result<f64> {
 
 pub fn run(args: Args) -> Result<()> {
     let o = args.options()?;
-    let inputs: Vec<&std::path::Path> = o.scenarios.iter().map(PathBuf::as_path).collect();
-    crate::util::refuse_input_as_output(&o.out, &inputs)?;
+    let inputs = o.inputs()?;
+    let inputs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
     let (h, f) = tune::beside(&o.out);
-    crate::util::refuse_input_as_output(&h, &inputs)?;
-    crate::util::refuse_input_as_output(&f, &inputs)?;
+    for out in [&o.out, &h, &f] {
+        crate::util::refuse_input_as_output(out, &inputs)?;
+    }
     crate::paper::ensure_fmus(&o.fmu_dir)?;
     let _signals = crate::hil::safety::SignalGuard::install();
     let t0 = std::time::Instant::now();

@@ -183,6 +183,10 @@ pub struct RobustSpec {
     /// The drawn values' names (samples.csv's columns; the spreads' names with `--spread`).
     #[serde(default)]
     pub parameters: Vec<String>,
+    /// The study's input files by content: (path as given, SHA-256). Shards of one study have the
+    /// same; `harness merge` refuses shards whose inputs differ, naming the file.
+    #[serde(default)]
+    pub inputs: Vec<(String, String)>,
 }
 
 /// Most samples a study may have.
@@ -213,7 +217,19 @@ impl RobustSpec {
             parameters: if uncertainty.is_some() { draws.names() } else { Vec::new() },
             uncertainty,
             split,
+            inputs: Vec::new(),
         }
+    }
+
+    /// Record the content of every input file (see [`RobustSpec::inputs`]).
+    pub fn with_inputs(mut self, files: &[&Path]) -> Result<RobustSpec> {
+        let mut seen = std::collections::BTreeSet::new();
+        for f in files {
+            if seen.insert(f.to_path_buf()) {
+                self.inputs.push((f.display().to_string(), crate::util::sha256_file(f)?));
+            }
+        }
+        Ok(self)
     }
 
     /// The drawn values' names.
@@ -556,6 +572,18 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Vec<SummaryRow>> {
             bail!("{}: not a shard (robust.json has no shard): nothing to merge", d.display());
         };
         let whole = RobustSpec { shard: None, ..spec.clone() };
+        if let Some(f) = &first {
+            for ((a, ha), (_, hb)) in f.inputs.iter().zip(&whole.inputs) {
+                if ha != hb {
+                    bail!(
+                        "{}: a shard of another study: its input {a} differs in content from {}'s (edited between the \
+                         shards?): run the shards again from the same inputs",
+                        d.display(),
+                        shards[0].display()
+                    );
+                }
+            }
+        }
         match &first {
             None => first = Some(whole.clone()),
             Some(f) if *f != whole => bail!(

@@ -384,6 +384,20 @@ impl Scenario {
 }
 
 impl Scenario {
+    /// The files this scenario names (resolved): FMUs, SSP, PARAMS.toml, controller parameters and a
+    /// reference table. A command's output must be none of them.
+    pub fn files(&self) -> Vec<PathBuf> {
+        let mut v: Vec<&PathBuf> =
+            [&self.fmu.plant, &self.fmu.controller, &self.fmu.ssp, &self.params, &self.controller_params]
+                .into_iter()
+                .flatten()
+                .collect();
+        if let Some(ReferenceSpec::Table { file: Some(f), .. }) = &self.reference {
+            v.push(f);
+        }
+        v.into_iter().map(|p| self.resolve(p)).collect()
+    }
+
     /// Apply a TUNED.toml given on the command line (`--controller-params`): its `[controller]`
     /// entries override the scenario's.
     pub fn apply_controller_params(&mut self, path: &Path) -> Result<()> {

@@ -794,6 +794,9 @@ impl TuneOptions {
         if self.seeds.is_empty() {
             bail!("--seeds: no seed given");
         }
+        if let Some(s) = self.seeds.iter().find(|s| **s > i64::MAX as u64) {
+            bail!("--seed {s} is above {} (TUNED.toml records seeds as TOML integers)", i64::MAX);
+        }
         if let Some(d) = self.seeds.iter().enumerate().find(|(i, s)| self.seeds[..*i].contains(s)) {
             bail!("--seeds: seed {} is given twice", d.1);
         }
@@ -801,6 +804,21 @@ impl TuneOptions {
             bail!("--jobs must be at least 1");
         }
         Ok(())
+    }
+
+    /// Every file a tuning run reads (its output must be none of them): the scenario files, the
+    /// files they name (FMUs, controller parameters, PARAMS.toml, tables), the uncertainty set and
+    /// the FMU directory's FMUs.
+    pub fn inputs(&self) -> Result<Vec<PathBuf>> {
+        let mut v = vec![self.fmu_dir.join("PiezoStage.fmu"), self.fmu_dir.join("StageController.fmu")];
+        if let Training::Uncertainty(p) = &self.training {
+            v.push(p.clone());
+        }
+        for p in &self.scenarios {
+            v.push(p.clone());
+            v.extend(Scenario::load(p)?.files());
+        }
+        Ok(v)
     }
 
     /// The problem these options describe.
@@ -1526,9 +1544,8 @@ pub fn write_outputs(r: &TuneResult, o: &TuneOptions) -> Result<Vec<PathBuf>> {
     // An interrupted tuning does not replace an earlier result: it goes beside it.
     let out = if r.interrupted.is_some() { crate::util::partial_path(&o.out) } else { o.out.clone() };
     let (h, f) = beside(&out);
-    crate::util::write_atomic(&out, text.as_bytes())?;
-    crate::util::write_atomic(&h, history.as_bytes())?;
-    crate::util::write_atomic(&f, svg.as_bytes())?;
+    // The three files are one result: replaced together or not at all.
+    crate::util::write_atomic_all(&[(&out, text.as_bytes()), (&h, history.as_bytes()), (&f, svg.as_bytes())])?;
     Ok(vec![out, h, f])
 }
 

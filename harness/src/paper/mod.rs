@@ -788,18 +788,31 @@ impl SuiteResults {
     }
 }
 
-/// One row of table2.csv (exact columns `controller,frequency_hz,rms_um,max_pct,ma_um`).
-pub fn table2_csv(r: &SuiteResults) -> String {
-    let mut s = String::from("controller,frequency_hz,rms_um,max_pct,ma_um\n");
+/// The columns of table2.csv and table2_tuned.csv: the measured metrics, then those of the true
+/// error x_ref - x_true (at 1 Hz the measured RMS is mostly sensor noise).
+pub const TABLE2_HEADER: &str = "controller,frequency_hz,rms_um,max_pct,ma_um,rms_true_um,max_true_pct\n";
+
+/// table2.csv (Table 1's gains) or table2_tuned.csv.
+fn table2_rows(r: &SuiteResults, gains: Gains, controllers: &[&str]) -> String {
+    let mut s = String::from(TABLE2_HEADER);
     for f in FREQUENCIES {
-        for c in CONTROLLERS {
-            if let Some(run) = r.find(Group::Table2, c, Some(f), 0.0) {
-                let m = &run.summary().metrics;
-                s += &format!("{c},{f},{:?},{:?},{:?}\n", m.rms_um, m.max_pct, m.ma_um);
+        for c in controllers {
+            if let Some(run) = r.find_gains(gains, Group::Table2, c, Some(f), 0.0) {
+                let x = run.summary();
+                let m = &x.metrics;
+                s += &format!(
+                    "{c},{f},{:?},{:?},{:?},{:?},{:?}\n",
+                    m.rms_um, m.max_pct, m.ma_um, x.rms_true_um, x.max_true_pct
+                );
             }
         }
     }
     s
+}
+
+/// table2.csv: Table 1's gains.
+pub fn table2_csv(r: &SuiteResults) -> String {
+    table2_rows(r, Gains::Table1, &CONTROLLERS)
 }
 
 pub fn triangle_csv(r: &SuiteResults) -> String {
@@ -855,16 +868,7 @@ pub fn chattering_csv(r: &SuiteResults) -> String {
 
 /// table2_tuned.csv: the columns of table2.csv, the tuned gains' rows.
 pub fn table2_tuned_csv(r: &SuiteResults) -> String {
-    let mut s = String::from("controller,frequency_hz,rms_um,max_pct,ma_um\n");
-    for f in FREQUENCIES {
-        for c in TUNED_CONTROLLERS {
-            if let Some(run) = r.find_gains(Gains::Tuned, Group::Table2, c, Some(f), 0.0) {
-                let m = &run.summary().metrics;
-                s += &format!("{c},{f},{:?},{:?},{:?}\n", m.rms_um, m.max_pct, m.ma_um);
-            }
-        }
-    }
-    s
+    table2_rows(r, Gains::Tuned, &TUNED_CONTROLLERS)
 }
 
 /// triangle_tuned.csv: the columns of triangle.csv, the tuned gains' rows.

@@ -83,6 +83,21 @@ pub fn report(r: &SuiteResults, robustness: &[crate::experiment::robust::Summary
         r.threads,
         r.wall_s
     );
+    if r.partial() {
+        let _ = writeln!(
+            w,
+            "**This report is partial**: the suite was interrupted or a run stopped early ({} runs not started); \
+             its tables hold the runs that completed.\n",
+            r.skipped.len()
+        );
+    }
+    if !r.skipped_experiments.is_empty() {
+        let _ = writeln!(w, "**Experiments not run on this plant** (`{}`):\n", r.endpoint);
+        for (name, why) in &r.skipped_experiments {
+            let _ = writeln!(w, "- {name}: {why}");
+        }
+        let _ = writeln!(w);
+    }
 
     let _ = writeln!(w, "## The simulated stage\n");
     let model = match &o.params {
