@@ -197,15 +197,15 @@ fn the_true_error_leaves_out_the_sensor_noise() {
     let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/single_stage_tuned");
     let p = suite_run(Some(1.0), "FOSMC", Some(&fixtures.join("fosmc.toml")), 0.0);
     let (s, _) = run(&p);
-    assert!(s.rms_true_um < s.rms_um, "{} vs {}", s.rms_true_um, s.rms_um);
+    assert!(s.rms_true_um < s.metrics.rms_um, "{} vs {}", s.rms_true_um, s.metrics.rms_um);
     // RMS of the sum of independent errors: measured^2 ~ true^2 + noise^2, noise 4 nm (+- 50 %).
-    let noise = (s.rms_um.powi(2) - s.rms_true_um.powi(2)).sqrt();
+    let noise = (s.metrics.rms_um.powi(2) - s.rms_true_um.powi(2)).sqrt();
     assert!((0.002..0.006).contains(&noise), "noise part {noise} µm");
     let mut q = p.clone();
     for (n, v) in [("noise_rms", toml::Value::Float(0.0)), ("adc_bits", toml::Value::Integer(0))] {
         q.set_parameter("plant", n, &v).unwrap();
     }
     let (s, _) = run(&q);
-    assert_eq!(s.rms_true_um, s.rms_um);
+    assert_eq!(s.rms_true_um, s.metrics.rms_um);
     assert_eq!(s.max_true_pct, s.metrics.max_pct);
 }

@@ -506,3 +506,95 @@ fn racing_bounds_and_infeasible_costs() {
     assert!(infeasible_cost(67, 68, &failed(100.0)) > 100.0);
     assert!(infeasible_cost(0, 68, &failed(f64::NAN)) <= 200.0);
 }
+
+#[test]
+fn outputs_never_replace_inputs_and_numbers_are_checked_before_the_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    // The scenario's own controller_params file, and the FMU directory's controller FMU, as --out.
+    let params = tmp.path().join("params.toml");
+    std::fs::write(&params, "[controller]\nalgorithm = \"FOSMC\"\n").unwrap();
+    let s = scenario(
+        tmp.path(),
+        &format!(
+            "controller_params = {:?}\n[reference]\nkind = \"sine\"\nfrequency_hz = 50.0\n",
+            params.display().to_string()
+        ),
+    );
+    let before = std::fs::read(&params).unwrap();
+    let sc = s.display().to_string();
+    let e = harness::cli::tune::run(tune_args(&["--controller", "FOSMC", "--nominal", "--scenario", &sc], &params))
+        .unwrap_err();
+    assert!(format!("{e:#}").contains("is an input of this command"), "{e:#}");
+    assert_eq!(std::fs::read(&params).unwrap(), before, "the input is as it was");
+    let fmu = fmu_dir().join("StageController.fmu");
+    let fmu_before = std::fs::read(&fmu).unwrap();
+    let e = harness::cli::tune::run(tune_args(&["--controller", "FOSMC", "--nominal"], &fmu)).unwrap_err();
+    assert!(format!("{e:#}").contains("is an input of this command"), "{e:#}");
+    assert!(std::fs::read(&fmu).unwrap() == fmu_before);
+    // Numbers out of range are refused before anything runs, and nothing is written.
+    refused(&["--controller", "PID", "--seed", "18446744073709551615"], &["18446744073709551615", "above"]);
+    refused(&["--controller", "PID", "--budget", "9223372036854775808"], &["--budget", "more than"]);
+    refused(&["--controller", "PID", "--robust", "100000000"], &["--robust", "more than"]);
+    refused(&["--controller", "PID", "--free", "kp=0.1:1", "--free", "kp=0.2:2"], &["kp", "given twice"]);
+    refused(&["--controller", "PID", "--robust", "4", "--spread", "phi=10%"], &["phi", "is 0"]);
+    let e = TuneCommand::try_parse_from([
+        "harness",
+        "tune",
+        "--controller",
+        "PID",
+        "--nominal",
+        "--percentile",
+        "50",
+        "--out",
+        "x.toml",
+    ])
+    .err()
+    .expect("refused");
+    assert!(e.to_string().contains("--percentile") && e.to_string().contains("--nominal"), "{e}");
+}
+
+#[test]
+fn tunes_three_outputs_are_replaced_together_or_not_at_all() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("tuned.toml");
+    std::fs::write(&out, "earlier").unwrap();
+    std::fs::write(tmp.path().join("tuned.convergence.svg"), "earlier svg").unwrap();
+    // The history's place is taken by a directory: the result cannot be written whole.
+    std::fs::create_dir(tmp.path().join("tuned.history.csv")).unwrap();
+    let mut o = options("PID", &out, 1);
+    o.recorded_out = None;
+    let r = tune::tune(&o).unwrap();
+    let e = tune::write_outputs(&r, &o).unwrap_err();
+    let msg = format!("{e:#}");
+    assert!(msg.contains("tuned.history.csv") && msg.contains("not a regular file"), "{msg}");
+    assert!(!msg.contains(".tmp"), "the error names the output, not a temporary file: {msg}");
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "earlier");
+    assert_eq!(std::fs::read_to_string(tmp.path().join("tuned.convergence.svg")).unwrap(), "earlier svg");
+    assert_eq!(files(tmp.path()), ["tuned.convergence.svg", "tuned.history.csv", "tuned.toml"]);
+}
+
+#[test]
+fn merge_refuses_shards_of_edited_inputs_and_rows_no_run_writes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scenario(tmp.path(), "[reference]\nkind = \"sine\"\nfrequency_hz = 50.0\n[plant]\nflexure = false\n");
+    let (a, b) = (tmp.path().join("s0"), tmp.path().join("s1"));
+    harness::cli::robust::run(robust_args(&s, &a, "a1=20%", Some("0/2"))).unwrap();
+    // The scenario is edited in place before the second shard: the same path, another study.
+    let text = std::fs::read_to_string(&s).unwrap().replace("frequency_hz = 50.0", "frequency_hz = 5.0");
+    std::fs::write(&s, text).unwrap();
+    harness::cli::robust::run(robust_args(&s, &b, "a1=20%", Some("1/2"))).unwrap();
+    let m = tmp.path().join("merged");
+    let e = robust::merge(&m, &[a.clone(), b.clone()]).unwrap_err();
+    assert!(format!("{e:#}").contains("s.toml") && format!("{e:#}").contains("differs in content"), "{e:#}");
+    assert!(!m.exists());
+    // A tampered row (a negative RMS) is refused by name and line.
+    let c = a.join("samples.csv");
+    let t = std::fs::read_to_string(&c).unwrap();
+    let mut lines: Vec<String> = t.lines().map(str::to_string).collect();
+    let mut f: Vec<String> = lines[1].split(',').map(str::to_string).collect();
+    f[3] = "-1.0".into();
+    lines[1] = f.join(",");
+    std::fs::write(&c, lines.join("\n") + "\n").unwrap();
+    let e = robust::read_study(&a).unwrap_err();
+    assert!(format!("{e:#}").contains("line 2") && format!("{e:#}").contains("not a row"), "{e:#}");
+}

@@ -158,6 +158,15 @@ pub fn run(args: Args) -> Result<()> {
     let file_refs: Vec<&std::path::Path> = files.iter().map(PathBuf::as_path).collect();
     let spec = RobustSpec::new(args.scenario.display().to_string(), n_samples, &draws, labels, shard)
         .with_inputs(&file_refs)?;
+    let per_shard = n_samples.div_ceil(shard.map_or(1, |s| s.1));
+    if per_shard > robust::MAX_SHARD_SAMPLES {
+        bail!(
+            "--samples {n_samples}: {per_shard} samples in one process is more than the {} it may hold; cut the study \
+             into shards of at most that many (--shard K/N with N >= {})",
+            robust::MAX_SHARD_SAMPLES,
+            n_samples.div_ceil(robust::MAX_SHARD_SAMPLES)
+        );
+    }
     let samples = robust::shard_samples(n_samples, shard);
     let dir = crate::util::ResultDir::create(&args.out)?;
     let _signals = crate::hil::safety::SignalGuard::install();

@@ -101,7 +101,21 @@ pub fn factor(seed: u64, i: u64, s: &Spread) -> f64 {
 
 /// A scenario's plant values to perturb: (name, value in the scenario).
 pub fn base_values(p: &Prepared, spreads: &[Spread]) -> Result<Vec<f64>> {
-    spreads.iter().map(|s| param_f64(p, "plant", &s.name)).collect()
+    spreads
+        .iter()
+        .map(|s| {
+            let v = param_f64(p, "plant", &s.name)?;
+            if v == 0.0 && s.pct > 0.0 {
+                bail!(
+                    "--spread {}={}%: {} is 0 in the scenario, so a relative spread does nothing",
+                    s.name,
+                    s.pct,
+                    s.name
+                );
+            }
+            Ok(v)
+        })
+        .collect()
 }
 
 /// The plant values of sample `i`.
@@ -189,8 +203,11 @@ pub struct RobustSpec {
     pub inputs: Vec<(String, String)>,
 }
 
-/// Most samples a study may have.
-pub const MAX_SAMPLES: u64 = 100_000_000;
+/// Most samples a study may have (shards of it: at most [`MAX_SHARD_SAMPLES`] each).
+pub const MAX_SAMPLES: u64 = 1_000_000_000_000;
+/// Most samples one process runs or merges: its rows are held in memory (about 150 bytes each per
+/// controller), so a larger study is sharded (`--shard K/N`) and its shards summarised per shard.
+pub const MAX_SHARD_SAMPLES: u64 = 1_000_000;
 
 impl RobustSpec {
     /// The study of `samples` stages drawn by `draws`.
@@ -282,7 +299,7 @@ impl SampleRow {
 pub fn shard_samples(n: u64, shard: Option<(u64, u64)>) -> Vec<u64> {
     match shard {
         None => (0..n).collect(),
-        Some((k, m)) => (0..n).filter(|i| i % m == k).collect(),
+        Some((k, m)) => (k..n).step_by(m.max(1) as usize).collect(),
     }
 }
 
@@ -549,6 +566,32 @@ pub fn read_study(dir: &Path) -> Result<(RobustSpec, Vec<SampleRow>)> {
             rms_true_um: num(f[7 + np])?,
             max_true_pct: num(f[8 + np])?,
         });
+        let r = rows.last().expect("just pushed");
+        // A row a run could have written: a verdict is one of ok, degraded, diverged; an error is not
+        // negative, and not finite only when the run diverged.
+        let sane = |v: f64| v >= 0.0 || v.is_nan();
+        if (r.diverged && r.degraded)
+            || ![r.rms_um, r.max_pct, r.ma_um].iter().all(|v| sane(*v) && (v.is_finite() || r.diverged))
+            || !r.values.iter().all(|v| v.is_finite())
+        {
+            bail!("{} line {}: not a row `harness robust` writes: `{l}`", cp.display(), n + 2);
+        }
+    }
+    // Drawn values inside their laws (uniform entries of an uncertainty set).
+    if let Some(u) = &spec.uncertainty {
+        for (k, law) in u["parameters"].as_array().into_iter().flatten().map(|p| &p["law"]).enumerate() {
+            if let (Some(lo), Some(hi)) = (law["lo"].as_f64(), law["hi"].as_f64()) {
+                if let Some(r) = rows.iter().find(|r| r.values.get(k).is_some_and(|v| !(lo..=hi).contains(v))) {
+                    bail!(
+                        "{}: sample {} has {} = {}, outside its law [{lo}, {hi}]: not a row `harness robust` writes",
+                        cp.display(),
+                        r.sample,
+                        spec.parameter_names().get(k).cloned().unwrap_or_default(),
+                        r.values[k]
+                    );
+                }
+            }
+        }
     }
     Ok((spec, rows))
 }
@@ -572,6 +615,13 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Vec<SummaryRow>> {
             bail!("{}: not a shard (robust.json has no shard): nothing to merge", d.display());
         };
         let whole = RobustSpec { shard: None, ..spec.clone() };
+        if whole.samples > MAX_SHARD_SAMPLES {
+            bail!(
+                "merge: the study has {} samples, more than the {MAX_SHARD_SAMPLES} one process holds; summarise its \
+                 shards one by one",
+                whole.samples
+            );
+        }
         if let Some(f) = &first {
             for ((a, ha), (_, hb)) in f.inputs.iter().zip(&whole.inputs) {
                 if ha != hb {

@@ -199,7 +199,10 @@ pub fn parse_free(text: &str) -> Result<FreeSpec> {
 /// default's scale; an added parameter is log-scaled when 0 < LO and HI >= 10 LO, else linear).
 pub fn resolve_free(controller: &str, specs: &[FreeSpec], ctrl_fmu: &Fmu) -> Result<Vec<FreeParam>> {
     let mut free = default_free(controller)?;
-    for s in specs {
+    for (k, s) in specs.iter().enumerate() {
+        if let Some(d) = specs[..k].iter().find(|d| d.name == s.name) {
+            bail!("--free {} and --free {}: `{}` is given twice", d.text, s.text, s.name);
+        }
         let var = ctrl_fmu.variable(&s.name).map_err(|e| anyhow!("--free {}: {e}", s.text))?;
         if var.causality != Causality::Parameter {
             bail!("--free {}: `{}` is {:?} of the controller FMU, not a parameter", s.text, s.name, var.causality);

@@ -314,7 +314,7 @@ fn base_model(params: Option<&Path>) -> Result<DuhemParams> {
     }
 }
 
-pub(crate) fn stage_scenario(o: &PaperOptions, model: &DuhemParams, duration: f64, payload_g: f64) -> Scenario {
+pub fn stage_scenario(o: &PaperOptions, model: &DuhemParams, duration: f64, payload_g: f64) -> Scenario {
     let st = &o.stage;
     let mut s = Scenario::new(duration, &o.out);
     s.fmu.plant = Some(o.fmu_dir.join("PiezoStage.fmu"));
