@@ -269,7 +269,7 @@ fn robust_spreads_only_what_matters_and_shards_merge_into_the_unsharded_result()
     let rms: Vec<f64> = rows.iter().filter(|r| r.variant == 0).map(|r| r.rms_um).collect();
     assert!(rms.windows(2).any(|w| w[0] != w[1]), "{rms:?}");
     let summary = std::fs::read_to_string(relevant.join("summary.csv")).unwrap();
-    assert!(summary.starts_with("controller,samples,median_rms_um,p90_rms_um,p99_rms_um,worst_rms_um,diverged_pct\n"));
+    assert!(summary.starts_with("controller,samples,median_rms_um,p90_rms_um,p99_rms_um,worst_rms_um,diverged_pct,"));
 
     // Three shards of the a1 study, merged: the unsharded files byte for byte.
     let shards: Vec<PathBuf> = (0..3).map(|k| tmp.path().join(format!("shard{k}"))).collect();
@@ -478,7 +478,7 @@ fn robust_tuning_same_files_for_any_thread_count_records_every_seed_and_stage() 
     // The history: each seed's rows with its seed column.
     let hist = std::fs::read_to_string(a.join("tuned.history.csv")).unwrap();
     assert!(hist.lines().next().unwrap().ends_with(",smc_lambda,smc_eta,seed,restart,raced,feasible,runs"));
-    assert_eq!(hist.lines().filter(|l| l.split(',').nth(7) == Some("2")).count(), 13);
+    assert_eq!(hist.lines().filter(|l| l.split(',').nth(8) == Some("2")).count(), 13);
 }
 
 #[test]
@@ -536,7 +536,7 @@ fn outputs_never_replace_inputs_and_numbers_are_checked_before_the_work() {
     refused(&["--controller", "PID", "--budget", "9223372036854775808"], &["--budget", "more than"]);
     refused(&["--controller", "PID", "--robust", "100000000"], &["--robust", "more than"]);
     refused(&["--controller", "PID", "--free", "kp=0.1:1", "--free", "kp=0.2:2"], &["kp", "given twice"]);
-    refused(&["--controller", "PID", "--robust", "4", "--spread", "phi=10%"], &["phi", "is 0"]);
+    refused(&["--controller", "PID", "--robust", "4", "--spread", "m_load=10%"], &["m_load", "is 0"]);
     let e = TuneCommand::try_parse_from([
         "harness",
         "tune",
@@ -567,7 +567,8 @@ fn tunes_three_outputs_are_replaced_together_or_not_at_all() {
     let e = tune::write_outputs(&r, &o).unwrap_err();
     let msg = format!("{e:#}");
     assert!(msg.contains("tuned.history.csv") && msg.contains("not a regular file"), "{msg}");
-    assert!(!msg.contains(".tmp"), "the error names the output, not a temporary file: {msg}");
+    let tail = msg.replace(&tmp.path().display().to_string(), "DIR");
+    assert!(!tail.contains(".tmp"), "the error names the output, not a temporary file: {msg}");
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "earlier");
     assert_eq!(std::fs::read_to_string(tmp.path().join("tuned.convergence.svg")).unwrap(), "earlier svg");
     assert_eq!(files(tmp.path()), ["tuned.convergence.svg", "tuned.history.csv", "tuned.toml"]);
