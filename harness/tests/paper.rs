@@ -232,7 +232,8 @@ fn a_daq_plant_runs_what_a_daq_can_and_names_what_it_skips() {
     for (what, why) in [
         ("load (table1 gains)", "m_load"),
         ("heldout (tuned gains)", "noise seed"),
-        ("robust (tuned gains)", "test stages"),
+        ("test set (both gain sets)", "test stages"),
+        ("stability margins", "a1 and a2"),
         ("phistep (table1 gains)", "[plant.inputs]"),
     ] {
         assert!(stdout.contains(&format!("skipped {what}: ")) && stdout.contains(why), "{what}: {stdout}");

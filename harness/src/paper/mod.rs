@@ -658,7 +658,18 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
     let fmus = LoadedFmus::load(&o.fmu_dir.join("PiezoStage.fmu"), &o.fmu_dir.join("StageController.fmu"))?;
     let set = if o.tuned && sim { Some(test_set(o, &fmus)?) } else { None };
     let specs = suite(o, o.tuned.then_some(tuned.as_slice()), set.as_ref())?;
-    let (specs, skipped_experiments) = if sim { (specs, Vec::new()) } else { daq_runs(specs, hil.plant) };
+    let (specs, mut skipped_experiments) = if sim { (specs, Vec::new()) } else { daq_runs(specs, hil.plant) };
+    if o.tuned && !sim {
+        let daq = format!("(--plant {:?})", hil.plant);
+        skipped_experiments.push((
+            "test set (both gain sets)".into(),
+            format!("the test stages set plant parameters, which a DAQ plant does not take {daq}"),
+        ));
+        skipped_experiments.push((
+            "stability margins".into(),
+            format!("they scale the plant's a1 and a2 and its delay, which a DAQ plant does not take {daq}"),
+        ));
+    }
     if specs.is_empty() {
         bail!("empty suite");
     }
