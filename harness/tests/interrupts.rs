@@ -226,8 +226,8 @@ fn interrupted_paper_keeps_complete_runs_and_the_earlier_suite() {
     assert_eq!(runs["partial"], true);
     let done = runs["runs"].as_array().unwrap();
     let skipped = runs["skipped"].as_array().unwrap();
-    // Table 1's gains 56, tuned 12 + 3 + 36, held out 72, Monte Carlo 2 x 4 x 200.
-    assert_eq!(done.len() + skipped.len(), 56 + 51 + 72 + 1600, "every run is accounted for");
+    // Table 1's gains 56, tuned 12 + 3 + 36, held out 72, the test set 2 x 4 x 4 references x 200.
+    assert_eq!(done.len() + skipped.len(), 56 + 51 + 72 + 6400, "every run is accounted for");
     assert!(
         !done.is_empty() && !skipped.is_empty(),
         "interrupted mid-suite: {} run, {} skipped",

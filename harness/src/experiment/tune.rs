@@ -578,12 +578,12 @@ impl Problem {
         for slot in sequence {
             let mut terms = Vec::with_capacity(n);
             let mut results = Vec::with_capacity(n);
-            for j in 0..n {
+            for (j, item) in self.items.iter().enumerate() {
                 let p = match slot {
                     Some(k) if Some(k) != nominal_slot => &scored[k][j],
-                    _ => &self.items[j].prepared,
+                    _ => &item.prepared,
                 };
-                let (summary, t) = self.run_one(p, &self.items[j].scale, values);
+                let (summary, t) = self.run_one(p, &item.scale, values);
                 runs += 1;
                 if let Some(why) = &t.failed {
                     let stage = match slot {

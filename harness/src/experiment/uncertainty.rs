@@ -227,7 +227,7 @@ fn resolve_entry(e: &EntrySpec, base: &Prepared) -> Result<Entry> {
     let check = |v: f64| -> Result<()> {
         match &target {
             Target::PayloadG if v < 0.0 => bail!("a payload below 0 g ({v})"),
-            Target::DelaySamples if !(v >= 0.0 && v <= 1000.0 && v.fract() == 0.0) => {
+            Target::DelaySamples if !((0.0..=1000.0).contains(&v) && v.fract() == 0.0) => {
                 bail!("delay_samples {v} is not a whole number in 0..=1000")
             }
             _ => Ok(()),

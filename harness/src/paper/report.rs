@@ -448,11 +448,13 @@ fn tuned_sections(w: &mut String, r: &SuiteResults, robustness: &[crate::experim
     let _ = writeln!(
         w,
         "Table 1's gains were never tuned for this stage. Here every controller is tuned by `harness tune` with the same \
-         optimiser (CMA-ES, seed 1), the same budget ({}), the same training set (the sines at 1, 50 and 100 Hz and the \
-         triangle on the stage above, noise seed {}) and the same cost (`harness tune --help`: the mean over the \
-         scenarios of ln(RMS / the error of one sample of lag), plus penalties for control variation above the \
-         reference's own share and for saturation; failed runs cost at least 100). The files, each with the command that \
-         wrote it:\n",
+         protocol (docs/tuning.md): CMA-ES with IPOP restarts, the same seeds and budget ({} per seed), the same \
+         training set (the sines at 1, 50 and 100 Hz and the triangle on the stage above, noise seed {}, and on the \
+         uncertainty set's training stages) and the same cost (`harness tune --help`: per stage the mean over the \
+         scenarios of ln(RMS / the error of one sample of lag) plus penalties for control variation above the \
+         reference's own share and for saturation; the 90th percentile over the stages; a candidate that fails on any \
+         stage is infeasible). This table is in-sample: the stage above is one of the training stages; the test set \
+         below is not. The files, each with the command that wrote it:\n",
         if budget.windows(2).all(|b| b[0] == b[1]) && !budget.is_empty() {
             format!("{} evaluations each", budget[0])
         } else {
@@ -537,6 +539,19 @@ fn tuned_sections(w: &mut String, r: &SuiteResults, robustness: &[crate::experim
     let _ = writeln!(w, "\n(Negative: FOSMC has the larger error.)\n");
 
     let _ = writeln!(w, "### The tuned gains\n");
+    let on_bound: Vec<String> = r
+        .tuned
+        .iter()
+        .filter_map(|e| e.file.as_ref().map(|f| (e.controller, f)))
+        .flat_map(|(c, f)| f.tune.at_bound.iter().map(move |b| format!("{c} {b}")))
+        .collect();
+    if !on_bound.is_empty() {
+        let _ = writeln!(
+            w,
+            "**On a bound** (within 1 % of its range; the search may want beyond it): {}.\n",
+            on_bound.join("; ")
+        );
+    }
     let _ = writeln!(w, "| controller | parameter | Table 1 (FMU default) | tuned | bounds |");
     let _ = writeln!(w, "|---|---|---|---|---|");
     for e in &r.tuned {
@@ -552,7 +567,14 @@ fn tuned_sections(w: &mut String, r: &SuiteResults, robustness: &[crate::experim
                         p.tuned,
                         p.lo,
                         p.hi,
-                        if p.scale == crate::experiment::tune::Scale::Log { "log" } else { "lin" }
+                        match (p.scale, p.at_bound.as_str()) {
+                            (crate::experiment::tune::Scale::Log, "") => "log".to_string(),
+                            (crate::experiment::tune::Scale::Lin, "") => "lin".to_string(),
+                            (sc, b) => format!(
+                                "{}, on the {b} bound",
+                                if sc == crate::experiment::tune::Scale::Log { "log" } else { "lin" }
+                            ),
+                        }
                     );
                 }
             }
@@ -831,7 +853,7 @@ fn test_set_section(w: &mut String, r: &SuiteResults, robustness: &[crate::exper
                     ));
                 }
                 if let Some(t1) = find(c, "table1", f) {
-                    if !(x.median_rms_um < t1.median_rms_um) {
+                    if x.median_rms_um.partial_cmp(&t1.median_rms_um) != Some(std::cmp::Ordering::Less) {
                         worse
                             .push(format!("{f} ({:.4} against Table 1's {:.4} µm)", x.median_rms_um, t1.median_rms_um));
                     }
