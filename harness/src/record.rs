@@ -547,7 +547,9 @@ impl Recorder {
 impl CsvStream {
     fn start(dest: &Path, columns: &[Column], planned_rows: u64) -> Result<CsvStream, RecordError> {
         let io_err = |source| RecordError::Io { file: dest.to_owned(), source };
+        crate::util::refuse_special_output(dest).map_err(|e| RecordError::Limit(format!("{e:#}")))?;
         let dir = dest.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        crate::util::sweep_dead_partials(dir);
         std::fs::create_dir_all(dir).map_err(io_err)?;
         // About 20 characters per value: check the disk before the run, not when it is full.
         let need = planned_rows.saturating_mul((columns.len() as u64 + 1) * 20);
@@ -649,7 +651,8 @@ impl CsvStream {
         let io_err = |source| RecordError::Io { file: self.dest.clone(), source };
         std::fs::set_permissions(&self.tmp, std::os::unix::fs::PermissionsExt::from_mode(0o644)).map_err(io_err)?;
         let dest = if partial { crate::util::partial_path(&self.dest) } else { self.dest.clone() };
-        std::fs::rename(&self.tmp, &dest).map_err(|source| RecordError::Io { file: dest.clone(), source })?;
+        crate::util::rename_into_place(&self.tmp, &dest)
+            .map_err(|e| RecordError::Limit(crate::util::error_text(e.as_ref())))?;
         self.dest = PathBuf::new();
         Ok(dest)
     }

@@ -9,10 +9,48 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut tmp = tempfile::NamedTempFile::new_in(dir).with_context(|| format!("cannot write in {}", dir.display()))?;
     std::io::Write::write_all(&mut tmp, bytes)?;
-    // tempfile creates 0600; results are ordinary files for everyone to read.
+    persist(tmp, path)
+}
+
+/// Rename a complete temporary file onto `dest` (readable by everyone: tempfile creates 0600),
+/// refusing a `dest` that is no regular file ([`refuse_special_output`]).
+pub fn persist(tmp: tempfile::NamedTempFile, dest: &Path) -> Result<()> {
     tmp.as_file().set_permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644))?;
-    tmp.persist(path).with_context(|| format!("cannot write {}", path.display()))?;
+    refuse_special_output(dest)?;
+    tmp.persist(dest).with_context(|| format!("cannot write {}", dest.display()))?;
     Ok(())
+}
+
+/// Rename a complete file `tmp` onto `dest` ([`persist`] for a file that is no `NamedTempFile`).
+pub fn rename_into_place(tmp: &Path, dest: &Path) -> Result<()> {
+    refuse_special_output(dest)?;
+    std::fs::rename(tmp, dest).with_context(|| format!("cannot write {}", dest.display()))
+}
+
+/// Outputs are only ever regular files or directories. A rename onto a character device or a FIFO
+/// would replace it with a regular file (as root, `--out /dev/null` would replace /dev/null), so
+/// an existing output of another kind is refused, by name. Checked when a command starts (from
+/// [`refuse_input_as_output`] and [`ResultDir::create`]) and again at the rename.
+pub fn refuse_special_output(path: &Path) -> Result<()> {
+    use std::os::unix::fs::FileTypeExt;
+    let Ok(m) = std::fs::metadata(path) else { return Ok(()) };
+    let t = m.file_type();
+    let kind = if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_fifo() {
+        "a FIFO (named pipe)"
+    } else if t.is_socket() {
+        "a socket"
+    } else {
+        return Ok(());
+    };
+    anyhow::bail!(
+        "{} is {kind}, not a regular file or directory: outputs are only written as regular files \
+         (replacing it would destroy it); choose another output",
+        path.display()
+    )
 }
 
 /// Largest text input (a scenario, a PARAMS.toml) the harness reads: 16 MiB, thousands of times
@@ -78,6 +116,62 @@ pub fn partial_path(dest: &Path) -> std::path::PathBuf {
     dest.with_file_name(name)
 }
 
+/// Remove the entries of `dir` that belong to a process that is gone: `owner` gives the pid a
+/// name carries (None for a name that is not ours). They are what a run killed by SIGKILL, or one
+/// that crashed, could not remove: FMU unpack directories, mailboxes, partial results. Best
+/// effort: errors are ignored. Entries of this process and of live ones are kept.
+pub fn sweep_dead(dir: &Path, owner: impl Fn(&str) -> Option<i32>) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let me = std::process::id() as i32;
+    for e in entries.flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(&owner) else { continue };
+        if pid == me || !crate::fmu::unpack::process_gone(pid) {
+            continue;
+        }
+        let _ = if e.file_type().is_ok_and(|t| t.is_dir()) {
+            std::fs::remove_dir_all(e.path())
+        } else {
+            std::fs::remove_file(e.path())
+        };
+    }
+}
+
+/// The pid of a name `<prefix><pid>...` (digits up to the first non-digit), if it has one.
+pub fn pid_after(name: &str, prefix: &str) -> Option<i32> {
+    let rest = name.strip_prefix(prefix)?;
+    let end = rest.find(|c: char| !c.is_ascii_digit()).unwrap_or(rest.len());
+    rest[..end].parse().ok().filter(|&p| p > 0)
+}
+
+/// Sweep from `dir` the hidden `.<name>.partial-<pid>-<n>` and `.<name>.old-<pid>-<n>` entries
+/// of runs that are gone ([`ResultDir`]'s directories, streamed traces).
+pub fn sweep_dead_partials(dir: &Path) {
+    sweep_dead(dir, |name| {
+        let hidden = name.strip_prefix('.')?;
+        let (_, tail) = hidden.rsplit_once(".partial-").or_else(|| hidden.rsplit_once(".old-"))?;
+        let (pid, n) = tail.split_once('-')?;
+        if n.is_empty() || !n.bytes().all(|b| b.is_ascii_digit()) {
+            return None;
+        }
+        pid_after(pid, "").filter(|p| p.to_string() == pid)
+    });
+}
+
+/// This process's command line as a shell would take it back (for manifests): each argument
+/// single-quoted unless it is plain, so `--out "my dir"` is not two arguments.
+pub fn command_line() -> String {
+    let quote = |a: std::ffi::OsString| {
+        let a = a.to_string_lossy().into_owned();
+        let plain = |c: char| c.is_ascii_alphanumeric() || "_@%+=:,./-".contains(c);
+        if !a.is_empty() && a.chars().all(plain) {
+            a
+        } else {
+            format!("'{}'", a.replace('\'', "'\\''"))
+        }
+    };
+    std::env::args_os().map(quote).collect::<Vec<_>>().join(" ")
+}
+
 /// The workspace root (where `cargo run -p harness` was built from).
 pub fn workspace_root() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_default()
@@ -106,6 +200,7 @@ impl ResultDir {
         Self::check_replaceable(dest)?;
         let parent = dest.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
         std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+        sweep_dead_partials(parent);
         let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "result".into());
         use std::sync::atomic::{AtomicU64, Ordering};
         static N: AtomicU64 = AtomicU64::new(0);
@@ -115,6 +210,7 @@ impl ResultDir {
     }
 
     fn check_replaceable(dest: &Path) -> Result<()> {
+        refuse_special_output(dest)?;
         if !dest.exists() {
             return Ok(());
         }
@@ -228,8 +324,10 @@ fn canonical_or_planned(p: &Path) -> Option<std::path::PathBuf> {
     Some(parent.canonicalize().ok()?.join(p.file_name()?))
 }
 
-/// Refuse to write `output` when it is one of the command's `inputs` (by canonical path).
+/// Refuse to write `output` when it is one of the command's `inputs` (by canonical path), or
+/// when it is no regular file or directory ([`refuse_special_output`]).
 pub fn refuse_input_as_output(output: &Path, inputs: &[&Path]) -> Result<()> {
+    refuse_special_output(output)?;
     let Some(out) = canonical_or_planned(output) else { return Ok(()) };
     for i in inputs {
         if let Some(ci) = canonical_or_planned(i) {
@@ -243,4 +341,41 @@ pub fn refuse_input_as_output(output: &Path, inputs: &[&Path]) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_atomic_writer_refuses_a_fifo_and_leaves_it() {
+        use std::os::unix::fs::FileTypeExt;
+        let d = tempfile::tempdir().unwrap();
+        let fifo = d.path().join("pipe");
+        assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+        let e = format!("{:#}", write_atomic(&fifo, b"x").unwrap_err());
+        assert!(e.contains("is a FIFO (named pipe), not a regular file or directory"), "{e}");
+        assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
+        let names: Vec<_> = std::fs::read_dir(d.path()).unwrap().flatten().map(|e| e.file_name()).collect();
+        assert_eq!(names, ["pipe"], "no temporary file left");
+    }
+
+    #[test]
+    fn partial_results_of_dead_processes_are_swept_and_others_kept() {
+        let d = tempfile::tempdir().unwrap();
+        // pid 1 (init) is alive; a pid above the kernel's pid_max is not.
+        let dead = 1 << 22 | 12345;
+        let keep = [".o.partial-1-0".to_string(), ".o.partial-x-0".into(), "o.partial-99999999-0".into()];
+        let gone = [format!(".o.partial-{dead}-0"), format!(".r.csv.partial-{dead}-3"), format!(".o.old-{dead}-1")];
+        for n in keep.iter().chain(&gone) {
+            std::fs::create_dir(d.path().join(n)).unwrap();
+        }
+        sweep_dead_partials(d.path());
+        let mut left: Vec<String> =
+            std::fs::read_dir(d.path()).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into()).collect();
+        left.sort();
+        let mut want = keep.to_vec();
+        want.sort();
+        assert_eq!(left, want);
+    }
 }

@@ -49,15 +49,7 @@ pub fn process_gone(pid: i32) -> bool {
 /// Remove `harness-fmu-<pid>-*` directories under `parent` whose process no longer exists (left by a
 /// run that crashed inside an FMU). Best effort: errors are ignored.
 pub fn sweep_stale_dirs(parent: &Path) {
-    let Ok(entries) = fs::read_dir(parent) else { return };
-    for e in entries.flatten() {
-        let name = e.file_name();
-        let Some(rest) = name.to_str().and_then(|n| n.strip_prefix(DIR_PREFIX)) else { continue };
-        let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<i32>().ok()) else { continue };
-        if process_gone(pid) && e.file_type().is_ok_and(|t| t.is_dir()) {
-            let _ = fs::remove_dir_all(e.path());
-        }
-    }
+    crate::util::sweep_dead(parent, |name| crate::util::pid_after(name, DIR_PREFIX));
 }
 
 /// Unpack `archive_path` into a new private directory under `parent` (the system temp dir when

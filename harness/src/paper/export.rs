@@ -71,8 +71,7 @@ pub fn export_prepared(p: &Prepared, trajectory_fmu: &Path, out: &Path) -> Resul
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let tmp = tempfile::Builder::new().prefix(".export-").suffix(".ssp").tempfile_in(dir)?;
     write_ssp(tmp.path(), &ssd, &refs)?;
-    tmp.as_file().set_permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644))?;
-    tmp.persist(out).with_context(|| format!("writing {}", out.display()))?;
+    crate::util::persist(tmp, out)?;
     Ok(out.to_path_buf())
 }
 
