@@ -122,6 +122,24 @@ impl Shm<Mailbox> {
     }
 }
 
+/// The pid in the name of a mailbox [`unique_shm_path`] made (`harness-<kind>-<pid>-...`, or
+/// `.harness-<kind>-<pid>-....<pid>.tmp` while it is made): its creator, which removes it.
+fn mailbox_owner(name: &str) -> Option<i32> {
+    let rest = name.strip_prefix('.').unwrap_or(name);
+    crate::util::pid_after(rest, "harness-fmu-host-").or_else(|| crate::util::pid_after(rest, "harness-hil-"))
+}
+
+/// Allocate the mailbox's pages now. A sparse file maps fine on a full /dev/shm, and the first
+/// touch of a page that cannot be allocated kills the process with SIGBUS, without a word.
+fn reserve(file: &File, len: u64) -> std::io::Result<()> {
+    match rustix::fs::fallocate(file, rustix::fs::FallocateFlags::empty(), 0, len) {
+        Ok(()) => Ok(()),
+        // A file system without fallocate (the temp dir where /dev/shm is missing): write zeros.
+        Err(rustix::io::Errno::OPNOTSUPP) => std::io::Write::write_all(&mut &*file, &vec![0u8; len as usize]),
+        Err(e) => Err(e.into()),
+    }
+}
+
 /// A mapped mailbox. The creator removes the file when dropped.
 pub struct Shm<M: Layout = Mailbox> {
     ptr: *mut M,
@@ -140,6 +158,9 @@ impl<M: Layout> Shm<M> {
     /// Create a new zeroed mailbox file (fails if it exists). It is initialised under a temporary
     /// name and renamed into place, so the other side never maps a half-made mailbox.
     pub fn create(path: &Path) -> anyhow::Result<Shm<M>> {
+        if let Some(dir) = path.parent() {
+            crate::util::sweep_dead(dir, mailbox_owner);
+        }
         if path.exists() {
             bail!("the {} {} exists already", M::WHAT, path.display());
         }
@@ -155,9 +176,21 @@ impl<M: Layout> Shm<M> {
             .mode(0o600)
             .open(&tmp)
             .with_context(|| format!("creating the {} {}", M::WHAT, tmp.display()))?;
-        let made = file
-            .set_len(std::mem::size_of::<M>() as u64)
-            .with_context(|| format!("sizing {}", tmp.display()))
+        let made = reserve(&file, std::mem::size_of::<M>() as u64)
+            .map_err(|e| {
+                let dir = path.parent().unwrap_or(Path::new("/"));
+                let full = if e.raw_os_error() == Some(libc::ENOSPC) {
+                    format!(": {} is full (free space there or mount it larger)", dir.display())
+                } else {
+                    String::new()
+                };
+                anyhow::anyhow!(
+                    "cannot reserve {} bytes for the {} {}: {e}{full}",
+                    std::mem::size_of::<M>(),
+                    M::WHAT,
+                    tmp.display()
+                )
+            })
             .and_then(|()| Self::map(file, path, true));
         let shm = match made {
             Ok(s) => s,
