@@ -30,42 +30,46 @@ pub fn run(args: Args) -> Result<()> {
     let _signals = crate::hil::safety::SignalGuard::install();
     let r = crate::bench::bench(&dir, args.steps, args.repetitions, !args.no_paper)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
     }
-    println!("closed loop, FOSMC + plant, {} steps at {} s (best of {}):", r.steps, r.step_s, r.repetitions);
-    println!(
+    outln!("closed loop, FOSMC + plant, {} steps at {} s (best of {}):", r.steps, r.step_s, r.repetitions);
+    outln!(
         "  through the core and the FMUs (FMI C ABI): {:>12.0} steps/s ({:.1} ns/step)",
-        r.fmu_steps_per_s, r.fmu_ns_per_step
+        r.fmu_steps_per_s,
+        r.fmu_ns_per_step
     );
-    println!(
+    outln!(
         "  Rust models directly:                       {:>12.0} steps/s ({:.1} ns/step)",
-        r.direct_steps_per_s, r.direct_ns_per_step
+        r.direct_steps_per_s,
+        r.direct_ns_per_step
     );
-    println!(
+    outln!(
         "  core + FMUs, every row to a CSV file:       {:>12.0} steps/s (x{:.3} the loop's time without recording, \
          target <= 1.10; x{:.3} the whole run's, until the file is in place)",
-        r.record_steps_per_s, r.record_overhead, r.record_whole_run_overhead
+        r.record_steps_per_s,
+        r.record_overhead,
+        r.record_whole_run_overhead
     );
-    println!(
+    outln!(
         "  the trace writer alone (CSV text, on the other core):  {:>7.0} rows/s (x{:.2} the loop's steps/s; a recorded \
          run past the 16 k-row pool goes no faster than the writer)",
         r.record_writer_rows_per_s,
         r.record_writer_rows_per_s / r.fmu_steps_per_s
     );
-    println!("  core + FMUs isolated (2 child processes):  {:>12.0} steps/s (target >= 1M)", r.isolated_steps_per_s);
-    println!(
+    outln!("  core + FMUs isolated (2 child processes):  {:>12.0} steps/s (target >= 1M)", r.isolated_steps_per_s);
+    outln!(
         "tune: {:.1} evaluations of the default training set per second on {} threads, speed-up x{:.2} over one thread \
          (target >= 1.8)",
         r.tune_evals_per_s, r.tune_threads, r.tune_speedup
     );
-    println!(
+    outln!(
         "  ratio direct / FMU: {:.3} (target <= 1.5); same final x: {}",
         r.ratio,
         if r.same_result { "yes" } else { "NO" }
     );
     if let (Some(all), Some(runs), Some(th)) = (r.paper_suite_s, r.paper_runs_s, r.paper_threads) {
-        println!("paper suite: {all:.2} s in total ({runs:.2} s of runs on {th} thread(s))");
+        outln!("paper suite: {all:.2} s in total ({runs:.2} s of runs on {th} thread(s))");
     }
     Ok(())
 }

@@ -225,12 +225,12 @@ fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
     spec.interruptible = true;
     let _signals = crate::hil::safety::SignalGuard::install();
     let report = crate::cosim::run(system, &spec)?;
-    println!(
+    outln!(
         "soak: {seconds} s at {} Hz against the emulated DAQ ({} profile)",
         args.rate,
         cfg.profile.resolve().map_err(anyhow::Error::msg)?.name
     );
-    print!("{}", crate::experiment::hil_summary(&report));
+    out!("{}", crate::experiment::hil_summary(&report));
     let mut at = None;
     if let Some(d) = dir {
         let json = serde_json::to_string_pretty(&crate::experiment::report_json(&report))?;

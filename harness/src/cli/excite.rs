@@ -178,7 +178,7 @@ pub fn run(args: Args) -> Result<()> {
             .into());
         }
     }
-    println!(
+    outln!(
         "excite: {} samples ({} s at {} s) through {what}: u {}..{} V; wrote {}",
         report.record.rows,
         cfg.duration_s,

@@ -45,7 +45,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     let p = prepare(&s, &PlantArgs::default(), None)?;
     let out = crate::paper::export::export_prepared(&p, &dir.join("TrajectoryGenerator.fmu"), &args.out)?;
-    println!(
+    outln!(
         "wrote {} (components {}; {} scheme, step {} s, stop {} s)",
         out.display(),
         p.parts

@@ -97,7 +97,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     let m = &fit.metrics;
     let p = &fit.params;
-    println!(
+    outln!(
         "identify: {} samples at ts = {} s, p = {}, q = {}: {} parameters (normalisation {})",
         fit.n_samples,
         rec.ts,
@@ -106,23 +106,31 @@ pub fn run(args: Args) -> Result<()> {
         fit.n_params,
         if p.p >= 1 { "a2 = a1, f1 = 0" } else { "a2 = a1" }
     );
-    println!(
+    outln!(
         "  fit error: RMS {:.5} µm, MAX {:.4} % of {} µm ({:.5} µm), MA {:.5} µm (initial guess RMS {:.5} µm)",
-        m.rms_um, m.max_pct, args.range_um, m.max_um, m.ma_um, fit.initial_rms_um
+        m.rms_um,
+        m.max_pct,
+        args.range_um,
+        m.max_um,
+        m.ma_um,
+        fit.initial_rms_um
     );
     let s = &fit.sigma;
-    println!("  a0    = {:>14.6} +- {:.3e} 1/s", p.a0, s.a0);
-    println!("  a1=a2 = {:>14.6} +- {:.3e} µm/(V s)", p.a1, s.a1);
-    println!("  alpha = {:>14.8} +- {:.3e} 1/V", p.alpha, s.alpha);
+    outln!("  a0    = {:>14.6} +- {:.3e} 1/s", p.a0, s.a0);
+    outln!("  a1=a2 = {:>14.6} +- {:.3e} µm/(V s)", p.a1, s.a1);
+    outln!("  alpha = {:>14.8} +- {:.3e} 1/V", p.alpha, s.alpha);
     for i in 0..=p.p {
-        println!("  f{i}    = {:>14.8e} +- {:.3e}", p.f[i], s.f[i]);
+        outln!("  f{i}    = {:>14.8e} +- {:.3e}", p.f[i], s.f[i]);
     }
     for j in 0..=p.q {
-        println!("  g{j}    = {:>14.8e} +- {:.3e}", p.g[j], s.g[j]);
+        outln!("  g{j}    = {:>14.8e} +- {:.3e}", p.g[j], s.g[j]);
     }
-    println!(
+    outln!(
         "  optimiser: {} LM evaluations, {}; {:.3} s in all ({:.3} s initial guess)",
-        fit.evaluations, fit.termination, fit.seconds, fit.seconds_initial
+        fit.evaluations,
+        fit.termination,
+        fit.seconds,
+        fit.seconds_initial
     );
     let mut sp = identify::stage_params(&fit, args.range_um);
     if let Some(h) = &args.holdout {
@@ -136,7 +144,7 @@ pub fn run(args: Args) -> Result<()> {
         let xm = identify::predict(p, &hold.u, hold.ts, init);
         let err: Vec<f64> = hold.x.iter().zip(&xm).map(|(x, m)| x - m).collect();
         let hm = piezo_models::metrics::metrics(&err, args.range_um);
-        println!("  held-out {}: RMS {:.5} µm, MAX {:.4} %, MA {:.5} µm", h.display(), hm.rms_um, hm.max_pct, hm.ma_um);
+        outln!("  held-out {}: RMS {:.5} µm, MAX {:.4} %, MA {:.5} µm", h.display(), hm.rms_um, hm.max_pct, hm.ma_um);
         if let Some(toml::Value::Table(t)) = sp.extra.get_mut("fit") {
             let mut ht = toml::Table::new();
             ht.insert("file".into(), toml::Value::String(h.display().to_string()));
@@ -147,10 +155,10 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     sp.save(&args.out)?;
-    println!("  wrote {}", args.out.display());
+    outln!("  wrote {}", args.out.display());
     if let Some(fig) = &args.figure {
         identify::write_figure(fig, &rec, &fit)?;
-        println!("  wrote {}", fig.display());
+        outln!("  wrote {}", fig.display());
     }
     Ok(())
 }

@@ -1,4 +1,17 @@
 //! One module per subcommand: its clap `Args` and its `run`.
+
+/// `print!` for what a command reports on stdout ([`write_stdout`]): a reader that has gone away
+/// (`harness run s.toml | head -1`) ends the output quietly instead of a panic.
+macro_rules! out {
+    ($($arg:tt)*) => { $crate::cli::write_stdout(format_args!($($arg)*)) };
+}
+
+/// `println!` through [`out!`].
+macro_rules! outln {
+    () => { $crate::cli::write_stdout(format_args!("\n")) };
+    ($($arg:tt)*) => { $crate::cli::write_stdout(format_args!("{}\n", format_args!($($arg)*))) };
+}
+
 pub mod bench;
 pub mod daq_emulator;
 pub mod excite;
@@ -87,5 +100,23 @@ impl IsolateArgs {
             exe: crate::fmu::host::harness_exe(),
         }));
         Ok(())
+    }
+}
+
+/// Write to stdout. Commands print after their result is written, so a closed stdout (EPIPE: the
+/// reader exited) only means nobody reads the summary: it is dropped, quietly, and the command
+/// ends as it would have (`println!` panics there, exit 101). Another write error is one warning.
+pub fn write_stdout(args: std::fmt::Arguments) {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    static CLOSED: AtomicBool = AtomicBool::new(false);
+    if CLOSED.load(Ordering::Relaxed) {
+        return;
+    }
+    let mut o = std::io::stdout().lock();
+    if let Err(e) = std::io::Write::write_fmt(&mut o, args) {
+        CLOSED.store(true, Ordering::Relaxed);
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("warning: cannot write to stdout: {e}");
+        }
     }
 }

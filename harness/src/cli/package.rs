@@ -53,7 +53,7 @@ pub fn default_fmu_dir() -> PathBuf {
 
 pub fn run(args: Args) -> Result<()> {
     for path in package(&args)? {
-        println!("wrote {}", path.display());
+        outln!("wrote {}", path.display());
     }
     Ok(())
 }

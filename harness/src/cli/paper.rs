@@ -80,7 +80,7 @@ pub fn run(args: Args) -> Result<()> {
     let _signals = crate::hil::safety::SignalGuard::install();
     let t0 = std::time::Instant::now();
     let r = run_paper(&o)?;
-    println!("Table 2 (RMS µm / MAX %), ours vs the paper, plant: {}", r.endpoint);
+    outln!("Table 2 (RMS µm / MAX %), ours vs the paper, plant: {}", r.endpoint);
     for c in CONTROLLERS {
         for f in FREQUENCIES {
             if let Some(x) = r.find(Group::Table2, c, Some(f), 0.0) {
@@ -92,12 +92,12 @@ pub fn run(args: Args) -> Result<()> {
                         format!("   tuned {:8.4} / {:6.2}", t.summary().metrics.rms_um, t.summary().metrics.max_pct)
                     })
                     .unwrap_or_default();
-                println!("  {c:6} {f:5} Hz: {:8.4} / {:6.2}   paper {paper}{tuned}", m.rms_um, m.max_pct);
+                outln!("  {c:6} {f:5} Hz: {:8.4} / {:6.2}   paper {paper}{tuned}", m.rms_um, m.max_pct);
             }
         }
     }
     let at = r.written_to.clone().unwrap_or_else(|| o.out.clone());
-    println!(
+    outln!(
         "{} runs in {:.2} s on {} thread(s) ({:.2} s in total); wrote {}/report.md",
         r.runs.len(),
         r.wall_s,

@@ -179,7 +179,7 @@ pub fn run(args: Args) -> Result<()> {
     });
     // An interrupted study does not replace an earlier one: it goes beside it.
     let at = if skipped { dir.commit_partial(extra)? } else { dir.commit(extra).map(|_| args.out.clone())? };
-    println!(
+    outln!(
         "{} runs ({} samples{} x {} controllers) in {:.2} s",
         rows.len(),
         samples.len(),
@@ -188,12 +188,17 @@ pub fn run(args: Args) -> Result<()> {
         t0.elapsed().as_secs_f64()
     );
     for s in &sum {
-        println!(
+        outln!(
             "  {:24} median {:.4} µm, p90 {:.4}, p99 {:.4}, worst {:.4}, diverged {:.1} %",
-            s.controller, s.median_rms_um, s.p90_rms_um, s.p99_rms_um, s.worst_rms_um, s.diverged_pct
+            s.controller,
+            s.median_rms_um,
+            s.p90_rms_um,
+            s.p99_rms_um,
+            s.worst_rms_um,
+            s.diverged_pct
         );
     }
-    println!("wrote {}/samples.csv, summary.csv, rms_cdf.svg, robust.json", at.display());
+    outln!("wrote {}/samples.csv, summary.csv, rms_cdf.svg, robust.json", at.display());
     if skipped {
         let sig = sig.unwrap_or(libc::SIGINT);
         return Err(crate::cli::Stopped {

@@ -85,20 +85,26 @@ pub fn run(args: Args) -> Result<()> {
         .with_context(|| format!("writing {}", args.out.display()))?;
     let sm = &out.summary;
     let m = &sm.metrics;
-    println!(
+    outln!(
         "scenario {} on {}: {} steps of {} s ({}, {} grid, from {})",
-        sm.name, sm.endpoint, sm.samples, sm.step_s, sm.scheme, sm.time_grid, p.semantics_from
+        sm.name,
+        sm.endpoint,
+        sm.samples,
+        sm.step_s,
+        sm.scheme,
+        sm.time_grid,
+        p.semantics_from
     );
-    println!(
+    outln!(
         "window {:.4}..{:.4} s: RMS {:.4} µm, MAX {:.4} µm ({:.3} %), MA {:.4} µm, max|sigma| {:.4} µm, TV(u) {:.1} V/s",
         sm.window_start_s, sm.window_end_s, m.rms_um, m.max_um, m.max_pct, m.ma_um, sm.sigma_max_um, sm.tv_u_v_per_s
     );
-    println!("wrote {}/trace.csv and metrics.json", at.display());
+    outln!("wrote {}/trace.csv and metrics.json", at.display());
     for w in &out.report.warnings {
         eprintln!("warning: {w}");
     }
     if out.report.endpoint != "plant FMU" || early {
-        print!("{}", crate::experiment::hil_summary(&out.report));
+        out!("{}", crate::experiment::hil_summary(&out.report));
     }
     if early {
         let r = &out.report;

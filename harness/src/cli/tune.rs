@@ -168,7 +168,7 @@ pub fn run(args: Args) -> Result<()> {
     let written = tune::write_outputs(&r, &o)?;
     let best = r.best_record();
     let kept = r.chosen_run();
-    println!(
+    outln!(
         "{}: cost {:.4} -> {:.4} in {} evaluations over {} seed(s), {:.1} s; kept seed {} ({} generations, first population {}): {}",
         o.controller,
         r.initial().evaluation.cost,
@@ -182,7 +182,7 @@ pub fn run(args: Args) -> Result<()> {
         kept.stopped
     );
     for run in &r.runs {
-        println!(
+        outln!(
             "  seed {}: cost {:.4} after {} evaluations",
             run.seed,
             run.records[run.best].evaluation.cost,
@@ -190,19 +190,19 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     if let Some(why) = &best.evaluation.infeasible {
-        println!("  warning: no candidate held on every training stage; the best fails at {why}");
+        outln!("  warning: no candidate held on every training stage; the best fails at {why}");
     }
     for (f, v) in r.problem.free.iter().zip(&best.values) {
         if !f.at_bound(*v).is_empty() {
-            println!("  note: {} = {v} ends on its {} bound", f.name, f.at_bound(*v));
+            outln!("  note: {} = {v} ends on its {} bound", f.name, f.at_bound(*v));
         }
     }
     for (f, v) in r.problem.free.iter().zip(&best.values) {
-        println!("  {} = {v}", f.name);
+        outln!("  {} = {v}", f.name);
     }
     for oc in &best.evaluation.outcomes {
         let m = oc.summary.as_ref().map(|s| s.metrics.rms_um).unwrap_or(f64::NAN);
-        println!(
+        outln!(
             "  {:12} RMS {m:.4} µm, term {:.4}{}",
             oc.label,
             oc.term.value,
@@ -210,7 +210,7 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     for w in &written {
-        println!("wrote {}", w.display());
+        outln!("wrote {}", w.display());
     }
     if let Some(sig) = r.interrupted {
         return Err(crate::cli::Stopped {
