@@ -495,11 +495,12 @@ pub fn write_study(dir: &Path, spec: &RobustSpec, rows: &[SampleRow]) -> Result<
 pub fn read_study(dir: &Path) -> Result<(RobustSpec, Vec<SampleRow>)> {
     let jp = dir.join("robust.json");
     let spec: RobustSpec = serde_json::from_str(
-        &std::fs::read_to_string(&jp).with_context(|| format!("{}: not a `harness robust` result", dir.display()))?,
+        &crate::util::read_text(&jp, "study", crate::util::MAX_TEXT_BYTES)
+            .with_context(|| format!("{}: not a `harness robust` result", dir.display()))?,
     )
     .with_context(|| format!("reading {}", jp.display()))?;
     let cp = dir.join("samples.csv");
-    let text = std::fs::read_to_string(&cp).with_context(|| format!("reading {}", cp.display()))?;
+    let text = crate::util::read_text(&cp, "samples", crate::record::MAX_CSV_BYTES)?;
     let mut lines = text.lines();
     let head = lines.next().unwrap_or_default();
     let want = samples_csv(&spec, &[]);

@@ -1535,8 +1535,7 @@ pub fn write_outputs(r: &TuneResult, o: &TuneOptions) -> Result<Vec<PathBuf>> {
 /// Read TUNED.toml (or any file with a `[controller]` table and optionally `[tune]`): the
 /// `[controller]` table.
 pub fn read_controller_params(path: &Path) -> Result<toml::Table> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read controller parameters {}", path.display()))?;
+    let text = crate::util::read_text(path, "controller parameters", crate::util::MAX_TEXT_BYTES)?;
     let v: toml::Table = toml::from_str(&text).map_err(|e| anyhow!("{}: not valid TOML: {e}", path.display()))?;
     for k in v.keys() {
         if k != "controller" && k != "tune" {
@@ -1552,7 +1551,7 @@ pub fn read_controller_params(path: &Path) -> Result<toml::Table> {
 
 /// Read a whole TUNED.toml written by `harness tune`.
 pub fn read_tuned(path: &Path) -> Result<TunedFile> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = crate::util::read_text(path, "tuned parameters", crate::util::MAX_TEXT_BYTES)?;
     toml::from_str(&text).map_err(|e| anyhow!("{}: not a TUNED.toml written by `harness tune`: {e}", path.display()))
 }
 
