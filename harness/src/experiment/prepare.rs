@@ -303,7 +303,7 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
     let origin = &s.origin;
     let ctx = |what: &str| format!("scenario {origin}: {what}");
     let mut duration = s.duration;
-    let mut step = s.step;
+    let mut step = s.step.unwrap_or(super::scenario::DEFAULT_STEP);
     let mut start_time = s.start_time;
     let (mut scheme, mut grid, mut semantics_from) =
         (Scheme::default(), TimeGrid::default(), "the defaults".to_string());
@@ -350,7 +350,8 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
                     start_time = t0;
                 }
             }
-            if let Some(h) = pkg.ssd.step_size {
+            // As with duration and scheme, the scenario's own step wins over the SSP's.
+            if let (None, Some(h)) = (s.step, pkg.ssd.step_size) {
                 step = h;
             }
             let (sc, g, why) = pkg.ssd.run_semantics();

@@ -8,7 +8,7 @@
 //! ```toml
 //! name = "fosmc-1hz"          # used in reports (default: the file stem)
 //! duration = 2.0              # s, REQUIRED unless an SSP gives a stop time
-//! step = 1e-4                 # s: the controller's sample time = the communication step
+//! step = 1e-4                 # s: the controller's sample time = the communication step (default 1e-4, or the SSP's)
 //! start_time = 0.0            # s
 //! scheme = "gauss-seidel"     # gauss-seidel | jacobi (crate::cosim documents both)
 //! time_grid = "exact"         # exact (t0 + k h) | accumulate (t += h, OMSimulator's)
@@ -33,7 +33,8 @@
 //! #                           # optionally `trajectory`, a TrajectoryGenerator that is then the
 //! #                           # reference) with their parameters, connections, step, stop time and
 //! #                           # scheme (an SSP from OMSimulator runs as OMSimulator does: jacobi,
-//! #                           # accumulate)
+//! #                           # accumulate); `duration`, `step`, `start_time`, `scheme` and
+//! #                           # `time_grid` given here override the SSP's
 //!
 //! [reference]                 # default: the paper's 1 Hz sine
 //! kind = "sine"               # sine | triangle | steps | table
@@ -84,9 +85,8 @@ use serde::{Deserialize, Serialize};
 use crate::cosim::{Scheme, TimeGrid};
 use crate::hil::HilConfig;
 
-fn default_step() -> f64 {
-    1e-4
-}
+/// The step of a scenario that gives none (and of an SSP that gives none).
+pub const DEFAULT_STEP: f64 = 1e-4;
 
 /// The loop columns a scenario may record by their short names (see the schema for what each
 /// holds in a row).
@@ -151,8 +151,9 @@ pub struct Scenario {
     pub name: Option<String>,
     #[serde(default)]
     pub duration: Option<f64>,
-    #[serde(default = "default_step")]
-    pub step: f64,
+    /// The communication step; None: the SSP's, else [`DEFAULT_STEP`].
+    #[serde(default)]
+    pub step: Option<f64>,
     #[serde(default)]
     pub start_time: f64,
     #[serde(default)]
@@ -330,7 +331,7 @@ impl Scenario {
         Scenario {
             name: None,
             duration: Some(duration),
-            step: default_step(),
+            step: None,
             start_time: 0.0,
             scheme: None,
             time_grid: None,
