@@ -331,7 +331,14 @@ impl Ssd {
             if let Some(t) = self.stop_time {
                 x.push_str(&format!(" stopTime=\"{}\"", fmt_real(t)));
             }
-            x.push_str("/>\n");
+            // OMSimulator 3 warns ("Wrong/deprecated content detected") about a DefaultExperiment
+            // without its result-file settings, which it writes itself; readers skip them.
+            x.push_str(">\n    <ssd:Annotations>\n      <ssc:Annotation type=\"org.openmodelica\">\n        <oms:Annotations>\n");
+            x.push_str(&format!(
+                "          <oms:SimulationInformation resultFile=\"{}_res.mat\" loggingInterval=\"0\" bufferSize=\"10\" signalFilter=\".*\"/>\n",
+                esc(&self.name)
+            ));
+            x.push_str("        </oms:Annotations>\n      </ssc:Annotation>\n    </ssd:Annotations>\n  </ssd:DefaultExperiment>\n");
         }
         x.push_str("</ssd:SystemStructureDescription>\n");
         Ok(x)
@@ -919,6 +926,12 @@ mod tests {
         assert!(xml.contains("<ssd:SystemStructureDescription xmlns:ssc="));
         assert!(xml.contains("<oms:FixedStepMaster description=\"oms-ma\" stepSize=\"0.0001\"/>"));
         assert!(xml.contains("<ssv:Real value=\"0.30000000000000004\"/>"));
+        // The result-file settings OMSimulator expects in DefaultExperiment (read back as nothing).
+        let de = &xml[xml.find("<ssd:DefaultExperiment").unwrap()..];
+        assert!(
+            de.contains("<oms:SimulationInformation resultFile=\"") && de.contains("signalFilter=\".*\"/>"),
+            "{de}"
+        );
         let back = Ssd::from_xml(&xml, Path::new("t.ssd"), &no_resources).unwrap();
         assert_eq!(back, s);
     }
