@@ -65,11 +65,12 @@ pub enum PlantFault {
     Signal { k: u64, signal: i32 },
 }
 
-/// SIGINT, SIGTERM by name.
+/// SIGINT, SIGTERM, SIGHUP by name.
 pub fn signal_name(sig: i32) -> &'static str {
     match sig {
         libc::SIGINT => "SIGINT",
         libc::SIGTERM => "SIGTERM",
+        libc::SIGHUP => "SIGHUP",
         _ => "signal",
     }
 }

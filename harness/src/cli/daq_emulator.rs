@@ -120,7 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let parent = args.parent_pid;
     let _signals = if parent.is_some() {
         // Started by a run: Ctrl-C is for it (it stops at a step boundary, then ends this emulator).
-        crate::hil::safety::ignore_sigint();
+        crate::hil::safety::ignore_interrupts();
         None
     } else {
         // By hand: Ctrl-C ends serving, and the mailbox this emulator created is removed.

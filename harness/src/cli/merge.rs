@@ -15,13 +15,32 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    // A Ctrl-C mid-merge must not kill the process between the partial directory and its rename
+    // (leaving it behind): the merge is short, so it completes, and the signal is the exit status.
+    let _signals = crate::hil::safety::SignalGuard::install();
     let sum = crate::experiment::robust::merge(&args.out, &args.shards)?;
+    if let Some(sig) = crate::hil::safety::SignalGuard::pending() {
+        return Err(super::Stopped {
+            code: 128 + sig,
+            message: format!(
+                "merge: interrupted ({}) after the merge was complete: the study is in {}",
+                crate::endpoint::signal_name(sig),
+                args.out.display()
+            ),
+        }
+        .into());
+    }
     for s in &sum {
-        println!(
+        outln!(
             "  {:24} median {:.4} µm, p90 {:.4}, p99 {:.4}, worst {:.4}, diverged {:.1} %",
-            s.controller, s.median_rms_um, s.p90_rms_um, s.p99_rms_um, s.worst_rms_um, s.diverged_pct
+            s.controller,
+            s.median_rms_um,
+            s.p90_rms_um,
+            s.p99_rms_um,
+            s.worst_rms_um,
+            s.diverged_pct
         );
     }
-    println!("merged {} shards into {}", args.shards.len(), args.out.display());
+    outln!("merged {} shards into {}", args.shards.len(), args.out.display());
     Ok(())
 }

@@ -1,4 +1,4 @@
-//! Safety: output limits, the stuck-sensor monitor, the SIGINT/SIGTERM flag and the safe-state
+//! Safety: output limits, the stuck-sensor monitor, the SIGINT/SIGTERM/SIGHUP flag and the safe-state
 //! ramp parameters. The same monitor runs for every endpoint.
 use std::sync::atomic::{AtomicI32, Ordering};
 
@@ -150,7 +150,7 @@ extern "C" fn on_signal(sig: libc::c_int) {
     SIGNAL.store(sig, Ordering::SeqCst);
 }
 
-/// SIGINT/SIGTERM handlers that set a flag the loop polls; the previous handlers come back on drop.
+/// SIGINT/SIGTERM/SIGHUP handlers that set a flag the loop polls; the previous handlers come back on drop.
 pub struct SignalGuard {
     old: Vec<(libc::c_int, libc::sigaction)>,
 }
@@ -159,7 +159,8 @@ impl SignalGuard {
     pub fn install() -> SignalGuard {
         SIGNAL.store(0, Ordering::SeqCst);
         let mut old = Vec::new();
-        for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SIGHUP too: a closed terminal or ssh session is a request to stop, like SIGTERM.
+        for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
             // SAFETY: sigaction with zeroed, then filled, structs we own; the handler only does an
             // atomic store.
             unsafe {
@@ -185,13 +186,15 @@ impl SignalGuard {
     }
 }
 
-/// Ignore SIGINT for the rest of the process: for the children a master starts (`fmu-host`, the
-/// DAQ emulator), which share the terminal's process group. Ctrl-C then reaches the master, which
-/// stops at the next step boundary and ends them, instead of killing them under it mid-step.
-pub fn ignore_sigint() {
-    // SAFETY: SIG_IGN is a valid disposition for SIGINT; no handler code runs.
+/// Ignore SIGINT and SIGHUP for the rest of the process: for the children a master starts
+/// (`fmu-host`, the DAQ emulator), which share the terminal's process group and session. Ctrl-C
+/// or a closed terminal then reaches the master, which stops at the next step boundary and ends
+/// them, instead of killing them under it mid-step.
+pub fn ignore_interrupts() {
+    // SAFETY: SIG_IGN is a valid disposition for SIGINT and SIGHUP; no handler code runs.
     unsafe {
         libc::signal(libc::SIGINT, libc::SIG_IGN);
+        libc::signal(libc::SIGHUP, libc::SIG_IGN);
     }
 }
 
