@@ -84,6 +84,11 @@ pub struct IsolateArgs {
     pub call_timeout: Option<f64>,
 }
 
+/// The range of `--call-timeout`: below a millisecond a busy machine's scheduling alone looks like
+/// a hang; above a day it is no timeout.
+pub const MIN_CALL_TIMEOUT_S: f64 = 1e-3;
+pub const MAX_CALL_TIMEOUT_S: f64 = 86_400.0;
+
 impl IsolateArgs {
     /// Make every FMU this process loads from now on isolated, when asked.
     pub fn apply(&self) -> anyhow::Result<()> {
@@ -92,8 +97,10 @@ impl IsolateArgs {
         }
         let call_timeout = match self.call_timeout {
             None => crate::fmu::ISOLATED_CALL_TIMEOUT,
-            Some(s) if s.is_finite() && s > 0.0 && s < 1e9 => std::time::Duration::from_secs_f64(s),
-            Some(s) => anyhow::bail!("--call-timeout must be a positive number of seconds, got {s}"),
+            Some(s) if (MIN_CALL_TIMEOUT_S..=MAX_CALL_TIMEOUT_S).contains(&s) => std::time::Duration::from_secs_f64(s),
+            Some(s) => anyhow::bail!(
+                "--call-timeout must be between {MIN_CALL_TIMEOUT_S} and {MAX_CALL_TIMEOUT_S} seconds (a day), got {s}"
+            ),
         };
         crate::fmu::set_process_isolation(Some(crate::fmu::Isolation {
             call_timeout,

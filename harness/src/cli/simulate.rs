@@ -118,11 +118,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if n == 0 {
         bail!("--step {step} s is longer than the run ({start_time} .. {stop_time} s): no step to take");
     }
-    let reached = match exp.grid {
-        TimeGrid::Exact => exp.exact_time(n),
-        TimeGrid::Accumulate => stop_time,
-    };
-    if (reached - stop_time).abs() > 1e-9 * stop_time.abs().max(step) {
+    if let Some(reached) = exp.short_of_stop(n) {
         bail!(
             "--step {step} s does not divide the run {start_time} .. {stop_time} s ({:.4} steps): the last whole \
              step ends at t = {reached} s. Choose a step that divides the run, --stop-time {reached}, or \

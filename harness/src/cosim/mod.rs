@@ -209,6 +209,16 @@ impl Experiment {
     pub fn exact_time(&self, k: u64) -> f64 {
         self.start_time + k as f64 * self.step
     }
+
+    /// Where the `n` steps of an exact grid end when that is short of the stop time (the step does
+    /// not divide the run): a run must not silently stop before the time it was asked to reach.
+    pub fn short_of_stop(&self, n: u64) -> Option<f64> {
+        let reached = match self.grid {
+            TimeGrid::Exact => self.exact_time(n),
+            TimeGrid::Accumulate => self.stop_time,
+        };
+        ((reached - self.stop_time).abs() > 1e-9 * self.stop_time.abs().max(self.step)).then_some(reached)
+    }
 }
 
 /// What a component is.

@@ -319,8 +319,15 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
                 bail!("{}", ctx("[fmu] gives both `ssp` and FMU paths: use one or the other"));
             }
             let path = s.resolve(ssp);
-            let pkg = crate::ssp::SspPackage::open(&path, &LoadOptions::default())
-                .with_context(|| ctx(&format!("opening {}", path.display())))?;
+            // The SSP's errors name it: the scenario is named only when it is another file.
+            let pkg = crate::ssp::SspPackage::open(&path, &LoadOptions::default()).map_err(|e| {
+                let e = anyhow::Error::new(e);
+                if path.display().to_string() == *origin {
+                    e
+                } else {
+                    e.context(ctx("[fmu] ssp"))
+                }
+            })?;
             for role in ["plant", "controller"] {
                 if !pkg.ssd.components.iter().any(|c| c.name == role) {
                     bail!(
@@ -537,6 +544,17 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
     let n_steps = experiment.steps().map_err(|e| anyhow!("{}", ctx(&e)))?;
     if n_steps == 0 {
         bail!("{}", ctx(&format!("duration {duration} s is shorter than one step of {step} s")));
+    }
+    if let Some(reached) = experiment.short_of_stop(n_steps) {
+        bail!(
+            "{}",
+            ctx(&format!(
+                "duration {duration} s is not a multiple of the step {step} s ({:.4} steps): the last whole step \
+                 ends at t = {reached} s. Give a duration that is a multiple of the step, or time_grid = \"accumulate\" \
+                 (a last, shorter step)",
+                duration / step
+            ))
+        );
     }
     let t_end = match grid {
         TimeGrid::Exact => experiment.exact_time(n_steps),
