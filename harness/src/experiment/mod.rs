@@ -24,10 +24,9 @@ pub use scenario::{MetricWindow, ReferenceSpec, Scenario, LOOP_COLUMNS};
 
 use std::path::Path;
 
-/// A scenario for a path: a TOML scenario file, or an `.ssp` (run as it is: its components,
-/// connections, parameters, step, stop time and scheme, every input and output recorded).
-pub fn load_scenario_or_ssp(path: &Path) -> anyhow::Result<Scenario> {
-    let is_ssp = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("ssp"))
+/// Whether `path` is an SSP: named `.ssp`, or a zip archive (what every SSP is).
+pub fn is_ssp(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("ssp"))
         || std::fs::File::open(path)
             .ok()
             .and_then(|mut f| {
@@ -35,7 +34,13 @@ pub fn load_scenario_or_ssp(path: &Path) -> anyhow::Result<Scenario> {
                 std::io::Read::read_exact(&mut f, &mut magic).ok()?;
                 Some(magic == *b"PK\x03\x04")
             })
-            .unwrap_or(false);
+            .unwrap_or(false)
+}
+
+/// A scenario for a path: a TOML scenario file, or an `.ssp` (run as it is: its components,
+/// connections, parameters, step, stop time and scheme, every input and output recorded).
+pub fn load_scenario_or_ssp(path: &Path) -> anyhow::Result<Scenario> {
+    let is_ssp = is_ssp(path);
     if is_ssp {
         let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
         let mut s = Scenario::new(1.0, &base);

@@ -355,6 +355,14 @@ impl Scenario {
 
     /// Read and parse a scenario file; errors name the file (and the key, for a typo).
     pub fn load(path: &Path) -> Result<Scenario> {
+        if path.is_file() && super::is_ssp(path) {
+            bail!(
+                "{} is an SSP, not a scenario file (TOML): `harness run` runs an SSP as it is; elsewhere give a \
+                 scenario that names it ([fmu] ssp = \"{}\")",
+                path.display(),
+                path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()
+            );
+        }
         let text = crate::util::read_text(path, "scenario", crate::util::MAX_TEXT_BYTES)?;
         let mut s = Scenario::parse(&text, &path.display().to_string())?;
         s.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
