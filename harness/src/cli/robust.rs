@@ -174,7 +174,7 @@ pub fn run(args: Args) -> Result<()> {
     let sum = robust::write_study(dir.path(), &spec, &rows)?;
     let sig = crate::hil::safety::SignalGuard::pending();
     let extra = serde_json::json!({
-        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "command": crate::util::command_line(),
         "stopped": if skipped { format!("interrupted: {} of {} runs", rows.len(), samples.len() * variants.len()) } else { "completed".into() },
     });
     // An interrupted study does not replace an earlier one: it goes beside it.

@@ -76,7 +76,7 @@ pub fn run(args: Args) -> Result<()> {
     write_run_files(&out, dir.path())?;
     let early = matches!(out.report.end, End::Interrupted { .. } | End::Fault { .. });
     let extra = serde_json::json!({
-        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "command": crate::util::command_line(),
         "scenario": args.scenario.display().to_string(),
         "stopped": out.summary.stopped,
     });

@@ -592,7 +592,7 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Vec<SummaryRow>> {
     let dir = crate::util::ResultDir::create(out)?;
     let sum = write_study(dir.path(), &spec, &rows)?;
     dir.commit(serde_json::json!({
-        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "command": crate::util::command_line(),
         "stopped": "completed",
         "merged_from": shards.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
     }))?;

@@ -1156,7 +1156,7 @@ pub fn run_paper(o: &PaperOptions) -> Result<SuiteResults> {
     write_outputs(&r, dir.path())?;
     let extra = |stopped: String| {
         serde_json::json!({
-            "command": std::env::args().collect::<Vec<_>>().join(" "),
+            "command": crate::util::command_line(),
             "stopped": stopped,
         })
     };
