@@ -534,3 +534,182 @@ fn hil_options_that_do_not_apply_and_missing_or_stale_hardware_are_named() {
     w.refused(&["run", "s.toml", "--out", "o", "--plant", &dev], &["is a stale DAQ mailbox", "is gone"]);
     let _ = std::fs::remove_file(&mailbox);
 }
+
+// ---- outputs are regular files or directories ----
+
+/// The file type of `p`, without following a link.
+fn file_type(p: &Path) -> std::fs::FileType {
+    std::fs::symlink_metadata(p).unwrap().file_type()
+}
+
+#[test]
+fn an_output_that_is_a_device_or_a_fifo_is_refused_and_left_as_it_is() {
+    use std::os::unix::fs::FileTypeExt;
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    w.write("s.toml", "duration = 0.01\n");
+    let st = Command::new("mkfifo").arg(w.path("pipe")).status().unwrap();
+    assert!(st.success());
+    // A private null device (1:3) of our own, never the machine's /dev/null.
+    let dev = Command::new("mknod").arg(w.path("nul")).args(["c", "1", "3"]).status().unwrap().success();
+    if !dev {
+        eprintln!("mknod needs root: the character device cases are skipped");
+    }
+    let p = fmu("PiezoStage");
+    for (out, needle) in [("pipe", "is a FIFO (named pipe)"), ("nul", "is a character device")] {
+        if out == "nul" && !dev {
+            continue;
+        }
+        let cases: Vec<Vec<&str>> = vec![
+            vec!["simulate", &p, "--stop-time", "0.01", "--step", "1e-3", "--output", out],
+            vec!["export-ssp", "--stop-time", "0.01", "--out", out],
+            vec!["run", "s.toml", "--out", out],
+            vec!["tune", "--controller", "SMC", "--scenario", "s.toml", "--nominal", "--budget", "2", "--out", out],
+            vec!["robust", "s.toml", "--samples", "2", "--spread", "a1=10%", "--out", out],
+            vec!["excite", "--out", out, "--duration", "3", "--pure-model"],
+        ];
+        for args in cases {
+            w.refused(&args, &[out, needle, "not a regular file or directory"]);
+            let t = file_type(&w.path(out));
+            assert!(if out == "pipe" { t.is_fifo() } else { t.is_char_device() }, "{args:?} replaced {out}");
+        }
+    }
+}
+
+// ---- every text input is bounded ----
+
+#[test]
+fn tuned_parameter_files_are_bounded_inputs() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    w.write("s.toml", "duration = 0.01\n");
+    w.write("z.toml", "duration = 0.01\ncontroller_params = \"/dev/zero\"\n");
+    let needles = ["controller parameters /dev/zero", "larger than"];
+    w.refused(&["run", "z.toml", "--out", "z"], &needles);
+    w.refused(&["run", "s.toml", "--out", "o", "--controller-params", "/dev/zero"], &needles);
+    w.refused(
+        &["robust", "s.toml", "--samples", "2", "--spread", "a1=10%", "--controller-params", "/dev/zero", "--out", "r"],
+        &needles,
+    );
+    w.refused(&["paper", "--quick", "--controller-params", "/dev/zero", "--out", "p"], &needles);
+}
+
+// ---- an SSP scenario takes the scenario's step ----
+
+#[test]
+fn a_scenario_step_overrides_the_step_of_its_ssp() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    w.run(&["export-ssp", "--stop-time", "0.01", "--out", "c.ssp"]);
+    let step_of = |name: &str, body: &str| {
+        w.write(&format!("{name}.toml"), body);
+        w.run(&["run", &format!("{name}.toml"), "--out", name]);
+        let t = harness::record::read_table(&w.path(&format!("{name}/trace.csv"))).unwrap();
+        let time = t.column("time").unwrap();
+        (time.len(), time[1] - time[0])
+    };
+    // The SSP's own step (1e-4 s) without one in the scenario; the scenario's when it gives one,
+    // as for its duration and scheme.
+    let (n, h) = step_of("own", "[fmu]\nssp = \"c.ssp\"\n");
+    assert!(n == 101 && (h - 1e-4).abs() < 1e-12, "{n} rows, step {h}");
+    let (n, h) = step_of("given", "step = 5e-4\n[fmu]\nssp = \"c.ssp\"\n");
+    assert!(n == 21 && (h - 5e-4).abs() < 1e-12, "{n} rows, step {h}");
+}
+
+// ---- a closed stdout ----
+
+#[test]
+fn a_closed_stdout_ends_a_good_run_quietly() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    w.write("s.toml", "duration = 0.01\n");
+    let spread = ["--samples", "2", "--spread", "a1=10%"];
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["run", "s.toml", "--out", "o"], "o/metrics.json"),
+        (
+            vec![
+                "tune",
+                "--controller",
+                "SMC",
+                "--scenario",
+                "s.toml",
+                "--nominal",
+                "--budget",
+                "2",
+                "--out",
+                "t.toml",
+            ],
+            "t.toml",
+        ),
+        ([&["robust", "s.toml", "--out", "r0", "--shard", "0/2"][..], &spread].concat(), "r0/samples.csv"),
+        ([&["robust", "s.toml", "--out", "r1", "--shard", "1/2"][..], &spread].concat(), "r1/samples.csv"),
+        (vec!["merge", "--out", "m", "r0", "r1"], "m/summary.csv"),
+    ];
+    for (args, result) in cases {
+        let mut cmd = w.cmd(&args);
+        cmd.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped());
+        let mut child = cmd.spawn().unwrap();
+        // The reader is gone before the command prints a line (`harness ... | true`).
+        drop(child.stdout.take());
+        let o = child.wait_with_output().unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(0), "{args:?}: {err}");
+        assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{args:?}: {err}");
+        assert!(w.path(result).is_file(), "{args:?}: no {result}");
+    }
+}
+
+// ---- a full /dev/shm ----
+
+#[test]
+fn a_full_dev_shm_is_a_clear_error_not_a_sigbus() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    w.write("s.toml", "duration = 0.01\n");
+    let p = fmu("PiezoStage");
+    let cases: [(&str, &str); 3] = [
+        (&format!("simulate {p} --stop-time 0.01 --step 1e-3 --isolate --output r.csv"), "FMU host mailbox"),
+        ("run s.toml --out o --isolate", "FMU host mailbox"),
+        ("run s.toml --out o --plant emulated", "DAQ mailbox"),
+    ];
+    for (args, what) in cases {
+        let before = w.snapshot();
+        // A 1 MiB /dev/shm, filled: the mailbox file can be made, its pages cannot.
+        let script =
+            format!("head -c 1048576 /dev/zero > /dev/shm/fill\n\"$H\" {args} >&2\nrc=$?\nls -A /dev/shm\nexit $rc");
+        let Some(o) = w.private_shm("1m", &script) else { return };
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{args}: {err}");
+        assert!(err.starts_with("error: ") && err.contains(what) && err.contains("/dev/shm is full"), "{args}: {err}");
+        assert_eq!(String::from_utf8_lossy(&o.stdout), "fill\n", "{args}: left in /dev/shm");
+        assert_eq!(w.snapshot(), before, "{args}: wrote or left files");
+    }
+}
+
+// ---- scenario grid, call timeout, an SSP where a scenario is expected ----
+
+#[test]
+fn grid_timeout_and_ssp_mistakes_are_named() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    w.write("d.toml", "duration = 0.01005\n");
+    w.refused(&["run", "d.toml", "--out", "d"], &["duration 0.01005 s is not a multiple of the step 0.0001 s"]);
+    w.write("s.toml", "duration = 0.01\n");
+    for t in ["1e-9", "1e9"] {
+        w.refused(
+            &["run", "s.toml", "--out", "o", "--isolate", "--call-timeout", t],
+            &["--call-timeout must be between 0.001 and 86400 seconds"],
+        );
+    }
+    w.run(&["export-ssp", "--stop-time", "0.01", "--out", "c.ssp"]);
+    let needles = ["c.ssp is an SSP, not a scenario file", "[fmu] ssp"];
+    w.refused(
+        &["tune", "--controller", "SMC", "--scenario", "c.ssp", "--nominal", "--budget", "2", "--out", "t.toml"],
+        &needles,
+    );
+    w.refused(&["robust", "c.ssp", "--samples", "2", "--spread", "a1=10%", "--out", "r"], &needles);
+    // An SSP's error names it once.
+    std::fs::write(w.path("bad.ssp"), b"PK\x03\x04garbage").unwrap();
+    let err = w.refused(&["run", "bad.ssp", "--out", "b"], &["bad.ssp", "not a readable zip archive"]);
+    assert_eq!(err.matches("bad.ssp").count(), 1, "{err}");
+}

@@ -121,7 +121,7 @@ fn interrupted_simulate_keeps_the_earlier_result_and_writes_a_complete_partial_o
     let fmu = hil_support::packaged_fmus().join("PiezoStage.fmu").display().to_string();
     w.run(&["simulate", &fmu, "--stop-time", "0.01", "--step", "1e-4", "--start", "u=5", "--output", "r.csv"]);
     let earlier = std::fs::read(w.path("r.csv")).unwrap();
-    for (sig, code, out) in [("INT", 130, "r.csv"), ("TERM", 143, "fresh.csv")] {
+    for (sig, code, out) in [("INT", 130, "r.csv"), ("TERM", 143, "fresh.csv"), ("HUP", 129, "hup.csv")] {
         // 1e7 steps: seconds of work, interrupted as soon as the trace has data on disk.
         let mut child =
             w.spawn(&["simulate", &fmu, "--stop-time", "1000", "--step", "1e-4", "--start", "u=5", "--output", out]);
@@ -442,4 +442,43 @@ fn complete_csv(path: &Path) -> usize {
         n += 1;
     }
     n
+}
+
+/// SIGKILL cannot be handled: the run leaves its FMU hosts' mailboxes in /dev/shm and its hidden
+/// partial result directory. The next run sweeps both (their process is gone), as it does the
+/// unpack directories. In a private /dev/shm, so the machine's is never listed nor touched.
+#[test]
+fn what_a_killed_run_leaves_is_swept_by_the_next_one() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    std::fs::write(w.path("long.toml"), "duration = 1000.0\n").unwrap();
+    std::fs::write(w.path("short.toml"), "duration = 0.01\n").unwrap();
+    // Killed once its trace streams (its hidden partial file has data; polled, the loop bound
+    // only keeps a broken child from hanging the test).
+    let script = r#"
+"$H" run long.toml --out o --isolate >&2 &
+pid=$!
+n=0
+until [ -n "$(find . -path './.o.partial-*/.trace.csv.partial-*' -size +0c)" ]; do
+  kill -0 $pid || exit 96
+  n=$((n+1)); [ $n -gt 100000 ] && exit 95
+  sleep 0.001
+done
+kill -KILL $pid
+wait $pid
+echo "killed:"; ls -A /dev/shm; ls -A
+"$H" run short.toml --out o --isolate >&2 || exit 97
+echo "after:"; ls -A /dev/shm; ls -A
+"#;
+    let Some(o) = w.private_shm("64m", script) else { return };
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(0), "{out}\n{err}");
+    let (killed, after) = out.split_once("after:\n").unwrap_or_else(|| panic!("{out}"));
+    let left = |text: &str, prefix: &str| text.lines().filter(|l| l.starts_with(prefix)).count();
+    assert!(left(killed, "harness-fmu-host-") >= 2, "the killed run's mailboxes:\n{killed}");
+    assert_eq!(left(killed, ".o.partial-"), 1, "the killed run's partial result:\n{killed}");
+    assert_eq!(left(after, "harness-fmu-host-") + left(after, ".harness-"), 0, "swept:\n{after}");
+    assert_eq!(left(after, ".o."), 0, "swept:\n{after}");
+    assert!(w.path("o/trace.csv").is_file() && w.path("o/manifest.json").is_file());
 }

@@ -78,6 +78,31 @@ impl Work {
     }
 }
 
+impl Work {
+    /// `sh -c SCRIPT` in the working directory, in a private mount namespace whose /dev/shm is a
+    /// fresh tmpfs of `shm_size` (`1m`): a test fills or lists it, never the machine's own. `$H`
+    /// is the harness. None (the test is skipped, with a line saying so) without `unshare -m`
+    /// (not root); the script's exit status 99 means the tmpfs could not be mounted.
+    pub fn private_shm(&self, shm_size: &str, script: &str) -> Option<Output> {
+        let can = Command::new("unshare").args(["-m", "true"]).output();
+        if !can.is_ok_and(|o| o.status.success()) {
+            eprintln!("skipped: needs `unshare -m` (root) for a private /dev/shm");
+            return None;
+        }
+        let script = format!("mount -t tmpfs -o size={shm_size} tmpfs /dev/shm || exit 99\n{script}");
+        let o = Command::new("unshare")
+            .args(["-m", "--propagation", "private", "sh", "-c", &script])
+            .current_dir(&self.dir)
+            .env("TMPDIR", &self.tmpdir)
+            .env("H", env!("CARGO_BIN_EXE_harness"))
+            .env_remove("HARNESS_COMEDI_LIB")
+            .output()
+            .unwrap();
+        assert_ne!(o.status.code(), Some(99), "mounting a tmpfs on /dev/shm: {}", String::from_utf8_lossy(&o.stderr));
+        Some(o)
+    }
+}
+
 /// Every path under `dir`, relative to it, sorted.
 pub fn list(dir: &Path) -> Vec<String> {
     let mut out = Vec::new();
