@@ -1,4 +1,17 @@
 //! One module per subcommand: its clap `Args` and its `run`.
+
+/// `print!` for what a command reports on stdout ([`write_stdout`]): a reader that has gone away
+/// (`harness run s.toml | head -1`) ends the output quietly instead of a panic.
+macro_rules! out {
+    ($($arg:tt)*) => { $crate::cli::write_stdout(format_args!($($arg)*)) };
+}
+
+/// `println!` through [`out!`].
+macro_rules! outln {
+    () => { $crate::cli::write_stdout(format_args!("\n")) };
+    ($($arg:tt)*) => { $crate::cli::write_stdout(format_args!("{}\n", format_args!($($arg)*))) };
+}
+
 pub mod bench;
 pub mod daq_emulator;
 pub mod excite;
@@ -71,6 +84,11 @@ pub struct IsolateArgs {
     pub call_timeout: Option<f64>,
 }
 
+/// The range of `--call-timeout`: below a millisecond a busy machine's scheduling alone looks like
+/// a hang; above a day it is no timeout.
+pub const MIN_CALL_TIMEOUT_S: f64 = 1e-3;
+pub const MAX_CALL_TIMEOUT_S: f64 = 86_400.0;
+
 impl IsolateArgs {
     /// Make every FMU this process loads from now on isolated, when asked.
     pub fn apply(&self) -> anyhow::Result<()> {
@@ -79,13 +97,33 @@ impl IsolateArgs {
         }
         let call_timeout = match self.call_timeout {
             None => crate::fmu::ISOLATED_CALL_TIMEOUT,
-            Some(s) if s.is_finite() && s > 0.0 && s < 1e9 => std::time::Duration::from_secs_f64(s),
-            Some(s) => anyhow::bail!("--call-timeout must be a positive number of seconds, got {s}"),
+            Some(s) if (MIN_CALL_TIMEOUT_S..=MAX_CALL_TIMEOUT_S).contains(&s) => std::time::Duration::from_secs_f64(s),
+            Some(s) => anyhow::bail!(
+                "--call-timeout must be between {MIN_CALL_TIMEOUT_S} and {MAX_CALL_TIMEOUT_S} seconds (a day), got {s}"
+            ),
         };
         crate::fmu::set_process_isolation(Some(crate::fmu::Isolation {
             call_timeout,
             exe: crate::fmu::host::harness_exe(),
         }));
         Ok(())
+    }
+}
+
+/// Write to stdout. Commands print after their result is written, so a closed stdout (EPIPE: the
+/// reader exited) only means nobody reads the summary: it is dropped, quietly, and the command
+/// ends as it would have (`println!` panics there, exit 101). Another write error is one warning.
+pub fn write_stdout(args: std::fmt::Arguments) {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    static CLOSED: AtomicBool = AtomicBool::new(false);
+    if CLOSED.load(Ordering::Relaxed) {
+        return;
+    }
+    let mut o = std::io::stdout().lock();
+    if let Err(e) = std::io::Write::write_fmt(&mut o, args) {
+        CLOSED.store(true, Ordering::Relaxed);
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("warning: cannot write to stdout: {e}");
+        }
     }
 }
