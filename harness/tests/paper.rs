@@ -121,6 +121,38 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
         let svg = std::fs::read_to_string(out.join(format!("{f}.svg"))).unwrap();
         assert!(svg.starts_with("<svg") && svg.contains("</svg>"), "{f}");
     }
+    // The figures of the tuned gains and of the robust comparison: each file is there and names
+    // its series (a legend entry may add "(N diverged)"); the Table 1 figures name no tuned one.
+    let sines = ["PID tuned", "SMC tuned", "FOSMC tuned", "AFOSMC tuned", "Fig. 7(a) tracking, 1 Hz, tuned gains"];
+    let cdf = ["PID", "SMC", "FOSMC", "AFOSMC", "PID tuned", "SMC tuned", "FOSMC tuned", "AFOSMC tuned"];
+    let margin_rows: Vec<String> =
+        CONTROLLERS.iter().flat_map(|c| [format!("{c} nominal"), format!("{c} tuned nominal")]).collect();
+    let margin_rows: Vec<&str> = margin_rows.iter().map(String::as_str).collect();
+    for (f, labels) in [
+        ("fig7_sine_1hz_tuned", &sines[..]),
+        ("fig8_sine_50hz_tuned", &sines[..4]),
+        ("fig9_sine_100hz_tuned", &sines[..4]),
+        ("fig10_rms_max_tuned", &sines[..4]),
+        ("fig11_triangle_tuned", &sines[1..4]),
+        ("fig12_loads_both", &["FOSMC", "AFOSMC", "FOSMC tuned", "AFOSMC tuned"][..]),
+        ("fig14_test_cdf", &cdf[..]),
+        ("fig15_margins", &margin_rows[..]),
+    ] {
+        let svg = std::fs::read_to_string(out.join(format!("{f}.svg"))).unwrap_or_else(|e| panic!("{f}.svg: {e}"));
+        let texts: Vec<&str> = svg.lines().map(str::trim).collect();
+        for l in labels {
+            let named = texts.iter().any(|t| t == l || t.starts_with(&format!("{l} (")));
+            assert!(named, "{f}.svg has no series {l:?}");
+        }
+    }
+    for f in ["fig7_sine_1hz", "fig10_rms_max", "fig11_triangle", "fig12_loads"] {
+        let svg = std::fs::read_to_string(out.join(format!("{f}.svg"))).unwrap();
+        assert!(!svg.contains("tuned"), "{f}.svg: Table 1's gains only");
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for f in ["fig7_sine_1hz_tuned", "fig11_triangle_tuned", "fig12_loads_both", "fig14_test_cdf", "fig15_margins"] {
+        assert!(md.contains(&format!("`{f}.svg`")), "report.md does not list {f}.svg");
+    }
     let (head, rows) = csv(&std::fs::read_to_string(out.join("table2_tuned.csv")).unwrap());
     assert_eq!(head, "controller,frequency_hz,rms_um,max_pct,ma_um,rms_true_um,max_true_pct");
     assert_eq!(rows.len(), 12);
@@ -170,6 +202,24 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     let p = run_suite(&plain, None).unwrap();
     assert_eq!(p.runs.len(), 12 + 3 + 36 + 5);
     assert_eq!(harness::paper::table2_csv(&p), harness::paper::table2_csv(&a));
+    // Without the tuned runs only the Table 1 figures are written (no empty tuned ones).
+    let figs = tempfile::tempdir().unwrap();
+    let written = harness::paper::plot::write_figures(&p, figs.path(), None).unwrap();
+    let mut names: Vec<String> =
+        written.iter().map(|f| f.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "fig10_rms_max.svg",
+            "fig11_triangle.svg",
+            "fig12_loads.svg",
+            "fig13_disturbance.svg",
+            "fig7_sine_1hz.svg",
+            "fig8_sine_50hz.svg",
+            "fig9_sine_100hz.svg"
+        ]
+    );
     for c in CONTROLLERS {
         for f in FREQUENCIES {
             let g = |gains| a.find_gains(gains, Group::Table2, c, Some(f), 0.0).unwrap().summary().metrics.rms_um;

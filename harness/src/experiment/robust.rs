@@ -478,16 +478,7 @@ pub fn cdf_svg(path: &Path, title: &str, groups: &[(String, Vec<f64>, usize)]) -
         .iter()
         .enumerate()
         .map(|(k, (label, rms, diverged))| {
-            let mut v: Vec<f64> = rms.iter().copied().filter(|x| x.is_finite()).collect();
-            v.sort_by(f64::total_cmp);
-            let n = (v.len() + diverged) as f64;
-            let mut points = Vec::with_capacity(2 * v.len());
-            for (i, x) in v.iter().enumerate() {
-                points.push((*x, i as f64 / n));
-                points.push((*x, (i + 1) as f64 / n));
-            }
-            let label = if *diverged > 0 { format!("{label} ({diverged} diverged)") } else { label.clone() };
-            crate::paper::plot::Series { label, color: crate::paper::plot::palette(k), points }
+            crate::paper::plot::cdf_series(label, rms, *diverged, crate::paper::plot::palette(k))
         })
         .collect();
     let mut svg = String::new();
@@ -506,8 +497,15 @@ pub fn write_study(dir: &Path, spec: &RobustSpec, rows: &[SampleRow]) -> Result<
     crate::util::write_atomic(&dir.join("samples.csv"), samples_csv(spec, rows).as_bytes())?;
     crate::util::write_atomic(&dir.join("summary.csv"), summary_csv(&sum).as_bytes())?;
     crate::util::write_atomic(&dir.join("robust.json"), serde_json::to_string_pretty(spec)?.as_bytes())?;
-    let groups: Vec<(String, Vec<f64>, usize)> = spec
-        .controllers
+    let title = format!("{}: RMS over {} stages", spec.scenario, spec.samples);
+    cdf_svg(&dir.join("rms_cdf.svg"), &title, &cdf_groups(spec, rows))?;
+    Ok(sum)
+}
+
+/// What [`cdf_svg`] draws, per controller of a study: its label, the RMS of the samples that did
+/// not diverge, and how many did.
+pub fn cdf_groups(spec: &RobustSpec, rows: &[SampleRow]) -> Vec<(String, Vec<f64>, usize)> {
+    spec.controllers
         .iter()
         .enumerate()
         .map(|(j, l)| {
@@ -518,10 +516,7 @@ pub fn write_study(dir: &Path, spec: &RobustSpec, rows: &[SampleRow]) -> Result<
                 mine.iter().filter(|r| r.diverged).count(),
             )
         })
-        .collect();
-    let title = format!("{}: RMS over {} stages", spec.scenario, spec.samples);
-    cdf_svg(&dir.join("rms_cdf.svg"), &title, &groups)?;
-    Ok(sum)
+        .collect()
 }
 
 /// Read a study directory back (robust.json and samples.csv).

@@ -20,6 +20,7 @@ pub mod export;
 pub mod margins;
 pub mod plot;
 pub mod report;
+pub mod robust_plot;
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -949,6 +950,12 @@ pub fn heldout_mean_rms(r: &SuiteResults, gains: Gains, c: &str, f: f64) -> f64 
     }
 }
 
+/// A controller's label in the test-set study ([`robust_study`]): `<controller> <gains> <reference>`
+/// (robustness.csv and the figures split it back).
+pub fn study_label(c: &str, gains: Gains, f: Option<f64>) -> String {
+    format!("{c} {} {}", gains.as_str(), reference_label(f))
+}
+
 /// The test set as a `harness robust` study: one controller per (controller, gains, reference).
 pub fn robust_study(
     r: &SuiteResults,
@@ -968,7 +975,7 @@ pub fn robust_study(
                 let p = prepare(&first.spec.scenario, &PlantArgs::default(), Some(&fmus))?;
                 let scale = crate::experiment::metrics::ReferenceScale::of(&p)?;
                 let j = labels.len();
-                labels.push(format!("{c} {} {}", gains.as_str(), reference_label(f)));
+                labels.push(study_label(c, gains, f));
                 for x in runs {
                     let values =
                         x.spec.stage.as_ref().map(|st| st.values.iter().map(|v| v.1).collect()).unwrap_or_default();
@@ -1105,15 +1112,17 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
     put(&mut written, "chattering.csv", &chattering_csv(r))?;
     put(&mut written, "disturbance.csv", &disturbance::csv(r))?;
     let mut robustness = Vec::new();
+    // Kept for the figures (the test set's CDF needs each run's verdict, which needs the FMUs).
+    let study = if r.tuned.is_empty() { None } else { robust_study(r)? };
     if !r.tuned.is_empty() {
         put(&mut written, "table2_tuned.csv", &table2_tuned_csv(r))?;
         put(&mut written, "triangle_tuned.csv", &triangle_tuned_csv(r))?;
         put(&mut written, "loads_tuned.csv", &loads_tuned_csv(r))?;
         put(&mut written, "heldout.csv", &heldout_csv(r))?;
-        if let Some((spec, rows)) = robust_study(r)? {
+        if let Some((spec, rows)) = &study {
             let rd = dir.join("robustness");
             std::fs::create_dir_all(&rd).with_context(|| format!("creating {}", rd.display()))?;
-            robustness = crate::experiment::robust::write_study(&rd, &spec, &rows)?;
+            robustness = crate::experiment::robust::write_study(&rd, spec, rows)?;
             for f in ["samples.csv", "summary.csv", "robust.json", "rms_cdf.svg"] {
                 written.push(rd.join(f));
             }
@@ -1153,7 +1162,7 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
         for x in r.runs.iter().filter(|x| x.spec.trace) {
             written.push(dir.join("traces").join(format!("{}.csv", x.spec.id)));
         }
-        written.extend(plot::write_figures(r, dir)?);
+        written.extend(plot::write_figures(r, dir, study.as_ref())?);
     }
     put(&mut written, "report.md", &report::report(r, &robustness))?;
     Ok(written)

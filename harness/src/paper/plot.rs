@@ -3,11 +3,14 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::experiment::robust::{RobustSpec, SampleRow};
+
 use super::{
-    Group, SuiteResults, SuiteRun, CONTROLLERS, FREQUENCIES, LOAD_CONTROLLERS, PAYLOADS_G, TRIANGLE_CONTROLLERS,
+    Gains, Group, SuiteResults, SuiteRun, CONTROLLERS, FREQUENCIES, LOAD_CONTROLLERS, PAYLOADS_G, TRIANGLE_CONTROLLERS,
 };
 
 const REF: RGBColor = RGBColor(0, 0, 0);
@@ -21,8 +24,31 @@ pub(crate) fn color(controller: &str) -> RGBColor {
     }
 }
 
+/// A controller's legend label: the tuned gains say so (Table 1's stay the bare name).
+pub(crate) fn label(controller: &str, gains: Gains) -> String {
+    match gains {
+        Gains::Table1 => controller.to_string(),
+        Gains::Tuned => format!("{controller} tuned"),
+    }
+}
+
+/// Appended to captions and file stems: empty for Table 1, so those figures stay as they were.
+fn caption_suffix(gains: Gains) -> &'static str {
+    match gains {
+        Gains::Table1 => "",
+        Gains::Tuned => ", tuned gains",
+    }
+}
+
+fn file_suffix(gains: Gains) -> &'static str {
+    match gains {
+        Gains::Table1 => "",
+        Gains::Tuned => "_tuned",
+    }
+}
+
 /// Halfway to white.
-fn lighter(c: RGBColor) -> RGBColor {
+pub(crate) fn lighter(c: RGBColor) -> RGBColor {
     let h = |v: u8| v / 2 + 128;
     RGBColor(h(c.0), h(c.1), h(c.2))
 }
@@ -158,7 +184,8 @@ pub(crate) fn finish(path: &Path, svg: String) -> Result<PathBuf> {
 }
 
 /// Figs. 7-9: tracking, error, control action and a zoom on it, for the three controllers.
-fn sine_figure(runs: &[&SuiteRun], f: f64, fig: u32, path: &Path) -> Result<PathBuf> {
+fn sine_figure(runs: &[&SuiteRun], f: f64, fig: u32, gains: Gains, path: &Path) -> Result<PathBuf> {
+    let sfx = caption_suffix(gains);
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (1000, 1200)).into_drawing_area();
@@ -177,23 +204,28 @@ fn sine_figure(runs: &[&SuiteRun], f: f64, fig: u32, path: &Path) -> Result<Path
         for r in runs {
             let tr = &Trace::of(r);
             let c = color(r.spec.controller);
-            let l = r.spec.controller.to_string();
+            let l = label(r.spec.controller, gains);
             track.push(Series { label: l.clone(), color: c, points: pick(tr, &tr.x_meas, a, b) });
             errs.push(Series { label: l.clone(), color: c, points: err(tr, a, b) });
             us.push(Series { label: l.clone(), color: c, points: pick(tr, &tr.u, a, b) });
             zoom.push(Series { label: l, color: c, points: pick(tr, &tr.u, za, za + 0.005) });
         }
-        lines(&panels[0], &format!("Fig. {fig}(a) tracking, {f} Hz"), "time (s)", "x (µm)", &track)?;
-        lines(&panels[1], &format!("Fig. {fig}(b) error e = x_d - x"), "time (s)", "e (µm)", &errs)?;
-        lines(&panels[2], &format!("Fig. {fig}(c) control action"), "time (s)", "u (V)", &us)?;
-        lines(&panels[3], &format!("Fig. {fig}(c) zoom: 5 ms of u (chattering)"), "time (s)", "u (V)", &zoom)?;
+        lines(&panels[0], &format!("Fig. {fig}(a) tracking, {f} Hz{sfx}"), "time (s)", "x (µm)", &track)?;
+        lines(&panels[1], &format!("Fig. {fig}(b) error e = x_d - x{sfx}"), "time (s)", "e (µm)", &errs)?;
+        lines(&panels[2], &format!("Fig. {fig}(c) control action{sfx}"), "time (s)", "u (V)", &us)?;
+        let zcap = format!("Fig. {fig}(c) zoom: 5 ms of u (chattering){sfx}");
+        lines(&panels[3], &zcap, "time (s)", "u (V)", &zoom)?;
         root.present()?;
     }
     finish(path, svg)
 }
 
-/// Fig. 10: RMS and MAX % bars, grouped by frequency.
-fn bars_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
+/// Fig. 10: RMS and MAX % bars, grouped by frequency (None without any Table 2 run of these gains).
+fn bars_figure(r: &SuiteResults, gains: Gains, path: &Path) -> Result<Option<PathBuf>> {
+    if !r.runs.iter().any(|x| x.spec.gains == gains && x.spec.group == Group::Table2) {
+        return Ok(None);
+    }
+    let sfx = caption_suffix(gains);
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (1000, 700)).into_drawing_area();
@@ -203,7 +235,7 @@ fn bars_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
             [("Fig. 10(a) RMS error", "RMS (µm)"), ("Fig. 10(b) MAX error", "MAX (%)")].iter().enumerate()
         {
             let val = |c: &str, f: f64| {
-                r.find(Group::Table2, c, Some(f), 0.0).map_or(0.0, |x| {
+                r.find_gains(gains, Group::Table2, c, Some(f), 0.0).map_or(0.0, |x| {
                     if k == 0 {
                         x.summary().metrics.rms_um
                     } else {
@@ -220,7 +252,7 @@ fn bars_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
                 .max(1e-6)
                 * 1.15;
             let mut ch = ChartBuilder::on(&panels[k])
-                .caption(*title, ("sans-serif", 18))
+                .caption(format!("{title}{sfx}"), ("sans-serif", 18))
                 .margin(10)
                 .x_label_area_size(34)
                 .y_label_area_size(64)
@@ -251,21 +283,22 @@ fn bars_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
                     })
                     .collect();
                 ch.draw_series(bars)?
-                    .label(*c)
+                    .label(label(c, gains))
                     .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], col.filled()));
             }
             ch.configure_series_labels().position(SeriesLabelPosition::UpperLeft).border_style(BLACK).draw()?;
         }
         root.present()?;
     }
-    finish(path, svg)
+    finish(path, svg).map(Some)
 }
 
 /// Fig. 11: the complex triangular wave, the sliding-mode controllers.
-fn triangle_figure(r: &SuiteResults, path: &Path) -> Result<Option<PathBuf>> {
+fn triangle_figure(r: &SuiteResults, gains: Gains, path: &Path) -> Result<Option<PathBuf>> {
     let runs: Vec<&SuiteRun> =
-        TRIANGLE_CONTROLLERS.iter().filter_map(|c| r.find(Group::Triangle, c, None, 0.0)).collect();
+        TRIANGLE_CONTROLLERS.iter().filter_map(|c| r.find_gains(gains, Group::Triangle, c, None, 0.0)).collect();
     let Some(first) = runs.first() else { return Ok(None) };
+    let sfx = caption_suffix(gains);
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (1000, 900)).into_drawing_area();
@@ -279,17 +312,19 @@ fn triangle_figure(r: &SuiteResults, path: &Path) -> Result<Option<PathBuf>> {
         for x in &runs {
             let tr = &Trace::of(x);
             let c = color(x.spec.controller);
-            let l = x.spec.controller.to_string();
+            let l = label(x.spec.controller, gains);
             track.push(Series { label: l.clone(), color: c, points: pick(tr, &tr.x_meas, a, b) });
             errs.push(Series { label: l.clone(), color: c, points: err(tr, a, b) });
             sig.push(Series { label: l, color: c, points: pick(tr, &tr.sigma, a, b) });
         }
-        lines(&panels[0], "Fig. 11(a) complex triangular wave: tracking", "time (s)", "x (µm)", &track)?;
-        lines(&panels[1], "Fig. 11(b) errors", "time (s)", "e (µm)", &errs)?;
+        let cap = format!("Fig. 11(a) complex triangular wave: tracking{sfx}");
+        lines(&panels[0], &cap, "time (s)", "x (µm)", &track)?;
+        lines(&panels[1], &format!("Fig. 11(b) errors{sfx}"), "time (s)", "e (µm)", &errs)?;
         // One panel per surface: SMC's e + lambda int e and FOSMC's fractional surface differ by
         // orders of magnitude.
         let cols = panels[2].split_evenly((1, sig.len().max(1)));
         for (area, s) in cols.iter().zip(sig) {
+            // The label already says "tuned".
             let cap = format!("Fig. 11(c) sliding surface, {}", s.label);
             lines(area, &cap, "time (s)", "sigma (µm)", &[s])?;
         }
@@ -347,18 +382,169 @@ fn loads_figure(r: &SuiteResults, path: &Path) -> Result<PathBuf> {
     finish(path, svg)
 }
 
-/// Write every figure into `dir`.
-pub fn write_figures(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
+/// Draw a series with its legend entry: solid for Table 1's gains, dashed for the tuned ones.
+pub(crate) fn styled<X, Y>(
+    ch: &mut ChartContext<'_, SVGBackend<'_>, Cartesian2d<X, Y>>,
+    s: &Series,
+    dashed: bool,
+    width: u32,
+) -> Result<()>
+where
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let st = s.color.stroke_width(width);
+    if dashed {
+        ch.draw_series(DashedLineSeries::new(s.points.clone(), 6, 4, st))?
+            .label(s.label.as_str())
+            .legend(move |(x, y)| plotters::element::DashedPathElement::new(vec![(x, y), (x + 20, y)], 6, 4, st));
+    } else {
+        ch.draw_series(LineSeries::new(s.points.clone(), st))?
+            .label(s.label.as_str())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], st));
+    }
+    Ok(())
+}
+
+/// One controller's empirical CDF of the RMS as a step curve. Diverged samples count in the total
+/// but have no RMS: they are off the right edge (the curve ends below 1) and the legend gives
+/// their number.
+pub fn cdf_series(label: &str, rms: &[f64], diverged: usize, color: RGBColor) -> Series {
+    let mut v: Vec<f64> = rms.iter().copied().filter(|x| x.is_finite()).collect();
+    v.sort_by(f64::total_cmp);
+    let n = (v.len() + diverged) as f64;
+    let mut points = Vec::with_capacity(2 * v.len());
+    for (i, x) in v.iter().enumerate() {
+        points.push((*x, i as f64 / n));
+        points.push((*x, (i + 1) as f64 / n));
+    }
+    let label = if diverged > 0 { format!("{label} ({diverged} diverged)") } else { label.to_string() };
+    Series { label, color, points }
+}
+
+/// A log axis' label with as many decimals as its decade needs (0.001, 0.02, 1, 10).
+pub(crate) fn log_label(v: &f64) -> String {
+    let d = (-v.log10().floor()).max(0.0) as usize;
+    format!("{v:.d$}")
+}
+
+/// Fig. 12 with both gain sets: RMS against the payload, Table 1's gains solid, the tuned ones
+/// dashed (None without tuned payload runs, e.g. `--no-tuned`).
+fn loads_both_figure(r: &SuiteResults, path: &Path) -> Result<Option<PathBuf>> {
+    if !r.runs.iter().any(|x| x.spec.gains == Gains::Tuned && x.spec.group == Group::Load) {
+        return Ok(None);
+    }
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 900)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((3, 1));
+        for (k, f) in FREQUENCIES.iter().enumerate() {
+            let mut series = Vec::new();
+            for gains in [Gains::Table1, Gains::Tuned] {
+                for c in LOAD_CONTROLLERS {
+                    let points: Vec<(f64, f64)> = PAYLOADS_G
+                        .iter()
+                        .filter_map(|m| r.find_gains(gains, Group::Load, c, Some(*f), *m))
+                        .map(|x| (x.spec.payload_g, x.summary().metrics.rms_um))
+                        .filter(|p| p.1.is_finite() && p.1 > 0.0)
+                        .collect();
+                    if !points.is_empty() {
+                        series
+                            .push((Series { label: label(c, gains), color: color(c), points }, gains == Gains::Tuned));
+                    }
+                }
+            }
+            let cap = format!("Fig. 12({}) RMS against the payload, {f} Hz, both gain sets", ["a", "b", "c"][k]);
+            payload_panel(&panels[k], &cap, &series)?;
+        }
+        root.present()?;
+    }
+    finish(path, svg).map(Some)
+}
+
+/// One panel of RMS against the payload; log y when the series span more than two decades (the
+/// tuned gains can be 100x below Table 1's, or in a limit cycle far above).
+fn payload_panel(area: &DrawingArea<SVGBackend, Shift>, caption: &str, series: &[(Series, bool)]) -> Result<()> {
+    let (lo, hi) = series
+        .iter()
+        .flat_map(|s| s.0.points.iter())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let (lo, hi) = if lo <= hi { (lo, hi) } else { (1e-3, 1.0) };
+    let mut b = ChartBuilder::on(area);
+    b.caption(caption, ("sans-serif", 18)).margin(10).x_label_area_size(34).y_label_area_size(64);
+    if hi / lo > 100.0 {
+        // Whole decades: plotters labels a log axis cleanly then.
+        let y = 10f64.powf(lo.log10().floor())..10f64.powf(hi.log10().ceil());
+        let mut ch = b.build_cartesian_2d(-20.0..520.0, y.log_scale())?;
+        ch.configure_mesh()
+            .light_line_style(WHITE)
+            .x_label_formatter(&|x: &f64| format!("{x:.0}"))
+            .y_label_formatter(&log_label)
+            .x_desc("payload (g)")
+            .y_desc("RMS error (µm, log)")
+            .draw()?;
+        payload_series(&mut ch, series)?;
+    } else {
+        let mut ch = b.build_cartesian_2d(-20.0..520.0, 0.0..hi * 1.1)?;
+        ch.configure_mesh()
+            .light_line_style(WHITE)
+            .x_label_formatter(&|x: &f64| format!("{x:.0}"))
+            .x_desc("payload (g)")
+            .y_desc("RMS error (µm)")
+            .draw()?;
+        payload_series(&mut ch, series)?;
+    }
+    Ok(())
+}
+
+/// The lines and their markers (filled for Table 1's gains, hollow for the tuned ones).
+fn payload_series<'a, 'b: 'a, Y: Ranged<ValueType = f64>>(
+    ch: &mut ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, Y>>,
+    series: &[(Series, bool)],
+) -> Result<()> {
+    for (s, dashed) in series {
+        styled(ch, s, *dashed, 2)?;
+        let st = if *dashed { s.color.stroke_width(2) } else { s.color.filled() };
+        ch.draw_series(s.points.iter().map(|p| Circle::new(*p, 4, st)))?;
+    }
+    // Upper left: the payload curves start low and rise with the load.
+    ch.configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    Ok(())
+}
+
+/// Write every figure into `dir`: Figs. 7-13 with Table 1's gains, 7-11 again with the tuned
+/// ones, the payloads with both, and, given the test set (`study`), its RMS CDF and the margins.
+pub fn write_figures(
+    r: &SuiteResults,
+    dir: &Path,
+    study: Option<&(RobustSpec, Vec<SampleRow>)>,
+) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
-    for (fig, f) in [(7, 1.0), (8, 50.0), (9, 100.0)] {
-        let runs: Vec<&SuiteRun> = CONTROLLERS.iter().filter_map(|c| r.find(Group::Table2, c, Some(f), 0.0)).collect();
-        if !runs.is_empty() {
-            out.push(sine_figure(&runs, f, fig, &dir.join(format!("fig{fig}_sine_{f}hz.svg")))?);
+    for gains in [Gains::Table1, Gains::Tuned] {
+        let fs = file_suffix(gains);
+        for (fig, f) in [(7, 1.0), (8, 50.0), (9, 100.0)] {
+            let runs: Vec<&SuiteRun> =
+                CONTROLLERS.iter().filter_map(|c| r.find_gains(gains, Group::Table2, c, Some(f), 0.0)).collect();
+            if !runs.is_empty() {
+                out.push(sine_figure(&runs, f, fig, gains, &dir.join(format!("fig{fig}_sine_{f}hz{fs}.svg")))?);
+            }
+        }
+        out.extend(bars_figure(r, gains, &dir.join(format!("fig10_rms_max{fs}.svg")))?);
+        out.extend(triangle_figure(r, gains, &dir.join(format!("fig11_triangle{fs}.svg")))?);
+        if gains == Gains::Table1 {
+            out.push(loads_figure(r, &dir.join("fig12_loads.svg"))?);
+            out.extend(super::disturbance::figure(r, &dir.join("fig13_disturbance.svg"))?);
         }
     }
-    out.push(bars_figure(r, &dir.join("fig10_rms_max.svg"))?);
-    out.extend(triangle_figure(r, &dir.join("fig11_triangle.svg"))?);
-    out.push(loads_figure(r, &dir.join("fig12_loads.svg"))?);
-    out.extend(super::disturbance::figure(r, &dir.join("fig13_disturbance.svg"))?);
+    out.extend(loads_both_figure(r, &dir.join("fig12_loads_both.svg"))?);
+    if let Some(study) = study {
+        out.extend(super::robust_plot::test_cdf_figure(study, &dir.join("fig14_test_cdf.svg"))?);
+    }
+    out.extend(super::robust_plot::margins_figure(&r.margins, &dir.join("fig15_margins.svg"))?);
     Ok(out)
 }

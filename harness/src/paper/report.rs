@@ -344,6 +344,7 @@ pub fn report(r: &SuiteResults, robustness: &[crate::experiment::robust::Summary
          - per-run traces: `traces/<run>.csv` (time, x_ref, x_meas, u, e, sigma; phi_hat for AFOSMC; `tuned_*` for the tuned gains);\n\
          - `robustness/rms_cdf.svg`: the Monte Carlo's RMS distribution per controller and gain set.\n"
     );
+    tuned_figures(w, r);
 
     let _ = writeln!(w, "## What matches the paper, what does not, and why\n");
     let fo1 = rms(r, Group::Table2, "FOSMC", Some(1.0), 0.0);
@@ -433,6 +434,37 @@ pub fn report(r: &SuiteResults, robustness: &[crate::experiment::robust::Summary
         }
     );
     s
+}
+
+/// The figures of the tuned gains, the test set and the margins: listed only when written (each
+/// can be absent, e.g. `--no-tuned`).
+fn tuned_figures(w: &mut String, r: &SuiteResults) {
+    if !r.runs.iter().any(|x| x.spec.gains == Gains::Tuned && x.spec.group == Group::Table2) {
+        return;
+    }
+    let _ = writeln!(
+        w,
+        "With the tuned gains:\n\n\
+         - `fig7_sine_1hz_tuned.svg`, `fig8_sine_50hz_tuned.svg`, `fig9_sine_100hz_tuned.svg`, \
+         `fig10_rms_max_tuned.svg`, `fig11_triangle_tuned.svg`: Figs. 7-11 with the tuned gains;\n\
+         - `fig12_loads_both.svg`: RMS against the payload for FOSMC and AFOSMC, Table 1's gains solid, the tuned ones \
+         dashed (log axis when they differ by orders of magnitude);"
+    );
+    if r.runs.iter().any(|x| x.spec.group == Group::Robust) {
+        let _ = writeln!(
+            w,
+            "- `fig14_test_cdf.svg`: the test set's RMS distribution per reference, per controller and gain set \
+             (diverged stages are off the right edge, their number in the legend);"
+        );
+    }
+    if !r.margins.is_empty() {
+        let _ = writeln!(
+            w,
+            "- `fig15_margins.svg`: the plant-gain factors and the extra delay each controller, gain set and stage \
+             holds at (a cross: the stage fails as it is);"
+        );
+    }
+    let _ = writeln!(w);
 }
 
 fn rms_g(r: &SuiteResults, gains: Gains, g: Group, c: &str, f: Option<f64>, m: f64) -> f64 {
