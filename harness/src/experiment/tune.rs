@@ -1169,7 +1169,6 @@ pub fn tune(o: &TuneOptions) -> Result<TuneResult> {
             c(a).total_cmp(&c(b)).then(a.cmp(&b))
         })
         .unwrap_or(0);
-    let _ = FAIL_COST;
     Ok(TuneResult { problem, runs, chosen, interrupted, command: o.command() })
 }
 
