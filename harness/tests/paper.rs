@@ -291,4 +291,10 @@ fn a_daq_plant_runs_what_a_daq_can_and_names_what_it_skips() {
     }
     let (_, rows) = csv(&std::fs::read_to_string(out.join("loads.csv")).unwrap());
     assert!(rows.is_empty(), "no payload rows on a DAQ");
+    // The figures of what ran are written; those of skipped runs are neither written nor listed.
+    assert!(out.join("fig7_sine_1hz_tuned.svg").is_file());
+    for f in ["fig12_loads_both", "fig14_test_cdf", "fig15_margins"] {
+        assert!(!out.join(format!("{f}.svg")).exists(), "{f}.svg on a DAQ");
+        assert!(!report.contains(&format!("`{f}.svg`")), "report.md lists {f}.svg on a DAQ");
+    }
 }

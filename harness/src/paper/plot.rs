@@ -463,8 +463,9 @@ fn loads_both_figure(r: &SuiteResults, path: &Path) -> Result<Option<PathBuf>> {
     finish(path, svg).map(Some)
 }
 
-/// One panel of RMS against the payload; log y when the series span more than two decades (the
-/// tuned gains can be 100x below Table 1's, or in a limit cycle far above).
+/// One panel of RMS against the payload; log y when the series span more than a decade (the tuned
+/// gains can be 100x below Table 1's, or in a limit cycle far above). The top of the y range is
+/// headroom for the legend, so it covers no curve.
 fn payload_panel(area: &DrawingArea<SVGBackend, Shift>, caption: &str, series: &[(Series, bool)]) -> Result<()> {
     let (lo, hi) = series
         .iter()
@@ -473,9 +474,9 @@ fn payload_panel(area: &DrawingArea<SVGBackend, Shift>, caption: &str, series: &
     let (lo, hi) = if lo <= hi { (lo, hi) } else { (1e-3, 1.0) };
     let mut b = ChartBuilder::on(area);
     b.caption(caption, ("sans-serif", 18)).margin(10).x_label_area_size(34).y_label_area_size(64);
-    if hi / lo > 100.0 {
-        // Whole decades: plotters labels a log axis cleanly then.
-        let y = 10f64.powf(lo.log10().floor())..10f64.powf(hi.log10().ceil());
+    if hi / lo > 10.0 {
+        // Whole decades (plotters labels a log axis cleanly then), one more on top.
+        let y = 10f64.powf(lo.log10().floor())..10f64.powf(hi.log10().ceil() + 1.0);
         let mut ch = b.build_cartesian_2d(-20.0..520.0, y.log_scale())?;
         ch.configure_mesh()
             .light_line_style(WHITE)
@@ -486,7 +487,7 @@ fn payload_panel(area: &DrawingArea<SVGBackend, Shift>, caption: &str, series: &
             .draw()?;
         payload_series(&mut ch, series)?;
     } else {
-        let mut ch = b.build_cartesian_2d(-20.0..520.0, 0.0..hi * 1.1)?;
+        let mut ch = b.build_cartesian_2d(-20.0..520.0, 0.0..hi * 1.8)?;
         ch.configure_mesh()
             .light_line_style(WHITE)
             .x_label_formatter(&|x: &f64| format!("{x:.0}"))
@@ -508,9 +509,8 @@ fn payload_series<'a, 'b: 'a, Y: Ranged<ValueType = f64>>(
         let st = if *dashed { s.color.stroke_width(2) } else { s.color.filled() };
         ch.draw_series(s.points.iter().map(|p| Circle::new(*p, 4, st)))?;
     }
-    // Upper left: the payload curves start low and rise with the load.
     ch.configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(SeriesLabelPosition::UpperRight)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .draw()?;

@@ -446,10 +446,15 @@ fn tuned_figures(w: &mut String, r: &SuiteResults) {
         w,
         "With the tuned gains:\n\n\
          - `fig7_sine_1hz_tuned.svg`, `fig8_sine_50hz_tuned.svg`, `fig9_sine_100hz_tuned.svg`, \
-         `fig10_rms_max_tuned.svg`, `fig11_triangle_tuned.svg`: Figs. 7-11 with the tuned gains;\n\
-         - `fig12_loads_both.svg`: RMS against the payload for FOSMC and AFOSMC, Table 1's gains solid, the tuned ones \
-         dashed (log axis when they differ by orders of magnitude);"
+         `fig10_rms_max_tuned.svg`, `fig11_triangle_tuned.svg`: Figs. 7-11 with the tuned gains;"
     );
+    if r.runs.iter().any(|x| x.spec.gains == Gains::Tuned && x.spec.group == Group::Load) {
+        let _ = writeln!(
+            w,
+            "- `fig12_loads_both.svg`: RMS against the payload for FOSMC and AFOSMC, Table 1's gains solid, the tuned \
+             ones dashed (log axis when they differ by orders of magnitude);"
+        );
+    }
     if r.runs.iter().any(|x| x.spec.group == Group::Robust) {
         let _ = writeln!(
             w,
