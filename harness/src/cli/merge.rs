@@ -31,15 +31,7 @@ pub fn run(args: Args) -> Result<()> {
         .into());
     }
     for s in &sum {
-        outln!(
-            "  {:24} median {:.4} µm, p90 {:.4}, p99 {:.4}, worst {:.4}, diverged {:.1} %",
-            s.controller,
-            s.median_rms_um,
-            s.p90_rms_um,
-            s.p99_rms_um,
-            s.worst_rms_um,
-            s.diverged_pct
-        );
+        outln!("  {}", s.line());
     }
     outln!("merged {} shards into {}", args.shards.len(), args.out.display());
     Ok(())

@@ -380,6 +380,22 @@ pub struct SummaryRow {
     pub median_rms_true_um: f64,
 }
 
+impl SummaryRow {
+    /// The one line `harness robust` and `harness merge` print per controller.
+    pub fn line(&self) -> String {
+        format!(
+            "{:24} median {:.4} µm, p90 {:.4}, p99 {:.4}, worst {:.4}, diverged {:.1} %, degraded {:.1} %",
+            self.controller,
+            self.median_rms_um,
+            self.p90_rms_um,
+            self.p99_rms_um,
+            self.worst_rms_um,
+            self.diverged_pct,
+            self.degraded_pct
+        )
+    }
+}
+
 /// The summary of one controller's rows (diverged runs count as +inf RMS).
 pub fn summarize(label: &str, rows: &[&SampleRow]) -> SummaryRow {
     let rms: Vec<f64> = rows.iter().map(|r| if r.diverged { f64::INFINITY } else { r.rms_um }).collect();
