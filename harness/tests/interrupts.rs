@@ -22,7 +22,12 @@ fn wait_for(what: &str, child: &mut Child, mut cond: impl FnMut() -> bool) {
     let t0 = Instant::now();
     while !cond() {
         if let Some(st) = child.try_wait().unwrap() {
-            panic!("the child exited ({st}) before {what}");
+            // Its stderr says why (when it was piped).
+            let mut err = String::new();
+            if let Some(e) = child.stderr.as_mut() {
+                let _ = std::io::Read::read_to_string(e, &mut err);
+            }
+            panic!("the child exited ({st}) before {what}: {err}");
         }
         assert!(t0.elapsed() < Duration::from_secs(60), "timed out waiting for {what}");
         std::thread::sleep(Duration::from_millis(1));
