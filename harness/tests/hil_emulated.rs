@@ -301,3 +301,47 @@ fn emulator_started_by_hand_is_attached_by_mailbox_path() {
     assert!(st.success(), "the emulator exits cleanly after the run: {st}");
     assert!(!path.exists(), "the emulator removes the mailbox it created");
 }
+
+/// On the wall clock the master reads sample 0 at the grid's origin, a few ms after the start
+/// command. An emulator that is not scheduled by then (a loaded machine) must not be a fault: the
+/// master waits for the first sample up to the answer timeout. Here the emulator is frozen
+/// (SIGSTOP) from before the start until 50 ms after it, 25 times the grid's 2 ms lead.
+#[test]
+fn wall_clock_emulator_that_answers_late_at_the_start_is_waited_for() {
+    let path = harness::hil::shm::Shm::unique_path();
+    let mut child = std::process::Command::new(exe())
+        .args(["daq-emulator", "--profile", "16bit", "--clock", "wall", "--shm"])
+        .arg(&path)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut cfg = emu_cfg("16bit", FaultConfig::default());
+    cfg.device = Some(path.to_string_lossy().into_owned());
+    let mut ep = None;
+    for _ in 0..500 {
+        if let Ok(e) = EmulatedEndpoint::connect(&cfg, None) {
+            ep = Some(e);
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let ep = ep.expect("the emulator publishes its mailbox");
+    let pid = child.id() as i32;
+    // SAFETY: signalling our own child.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGSTOP) }, 0);
+    let resume = std::thread::spawn(move || {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        // SAFETY: as above.
+        unsafe { libc::kill(pid, libc::SIGCONT) };
+    });
+    let mut spec = loop_spec(TS, 2000, cfg.safety.clone());
+    spec.closed_loop.as_mut().unwrap().ramp_at_end = true;
+    let rep = run_loop(fosmc(TS), Component::endpoint("plant", Box::new(ep)), sine(), &spec);
+    resume.join().unwrap();
+    assert_eq!(rep.end, End::Completed, "{}", harness::experiment::hil_summary(&rep));
+    assert_eq!(col(&rep, "time").len(), 2001);
+    let shift = rep.timing.start_shift_samples;
+    // The grid's lead is 2 ms, the freeze 50 ms: at least 48 ms of 0.1 ms periods.
+    assert!(shift >= 480, "the grid starts from the late first sample: moved by {shift} samples");
+    assert!(child.wait().unwrap().success());
+}

@@ -109,8 +109,11 @@ fn consecutive_missed_deadlines_end_the_run_in_the_safe_state() {
     let spec = loop_spec(1e-3, 100, sf);
     let rep = run_loop(Integral::component(0.1), Component::endpoint("plant", Box::new(ep)), constant(10.0), &spec);
     let End::Fault { fault, .. } = &rep.end else { panic!("{:?}", rep.end) };
-    assert_eq!(*fault, PlantFault::DeadlineMisses { k: 4, consecutive: 5 });
-    assert_eq!(col(&rep, "time").len(), 5);
+    // Sample 0 is late too (2.5 ms and the wake-up), but the grid starts from it (moved by at
+    // least 3 periods): the misses are those of samples 1 to 5.
+    assert!(rep.timing.start_shift_samples >= 3, "{}", rep.timing.start_shift_samples);
+    assert_eq!(*fault, PlantFault::DeadlineMisses { k: 5, consecutive: 5 });
+    assert_eq!(col(&rep, "time").len(), 6);
     assert_eq!(rep.timing.missed_deadlines, 5);
     assert_eq!(*writes.lock().unwrap().last().unwrap(), 0.0);
     let ss = rep.safe_state.as_ref().expect("an endpoint is put in the safe state");

@@ -1242,6 +1242,11 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
             end = Some(fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t));
             break 'run;
         }
+        if k == 0 {
+            if let Some(p) = &mut pacer {
+                p.first_sample_read();
+            }
+        }
         t_last = t;
         let mut interrupted = None;
         // The hooks at a communication point, all behind one branch: the bench and the tuner's

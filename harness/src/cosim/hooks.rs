@@ -353,6 +353,9 @@ pub struct TimingReport {
     /// Duration of the controller's step alone (wall clock only).
     pub controller_step: Percentiles,
     pub controller_overruns: u64,
+    /// Whole periods the grid was moved back because sample 0 came after its deadline (an
+    /// emulator or card slow to start); 0 on a start that kept the grid.
+    pub start_shift_samples: u64,
     pub rt_applied: Vec<String>,
     pub rt_warnings: Vec<String>,
 }
@@ -376,10 +379,12 @@ impl TimingReport {
         row(&mut s, "controller step", &self.controller_step);
         let _ = writeln!(
             s,
-            "missed deadlines: {} (longest run {}); controller overruns: {}; real time: {}{}",
+            "missed deadlines: {} (longest run {}); controller overruns: {}; grid moved at the start: {} samples; \
+             real time: {}{}",
             self.missed_deadlines,
             self.max_consecutive_misses,
             self.controller_overruns,
+            self.start_shift_samples,
             if self.rt_applied.is_empty() { "none".to_string() } else { self.rt_applied.join(", ") },
             if self.rt_warnings.is_empty() {
                 String::new()
@@ -405,6 +410,7 @@ pub(crate) struct Pacer {
     pub overruns: u64,
     pub t_wake: u64,
     pub c0: u64,
+    pub start_shift: u64,
 }
 
 impl Pacer {
@@ -422,6 +428,7 @@ impl Pacer {
             overruns: 0,
             t_wake: 0,
             c0: 0,
+            start_shift: 0,
         }
     }
 
@@ -433,6 +440,18 @@ impl Pacer {
         let w = now_ns();
         self.lat.record(w.saturating_sub(deadline));
         self.t_wake = w;
+    }
+
+    /// Sample 0 has been read. If it came after its deadline (the other side was not scheduled
+    /// within the grid's lead), the grid starts from it: the origin moves back by whole periods,
+    /// so that the wait is not counted as a run of missed deadlines (which would end the run).
+    pub fn first_sample_read(&mut self) {
+        let late = now_ns().saturating_sub(self.origin);
+        if late > self.ts_ns / 2 {
+            let m = late.div_ceil(self.ts_ns);
+            self.origin += m * self.ts_ns;
+            self.start_shift = m;
+        }
     }
 
     /// The sample's work is done: was deadline k + 1 missed? Returns the run of misses.
@@ -473,6 +492,7 @@ impl Pacer {
             sample_work: self.work.percentiles(),
             controller_step: self.ctrl.percentiles(),
             controller_overruns: self.overruns,
+            start_shift_samples: self.start_shift,
             rt_applied: applied,
             rt_warnings: warnings,
         }

@@ -595,6 +595,40 @@ impl EmulatedEndpoint {
         self.last_u = self.scaling.dac_volts_to_controller(self.ao.code_volts(code));
     }
 
+    /// The newest sample, or the last one held when none is fresh. Before the first sample the
+    /// master waits for it (up to the answer timeout): the emulator is a process that may not be
+    /// scheduled within the grid's lead on a loaded machine, and there is nothing to hold yet.
+    fn measure_wall(&mut self, k: u64) -> Result<f64, PlantFault> {
+        let mut b = Backoff::new();
+        loop {
+            let now = now_ns();
+            if let Some((j, code, status)) = self.shm.mb().read_sample() {
+                if Some(j) != self.last_k_seen {
+                    self.last_k_seen = Some(j);
+                    self.last_fresh_ns = now;
+                    return self.decode(k, code, status);
+                }
+            }
+            if let Some(why) = self.emulator_gone() {
+                return Err(PlantFault::NoAnswer { k, what: why });
+            }
+            let silent = now.saturating_sub(self.last_fresh_ns);
+            if silent > self.answer_timeout_ns {
+                let what = if self.last_x.is_nan() {
+                    format!("no first sample within {:.1} ms of the start", silent as f64 * 1e-6)
+                } else {
+                    format!("no fresh sample for {:.1} ms", silent as f64 * 1e-6)
+                };
+                return Err(PlantFault::NoAnswer { k, what });
+            }
+            if !self.last_x.is_nan() {
+                self.stale_reads += 1;
+                return Ok(self.last_x);
+            }
+            b.wait();
+        }
+    }
+
     fn emulator_gone(&self) -> Option<String> {
         match self.shm.mb().emulator_state.load(Ordering::Acquire) {
             shm::EMU_FAILED => Some("the emulator failed (see its messages)".into()),
@@ -711,35 +745,7 @@ impl PlantEndpoint for EmulatedEndpoint {
                 let (code, status) = self.request(k)?;
                 self.decode(k, code, status)
             }
-            ClockMode::Wall => {
-                let now = now_ns();
-                match self.shm.mb().read_sample() {
-                    Some((j, code, status)) if Some(j) != self.last_k_seen => {
-                        self.last_k_seen = Some(j);
-                        self.last_fresh_ns = now;
-                        self.decode(k, code, status)
-                    }
-                    _ => {
-                        self.stale_reads += 1;
-                        if let Some(why) = self.emulator_gone() {
-                            return Err(PlantFault::NoAnswer { k, what: why });
-                        }
-                        if now.saturating_sub(self.last_fresh_ns) > self.answer_timeout_ns {
-                            return Err(PlantFault::NoAnswer {
-                                k,
-                                what: format!(
-                                    "no fresh sample for {:.1} ms",
-                                    now.saturating_sub(self.last_fresh_ns) as f64 * 1e-6
-                                ),
-                            });
-                        }
-                        if self.last_x.is_nan() {
-                            return Err(PlantFault::NoAnswer { k, what: "no first sample".into() });
-                        }
-                        Ok(self.last_x)
-                    }
-                }
-            }
+            ClockMode::Wall => self.measure_wall(k),
         }
     }
     fn actuate(&mut self, _k: u64, u: f64) -> Result<(), PlantFault> {
