@@ -250,12 +250,15 @@ pub struct BenchReport {
     /// The same on all threads over one thread (target >= 1.8 on 2 cores).
     pub tune_speedup: f64,
     pub tune_threads: usize,
-    /// A robust tune (FOSMC, nominal + 16 training stages, four references, one seed): evaluations
-    /// per second on all threads over its first generations, and the runs one evaluation took on
-    /// average (68 without racing). A budget of 2000 takes about 2000 / this many seconds, or
-    /// less: later generations race fewer candidates away but fail fewer too.
+    /// A robust tune (FOSMC, nominal + 16 training stages, four references, one seed, the default
+    /// training windows) of `robust_tune_budget` evaluations: evaluations per second on all
+    /// threads, the runs one evaluation took on average (68 without racing) and its wall time.
+    /// Early generations are cheaper than late ones (their infeasible candidates stop at their first
+    /// failed run), so only `--robust-budget 2000` measures the 2000-evaluation target itself.
     pub robust_tune_evals_per_s: f64,
     pub robust_tune_runs_per_eval: f64,
+    pub robust_tune_budget: usize,
+    pub robust_tune_s: f64,
     pub steps: u64,
     pub step_s: f64,
     pub repetitions: u32,
@@ -277,8 +280,8 @@ fn keep_best(best: &mut Option<LoopTiming>, t: LoopTiming) {
 }
 
 /// Measure the loops (interleaved repetitions) and optionally the paper suite.
-pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool) -> Result<BenchReport> {
-    bench_with(fmu_dir, steps, reps, paper, crate::fmu::host::harness_exe())
+pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool, robust_budget: usize) -> Result<BenchReport> {
+    bench_with(fmu_dir, steps, reps, paper, robust_budget, crate::fmu::host::harness_exe())
 }
 
 /// [`bench`] with the `harness` executable that hosts the isolated FMUs (a test binary is not one).
@@ -287,6 +290,7 @@ pub fn bench_with(
     steps: u64,
     reps: u32,
     paper: bool,
+    robust_budget: usize,
     host_exe: std::path::PathBuf,
 ) -> Result<BenchReport> {
     let ts = 1e-4;
@@ -336,7 +340,7 @@ pub fn bench_with(
     let (_, xf) = fmu_loop(&fmus.plant, &fmus.controller, steps.min(5000), ts, None)?;
     let (_, xd) = direct_loop(steps.min(5000), ts)?;
     let (tune_evals_per_s, tune_speedup, tune_threads) = tune_rate(fmu_dir, reps)?;
-    let (robust_tune_evals_per_s, robust_tune_runs_per_eval) = robust_tune_rate(fmu_dir, ROBUST_TUNE_BENCH_BUDGET)?;
+    let (robust_tune_evals_per_s, robust_tune_runs_per_eval, robust_tune_s) = robust_tune_rate(fmu_dir, robust_budget)?;
     let (mut paper_suite_s, mut paper_runs_s, mut paper_threads) = (None, None, None);
     if paper {
         let out = tmp.path().join("paper");
@@ -361,6 +365,8 @@ pub fn bench_with(
         tune_evals_per_s,
         robust_tune_evals_per_s,
         robust_tune_runs_per_eval,
+        robust_tune_budget: robust_budget,
+        robust_tune_s,
         tune_speedup,
         tune_threads,
         steps,
@@ -421,8 +427,8 @@ pub fn tune_rate(fmu_dir: &Path, reps: u32) -> Result<(f64, f64, usize)> {
 /// A robust tune's rate: FOSMC on the nominal stage and the 16 training stages of the committed
 /// uncertainty set at the four references, one seed, `budget` evaluations (the start and whole
 /// generations), on all threads, racing as `harness tune` does; (evaluations/s, runs per
-/// evaluation: 68 without racing).
-pub fn robust_tune_rate(fmu_dir: &Path, budget: usize) -> Result<(f64, f64)> {
+/// evaluation: 68 without racing, wall time in s, the training set's preparation included).
+pub fn robust_tune_rate(fmu_dir: &Path, budget: usize) -> Result<(f64, f64, f64)> {
     let mut o = crate::experiment::tune::TuneOptions::new("FOSMC", Path::new("unused.toml"));
     o.fmu_dir = fmu_dir.to_path_buf();
     o.seeds = vec![crate::experiment::tune::DEFAULT_SEED];
@@ -432,10 +438,11 @@ pub fn robust_tune_rate(fmu_dir: &Path, budget: usize) -> Result<(f64, f64)> {
     let dt = t0.elapsed().as_secs_f64();
     let recs = &r.chosen_run().records;
     let runs: usize = recs.iter().map(|x| x.evaluation.runs).sum();
-    Ok((recs.len() as f64 / dt, runs as f64 / recs.len() as f64))
+    Ok((recs.len() as f64 / dt, runs as f64 / recs.len() as f64, dt))
 }
 
-/// Evaluations of [`robust_tune_rate`] in `harness bench` (the start and six generations of 10).
+/// Default evaluations of [`robust_tune_rate`] in `harness bench` (the start and six generations
+/// of 10; `--robust-budget 2000` times the target's whole run).
 pub const ROBUST_TUNE_BENCH_BUDGET: usize = 61;
 
 #[cfg(test)]

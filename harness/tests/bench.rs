@@ -31,7 +31,7 @@ fn fmu_and_direct_loops_agree_bit_for_bit_and_recording_changes_nothing() {
 #[test]
 fn json_report_has_the_documented_keys() {
     // The isolated loop's FMU hosts are the harness binary (this test binary cannot serve them).
-    let r = bench_with(fmu_dir(), 2000, 1, false, env!("CARGO_BIN_EXE_harness").into()).unwrap();
+    let r = bench_with(fmu_dir(), 2000, 1, false, 21, env!("CARGO_BIN_EXE_harness").into()).unwrap();
     let v = serde_json::to_value(&r).unwrap();
     for k in [
         "fmu_steps_per_s",
@@ -46,9 +46,14 @@ fn json_report_has_the_documented_keys() {
         "tune_speedup",
         "robust_tune_evals_per_s",
         "robust_tune_runs_per_eval",
+        "robust_tune_s",
     ] {
         let x = v[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {v}"));
         assert!(x.is_finite() && x > 0.0, "{k}: {v}");
     }
     assert!(r.same_result);
+    assert_eq!(v["robust_tune_budget"], 21);
+    // The rate is the evaluations over the wall time: the start and two generations of 10.
+    let evals = r.robust_tune_evals_per_s * r.robust_tune_s;
+    assert!((evals - 21.0).abs() < 1e-6, "{evals}");
 }

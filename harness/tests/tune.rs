@@ -93,7 +93,7 @@ fn tuning_from_table1_lowers_the_cost_same_files_for_any_thread_count_within_bou
 
 /// The paper suite's 1 Hz run (the tuning's first training scenario) with a [controller] table.
 fn one_hz_rms(table: Option<&Path>) -> f64 {
-    let s = tune::default_training(fmu_dir()).into_iter().next().unwrap();
+    let s = tune::default_training(fmu_dir(), tune::TrainingWindows::Full).into_iter().next().unwrap();
     assert_eq!(s.0, "sine_1hz");
     let mut sc = s.1;
     sc.controller.insert("algorithm".into(), "PID".into());
@@ -484,15 +484,27 @@ fn robust_tuning_same_files_for_any_thread_count_records_every_seed_and_stage() 
 #[test]
 fn racing_bounds_and_infeasible_costs() {
     use tune::{infeasible_cost, quantile_lower_bound};
-    // The p90 of 17 values is at least the third largest of any subset of them.
+    // The p90 of 17 values (between the third and second largest) is bounded by the same
+    // interpolation of any subset's third and second largest: below the quantile, and equal to it
+    // once the three largest are known.
     let all: Vec<f64> = (0..17).map(|i| ((i * 7) % 17) as f64).collect();
     let q = harness::experiment::metrics::quantile(&all, 0.9);
+    assert_eq!(q, 14.0 + 0.4);
+    let mut exact_from = None;
     for k in 3..=17 {
         let lb = quantile_lower_bound(&all[..k], 17, 0.9).unwrap();
         assert!(lb <= q, "{k}: {lb} > {q}");
+        if lb == q && exact_from.is_none() {
+            exact_from = Some(k);
+        }
     }
+    // 14, 15 and 16 are 7 i mod 17 for i = 2, 7 and 12: all known from the 13th value on.
+    assert_eq!(exact_from, Some(13));
+    let hardest_first: Vec<f64> = (0..17).rev().map(f64::from).collect();
+    assert_eq!(quantile_lower_bound(&hardest_first[..3], 17, 0.9), Some(q));
     assert_eq!(quantile_lower_bound(&all[..2], 17, 0.9), None);
     assert_eq!(quantile_lower_bound(&all, 17, 1.0), Some(16.0));
+    assert_eq!(quantile_lower_bound(&[f64::INFINITY, 3.0, f64::INFINITY], 17, 0.9), Some(f64::INFINITY));
     // An infeasible candidate costs more the sooner it fails and the worse it fails.
     let failed = |v| harness::experiment::metrics::Term {
         value: v,
@@ -598,4 +610,84 @@ fn merge_refuses_shards_of_edited_inputs_and_rows_no_run_writes() {
     std::fs::write(&c, lines.join("\n") + "\n").unwrap();
     let e = robust::read_study(&a).unwrap_err();
     assert!(format!("{e:#}").contains("line 2") && format!("{e:#}").contains("not a row"), "{e:#}");
+}
+
+/// A deterministic standard normal deviate stream (splitmix64 and Box-Muller).
+fn normals(seed: u64) -> impl FnMut() -> f64 {
+    let mut s = seed;
+    let mut next = move || {
+        s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = s;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    move || {
+        let (u1, u2) = (next().max(1e-300), next());
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+/// Candidates around `centre` (values), `sigma` in the normalised coordinates.
+fn around(free: &[tune::FreeParam], centre: &[f64], sigma: f64, n: usize, seed: u64) -> Vec<Vec<f64>> {
+    let mut g = normals(seed);
+    (0..n).map(|_| free.iter().zip(centre).map(|(f, &v)| f.value(f.z(v) + sigma * g())).collect()).collect()
+}
+
+/// Share of the pairs of `a` that `b` orders alike (1: the same ranking).
+fn concordance(a: &[f64], b: &[f64]) -> f64 {
+    let (mut same, mut all) = (0usize, 0usize);
+    for i in 0..a.len() {
+        for j in i + 1..a.len() {
+            all += 1;
+            if (a[i] - a[j]) * (b[i] - b[j]) > 0.0 {
+                same += 1;
+            }
+        }
+    }
+    same as f64 / all as f64
+}
+
+/// The default training windows (one period after a short settling time) against the paper
+/// suite's (twice the steps), on 48 FOSMC candidates: 24 spread around Table 1's gains, 24 close
+/// to the committed tuned ones. Tolerances: the same verdict (feasible or not) for every
+/// candidate; near the optimum, where the selection happens, each cost within ln(1.03) of the
+/// full windows' (a term is the log of an RMS, and a held-out noise seed moves the RMS by up to
+/// 3 %: the windows must move the cost less than another noise realisation does); and the
+/// candidates ranked alike (CMA-ES uses the ranks alone) in at least 95 % of the pairs.
+#[test]
+fn short_training_windows_score_candidates_as_the_full_ones_do() {
+    use rayon::prelude::*;
+    let problem = |w| {
+        let mut o = TuneOptions::new("FOSMC", Path::new("unused.toml"));
+        o.fmu_dir = fmu_dir().to_path_buf();
+        o.windows = w;
+        o.problem().unwrap()
+    };
+    let (full, short) = (problem(tune::TrainingWindows::Full), problem(tune::TrainingWindows::Short));
+    let tuned = tune::read_tuned(&repo().join("scenarios/tuned/fosmc.toml")).unwrap();
+    let best: Vec<f64> = full.free.iter().map(|f| tuned.controller[&f.name].as_float().unwrap()).collect();
+    let x0 = full.initial_values().unwrap();
+    for (near, cands) in [(false, around(&full.free, &x0, 0.15, 24, 1)), (true, around(&full.free, &best, 0.03, 24, 2))]
+    {
+        let ev: Vec<(tune::Evaluation, tune::Evaluation)> =
+            cands.par_iter().map(|x| (full.evaluate(x), short.evaluate(x))).collect();
+        let feasible = ev.iter().filter(|(a, _)| a.feasible()).count();
+        assert!(feasible >= 4, "the candidates include feasible ones: {feasible}");
+        assert!(feasible < ev.len() || near, "and infeasible ones");
+        for (i, (a, b)) in ev.iter().enumerate() {
+            assert_eq!(a.feasible(), b.feasible(), "candidate {i}: {:?} vs {:?}", a.infeasible, b.infeasible);
+        }
+        let (a, b): (Vec<f64>, Vec<f64>) =
+            ev.iter().filter(|(a, _)| a.feasible()).map(|(a, b)| (a.cost, b.cost)).unzip();
+        let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        let c = concordance(&a, &b);
+        eprintln!(
+            "near the optimum {near}: {feasible} feasible of 24, |cost difference| <= {worst:.4}, concordance {c:.3}"
+        );
+        if near {
+            assert!(worst <= 1.03f64.ln(), "{a:?} vs {b:?}");
+        }
+        assert!(c >= 0.95, "{a:?} vs {b:?}");
+    }
 }

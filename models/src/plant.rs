@@ -126,7 +126,7 @@ impl QuantizerConfig {
         }
         let lsb = self.lsb();
         let top = ((1u64 << self.bits.min(63)) - 1) as f64;
-        let code = ((v - self.min) / lsb).round().clamp(0.0, top);
+        let code = round_half_away((v - self.min) / lsb).clamp(0.0, top);
         self.min + code * lsb
     }
 
@@ -703,6 +703,25 @@ impl Plant {
     }
 }
 
+/// `f64::round` (half away from zero) without its libm call, which baseline x86-64 does not
+/// inline (two per plant step: 2 % of a tuning run). Exact below 2^52, where the truncation and the
+/// fraction are exact; NaN and larger values take `f64::round`.
+#[inline]
+pub fn round_half_away(x: f64) -> f64 {
+    if !(x.abs() < 4_503_599_627_370_496.0) {
+        return x.round();
+    }
+    let t = (x as i64) as f64;
+    let f = x - t;
+    if f >= 0.5 {
+        t + 1.0
+    } else if f <= -0.5 {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::field_reassign_with_default)]
 mod tests {
@@ -843,6 +862,17 @@ mod tests {
         let e01 = decay * (wd * t).sin() / wd;
         assert!((e[0][0] - e00).abs() < 1e-13);
         assert!((e[0][1] - e01).abs() < 1e-17);
+    }
+
+    #[test]
+    fn round_half_away_is_f64_round() {
+        let mut r = crate::rng::Rng::new(7);
+        let edge = [0.5, -0.5, 1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994, 4503599627370495.5];
+        let random = (0..100_000).map(|i| (r.uniform() - 0.5) * 10f64.powi(i % 18));
+        for x in edge.into_iter().chain(random).chain([f64::NAN, 1e300, -1e17, 0.0, -0.0]) {
+            let (a, b) = (round_half_away(x), x.round());
+            assert!(a == b || (a.is_nan() && b.is_nan()), "{x}: {a} vs {b}");
+        }
     }
 
     #[test]

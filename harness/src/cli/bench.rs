@@ -18,6 +18,9 @@ pub struct Args {
     /// Do not time the paper suite
     #[arg(long)]
     pub no_paper: bool,
+    /// Evaluations of the timed robust tune (2000: the target's whole run, a few minutes)
+    #[arg(long, default_value_t = crate::bench::ROBUST_TUNE_BENCH_BUDGET)]
+    pub robust_budget: usize,
     /// Where the FMUs are (default <target>/fmu)
     #[arg(long)]
     pub fmu_dir: Option<PathBuf>,
@@ -25,10 +28,15 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     anyhow::ensure!(args.steps > 0, "--steps must be at least 1");
+    anyhow::ensure!(
+        (1..=crate::experiment::tune::MAX_BUDGET).contains(&args.robust_budget),
+        "--robust-budget must lie in 1..={}",
+        crate::experiment::tune::MAX_BUDGET
+    );
     let dir = args.fmu_dir.unwrap_or_else(crate::cli::package::default_fmu_dir);
     // Ctrl-C ends the measurement between repetitions (the FMUs' unpack directories removed).
     let _signals = crate::hil::safety::SignalGuard::install();
-    let r = crate::bench::bench(&dir, args.steps, args.repetitions, !args.no_paper)?;
+    let r = crate::bench::bench(&dir, args.steps, args.repetitions, !args.no_paper, args.robust_budget)?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
@@ -64,11 +72,21 @@ pub fn run(args: Args) -> Result<()> {
         r.tune_evals_per_s, r.tune_threads, r.tune_speedup
     );
     outln!(
-        "robust tune (FOSMC, nominal + 16 training stages, 4 references): {:.2} evaluations/s, {:.1} runs per \
-         evaluation of 68 (racing); budget 2000 ~ {:.0} s (target <= 120 s)",
+        "robust tune (FOSMC, nominal + 16 training stages, 4 references, budget {}): {:.1} s, {:.2} evaluations/s, \
+         {:.1} runs per evaluation of 68 (racing){}",
+        r.robust_tune_budget,
+        r.robust_tune_s,
         r.robust_tune_evals_per_s,
         r.robust_tune_runs_per_eval,
-        2000.0 / r.robust_tune_evals_per_s
+        if r.robust_tune_budget >= 2000 {
+            " (target <= 120 s)".to_string()
+        } else {
+            format!(
+                "; budget 2000 at this rate ~ {:.0} s, a lower bound: later evaluations cost more \
+                 (--robust-budget 2000 times it; target <= 120 s)",
+                2000.0 / r.robust_tune_evals_per_s
+            )
+        }
     );
     outln!(
         "  ratio direct / FMU: {:.3} (target <= 1.5); same final x: {}",

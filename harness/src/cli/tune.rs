@@ -17,7 +17,9 @@ scenarios/uncertainty.toml (split `train`: model +-10 % around the controller's,
 payload 0-500 g, flexure damping 0.2-0.5, amplifier gain +-5 %, 1-2 samples of delay, 2-6 nm noise); the test
 stages that `harness paper` judges on are another split and never tuned on. --robust N changes the number of
 stages, --uncertainty FILE the set; --robust N --spread NAME=PCT,... draws N stages by relative spreads instead;
---nominal tunes on the nominal stage alone.
+--nominal tunes on the nominal stage alone. Each default training run covers one period of its reference after
+a short settling time (3.3 s of stage time per stage instead of the paper suite's 6.2 s; the costs agree within
+0.5 % near the optimum); --full-windows runs the suite's windows.
 
 COST per run s:
     term_s = ln(m_s / n_s) + W c_s + W_sat a_s
@@ -61,6 +63,10 @@ pub struct Args {
     /// Training scenario (repeatable; default: the paper's sines at 1, 50, 100 Hz and the triangle)
     #[arg(long, value_name = "S.toml")]
     pub scenario: Vec<PathBuf>,
+    /// Run the default training scenarios over the paper suite's full windows (about twice the
+    /// steps) instead of one period of each reference after a short settling time
+    #[arg(long, conflicts_with = "scenario")]
+    pub full_windows: bool,
     /// A free parameter NAME=LO:HI[:log|lin] (repeatable; changes a default bound or adds one)
     #[arg(long, value_name = "NAME=LO:HI")]
     pub free: Vec<String>,
@@ -113,6 +119,9 @@ impl Args {
     pub fn options(&self) -> Result<TuneOptions> {
         let mut o = TuneOptions::new(&self.controller, &self.out);
         o.scenarios = self.scenario.clone();
+        if self.full_windows {
+            o.windows = tune::TrainingWindows::Full;
+        }
         o.free = self.free.iter().map(|f| tune::parse_free(f)).collect::<Result<_>>()?;
         o.budget = self.budget;
         o.weights = CostWeights {

@@ -249,15 +249,50 @@ pub struct TrainItem {
     pub scale: ReferenceScale,
 }
 
+/// The run and metric window of each default training scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TrainingWindows {
+    /// One period of every reference after a short settling time ([`TrainingWindows::span`]):
+    /// the training costs of the full windows at half the steps (`harness/tests/tune.rs` measures
+    /// the agreement).
+    #[default]
+    Short,
+    /// The paper suite's runs: the first period dropped, then the suite's window.
+    Full,
+}
+
+impl TrainingWindows {
+    /// (settling time, metric window) in s for a sine of `f` Hz (None: the triangle); None for
+    /// the paper suite's run.
+    pub fn span(self, f: Option<f64>) -> Option<(f64, f64)> {
+        match (self, f) {
+            (TrainingWindows::Full, _) => None,
+            // The sine starts at rest at its minimum and the loop settles in a few ms; the
+            // hysteresis' first rise from u = 0 is the loop's own rising branch. (Half a period
+            // is not enough: the rise and the fall differ.)
+            (TrainingWindows::Short, Some(f)) if f <= 1.0 => Some((0.05, 1.0)),
+            // Five and ten periods after one period (the suite: 24 and 48).
+            (TrainingWindows::Short, Some(_)) => Some((0.02, 0.1)),
+            // One 1.6 s period of the triangle.
+            (TrainingWindows::Short, None) => Some((0.05, 1.6)),
+        }
+    }
+}
+
 /// The default training set: the paper's sines at 1, 50 and 100 Hz and the complex triangle on the
-/// paper suite's stage ([`crate::paper::StageOptions`]), at the suite's full durations.
-pub fn default_training(fmu_dir: &Path) -> Vec<(String, Scenario)> {
+/// paper suite's stage ([`crate::paper::StageOptions`]), over `windows`.
+pub fn default_training(fmu_dir: &Path, windows: TrainingWindows) -> Vec<(String, Scenario)> {
     let mut o = crate::paper::PaperOptions::new(Path::new("."));
     o.fmu_dir = fmu_dir.to_path_buf();
     let model = piezo_models::duhem::DuhemParams::nominal();
     let mut out = Vec::new();
     for f in [Some(1.0), Some(50.0), Some(100.0), None] {
-        let mut s = crate::paper::stage_scenario(&o, &model, crate::paper::duration(f, false), 0.0);
+        let span = windows.span(f);
+        let duration = span.map_or(crate::paper::duration(f, false), |(settle, w)| settle + w);
+        let mut s = crate::paper::stage_scenario(&o, &model, duration, 0.0);
+        if let Some((settle, _)) = span {
+            s.metrics.start = Some(settle);
+        }
         let label = match f {
             Some(f) => format!("sine_{f}hz"),
             None => "triangle".into(),
@@ -376,18 +411,27 @@ pub fn infeasible_cost(survived: usize, total: usize, failed: &Term) -> f64 {
     FAIL_COST + 0.5 * FAIL_COST * left + 0.5 * how_bad
 }
 
-/// The lower bound of the type-7 `q`-quantile of `n` values from the `known` ones: the quantile is
-/// at least the order statistic below its position, which is at least the same-ranked-from-the-top
-/// value of any subset (None while too few are known).
+/// The lower bound of the type-7 `q`-quantile of `n` values from the `known` ones. The quantile
+/// interpolates between the order statistics s[lo] and s[lo+1] with non-negative weights; each is
+/// at least the same-ranked-from-the-top value of any subset, so the same interpolation of those
+/// is a bound, and the exact quantile once the unknown values are all below the known ones (None
+/// while too few are known).
 pub fn quantile_lower_bound(known: &[f64], n: usize, q: f64) -> Option<f64> {
-    let lo = ((n - 1) as f64 * q.clamp(0.0, 1.0)).floor() as usize;
+    let h = (n - 1) as f64 * q.clamp(0.0, 1.0);
+    let lo = h.floor() as usize;
+    let frac = h - lo as f64;
     let from_top = n - lo; // s[lo] is the from_top-th largest of all n
     if known.len() < from_top {
         return None;
     }
     let mut s = known.to_vec();
     s.sort_by(|a, b| b.total_cmp(a));
-    Some(s[from_top - 1])
+    let below = s[from_top - 1];
+    if frac == 0.0 || from_top < 2 {
+        return Some(below);
+    }
+    let above = s[from_top - 2];
+    Some(if above.is_infinite() { above } else { below + frac * (above - below) })
 }
 
 impl Problem {
@@ -536,7 +580,7 @@ impl Problem {
 
     /// Evaluate one candidate. Nominal scoring: the scenarios in parallel on the current rayon
     /// pool, the mean term. Robust scoring: the nominal stage, then the stages in the plan's
-    /// order, one run after another, stopping at the first failed run (infeasible) or once the
+    /// order, a stage's runs in order, stopping at the first failed run (infeasible) or once the
     /// percentile's lower bound is above the plan's cut (raced); the outcome depends on the
     /// candidate and the plan alone, never on the threads.
     pub fn evaluate_raced(&self, values: &[f64], plan: &RacePlan) -> Evaluation {
@@ -573,41 +617,57 @@ impl Problem {
         // The stage list: the nominal one first (always run: its outcomes are the record's), then
         // the scored ones in the plan's order.
         let nominal_slot = r.include_nominal.then_some(0);
+        let in_order: Vec<usize> = (0..n).collect();
         let mut sequence: Vec<Option<usize>> = vec![None];
         sequence.extend(plan.order.iter().filter(|&&k| Some(k) != nominal_slot).map(|&k| Some(k)));
         for slot in sequence {
             let mut terms = Vec::with_capacity(n);
-            let mut results = Vec::with_capacity(n);
-            for (j, item) in self.items.iter().enumerate() {
-                let p = match slot {
-                    Some(k) if Some(k) != nominal_slot => &scored[k][j],
-                    _ => &item.prepared,
-                };
-                let (summary, t) = self.run_one(p, &item.scale, values);
-                runs += 1;
-                if let Some(why) = &t.failed {
-                    let stage = match slot {
-                        Some(k) if Some(k) != nominal_slot => {
-                            self.stages[k - usize::from(r.include_nominal)].stage.label()
-                        }
-                        _ => "nominal".into(),
-                    };
-                    eval.infeasible = Some(format!("{stage}, {}: {why}", self.items[j].label));
-                    eval.cost = infeasible_cost(runs - 1, total, &t);
-                }
-                terms.push(t.value);
-                results.push((summary, t));
-                if eval.infeasible.is_some() {
-                    break;
+            let mut results: Vec<Option<(Option<RunSummary>, Term)>> = vec![None; n];
+            // The stage's runs in two parallel waves (so idle threads at a generation's end take
+            // them, and a failure in the first spares the second), taken in order as if run one
+            // after another: what follows a failed run is dropped.
+            'waves: for wave in in_order.chunks(n.div_ceil(2).max(1)) {
+                let done: Vec<(Option<RunSummary>, Term)> = wave
+                    .par_iter()
+                    .map(|&j| {
+                        let p = match slot {
+                            Some(k) if Some(k) != nominal_slot => &scored[k][j],
+                            _ => &self.items[j].prepared,
+                        };
+                        self.run_one(p, &self.items[j].scale, values)
+                    })
+                    .collect();
+                for (&j, (summary, t)) in wave.iter().zip(done) {
+                    runs += 1;
+                    if let Some(why) = &t.failed {
+                        let stage = match slot {
+                            Some(k) if Some(k) != nominal_slot => {
+                                self.stages[k - usize::from(r.include_nominal)].stage.label()
+                            }
+                            _ => "nominal".into(),
+                        };
+                        eval.infeasible = Some(format!("{stage}, {}: {why}", self.items[j].label));
+                        eval.cost = infeasible_cost(runs - 1, total, &t);
+                    }
+                    terms.push(t.value);
+                    results[j] = Some((summary, t));
+                    if eval.infeasible.is_some() {
+                        break 'waves;
+                    }
                 }
             }
             let stage_cost = terms.iter().sum::<f64>() / n as f64;
             if slot.is_none() {
                 eval.nominal_cost = if terms.len() == n { stage_cost } else { f64::NAN };
-                while results.len() < n {
-                    // Not run (the candidate failed before): no term, no failure of its own.
-                    results.push((None, Term { value: f64::NAN, failed: None, ..rejected_term(String::new()) }));
-                }
+                // Not run (the candidate failed before): no term, no failure of its own.
+                let results = results
+                    .into_iter()
+                    .map(|r| {
+                        r.unwrap_or_else(|| {
+                            (None, Term { value: f64::NAN, failed: None, ..rejected_term(String::new()) })
+                        })
+                    })
+                    .collect();
                 eval.outcomes = self.outcomes(results);
                 if let Some(k) = nominal_slot {
                     sample_costs[k] = eval.nominal_cost;
@@ -656,6 +716,8 @@ pub struct TuneOptions {
     pub controller: String,
     /// Training scenario files (empty: the default training set).
     pub scenarios: Vec<PathBuf>,
+    /// The default training set's windows (`--full-windows`: the paper suite's).
+    pub windows: TrainingWindows,
     pub free: Vec<FreeSpec>,
     /// Evaluations per seed.
     pub budget: usize,
@@ -688,6 +750,7 @@ impl TuneOptions {
         TuneOptions {
             controller: controller.into(),
             scenarios: Vec::new(),
+            windows: TrainingWindows::default(),
             free: Vec::new(),
             budget: DEFAULT_BUDGET,
             weights: CostWeights::default(),
@@ -723,6 +786,9 @@ impl TuneOptions {
         let mut c = format!("harness tune --controller {}", self.controller);
         for s in &self.scenarios {
             c += &format!(" --scenario {}", q(&s.display().to_string()));
+        }
+        if self.scenarios.is_empty() && self.windows == TrainingWindows::Full {
+            c += " --full-windows";
         }
         for f in &self.free {
             c += &format!(" --free {}", q(&f.text));
@@ -829,7 +895,7 @@ impl TuneOptions {
         self.check()?;
         let fmus = LoadedFmus::load(&self.fmu_dir.join("PiezoStage.fmu"), &self.fmu_dir.join("StageController.fmu"))?;
         let scenarios = if self.scenarios.is_empty() {
-            default_training(&self.fmu_dir)
+            default_training(&self.fmu_dir, self.windows)
         } else {
             self.scenarios
                 .iter()
@@ -1193,6 +1259,10 @@ pub struct TuneRecord {
     #[serde(default)]
     pub spread: Vec<Spread>,
     pub training: Vec<String>,
+    /// The default training set's windows: "short" (one period after a settling time) or "full"
+    /// (the paper suite's runs); absent for training scenario files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub training_windows: Option<String>,
     pub initial_cost: f64,
     pub final_cost: f64,
     /// The nominal-stage cost of the result (equal to final_cost without --robust).
@@ -1351,6 +1421,13 @@ impl TuneResult {
                 robust_percentile: p.robust().map(|r| r.percentile),
                 spread: p.robust().map(|r| r.spreads.clone()).unwrap_or_default(),
                 training: p.items.iter().map(|i| i.label.clone()).collect(),
+                training_windows: o.scenarios.is_empty().then(|| {
+                    match o.windows {
+                        TrainingWindows::Short => "short",
+                        TrainingWindows::Full => "full",
+                    }
+                    .to_string()
+                }),
                 initial_cost: init.evaluation.cost,
                 final_cost: best.evaluation.cost,
                 final_nominal_cost: best.evaluation.nominal_cost,
