@@ -177,6 +177,66 @@ pub fn workspace_root() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_default()
 }
 
+/// An advisory lock on an output for the whole command, so that a second harness process writing
+/// the same output fails at once, naming the first, instead of both reporting success with one
+/// result lost. It is flock(2) on a hidden `.<name>.lock` beside the output, which holds the pid
+/// and is removed on release.
+pub struct OutputLock {
+    path: std::path::PathBuf,
+    _file: std::fs::File,
+}
+
+impl OutputLock {
+    pub fn acquire(dest: &Path) -> Result<OutputLock> {
+        use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
+        let parent = dest.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+        let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "result".into());
+        let path = parent.join(format!(".{name}.lock"));
+        loop {
+            let file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .mode(0o644)
+                .open(&path)
+                .with_context(|| format!("cannot create the lock {}", path.display()))?;
+            match rustix::fs::flock(&file, rustix::fs::FlockOperation::NonBlockingLockExclusive) {
+                Ok(()) => {}
+                Err(rustix::io::Errno::WOULDBLOCK) => {
+                    let holder = std::fs::read_to_string(&path).unwrap_or_default();
+                    let pid = holder.trim();
+                    let by = if pid.is_empty() { String::new() } else { format!(" (pid {pid})") };
+                    anyhow::bail!(
+                        "{} is being written by another harness process{by}: wait for it to finish, or choose \
+                         another output",
+                        dest.display()
+                    );
+                }
+                Err(e) => anyhow::bail!("cannot lock {}: {e}", path.display()),
+            }
+            // The previous holder removes the file on release: a lock on a file no longer at `path`
+            // guards nothing, so take the one that is there now.
+            let here = std::fs::metadata(&path).ok().map(|m| (m.dev(), m.ino()));
+            let mine = file.metadata().ok().map(|m| (m.dev(), m.ino()));
+            if here.is_none() || here != mine {
+                continue;
+            }
+            file.set_len(0)?;
+            std::io::Write::write_all(&mut &file, format!("{}\n", std::process::id()).as_bytes())?;
+            return Ok(OutputLock { path, _file: file });
+        }
+    }
+}
+
+impl Drop for OutputLock {
+    fn drop(&mut self) {
+        // Removed while still locked (the file closes after this), so no one locks a stale file.
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
 /// A result directory (`run --out`, `paper --out`, ...) built aside and swapped in, so that old
 /// and new files never mix and an interrupted or failed command leaves the previous result whole.
 ///
@@ -189,6 +249,7 @@ pub struct ResultDir {
     dest: std::path::PathBuf,
     tmp: std::path::PathBuf,
     committed: bool,
+    _lock: OutputLock,
 }
 
 /// Name of the manifest in every result directory.
@@ -200,13 +261,14 @@ impl ResultDir {
         Self::check_replaceable(dest)?;
         let parent = dest.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
         std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+        let lock = OutputLock::acquire(dest)?;
         sweep_dead_partials(parent);
         let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "result".into());
         use std::sync::atomic::{AtomicU64, Ordering};
         static N: AtomicU64 = AtomicU64::new(0);
         let tmp = parent.join(format!(".{name}.partial-{}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed)));
         std::fs::create_dir(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-        Ok(ResultDir { dest: dest.to_path_buf(), tmp, committed: false })
+        Ok(ResultDir { dest: dest.to_path_buf(), tmp, committed: false, _lock: lock })
     }
 
     fn check_replaceable(dest: &Path) -> Result<()> {

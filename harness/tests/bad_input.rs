@@ -576,6 +576,38 @@ fn an_output_that_is_a_device_or_a_fifo_is_refused_and_left_as_it_is() {
     }
 }
 
+/// Two processes writing one output: the second fails at once, naming the first (an advisory
+/// lock beside the output, held for the whole command), and writes nothing; once the first is
+/// done its lock is gone and the output is free again.
+#[test]
+fn a_second_process_writing_the_same_output_is_refused() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    w.write("s.toml", "duration = 0.01\n");
+    let p = fmu("PiezoStage");
+    let me = format!("(pid {})", std::process::id());
+    for out in ["a.csv", "a.ssp", "res", "t.toml", "rob", "exc"] {
+        // This test process holds the lock, as a long run of another command would.
+        let lock = harness::util::OutputLock::acquire(&w.path(out)).unwrap();
+        let args: Vec<&str> = match out {
+            "a.csv" => vec!["simulate", &p, "--stop-time", "0.01", "--step", "1e-3", "--output", out],
+            "a.ssp" => vec!["export-ssp", "--stop-time", "0.01", "--out", out],
+            "res" => vec!["run", "s.toml", "--out", out],
+            "t.toml" => {
+                vec!["tune", "--controller", "SMC", "--scenario", "s.toml", "--nominal", "--budget", "2", "--out", out]
+            }
+            "rob" => vec!["robust", "s.toml", "--samples", "2", "--spread", "a1=10%", "--out", out],
+            _ => vec!["excite", "--out", out, "--duration", "3", "--pure-model"],
+        };
+        w.refused(&args, &[out, "is being written by another harness process", &me]);
+        drop(lock);
+        assert!(!w.path(&format!(".{out}.lock")).exists(), "the lock of {out} goes with its holder");
+    }
+    w.run(&["simulate", &p, "--stop-time", "0.01", "--step", "1e-3", "--output", "a.csv"]);
+    assert!(w.path("a.csv").is_file());
+    assert!(!w.path(".a.csv.lock").exists(), "a finished run leaves no lock");
+}
+
 // ---- every text input is bounded ----
 
 #[test]

@@ -320,6 +320,8 @@ fn bad_input_is_named_and_leaves_no_file() {
     refused(&["--controller", "FOSMC", "--free", "lambda=5:5"], &["lambda=5:5", "below HI"]);
     refused(&["--controller", "PID", "--free", "kp=0:inf"], &["kp=0:inf", "finite"]);
     refused(&["--controller", "PID", "--free", "kp=NaN:1"], &["kp=NaN:1", "finite"]);
+    // The controller FMU declares N in [1, 20].
+    refused(&["--controller", "FOSMC", "--free", "N=0:30"], &["N=0:30", "declared range of `N` [1, 20]"]);
     refused(&["--controller", "PID", "--budget", "0"], &["--budget", "0"]);
     refused(&["--controller", "FOSCM"], &["FOSCM", "did you mean FOSMC"]);
     refused(&["--controller", "PID", "--robust", "4", "--spread", "a1=-10%"], &["a1=-10%", "negative"]);
@@ -331,6 +333,8 @@ fn bad_input_is_named_and_leaves_no_file() {
     let s = scenario(tmp.path(), "");
     for (spread, shard, needles) in [
         ("a1=10%", Some("3/3"), vec!["--shard", "3/3", "below N"]),
+        // 7 samples: shard 8 of 9 would hold none (an empty shard's summaries would be NaN).
+        ("a1=10%", Some("8/9"), vec!["--shard 8/9", "7 samples has none in shard 8", "at most 7 shards"]),
         ("a1=-5%", None, vec!["a1=-5%", "negative"]),
         ("alph=5%", None, vec!["alph", "alpha"]),
     ] {

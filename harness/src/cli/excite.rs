@@ -119,6 +119,7 @@ pub fn run(args: Args) -> Result<()> {
     inputs.extend(args.params.as_deref());
     inputs.extend(args.plant_fmu.as_deref());
     crate::util::refuse_input_as_output(&args.out, &inputs)?;
+    let _lock = crate::util::OutputLock::acquire(&args.out)?;
     let base = match &args.scenario {
         Some(p) => {
             let text = crate::util::read_text(p, "scenario", crate::util::MAX_TEXT_BYTES)?;

@@ -36,6 +36,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut inputs: Vec<&std::path::Path> = fmus.iter().map(PathBuf::as_path).collect();
     inputs.extend(args.scenario.as_deref());
     crate::util::refuse_input_as_output(&args.out, &inputs)?;
+    let _lock = crate::util::OutputLock::acquire(&args.out)?;
     let s = match &args.scenario {
         Some(p) => crate::experiment::Scenario::load(p)?,
         None => {

@@ -69,6 +69,7 @@ pub fn run(args: Args) -> Result<()> {
             bail!("--figure and --out are the same file {}: choose two names", fig.display());
         }
     }
+    let _lock = crate::util::OutputLock::acquire(&args.out)?;
     let cols = Columns { time: args.time_col.clone(), u: args.u_col.clone(), x: args.x_col.clone() };
     let ropts = ReadOptions { dt_tol: args.dt_tol, assume_uniform: args.assume_uniform };
     let _signals = crate::hil::safety::SignalGuard::install();

@@ -168,6 +168,12 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let samples = robust::shard_samples(n_samples, shard);
+    if let (Some((k, n)), true) = (shard, samples.is_empty()) {
+        bail!(
+            "--shard {k}/{n}: a study of {n_samples} samples has none in shard {k} (sample i goes to shard i mod {n}); \
+             cut it into at most {n_samples} shards"
+        );
+    }
     let dir = crate::util::ResultDir::create(&args.out)?;
     let _signals = crate::hil::safety::SignalGuard::install();
     let mut b = rayon::ThreadPoolBuilder::new();

@@ -110,6 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("--record-every must be at least 1");
     }
     crate::util::refuse_input_as_output(&output, &[&args.fmu])?;
+    let _lock = crate::util::OutputLock::acquire(&output)?;
     let system = System::single(&component, fmu.clone(), start_values);
     let mut exp = Experiment::new(start_time, stop_time, step);
     exp.tolerance = args.tolerance;

@@ -180,6 +180,8 @@ pub fn run(args: Args) -> Result<()> {
         crate::util::refuse_input_as_output(out, &inputs)?;
     }
     crate::paper::ensure_fmus(&o.fmu_dir)?;
+    // One lock for the three outputs: they are written together.
+    let _lock = crate::util::OutputLock::acquire(&o.out)?;
     let _signals = crate::hil::safety::SignalGuard::install();
     let t0 = std::time::Instant::now();
     let r = tune::tune(&o)?;

@@ -234,6 +234,18 @@ pub fn resolve_free(controller: &str, specs: &[FreeSpec], ctrl_fmu: &Fmu) -> Res
     for f in &mut free {
         let var = ctrl_fmu.variable(&f.name).map_err(|e| anyhow!("free parameter {}: {e}", f.name))?;
         f.integer = var.ty == VarType::Integer;
+        let (min, max) = (var.min.unwrap_or(f64::NEG_INFINITY), var.max.unwrap_or(f64::INFINITY));
+        if f.lo < min || f.hi > max {
+            bail!(
+                "--free {}={}:{}: the bounds leave the controller FMU's declared range of `{}` [{}, {}]",
+                f.name,
+                f.lo,
+                f.hi,
+                f.name,
+                var.min.map_or("-inf".into(), |v| v.to_string()),
+                var.max.map_or("inf".into(), |v| v.to_string())
+            );
+        }
         if f.integer && f.hi.floor() < f.lo.ceil() {
             bail!("--free {}: the Integer parameter has no whole number in [{}, {}]", f.name, f.lo, f.hi);
         }

@@ -264,6 +264,9 @@ pub struct Variable {
     /// As declared; `None` when the attribute is absent.
     pub initial: Option<Initial>,
     pub start: Option<Value>,
+    /// The declared min and max of a Real or Integer (None: not declared).
+    pub min: Option<f64>,
+    pub max: Option<f64>,
     pub description: Option<String>,
     /// 1-based position in ModelVariables (what ModelStructure refers to).
     pub index: usize,
@@ -772,6 +775,8 @@ struct Extras {
     real_start: Vec<Option<f64>>,
     /// Per ModelVariables index (0-based): Enumeration declaredType.
     declared_types: Vec<Option<String>>,
+    /// Per ModelVariables index (0-based): the declared (min, max) of a Real or Integer.
+    ranges: Vec<(Option<f64>, Option<f64>)>,
     enumeration_types: Vec<EnumerationType>,
     /// (1-based index, dependencies) for ModelStructure/Outputs.
     output_deps: Vec<(usize, Option<Vec<usize>>)>,
@@ -815,8 +820,12 @@ fn description_extras(file: &Path, xml: &str) -> Result<Extras, FmuError> {
     let mut enum_start = Vec::new();
     let mut real_start = Vec::new();
     let mut declared_types = Vec::new();
+    let mut ranges = Vec::new();
     if let Some(mv) = child(root, "ModelVariables") {
         for sv in mv.children().filter(|c| c.has_tag_name("ScalarVariable")) {
+            let num = child(sv, "Real").or_else(|| child(sv, "Integer"));
+            let bound = |a: &str| num.and_then(|e| e.attribute(a)).and_then(|s| parse_xsd_double(s.trim()));
+            ranges.push((bound("min"), bound("max")));
             real_start
                 .push(child(sv, "Real").and_then(|e| e.attribute("start")).and_then(|s| parse_xsd_double(s.trim())));
             declared_types.push(child(sv, "Enumeration").and_then(|e| e.attribute("declaredType")).map(str::to_owned));
@@ -850,7 +859,7 @@ fn description_extras(file: &Path, xml: &str) -> Result<Extras, FmuError> {
             output_deps.push((idx, deps));
         }
     }
-    Ok(Extras { enum_start, real_start, declared_types, enumeration_types, output_deps })
+    Ok(Extras { enum_start, real_start, declared_types, ranges, enumeration_types, output_deps })
 }
 
 /// An xsd:double as Rust reads it (NaN, INF, -INF included).
@@ -902,6 +911,8 @@ fn build_variables(file: &Path, md: &schema::Fmi2ModelDescription, extra: &Extra
                 schema::Initial::Calculated => Initial::Calculated,
             }),
             start,
+            min: extra.ranges.get(i).and_then(|r| r.0),
+            max: extra.ranges.get(i).and_then(|r| r.1),
             description: sv.description.clone(),
             index: i + 1,
             dependencies: None,
