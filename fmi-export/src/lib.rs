@@ -116,7 +116,9 @@ macro_rules! export_fmu {
                 n: usize,
                 cats: *const fmi2String,
             ) -> fmi2Status {
-                abi::set_debug_logging::<M>(c, on, n, cats)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::set_debug_logging's (see its # Safety).
+                unsafe { abi::set_debug_logging::<M>(c, on, n, cats) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2Instantiate(
@@ -128,11 +130,15 @@ macro_rules! export_fmu {
                 visible: fmi2Boolean,
                 logging: fmi2Boolean,
             ) -> fmi2Component {
-                abi::instantiate::<M>(name, ty, guid, res, f, visible, logging)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::instantiate's (see its # Safety).
+                unsafe { abi::instantiate::<M>(name, ty, guid, res, f, visible, logging) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2FreeInstance(c: fmi2Component) {
-                abi::free_instance::<M>(c)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::free_instance's (see its # Safety).
+                unsafe { abi::free_instance::<M>(c) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2SetupExperiment(
@@ -143,23 +149,33 @@ macro_rules! export_fmu {
                 stop_def: fmi2Boolean,
                 stop: fmi2Real,
             ) -> fmi2Status {
-                abi::setup_experiment::<M>(c, tol_def, tol, t0, stop_def, stop)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::setup_experiment's (see its # Safety).
+                unsafe { abi::setup_experiment::<M>(c, tol_def, tol, t0, stop_def, stop) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2EnterInitializationMode(c: fmi2Component) -> fmi2Status {
-                abi::enter_initialization_mode::<M>(c)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::enter_initialization_mode's (see its # Safety).
+                unsafe { abi::enter_initialization_mode::<M>(c) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Status {
-                abi::exit_initialization_mode::<M>(c)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::exit_initialization_mode's (see its # Safety).
+                unsafe { abi::exit_initialization_mode::<M>(c) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2Terminate(c: fmi2Component) -> fmi2Status {
-                abi::terminate::<M>(c)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::terminate's (see its # Safety).
+                unsafe { abi::terminate::<M>(c) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2Reset(c: fmi2Component) -> fmi2Status {
-                abi::reset::<M>(c)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::reset's (see its # Safety).
+                unsafe { abi::reset::<M>(c) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetReal(
@@ -168,7 +184,9 @@ macro_rules! export_fmu {
                 n: usize,
                 v: *mut f64,
             ) -> fmi2Status {
-                abi::get_real::<M>(c, vr, n, v)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::get_real's (see its # Safety).
+                unsafe { abi::get_real::<M>(c, vr, n, v) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetInteger(
@@ -177,7 +195,9 @@ macro_rules! export_fmu {
                 n: usize,
                 v: *mut i32,
             ) -> fmi2Status {
-                abi::get_integer::<M>(c, vr, n, v)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::get_integer's (see its # Safety).
+                unsafe { abi::get_integer::<M>(c, vr, n, v) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetBoolean(
@@ -186,7 +206,9 @@ macro_rules! export_fmu {
                 n: usize,
                 v: *mut i32,
             ) -> fmi2Status {
-                abi::get_boolean::<M>(c, vr, n, v)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::get_boolean's (see its # Safety).
+                unsafe { abi::get_boolean::<M>(c, vr, n, v) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetString(
@@ -195,7 +217,9 @@ macro_rules! export_fmu {
                 n: usize,
                 v: *mut fmi2String,
             ) -> fmi2Status {
-                abi::get_string::<M>(c, vr, n, v)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::get_string's (see its # Safety).
+                unsafe { abi::get_string::<M>(c, vr, n, v) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2SetReal(
@@ -204,7 +228,9 @@ macro_rules! export_fmu {
                 n: usize,
                 v: *const f64,
             ) -> fmi2Status {
-                abi::set_real::<M>(c, vr, n, v)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::set_real's (see its # Safety).
+                unsafe { abi::set_real::<M>(c, vr, n, v) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2SetInteger(
@@ -213,7 +239,9 @@ macro_rules! export_fmu {
                 n: usize,
                 v: *const i32,
             ) -> fmi2Status {
-                abi::set_integer::<M>(c, vr, n, v)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::set_integer's (see its # Safety).
+                unsafe { abi::set_integer::<M>(c, vr, n, v) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2SetBoolean(
@@ -222,7 +250,9 @@ macro_rules! export_fmu {
                 n: usize,
                 v: *const i32,
             ) -> fmi2Status {
-                abi::set_boolean::<M>(c, vr, n, v)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::set_boolean's (see its # Safety).
+                unsafe { abi::set_boolean::<M>(c, vr, n, v) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2SetString(
@@ -231,19 +261,27 @@ macro_rules! export_fmu {
                 n: usize,
                 v: *const fmi2String,
             ) -> fmi2Status {
-                abi::set_string::<M>(c, vr, n, v)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::set_string's (see its # Safety).
+                unsafe { abi::set_string::<M>(c, vr, n, v) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status {
-                abi::get_fmu_state::<M>(c, s)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::get_fmu_state's (see its # Safety).
+                unsafe { abi::get_fmu_state::<M>(c, s) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2SetFMUstate(c: fmi2Component, s: fmi2FMUstate) -> fmi2Status {
-                abi::set_fmu_state::<M>(c, s)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::set_fmu_state's (see its # Safety).
+                unsafe { abi::set_fmu_state::<M>(c, s) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2FreeFMUstate(c: fmi2Component, s: *mut fmi2FMUstate) -> fmi2Status {
-                abi::free_fmu_state::<M>(c, s)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::free_fmu_state's (see its # Safety).
+                unsafe { abi::free_fmu_state::<M>(c, s) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2SerializedFMUstateSize(
@@ -251,7 +289,9 @@ macro_rules! export_fmu {
                 s: fmi2FMUstate,
                 size: *mut usize,
             ) -> fmi2Status {
-                abi::serialized_fmu_state_size::<M>(c, s, size)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::serialized_fmu_state_size's (see its # Safety).
+                unsafe { abi::serialized_fmu_state_size::<M>(c, s, size) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2SerializeFMUstate(
@@ -260,7 +300,9 @@ macro_rules! export_fmu {
                 buf: *mut fmi2Byte,
                 size: usize,
             ) -> fmi2Status {
-                abi::serialize_fmu_state::<M>(c, s, buf, size)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::serialize_fmu_state's (see its # Safety).
+                unsafe { abi::serialize_fmu_state::<M>(c, s, buf, size) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2DeSerializeFMUstate(
@@ -269,7 +311,9 @@ macro_rules! export_fmu {
                 size: usize,
                 s: *mut fmi2FMUstate,
             ) -> fmi2Status {
-                abi::deserialize_fmu_state::<M>(c, buf, size, s)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::deserialize_fmu_state's (see its # Safety).
+                unsafe { abi::deserialize_fmu_state::<M>(c, buf, size, s) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetDirectionalDerivative(
@@ -281,7 +325,9 @@ macro_rules! export_fmu {
                 _dv: *const f64,
                 _dz: *mut f64,
             ) -> fmi2Status {
-                abi::unsupported::<M>(c, st::GET_DIRECTIONAL_DERIVATIVE)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::unsupported's (see its # Safety).
+                unsafe { abi::unsupported::<M>(c, st::GET_DIRECTIONAL_DERIVATIVE) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2SetRealInputDerivatives(
@@ -291,7 +337,9 @@ macro_rules! export_fmu {
                 _order: *const i32,
                 _v: *const f64,
             ) -> fmi2Status {
-                abi::unsupported::<M>(c, st::SET_REAL_INPUT_DERIVATIVES)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::unsupported's (see its # Safety).
+                unsafe { abi::unsupported::<M>(c, st::SET_REAL_INPUT_DERIVATIVES) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetRealOutputDerivatives(
@@ -301,7 +349,9 @@ macro_rules! export_fmu {
                 _order: *const i32,
                 _v: *mut f64,
             ) -> fmi2Status {
-                abi::unsupported::<M>(c, st::GET_REAL_OUTPUT_DERIVATIVES)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::unsupported's (see its # Safety).
+                unsafe { abi::unsupported::<M>(c, st::GET_REAL_OUTPUT_DERIVATIVES) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2DoStep(
@@ -310,11 +360,15 @@ macro_rules! export_fmu {
                 h: fmi2Real,
                 no_prior: fmi2Boolean,
             ) -> fmi2Status {
-                abi::do_step::<M>(c, t, h, no_prior)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::do_step's (see its # Safety).
+                unsafe { abi::do_step::<M>(c, t, h, no_prior) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2CancelStep(c: fmi2Component) -> fmi2Status {
-                abi::unsupported::<M>(c, st::CANCEL_STEP)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::unsupported's (see its # Safety).
+                unsafe { abi::unsupported::<M>(c, st::CANCEL_STEP) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetStatus(
@@ -322,7 +376,9 @@ macro_rules! export_fmu {
                 k: std::os::raw::c_int,
                 v: *mut fmi2Status,
             ) -> fmi2Status {
-                abi::get_status::<M>(c, k, v)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::get_status's (see its # Safety).
+                unsafe { abi::get_status::<M>(c, k, v) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetRealStatus(
@@ -330,7 +386,9 @@ macro_rules! export_fmu {
                 k: std::os::raw::c_int,
                 v: *mut f64,
             ) -> fmi2Status {
-                abi::get_real_status::<M>(c, k, v)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::get_real_status's (see its # Safety).
+                unsafe { abi::get_real_status::<M>(c, k, v) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetIntegerStatus(
@@ -338,7 +396,9 @@ macro_rules! export_fmu {
                 _k: std::os::raw::c_int,
                 _v: *mut i32,
             ) -> fmi2Status {
-                abi::unsupported::<M>(c, st::GET_INTEGER_STATUS)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::unsupported's (see its # Safety).
+                unsafe { abi::unsupported::<M>(c, st::GET_INTEGER_STATUS) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetBooleanStatus(
@@ -346,7 +406,9 @@ macro_rules! export_fmu {
                 k: std::os::raw::c_int,
                 v: *mut i32,
             ) -> fmi2Status {
-                abi::get_boolean_status::<M>(c, k, v)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::get_boolean_status's (see its # Safety).
+                unsafe { abi::get_boolean_status::<M>(c, k, v) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi2GetStringStatus(
@@ -354,7 +416,9 @@ macro_rules! export_fmu {
                 _k: std::os::raw::c_int,
                 _v: *mut fmi2String,
             ) -> fmi2Status {
-                abi::unsupported::<M>(c, st::GET_STRING_STATUS)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::unsupported's (see its # Safety).
+                unsafe { abi::unsupported::<M>(c, st::GET_STRING_STATUS) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi_export_model_description(
@@ -362,11 +426,15 @@ macro_rules! export_fmu {
                 buf: *mut c_char,
                 len: usize,
             ) -> isize {
-                abi::model_description_into::<M>(overrides, buf, len)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::model_description_into's (see its # Safety).
+                unsafe { abi::model_description_into::<M>(overrides, buf, len) }
             }
             #[no_mangle]
             pub unsafe extern "C" fn fmi_export_documentation(buf: *mut c_char, len: usize) -> isize {
-                abi::documentation_into::<M>(buf, len)
+                // SAFETY: this function's caller keeps the FMI 2.0 contract, which is exactly
+                // abi::documentation_into's (see its # Safety).
+                unsafe { abi::documentation_into::<M>(buf, len) }
             }
         }
     };

@@ -4,6 +4,7 @@
 //! Control laws: `piezo_models::control`. This file is the variable table and its mapping onto
 //! `ControllerConfig`. One control update per fmi2DoStep, computed from the inputs at the step's start
 //! and held over the step; the sample time is the communication step size.
+#![forbid(unsafe_code)] // the C ABI is fmi_export's; only its macro's shims are unsafe
 #![allow(non_snake_case)] // the library is named after its modelIdentifier, as FMI requires
 use fmi_export::{units, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability, Variable};
 use piezo_models::control::{
@@ -525,17 +526,28 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn afosmc_state_round_trip_and_reset() {
+    /// Instantiate as fmi2Instantiate does, set AFOSMC up and initialise.
+    fn afosmc_instance() -> StageController {
         let mut m = StageController::instantiate(None).unwrap();
         m.set_integer(vr::ALGORITHM, 4).unwrap();
         m.set_real(vr::PHI_HAT0, 12.5).unwrap();
         assert_eq!(m.get_real(vr::PHI_HAT), 12.5, "before initialisation phi_hat is phi_hat0");
         m.initialize(0.0).unwrap();
+        m
+    }
+
+    #[test]
+    fn afosmc_state_round_trip_and_reset() {
+        // fmi2Reset puts back the model as fmi2Instantiate made it (abi::reset keeps that clone):
+        // this is that clone. The C ABI's reset itself is tested in fmi-export/tests/abi_state.rs and
+        // through fmpy in tests/fmpy_afosmc.rs.
+        let just_instantiated = StageController::instantiate(None).unwrap();
+        let mut m = afosmc_instance();
         assert_eq!(m.get_real(vr::PHI_HAT), 12.5);
-        let pristine = m.clone();
+        let mut first_run = Vec::new();
         for k in 0..400 {
             afosmc_step(&mut m, k);
+            first_run.push(outputs(&m));
         }
         let mid = m.get_real(vr::PHI_HAT);
         assert!(mid > 12.5 && mid < 6000.0, "mid-adaptation: {mid}");
@@ -552,13 +564,16 @@ mod tests {
             assert_eq!(outputs(&copy), outputs(&m), "cloned state, step {k}");
         }
         assert_ne!(m.get_real(vr::PHI_HAT), mid, "the continuation adapted");
-        // fmi2Reset restores the instance as instantiated (abi::reset): stepping again repeats the run
-        let mut again = pristine.clone();
-        let mut first = pristine;
-        for k in 0..50 {
-            afosmc_step(&mut first, k);
-            afosmc_step(&mut again, k);
-            assert_eq!(outputs(&first), outputs(&again));
+        // After the reset the same set-up repeats the first run bit for bit: nothing of the run
+        // survives outside the model.
+        m = just_instantiated.clone();
+        assert_eq!(m.get_real(vr::PHI_HAT), just_instantiated.get_real(vr::PHI_HAT));
+        m.set_integer(vr::ALGORITHM, 4).unwrap();
+        m.set_real(vr::PHI_HAT0, 12.5).unwrap();
+        m.initialize(0.0).unwrap();
+        for (k, expect) in first_run.iter().enumerate() {
+            afosmc_step(&mut m, k);
+            assert_eq!(&outputs(&m), expect, "step {k} after the reset");
         }
     }
 

@@ -3,6 +3,7 @@
 //! Physics: `piezo_models::plant` (the Duhem model of eq. 7 with p = 3, q = 2 under a zero-order-hold
 //! input, plus optional flexure mode, amplifier, converters and sensor noise). This file is only the
 //! variable table and its mapping onto `PlantConfig`; `fmi_export` does the rest.
+#![forbid(unsafe_code)] // the C ABI is fmi_export's; only its macro's shims are unsafe
 #![allow(non_snake_case)] // the library is named after its modelIdentifier, as FMI requires
 use fmi_export::{units, EnumType, Model, ModelError, ModelInfo, ModelResult, VarType, Variable};
 use piezo_models::plant::{Plant, PlantConfig, PlantModel, PlantOutputs};

@@ -2,6 +2,7 @@
 //! closed loop can run as an SSP in OMSimulator. Outputs x_ref (µm) and dx_ref (µm/s); after
 //! fmi2DoStep(t, h) they hold the reference at t + h (standard CS semantics), so a master that steps
 //! this FMU after its consumers hands them the value at the consumers' step start.
+#![forbid(unsafe_code)] // the C ABI is fmi_export's; only its macro's shims are unsafe
 #![allow(non_snake_case)] // the library is named after its modelIdentifier, as FMI requires
 use fmi_export::{units, EnumType, Model, ModelError, ModelInfo, ModelResult, VarType, Variability, Variable};
 use piezo_models::trajectory::{ComplexTriangle, Trajectory};

@@ -59,13 +59,12 @@ fn a_recorded_closed_loop_does_not_allocate_per_step() {
     let rows = harness::record::read_table(&csv).unwrap().rows();
     assert_eq!(rows, 1_000_001, "every row is in the file");
     // 990,000 more steps and about 480 more chunk hand-offs between the loop and the writer: one
-    // allocation per step would be 990,000 more. Waiting on the channel for a free chunk may
-    // register a waiter (a small allocation), so allow up to one per hand-off, no more (measured:
-    // 2 more in all).
+    // allocation per step would be 990,000 more, one per hand-off 480 more. What a run allocates
+    // besides is per run (the file, the writer thread, the pool), the same for both lengths; a
+    // blocked channel wait uses its thread's cached context, made in the warm-up run. So the long
+    // run may exceed the short one only by a few allocations of that kind (16: measured 2), well
+    // below one per hand-off.
     let handoffs = 1_000_000 / 2048;
     println!("allocations: {short} for 10 k steps, {long} for 1 M steps ({handoffs} chunk hand-offs)");
-    assert!(
-        long <= short + handoffs as u64,
-        "1 M steps made {long} allocations, 10 k steps {short}: the loop allocates as it runs"
-    );
+    assert!(long <= short + 16, "1 M steps made {long} allocations, 10 k steps {short}: the loop allocates as it runs");
 }

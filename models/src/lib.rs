@@ -3,6 +3,7 @@
 //!
 //! Units throughout (docs/design.md, "Units"): x, e, sigma in µm; u in V at the DAC (0-10 V) before
 //! the 15x amplifier; time in s.
+#![forbid(unsafe_code)]
 pub mod duhem;
 pub mod electromech;
 pub mod metrics;
