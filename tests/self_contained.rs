@@ -99,3 +99,49 @@ fn no_tracked_file_points_outside_the_repository() {
     }
     assert!(found.is_empty(), "{} reference(s) to what a clone does not have:\n{}", found.len(), found.join("\n"));
 }
+
+/// The relative links `](target)` of a Markdown text (no URLs, no in-page anchors), without their
+/// `#anchor`.
+fn relative_links(text: &str) -> Vec<&str> {
+    let mut out = Vec::new();
+    let mut from = 0;
+    while let Some(i) = text[from..].find("](").map(|i| i + from) {
+        let rest = &text[i + 2..];
+        let end = rest.find([')', ' ']).unwrap_or(rest.len());
+        let target = rest[..end].split('#').next().unwrap_or("");
+        if !target.is_empty() && !target.contains("://") && !target.starts_with("mailto:") {
+            out.push(target);
+        }
+        from = i + 2;
+    }
+    out
+}
+
+/// The README and docs/ link only to files that exist: the reference moved into docs/, and a page
+/// that moves again must take its links along.
+#[test]
+fn every_relative_link_of_the_documentation_resolves() {
+    assert_eq!(
+        relative_links("[a](docs/x.md#y) [b](https://e.org) [c](#z) [d](../README.md)"),
+        ["docs/x.md", "../README.md"]
+    );
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut pages = vec![root.join("README.md")];
+    for e in std::fs::read_dir(root.join("docs")).expect("docs/") {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "md") {
+            pages.push(p);
+        }
+    }
+    assert!(pages.len() >= 8, "{pages:?}");
+    let mut broken = Vec::new();
+    for page in &pages {
+        let text = std::fs::read_to_string(page).unwrap();
+        for link in relative_links(&text) {
+            if !page.parent().unwrap().join(link).exists() {
+                broken.push(format!("{}: {link}", page.strip_prefix(root).unwrap().display()));
+            }
+        }
+    }
+    assert!(broken.is_empty(), "links to nothing: {broken:?}");
+}

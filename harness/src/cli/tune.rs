@@ -10,7 +10,7 @@ use crate::experiment::metrics::{CostWeights, Objective, DEFAULT_CHATTERING_WEIG
 use crate::experiment::tune::{self, TuneOptions, DEFAULT_BUDGET, DEFAULT_SEED};
 
 const AFTER: &str = "\
-TRAINING (README \"Tuning\"): by default a candidate runs the training scenarios (the paper's sines at 1, 50 and
+TRAINING (docs/tuning.md): by default a candidate runs the training scenarios (the paper's sines at 1, 50 and
 100 Hz and the complex triangle) on the nominal stage (the paper suite's: 10 % model mismatch, 1.5 kHz flexure,
 4 nm noise, 16-bit converters, one sample of delay) and on the 16 training stages of the uncertainty set
 scenarios/uncertainty.toml (split `train`: model +-10 % around the controller's, hysteresis shape +-10 %,

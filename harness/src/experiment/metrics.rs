@@ -3,7 +3,7 @@
 //! the controller's internal model needs to follow the reference exactly), and the rule that calls a
 //! run failed (diverged, stopped by the safety monitor, or limit-cycling).
 //!
-//! # The cost (`harness tune`; README "Tuning")
+//! # The cost (`harness tune`; docs/tuning.md)
 //!
 //! For a candidate, every training scenario s is run through the closed loop of `harness run`, and
 //!

@@ -420,7 +420,7 @@ impl Scenario {
 
 #[cfg(test)]
 mod tests {
-    /// The schema's ```toml block: in this module's documentation and in the README, the same.
+    /// The schema's ```toml block: in this module's documentation and in docs/harness.md, the same.
     fn toml_block(text: &str) -> String {
         let a = text.find("```toml\n").expect("a ```toml block") + "```toml\n".len();
         let b = a + text[a..].find("\n```").expect("the block's end");
@@ -435,12 +435,12 @@ mod tests {
             .take_while(|l| l.starts_with("//!"))
             .map(|l| l.strip_prefix("//! ").unwrap_or(l.trim_start_matches("//!")))
             .collect();
-        let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
-        let at = readme.find("### Scenario files").expect("the README's scenario section");
+        let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/harness.md")).unwrap();
+        let at = readme.find("## Scenario files").expect("the scenario section of docs/harness.md");
         assert_eq!(
             toml_block(&readme[at..]),
             toml_block(&doc.join("\n")),
-            "README.md's scenario schema drifted from harness/src/experiment/scenario.rs: copy the module's block"
+            "docs/harness.md's scenario schema drifted from harness/src/experiment/scenario.rs: copy the module's block"
         );
     }
 }

@@ -15,7 +15,7 @@
 //! bit. It stops when the next generation would exceed the budget, or when CMA-ES has converged (its
 //! TolFun, TolFunHist, TolX, stagnation and conditioning criteria).
 //!
-//! **Default free parameters and bounds** ([`default_free`]): see the table in the README (and
+//! **Default free parameters and bounds** ([`default_free`]): see `harness tune --help` (and
 //! `harness tune --help`).
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -1625,7 +1625,7 @@ pub fn write_outputs(r: &TuneResult, o: &TuneOptions) -> Result<Vec<PathBuf>> {
     let body = toml::to_string(&file).context("TUNED.toml")?;
     let text = format!(
         "# Written by `harness tune`: StageController parameters for {c}, found by CMA-ES against the cost of\n\
-         # `harness tune --help` (README \"Tuning\"). [controller] is what `harness run --controller-params`,\n\
+         # `harness tune --help` (docs/tuning.md). [controller] is what `harness run --controller-params`,\n\
          # a scenario's `controller_params`, `harness paper --controller-params` and `harness package\n\
          # --controller-params` read; [tune] records how it was found ([tune] command reproduces it).\n\n{body}",
         c = r.problem.controller

@@ -213,14 +213,14 @@ pub fn section(r: &SuiteResults) -> String {
     let _ = writeln!(w, "## Adaptive FOSMC under disturbances (`disturbance.csv`, Fig. 13)\n");
     let _ = writeln!(
         w,
-        "AFOSMC is FOSMC with an online estimate phi_hat of the lumped-disturbance bound (README, \"Adaptive FOSMC\"), at \
+        "AFOSMC is FOSMC with an online estimate phi_hat of the lumped-disturbance bound (docs/fmus.md, \"Adaptive FOSMC\"), at \
          the same base gains and FMU defaults. On the paper's 1 Hz sine and the stage above **without its parameter \
          mismatch** (which is itself a lumped disturbance of about 0.1 a1 u = 2500 µm/s moving with the sine, and would \
          be what phi_hat estimates): the plant's phi input steps to {PHI_STEP_UM_S} µm/s at {STEP_AT_S} s (an open-loop \
          offset of phi/|a0| = 0.25 µm); a {} g payload is put on at {STEP_AT_S} s; and {NOISE_RUN_S} s holding 18 µm \
          with sensor noise only. Before = [1 s, {STEP_AT_S} s), after = [{STEP_AT_S} s, end]. phi_hat final = its mean \
          over the last {FINAL_S} s (it ripples with the sine); rise = time from the step until it first covers {:.0} % of \
-         its change. The law predicts phi_hat* = |phi| - u2(sigma*) = 343 µm/s for a 500 µm/s step (README).\n",
+         its change. The law predicts phi_hat* = |phi| - u2(sigma*) = 343 µm/s for a 500 µm/s step (docs/fmus.md).\n",
         PAYLOAD_STEP_KG * 1e3,
         100.0 * RISE
     );

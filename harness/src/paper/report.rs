@@ -119,7 +119,7 @@ pub fn report(r: &SuiteResults, robustness: &[crate::experiment::robust::Summary
          - controllers at their FMU defaults: Table 1's gains; FOSMC on the fractional-PI surface with lambda = 10 \
            (Table 1's lambda = 2000 diverges with the literal surface, \"FOSMC surface\" in docs/design.md), Oustaloup filter with \
            the standard gain (\"Oustaloup gain\"); SMC sigma = e + lambda int e (\"SMC's surface and eta\"); PID in the per-sample form (\"PID form\"); AFOSMC is that FOSMC \
-           plus the adaptive term at its FMU defaults (gamma = 6.4e4 1/s^2, delta_a = 0.02 µm, kappa = 0.1; README).\n\n\
+           plus the adaptive term at its FMU defaults (gamma = 6.4e4 1/s^2, delta_a = 0.02 µm, kappa = 0.1; docs/fmus.md).\n\n\
          Sample time 0.1 ms. Metrics (eqs. 41-43) on e = x_d - x as the sensor reports it, over the run minus its first \
          period of the reference (1 Hz: {} s runs; 50 and 100 Hz: {} s; triangle: {} s); MAX % is max|e| / 36 µm.\n",
         st.a1_factor,
