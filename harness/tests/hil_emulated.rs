@@ -25,7 +25,9 @@ fn emu_cfg(profile: &str, faults: FaultConfig) -> HilConfig {
         faults,
         ..Default::default()
     };
-    c.emulator.answer_timeout_s = 0.5;
+    // A sample's answer takes microseconds; 10 s is a margin no shared machine eats. The stall
+    // test, which waits for the timeout to fire, sets its own.
+    c.emulator.answer_timeout_s = 10.0;
     c.safety.stuck_window = 200;
     c
 }
@@ -115,7 +117,10 @@ fn lockstep_12bit_is_worse_than_16bit_but_close() {
 /// One fault: the run ends in the safe state, the fault is named with its sample, every row
 /// before it is kept, and the DAC is at 0 V.
 fn check_fault(faults: FaultConfig, name: &str, k: std::ops::RangeInclusive<u64>) -> Report {
-    let cfg = emu_cfg("pci1710", faults);
+    check_fault_with(emu_cfg("pci1710", faults), name, k)
+}
+
+fn check_fault_with(cfg: HilConfig, name: &str, k: std::ops::RangeInclusive<u64>) -> Report {
     let rep = run_emulated(&cfg);
     let summary = harness::experiment::hil_summary(&rep);
     let End::Fault { fault: f, .. } = &rep.end else { panic!("no fault; expected {name}\n{summary}") };
@@ -145,7 +150,11 @@ fn fault_text(r: &Report) -> String {
 
 #[test]
 fn stalled_emulator_is_no_answer() {
-    let rep = check_fault(FaultConfig { stall_at: Some(2500), ..Default::default() }, "no_answer", 2500..=2500);
+    // The timeout must fire at the stall and nowhere before it: 2 s (the default) against
+    // microseconds per answer.
+    let mut cfg = emu_cfg("pci1710", FaultConfig { stall_at: Some(2500), ..Default::default() });
+    cfg.emulator.answer_timeout_s = 2.0;
+    let rep = check_fault_with(cfg, "no_answer", 2500..=2500);
     assert!(fault_text(&rep).contains("did not answer"));
 }
 

@@ -78,7 +78,8 @@ fn lockstep_emulated_fmu_reproduces_fmu_cosimulation() {
 fn stall_through_the_fmus_ends_safe() {
     let (plant, ctrl) = fmus();
     let mut c = cfg(&plant, "pci1710", FaultConfig { stall_at: Some(1200), ..Default::default() });
-    c.emulator.answer_timeout_s = 0.5;
+    // Fires at the stall and nowhere before it: 2 s (the default) against microseconds per answer.
+    c.emulator.answer_timeout_s = 2.0;
     let rep = run_emulated(&c, &ctrl);
     let End::Fault { fault, .. } = &rep.end else { panic!("{:?}", rep.end) };
     assert_eq!((fault.name(), fault.sample()), ("no_answer", 1200));
