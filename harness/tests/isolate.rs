@@ -97,9 +97,11 @@ fn hostile_fmus_are_named_and_the_master_survives() {
         Case {
             name: "Hang",
             define: "HANG_AT_STEP=2",
-            message: "FMU 'Hang' (instance 'Hang') hung in fmi2DoStep at t = 0.1 s: no return within 0.3 s",
+            // 3 s: the other calls take milliseconds, even on a loaded machine, so only the hang
+            // reaches it.
+            message: "FMU 'Hang' (instance 'Hang') hung in fmi2DoStep at t = 0.1 s: no return within 3 s",
             rows: Some(2),
-            extra: &["--call-timeout", "0.3"],
+            extra: &["--call-timeout", "3"],
         },
     ];
     for c in cases {

@@ -330,7 +330,8 @@ fn a_hanging_call_is_ended_by_the_timeout() {
     let o = harness_bin()
         .arg("simulate")
         .arg(&f)
-        .args(["--step", "0.1", "--call-timeout", "0.3", "--temp-dir"])
+        // 3 s: the calls before the hang take milliseconds, even on a loaded machine.
+        .args(["--step", "0.1", "--call-timeout", "3", "--temp-dir"])
         .arg(&e.tmp)
         .current_dir(&e.root)
         .output()
