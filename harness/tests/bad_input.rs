@@ -209,6 +209,54 @@ fn memory_does_not_grow_with_the_run_length() {
     assert!(long <= bound, "20 M samples: peak RSS {long} kB, above {bound} kB ({short} kB for 10 k samples)");
 }
 
+/// A long schedule goes in a CSV file (`{ points = "F.csv" }`) and costs its values' memory: a
+/// 2 M-row schedule (40 MB of text) adds at most 64 bytes a row (the table's 16, its two columns'
+/// 16, the schedule's 16, and as much again for a Vec's growth) to a run with a 2-row one. A
+/// scenario file above 1 MiB is refused, naming the way out: a TOML document costs about 60 times
+/// its size while parsed (a 14 MB inline schedule took 894 MB).
+#[test]
+fn a_long_schedule_is_a_csv_file_and_costs_its_values_memory() {
+    let w = Work::new();
+    hil_support::packaged_fmus();
+    let run = |name: &str, rows: usize| {
+        let mut csv = String::from("time,phi\n");
+        for i in 0..rows {
+            csv += &format!("{},{}\n", i as f64 * 1e-5, (i % 1000) as f64);
+        }
+        w.write(&format!("{name}.csv"), &csv);
+        w.write(
+            &format!("{name}.toml"),
+            &format!(
+                "duration = 0.01\nrecord = [\"plant.phi\"]\n[plant.inputs]\nphi = {{ points = \"{name}.csv\" }}\n"
+            ),
+        );
+        let o = Command::new(env!("CARGO_BIN_EXE_harness"))
+            .current_dir(&w.dir)
+            .env("TMPDIR", &w.tmpdir)
+            .env(harness::cli::PEAK_RSS_ENV, "1")
+            .args(["run", &format!("{name}.toml"), "--out", name])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        peak_rss_kb(&o)
+    };
+    let short = run("short", 2);
+    let rows = 2_000_000;
+    let long = run("long", rows);
+    let bound = short + (64 * rows / 1024) as u64;
+    println!("peak RSS: 2-row schedule {short} kB, {rows} rows {long} kB (bound {bound} kB)");
+    assert!(long <= bound, "{rows}-row schedule: peak RSS {long} kB above {bound} kB");
+    // The schedule drove the input: row t holds what the plant got over the step ending at t, the
+    // schedule's value at t - 1e-4 s (row i, at i 1e-5 s, holds i mod 1000).
+    let t = harness::record::Recording::read_csv(w.path("long/trace.csv")).unwrap();
+    let phi = t.column("plant.phi").unwrap();
+    assert_eq!((phi[50], phi[51]), (490.0, 500.0), "t = 0.005 and 0.0051 s");
+    // A scenario of more than 1 MiB is refused before it is parsed.
+    let big = format!("duration = 0.01\n# {}\n", "x".repeat(1 << 20));
+    w.write("big.toml", &big);
+    w.refused(&["run", "big.toml", "--out", "big"], &["big.toml", "more than the 1 MiB", "points = \"FILE.csv\""]);
+}
+
 #[test]
 fn record_every_decimates_the_file_not_the_run_or_the_metrics() {
     let w = Work::new();

@@ -461,7 +461,7 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
     // Driven inputs: one schedule component feeding each named input (or tunable parameter).
     let mut driven = Vec::new();
     for (table, fmu, tab) in [("plant", &plant_fmu, &s.plant), ("controller", &controller_fmu, &s.controller)] {
-        for (n, traj) in input_schedules(tab, table).map_err(|e| anyhow!("{}", ctx(&e.to_string())))? {
+        for (n, traj) in input_schedules(tab, table, &s.base_dir).map_err(|e| anyhow!("{}", ctx(&e.to_string())))? {
             let what = format!("[{table}.{INPUTS_KEY}] {n}");
             let v = fmu.variable(&n).map_err(|e| anyhow!("{}", ctx(&format!("{what}: {e}"))))?;
             let tunable = v.causality == Causality::Parameter && v.variability == Variability::Tunable;

@@ -59,8 +59,10 @@
 //! phi = { steps = [[0.0, 0.0], [1.0, 500.0]] }   # value from each time on (a disturbance step)
 //! m_load = { steps = [[0.0, 0.0], [1.0, 0.5]] }  # a payload put on at 1 s (kg)
 //! # or { points = [[t, v], ...] } (linear between the points, held outside), or a number
-//! # (constant). The value at t_k is what the plant gets over the step from t_k; the trace
-//! # records each driven input as `plant.<name>`. ([controller.inputs] works the same way.)
+//! # (constant), or { points = "sched.csv" } / { steps = "sched.csv" } (a CSV file with columns
+//! # `time` and the input's name: a long schedule). The value at t_k is what the plant gets over
+//! # the step from t_k; the trace records each driven input as `plant.<name>`.
+//! # ([controller.inputs] works the same way.)
 //!
 //! [controller]                # controller FMU parameters by name
 //! algorithm = "FOSMC"         # PID | SMC | FOSMC | AFOSMC (or 1 | 2 | 3 | 4)
@@ -93,18 +95,49 @@ pub const DEFAULT_STEP: f64 = 1e-4;
 pub const LOOP_COLUMNS: [&str; 11] =
     ["x_ref", "dx_ref", "x_meas", "u_ctrl", "u", "e", "sigma", "h_hat", "u1", "u2", "phi_hat"];
 
+/// A schedule from a CSV file: columns `time` and the input's `name` (read streaming, so a long
+/// schedule costs its values' memory and no more).
+fn schedule_file(path: &Path, name: &str) -> Result<Vec<(f64, f64)>> {
+    let t = crate::record::read_table(path)?;
+    let col = |n: &str| {
+        t.column(n).ok_or_else(|| {
+            anyhow!(
+                "{}: no column named `{n}` (it has {}); a schedule needs columns `time` and `{name}`",
+                path.display(),
+                t.names.iter().map(|c| format!("`{c}`")).collect::<Vec<_>>().join(", ")
+            )
+        })
+    };
+    let (time, v) = (col("time")?, col(name)?);
+    Ok(time.into_iter().zip(v).collect())
+}
+
+/// Largest scenario file: a TOML document costs about 60 times its size in memory while it is
+/// parsed, so long schedules and reference tables go in CSV files (`file = ...`, `points = "F.csv"`).
+pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
+
 /// The key of a component table that holds its driven inputs (`[plant.inputs]`).
 pub const INPUTS_KEY: &str = "inputs";
 
 /// The driven inputs of a `[plant]` or `[controller]` table (`[plant.inputs]`), as signals of
-/// time, by name; `table` names the table for messages.
-pub fn input_schedules(tab: &toml::Table, table: &str) -> Result<Vec<(String, Trajectory)>> {
+/// time, by name; `table` names the table for messages, `base` is where a schedule's CSV file
+/// (`{ points = "FILE.csv" }`) is read relative to.
+pub fn input_schedules(tab: &toml::Table, table: &str, base: &Path) -> Result<Vec<(String, Trajectory)>> {
     let Some(v) = tab.get(INPUTS_KEY) else { return Ok(Vec::new()) };
     let inputs = v
         .as_table()
         .ok_or_else(|| anyhow!("[{table}.{INPUTS_KEY}] must be a table of input = signal, got a {}", v.type_str()))?;
     let points = |name: &str, key: &str, v: &toml::Value| -> Result<Vec<(f64, f64)>> {
-        let bad = || anyhow!("[{table}.{INPUTS_KEY}] {name}.{key} must be a list of [time, value] pairs of numbers");
+        if let Some(file) = v.as_str() {
+            return schedule_file(&base.join(file), name)
+                .map_err(|e| anyhow!("[{table}.{INPUTS_KEY}] {name}.{key}: {e}"));
+        }
+        let bad = || {
+            anyhow!(
+                "[{table}.{INPUTS_KEY}] {name}.{key} must be a list of [time, value] pairs of numbers, or a CSV \
+                 file's name"
+            )
+        };
         let num = |x: &toml::Value| x.as_float().or_else(|| x.as_integer().map(|i| i as f64));
         v.as_array()
             .ok_or_else(bad)?
@@ -363,7 +396,17 @@ impl Scenario {
                 path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()
             );
         }
-        let text = crate::util::read_text(path, "scenario", crate::util::MAX_TEXT_BYTES)?;
+        let len = std::fs::metadata(path).map(|m| if m.is_file() { m.len() } else { 0 }).unwrap_or(0);
+        if len > MAX_SCENARIO_BYTES {
+            bail!(
+                "scenario {}: {len} bytes is more than the {} MiB a scenario file may have: put long schedules and \
+                 reference tables in CSV files ([plant.inputs] NAME = {{ points = \"FILE.csv\" }} with columns \
+                 `time` and NAME; [reference] kind = \"table\", file = \"FILE.csv\")",
+                path.display(),
+                MAX_SCENARIO_BYTES >> 20
+            );
+        }
+        let text = crate::util::read_text(path, "scenario", MAX_SCENARIO_BYTES)?;
         let mut s = Scenario::parse(&text, &path.display().to_string())?;
         s.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         if s.name.is_none() {
