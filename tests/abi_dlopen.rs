@@ -302,3 +302,13 @@ fn null_or_blank_instance_name_returns_null_and_logs_why() {
         }
     }
 }
+
+/// A library older than its sources is refused, not tested: `cargo test` rebuilds neither the
+/// cdylibs nor the FMUs.
+#[test]
+#[should_panic(expected = "is older than")]
+fn a_stale_artifact_is_refused() {
+    let f = tempfile::NamedTempFile::new().unwrap();
+    f.as_file().set_modified(std::time::UNIX_EPOCH + std::time::Duration::from_secs(1)).unwrap();
+    common::assert_current(f.path(), &["models"]);
+}

@@ -34,13 +34,28 @@ pub fn venv_bin(name: &str) -> PathBuf {
 pub fn fmu(name: &str) -> PathBuf {
     let p = target_dir().join("fmu").join(format!("{name}.fmu"));
     assert!(p.is_file(), "{} is missing: {SETUP_HINT}", p.display());
+    // `harness package` writes every .fmu at once.
+    assert_current(&p, &ALL_FMU_CRATES);
     p
+}
+
+/// The crates an FMU library is built from: the export layer, the models, its own crate.
+const ALL_FMU_CRATES: [&str; 5] = ["fmi-export", "models", "fmu-plant", "fmu-controller", "fmu-trajectory"];
+
+fn fmu_crate(name: &str) -> &'static str {
+    match name {
+        "PiezoStage" => "fmu-plant",
+        "StageController" => "fmu-controller",
+        "TrajectoryGenerator" => "fmu-trajectory",
+        _ => panic!("no FMU crate builds {name}"),
+    }
 }
 
 /// target/release/lib<name>.so, the cdylib `harness package` zips.
 pub fn cdylib(name: &str) -> PathBuf {
     let p = target_dir().join("release").join(format!("lib{name}.so"));
     assert!(p.is_file(), "{} is missing: {SETUP_HINT}", p.display());
+    assert_current(&p, &["fmi-export", "models", fmu_crate(name)]);
     p
 }
 
@@ -90,4 +105,32 @@ pub fn num(v: &serde_json::Value, path: &[&str]) -> f64 {
 pub fn short(v: &serde_json::Value) -> String {
     let s = v.to_string();
     head(&s).to_string()
+}
+
+/// Panics when `artifact` is older than a source it is built from (the sources, build scripts,
+/// resources and manifests of the FMU crates, the export layer and the models): `cargo test` does
+/// not rebuild the cdylibs nor repackage the FMUs, and a test of a stale artifact tests old code.
+pub fn assert_current(artifact: &std::path::Path, crates: &[&str]) {
+    fn newest(p: &std::path::Path, best: &mut Option<(std::time::SystemTime, PathBuf)>) {
+        let Ok(m) = std::fs::metadata(p) else { return };
+        if m.is_dir() {
+            for e in std::fs::read_dir(p).into_iter().flatten().flatten() {
+                newest(&e.path(), best);
+            }
+        } else if let Ok(t) = m.modified() {
+            if best.as_ref().is_none_or(|(b, _)| t > *b) {
+                *best = Some((t, p.to_path_buf()));
+            }
+        }
+    }
+    let mut best = None;
+    for c in crates {
+        for part in ["src", "build.rs", "resources", "Cargo.toml"] {
+            newest(&root().join(c).join(part), &mut best);
+        }
+    }
+    let built = std::fs::metadata(artifact).and_then(|m| m.modified()).expect("the artifact's time");
+    if let Some((src, path)) = best {
+        assert!(built >= src, "{} is older than {}: {SETUP_HINT}", artifact.display(), path.display());
+    }
 }

@@ -612,13 +612,54 @@ impl SuiteResults {
 
 /// Package the FMUs into `dir` when any is missing (a fresh machine runs only `harness paper`).
 pub fn ensure_fmus(dir: &Path) -> Result<()> {
-    let missing = crate::cli::package::FMUS.iter().any(|(id, _, _)| !dir.join(format!("{id}.fmu")).is_file());
-    if missing {
-        eprintln!("FMUs missing in {}: building and packaging them (harness package)", dir.display());
+    let fmus: Vec<PathBuf> = crate::cli::package::FMUS.iter().map(|(id, _, _)| dir.join(format!("{id}.fmu"))).collect();
+    let why = if fmus.iter().any(|f| !f.is_file()) {
+        Some(format!("FMUs missing in {}", dir.display()))
+    } else if crate::util::same_file(dir, &crate::cli::package::default_fmu_dir()) {
+        // The workspace's own FMUs: packaged again when a source changed since (a user's --fmu-dir
+        // is theirs and never rewritten).
+        let oldest = fmus.iter().filter_map(|f| f.metadata().and_then(|m| m.modified()).ok()).min();
+        match (oldest, newest_fmu_source()) {
+            (Some(fmu), Some((src, path))) if src > fmu => {
+                Some(format!("the FMUs in {} are older than {}", dir.display(), path.display()))
+            }
+            _ => None,
+        }
+    } else {
+        None
+    };
+    if let Some(why) = why {
+        eprintln!("{why}: building and packaging them (harness package)");
         let args = crate::cli::package::Args { out_dir: Some(dir.to_path_buf()), ..Default::default() };
-        crate::cli::package::package(&args).context("packaging the FMUs for the paper suite")?;
+        crate::cli::package::package(&args).context("packaging the FMUs")?;
     }
     Ok(())
+}
+
+/// The newest source file of the FMUs in this workspace and its time (None outside a workspace):
+/// the sources, build scripts, resources and manifests of the FMU crates, the export layer and the
+/// models (what a change of makes `cargo build` relink the FMU libraries).
+pub fn newest_fmu_source() -> Option<(std::time::SystemTime, PathBuf)> {
+    fn walk(p: &Path, best: &mut Option<(std::time::SystemTime, PathBuf)>) {
+        let Ok(m) = std::fs::metadata(p) else { return };
+        if m.is_dir() {
+            for e in std::fs::read_dir(p).into_iter().flatten().flatten() {
+                walk(&e.path(), best);
+            }
+        } else if let Ok(t) = m.modified() {
+            if best.as_ref().is_none_or(|(b, _)| t > *b) {
+                *best = Some((t, p.to_path_buf()));
+            }
+        }
+    }
+    let root = crate::util::workspace_root();
+    let mut best = None;
+    for c in ["fmi-export", "models", "fmu-plant", "fmu-controller", "fmu-trajectory"] {
+        for part in ["src", "build.rs", "resources", "Cargo.toml"] {
+            walk(&root.join(c).join(part), &mut best);
+        }
+    }
+    best
 }
 
 /// Most worker threads `--jobs` may ask for: 4 per core (more only adds overhead).
