@@ -125,6 +125,25 @@ fn rms_at_1_hz_within_the_zoh_bounds() {
         let (rms, b) = (num(r, &["rms_um"]), bound(alg, 1.0));
         table += &format!("{alg:>6} 1 Hz: RMS {rms:.4} um, bound {b:.4} um\n");
         assert!(rms > 0.0 && rms <= b, "{alg} at 1 Hz: RMS {rms} um exceeds the derived bound {b} um: {}", short(r));
+        if alg == "FOSMC" {
+            // The strict bound above ignores the surface's gain; the one derivation with it
+            // (piezo_models::control::fosmc_zoh_tracking, within 10 % of the runs), with the
+            // FMU's parameters: 1.5 times it covers the harmonics it leaves out, so twice the
+            // error fails.
+            let c = ControllerConfig {
+                fosmc_lambda: p("controller", "lambda"),
+                r: p("controller", "r"),
+                k2: p("controller", "k2"),
+                eps2: p("controller", "eps2"),
+                ..ControllerConfig::default()
+            };
+            let (_, predicted) = piezo_models::control::fosmc_zoh_tracking(&c, p("plant", "a0"), TS, 1.0);
+            table += &format!("        predicted {predicted:.4} um\n");
+            assert!(
+                rms < 1.5 * predicted && rms > 0.25 * predicted,
+                "FOSMC at 1 Hz: RMS {rms} um, predicted {predicted}"
+            );
+        }
     }
     println!("{table}");
 }

@@ -94,7 +94,8 @@ fn a_state_json_cannot_carry_is_refused_at_serialization() {
     assert_eq!(s, Error);
     f.log.expect(Error, &["fmi2SerializedFMUstateSize", "NaN or infinite"]);
     f.free_state(&mut state);
-    // Once the model holds finite values only, the round trip works.
+    // Once the model holds finite values only, the round trip works, and the restored state is
+    // the saved one: from it the same step gives the same output and time as from the original.
     let f = Fmu::initialized(FAILING_GUID, 0.0);
     assert_eq!(f.step(0.0, 0.1), OK);
     let (_, mut state) = f.get_state();
@@ -102,6 +103,14 @@ fn a_state_json_cannot_carry_is_refused_at_serialization() {
     assert_eq!(s, OK);
     let (s, mut back) = f.deserialize(&bytes);
     assert_eq!(s, OK);
+    assert_eq!(f.step(0.1, 0.05), OK);
+    let (y_on, t_on) = (f.real(Y), f.last_successful_time());
+    assert_eq!(f.step(0.15, 0.05), OK);
+    assert_ne!(f.real(Y).to_bits(), y_on.to_bits(), "the model moved on");
+    assert_eq!(f.set_state(back), OK);
+    assert_eq!(f.last_successful_time(), (OK, 0.1), "back at the saved time");
+    assert_eq!(f.step(0.1, 0.05), OK);
+    assert_eq!((f.real(Y).to_bits(), f.last_successful_time()), (y_on.to_bits(), t_on));
     f.free_state(&mut state);
     f.free_state(&mut back);
 }

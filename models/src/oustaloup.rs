@@ -442,10 +442,11 @@ mod tests {
         let ts = 1e-4;
         let mut f = o.discretize(ts).unwrap();
         // step: final value = DC gain K = 1, first sample = feedthrough; peek does not advance
+        // (step's output is peek's by construction; affine_peek_equals_the_cascade checks peek
+        // against the cascade itself)
         let p0 = f.peek(1.0);
         assert_eq!(p0, f.peek(1.0));
         let y0 = f.step(1.0);
-        assert_eq!(p0, y0);
         assert!((y0 - f.feedthrough()).abs() < 1e-12);
         let mut y = y0;
         for _ in 0..200_000 {

@@ -224,34 +224,10 @@ pub fn fresh_fmus(subdir: &str) -> &'static Path {
     })
 }
 
-/// The tracking error FOSMC (default gains, fractional-PI surface) settles to on the ideal nominal
-/// stage following the paper's sine 18 sin(2 pi f t - pi/2) + 18 µm at sample time `ts`:
-/// (max |e|, RMS e) over whole periods, in µm. Derivation (tests/fmpy_closed_loop.rs):
-///
-/// - Under the zero-order hold the stage advances x at gamma = (1 - e^(a0 Ts)) / (-a0 Ts) of the
-///   rate the controller's continuous model asks for, a deficit (1 - gamma)/gamma |dx_d| that the
-///   reaching law must balance. Outside its inner layer the law is about k2 |sigma|^eps2, so
-///   |sigma| = ((1 - gamma)/gamma |dx_d| / k2)^(1/eps2): largest where |dx_d| is, 36 pi f µm/s, and
-///   over a period its RMS is that peak times sqrt(mean |cos|^(2/eps2)).
-/// - e follows from sigma through the surface's inverse, e = sigma / (1 + lambda D^(r-1)); at the
-///   reference frequency w = 2 pi f that divides by |1 + lambda (j w)^(r-1)|.
-///
-/// The figures leave out the k1 term (which helps) and the harmonics of sigma (odd ones, which the
-/// surface passes a little more); measured, they are within 10 % of the runs.
+/// The tracking error FOSMC (default gains) settles to on the ideal nominal stage following the
+/// paper's sine at sample time `ts`: [`piezo_models::control::fosmc_zoh_tracking`], where it is
+/// derived.
 pub fn fosmc_tracking_prediction(ts: f64, f_hz: f64) -> (f64, f64) {
     let c = piezo_models::control::ControllerConfig::default();
-    let a0 = piezo_models::duhem::DuhemParams::nominal().a0;
-    let gamma = (1.0 - (a0 * ts).exp()) / (-a0 * ts);
-    let dx_max = 36.0 * std::f64::consts::PI * f_hz;
-    let sigma_max = ((1.0 - gamma) / gamma * dx_max / c.k2).powf(1.0 / c.eps2);
-    // mean of |cos|^p over a period, by the midpoint rule (smooth: 1e5 points are exact to 1e-9).
-    let p = 2.0 / c.eps2;
-    let n = 100_000;
-    let mean = (0..n).map(|i| ((i as f64 + 0.5) / n as f64 * std::f64::consts::PI).cos().abs().powf(p)).sum::<f64>()
-        / n as f64;
-    let w = 2.0 * std::f64::consts::PI * f_hz;
-    let m = w.powf(c.r - 1.0);
-    let phase = (c.r - 1.0) * std::f64::consts::FRAC_PI_2;
-    let gain = ((1.0 + c.fosmc_lambda * m * phase.cos()).powi(2) + (c.fosmc_lambda * m * phase.sin()).powi(2)).sqrt();
-    (sigma_max / gain, sigma_max * mean.sqrt() / gain)
+    piezo_models::control::fosmc_zoh_tracking(&c, piezo_models::duhem::DuhemParams::nominal().a0, ts, f_hz)
 }
