@@ -326,6 +326,10 @@ fn wall_clock_emulator_that_answers_late_at_the_start_is_waited_for() {
         .unwrap();
     let mut cfg = emu_cfg("16bit", FaultConfig::default());
     cfg.device = Some(path.to_string_lossy().into_owned());
+    // Only the start is under test: a loaded machine's later stalls (this VM misses 10 kHz
+    // deadlines by milliseconds) must end neither as a run of misses nor as a stuck sensor.
+    cfg.safety.max_consecutive_misses = 1_000_000;
+    cfg.safety.stuck_window = 0;
     let mut ep = None;
     for _ in 0..500 {
         if let Ok(e) = EmulatedEndpoint::connect(&cfg, None) {
@@ -343,12 +347,12 @@ fn wall_clock_emulator_that_answers_late_at_the_start_is_waited_for() {
         // SAFETY: as above.
         unsafe { libc::kill(pid, libc::SIGCONT) };
     });
-    let mut spec = loop_spec(TS, 2000, cfg.safety.clone());
+    let mut spec = loop_spec(TS, 500, cfg.safety.clone());
     spec.closed_loop.as_mut().unwrap().ramp_at_end = true;
     let rep = run_loop(fosmc(TS), Component::endpoint("plant", Box::new(ep)), sine(), &spec);
     resume.join().unwrap();
     assert_eq!(rep.end, End::Completed, "{}", harness::experiment::hil_summary(&rep));
-    assert_eq!(col(&rep, "time").len(), 2001);
+    assert_eq!(col(&rep, "time").len(), 501);
     let shift = rep.timing.start_shift_samples;
     // The grid's lead is 2 ms, the freeze 50 ms: at least 48 ms of 0.1 ms periods.
     assert!(shift >= 480, "the grid starts from the late first sample: moved by {shift} samples");
