@@ -30,6 +30,19 @@ fn peak_rss_kb(o: &Output) -> u64 {
     line.trim_start_matches("peak RSS: ").trim_end_matches(" kB").parse().unwrap()
 }
 
+/// `harness run NAME.toml --out NAME` in `w`, which must succeed: its peak resident set size (kB).
+fn run_peak_rss_kb(w: &Work, name: &str) -> u64 {
+    let o = Command::new(env!("CARGO_BIN_EXE_harness"))
+        .current_dir(&w.dir)
+        .env("TMPDIR", &w.tmpdir)
+        .env(harness::cli::PEAK_RSS_ENV, "1")
+        .args(["run", &format!("{name}.toml"), "--out", name])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    peak_rss_kb(&o)
+}
+
 // ---- 1. allocation aborts ----
 
 #[test]
@@ -169,15 +182,7 @@ fn memory_does_not_grow_with_the_run_length() {
     hil_support::packaged_fmus();
     let run = |name: &str, duration: f64| {
         w.write(&format!("{name}.toml"), &format!("duration = {duration}\nrecord = [\"x_meas\"]\n"));
-        let o = Command::new(env!("CARGO_BIN_EXE_harness"))
-            .current_dir(&w.dir)
-            .env("TMPDIR", &w.tmpdir)
-            .env(harness::cli::PEAK_RSS_ENV, "1")
-            .args(["run", &format!("{name}.toml"), "--out", name])
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", stderr(&o));
-        peak_rss_kb(&o)
+        run_peak_rss_kb(&w, name)
     };
     // 10 k samples, then 20 M (the figure; an hour of HIL at 10 kHz is 36 M).
     let short = run("short", 1.0);
@@ -230,15 +235,7 @@ fn a_long_schedule_is_a_csv_file_and_costs_its_values_memory() {
                 "duration = 0.01\nrecord = [\"plant.phi\"]\n[plant.inputs]\nphi = {{ points = \"{name}.csv\" }}\n"
             ),
         );
-        let o = Command::new(env!("CARGO_BIN_EXE_harness"))
-            .current_dir(&w.dir)
-            .env("TMPDIR", &w.tmpdir)
-            .env(harness::cli::PEAK_RSS_ENV, "1")
-            .args(["run", &format!("{name}.toml"), "--out", name])
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", stderr(&o));
-        peak_rss_kb(&o)
+        run_peak_rss_kb(&w, name)
     };
     let short = run("short", 2);
     let rows = 2_000_000;
