@@ -18,8 +18,8 @@ payload 0-500 g, flexure damping 0.2-0.5, amplifier gain +-5 %, 1-2 samples of d
 stages that `harness paper` judges on are another split and never tuned on. --robust N changes the number of
 stages, --uncertainty FILE the set; --robust N --spread NAME=PCT,... draws N stages by relative spreads instead;
 --nominal tunes on the nominal stage alone. Each default training run covers one period of its reference after
-a short settling time (3.3 s of stage time per stage instead of the paper suite's 6.2 s; the costs agree within
-0.5 % near the optimum); --full-windows runs the suite's windows.
+a short settling time (2.94 s of stage time per stage instead of the paper suite's 6.2 s; near the optimum the costs
+agree within 0.0065); --full-windows runs the suite's windows.
 
 COST per run s:
     term_s = ln(m_s / n_s) + W c_s + W_sat a_s
