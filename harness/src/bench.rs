@@ -241,9 +241,11 @@ pub struct BenchReport {
     /// as it takes them, until the file is in place. A recorded run longer than the chunk pool
     /// (16 k rows) cannot go faster than this.
     pub record_writer_rows_per_s: f64,
-    /// The same core loop with both FMUs isolated (`--isolate`: one child process each, one
-    /// shared-memory round trip per FMU per step).
+    /// The same core loop with both FMUs isolated (`--isolate`: one child process serving both,
+    /// one shared-memory round trip per FMU per step).
     pub isolated_steps_per_s: f64,
+    /// `isolated_steps_per_s` over `fmu_steps_per_s` (target >= 0.25).
+    pub isolated_ratio: f64,
     /// `harness tune`: evaluations of the default training set (FOSMC candidates) per second on all
     /// worker threads.
     pub tune_evals_per_s: f64,
@@ -362,6 +364,7 @@ pub fn bench_with(
         record_whole_run_overhead: wr.context("no whole-run timing")?.best_s / w.context("no whole-run timing")?.best_s,
         record_writer_rows_per_s: wr_only.context("no writer timing")?.steps_per_s,
         isolated_steps_per_s: i.steps_per_s,
+        isolated_ratio: i.steps_per_s / f.steps_per_s,
         tune_evals_per_s,
         robust_tune_evals_per_s,
         robust_tune_runs_per_eval,

@@ -42,6 +42,7 @@ fn json_report_has_the_documented_keys() {
         "record_whole_run_overhead",
         "record_writer_rows_per_s",
         "isolated_steps_per_s",
+        "isolated_ratio",
         "tune_evals_per_s",
         "tune_speedup",
         "robust_tune_evals_per_s",

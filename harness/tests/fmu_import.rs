@@ -34,8 +34,10 @@ fn expect_error(fmu: &Path, tmp: &Path, needles: &[&str]) -> FmuError {
     let iso = match Fmu::load(fmu, &isolated(tmp)) {
         Err(e) => e.to_string(),
         Ok(f) => {
-            let e =
-                harness::fmu::host::HostedInstance::spawn(&f, "i").err().expect("the host must refuse it").to_string();
+            let e = harness::fmu::host::HostedInstance::spawn(&f, "i", &mut Default::default())
+                .err()
+                .expect("the host must refuse it")
+                .to_string();
             drop(f);
             e
         }
@@ -227,7 +229,7 @@ fn wrong_guid_is_rejected_at_instantiate_with_the_fmu_log() {
     assert!(e.contains("fmi2Instantiate returned NULL") && e.contains("wrong GUID {another-guid}"), "{e}");
     // Isolated, the child's refusal comes back with the same words.
     let iso = Fmu::load(&f, &isolated(&s.tmp)).unwrap();
-    let e = harness::fmu::host::HostedInstance::spawn(&iso, "g1").err().unwrap().to_string();
+    let e = harness::fmu::host::HostedInstance::spawn(&iso, "g1", &mut Default::default()).err().unwrap().to_string();
     assert!(e.contains("fmi2Instantiate returned NULL") && e.contains("wrong GUID {another-guid}"), "{e}");
     drop(iso);
     drop(fmu);

@@ -169,3 +169,59 @@ fn a_well_behaved_fmu_gives_the_same_bytes_isolated_and_in_process() {
     assert_eq!(x, y);
     assert!(list_dir(&tmp).is_empty());
 }
+
+/// The instances of a run share one host process (so that master and host keep a core each); a
+/// crash is named by the instance and call in flight, and every other instance of that host then
+/// fails at once with the same message; nothing is left behind.
+#[test]
+fn the_instances_of_a_run_share_one_host_and_a_crash_names_the_call_in_flight() {
+    use harness::fmu::host::{HostGroup, HostIo, HostedInstance};
+    use harness::fmu::{Fmu, Isolation, LoadOptions};
+    let e = tempfile::tempdir().unwrap();
+    let tmp = e.path().join("tmp");
+    std::fs::create_dir(&tmp).unwrap();
+    let opts = LoadOptions {
+        temp_parent: Some(tmp.clone()),
+        isolate: Some(Isolation {
+            call_timeout: std::time::Duration::from_secs(10),
+            exe: env!("CARGO_BIN_EXE_harness").into(),
+        }),
+        ..Default::default()
+    };
+    let good = Fmu::load(build_test_fmu(e.path(), "Good", &[]), &opts).unwrap();
+    let segv = Fmu::load(build_test_fmu(e.path(), "Segv", &["CRASH_AT_STEP=2"]), &opts).unwrap();
+    let mut group = HostGroup::default();
+    let mut a = HostedInstance::spawn(&good, "a", &mut group).unwrap();
+    let mut b = HostedInstance::spawn(&segv, "b", &mut group).unwrap();
+    assert_eq!(a.host_pid(), b.host_pid(), "one host for the run");
+    let other = HostedInstance::spawn(&good, "c", &mut HostGroup::default()).unwrap();
+    assert_ne!(other.host_pid(), a.host_pid(), "another run, another host");
+    drop(other);
+    // y (vr 3) of each, after a step with u (vr 0) = 1.
+    let io = HostIo { in_real: vec![0], out_real: vec![3], ..Default::default() };
+    for h in [&mut a, &mut b] {
+        h.setup_experiment(None, 0.0).unwrap();
+        h.enter_initialization_mode().unwrap();
+        h.exit_initialization_mode().unwrap();
+        h.configure(io.clone()).unwrap();
+    }
+    let mut y = [0.0];
+    for h in [&mut a, &mut b] {
+        h.stage_inputs(&[1.0], &[], &[]);
+        h.step(0.0, 0.1).unwrap();
+        h.read_outputs(&mut y, &mut [], &mut []).unwrap();
+        assert!(y[0].is_finite());
+    }
+    a.stage_inputs(&[1.0], &[], &[]);
+    a.step(0.1, 0.1).unwrap();
+    b.stage_inputs(&[1.0], &[], &[]);
+    let m = b.step(0.1, 0.1).unwrap_err().message;
+    assert_eq!(m, "FMU 'Segv' (instance 'b') crashed in fmi2DoStep at t = 0.1 s (SIGSEGV)");
+    a.stage_inputs(&[1.0], &[], &[]);
+    let m = a.step(0.2, 0.1).unwrap_err().message;
+    assert_eq!(m, "not called: FMU 'Segv' (instance 'b') crashed in fmi2DoStep at t = 0.1 s (SIGSEGV)");
+    let pid = std::process::id();
+    drop((a, b, group, good, segv));
+    assert!(list_dir(&tmp).is_empty(), "litter {:?}", list_dir(&tmp));
+    assert!(mailboxes_of(pid).is_empty(), "mailboxes left {:?}", mailboxes_of(pid));
+}

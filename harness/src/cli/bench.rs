@@ -65,7 +65,11 @@ pub fn run(args: Args) -> Result<()> {
         r.record_writer_rows_per_s,
         r.record_writer_rows_per_s / r.fmu_steps_per_s
     );
-    outln!("  core + FMUs isolated (2 child processes):  {:>12.0} steps/s (target >= 1M)", r.isolated_steps_per_s);
+    outln!(
+        "  core + FMUs isolated (one child process):  {:>12.0} steps/s (target >= 1M), x{:.3} in process (target >= 0.25)",
+        r.isolated_steps_per_s,
+        r.isolated_ratio
+    );
     outln!(
         "tune: {:.1} evaluations of the default training set per second on {} threads, speed-up x{:.2} over one thread \
          (target >= 1.8)",

@@ -675,13 +675,15 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
 
     // Instantiate (on an error the ones made so far are dropped: terminated and freed).
     let mut slaves = Vec::with_capacity(n);
+    // The run's isolated instances share one host process.
+    let mut hosts = crate::fmu::host::HostGroup::default();
     for (i, c) in system.components.into_iter().enumerate() {
         slaves.push(match c.unit {
             Unit::Fmu { fmu, start_values } => {
                 let list = resolve_start_values(&fmu, &names[i], &start_values)?;
                 if fmu.isolation().is_some() {
                     let setup = |e: FmuError| CoreError::Setup { component: names[i].clone(), source: Box::new(e) };
-                    let mut h = crate::fmu::host::HostedInstance::spawn(&fmu, &names[i]).map_err(setup)?;
+                    let mut h = crate::fmu::host::HostedInstance::spawn(&fmu, &names[i], &mut hosts).map_err(setup)?;
                     h.configure(std::mem::take(&mut fmu_io[i])).map_err(|e| CoreError::Init {
                         component: names[i].clone(),
                         call: "configure",

@@ -302,30 +302,53 @@ impl Mailbox {
     }
 }
 
-/// How a side of a mailbox waits for the other: spin `spins` times, then `sched_yield` until
-/// `yields`, then 50 µs naps (the other side is busy or gone; the caller's deadline decides).
+/// How a side of a mailbox waits for the other: spin (a count, or a stretch of wall time), then
+/// `sched_yield` a number of times, then 50 µs naps (the other side is busy or gone; the caller's
+/// deadline decides).
 ///
 /// Both users share 2 cores with everything else. The DAQ mailbox has one peer that answers
-/// within microseconds, so it spins first ([`Backoff::new`]). An FMU host round trip has the
-/// master and two hosts on two cores: whoever waits must hand the core to whoever works, so it
-/// yields at once ([`Backoff::yielding`]; spinning first measured 2.5x fewer steps per second).
+/// within microseconds, so it spins first ([`Backoff::new`]). An FMU host serves every isolated
+/// instance of a run, so the master and the host each keep a core: both spin for a bounded time
+/// ([`Backoff::spinning`]). Waiting for a child that starts up yields at once
+/// ([`Backoff::yielding`]).
 pub struct Backoff {
     n: u32,
+    /// Spins by count ...
     spins: u32,
+    /// ... or by time: spin until `spin_until` (set at the first wait), `spin_ns` after it.
+    spin_ns: u64,
+    spin_until: u64,
+    spinning: bool,
     yields: u32,
 }
 
 impl Backoff {
     pub fn new() -> Self {
-        Backoff { n: 0, spins: 64, yields: 2000 }
+        Backoff { n: 0, spins: 64, spin_ns: 0, spin_until: 0, spinning: true, yields: 2000 }
     }
     pub fn yielding() -> Self {
-        Backoff { n: 0, spins: 0, yields: 20_000 }
+        Backoff { n: 0, spins: 0, spin_ns: 0, spin_until: 0, spinning: false, yields: 20_000 }
+    }
+    /// Spin for `ns` nanoseconds, then yield 20 000 times, then nap.
+    pub fn spinning(ns: u64) -> Self {
+        Backoff { n: 0, spins: 0, spin_ns: ns, spin_until: 0, spinning: true, yields: 0 }
     }
     #[inline]
     pub fn wait(&mut self) {
         self.n = self.n.saturating_add(1);
-        if self.n <= self.spins {
+        if self.spinning {
+            if self.spin_ns == 0 {
+                self.spinning = self.n < self.spins;
+            } else if self.n % 64 == 1 {
+                // The clock every 64 spins (a spin is tens of nanoseconds).
+                let now = super::rt::now_ns();
+                if self.spin_until == 0 {
+                    self.spin_until = now + self.spin_ns;
+                } else if now >= self.spin_until {
+                    self.spinning = false;
+                    self.yields = self.n.saturating_add(20_000);
+                }
+            }
             std::hint::spin_loop();
         } else if self.n < self.yields {
             std::thread::yield_now();
