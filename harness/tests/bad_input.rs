@@ -777,6 +777,15 @@ fn grid_timeout_and_ssp_mistakes_are_named() {
             &["run", "s.toml", "--out", "o", "--isolate", "--call-timeout", t],
             &["--call-timeout must be between 0.001 and 86400 seconds"],
         );
+        // simulate's in-process timeout has the same range.
+        let fmu = hil_support::packaged_fmus().join("PiezoStage.fmu");
+        let fmu = fmu.to_str().unwrap();
+        for iso in [&[][..], &["--isolate"][..]] {
+            let mut a = vec!["simulate", fmu, "--stop-time", "0.01", "--step", "1e-4", "--output", "x.csv"];
+            a.extend_from_slice(&["--call-timeout", t]);
+            a.extend_from_slice(iso);
+            w.refused(&a, &["--call-timeout must be between 0.001 and 86400 seconds"]);
+        }
     }
     w.run(&["export-ssp", "--stop-time", "0.01", "--out", "c.ssp"]);
     let needles = ["c.ssp is an SSP, not a scenario file", "[fmu] ssp"];

@@ -89,6 +89,15 @@ pub struct IsolateArgs {
 pub const MIN_CALL_TIMEOUT_S: f64 = 1e-3;
 pub const MAX_CALL_TIMEOUT_S: f64 = 86_400.0;
 
+/// A `--call-timeout` in seconds, checked against its range (isolated or in process).
+pub fn call_timeout_of(s: f64) -> anyhow::Result<std::time::Duration> {
+    if (MIN_CALL_TIMEOUT_S..=MAX_CALL_TIMEOUT_S).contains(&s) {
+        Ok(std::time::Duration::from_secs_f64(s))
+    } else {
+        anyhow::bail!("--call-timeout must be between {MIN_CALL_TIMEOUT_S} and {MAX_CALL_TIMEOUT_S} seconds (a day), got {s}")
+    }
+}
+
 impl IsolateArgs {
     /// Make every FMU this process loads from now on isolated, when asked.
     pub fn apply(&self) -> anyhow::Result<()> {
@@ -97,10 +106,7 @@ impl IsolateArgs {
         }
         let call_timeout = match self.call_timeout {
             None => crate::fmu::ISOLATED_CALL_TIMEOUT,
-            Some(s) if (MIN_CALL_TIMEOUT_S..=MAX_CALL_TIMEOUT_S).contains(&s) => std::time::Duration::from_secs_f64(s),
-            Some(s) => anyhow::bail!(
-                "--call-timeout must be between {MIN_CALL_TIMEOUT_S} and {MAX_CALL_TIMEOUT_S} seconds (a day), got {s}"
-            ),
+            Some(s) => call_timeout_of(s)?,
         };
         crate::fmu::set_process_isolation(Some(crate::fmu::Isolation {
             call_timeout,

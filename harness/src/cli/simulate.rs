@@ -7,7 +7,6 @@
 //! divide the run (an error names the last whole step otherwise); `--time-grid accumulate`
 //! goes to the stop time with a last, shorter step.
 use std::path::PathBuf;
-use std::time::Duration;
 
 use anyhow::{bail, Context};
 
@@ -73,11 +72,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let call_timeout = match args.call_timeout {
-        None => None,
-        Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
-        Some(s) => bail!("--call-timeout must be a positive number of seconds, got {s}"),
-    };
+    let call_timeout = args.call_timeout.map(crate::cli::call_timeout_of).transpose()?;
     crate::cli::IsolateArgs { isolate: args.isolate, call_timeout: args.call_timeout }.apply()?;
     let options = LoadOptions {
         temp_parent: args.temp_dir.clone(),
