@@ -40,6 +40,12 @@
         <Item name="Standard" value="2" description="matches |jw|^r at the band centre (FOMCON)"/>
       </Enumeration>
     </SimpleType>
+    <SimpleType name="ReachingLaw">
+      <Enumeration>
+        <Item name="TwoPower" value="1" description="u2 = k1 Fal(sigma, eps1, delta1) + k2 Fal(sigma, eps2, delta2) (eq. 21)"/>
+        <Item name="Linear" value="2" description="u2 = k_lin sigma"/>
+      </Enumeration>
+    </SimpleType>
     <SimpleType name="Surface">
       <Enumeration>
         <Item name="Literal" value="1" description="sigma = e + lambda D^r e, term lambda D^(r+1) e (eq. 8, 20)"/>
@@ -132,7 +138,7 @@
       <Real unit="1" start="10.0"/>
     </ScalarVariable>
     <!-- index 20 -->
-    <ScalarVariable name="r" valueReference="51" description="Fractional order r, 0 &lt; r &lt; 1 (Table 1)" causality="parameter" variability="fixed">
+    <ScalarVariable name="r" valueReference="51" description="Fractional order r, 0 &lt;= r &lt; 1 (Table 1: 0.6). r = 0: the integer-order surface sigma = e + lambda int e, term lambda e, no Oustaloup filter (surface = FractionalPi)" causality="parameter" variability="fixed">
       <Real unit="1" start="0.6"/>
     </ScalarVariable>
     <!-- index 21 -->
@@ -298,6 +304,22 @@
     <!-- index 61 -->
     <ScalarVariable name="kappa" valueReference="116" description="AFOSMC largest per-sample gain of the adaptive term inside its layer, 0 &lt; kappa &lt;= 1. Default: half the largest value that adds no ringing on the paper suite's stage with 500 g" causality="parameter" variability="fixed">
       <Real unit="1" start="0.1"/>
+    </ScalarVariable>
+    <!-- index 62 -->
+    <ScalarVariable name="reaching_law" valueReference="63" description="FOSMC/AFOSMC reaching law u2: TwoPower (eq. 21) or Linear (u2 = k_lin sigma)" causality="parameter" variability="fixed">
+      <Enumeration declaredType="ReachingLaw" start="1"/>
+    </ScalarVariable>
+    <!-- index 63 -->
+    <ScalarVariable name="k_lin" valueReference="64" description="Gain of the linear reaching law (reaching_law = Linear)" causality="parameter" variability="fixed">
+      <Real unit="1/s" start="1000.0"/>
+    </ScalarVariable>
+    <!-- index 64 -->
+    <ScalarVariable name="smc_boundary" valueReference="42" description="SMC boundary layer: sgn(sigma) becomes sat(sigma/smc_boundary); 0 is the paper's sgn" causality="parameter" variability="fixed">
+      <Real unit="um" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 65 -->
+    <ScalarVariable name="pid_feedforward" valueReference="34" description="PID plus the inverse-model feedforward: u = u_ff + PID(e), u_ff solving a1 u + a2 h(u) = dx_ref - a0 x_ref along the reference (u1 then carries u_ff + P + I)" causality="parameter" variability="fixed">
+      <Boolean start="false"/>
     </ScalarVariable>
   </ModelVariables>
   <ModelStructure>

@@ -8,7 +8,7 @@
 #![allow(non_snake_case)] // the library is named after its modelIdentifier, as FMI requires
 use fmi_export::{units, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability, Variable};
 use piezo_models::control::{
-    Algorithm, Controller, ControllerConfig, ControllerInputs, ControllerOutputs, PidForm, SurfaceForm,
+    Algorithm, Controller, ControllerConfig, ControllerInputs, ControllerOutputs, PidForm, ReachingLaw, SurfaceForm,
 };
 use piezo_models::oustaloup::GainConvention;
 use serde::{Deserialize, Serialize};
@@ -32,8 +32,10 @@ pub mod vr {
     pub const KI: u32 = 31;
     pub const KD: u32 = 32;
     pub const PID_FORM: u32 = 33;
+    pub const PID_FEEDFORWARD: u32 = 34;
     pub const SMC_LAMBDA: u32 = 40;
     pub const SMC_ETA: u32 = 41;
+    pub const SMC_BOUNDARY: u32 = 42;
     pub const LAMBDA: u32 = 50;
     pub const R: u32 = 51;
     pub const EPS1: u32 = 52;
@@ -47,6 +49,8 @@ pub mod vr {
     pub const N: u32 = 60;
     pub const GAIN_CONVENTION: u32 = 61;
     pub const SURFACE: u32 = 62;
+    pub const REACHING_LAW: u32 = 63;
+    pub const K_LIN: u32 = 64;
     pub const A0: u32 = 70;
     pub const A1: u32 = 71;
     pub const A2: u32 = 72;
@@ -97,7 +101,7 @@ pub const VARIABLES: &[Variable] = &[
     par!("smc_lambda", vr::SMC_LAMBDA, 2500.0, "1/s", "SMC lambda, sigma = e + lambda int e (Table 1)"),
     par!("smc_eta", vr::SMC_ETA, 0.225, "V", "SMC switching gain eta (Table 1): enters as a1 eta inside a1 u + a2 h_hat(u), so it moves u by a1 eta/(a1 + a2 dh/du), about 0.66 eta on the nominal loop's branches (a1 + a2 f1 = 9250, not a1 = 6140)"),
     par!("lambda", vr::LAMBDA, 10.0, "1", "FOSMC lambda. Default 10 with the fractional-PI surface; Table 1's 2000 diverges with the literal surface"),
-    par!("r", vr::R, 0.6, "1", "Fractional order r, 0 < r < 1 (Table 1)"),
+    par!("r", vr::R, 0.6, "1", "Fractional order r, 0 <= r < 1 (Table 1: 0.6). r = 0: the integer-order surface sigma = e + lambda int e, term lambda e, no Oustaloup filter (surface = FractionalPi)"),
     par!("eps1", vr::EPS1, 2.1, "1", "Two-power reaching law exponent eps1 > 1 (Table 1)"),
     par!("eps2", vr::EPS2, 0.9, "1", "Two-power reaching law exponent 0 < eps2 < 1 (Table 1)"),
     par!("delta1", vr::DELTA1, 0.1, "um", "Fal boundary layer of the eps1 term (Table 1)"),
@@ -140,6 +144,11 @@ pub const VARIABLES: &[Variable] = &[
     par!("phi_max", vr::PHI_MAX, 6000.0, "um/s", "AFOSMC upper projection bound of phi_hat. Default 0.1 a1 u_max rounded: a 10 % error of a1 at full output"),
     par!("phi_hat0", vr::PHI_HAT0, 0.0, "um/s", "AFOSMC initial phi_hat, in [phi_min, phi_max] (default phi_min)"),
     par!("kappa", vr::KAPPA, 0.1, "1", "AFOSMC largest per-sample gain of the adaptive term inside its layer, 0 < kappa <= 1. Default: half the largest value that adds no ringing on the paper suite's stage with 500 g"),
+    // Controller variants (the ablation ladder), appended likewise; their defaults change nothing
+    enum_par!("reaching_law", vr::REACHING_LAW, "ReachingLaw", 1.0, "FOSMC/AFOSMC reaching law u2: TwoPower (eq. 21) or Linear (u2 = k_lin sigma)"),
+    par!("k_lin", vr::K_LIN, 1000.0, "1/s", "Gain of the linear reaching law (reaching_law = Linear)"),
+    par!("smc_boundary", vr::SMC_BOUNDARY, 0.0, "um", "SMC boundary layer: sgn(sigma) becomes sat(sigma/smc_boundary); 0 is the paper's sgn"),
+    Variable::fixed("pid_feedforward", vr::PID_FEEDFORWARD, VarType::Boolean, 0.0).describe("PID plus the inverse-model feedforward: u = u_ff + PID(e), u_ff solving a1 u + a2 h(u) = dx_ref - a0 x_ref along the reference (u1 then carries u_ff + P + I)"),
 ];
 
 const ENUMS: &[EnumType] = &[
@@ -164,6 +173,13 @@ const ENUMS: &[EnumType] = &[
         items: &[
             ("Paper", 1, "eq. 13 literally: (sqrt(wL wH)/wH)^r"),
             ("Standard", 2, "matches |jw|^r at the band centre (FOMCON)"),
+        ],
+    },
+    EnumType {
+        name: "ReachingLaw",
+        items: &[
+            ("TwoPower", 1, "u2 = k1 Fal(sigma, eps1, delta1) + k2 Fal(sigma, eps2, delta2) (eq. 21)"),
+            ("Linear", 2, "u2 = k_lin sigma"),
         ],
     },
     EnumType {
@@ -193,6 +209,16 @@ the scale and the step is 0.66 eta; just after a reversal dh/du is smaller and t
 0.85-0.93 eta for a switching sgn). eta is kept as it is (results unchanged); read it as a V-scale gain, not a
 voltage.</li>
 <li><b>PID</b> (eq. 44), per-sample or continuous discretisation, with anti-windup at the clamp.</li>
+</ul>
+<h3>Variants (for ablation studies; the defaults are the paper's laws, unchanged)</h3>
+<ul>
+<li><b>r = 0</b> (FOSMC, AFOSMC): the integer-order surface sigma = e + lambda int e (rectangle rule, as SMC's) with
+the term lambda e, and no Oustaloup filter. Needs surface = FractionalPi.</li>
+<li><b>reaching_law = Linear</b> (FOSMC, AFOSMC): u2 = k_lin sigma instead of the two-power law.</li>
+<li><b>smc_boundary</b> &gt; 0 (SMC): sgn(sigma) becomes sat(sigma / smc_boundary), a boundary layer in um.</li>
+<li><b>pid_feedforward</b> (PID): u = u_ff + PID(e), where u_ff solves the internal model
+a1 u + a2 h(u) = dx_ref - a0 x_ref along the reference, with its own observer state (it does not depend on e).
+u1 reports u_ff + P + I.</li>
 </ul>
 <p>h_hat is an internal Duhem observer (eq. 7) driven by the controller's own clamped output. Because h_hat
 depends on the new u, a1 u + a2 h_hat(u) = v is solved for u by safeguarded Newton iterations.</p>
@@ -323,7 +349,8 @@ impl StageController {
         vr::U1 => s.out.u1, vr::U2 => s.out.u2, vr::PHI_HAT => s.phi_hat,
         vr::U_MIN => s.cfg.u_min, vr::U_MAX => s.cfg.u_max,
         vr::KP => s.cfg.kp, vr::KI => s.cfg.ki, vr::KD => s.cfg.kd,
-        vr::SMC_LAMBDA => s.cfg.smc_lambda, vr::SMC_ETA => s.cfg.smc_eta,
+        vr::SMC_LAMBDA => s.cfg.smc_lambda, vr::SMC_ETA => s.cfg.smc_eta, vr::SMC_BOUNDARY => s.cfg.smc_boundary,
+        vr::K_LIN => s.cfg.k_lin,
         vr::LAMBDA => s.cfg.fosmc_lambda, vr::R => s.cfg.r, vr::EPS1 => s.cfg.eps1, vr::EPS2 => s.cfg.eps2,
         vr::DELTA1 => s.cfg.delta1, vr::DELTA2 => s.cfg.delta2, vr::K1 => s.cfg.k1, vr::K2 => s.cfg.k2,
         vr::W_L => s.cfg.w_low, vr::W_H => s.cfg.w_high,
@@ -408,6 +435,7 @@ impl Model for StageController {
             vr::N => self.cfg.oustaloup_n as i32,
             vr::GAIN_CONVENTION => self.cfg.gain_convention as i32,
             vr::SURFACE => self.cfg.surface as i32,
+            vr::REACHING_LAW => self.cfg.reaching_law as i32,
             _ => 0,
         }
     }
@@ -425,7 +453,20 @@ impl Model for StageController {
             vr::N => return Err(ModelError::error(format!("N = {v} outside 1..=20"))),
             vr::GAIN_CONVENTION => self.cfg.gain_convention = GainConvention::try_from(v)?,
             vr::SURFACE => self.cfg.surface = SurfaceForm::try_from(v)?,
+            vr::REACHING_LAW => self.cfg.reaching_law = ReachingLaw::try_from(v)?,
             _ => return Err(ModelError::error(format!("no Integer variable {r}"))),
+        }
+        Ok(())
+    }
+
+    fn get_boolean(&self, r: u32) -> bool {
+        r == vr::PID_FEEDFORWARD && self.cfg.pid_feedforward
+    }
+
+    fn set_boolean(&mut self, r: u32, v: bool) -> ModelResult {
+        match r {
+            vr::PID_FEEDFORWARD => self.cfg.pid_feedforward = v,
+            _ => return Err(ModelError::error(format!("no Boolean variable {r}"))),
         }
         Ok(())
     }
@@ -506,6 +547,64 @@ mod tests {
             // the constant 1 µm error adapts AFOSMC's estimate (and only AFOSMC's)
             assert_eq!(m.get_real(vr::PHI_HAT) > 0.0, alg == 4, "algorithm {alg}");
         }
+    }
+
+    #[test]
+    fn variants_map_onto_the_config_and_step_like_the_control_law() {
+        type Set = fn(&mut StageController);
+        let cases: [(&str, Set, fn(&mut ControllerConfig)); 4] = [
+            ("r = 0", |m| m.set_real(vr::R, 0.0).unwrap(), |c| c.r = 0.0),
+            (
+                "Linear",
+                |m| {
+                    m.set_integer(vr::REACHING_LAW, 2).unwrap();
+                    m.set_real(vr::K_LIN, 3000.0).unwrap();
+                },
+                |c| (c.reaching_law, c.k_lin) = (ReachingLaw::Linear, 3000.0),
+            ),
+            (
+                "SMC-BL",
+                |m| {
+                    m.set_integer(vr::ALGORITHM, 2).unwrap();
+                    m.set_real(vr::SMC_BOUNDARY, 0.2).unwrap();
+                },
+                |c| (c.algorithm, c.smc_boundary) = (Algorithm::Smc, 0.2),
+            ),
+            (
+                "FF-PID",
+                |m| {
+                    m.set_integer(vr::ALGORITHM, 1).unwrap();
+                    m.set_boolean(vr::PID_FEEDFORWARD, true).unwrap();
+                },
+                |c| (c.algorithm, c.pid_feedforward) = (Algorithm::Pid, true),
+            ),
+        ];
+        for (name, set, edit) in cases {
+            let mut m = StageController::instantiate(None).unwrap();
+            set(&mut m);
+            let mut want = ControllerConfig::default();
+            edit(&mut want);
+            assert_eq!(m.config(), want, "{name}");
+            assert_eq!(m.get_integer(vr::REACHING_LAW), want.reaching_law as i32);
+            assert_eq!(m.get_boolean(vr::PID_FEEDFORWARD), want.pid_feedforward);
+            m.initialize(0.0).unwrap();
+            let mut c = Controller::new(want, 1e-4).unwrap();
+            for k in 0..200 {
+                let inp = ControllerInputs { x_ref: 10.0 + (k as f64 * 0.01).sin(), dx_ref: 100.0, x_meas: 9.9 };
+                m.set_real(vr::X_REF, inp.x_ref).unwrap();
+                m.set_real(vr::DX_REF, inp.dx_ref).unwrap();
+                m.set_real(vr::X_MEAS, inp.x_meas).unwrap();
+                m.do_step(k as f64 * 1e-4, 1e-4).unwrap();
+                assert_eq!(m.get_real(vr::U).to_bits(), c.step(&inp).u.to_bits(), "{name} step {k}");
+            }
+        }
+        let mut m = StageController::instantiate(None).unwrap();
+        assert!(m.set_integer(vr::REACHING_LAW, 3).is_err());
+        assert!(m.set_boolean(vr::K_LIN, true).is_err());
+        m.set_real(vr::R, 0.0).unwrap();
+        m.set_integer(vr::SURFACE, 1).unwrap();
+        let e = m.initialize(0.0).unwrap_err();
+        assert!(format!("{e:?}").contains("r = 0"), "{e:?}");
     }
 
     /// AFOSMC instance stepped with a reference it cannot hold exactly (a constant 0.5 µm error at

@@ -67,6 +67,17 @@ pub enum SurfaceForm {
     FractionalPi = 2,
 }
 
+/// FOSMC's reaching law u2(sigma) (docs/design.md, "Controller variants").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ReachingLaw {
+    /// Eq. 21: u2 = k1 Fal(sigma, eps1, delta1) + k2 Fal(sigma, eps2, delta2). The default.
+    #[default]
+    TwoPower = 1,
+    /// u2 = k_lin sigma: the ablation's linear law (what the fractional surface does without the
+    /// two-power law).
+    Linear = 2,
+}
+
 macro_rules! enum_from_i32 {
     ($t:ty, $what:literal, $($v:literal => $name:ident),+) => {
         impl TryFrom<i32> for $t {
@@ -83,6 +94,7 @@ macro_rules! enum_from_i32 {
 enum_from_i32!(Algorithm, "algorithm", 1 => Pid, 2 => Smc, 3 => Fosmc, 4 => Afosmc);
 enum_from_i32!(PidForm, "PID form", 1 => PerSample, 2 => Continuous);
 enum_from_i32!(SurfaceForm, "surface form", 1 => Literal, 2 => FractionalPi);
+enum_from_i32!(ReachingLaw, "reaching law", 1 => TwoPower, 2 => Linear);
 
 /// One sample's measurements and reference.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -128,10 +140,16 @@ pub struct ControllerConfig {
     pub ki: f64,
     pub kd: f64,
     pub pid_form: PidForm,
+    /// PID plus the inverse-model feedforward: u = u_ff(x_ref, dx_ref) + PID(e), u_ff solving the
+    /// internal model a1 u + a2 h(u) = dx_ref - a0 x_ref along the reference (default false).
+    pub pid_feedforward: bool,
 
     /// SMC (eq. 45), Table 1: lambda 2500 (1/s), eta 0.225 (V).
     pub smc_lambda: f64,
     pub smc_eta: f64,
+    /// SMC boundary layer (µm): sgn(sigma) becomes sat(sigma / smc_boundary). 0 (the default) is
+    /// the paper's sgn.
+    pub smc_boundary: f64,
 
     /// FOSMC lambda. Default 10 with the fractional-PI surface; Table 1's value is 2000, which only
     /// the literal surface would use and which diverges there (docs/design.md, "FOSMC surface"). Larger lambda tracks
@@ -139,8 +157,12 @@ pub struct ControllerConfig {
     /// a 1.5 kHz flexure mode, one sample of delay and a 10-20 % model mismatch together, 30 diverges
     /// while 10 and 20 hold: 10 keeps a margin of about 2x.
     pub fosmc_lambda: f64,
-    /// fractional order r, 0 < r < 1 (Table 1: 0.6)
+    /// fractional order r, 0 <= r < 1 (Table 1: 0.6). r = 0 is the integer-order surface
+    /// sigma = e + lambda int e with term lambda e, without Oustaloup filters (fractional-PI surface).
     pub r: f64,
+    /// The reaching law u2 (default the two-power law of eq. 21) and the linear law's gain (1/s).
+    pub reaching_law: ReachingLaw,
+    pub k_lin: f64,
     /// two-power reaching law (eq. 21): eps1 > 1, 0 < eps2 < 1, boundary layers (µm), gains (µm/s)
     pub eps1: f64,
     pub eps2: f64,
@@ -177,10 +199,14 @@ impl Default for ControllerConfig {
             ki: 1.1358,
             kd: 0.0015,
             pid_form: PidForm::PerSample,
+            pid_feedforward: false,
             smc_lambda: 2500.0,
             smc_eta: 0.225,
+            smc_boundary: 0.0,
             fosmc_lambda: 10.0,
             r: 0.6,
+            reaching_law: ReachingLaw::TwoPower,
+            k_lin: 1000.0,
             eps1: 2.1,
             eps2: 0.9,
             delta1: 0.1,
@@ -211,8 +237,10 @@ impl ControllerConfig {
             ("kd", self.kd),
             ("smc_lambda", self.smc_lambda),
             ("smc_eta", self.smc_eta),
+            ("smc_boundary", self.smc_boundary),
             ("fosmc_lambda", self.fosmc_lambda),
             ("r", self.r),
+            ("k_lin", self.k_lin),
             ("eps1", self.eps1),
             ("eps2", self.eps2),
             ("delta1", self.delta1),
@@ -235,7 +263,9 @@ impl ControllerConfig {
         for (name, v) in [
             ("smc_lambda", self.smc_lambda),
             ("smc_eta", self.smc_eta),
+            ("smc_boundary", self.smc_boundary),
             ("fosmc_lambda", self.fosmc_lambda),
+            ("k_lin", self.k_lin),
             ("k1", self.k1),
             ("k2", self.k2),
         ] {
@@ -243,8 +273,11 @@ impl ControllerConfig {
                 return Err(format!("controller parameter {name} must be >= 0, got {v}"));
             }
         }
-        if !(self.r > 0.0 && self.r < 1.0) {
-            return Err(format!("fractional order r = {} must lie in (0, 1)", self.r));
+        if !(self.r >= 0.0 && self.r < 1.0) {
+            return Err(format!("fractional order r = {} must lie in [0, 1) (0: the integer-order surface)", self.r));
+        }
+        if self.r == 0.0 && self.surface == SurfaceForm::Literal {
+            return Err("r = 0 (the integer-order surface) needs surface = FractionalPi".into());
         }
         if self.eps1 <= 1.0 {
             return Err(format!("eps1 = {} must be > 1 (eq. 21)", self.eps1));
@@ -415,6 +448,10 @@ struct DynState {
     evaluations: u64,
     /// AFOSMC: the disturbance-bound estimate phi_hat (µm/s) for the next sample
     phi_hat: f64,
+    /// PID with feedforward: the model inverse's own observer state (u_ff, h there), walked along
+    /// the reference alone
+    ff_u: f64,
+    ff_h: f64,
 }
 
 /// The controller: [`ControllerConfig`] + sample time + state. `Clone` and serde give bit-identical
@@ -440,7 +477,7 @@ impl Controller {
     pub fn new(cfg: ControllerConfig, ts: f64) -> Result<Self, String> {
         cfg.validate()?;
         check_ts(ts)?;
-        let (surf, term) = if matches!(cfg.algorithm, Algorithm::Fosmc | Algorithm::Afosmc) {
+        let (surf, term) = if matches!(cfg.algorithm, Algorithm::Fosmc | Algorithm::Afosmc) && cfg.r > 0.0 {
             let design = |r| Oustaloup::new(r, cfg.w_low, cfg.w_high, cfg.oustaloup_n, cfg.gain_convention);
             match cfg.surface {
                 SurfaceForm::Literal => (Some(design(cfg.r)?.discretize(ts)?), None),
@@ -467,6 +504,8 @@ impl Controller {
                 rejected: 0,
                 evaluations: 0,
                 phi_hat: 0.0,
+                ff_u: 0.0,
+                ff_h: 0.0,
             },
             cfg,
         };
@@ -517,6 +556,8 @@ impl Controller {
             rejected: 0,
             evaluations: 0,
             phi_hat: self.cfg.adaptive.phi_hat0,
+            ff_u: u0,
+            ff_h: h0,
         };
     }
 
@@ -591,12 +632,23 @@ impl Controller {
             PidForm::Continuous => (self.ts, 1.0 / self.ts),
         };
         let d = c.kd * (e - self.st.prev) * wd;
+        // The feedforward walks its own observer along the reference: u_ff does not depend on e.
+        let u_ff = if c.pid_feedforward {
+            let v = inp.dx_ref - c.model.a0 * inp.x_ref;
+            let s = solve_observer_loop(&c.model, self.st.ff_u, self.st.ff_h, v, c.u_min - 1e3, c.u_max + 1e3);
+            self.st.evaluations += s.evaluations as u64;
+            (self.st.ff_u, self.st.ff_h) = (s.u, s.h);
+            Some(s.u)
+        } else {
+            None
+        };
+        let with_ff = |pi: f64| u_ff.map_or(pi, |f| f + pi);
         let mut integ = self.st.integ + wi * e;
-        let mut pi = c.kp * e + c.ki * integ;
+        let mut pi = with_ff(c.kp * e + c.ki * integ);
         let raw = pi + d;
         if (raw > c.u_max && c.ki * e > 0.0) || (raw < c.u_min && c.ki * e < 0.0) {
             integ = self.st.integ;
-            pi = c.kp * e + c.ki * integ;
+            pi = with_ff(c.kp * e + c.ki * integ);
         }
         let u = (pi + d).clamp(c.u_min, c.u_max);
         self.st.integ = integ;
@@ -616,7 +668,10 @@ impl Controller {
         let integ = self.st.integ + self.ts * e;
         let (m, lambda, eta) = (self.cfg.model, self.cfg.smc_lambda, self.cfg.smc_eta);
         let sigma = e + lambda * integ;
-        let sgn = if sigma > 0.0 {
+        let phi = self.cfg.smc_boundary;
+        let sgn = if phi > 0.0 {
+            (sigma / phi).clamp(-1.0, 1.0)
+        } else if sigma > 0.0 {
             1.0
         } else if sigma < 0.0 {
             -1.0
@@ -653,8 +708,8 @@ impl Controller {
                 let y = s.peek(e);
                 (e + lambda * y, lambda * (y - self.st.prev) / self.ts, y)
             }
-            // Controller::new always builds the filters for FOSMC
-            _ => (e, 0.0, 0.0),
+            // r = 0: sigma = e + lambda int e (rectangle rule, as SMC's), term lambda e
+            _ => (e + lambda * (self.st.integ + self.ts * e), lambda * e, 0.0),
         };
         let mut u2 = self.reaching_law(sigma);
         let phi_hat = self.st.phi_hat;
@@ -672,6 +727,9 @@ impl Controller {
             if let Some(f) = &mut self.term {
                 f.step(e);
             }
+            if self.surf.is_none() {
+                self.st.integ += self.ts * e;
+            }
             self.st.prev = y;
             if adaptive {
                 self.st.phi_hat = self.adapt.advance(phi_hat, sigma);
@@ -684,6 +742,9 @@ impl Controller {
     /// exp instead of two pow: this runs every sample).
     #[inline]
     fn reaching_law(&self, sigma: f64) -> f64 {
+        if self.cfg.reaching_law == ReachingLaw::Linear {
+            return self.cfg.k_lin * sigma;
+        }
         let (k1, k2) = (self.cfg.k1, self.cfg.k2);
         let a = sigma.abs();
         if a > self.fal1.delta && a > self.fal2.delta {
@@ -1479,6 +1540,10 @@ mod tests {
             (ControllerConfig { delta1: 0.0, ..d() }, "delta1"),
             (ControllerConfig { delta2: -1.0, ..d() }, "delta2"),
             (ControllerConfig { r: 1.0, ..d() }, "r ="),
+            (ControllerConfig { r: -0.1, ..d() }, "r ="),
+            (ControllerConfig { r: 0.0, surface: SurfaceForm::Literal, ..d() }, "r = 0"),
+            (ControllerConfig { smc_boundary: -1.0, ..d() }, "smc_boundary"),
+            (ControllerConfig { k_lin: f64::NAN, ..d() }, "k_lin"),
             (ControllerConfig { k1: -1.0, ..d() }, "k1"),
             (ControllerConfig { smc_eta: -0.1, ..d() }, "smc_eta"),
             (ControllerConfig { w_high: 1.0, ..d() }, "w_high"),
@@ -1498,5 +1563,119 @@ mod tests {
         assert_eq!(SurfaceForm::try_from(1), Ok(SurfaceForm::Literal));
         let e = Algorithm::try_from(0).unwrap_err();
         assert!(e.contains("1 (Pid)"), "{e}");
+    }
+
+    /// Inputs that keep every variant's output inside the 0-10 V range: a 5 Hz sine between 5
+    /// and 41 µm, measured with an error of 0.05 sin(2 pi 25 t) µm (sigma changes sign).
+    fn variant_inputs(k: usize) -> ControllerInputs {
+        let t = k as f64 * TS;
+        let w = 2.0 * PI * 5.0;
+        let x_ref = 23.0 - 18.0 * (w * t).cos();
+        ControllerInputs { x_ref, dx_ref: 18.0 * w * (w * t).sin(), x_meas: x_ref - 0.05 * (5.0 * w * t).sin() }
+    }
+
+    #[test]
+    fn integer_surface_at_r_zero_is_e_plus_lambda_int_e_without_filters() {
+        for alg in [Algorithm::Fosmc, Algorithm::Afosmc] {
+            let cfg = ControllerConfig { algorithm: alg, r: 0.0, fosmc_lambda: 300.0, ..Default::default() };
+            let mut c = Controller::new(cfg.clone(), TS).unwrap();
+            assert!(c.surf.is_none() && c.term.is_none(), "no Oustaloup filter at r = 0");
+            let m = cfg.model;
+            let mut integ = 0.0;
+            for k in 0..400 {
+                let inp = variant_inputs(k);
+                let o = c.step(&inp);
+                assert!(o.u > cfg.u_min && o.u < cfg.u_max, "unclamped at {k}: {}", o.u);
+                let e = inp.x_ref - inp.x_meas;
+                integ += TS * e;
+                assert_eq!(o.sigma, e + 300.0 * integ, "{alg:?} sample {k}");
+                // u1 = dx_d - a0 x + lambda e - a2 h_hat
+                let u1 = inp.dx_ref - m.a0 * inp.x_meas + 300.0 * e - m.a2 * o.h_hat;
+                assert!((o.u1 - u1).abs() <= 1e-9 * u1.abs().max(1.0), "{alg:?} sample {k}: {} vs {u1}", o.u1);
+            }
+        }
+        // Near r = 0 the fractional surface approaches the integer one (D^(r-1) -> the integral
+        // within the Oustaloup band): the two sigma traces agree to a few per cent.
+        let run = |r: f64| {
+            let mut c = Controller::new(ControllerConfig { r, ..Default::default() }, TS).unwrap();
+            (0..400).map(|k| c.step(&variant_inputs(k)).sigma).collect::<Vec<_>>()
+        };
+        let (a, b) = (run(0.0), run(0.02));
+        let rel = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+            / a.iter().fold(0.0, |m, x| x.abs().max(m));
+        assert!(rel < 0.1, "r = 0.02 vs r = 0: {rel}");
+    }
+
+    #[test]
+    fn linear_reaching_law_is_k_lin_sigma() {
+        let cfg = ControllerConfig { reaching_law: ReachingLaw::Linear, k_lin: 2500.0, ..Default::default() };
+        let mut c = Controller::new(cfg, TS).unwrap();
+        let mut d = Controller::new(ControllerConfig::default(), TS).unwrap();
+        for k in 0..400 {
+            let (o, od) = (c.step(&variant_inputs(k)), d.step(&variant_inputs(k)));
+            assert_eq!(o.u2, 2500.0 * o.sigma, "sample {k}");
+            if k == 10 {
+                // the same surface; only the law differs
+                assert_eq!(o.sigma, od.sigma);
+                assert_ne!(o.u2, od.u2);
+            }
+        }
+        assert_eq!(ReachingLaw::try_from(2), Ok(ReachingLaw::Linear));
+        assert!(ReachingLaw::try_from(3).is_err());
+    }
+
+    #[test]
+    fn smc_boundary_layer_saturates_sigma_and_zero_is_sgn() {
+        let base = ControllerConfig { algorithm: Algorithm::Smc, ..Default::default() };
+        let phi = 0.5;
+        let mut c = Controller::new(ControllerConfig { smc_boundary: phi, ..base.clone() }, TS).unwrap();
+        let mut d = Controller::new(base.clone(), TS).unwrap();
+        let (mut inside, mut outside) = (0, 0);
+        for k in 0..400 {
+            let inp = variant_inputs(k);
+            let (o, od) = (c.step(&inp), d.step(&inp));
+            let a1_eta = base.model.a1 * base.smc_eta;
+            let want = a1_eta * (o.sigma / phi).clamp(-1.0, 1.0);
+            assert_eq!(o.u2, want, "sample {k}");
+            if o.sigma.abs() < phi {
+                inside += 1;
+            } else {
+                outside += 1;
+            }
+            let sgn = if od.sigma == 0.0 { 0.0 } else { od.sigma.signum() };
+            assert_eq!(od.u2, a1_eta * sgn, "sgn at sample {k}");
+        }
+        assert!(inside > 0 && outside > 0, "both sides of the layer seen: {inside} / {outside}");
+    }
+
+    #[test]
+    fn pid_feedforward_adds_the_model_inverse_along_the_reference() {
+        // (a small ki keeps the output off the clamp, so that anti-windup does not act)
+        let cfg = ControllerConfig { algorithm: Algorithm::Pid, pid_feedforward: true, ki: 1e-3, ..Default::default() };
+        let mut c = Controller::new(cfg.clone(), TS).unwrap();
+        let m = cfg.model;
+        let (mut uf, mut hf) = (cfg.u_init, cfg.h_init);
+        let (mut sum, mut e_prev) = (0.0, 0.0);
+        for k in 0..400 {
+            let inp = variant_inputs(k);
+            let s = solve_observer_loop(&m, uf, hf, inp.dx_ref - m.a0 * inp.x_ref, cfg.u_min - 1e3, cfg.u_max + 1e3);
+            (uf, hf) = (s.u, s.h);
+            let o = c.step(&inp);
+            // u1 carries u_ff + P + I (eq. 44 per sample), u2 the D part
+            let e = inp.x_ref - inp.x_meas;
+            sum += e;
+            let pi = cfg.kp * e + cfg.ki * sum;
+            assert!((o.u1 - (s.u + pi)).abs() < 1e-12, "sample {k}: {} vs {} + {pi}", o.u1, s.u);
+            assert_eq!(o.u2, cfg.kd * (e - e_prev));
+            e_prev = e;
+            assert_eq!(o.u, o.u1 + o.u2, "unclamped at sample {k}");
+            // the model inverse solves the internal model along the reference
+            let g = m.a1 * s.u + m.a2 * s.h - (inp.dx_ref - m.a0 * inp.x_ref);
+            assert!(g.abs() < 1e-6 * m.a1, "sample {k}: residual {g}");
+        }
+        // The feedforward carries most of the output: on the model itself it tracks alone.
+        let mut ff_only = Controller::new(ControllerConfig { kp: 0.0, ki: 0.0, kd: 0.0, ..cfg }, TS).unwrap();
+        let u: Vec<f64> = (0..400).map(|k| ff_only.step(&variant_inputs(k)).u).collect();
+        assert!(u.iter().any(|&v| v > 1.0), "u_ff drives the stage: {:?}", &u[..4]);
     }
 }

@@ -94,7 +94,9 @@ pub fn call_timeout_of(s: f64) -> anyhow::Result<std::time::Duration> {
     if (MIN_CALL_TIMEOUT_S..=MAX_CALL_TIMEOUT_S).contains(&s) {
         Ok(std::time::Duration::from_secs_f64(s))
     } else {
-        anyhow::bail!("--call-timeout must be between {MIN_CALL_TIMEOUT_S} and {MAX_CALL_TIMEOUT_S} seconds (a day), got {s}")
+        anyhow::bail!(
+            "--call-timeout must be between {MIN_CALL_TIMEOUT_S} and {MAX_CALL_TIMEOUT_S} seconds (a day), got {s}"
+        )
     }
 }
 
