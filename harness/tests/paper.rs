@@ -38,9 +38,10 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     assert_eq!((a.threads, b.threads), (1, 2));
     // Table 1: 12 Table 2 (4 controllers x 3 sines), 3 triangle, 36 loads (2 x 3 x 6), 5 disturbance runs;
     // tuned: 12 Table 2, 3 triangle, 36 loads; held out: 2 gain sets x 4 controllers x 3 frequencies x 3
-    // seeds; the test set: 2 gain sets x 4 controllers x 4 references x 4 stages.
-    assert_eq!(a.runs.len(), 12 + 3 + 36 + 5 + 12 + 3 + 36 + 72 + 128);
-    assert_eq!(a.tuned.len(), 4);
+    // seeds; the test set: 2 gain sets x 4 controllers x 4 references x 4 stages; the ablation ladder's
+    // other 4 rungs x 4 references x 4 stages; the sweep: 8 rungs x 12 frequencies x 2 stages.
+    assert_eq!(a.runs.len(), 12 + 3 + 36 + 5 + 12 + 3 + 36 + 72 + 128 + 64 + 192);
+    assert_eq!(a.tuned.len(), 8);
     // Traces for Table 2, the triangle, the loads (both gain sets) and the disturbance runs; none for
     // held-out seeds and samples.
     assert_eq!(b.runs.iter().filter(|x| x.spec.trace).count(), 56 + 12 + 3 + 36);
@@ -192,9 +193,49 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
         // A stage that holds as it is holds over a bracket around 1; one that fails has none.
         assert!((x >= 0 && d <= 1.0 && u >= 1.0) || (x == -1 && d.is_nan() && u.is_nan()), "{r:?}");
     }
-    for f in ["pid", "smc", "fosmc", "afosmc"] {
+    for f in ["pid", "smc", "fosmc", "afosmc", "ff-pi", "smc-bl", "ismc-2p", "fosmc-lin"] {
         assert!(out.join("tuned").join(format!("{f}.toml")).is_file(), "the tuned file {f}.toml beside the results");
     }
+    // The ablation ladder: every rung at every reference, FOSMC's ratio to itself 1, and the
+    // base controllers' ratios the same pairs as paired.csv's tuned ones.
+    let (head, rows) = csv(&std::fs::read_to_string(out.join("ablation.csv")).unwrap());
+    assert_eq!(
+        head,
+        "controller,reference,stages,median_rms_um,p90_rms_um,worst_rms_um,degraded_pct,degraded_ci_lo_pct,\
+         degraded_ci_hi_pct,diverged_pct,diverged_ci_lo_pct,diverged_ci_hi_pct,ratio_vs_fosmc,ratio_ci_lo,ratio_ci_hi"
+    );
+    assert_eq!(rows.len(), 8 * 4);
+    let names: Vec<&str> = harness::experiment::tune::RUNGS.iter().map(|r| r.name).collect();
+    let (_, paired) = csv(&std::fs::read_to_string(out.join("paired.csv")).unwrap());
+    for r in &rows {
+        assert!(names.contains(&r[0].as_str()), "{r:?}");
+        assert_eq!(r[2], "4", "{r:?}");
+        let ratio: Vec<f64> = r[12..15].iter().map(|v| v.parse().unwrap()).collect();
+        if r[0] == "FOSMC" {
+            assert_eq!(ratio, [1.0, 1.0, 1.0]);
+        }
+        if let Some(p) = paired.iter().find(|p| p[0] == r[0] && p[2] == "tuned" && p[3] == r[1]) {
+            let want: Vec<f64> = p[5..8].iter().map(|v| v.parse().unwrap()).collect();
+            assert_eq!(ratio, want, "{r:?} against paired.csv {p:?}");
+        }
+        assert!(ratio[1] <= ratio[0] && ratio[0] <= ratio[2], "{r:?}");
+    }
+    // The sweep: every rung, 12 frequencies, 2 stages. The fundamental of the error cannot carry more
+    // than the error's whole RMS (Parseval: |E| / sqrt 2 <= RMS e over the same window), and
+    // |E| = gain x 18 µm.
+    let (head, rows) = csv(&std::fs::read_to_string(out.join("sweep.csv")).unwrap());
+    assert_eq!(head, "controller,stage,frequency_hz,error_gain,error_gain_db,phase_deg,rms_um,saturated_pct");
+    assert_eq!(rows.len(), 8 * 12 * 2);
+    for r in &rows {
+        let v: Vec<f64> = r[2..].iter().map(|v| v.parse().unwrap()).collect();
+        let (gain, db, phase, rms) = (v[1], v[2], v[3], v[4]);
+        assert!(gain > 0.0 && (db - 20.0 * gain.log10()).abs() < 1e-9, "{r:?}");
+        assert!(phase > -180.0 && phase <= 180.0, "{r:?}");
+        assert!(gain * 18.0 / 2f64.sqrt() <= rms * 1.02, "{r:?}: the fundamental exceeds the RMS");
+    }
+    assert!(out.join("fig16_sweep.svg").is_file());
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("### What each part of FOSMC contributes"), "the ablation section");
     // The tuned runs use the tuned gains: the committed file's 1 Hz RMS (full-length training run)
     // differs from Table 1's, and the Table 1 rows are those of a suite without tuned runs.
     let mut plain = options(&out);

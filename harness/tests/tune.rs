@@ -151,7 +151,8 @@ enum Sub {
 fn each_committed_tuned_file_is_what_its_recorded_command_gives() {
     let dir = repo().join("scenarios/tuned");
     let mut seen = Vec::new();
-    for c in tune::CONTROLLERS {
+    for rung in tune::RUNGS {
+        let c = rung.name;
         let path = dir.join(format!("{}.toml", c.to_lowercase()));
         let file = tune::read_tuned(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
         // The recorded command, parsed as `harness tune` parses it, names these settings.
@@ -166,6 +167,11 @@ fn each_committed_tuned_file_is_what_its_recorded_command_gives() {
             *p = repo().join(&*p);
         }
         assert_eq!((o.controller.as_str(), &o.seeds, o.budget), (c, &file.tune.seeds, file.tune.budget));
+        // The rung's algorithm and fixed parameters are in [controller].
+        assert_eq!(file.controller["algorithm"].as_str(), Some(rung.algorithm), "{c}");
+        for (n, v) in rung.fixed {
+            assert_eq!(file.controller[*n], v.toml(), "{c}: {n}");
+        }
         assert!(o.seeds.contains(&file.tune.seed), "the kept seed is one of the seeds");
         o.fmu_dir = fmu_dir().to_path_buf();
         let problem = o.problem().unwrap();
@@ -208,7 +214,58 @@ fn each_committed_tuned_file_is_what_its_recorded_command_gives() {
         assert_eq!(mine, head, "{c}: the first generations differ from {}", file.tune.history);
         seen.push(c);
     }
-    assert_eq!(seen, tune::CONTROLLERS);
+    assert_eq!(seen, tune::RUNGS.map(|r| r.name));
+}
+
+/// Each rung runs its algorithm with its fixed variant parameters, none of which is free; a
+/// fixed parameter cannot be freed; an unknown name gets a suggestion.
+#[test]
+fn every_rung_fixes_its_variant_and_tunes_the_rest() {
+    let base =
+        |c: &str| TuneOptions { fmu_dir: fmu_dir().to_path_buf(), ..TuneOptions::nominal(c, Path::new("x.toml")) };
+    let fmus = LoadedFmus::load(&fmu_dir().join("PiezoStage.fmu"), &fmu_dir().join("StageController.fmu")).unwrap();
+    let algorithm_item = |p: &harness::experiment::Prepared| {
+        p.params("controller").iter().find(|(n, _)| n == "algorithm").map(|(_, v)| v.as_f64() as usize)
+    };
+    let mut costs = Vec::new();
+    for r in tune::RUNGS {
+        let p = base(r.name).problem().unwrap_or_else(|e| panic!("{}: {e:#}", r.name));
+        let free: Vec<&str> = p.free.iter().map(|f| f.name.as_str()).collect();
+        for (n, _) in r.fixed {
+            assert!(!free.contains(n), "{}: {n} is fixed, not free", r.name);
+        }
+        let prepared = &p.items[0].prepared;
+        let item = tune::CONTROLLERS.iter().position(|c| *c == r.algorithm).unwrap() + 1;
+        assert_eq!(algorithm_item(prepared), Some(item), "{}", r.name);
+        for (n, v) in r.fixed {
+            let (_, got) =
+                prepared.params("controller").iter().find(|(m, _)| m == n).unwrap_or_else(|| panic!("{}: {n}", r.name));
+            let want = match v {
+                tune::Fixed::Real(x) => *x,
+                tune::Fixed::Bool(b) => *b as u8 as f64,
+                // the enumeration item's number in the FMU
+                tune::Fixed::Item(name) => fmus.controller.enumeration_value(n, name).unwrap() as f64,
+            };
+            assert_eq!(got.as_f64(), want, "{}: {n}", r.name);
+        }
+        // The start point runs: a finite cost.
+        let start = p.initial_values().unwrap();
+        let e = p.evaluate(&start);
+        assert!(e.cost.is_finite(), "{}: {}", r.name, e.cost);
+        costs.push((r.name, e.cost));
+    }
+    // The variants change the loop: no two rungs of one algorithm score their start alike.
+    for (i, a) in costs.iter().enumerate() {
+        for b in &costs[i + 1..] {
+            assert_ne!(a.1.to_bits(), b.1.to_bits(), "{} and {} score alike", a.0, b.0);
+        }
+    }
+    let mut o = base("ISMC-2P");
+    o.free = vec![tune::parse_free("r=0.1:0.9").unwrap()];
+    let e = o.problem().err().expect("r cannot be freed").to_string();
+    assert!(e.contains("`r` is fixed by --controller ISMC-2P"), "{e}");
+    let e = tune::check_controller("smc-bl").unwrap_err().to_string();
+    assert!(e.contains("did you mean SMC-BL?") && e.contains("FOSMC-LIN"), "{e}");
 }
 
 /// A short scenario on the test FMUs: `body`'s top-level keys come first, then [fmu], then its tables.

@@ -67,7 +67,7 @@ pub enum SurfaceForm {
     FractionalPi = 2,
 }
 
-/// FOSMC's reaching law u2(sigma) (docs/design.md, "Controller variants").
+/// FOSMC's reaching law u2(sigma) (docs/fmus.md, "Controller variants").
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ReachingLaw {
     /// Eq. 21: u2 = k1 Fal(sigma, eps1, delta1) + k2 Fal(sigma, eps2, delta2). The default.

@@ -102,7 +102,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     for c in &args.controller {
         let mut s = base.clone();
-        s.controller.insert("algorithm".into(), c.clone().into());
+        crate::experiment::tune::rung(c)?.apply(&mut s.controller);
         add(c.clone(), &s)?;
     }
     for t in &args.controller_params {

@@ -1,4 +1,4 @@
-//! `harness tune --controller PID|SMC|FOSMC|AFOSMC [--scenario S.toml]... [--free NAME=LO:HI]...
+//! `harness tune --controller NAME [--scenario S.toml]... [--free NAME=LO:HI]...
 //! [--budget N] [--objective rms|iae|max] [--chattering-weight W] [--robust N --spread NAME=PCT,...]
 //! [--seed S] [--jobs N] --out TUNED.toml`: see [`crate::experiment::tune`] and the cost in
 //! [`crate::experiment::metrics`].
@@ -39,13 +39,20 @@ cost), graded by how many runs it survived and how badly it failed, and its eval
 candidate whose percentile can no longer reach the previous generation's median stops too). --nominal: the mean
 term over the scenarios, a failed run adding 100 + clamp(term, 0, 100).
 
-FREE PARAMETERS (defaults; --free NAME=LO:HI[:log|lin] changes a bound or adds a controller parameter):
-    PID     kp 1e-3:10 log, ki 1e-5:10 log, kd 1e-5:10 log   (per-sample form, Table 1 start)
-    SMC     smc_lambda 10:1e5 log, smc_eta 1e-4:10 log
-    FOSMC   lambda 0.1:1e5 log, r 0.01:0.99 lin, k1 1:1e5 log, k2 1:1e5 log, eps1 1.01:3 lin,
-            eps2 0.01:0.99 lin, delta1 1e-3:10 log, delta2 1e-4:1 log
-    AFOSMC  FOSMC's, plus gamma 1e2:1e8 log, delta_a 1e-3:1 log
-Everything else stays at its FMU default or the scenario's value. A result within 1 % of a bound is flagged.
+CONTROLLERS (--controller; the rungs of the ablation ladder, docs/tuning.md) and their FREE PARAMETERS
+(defaults; --free NAME=LO:HI[:log|lin] changes a bound or adds a controller parameter):
+    PID        eq. 44: kp 1e-3:10 log, ki 1e-5:10 log, kd 1e-5:10 log   (per-sample form, Table 1 start)
+    FF-PI      PID with pid_feedforward = true and kd = 0 (the inverse-model feedforward plus PI): kp, ki as PID's
+    SMC        eq. 45 with sgn: smc_lambda 10:1e5 log, smc_eta 1e-4:10 log
+    SMC-BL     SMC with a boundary layer: SMC's, plus smc_boundary 1e-3:10 log (µm)
+    ISMC-2P    FOSMC with r = 0 (integer-order surface e + lambda int e) and the two-power law: FOSMC's but r
+    FOSMC-LIN  FOSMC with reaching_law = Linear (u2 = k_lin sigma): lambda, r as FOSMC's, k_lin 1:1e6 log
+    FOSMC      eqs. 19-22: lambda 0.1:1e5 log, r 0.01:0.99 lin, k1 1:1e5 log, k2 1:1e5 log, eps1 1.01:3 lin,
+               eps2 0.01:0.99 lin, delta1 1e-3:10 log, delta2 1e-4:1 log
+    AFOSMC     FOSMC's, plus gamma 1e2:1e8 log, delta_a 1e-3:1 log
+A rung's fixed parameters are written into TUNED.toml's [controller] beside the tuned ones ([controller]
+algorithm is the StageController's: PID, SMC, FOSMC or AFOSMC; [tune] controller names the rung). Everything
+else stays at its FMU default or the scenario's value. A result within 1 % of a bound is flagged.
 
 OPTIMISER: CMA-ES (cmaes crate) in normalised coordinates, starting from the scenario's values (Table 1), step
 0.2, with IPOP restarts (population doubled, a random start) while the budget allows; one run per seed of
@@ -57,7 +64,8 @@ command, seeds, stages with every drawn value, costs, bounds, metrics per scenar
 #[derive(clap::Args, Debug)]
 #[command(after_long_help = AFTER)]
 pub struct Args {
-    /// The controller to tune: PID, SMC, FOSMC or AFOSMC
+    /// The controller to tune: PID, FF-PI, SMC, SMC-BL, ISMC-2P, FOSMC-LIN, FOSMC or AFOSMC (see
+    /// CONTROLLERS below)
     #[arg(long, value_name = "NAME")]
     pub controller: String,
     /// Training scenario (repeatable; default: the paper's sines at 1, 50, 100 Hz and the triangle)

@@ -34,8 +34,79 @@ use super::uncertainty::{Split, Stage, UncertaintySet};
 use crate::fmu::{Causality, Fmu, VarType};
 use crate::hil::PlantArgs;
 
-/// The controllers `--controller` takes (the StageController's `algorithm` items).
+/// The StageController's `algorithm` items (the controllers of Table 2 and AFOSMC).
 pub const CONTROLLERS: [&str; 4] = ["PID", "SMC", "FOSMC", "AFOSMC"];
+
+/// A controller `--controller` takes: an `algorithm` of the StageController with some of its
+/// variant parameters fixed (the rungs of the ablation ladder, docs/tuning.md).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rung {
+    pub name: &'static str,
+    pub algorithm: &'static str,
+    /// Parameters the rung fixes (written into TUNED.toml's [controller] with the tuned ones).
+    pub fixed: &'static [(&'static str, Fixed)],
+    pub what: &'static str,
+}
+
+/// A fixed parameter value of a [`Rung`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Fixed {
+    Real(f64),
+    Bool(bool),
+    Item(&'static str),
+}
+
+impl Fixed {
+    pub fn toml(self) -> toml::Value {
+        match self {
+            Fixed::Real(v) => toml::Value::Float(v),
+            Fixed::Bool(b) => toml::Value::Boolean(b),
+            Fixed::Item(s) => toml::Value::String(s.into()),
+        }
+    }
+}
+
+/// Every controller `harness tune --controller` takes, from the simplest rung to the paper's.
+pub const RUNGS: [Rung; 8] = [
+    Rung { name: "PID", algorithm: "PID", fixed: &[], what: "eq. 44 (Table 2's PID)" },
+    Rung {
+        name: "FF-PI",
+        algorithm: "PID",
+        fixed: &[("pid_feedforward", Fixed::Bool(true)), ("kd", Fixed::Real(0.0))],
+        what: "the inverse-model feedforward plus PI",
+    },
+    Rung { name: "SMC", algorithm: "SMC", fixed: &[], what: "eq. 45 with sgn (Table 2's SMC)" },
+    Rung { name: "SMC-BL", algorithm: "SMC", fixed: &[], what: "eq. 45 with a boundary layer (smc_boundary tuned)" },
+    Rung {
+        name: "ISMC-2P",
+        algorithm: "FOSMC",
+        fixed: &[("r", Fixed::Real(0.0))],
+        what: "the integer-order surface (r = 0) with the two-power reaching law",
+    },
+    Rung {
+        name: "FOSMC-LIN",
+        algorithm: "FOSMC",
+        fixed: &[("reaching_law", Fixed::Item("Linear"))],
+        what: "the fractional surface with the linear reaching law u2 = k_lin sigma",
+    },
+    Rung { name: "FOSMC", algorithm: "FOSMC", fixed: &[], what: "eqs. 19-22 (Table 2's FOSMC)" },
+    Rung { name: "AFOSMC", algorithm: "AFOSMC", fixed: &[], what: "FOSMC plus the adaptive disturbance bound" },
+];
+
+impl Rung {
+    /// Set the rung's algorithm and fixed parameters in a `[controller]` table.
+    pub fn apply(&self, table: &mut toml::Table) {
+        table.insert("algorithm".into(), self.algorithm.into());
+        for (n, v) in self.fixed {
+            table.insert((*n).into(), v.toml());
+        }
+    }
+}
+
+/// The rung named `name` (exactly as listed).
+pub fn rung(name: &str) -> Result<&'static Rung> {
+    RUNGS.iter().find(|r| r.name == name).ok_or_else(|| anyhow!("--controller: {}", unknown_controller(name)))
+}
 /// CMA-ES's initial step size in normalised coordinates.
 pub const SIGMA0: f64 = 0.2;
 /// Default `--budget` (evaluations of the training set).
@@ -116,8 +187,20 @@ pub fn default_free(controller: &str) -> Result<Vec<FreeParam>> {
             FreeParam::new("ki", 1e-5, 10.0, Log),
             FreeParam::new("kd", 1e-5, 10.0, Log),
         ],
+        "FF-PI" => vec![FreeParam::new("kp", 1e-3, 10.0, Log), FreeParam::new("ki", 1e-5, 10.0, Log)],
         "SMC" => vec![FreeParam::new("smc_lambda", 10.0, 1e5, Log), FreeParam::new("smc_eta", 1e-4, 10.0, Log)],
+        "SMC-BL" => vec![
+            FreeParam::new("smc_lambda", 10.0, 1e5, Log),
+            FreeParam::new("smc_eta", 1e-4, 10.0, Log),
+            FreeParam::new("smc_boundary", 1e-3, 10.0, Log),
+        ],
         "FOSMC" => fosmc(),
+        "ISMC-2P" => fosmc().into_iter().filter(|f| f.name != "r").collect(),
+        "FOSMC-LIN" => vec![
+            FreeParam::new("lambda", 0.1, 1e5, Log),
+            FreeParam::new("r", 0.01, 0.99, Lin),
+            FreeParam::new("k_lin", 1.0, 1e6, Log),
+        ],
         "AFOSMC" => {
             let mut v = fosmc();
             v.push(FreeParam::new("gamma", 1e2, 1e8, Log));
@@ -129,23 +212,20 @@ pub fn default_free(controller: &str) -> Result<Vec<FreeParam>> {
 }
 
 fn unknown_controller(name: &str) -> String {
-    let close = CONTROLLERS.iter().find(|c| {
+    let names: Vec<&str> = RUNGS.iter().map(|r| r.name).collect();
+    let close = names.iter().find(|c| {
         c.eq_ignore_ascii_case(name) || crate::fmu::edit_distance(&c.to_lowercase(), &name.to_lowercase()) <= 2
     });
     format!(
         "unknown controller `{name}` (expected one of {}){}",
-        CONTROLLERS.join(", "),
+        names.join(", "),
         close.map(|c| format!("; did you mean {c}?")).unwrap_or_default()
     )
 }
 
-/// Check a `--controller` name.
+/// Check a `--controller` name (a rung of [`RUNGS`]).
 pub fn check_controller(name: &str) -> Result<()> {
-    if CONTROLLERS.contains(&name) {
-        Ok(())
-    } else {
-        bail!("--controller: {}", unknown_controller(name))
-    }
+    rung(name).map(|_| ())
 }
 
 /// `--free NAME=LO:HI[:log|lin]` as given.
@@ -199,9 +279,13 @@ pub fn parse_free(text: &str) -> Result<FreeSpec> {
 /// default's scale; an added parameter is log-scaled when 0 < LO and HI >= 10 LO, else linear).
 pub fn resolve_free(controller: &str, specs: &[FreeSpec], ctrl_fmu: &Fmu) -> Result<Vec<FreeParam>> {
     let mut free = default_free(controller)?;
+    let fixed = rung(controller)?.fixed;
     for (k, s) in specs.iter().enumerate() {
         if let Some(d) = specs[..k].iter().find(|d| d.name == s.name) {
             bail!("--free {} and --free {}: `{}` is given twice", d.text, s.text, s.name);
+        }
+        if fixed.iter().any(|(n, _)| *n == s.name) {
+            bail!("--free {}: `{}` is fixed by --controller {controller} (tune its own rung instead)", s.text, s.name);
         }
         let var = ctrl_fmu.variable(&s.name).map_err(|e| anyhow!("--free {}: {e}", s.text))?;
         if var.causality != Causality::Parameter {
@@ -465,8 +549,9 @@ impl Problem {
         }
         let free = resolve_free(controller, free, &fmus.controller)?;
         let mut items = Vec::new();
+        let r = rung(controller)?;
         for (label, mut s) in scenarios {
-            s.controller.insert("algorithm".into(), controller.into());
+            r.apply(&mut s.controller);
             let p =
                 prepare(&s, &PlantArgs::default(), Some(fmus)).with_context(|| format!("tuning scenario {label}"))?;
             if p.hil.plant != crate::hil::PlantKind::Fmu {
@@ -1397,7 +1482,7 @@ impl TuneResult {
     /// The `[controller]` table: the algorithm and the tuned values.
     pub fn controller_table(&self) -> toml::Table {
         let mut t = toml::Table::new();
-        t.insert("algorithm".into(), self.problem.controller.clone().into());
+        rung(&self.problem.controller).expect("a problem's controller is a rung").apply(&mut t);
         for (f, v) in self.problem.free.iter().zip(&self.best_record().values) {
             t.insert(f.name.clone(), if f.integer { toml::Value::Integer(*v as i64) } else { toml::Value::Float(*v) });
         }

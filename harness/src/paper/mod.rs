@@ -15,12 +15,14 @@
 //! model: a 1.5 kHz flexure mode whose frequency falls with the payload, seeded sensor noise,
 //! 16-bit converters, one sample of computation delay and a plant whose a1, a2, alpha differ from
 //! the controller's internal model.
+pub mod ablation;
 pub mod disturbance;
 pub mod export;
 pub mod margins;
 pub mod plot;
 pub mod report;
 pub mod robust_plot;
+pub mod sweep;
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -119,6 +121,10 @@ pub enum Group {
     HeldOut,
     /// The Monte Carlo of stages.
     Robust,
+    /// The ablation ladder's rungs beyond [`TUNED_CONTROLLERS`] on the test stages ([`ablation`]).
+    Ablation,
+    /// The frequency sweep of every tuned rung ([`sweep`]).
+    Sweep,
 }
 
 /// Which gains a run uses.
@@ -240,17 +246,23 @@ pub struct TunedEntry {
 /// `<tuned_dir>/<controller>.toml`; with `--retune`, tuned now into `retune_dir/tuned/`.
 pub fn tuned_entries(o: &PaperOptions, retune_dir: Option<&Path>) -> Result<Vec<TunedEntry>> {
     use crate::experiment::tune;
+    // A given file replaces the rung it was tuned as ([tune] controller), else its algorithm's.
+    let rung_of = |t: &toml::Table, p: &Path| -> Result<String> {
+        let tuned_as = tune::read_tuned(p).ok().map(|f| f.tune.controller).filter(|c| tune::rung(c).is_ok());
+        tuned_as.map_or_else(|| tune::algorithm_of(t, p), Ok)
+    };
     let mut given: Vec<(String, PathBuf)> = Vec::new();
     for p in &o.controller_params {
         let t = tune::read_controller_params(p)?;
-        let alg = tune::algorithm_of(&t, p)?;
+        let alg = rung_of(&t, p)?;
         if let Some((_, q)) = given.iter().find(|(a, _)| *a == alg) {
             bail!("--controller-params: {} and {} are both {alg}", q.display(), p.display());
         }
         given.push((alg, p.clone()));
     }
     let mut out = Vec::new();
-    for c in TUNED_CONTROLLERS {
+    for rung in ladder_order() {
+        let c = rung.name;
         let stem = format!("{}.toml", c.to_lowercase());
         let path = if let Some((_, p)) = given.iter().find(|(a, _)| a == c) {
             p.clone()
@@ -281,10 +293,13 @@ pub fn tuned_entries(o: &PaperOptions, retune_dir: Option<&Path>) -> Result<Vec<
         }
         let table = tune::read_controller_params(&path)?;
         let alg = tune::algorithm_of(&table, &path)?;
-        if alg != c {
-            bail!("{}: its [controller] algorithm is {alg}, expected {c}", path.display());
+        if alg != rung.algorithm {
+            bail!("{}: its [controller] algorithm is {alg}, expected {} ({c})", path.display(), rung.algorithm);
         }
         let file = tune::read_tuned(&path).ok();
+        if let Some(f) = file.as_ref().filter(|f| f.tune.controller != c && tune::rung(&f.tune.controller).is_ok()) {
+            bail!("{}: tuned as {}, expected {c}", path.display(), f.tune.controller);
+        }
         let abs = path.canonicalize().with_context(|| format!("cannot resolve {}", path.display()))?;
         // The committed files by their path in the repository, others as given.
         let root = crate::util::workspace_root();
@@ -292,6 +307,13 @@ pub fn tuned_entries(o: &PaperOptions, retune_dir: Option<&Path>) -> Result<Vec<
         out.push(TunedEntry { controller: c, path: abs, shown, table, file });
     }
     Ok(out)
+}
+
+/// Every rung of the ablation ladder, the [`TUNED_CONTROLLERS`] first.
+pub fn ladder_order() -> Vec<&'static crate::experiment::tune::Rung> {
+    let rungs = &crate::experiment::tune::RUNGS;
+    let base = rungs.iter().filter(|r| TUNED_CONTROLLERS.contains(&r.name));
+    base.chain(rungs.iter().filter(|r| !TUNED_CONTROLLERS.contains(&r.name))).collect()
 }
 
 /// Run lengths (s): the first period of the reference is dropped from the metrics (docs/design.md,
@@ -361,10 +383,14 @@ pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>, set: Option<&Uncert
         stage: Option<crate::experiment::uncertainty::Stage>,
     }
     let mut add = |r: Run, plant: &[(&str, f64)]| -> Result<()> {
-        let mut s = stage_scenario(o, &model, duration(r.f, o.quick), r.payload_g);
+        let d = match (r.group, r.f) {
+            (Group::Sweep, Some(f)) => sweep::duration(f),
+            _ => duration(r.f, o.quick),
+        };
+        let mut s = stage_scenario(o, &model, d, r.payload_g);
         s.name = Some(r.id.clone());
         s.origin = format!("paper suite run {}", r.id);
-        s.controller.insert("algorithm".into(), r.controller.into());
+        crate::experiment::tune::rung(r.controller)?.apply(&mut s.controller);
         if r.controller == "AFOSMC" {
             s.record.get_or_insert_with(Vec::new).push("phi_hat".into());
         }
@@ -491,6 +517,53 @@ pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>, set: Option<&Uncert
                         };
                         add(r, &[])?;
                     }
+                }
+            }
+        }
+        // The ladder's other rungs, tuned, on the same test stages.
+        for rung in ladder_order().into_iter().filter(|r| !TUNED_CONTROLLERS.contains(&r.name)) {
+            let c = rung.name;
+            for f in TEST_REFERENCES {
+                for st in set.stages(Split::Test, o.robust_samples() as u64) {
+                    let i = st.index;
+                    let id = format!("ablation_{c}_{}_{i}", reference_label(f));
+                    let (sample, stage) = (Some(i), Some(st));
+                    let r = Run {
+                        id,
+                        group: Group::Ablation,
+                        controller: c,
+                        f,
+                        payload_g: 0.0,
+                        gains: Gains::Tuned,
+                        seed,
+                        sample,
+                        stage,
+                    };
+                    add(r, &[])?;
+                }
+            }
+        }
+        // The sweep: every tuned rung, on the nominal stage and on the test set's central one.
+        let central = sweep::central_stage(set, o.robust_samples() as u64);
+        for rung in ladder_order() {
+            let c = rung.name;
+            for f in sweep::frequencies() {
+                for st in [None, central.clone()] {
+                    let which = if st.is_some() { "central" } else { "nominal" };
+                    let id = format!("sweep_{c}_{which}_{f}hz");
+                    let sample = st.as_ref().map(|s| s.index);
+                    let r = Run {
+                        id,
+                        group: Group::Sweep,
+                        controller: c,
+                        f: Some(f),
+                        payload_g: 0.0,
+                        gains: Gains::Tuned,
+                        seed,
+                        sample,
+                        stage: st,
+                    };
+                    add(r, &[])?;
                 }
             }
         }
@@ -744,8 +817,8 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
         let opts = RunOptions {
             handle_signals: true,
             trace: traces.filter(|_| keep).map(|t| t.join("traces").join(format!("{}.csv", spec.id))),
-            // The disturbance figures are computed from the trace.
-            keep_trace: keep || disturbance::GROUPS.contains(&spec.group),
+            // The disturbance figures and the sweep's fits are computed from the trace.
+            keep_trace: keep || disturbance::GROUPS.contains(&spec.group) || spec.group == Group::Sweep,
             progress: false,
         };
         let out = run_prepared(&p, &opts).with_context(|| format!("paper run {}", spec.id))?;
@@ -811,7 +884,9 @@ pub fn daq_runs(specs: Vec<RunSpec>, plant: PlantKind) -> (Vec<RunSpec>, Vec<(St
             Group::Table2 | Group::Triangle => None,
             Group::Load => Some("the payload is a plant parameter (m_load), which a DAQ plant does not take"),
             Group::HeldOut => Some("the noise seed is a plant parameter, which a DAQ plant does not take"),
-            Group::Robust => Some("the test stages set plant parameters, which a DAQ plant does not take"),
+            Group::Robust | Group::Ablation | Group::Sweep => {
+                Some("the test stages set plant parameters, which a DAQ plant does not take")
+            }
             Group::PhiStep | Group::PayloadStep => {
                 Some("it drives plant inputs over time ([plant.inputs]), and a DAQ plant has only u and x")
             }
@@ -1153,6 +1228,7 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
     put(&mut written, "chattering.csv", &chattering_csv(r))?;
     put(&mut written, "disturbance.csv", &disturbance::csv(r))?;
     let mut robustness = Vec::new();
+    let mut abl = Vec::new();
     // Kept for the figures (the test set's CDF needs each run's verdict, which needs the FMUs).
     let study = if r.tuned.is_empty() { None } else { robust_study(r)? };
     if !r.tuned.is_empty() {
@@ -1169,6 +1245,17 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
             }
             put(&mut written, "robustness.csv", &robustness_csv(&robustness))?;
             put(&mut written, "paired.csv", &paired_csv(&paired(r)))?;
+            abl = ablation::ablation(r)?;
+            if !abl.is_empty() {
+                put(&mut written, "ablation.csv", &ablation::csv(&abl))?;
+            }
+            let sw = sweep::rows(r);
+            if !sw.is_empty() {
+                put(&mut written, "sweep.csv", &sweep::csv(&sw))?;
+                if r.options.traces {
+                    written.extend(sweep::figure(&sw, &dir.join("fig16_sweep.svg"))?);
+                }
+            }
         }
         if !r.margins.is_empty() {
             put(&mut written, "margins.csv", &margins::csv(&r.margins))?;
@@ -1186,7 +1273,7 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
     let runs: Vec<serde_json::Value> = r
         .runs
         .iter()
-        .filter(|x| x.spec.group != Group::Robust)
+        .filter(|x| !matches!(x.spec.group, Group::Robust | Group::Ablation | Group::Sweep))
         .map(|x| {
             serde_json::json!({
                 "id": x.spec.id, "group": x.spec.group, "controller": x.spec.controller,
@@ -1205,7 +1292,7 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
         }
         written.extend(plot::write_figures(r, dir, study.as_ref())?);
     }
-    put(&mut written, "report.md", &report::report(r, &robustness))?;
+    put(&mut written, "report.md", &report::report(r, &robustness, &abl))?;
     Ok(written)
 }
 

@@ -66,7 +66,11 @@ pub fn load_fluctuation(r: &SuiteResults, controller: &str, f: f64) -> (f64, f64
     (half(&ma), half(&rm))
 }
 
-pub fn report(r: &SuiteResults, robustness: &[crate::experiment::robust::SummaryRow]) -> String {
+pub fn report(
+    r: &SuiteResults,
+    robustness: &[crate::experiment::robust::SummaryRow],
+    ablation: &[super::ablation::AblationRow],
+) -> String {
     let o = &r.options;
     let st = &o.stage;
     let mut s = String::new();
@@ -330,7 +334,7 @@ pub fn report(r: &SuiteResults, robustness: &[crate::experiment::robust::Summary
     s += &super::disturbance::section(r);
     let w = &mut s;
     if !r.tuned.is_empty() {
-        tuned_sections(w, r, robustness);
+        tuned_sections(w, r, robustness, ablation);
     }
     let _ = writeln!(w, "## Figures\n");
     let _ = writeln!(
@@ -479,7 +483,12 @@ fn rms_g(r: &SuiteResults, gains: Gains, g: Group, c: &str, f: Option<f64>, m: f
 /// The tuned half of the report: the tuned Table 2 beside Table 1's gains and the paper, the
 /// improvements, the gains, the triangle's surface bounds, the payloads, held-out seeds and the
 /// Monte Carlo.
-fn tuned_sections(w: &mut String, r: &SuiteResults, robustness: &[crate::experiment::robust::SummaryRow]) {
+fn tuned_sections(
+    w: &mut String,
+    r: &SuiteResults,
+    robustness: &[crate::experiment::robust::SummaryRow],
+    ablation: &[super::ablation::AblationRow],
+) {
     let _ = writeln!(w, "## Tuned gains: the comparison on equal terms (`table2_tuned.csv`)\n");
     let budget = r.tuned.iter().filter_map(|e| e.file.as_ref().map(|f| f.tune.budget)).collect::<Vec<_>>();
     let _ = writeln!(
@@ -688,6 +697,7 @@ fn tuned_sections(w: &mut String, r: &SuiteResults, robustness: &[crate::experim
         let _ = writeln!(w, "| {c} | {} | {} | {} |", cell(1.0), cell(50.0), cell(100.0));
     }
     test_set_section(w, r, robustness);
+    super::ablation::section(w, r, ablation);
     let _ = writeln!(w);
     let _ = writeln!(w, "### What the tuned comparison shows\n");
     let t100 = |c| rms_g(r, Gains::Tuned, Group::Table2, c, Some(100.0), 0.0);
