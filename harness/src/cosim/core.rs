@@ -276,25 +276,10 @@ fn ports_of(unit: &Unit) -> Vec<Port> {
 }
 
 fn suggest(name: &str, options: &[&str]) -> String {
-    let mut best: Vec<(usize, &str)> = options.iter().map(|o| (strsim_distance(name, o), *o)).collect();
-    best.sort();
-    match best.first() {
-        Some((d, o)) if *d <= 2.max(name.len() / 3) => format!(" (did you mean '{o}'?)"),
-        _ => String::new(),
+    match crate::fmu::close_names(name, options.iter().copied()).first() {
+        Some(o) => format!(" (did you mean '{o}'?)"),
+        None => String::new(),
     }
-}
-
-fn strsim_distance(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut prev: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut cur = vec![i + 1; b.len() + 1];
-        for (j, cb) in b.iter().enumerate() {
-            cur[j + 1] = (prev[j] + (ca != *cb) as usize).min(prev[j + 1] + 1).min(cur[j] + 1);
-        }
-        prev = cur;
-    }
-    prev[b.len()]
 }
 
 /// Resolve names, order the components, lay out the buffers and instantiate.

@@ -213,9 +213,7 @@ pub fn default_free(controller: &str) -> Result<Vec<FreeParam>> {
 
 fn unknown_controller(name: &str) -> String {
     let names: Vec<&str> = RUNGS.iter().map(|r| r.name).collect();
-    let close = names.iter().find(|c| {
-        c.eq_ignore_ascii_case(name) || crate::fmu::edit_distance(&c.to_lowercase(), &name.to_lowercase()) <= 2
-    });
+    let close = crate::fmu::close_names(name, names.iter().copied()).into_iter().next();
     format!(
         "unknown controller `{name}` (expected one of {}){}",
         names.join(", "),

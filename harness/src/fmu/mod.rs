@@ -650,18 +650,11 @@ impl Fmu {
     /// Look a variable up by name (an error naming the FMU file and close names when unknown).
     pub fn variable(&self, name: &str) -> Result<&Variable, FmuError> {
         self.inner.variables.iter().find(|v| v.name == name).ok_or_else(|| {
-            let mut close: Vec<(usize, &str)> = self
-                .inner
-                .variables
-                .iter()
-                .map(|v| (edit_distance(&v.name.to_lowercase(), &name.to_lowercase()), v.name.as_str()))
-                .filter(|(d, _)| *d <= 1.max(name.len() / 3))
-                .collect();
-            close.sort();
+            let close = close_names(name, self.inner.variables.iter().map(|v| v.name.as_str()));
             FmuError::UnknownVariable {
                 file: self.inner.path.clone(),
                 name: name.to_owned(),
-                suggestions: close.into_iter().take(3).map(|(_, n)| n.to_owned()).collect(),
+                suggestions: close.into_iter().take(3).map(str::to_owned).collect(),
             }
         })
     }
@@ -736,6 +729,19 @@ impl Fmu {
             }),
         }
     }
+}
+
+/// The names among `options` close to `name`, nearest first: a case-insensitive edit distance of at
+/// most max(2, len / 3). The one rule behind every "did you mean" of the harness.
+pub fn close_names<'a>(name: &str, options: impl IntoIterator<Item = &'a str>) -> Vec<&'a str> {
+    let lower = name.to_lowercase();
+    let mut close: Vec<(usize, &str)> = options
+        .into_iter()
+        .map(|o| (edit_distance(&o.to_lowercase(), &lower), o))
+        .filter(|(d, _)| *d <= 2.max(name.chars().count() / 3))
+        .collect();
+    close.sort();
+    close.into_iter().map(|(_, o)| o).collect()
 }
 
 pub fn edit_distance(a: &str, b: &str) -> usize {
@@ -1020,6 +1026,12 @@ mod tests {
     #[test]
     fn distance() {
         assert_eq!(edit_distance("x_ref", "x_rfe"), 2);
+        // One rule for every "did you mean": case-insensitive, nearest first, within max(2, len / 3).
+        assert_eq!(close_names("foscm", ["PID", "FOSMC", "AFOSMC", "SMC"]), ["FOSMC"]);
+        assert_eq!(close_names("fosmc", ["AFOSMC", "FOSMC"]), ["FOSMC", "AFOSMC"]);
+        assert_eq!(close_names("smc-bl", ["SMC-BL", "SMC"]), ["SMC-BL"]);
+        assert_eq!(close_names("x_ref", ["x_rfe", "dx_ref", "u"]), ["dx_ref", "x_rfe"]);
+        assert!(close_names("completely_other", ["x_ref", "u"]).is_empty());
         assert_eq!(edit_distance("", "ab"), 2);
     }
 }
