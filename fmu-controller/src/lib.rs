@@ -155,10 +155,10 @@ const ENUMS: &[EnumType] = &[
     EnumType {
         name: "Algorithm",
         items: &[
-            ("PID", 1, "eq. 44"),
-            ("SMC", 2, "eq. 45"),
-            ("FOSMC", 3, "eqs. 19-22"),
-            ("AFOSMC", 4, "eqs. 19-22 + adaptive disturbance bound"),
+            (Algorithm::Pid.name(), Algorithm::Pid as i32, "eq. 44"),
+            (Algorithm::Smc.name(), Algorithm::Smc as i32, "eq. 45"),
+            (Algorithm::Fosmc.name(), Algorithm::Fosmc as i32, "eqs. 19-22"),
+            (Algorithm::Afosmc.name(), Algorithm::Afosmc as i32, "eqs. 19-22 + adaptive disturbance bound"),
         ],
     },
     EnumType {

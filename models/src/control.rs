@@ -92,6 +92,23 @@ macro_rules! enum_from_i32 {
     };
 }
 enum_from_i32!(Algorithm, "algorithm", 1 => Pid, 2 => Smc, 3 => Fosmc, 4 => Afosmc);
+
+impl Algorithm {
+    /// Every algorithm, by item number.
+    pub const ALL: [Algorithm; 4] = [Algorithm::Pid, Algorithm::Smc, Algorithm::Fosmc, Algorithm::Afosmc];
+    /// The item names (the StageController's `Algorithm` enumeration, the harness's controller names).
+    pub const NAMES: [&'static str; 4] =
+        [Self::ALL[0].name(), Self::ALL[1].name(), Self::ALL[2].name(), Self::ALL[3].name()];
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            Algorithm::Pid => "PID",
+            Algorithm::Smc => "SMC",
+            Algorithm::Fosmc => "FOSMC",
+            Algorithm::Afosmc => "AFOSMC",
+        }
+    }
+}
 enum_from_i32!(PidForm, "PID form", 1 => PerSample, 2 => Continuous);
 enum_from_i32!(SurfaceForm, "surface form", 1 => Literal, 2 => FractionalPi);
 enum_from_i32!(ReachingLaw, "reaching law", 1 => TwoPower, 2 => Linear);

@@ -35,7 +35,7 @@ use crate::fmu::{Causality, Fmu, VarType};
 use crate::hil::PlantArgs;
 
 /// The StageController's `algorithm` items (the controllers of Table 2 and AFOSMC).
-pub const CONTROLLERS: [&str; 4] = ["PID", "SMC", "FOSMC", "AFOSMC"];
+pub const CONTROLLERS: [&str; 4] = piezo_models::control::Algorithm::NAMES;
 
 /// A controller `--controller` takes: an `algorithm` of the StageController with some of its
 /// variant parameters fixed (the rungs of the ablation ladder, docs/tuning.md).

@@ -41,7 +41,7 @@ use crate::hil::{PlantArgs, PlantKind};
 
 /// The controllers of Table 2, as the controller FMU's `algorithm` items: the paper's three and
 /// the adaptive FOSMC its section 6 announces.
-pub const CONTROLLERS: [&str; 4] = ["PID", "SMC", "FOSMC", "AFOSMC"];
+pub const CONTROLLERS: [&str; 4] = crate::experiment::tune::CONTROLLERS;
 /// The paper's own comparison (its Table 2, rankings and improvements).
 pub const PAPER_CONTROLLERS: [&str; 3] = ["PID", "SMC", "FOSMC"];
 /// The triangle runs: the sliding-mode controllers.
@@ -51,7 +51,7 @@ pub const LOAD_CONTROLLERS: [&str; 2] = ["FOSMC", "AFOSMC"];
 pub const FREQUENCIES: [f64; 3] = [1.0, 50.0, 100.0];
 pub const PAYLOADS_G: [f64; 6] = [0.0, 100.0, 200.0, 300.0, 400.0, 500.0];
 /// The controllers with tuned gains (AFOSMC, the paper's future item, beside the three of Table 2).
-pub const TUNED_CONTROLLERS: [&str; 4] = ["PID", "SMC", "FOSMC", "AFOSMC"];
+pub const TUNED_CONTROLLERS: [&str; 4] = CONTROLLERS;
 /// Noise seeds of the held-out runs (the suite and the tuning use seed 1).
 pub const HELDOUT_SEEDS: [i32; 3] = [2, 3, 4];
 /// Test stages of the uncertainty set the comparison is judged on (`--robust-samples`; `--quick`:
