@@ -3,7 +3,9 @@
 #   - libclang (the `fmi` crate generates its FMI bindings with bindgen at build time), a C compiler;
 #   - a local Python virtual environment .venv with fmpy (the reference importer the tests compare against);
 #   - xmllint (libxml2-utils): the tests validate every XML file the project writes against the official
-#     FMI 2.0 and SSP 1.0 schemas that fmpy ships (harness/tests/schemas.rs).
+#     FMI 2.0 and SSP 1.0 schemas that fmpy ships (harness/tests/schemas.rs);
+#   - Slurm and munge (slurm-wlm, munge): harness/tests/slurm.rs runs the documented job array on a private
+#     single-node Slurm (scripts/slurm-test.sh).
 # `--build-only` installs only what building needs (the main job: scripts/paper.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,7 +13,7 @@ build_only=false
 [ "${1:-}" = "--build-only" ] && build_only=true
 
 pkgs=(libclang-dev gcc)
-$build_only || pkgs+=(python3-venv libxml2-utils)
+$build_only || pkgs+=(python3-venv libxml2-utils slurm-wlm munge)
 need_apt=()
 for pkg in "${pkgs[@]}"; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
