@@ -120,6 +120,30 @@ fn ratio_text(x: (f64, f64, f64)) -> String {
     format!("{:.3} [{:.3}, {:.3}]", x.0, x.1, x.2)
 }
 
+/// Where a part helps (the whole interval above 1), hurts (below 1) or has no clear effect.
+fn verdict(pairs: &[(String, (f64, f64, f64))]) -> String {
+    let at = |keep: &dyn Fn(&(f64, f64, f64)) -> bool| -> Vec<&str> {
+        pairs.iter().filter(|(_, x)| keep(x)).map(|(f, _)| f.as_str()).collect()
+    };
+    let (helps, hurts) = (at(&|x| x.1 > 1.0), at(&|x| x.2 < 1.0));
+    let unclear = pairs.len() - helps.len() - hurts.len();
+    let mut parts = Vec::new();
+    if !helps.is_empty() {
+        parts.push(format!("helps at {}", helps.join(", ")));
+    }
+    if !hurts.is_empty() {
+        parts.push(format!("hurts at {}", hurts.join(", ")));
+    }
+    if unclear > 0 {
+        parts.push(format!("no clear effect at {unclear} reference(s)"));
+    }
+    let mut s = parts.join("; ");
+    if let Some(c) = s.get_mut(0..1) {
+        c.make_ascii_uppercase();
+    }
+    s + "."
+}
+
 /// The report's section (nothing without the test set's ladder).
 pub fn section(w: &mut String, r: &SuiteResults, rows: &[AblationRow]) {
     if rows.is_empty() {
@@ -162,13 +186,27 @@ pub fn section(w: &mut String, r: &SuiteResults, rows: &[AblationRow]) {
          helps), with its 95 % interval:\n"
     );
     for (part, without, with) in CONTRIBUTIONS {
-        let cells: Vec<String> = TEST_REFERENCES
+        let pairs: Vec<(String, (f64, f64, f64))> = TEST_REFERENCES
             .iter()
-            .filter_map(|f| pair(r, without, with, *f).map(|x| format!("{} {}", reference_label(*f), ratio_text(x))))
+            .filter_map(|f| pair(r, without, with, *f).map(|x| (reference_label(*f), x)))
             .collect();
-        if cells.is_empty() {
+        if pairs.is_empty() {
             continue;
         }
-        let _ = writeln!(w, "- {part} ({without} / {with}): {}", cells.join("; "));
+        let cells: Vec<String> = pairs.iter().map(|(f, x)| format!("{f} {}", ratio_text(*x))).collect();
+        let _ = writeln!(w, "- {part} ({without} / {with}): {}. {}", cells.join("; "), verdict(&pairs));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_part_helps_or_hurts_only_where_its_whole_interval_says_so() {
+        let p = |f: &str, m, lo, hi| (f.to_string(), (m, lo, hi));
+        let v = verdict(&[p("1hz", 1.2, 1.1, 1.3), p("50hz", 0.8, 0.7, 0.9), p("100hz", 1.01, 0.98, 1.04)]);
+        assert_eq!(v, "Helps at 1hz; hurts at 50hz; no clear effect at 1 reference(s).");
+        assert_eq!(verdict(&[p("triangle", 2.0, 1.5, 2.5)]), "Helps at triangle.");
     }
 }

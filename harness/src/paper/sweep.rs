@@ -193,7 +193,10 @@ pub fn figure(rows: &[SweepRow], path: &Path) -> Result<Option<PathBuf>> {
         root.fill(&WHITE)?;
         let areas = root.split_evenly((2, 1));
         let panels = [
-            ("Fig. 16(a) tracking-error gain |E / X_ref| (dB)", &gain),
+            (
+                "Fig. 16(a) tracking-error gain |E / X_ref| (dB); solid: nominal stage, dashed: central test stage",
+                &gain,
+            ),
             ("Fig. 16(b) phase of E / X_ref (degrees)", &phase),
         ];
         for (area, (caption, series)) in areas.iter().zip(panels) {
