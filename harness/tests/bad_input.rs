@@ -380,6 +380,25 @@ fn bad_scenarios_are_errors_naming_the_problem_and_write_nothing() {
     w.write("forced.toml", "duration = 0.01\nallow_unstable = true\n[plant]\na0 = 150.0\n");
     let o = w.harness(&["run", "forced.toml", "--out", "forced"]);
     assert!(o.status.success(), "{}", stderr(&o));
+    w.write("stable.toml", "duration = 0.01\n");
+    let o = w.harness(&["run", "stable.toml", "--out", "stable"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let metrics = |dir: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(w.path(&format!("{dir}/metrics.json"))).unwrap()).unwrap()
+    };
+    let (forced, stable) = (metrics("forced"), metrics("stable"));
+    // The metrics are the trace's: RMS of x_ref - x_meas over the window's rows, every sample run.
+    let rec = harness::record::Recording::read_csv(w.path("forced/trace.csv")).unwrap();
+    let (r, x) = (rec.column("x_ref").unwrap(), rec.column("x_meas").unwrap());
+    let e: Vec<f64> = r.iter().zip(&x).map(|(r, x)| r - x).collect();
+    let rms = (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt();
+    assert_eq!(forced["window_samples"].as_u64(), Some(e.len() as u64));
+    assert_eq!(forced["stopped"], "completed");
+    let got = forced["rms_um"].as_f64().unwrap();
+    assert!((got - rms).abs() <= 1e-12 * rms, "metrics.json RMS {got} vs the trace's {rms}");
+    // ... and they are the unstable plant's: a0 = +150 1/s reached the FMU (the same run on the
+    // stable default stage tracks differently).
+    assert_ne!(forced["rms_um"], stable["rms_um"], "a0 = 150 changed nothing: {forced} / {stable}");
     // A sine without frequency_hz is the documented default, 18 sin(2 pi 1 Hz t - pi/2) + 18.
     w.write("sine.toml", "duration = 0.01\nrecord = [\"x_ref\"]\n[reference]\nkind = \"sine\"\n");
     let o = w.harness(&["run", "sine.toml", "--out", "sine"]);

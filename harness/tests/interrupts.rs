@@ -231,8 +231,9 @@ fn interrupted_paper_keeps_complete_runs_and_the_earlier_suite() {
     assert_eq!(runs["partial"], true);
     let done = runs["runs"].as_array().unwrap();
     let skipped = runs["skipped"].as_array().unwrap();
-    // Table 1's gains 56, tuned 12 + 3 + 36, held out 72, the test set 2 x 4 x 4 references x 200.
-    assert_eq!(done.len() + skipped.len(), 56 + 51 + 72 + 6400, "every run is accounted for");
+    // Table 1's gains 56, tuned 12 + 3 + 36, held out 72, the test set 2 x 4 x 4 references x 200, the
+    // ablation ladder's other 4 rungs x 4 references x 200, the sweep 8 rungs x 12 frequencies x 2 stages.
+    assert_eq!(done.len() + skipped.len(), 56 + 51 + 72 + 6400 + 3200 + 192, "every run is accounted for");
     assert!(
         !done.is_empty() && !skipped.is_empty(),
         "interrupted mid-suite: {} run, {} skipped",
@@ -307,8 +308,12 @@ fn interrupted_identify_writes_nothing_and_says_so() {
     w.run(&["excite", "--out", "d.csv", "--duration", "50", "--pure-model"]);
     std::fs::write(w.path("p.toml"), "# an earlier result\n").unwrap();
     let mut child = w.spawn(&["identify", "d.csv", "--out", "p.toml"]);
-    let pid = child.id();
-    wait_for("the fit runs", &mut child, || cpu_ticks(pid) >= 100);
+    // The fit has begun once identify says so (its data read and checked): an event, not an amount
+    // of CPU time. The 500 k-sample fit then runs for seconds, far longer than a signal takes.
+    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    std::io::BufRead::read_line(&mut out, &mut first).unwrap();
+    assert!(first.starts_with("identify: fitting 500000 samples"), "{first:?}");
     let err = stop(child, "INT", 130);
     let line = one_line(&err);
     assert!(line.starts_with("identify: interrupted (SIGINT) during the fit"), "{line}");

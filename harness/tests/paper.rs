@@ -282,8 +282,24 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     ] {
         assert!(report.contains(needle), "report.md lacks {needle}");
     }
-    for needle in ["## Table 2", "0.4704", "59.17", "## Chattering", "+-0.8446", "## Payloads", "What matches"] {
+    for needle in ["## Table 2", "## Chattering", "## Payloads", "What matches"] {
         assert!(report.contains(needle), "report.md lacks {needle}");
+    }
+    // The report prints this run's results (not only the paper's constants): every Table 2 row and
+    // every improvement of FOSMC over PID and SMC, from the suite's own metrics.
+    use harness::paper::report::improvement;
+    let rms = |c, f| b.find(Group::Table2, c, Some(f), 0.0).unwrap().summary().metrics.clone();
+    for c in CONTROLLERS {
+        for f in FREQUENCIES {
+            let m = rms(c, f);
+            let row = format!("| {c} | {f} | {:.4} |", m.rms_um);
+            assert!(report.contains(&row), "report.md lacks this run's Table 2 row {row}");
+        }
+    }
+    for f in FREQUENCIES {
+        let (p, sm, fo) = (rms("PID", f).rms_um, rms("SMC", f).rms_um, rms("FOSMC", f).rms_um);
+        let row = format!("| {f} | {:.2} % | {:.2} % |", improvement(p, fo), improvement(sm, fo));
+        assert!(report.contains(&row), "report.md lacks this run's improvements {row}");
     }
 
     // The properties the report states, as this suite obtains them: at every frequency FOSMC

@@ -79,6 +79,8 @@ pub fn run(args: Args) -> Result<()> {
     }
     let opts =
         FitOptions { p: args.p, q: args.q, range_um: args.range_um, interruptible: true, ..FitOptions::default() };
+    // A long fit says that it started (and what stops it), before the first result line.
+    outln!("identify: fitting {} samples (Ctrl-C stops the fit; nothing is written before it ends)", rec.len());
     let fit = match identify::identify(&rec, &opts) {
         Ok(f) => f,
         Err(identify::FitError::Interrupted { signal, stage }) => {
