@@ -552,7 +552,8 @@ mod tests {
     #[test]
     fn variants_map_onto_the_config_and_step_like_the_control_law() {
         type Set = fn(&mut StageController);
-        let cases: [(&str, Set, fn(&mut ControllerConfig)); 4] = [
+        type Edit = fn(&mut ControllerConfig);
+        let cases: [(&str, Set, Edit); 4] = [
             ("r = 0", |m| m.set_real(vr::R, 0.0).unwrap(), |c| c.r = 0.0),
             (
                 "Linear",

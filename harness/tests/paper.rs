@@ -288,7 +288,7 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     // The report prints this run's results (not only the paper's constants): every Table 2 row and
     // every improvement of FOSMC over PID and SMC, from the suite's own metrics.
     use harness::paper::report::improvement;
-    let rms = |c, f| b.find(Group::Table2, c, Some(f), 0.0).unwrap().summary().metrics.clone();
+    let rms = |c, f| b.find(Group::Table2, c, Some(f), 0.0).unwrap().summary().metrics;
     for c in CONTROLLERS {
         for f in FREQUENCIES {
             let m = rms(c, f);
