@@ -53,6 +53,39 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     }
     assert_eq!(harness::paper::table2_csv(&a), harness::paper::table2_csv(&b));
 
+    // The test set, sharded: `harness robust` on the written scenario with the tuned file runs what the
+    // suite ran on the same stages, bit for bit (so a larger test set is one job array away).
+    let side = tempfile::tempdir().unwrap();
+    let sc = side.path().join("scenarios");
+    let written = harness::paper::write_test_scenarios(&serial, &sc).unwrap();
+    assert_eq!(written.len(), 4);
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_harness"))
+        .arg("robust")
+        .arg(sc.join("sine_1hz.toml"))
+        .arg("--uncertainty")
+        .arg(repo.join("scenarios/uncertainty.toml"))
+        .args(["--samples", "4", "--shard", "1/2", "--controller-params"])
+        .arg(repo.join("scenarios/tuned/fosmc.toml"))
+        .arg("--out")
+        .arg(side.path().join("shard"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (head, rows) = csv(&std::fs::read_to_string(side.path().join("shard/samples.csv")).unwrap());
+    let col = |name: &str| head.split(',').position(|c| c == name).unwrap();
+    assert_eq!(rows.iter().map(|r| r[0].as_str()).collect::<Vec<_>>(), ["1", "3"], "shard 1/2 of 4 stages");
+    for r in &rows {
+        let i: u64 = r[0].parse().unwrap();
+        let suite = a
+            .all(harness::paper::Gains::Tuned, Group::Robust, "FOSMC")
+            .into_iter()
+            .find(|x| x.spec.frequency_hz == Some(1.0) && x.spec.sample == Some(i))
+            .unwrap();
+        let rms: f64 = r[col("rms_um")].parse().unwrap();
+        assert_eq!(rms.to_bits(), suite.summary().metrics.rms_um.to_bits(), "stage {i}");
+    }
+
     // Nothing outside --out, and the result directory lists what it holds.
     assert!(list(tmp.path()).iter().all(|p| p.starts_with("paper/")), "{:?}", list(tmp.path()));
     let manifest: serde_json::Value =

@@ -51,6 +51,11 @@ pub struct Args {
     /// The uncertainty set the test stages are drawn from (default scenarios/uncertainty.toml)
     #[arg(long, value_name = "FILE")]
     pub uncertainty: Option<PathBuf>,
+    /// Write the test set's scenarios (sine_1hz.toml, sine_50hz.toml, sine_100hz.toml, triangle.toml) into
+    /// DIR and exit: `harness robust` on them with --uncertainty and --controller-params shards the suite's
+    /// test set to any size (docs/tuning.md)
+    #[arg(long, value_name = "DIR")]
+    pub write_scenarios: Option<PathBuf>,
     #[command(flatten)]
     pub plant: PlantArgs,
     #[command(flatten)]
@@ -92,6 +97,12 @@ pub fn run(args: Args) -> Result<()> {
         o.fmu_dir = d;
     }
     o.jobs = crate::paper::cap_jobs(o.jobs)?;
+    if let Some(dir) = &args.write_scenarios {
+        for p in crate::paper::write_test_scenarios(&o, dir)? {
+            outln!("wrote {}", p.display());
+        }
+        return Ok(());
+    }
     let _signals = crate::hil::safety::SignalGuard::install();
     let t0 = std::time::Instant::now();
     let r = run_paper(&o)?;

@@ -383,31 +383,10 @@ pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>, set: Option<&Uncert
         stage: Option<crate::experiment::uncertainty::Stage>,
     }
     let mut add = |r: Run, plant: &[(&str, f64)]| -> Result<()> {
-        let d = match (r.group, r.f) {
-            (Group::Sweep, Some(f)) => sweep::duration(f),
-            _ => duration(r.f, o.quick),
-        };
-        let mut s = stage_scenario(o, &model, d, r.payload_g);
-        s.name = Some(r.id.clone());
-        s.origin = format!("paper suite run {}", r.id);
-        crate::experiment::tune::rung(r.controller)?.apply(&mut s.controller);
-        if r.controller == "AFOSMC" {
-            s.record.get_or_insert_with(Vec::new).push("phi_hat".into());
-        }
-        if r.gains == Gains::Tuned {
-            let e = tuned
-                .and_then(|t| t.iter().find(|e| e.controller == r.controller))
-                .with_context(|| format!("no tuned gains for {}", r.controller))?;
-            s.controller_params = Some(e.path.clone());
-        }
-        s.plant.insert("seed".into(), i64::from(r.seed).into());
+        let mut s = run_scenario(o, &model, &r.id, r.group, r.controller, r.f, r.payload_g, r.gains, r.seed, tuned)?;
         for (n, v) in plant {
             s.plant.insert((*n).into(), (*v).into());
         }
-        s.reference = Some(match r.f {
-            Some(f) => ReferenceSpec::paper_sine(f),
-            None => ReferenceSpec::Triangle { vertices_um: None, segment_s: None },
-        });
         let trace = matches!(r.group, Group::Table2 | Group::Triangle | Group::Load);
         runs.push(RunSpec {
             id: r.id,
@@ -570,6 +549,81 @@ pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>, set: Option<&Uncert
     }
     runs.extend(disturbance_runs(o, &model));
     Ok(runs)
+}
+
+/// The scenario of one suite run (its stage, if any, is applied to the prepared scenario).
+#[allow(clippy::too_many_arguments)]
+fn run_scenario(
+    o: &PaperOptions,
+    model: &DuhemParams,
+    id: &str,
+    group: Group,
+    controller: &str,
+    f: Option<f64>,
+    payload_g: f64,
+    gains: Gains,
+    seed: i32,
+    tuned: Option<&[TunedEntry]>,
+) -> Result<Scenario> {
+    let d = match (group, f) {
+        (Group::Sweep, Some(f)) => sweep::duration(f),
+        _ => duration(f, o.quick),
+    };
+    let mut s = stage_scenario(o, model, d, payload_g);
+    s.name = Some(id.to_string());
+    s.origin = format!("paper suite run {id}");
+    crate::experiment::tune::rung(controller)?.apply(&mut s.controller);
+    if controller == "AFOSMC" {
+        s.record.get_or_insert_with(Vec::new).push("phi_hat".into());
+    }
+    if gains == Gains::Tuned {
+        let e = tuned
+            .and_then(|t| t.iter().find(|e| e.controller == controller))
+            .with_context(|| format!("no tuned gains for {controller}"))?;
+        s.controller_params = Some(e.path.clone());
+    }
+    s.plant.insert("seed".into(), i64::from(seed).into());
+    s.reference = Some(match f {
+        Some(f) => ReferenceSpec::paper_sine(f),
+        None => ReferenceSpec::Triangle { vertices_um: None, segment_s: None },
+    });
+    Ok(s)
+}
+
+/// The test set's scenarios, one per reference (`sine_1hz.toml`, ..., `triangle.toml`), as the suite
+/// runs them with Table 1's FOSMC: `harness robust FILE --uncertainty U --controller-params T.toml
+/// [--shard K/N]` on one of them runs what the suite's test set runs for that tuned file (the same
+/// stages, bit for bit), so a test set of any size is one job array away. The FMUs are left to
+/// their defaults (`target/fmu`), so that the files travel with the repository.
+pub fn write_test_scenarios(o: &PaperOptions, dir: &Path) -> Result<Vec<PathBuf>> {
+    let model = base_model(o.params.as_deref())?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut out = Vec::new();
+    for f in TEST_REFERENCES {
+        let name = match f {
+            Some(f) => format!("sine_{f}hz"),
+            None => "triangle".into(),
+        };
+        let mut s = run_scenario(o, &model, &name, Group::Robust, "FOSMC", f, 0.0, Gains::Table1, o.stage.seed, None)?;
+        s.fmu = crate::experiment::scenario::FmuPaths::default();
+        let mut table = toml::Table::try_from(&s).with_context(|| format!("writing the scenario {name}"))?;
+        // What is the default is left out ([hil], the empty [fmu]): the file says what differs.
+        let hil_default = toml::Value::try_from(crate::hil::HilConfig::default())?;
+        if table.get("hil") == Some(&hil_default) {
+            table.remove("hil");
+        }
+        table.remove("fmu");
+        let text = toml::to_string(&table).with_context(|| format!("writing the scenario {name}"))?;
+        let header = format!(
+            "# The test set's {name} run of `harness paper` (Table 1's FOSMC), written by `harness paper \
+             --write-scenarios`.\n# `harness robust` on it with --uncertainty and --controller-params runs the \
+             suite's test set (docs/tuning.md).\n\n"
+        );
+        let path = dir.join(format!("{name}.toml"));
+        crate::util::write_atomic(&path, (header + &text).as_bytes())?;
+        out.push(path);
+    }
+    Ok(out)
 }
 
 /// The disturbance experiments ([`disturbance`]), with Table 1's gains.
