@@ -8,7 +8,6 @@ mod hil_support;
 use std::path::{Path, PathBuf};
 
 use clap::Parser;
-use harness::experiment::robust;
 use harness::experiment::tune::{self, TuneOptions};
 use harness::experiment::{prepare, run_prepared, LoadedFmus, RunOptions};
 use harness::hil::PlantArgs;
@@ -310,7 +309,7 @@ fn robust_spreads_only_what_matters_and_shards_merge_into_the_unsharded_result()
     );
     let irrelevant = tmp.path().join("zeta");
     harness::cli::robust::run(robust_args(&s, &irrelevant, "zeta=50%", None)).unwrap();
-    let (spec, rows) = robust::read_study(&irrelevant).unwrap();
+    let (spec, rows) = harness::experiment::study::read_study(&irrelevant).unwrap();
     assert_eq!(rows.len(), 14);
     let zetas: Vec<f64> = rows.iter().filter(|r| r.variant == 0).map(|r| r.values[0]).collect();
     assert!(zetas.windows(2).any(|w| w[0] != w[1]), "zeta was drawn: {zetas:?}");
@@ -322,7 +321,7 @@ fn robust_spreads_only_what_matters_and_shards_merge_into_the_unsharded_result()
     // The same study over a1, which the loop sees, does spread (so the check above can fail).
     let relevant = tmp.path().join("a1");
     harness::cli::robust::run(robust_args(&s, &relevant, "a1=20%", None)).unwrap();
-    let (_, rows) = robust::read_study(&relevant).unwrap();
+    let (_, rows) = harness::experiment::study::read_study(&relevant).unwrap();
     let rms: Vec<f64> = rows.iter().filter(|r| r.variant == 0).map(|r| r.rms_um).collect();
     assert!(rms.windows(2).any(|w| w[0] != w[1]), "{rms:?}");
     let summary = std::fs::read_to_string(relevant.join("summary.csv")).unwrap();
@@ -335,16 +334,77 @@ fn robust_spreads_only_what_matters_and_shards_merge_into_the_unsharded_result()
     }
     let merged = tmp.path().join("merged");
     // Given in another order: the result does not depend on it.
-    robust::merge(&merged, &[shards[2].clone(), shards[0].clone(), shards[1].clone()]).unwrap();
+    harness::experiment::study::merge(&merged, &[shards[2].clone(), shards[0].clone(), shards[1].clone()]).unwrap();
     for f in ["samples.csv", "summary.csv", "rms_cdf.svg", "robust.json"] {
         let (x, y) = (std::fs::read(relevant.join(f)).unwrap(), std::fs::read(merged.join(f)).unwrap());
         assert!(x == y, "{f}: merged differs from unsharded");
     }
     // A missing shard is refused, and nothing is written.
     let none = tmp.path().join("incomplete");
-    let e = robust::merge(&none, &shards[..2]).unwrap_err();
+    let e = harness::experiment::study::merge(&none, &shards[..2]).unwrap_err();
     assert!(format!("{e:#}").contains("missing shard"), "{e:#}");
     assert!(!none.exists());
+}
+
+/// Run the harness binary; its exit status and its own peak RSS (kB, from wait4).
+#[allow(clippy::zombie_processes)] // reaped by wait4, which also gives its rusage
+fn run_measured(args: &[&std::ffi::OsStr]) -> (bool, i64) {
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_harness"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // SAFETY: rusage is plain integers, for which all zeros is a value.
+    let (mut status, mut usage) = (0, unsafe { std::mem::zeroed::<libc::rusage>() });
+    // SAFETY: a child of this process, waited for once (std's Child is dropped unwaited).
+    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+    assert_eq!(pid, child.id() as i32);
+    (libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0, usage.ru_maxrss)
+}
+
+#[test]
+fn a_study_and_its_merge_take_the_same_memory_at_any_sample_count() {
+    let tmp = tempfile::tempdir().unwrap();
+    // 1 ms runs (10 steps): 10^5 samples in seconds.
+    let s = scenario(tmp.path(), "[reference]\nkind = \"sine\"\nfrequency_hz = 50.0\n");
+    let s = std::fs::read_to_string(&s).unwrap().replace("duration = 0.3", "duration = 0.001");
+    let sp = tmp.path().join("tiny.toml");
+    std::fs::write(&sp, s).unwrap();
+    let study = |n: u64, shard: Option<&str>, out: &Path| {
+        let n = n.to_string();
+        let words = ["robust", "--spread", "a1=20%", "--samples", &n, "--jobs", "2", "--out"];
+        let mut a: Vec<&std::ffi::OsStr> = words.iter().map(std::ffi::OsStr::new).collect();
+        a.push(out.as_os_str());
+        a.push(sp.as_os_str());
+        if let Some(k) = shard {
+            a.extend([std::ffi::OsStr::new("--shard"), std::ffi::OsStr::new(k)]);
+        }
+        let (ok, rss) = run_measured(&a);
+        assert!(ok, "robust {n} {shard:?}");
+        rss
+    };
+    let small = study(1000, None, &tmp.path().join("small"));
+    let big: Vec<PathBuf> = (0..2).map(|k| tmp.path().join(format!("big{k}"))).collect();
+    let rss: Vec<i64> = big.iter().enumerate().map(|(k, d)| study(100_000, Some(&format!("{k}/2")), d)).collect();
+    let merged = tmp.path().join("merged");
+    let (ok, merge_rss) = run_measured(&[
+        std::ffi::OsStr::new("merge"),
+        big[0].as_os_str(),
+        big[1].as_os_str(),
+        std::ffi::OsStr::new("--out"),
+        merged.as_os_str(),
+    ]);
+    assert!(ok);
+    let (spec, rows) = harness::experiment::study::read_study(&merged).unwrap();
+    assert_eq!((spec.samples, rows.len()), (100_000, 100_000));
+    assert!(rows.windows(2).all(|w| w[0].sample + 1 == w[1].sample));
+    // Rows held in memory cost about 300 bytes each (the in-memory study peaked 15 MB above the
+    // small one for a shard of 50 000, and its merge 32 MB). Streamed, a shard or the merge peaks
+    // within 1 MB of the 1 000-sample study (a chunk of rows, the histograms); 4 MB allows allocator
+    // noise and is still a quarter of what holding a shard's rows takes.
+    for (what, r) in [("shard 0/2", rss[0]), ("shard 1/2", rss[1]), ("merge", merge_rss)] {
+        assert!(r < small + 4000, "{what}: {r} kB peak against {small} kB for 1 000 samples");
+    }
 }
 
 fn tune_args(extra: &[&str], out: &Path) -> harness::cli::tune::Args {
@@ -658,7 +718,7 @@ fn merge_refuses_shards_of_edited_inputs_and_rows_no_run_writes() {
     std::fs::write(&s, text).unwrap();
     harness::cli::robust::run(robust_args(&s, &b, "a1=20%", Some("1/2"))).unwrap();
     let m = tmp.path().join("merged");
-    let e = robust::merge(&m, &[a.clone(), b.clone()]).unwrap_err();
+    let e = harness::experiment::study::merge(&m, &[a.clone(), b.clone()]).unwrap_err();
     assert!(format!("{e:#}").contains("s.toml") && format!("{e:#}").contains("differs in content"), "{e:#}");
     assert!(!m.exists());
     // A tampered row (a negative RMS) is refused by name and line.
@@ -669,7 +729,7 @@ fn merge_refuses_shards_of_edited_inputs_and_rows_no_run_writes() {
     f[3] = "-1.0".into();
     lines[1] = f.join(",");
     std::fs::write(&c, lines.join("\n") + "\n").unwrap();
-    let e = robust::read_study(&a).unwrap_err();
+    let e = harness::experiment::study::read_study(&a).unwrap_err();
     assert!(format!("{e:#}").contains("line 2") && format!("{e:#}").contains("not a row"), "{e:#}");
 }
 

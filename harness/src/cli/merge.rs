@@ -1,5 +1,5 @@
 //! `harness merge --out DIR SHARD_DIR...`: join the shards of a `harness robust --shard K/N` study
-//! into the unsharded result, byte for byte ([`crate::experiment::robust::merge`]).
+//! into the unsharded result, byte for byte ([`crate::experiment::study::merge`]).
 use std::path::PathBuf;
 
 use anyhow::Result;
@@ -16,9 +16,10 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     // A Ctrl-C mid-merge must not kill the process between the partial directory and its rename
-    // (leaving it behind): the merge is short, so it completes, and the signal is the exit status.
+    // (leaving it behind): the merge stops at its next check and removes its partial directory,
+    // or, once complete, the signal is the exit status.
     let _signals = crate::hil::safety::SignalGuard::install();
-    let sum = crate::experiment::robust::merge(&args.out, &args.shards)?;
+    let sum = crate::experiment::study::merge(&args.out, &args.shards)?;
     if let Some(sig) = crate::hil::safety::SignalGuard::pending() {
         return Err(super::Stopped {
             code: 128 + sig,

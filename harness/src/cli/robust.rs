@@ -95,7 +95,8 @@ pub fn run(args: Args) -> Result<()> {
         if label.contains(',') {
             bail!("controller label `{label}` contains a comma");
         }
-        let p = prepare(s, &PlantArgs::default(), Some(&fmus))?;
+        let mut p = prepare(s, &PlantArgs::default(), Some(&fmus))?;
+        p.memoise_reference()?;
         let scale = ReferenceScale::of(&p)?;
         variants.push(Variant { label, prepared: p, scale });
         Ok(())
@@ -158,17 +159,8 @@ pub fn run(args: Args) -> Result<()> {
     let file_refs: Vec<&std::path::Path> = files.iter().map(PathBuf::as_path).collect();
     let spec = RobustSpec::new(args.scenario.display().to_string(), n_samples, &draws, labels, shard)
         .with_inputs(&file_refs)?;
-    let per_shard = n_samples.div_ceil(shard.map_or(1, |s| s.1));
-    if per_shard > robust::MAX_SHARD_SAMPLES {
-        bail!(
-            "--samples {n_samples}: {per_shard} samples in one process is more than the {} it may hold; cut the study \
-             into shards of at most that many (--shard K/N with N >= {})",
-            robust::MAX_SHARD_SAMPLES,
-            n_samples.div_ceil(robust::MAX_SHARD_SAMPLES)
-        );
-    }
-    let samples = robust::shard_samples(n_samples, shard);
-    if let (Some((k, n)), true) = (shard, samples.is_empty()) {
+    let in_shard = crate::experiment::study::shard_len(n_samples, shard);
+    if let (Some((k, n)), 0) = (shard, in_shard) {
         bail!(
             "--shard {k}/{n}: a study of {n_samples} samples has none in shard {k} (sample i goes to shard i mod {n}); \
              cut it into at most {n_samples} shards"
@@ -182,7 +174,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let pool = b.build().context("starting the worker threads")?;
     let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
-        let b = indicatif::ProgressBar::new((samples.len() * variants.len()) as u64);
+        let b = indicatif::ProgressBar::new(in_shard * variants.len() as u64);
         b.set_style(
             indicatif::ProgressStyle::with_template("robust [{bar:40}] {pos}/{len} runs, {elapsed} (eta {eta})")
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
@@ -190,23 +182,22 @@ pub fn run(args: Args) -> Result<()> {
         b
     });
     let t0 = std::time::Instant::now();
-    let (rows, skipped) = robust::run_study(&variants, &draws, &samples, Some(&pool), bar.as_ref())?;
+    let mut w = crate::experiment::study::StudyWriter::create(dir.path(), &spec)?;
+    let (rows, skipped) =
+        robust::run_study(&variants, &draws, (n_samples, shard), Some(&pool), bar.as_ref(), &mut |r| w.push(r))?;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    let spec = RobustSpec { partial: skipped, ..spec };
-    let sum = robust::write_study(dir.path(), &spec, &rows)?;
+    let sum = w.finish(skipped)?;
     let sig = crate::hil::safety::SignalGuard::pending();
     let extra = serde_json::json!({
         "command": crate::util::command_line(),
-        "stopped": if skipped { format!("interrupted: {} of {} runs", rows.len(), samples.len() * variants.len()) } else { "completed".into() },
+        "stopped": if skipped { format!("interrupted: {rows} of {} runs", in_shard * variants.len() as u64) } else { "completed".into() },
     });
     // An interrupted study does not replace an earlier one: it goes beside it.
     let at = if skipped { dir.commit_partial(extra)? } else { dir.commit(extra).map(|_| args.out.clone())? };
     outln!(
-        "{} runs ({} samples{} x {} controllers) in {:.2} s",
-        rows.len(),
-        samples.len(),
+        "{rows} runs ({in_shard} samples{} x {} controllers) in {:.2} s",
         shard.map(|(k, n)| format!(" of shard {k}/{n}")).unwrap_or_default(),
         variants.len(),
         t0.elapsed().as_secs_f64()
@@ -222,7 +213,7 @@ pub fn run(args: Args) -> Result<()> {
             message: format!(
                 "robust: interrupted ({}): kept {} runs in {} (robust.json says partial; merge refuses it){}",
                 crate::endpoint::signal_name(sig),
-                rows.len(),
+                rows,
                 at.display(),
                 if at != args.out {
                     format!("; {} holds an earlier result, left as it was", args.out.display())

@@ -10,7 +10,7 @@ use crate::record::{Column, ColumnKind, Columns, RecordError, RecordOutput, Reco
 
 use super::hooks::{safe_ramp, LoopMetrics, MetricsAcc, Pacer, SafeStateLog, TimingReport};
 use super::slave::{CallFailure, EndpointSlave, FmuIo, FmuSlave, HostSlave, NativeSlave, Slave};
-use super::{End, RunSpec, Scheme, System, TimeGrid, Unit, VarRef};
+use super::{End, RunSpec, Scheme, System, Unit, VarRef};
 
 /// Why a run could not start (a run that started ends in a [`Report`], faults included).
 #[derive(Debug, thiserror::Error)]
@@ -1061,7 +1061,7 @@ impl Core {
         Ok(())
     }
 
-    #[inline]
+    #[inline(always)]
     fn value(&self, s: Src) -> f64 {
         match s {
             Src::OutReal(i) => self.p.real[i],
@@ -1211,7 +1211,6 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
     let has_hooks = core.p.io.iter().any(|io| !io.hooks.is_empty());
     let max_misses = core.safety.max_consecutive_misses;
     let progress = spec.progress.as_ref();
-    let accumulate = exp.grid == TimeGrid::Accumulate;
     let extras = stuck.is_some() || metrics.is_some() || rec.is_some() || signals;
 
     let mut k: u64 = 0;
@@ -1296,13 +1295,7 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
             break;
         }
         // ---- step k: t_k -> t_k+1 ----
-        let (t_next, h) = if accumulate {
-            let next = t + exp.step;
-            let next = if next > exp.stop_time { exp.stop_time } else { next };
-            (next, next - t)
-        } else {
-            (exp.exact_time(k + 1), exp.step)
-        };
+        let (t_next, h) = exp.next(k, t);
         if let Err((c, f)) = core.step_all(k, t, h, exp.step, has_hooks, timed, pacer.as_mut()) {
             end = Some(if f.terminate {
                 End::TerminatedByFmu { component: core.p.names[c].clone(), time: t, log: f.log }

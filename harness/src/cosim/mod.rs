@@ -210,6 +210,20 @@ impl Experiment {
         self.start_time + k as f64 * self.step
     }
 
+    /// Step k from t_k: (t_k+1, h_k). The one rule of the grid, for the core's loop and for
+    /// whatever precomputes what a run will see (the memoised reference).
+    #[inline(always)]
+    pub fn next(&self, k: u64, t: f64) -> (f64, f64) {
+        match self.grid {
+            TimeGrid::Accumulate => {
+                let next = t + self.step;
+                let next = if next > self.stop_time { self.stop_time } else { next };
+                (next, next - t)
+            }
+            TimeGrid::Exact => (self.exact_time(k + 1), self.step),
+        }
+    }
+
     /// Where the `n` steps of an exact grid end when that is short of the stop time (the step does
     /// not divide the run): a run must not silently stop before the time it was asked to reach.
     pub fn short_of_stop(&self, n: u64) -> Option<f64> {

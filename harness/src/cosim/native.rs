@@ -4,7 +4,9 @@ use piezo_models::control::{Controller, ControllerInputs, ControllerOutputs};
 use piezo_models::plant::Plant;
 use piezo_models::trajectory::Trajectory;
 
-use super::{NativeModel, NativePort};
+use std::sync::Arc;
+
+use super::{Experiment, NativeModel, NativePort};
 
 /// The reference x_ref (µm), dx_ref (µm/s): exactly what the TrajectoryGenerator FMU computes
 /// (`eval(t0)` at initialisation, `eval(t + h)` after a step), so a scenario and its SSP with
@@ -12,11 +14,50 @@ use super::{NativeModel, NativePort};
 pub struct Reference {
     traj: Trajectory,
     out: (f64, f64),
+    memo: Option<Arc<ReferenceMemo>>,
+    k: usize,
 }
 
 impl Reference {
     pub fn new(traj: Trajectory) -> Self {
-        Reference { traj, out: (0.0, 0.0) }
+        Reference { traj, out: (0.0, 0.0), memo: None, k: 0 }
+    }
+
+    /// A reference that reads the samples of `memo` where its time matches (else it evaluates).
+    pub fn memoised(memo: Arc<ReferenceMemo>) -> Self {
+        Reference { memo: Some(memo.clone()), ..Reference::new(memo.traj.clone()) }
+    }
+}
+
+/// A reference's samples along one experiment's grid, computed once: a tuner or a robust study
+/// runs the same reference on every stage and candidate, and its sin/cos were 7 % of a tune.
+/// Entry k holds the bits of step k's t + h with eval of it, so a run on another grid (or a
+/// different trajectory's table, which `Prepared` never pairs) still gets eval's exact values.
+#[derive(Debug)]
+pub struct ReferenceMemo {
+    traj: Trajectory,
+    samples: Vec<(u64, f64, f64)>,
+}
+
+impl ReferenceMemo {
+    /// The samples of `traj` at the `steps` step ends of `exp`.
+    pub fn new(traj: &Trajectory, exp: &Experiment, steps: u64) -> Self {
+        let mut t = exp.start_time;
+        let samples = (0..steps)
+            .map(|k| {
+                let (next, h) = exp.next(k, t);
+                let s = t + h;
+                t = next;
+                let (x, dx) = traj.eval(s);
+                (s.to_bits(), x, dx)
+            })
+            .collect();
+        ReferenceMemo { traj: traj.clone(), samples }
+    }
+
+    /// Whether these are samples of `traj`.
+    pub fn is_for(&self, traj: &Trajectory) -> bool {
+        self.traj == *traj
     }
 }
 
@@ -29,12 +70,18 @@ impl NativeModel for Reference {
     }
     fn initialize(&mut self, t0: f64) -> Result<(), String> {
         self.out = self.traj.eval(t0);
+        self.k = 0;
         Ok(())
     }
     fn set_inputs(&mut self, _values: &[f64]) {}
     #[inline]
     fn do_step(&mut self, t: f64, h: f64) -> Result<(), String> {
-        self.out = self.traj.eval(t + h);
+        let s = t + h;
+        self.out = match self.memo.as_ref().and_then(|m| m.samples.get(self.k)) {
+            Some(&(bits, x, dx)) if bits == s.to_bits() => (x, dx),
+            _ => self.traj.eval(s),
+        };
+        self.k += 1;
         Ok(())
     }
     #[inline]
@@ -228,5 +275,50 @@ impl NativeModel for Schedule {
     }
     fn outputs(&self, out: &mut [f64]) {
         out[..self.out.len()].copy_from_slice(&self.out);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cosim::TimeGrid;
+
+    /// x_ref, dx_ref after each step of a run of `exp` (as the core drives a component).
+    fn trace(r: &mut Reference, exp: &Experiment) -> Vec<(u64, u64)> {
+        r.initialize(exp.start_time).unwrap();
+        let mut t = exp.start_time;
+        let mut out = Vec::new();
+        for k in 0..exp.steps().unwrap() {
+            let (next, h) = exp.next(k, t);
+            r.do_step(t, h).unwrap();
+            let mut o = [0.0; 2];
+            r.outputs(&mut o);
+            out.push((o[0].to_bits(), o[1].to_bits()));
+            t = next;
+        }
+        out
+    }
+
+    #[test]
+    fn a_memoised_reference_gives_evals_bits_on_any_grid() {
+        let sine = Trajectory::paper_sine(50.0);
+        let exact = Experiment::new(0.0, 0.05, 1e-4);
+        let accumulate = Experiment { grid: TimeGrid::Accumulate, ..Experiment::new(0.0, 0.0503, 1e-4) };
+        for (traj, exp) in [(sine.clone(), exact), (Trajectory::paper_triangle(), accumulate)] {
+            let memo = Arc::new(ReferenceMemo::new(&traj, &exp, exp.steps().unwrap()));
+            let plain = trace(&mut Reference::new(traj.clone()), &exp);
+            assert_eq!(trace(&mut Reference::memoised(memo.clone()), &exp), plain);
+            // The table is used: a poisoned entry at its own time shows through.
+            let mut poisoned = ReferenceMemo::new(&traj, &exp, exp.steps().unwrap());
+            poisoned.samples[7].1 = f64::MAX;
+            let r = trace(&mut Reference::memoised(Arc::new(poisoned)), &exp);
+            assert_eq!(f64::from_bits(r[7].0), f64::MAX);
+            // Another grid (half the step, a later start) falls back to eval where the times differ.
+            let other = Experiment::new(1e-3, 0.03, 5e-5);
+            assert_eq!(trace(&mut Reference::memoised(memo.clone()), &other), trace(&mut Reference::new(traj), &other));
+        }
+        // A table is only ever paired with its own trajectory.
+        let memo = ReferenceMemo::new(&sine, &exact, 3);
+        assert!(memo.is_for(&sine) && !memo.is_for(&Trajectory::paper_sine(100.0)));
     }
 }

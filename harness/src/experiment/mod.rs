@@ -8,13 +8,15 @@
 //! - [`metrics`]: the tuning cost of a run (normalised error, chattering and saturation penalties,
 //!   the failure rule) and quantiles;
 //! - [`tune`]: `harness tune`, the optimiser over the controller's parameters and TUNED.toml;
-//! - [`robust`]: Monte Carlo over uncertain stages (`harness robust`, `harness merge`, shards).
+//! - [`robust`]: Monte Carlo over uncertain stages (`harness robust`, shards); [`study`]: its
+//!   files streamed at any size, and `harness merge`.
 pub mod metrics;
 pub mod prepare;
 pub mod robust;
 pub mod run;
 pub mod scenario;
 pub mod stats;
+pub mod study;
 pub mod tune;
 pub mod uncertainty;
 

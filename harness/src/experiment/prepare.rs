@@ -1,12 +1,13 @@
 //! Preparation: a scenario checked against its FMUs (or its SSP) and the command line, turned into
 //! the system the co-simulation core runs and the run's settings ([`Prepared`]).
 use std::path::Path;
+use std::sync::Arc;
 
 use anyhow::{anyhow, bail, Context, Result};
 use piezo_models::trajectory::Trajectory;
 
 use super::scenario::{input_schedules, ReferenceSpec, Scenario, INPUTS_KEY, LOOP_COLUMNS};
-use crate::cosim::native::{Reference, Schedule};
+use crate::cosim::native::{Reference, ReferenceMemo, Schedule};
 use crate::cosim::{ClosedLoopSpec, Component, Connection, Experiment, MetricSpec, RunSpec, Scheme, System, TimeGrid};
 use crate::endpoint::PlantEndpoint;
 use crate::fmu::{Causality, Fmu, LoadOptions, Value, VarType, Variability};
@@ -162,6 +163,8 @@ pub struct Prepared {
     pub record_every: u64,
     /// `[hil]` with the command line's overrides applied.
     pub hil: HilConfig,
+    /// The native reference's samples, shared by the clones ([`Prepared::memoise_reference`]).
+    pub reference_memo: Option<Arc<ReferenceMemo>>,
 }
 
 /// Put `n` samples of computation delay on the controller.u -> plant.u connection.
@@ -241,6 +244,18 @@ impl Prepared {
         Ok(())
     }
 
+    /// Compute the native reference's samples once, for a scenario run many times (tuning,
+    /// robust studies): the runs give the same bits (a sample is used only at its own time, and
+    /// only by the trajectory it was computed for).
+    pub fn memoise_reference(&mut self) -> Result<()> {
+        let steps = self.experiment.steps().map_err(|e| anyhow!(e))?;
+        self.reference_memo = self.parts.iter().find_map(|(_, part)| match part {
+            Part::Reference(t) => Some(Arc::new(ReferenceMemo::new(t, &self.experiment, steps))),
+            _ => None,
+        });
+        Ok(())
+    }
+
     /// The system to run: the parts, with the plant replaced by `endpoint` when given (HIL).
     pub fn system(&self, endpoint: Option<Box<dyn PlantEndpoint>>) -> System {
         let mut endpoint = endpoint;
@@ -255,7 +270,13 @@ impl Prepared {
                 }
                 match part {
                     Part::Fmu { fmu, params } => Component::fmu(name, fmu.clone(), params.clone()),
-                    Part::Reference(t) => Component::native(name, Box::new(Reference::new(t.clone()))),
+                    Part::Reference(t) => Component::native(
+                        name,
+                        Box::new(match &self.reference_memo {
+                            Some(m) if m.is_for(t) => Reference::memoised(m.clone()),
+                            _ => Reference::new(t.clone()),
+                        }),
+                    ),
                     Part::Inputs(sig) => Component::native(name, Box::new(Schedule::new(sig.clone()))),
                 }
             })
@@ -721,5 +742,6 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         record,
         record_every,
         hil,
+        reference_memo: None,
     })
 }

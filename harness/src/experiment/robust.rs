@@ -20,13 +20,13 @@
 //! **Shards.** `--shard K/N` runs the samples i with i mod N = K. `harness merge` joins shard
 //! directories into the unsharded result: samples.csv, summary.csv, rms_cdf.svg and robust.json are
 //! the unsharded run's byte for byte (manifest.json records each command).
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::metrics::{param_f64, quantile, ReferenceScale};
+use super::metrics::{param_f64, ReferenceScale};
 use super::prepare::Prepared;
 use super::run::{run_prepared, RunOptions, RunSummary};
 use super::uncertainty::{Split, UncertaintySet};
@@ -203,11 +203,8 @@ pub struct RobustSpec {
     pub inputs: Vec<(String, String)>,
 }
 
-/// Most samples a study may have (shards of it: at most [`MAX_SHARD_SAMPLES`] each).
+/// Most samples a study may have (its rows stream to disk: memory does not grow with them).
 pub const MAX_SAMPLES: u64 = 1_000_000_000_000;
-/// Most samples one process runs or merges: its rows are held in memory (about 150 bytes each per
-/// controller), so a larger study is sharded (`--shard K/N`) and its shards summarised per shard.
-pub const MAX_SHARD_SAMPLES: u64 = 1_000_000;
 
 impl RobustSpec {
     /// The study of `samples` stages drawn by `draws`.
@@ -295,14 +292,6 @@ impl SampleRow {
     }
 }
 
-/// The samples of shard (K, N) of `n` samples.
-pub fn shard_samples(n: u64, shard: Option<(u64, u64)>) -> Vec<u64> {
-    match shard {
-        None => (0..n).collect(),
-        Some((k, m)) => (k..n).step_by(m.max(1) as usize).collect(),
-    }
-}
-
 /// `K/N` with 0 <= K < N.
 pub fn parse_shard(s: &str) -> Result<(u64, u64)> {
     let (k, n) = s.split_once('/').ok_or_else(|| anyhow!("--shard `{s}`: expected K/N, e.g. 0/4"))?;
@@ -317,22 +306,27 @@ pub fn parse_shard(s: &str) -> Result<(u64, u64)> {
     Ok((k, n))
 }
 
-/// Run the study's samples (`samples`, sorted) for every variant, in parallel on `pool` (or
-/// serially), skipping what is left after SIGINT/SIGTERM (the bool: some were skipped). Rows are in
-/// (variant, sample) order, whatever the threads did.
+/// Jobs run per parallel chunk of a study: the rows in memory at a time, whatever the count.
+const CHUNK: u64 = 4096;
+
+/// Run the study's samples of `shard` (all `n` without one) for every variant, in parallel on
+/// `pool` (or serially), handing each row to `sink` in (variant, sample) order as its chunk ends;
+/// after SIGINT/SIGTERM the rest is skipped (the bool). Returns the rows handed over.
 pub fn run_study(
     variants: &[Variant],
     draws: &Draws,
-    samples: &[u64],
+    (n, shard): (u64, Option<(u64, u64)>),
     pool: Option<&rayon::ThreadPool>,
     bar: Option<&indicatif::ProgressBar>,
-) -> Result<(Vec<SampleRow>, bool)> {
+    sink: &mut dyn FnMut(&SampleRow) -> Result<()>,
+) -> Result<(u64, bool)> {
     let names = draws.names();
-    let jobs: Vec<(usize, u64)> = (0..variants.len()).flat_map(|j| samples.iter().map(move |&i| (j, i))).collect();
-    let one = |&(j, i): &(usize, u64)| -> Result<Option<SampleRow>> {
+    let m = super::study::shard_len(n, shard);
+    let one = |g: u64| -> Result<Option<SampleRow>> {
         if crate::hil::safety::SignalGuard::pending().is_some() {
             return Ok(None);
         }
+        let (j, i) = ((g / m) as usize, super::study::shard_sample(shard, g % m));
         let v = &variants[j];
         let (values, q) = draws.stage(v, i)?;
         let s = run_prepared(&q, &RunOptions::default()).map(|o| o.summary).with_context(|| {
@@ -344,16 +338,25 @@ pub fn run_study(
         }
         Ok(Some(SampleRow::of(i, j, values, &s, &v.scale)))
     };
-    let out: Vec<Result<Option<SampleRow>>> = match pool {
-        Some(p) => p.install(|| jobs.par_iter().map(one).collect()),
-        None => jobs.iter().map(one).collect(),
-    };
-    let mut rows = Vec::with_capacity(out.len());
-    let mut skipped = false;
-    for r in out {
-        match r? {
-            Some(row) => rows.push(row),
-            None => skipped = true,
+    let total = m * variants.len() as u64;
+    let (mut rows, mut skipped) = (0, false);
+    for start in (0..total).step_by(CHUNK as usize) {
+        let jobs = start..(start + CHUNK).min(total);
+        let out: Vec<Result<Option<SampleRow>>> = match pool {
+            Some(p) => p.install(|| jobs.into_par_iter().map(one).collect()),
+            None => jobs.map(one).collect(),
+        };
+        for r in out {
+            match r? {
+                Some(row) => {
+                    sink(&row)?;
+                    rows += 1;
+                }
+                None => skipped = true,
+            }
+        }
+        if skipped {
+            break;
         }
     }
     Ok((rows, skipped))
@@ -396,126 +399,18 @@ impl SummaryRow {
     }
 }
 
-/// The summary of one controller's rows (diverged runs count as +inf RMS).
-pub fn summarize(label: &str, rows: &[&SampleRow]) -> SummaryRow {
-    let rms: Vec<f64> = rows.iter().map(|r| if r.diverged { f64::INFINITY } else { r.rms_um }).collect();
-    let rms_true: Vec<f64> = rows.iter().map(|r| if r.diverged { f64::INFINITY } else { r.rms_true_um }).collect();
-    let n = rows.len() as u64;
-    let div = rows.iter().filter(|r| r.diverged).count() as u64;
-    let deg = rows.iter().filter(|r| r.degraded).count() as u64;
-    let pct = |k: u64| if n == 0 { f64::NAN } else { 100.0 * k as f64 / n as f64 };
-    let (dv_lo, dv_hi) = super::stats::clopper_pearson(div, n, 0.95);
-    let (dg_lo, dg_hi) = super::stats::clopper_pearson(deg, n, 0.95);
-    SummaryRow {
-        controller: label.to_string(),
-        samples: rows.len(),
-        median_rms_um: quantile(&rms, 0.5),
-        p90_rms_um: quantile(&rms, 0.9),
-        p99_rms_um: quantile(&rms, 0.99),
-        worst_rms_um: quantile(&rms, 1.0),
-        diverged_pct: pct(div),
-        degraded_pct: pct(deg),
-        diverged_ci_lo_pct: 100.0 * dv_lo,
-        diverged_ci_hi_pct: 100.0 * dv_hi,
-        degraded_ci_lo_pct: 100.0 * dg_lo,
-        degraded_ci_hi_pct: 100.0 * dg_hi,
-        median_rms_true_um: quantile(&rms_true, 0.5),
-    }
-}
-
-/// The columns after the drawn values.
-const SAMPLE_TAIL: &str = "rms_um,max_pct,ma_um,diverged,degraded,rms_true_um,max_true_pct";
-
-fn samples_csv(spec: &RobustSpec, rows: &[SampleRow]) -> String {
-    let mut s = String::from("sample,controller");
-    for n in spec.parameter_names() {
-        s += &format!(",{n}");
-    }
-    s += &format!(",{SAMPLE_TAIL}\n");
-    for r in rows {
-        s += &format!("{},{}", r.sample, spec.controllers[r.variant]);
-        for v in &r.values {
-            s += &format!(",{v:?}");
-        }
-        s += &format!(
-            ",{:?},{:?},{:?},{},{},{:?},{:?}\n",
-            r.rms_um,
-            r.max_pct,
-            r.ma_um,
-            u8::from(r.diverged),
-            u8::from(r.degraded),
-            r.rms_true_um,
-            r.max_true_pct
-        );
-    }
-    s
-}
-
-/// The summary rows of a study, one per controller in order.
-pub fn summary(spec: &RobustSpec, rows: &[SampleRow]) -> Vec<SummaryRow> {
-    spec.controllers
-        .iter()
-        .enumerate()
-        .map(|(j, label)| summarize(label, &rows.iter().filter(|r| r.variant == j).collect::<Vec<_>>()))
-        .collect()
-}
-
-fn summary_csv(rows: &[SummaryRow]) -> String {
-    let mut s = String::from(
-        "controller,samples,median_rms_um,p90_rms_um,p99_rms_um,worst_rms_um,diverged_pct,degraded_pct,\
-         diverged_ci_lo_pct,diverged_ci_hi_pct,degraded_ci_lo_pct,degraded_ci_hi_pct,median_rms_true_um\n",
-    );
-    for r in rows {
-        s += &format!(
-            "{},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?}\n",
-            r.controller,
-            r.samples,
-            r.median_rms_um,
-            r.p90_rms_um,
-            r.p99_rms_um,
-            r.worst_rms_um,
-            r.diverged_pct,
-            r.degraded_pct,
-            r.diverged_ci_lo_pct,
-            r.diverged_ci_hi_pct,
-            r.degraded_ci_lo_pct,
-            r.degraded_ci_hi_pct,
-            r.median_rms_true_um
-        );
-    }
-    s
-}
-
 /// The RMS's empirical CDF per controller (diverged samples are off the right edge; the legend
 /// gives their share).
-pub fn cdf_svg(path: &Path, title: &str, groups: &[(String, Vec<f64>, usize)]) -> Result<()> {
+pub fn cdf_svg(path: &Path, title: &str, series: &[crate::paper::plot::Series]) -> Result<()> {
     use plotters::prelude::*;
-    let series: Vec<crate::paper::plot::Series> = groups
-        .iter()
-        .enumerate()
-        .map(|(k, (label, rms, diverged))| {
-            crate::paper::plot::cdf_series(label, rms, *diverged, crate::paper::plot::palette(k))
-        })
-        .collect();
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 560)).into_drawing_area();
         root.fill(&WHITE)?;
-        crate::paper::plot::lines(&root, title, "RMS error (µm)", "share of samples <= RMS", &series)?;
+        crate::paper::plot::lines(&root, title, "RMS error (µm)", "share of samples <= RMS", series)?;
         root.present()?;
     }
     crate::util::write_atomic(path, svg.as_bytes()).with_context(|| format!("writing {}", path.display()))
-}
-
-/// Write a study's files into `dir` (samples.csv, summary.csv, rms_cdf.svg, robust.json).
-pub fn write_study(dir: &Path, spec: &RobustSpec, rows: &[SampleRow]) -> Result<Vec<SummaryRow>> {
-    let sum = summary(spec, rows);
-    crate::util::write_atomic(&dir.join("samples.csv"), samples_csv(spec, rows).as_bytes())?;
-    crate::util::write_atomic(&dir.join("summary.csv"), summary_csv(&sum).as_bytes())?;
-    crate::util::write_atomic(&dir.join("robust.json"), serde_json::to_string_pretty(spec)?.as_bytes())?;
-    let title = format!("{}: RMS over {} stages", spec.scenario, spec.samples);
-    cdf_svg(&dir.join("rms_cdf.svg"), &title, &cdf_groups(spec, rows))?;
-    Ok(sum)
 }
 
 /// What [`cdf_svg`] draws, per controller of a study: its label, the RMS of the samples that did
@@ -533,157 +428,4 @@ pub fn cdf_groups(spec: &RobustSpec, rows: &[SampleRow]) -> Vec<(String, Vec<f64
             )
         })
         .collect()
-}
-
-/// Read a study directory back (robust.json and samples.csv).
-pub fn read_study(dir: &Path) -> Result<(RobustSpec, Vec<SampleRow>)> {
-    let jp = dir.join("robust.json");
-    let spec: RobustSpec = serde_json::from_str(
-        &crate::util::read_text(&jp, "study", crate::util::MAX_TEXT_BYTES)
-            .with_context(|| format!("{}: not a `harness robust` result", dir.display()))?,
-    )
-    .with_context(|| format!("reading {}", jp.display()))?;
-    let cp = dir.join("samples.csv");
-    let text = crate::util::read_text(&cp, "samples", crate::record::MAX_CSV_BYTES)?;
-    let mut lines = text.lines();
-    let head = lines.next().unwrap_or_default();
-    let want = samples_csv(&spec, &[]);
-    if head != want.trim_end() {
-        bail!("{}: header `{head}` does not match robust.json's study", cp.display());
-    }
-    let np = spec.parameter_names().len();
-    let mut rows = Vec::new();
-    for (n, l) in lines.enumerate() {
-        let f: Vec<&str> = l.split(',').collect();
-        let bad = || anyhow!("{} line {}: cannot read `{l}`", cp.display(), n + 2);
-        if f.len() != 2 + np + 7 {
-            return Err(bad());
-        }
-        let flag = |s: &str| match s {
-            "0" => Ok(false),
-            "1" => Ok(true),
-            _ => Err(bad()),
-        };
-        let num = |s: &str| s.parse::<f64>().map_err(|_| bad());
-        let variant = spec.controllers.iter().position(|c| c == f[1]).ok_or_else(bad)?;
-        rows.push(SampleRow {
-            sample: f[0].parse().map_err(|_| bad())?,
-            variant,
-            values: f[2..2 + np].iter().map(|s| num(s)).collect::<Result<_>>()?,
-            rms_um: num(f[2 + np])?,
-            max_pct: num(f[3 + np])?,
-            ma_um: num(f[4 + np])?,
-            diverged: flag(f[5 + np])?,
-            degraded: flag(f[6 + np])?,
-            rms_true_um: num(f[7 + np])?,
-            max_true_pct: num(f[8 + np])?,
-        });
-        let r = rows.last().expect("just pushed");
-        // A row a run could have written: a verdict is one of ok, degraded, diverged; an error is not
-        // negative, and not finite only when the run diverged.
-        let sane = |v: f64| v >= 0.0 || v.is_nan();
-        if (r.diverged && r.degraded)
-            || ![r.rms_um, r.max_pct, r.ma_um].iter().all(|v| sane(*v) && (v.is_finite() || r.diverged))
-            || !r.values.iter().all(|v| v.is_finite())
-        {
-            bail!("{} line {}: not a row `harness robust` writes: `{l}`", cp.display(), n + 2);
-        }
-    }
-    // Drawn values inside their laws (uniform entries of an uncertainty set).
-    if let Some(u) = &spec.uncertainty {
-        for (k, law) in u["parameters"].as_array().into_iter().flatten().map(|p| &p["law"]).enumerate() {
-            if let (Some(lo), Some(hi)) = (law["lo"].as_f64(), law["hi"].as_f64()) {
-                if let Some(r) = rows.iter().find(|r| r.values.get(k).is_some_and(|v| !(lo..=hi).contains(v))) {
-                    bail!(
-                        "{}: sample {} has {} = {}, outside its law [{lo}, {hi}]: not a row `harness robust` writes",
-                        cp.display(),
-                        r.sample,
-                        spec.parameter_names().get(k).cloned().unwrap_or_default(),
-                        r.values[k]
-                    );
-                }
-            }
-        }
-    }
-    Ok((spec, rows))
-}
-
-/// `harness merge`: join shard directories into the unsharded result in `out` (a ResultDir).
-pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Vec<SummaryRow>> {
-    if shards.is_empty() {
-        bail!("merge: give the shard directories to join");
-    }
-    let inputs: Vec<&Path> = shards.iter().map(PathBuf::as_path).collect();
-    crate::util::refuse_input_as_output(out, &inputs)?;
-    let mut first: Option<RobustSpec> = None;
-    let mut seen = Vec::new();
-    let mut rows = Vec::new();
-    for d in shards {
-        let (spec, r) = read_study(d)?;
-        if spec.partial {
-            bail!("{}: this shard was interrupted (robust.json says partial); run it again", d.display());
-        }
-        let Some((k, n)) = spec.shard else {
-            bail!("{}: not a shard (robust.json has no shard): nothing to merge", d.display());
-        };
-        let whole = RobustSpec { shard: None, ..spec.clone() };
-        if whole.samples > MAX_SHARD_SAMPLES {
-            bail!(
-                "merge: the study has {} samples, more than the {MAX_SHARD_SAMPLES} one process holds; summarise its \
-                 shards one by one",
-                whole.samples
-            );
-        }
-        if let Some(f) = &first {
-            for ((a, ha), (_, hb)) in f.inputs.iter().zip(&whole.inputs) {
-                if ha != hb {
-                    bail!(
-                        "{}: a shard of another study: its input {a} differs in content from {}'s (edited between the \
-                         shards?): run the shards again from the same inputs",
-                        d.display(),
-                        shards[0].display()
-                    );
-                }
-            }
-        }
-        match &first {
-            None => first = Some(whole.clone()),
-            Some(f) if *f != whole => bail!(
-                "{}: a shard of another study (scenario, samples, seed, spreads or controllers differ from {})",
-                d.display(),
-                shards[0].display()
-            ),
-            _ => {}
-        }
-        if seen.iter().any(|(kk, _)| *kk == k) {
-            bail!("{}: shard {k}/{n} is given twice", d.display());
-        }
-        let want = shard_samples(whole.samples, Some((k, n)));
-        let mut got: Vec<u64> = r.iter().filter(|x| x.variant == 0).map(|x| x.sample).collect();
-        got.sort_unstable();
-        if got != want || r.len() != want.len() * whole.controllers.len() {
-            bail!("{}: shard {k}/{n} does not hold exactly its samples", d.display());
-        }
-        seen.push((k, n));
-        rows.extend(r);
-    }
-    let spec = first.expect("at least one shard");
-    let n = seen[0].1;
-    if seen.iter().any(|(_, m)| *m != n) {
-        bail!("merge: the shards were cut into different numbers of parts");
-    }
-    if seen.len() as u64 != n {
-        let mut missing: Vec<u64> = (0..n).filter(|k| !seen.iter().any(|(kk, _)| kk == k)).collect();
-        missing.truncate(8);
-        bail!("merge: {} of {n} shards given; missing shard(s) {:?}", seen.len(), missing);
-    }
-    rows.sort_by_key(|r| (r.variant, r.sample));
-    let dir = crate::util::ResultDir::create(out)?;
-    let sum = write_study(dir.path(), &spec, &rows)?;
-    dir.commit(serde_json::json!({
-        "command": crate::util::command_line(),
-        "stopped": "completed",
-        "merged_from": shards.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
-    }))?;
-    Ok(sum)
 }

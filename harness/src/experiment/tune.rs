@@ -550,8 +550,9 @@ impl Problem {
         let r = rung(controller)?;
         for (label, mut s) in scenarios {
             r.apply(&mut s.controller);
-            let p =
+            let mut p =
                 prepare(&s, &PlantArgs::default(), Some(fmus)).with_context(|| format!("tuning scenario {label}"))?;
+            p.memoise_reference()?;
             if p.hil.plant != crate::hil::PlantKind::Fmu {
                 bail!(
                     "tuning scenario {label}: the plant is a DAQ ([hil] plant = {:?}): tuning runs the plant FMU",
@@ -712,50 +713,36 @@ impl Problem {
         // The stage list: the nominal one first (always run: its outcomes are the record's), then
         // the scored ones in the plan's order.
         let nominal_slot = r.include_nominal.then_some(0);
-        let in_order: Vec<usize> = (0..n).collect();
         let mut sequence: Vec<Option<usize>> = vec![None];
         sequence.extend(plan.order.iter().filter(|&&k| Some(k) != nominal_slot).map(|&k| Some(k)));
-        for slot in sequence {
-            let mut terms = Vec::with_capacity(n);
-            let mut results: Vec<Option<(Option<RunSummary>, Term)>> = vec![None; n];
-            // The stage's runs in two parallel waves (so idle threads at a generation's end take
-            // them, and a failure in the first spares the second), taken in order as if run one
-            // after another: what follows a failed run is dropped.
-            'waves: for wave in in_order.chunks(n.div_ceil(2).max(1)) {
-                let done: Vec<(Option<RunSummary>, Term)> = wave
-                    .par_iter()
-                    .map(|&j| {
-                        let p = match slot {
-                            Some(k) if Some(k) != nominal_slot => &scored[k][j],
-                            _ => &self.items[j].prepared,
-                        };
-                        self.run_one(p, &self.items[j].scale, values)
-                    })
-                    .collect();
-                for (&j, (summary, t)) in wave.iter().zip(done) {
-                    runs += 1;
-                    if let Some(why) = &t.failed {
-                        let stage = match slot {
-                            Some(k) if Some(k) != nominal_slot => {
-                                self.stages[k - usize::from(r.include_nominal)].stage.label()
-                            }
-                            _ => "nominal".into(),
-                        };
-                        eval.infeasible = Some(format!("{stage}, {}: {why}", self.items[j].label));
-                        eval.cost = infeasible_cost(runs - 1, total, &t);
-                    }
-                    terms.push(t.value);
-                    results[j] = Some((summary, t));
-                    if eval.infeasible.is_some() {
-                        break 'waves;
-                    }
-                }
+        let prepared = |p: usize, j: usize| match sequence[p] {
+            Some(k) if Some(k) != nominal_slot => &scored[k][j],
+            _ => &self.items[j].prepared,
+        };
+        let mut terms = Vec::with_capacity(n);
+        let mut results: Vec<Option<(Option<RunSummary>, Term)>> = vec![None; n];
+        // Taken in order as if run one after another: what follows a failed run is dropped.
+        let take = |p: usize, j: usize, (summary, t): (Option<RunSummary>, Term)| -> bool {
+            let slot = sequence[p];
+            runs += 1;
+            if let Some(why) = &t.failed {
+                let stage = match slot {
+                    Some(k) if Some(k) != nominal_slot => self.stages[k - usize::from(r.include_nominal)].stage.label(),
+                    _ => "nominal".into(),
+                };
+                eval.infeasible = Some(format!("{stage}, {}: {why}", self.items[j].label));
+                eval.cost = infeasible_cost(runs - 1, total, &t);
+            }
+            terms.push(t.value);
+            results[j] = Some((summary, t));
+            if eval.infeasible.is_none() && j + 1 < n {
+                return true;
             }
             let stage_cost = terms.iter().sum::<f64>() / n as f64;
             if slot.is_none() {
                 eval.nominal_cost = if terms.len() == n { stage_cost } else { f64::NAN };
                 // Not run (the candidate failed before): no term, no failure of its own.
-                let results = results
+                let done = std::mem::replace(&mut results, vec![None; n])
                     .into_iter()
                     .map(|r| {
                         r.unwrap_or_else(|| {
@@ -763,7 +750,7 @@ impl Problem {
                         })
                     })
                     .collect();
-                eval.outcomes = self.outcomes(results);
+                eval.outcomes = self.outcomes(done);
                 if let Some(k) = nominal_slot {
                     sample_costs[k] = eval.nominal_cost;
                 }
@@ -772,18 +759,21 @@ impl Problem {
                     sample_costs[k] = stage_cost;
                 }
             }
+            terms.clear();
             if eval.infeasible.is_some() {
-                break;
+                return false;
             }
             let known: Vec<f64> = sample_costs.iter().copied().filter(|c| !c.is_nan()).collect();
             if let Some(lb) = quantile_lower_bound(&known, scored.len(), r.percentile / 100.0) {
                 if lb > plan.cut && known.len() < scored.len() {
                     eval.raced = true;
                     eval.cost = lb;
-                    break;
+                    return false;
                 }
             }
-        }
+            true
+        };
+        staged_runs(sequence.len(), n, |p, j| self.run_one(prepared(p, j), &self.items[j].scale, values), take);
         if eval.infeasible.is_none() && !eval.raced {
             eval.cost = quantile(&sample_costs, r.percentile / 100.0);
         }
@@ -791,6 +781,81 @@ impl Problem {
         eval.runs = runs;
         eval
     }
+}
+
+/// A run of [`staged_runs`]: not started, started by some thread, or done.
+enum Cell<T> {
+    Free,
+    Running,
+    Done(T),
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Start run `i` unless a thread already did.
+fn claim<T>(cells: &[Mutex<Cell<T>>], i: usize) -> bool {
+    let mut c = lock(&cells[i]);
+    let free = matches!(*c, Cell::Free);
+    if free {
+        *c = Cell::Running;
+    }
+    free
+}
+
+/// Runs (stage p, run j) of `stages` stages of `n` runs, handed to `take` in order (stage by
+/// stage, each in run order) until it returns false: the outcome of a loop on one thread, on any
+/// number of threads. Idle threads run ahead: the runs of the current and the next stage are
+/// offered to them (the last run of a stage first), and a run one of them started is waited for,
+/// never repeated. A thread with work of its own never takes an offer, so a candidate stopped
+/// early (raced, infeasible) costs extra runs only where a thread had nothing else to do.
+fn staged_runs<T: Send>(
+    stages: usize,
+    n: usize,
+    run: impl Fn(usize, usize) -> T + Sync,
+    mut take: impl FnMut(usize, usize, T) -> bool + Send,
+) {
+    let cells: Vec<Mutex<Cell<T>>> = (0..stages * n).map(|_| Mutex::new(Cell::Free)).collect();
+    let stop = AtomicBool::new(false);
+    rayon::scope(|sc| {
+        let (cells, stop, run) = (&cells, &stop, &run);
+        // Spawned tasks are stolen oldest first: the last run of a stage first.
+        let offer = |p: usize| {
+            for j in (0..n).rev().filter(|_| p < stages) {
+                sc.spawn(move |_| {
+                    if !stop.load(Ordering::Relaxed) && claim(cells, p * n + j) {
+                        let r = run(p, j);
+                        *lock(&cells[p * n + j]) = Cell::Done(r);
+                    }
+                });
+            }
+        };
+        offer(0);
+        'stages: for p in 0..stages {
+            offer(p + 1);
+            for j in 0..n {
+                let i = p * n + j;
+                let r = if claim(cells, i) {
+                    run(p, j)
+                } else {
+                    loop {
+                        if let Cell::Done(r) = std::mem::replace(&mut *lock(&cells[i]), Cell::Running) {
+                            break r;
+                        }
+                        // Meanwhile, whatever else there is to do (often the next run).
+                        if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                            std::thread::yield_now();
+                        }
+                    }
+                };
+                if !take(p, j, r) {
+                    break 'stages;
+                }
+            }
+        }
+        stop.store(true, Ordering::Relaxed);
+    });
 }
 
 /// What a candidate is trained on.
@@ -1760,5 +1825,53 @@ pub fn algorithm_of(table: &toml::Table, path: &Path) -> Result<String> {
         Some(toml::Value::Integer(i)) if (1..=4).contains(i) => Ok(CONTROLLERS[*i as usize - 1].to_string()),
         Some(v) => bail!("{}: [controller] algorithm = {v} is not one of {}", path.display(), CONTROLLERS.join(", ")),
         None => bail!("{}: [controller] has no `algorithm`", path.display()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn staged_runs_are_taken_as_one_loop_would_take_them() {
+        let steps = [10_500u64, 1_200, 1_200, 16_500];
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            // Stop at every (stage, run) of 5 stages, and never.
+            for stop_at in (0..20).map(Some).chain([None]) {
+                let ran = Mutex::new(Vec::new());
+                let mut taken = Vec::new();
+                pool.install(|| {
+                    staged_runs(
+                        5,
+                        4,
+                        |p, j| {
+                            lock(&ran).push(p * 4 + j);
+                            std::thread::sleep(std::time::Duration::from_micros(steps[j] / 50));
+                            p * 4 + j
+                        },
+                        |p, j, r| {
+                            assert_eq!(r, p * 4 + j, "a run's own result");
+                            taken.push(r);
+                            Some(r) != stop_at
+                        },
+                    )
+                });
+                let want: Vec<usize> = (0..=stop_at.unwrap_or(19)).collect();
+                assert_eq!(taken, want, "{threads} threads, stop at {stop_at:?}");
+                let mut ran = ran.into_inner().unwrap();
+                ran.sort_unstable();
+                let n = ran.len();
+                ran.dedup();
+                assert_eq!(ran.len(), n, "a run ran twice");
+                assert!(want.iter().all(|i| ran.contains(i)));
+                // Ahead by at most the rest of the stage and the next one.
+                let last = *want.last().unwrap();
+                assert!(ran.iter().all(|&i| i < (last / 4 + 2) * 4), "{ran:?} beyond {last}");
+                if threads == 1 {
+                    assert_eq!(ran, want, "one thread never runs ahead");
+                }
+            }
+        }
     }
 }

@@ -6,8 +6,9 @@ use std::fmt::Write as _;
 use anyhow::Result;
 
 use super::{ladder_order, reference_label, Gains, Group, SuiteResults, SuiteRun, TEST_REFERENCES, TUNED_CONTROLLERS};
-use crate::experiment::robust::{summarize, SampleRow, SummaryRow};
+use crate::experiment::robust::{SampleRow, SummaryRow};
 use crate::experiment::stats::paired_median_ratio;
+use crate::experiment::study::summarize;
 use crate::experiment::{prepare, LoadedFmus};
 use crate::hil::PlantArgs;
 

@@ -1293,7 +1293,7 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
         if let Some((spec, rows)) = &study {
             let rd = dir.join("robustness");
             std::fs::create_dir_all(&rd).with_context(|| format!("creating {}", rd.display()))?;
-            robustness = crate::experiment::robust::write_study(&rd, spec, rows)?;
+            robustness = crate::experiment::study::write_study(&rd, spec, rows)?;
             for f in ["samples.csv", "summary.csv", "robust.json", "rms_cdf.svg"] {
                 written.push(rd.join(f));
             }

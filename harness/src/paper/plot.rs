@@ -412,11 +412,26 @@ where
 pub fn cdf_series(label: &str, rms: &[f64], diverged: usize, color: RGBColor) -> Series {
     let mut v: Vec<f64> = rms.iter().copied().filter(|x| x.is_finite()).collect();
     v.sort_by(f64::total_cmp);
-    let n = (v.len() + diverged) as f64;
-    let mut points = Vec::with_capacity(2 * v.len());
-    for (i, x) in v.iter().enumerate() {
-        points.push((*x, i as f64 / n));
-        points.push((*x, (i + 1) as f64 / n));
+    let mut counts: Vec<(f64, u64)> = Vec::new();
+    for x in v {
+        match counts.last_mut() {
+            Some((y, c)) if *y == x => *c += 1,
+            _ => counts.push((x, 1)),
+        }
+    }
+    cdf_series_counts(label, &counts, diverged, color)
+}
+
+/// The empirical CDF of (value, how many) points in increasing order, the diverged runs off the
+/// right edge: a step at each point.
+pub fn cdf_series_counts(label: &str, counts: &[(f64, u64)], diverged: usize, color: RGBColor) -> Series {
+    let n = (counts.iter().map(|c| c.1).sum::<u64>() + diverged as u64) as f64;
+    let mut points = Vec::with_capacity(2 * counts.len());
+    let mut below = 0;
+    for &(x, c) in counts {
+        points.push((x, below as f64 / n));
+        below += c;
+        points.push((x, below as f64 / n));
     }
     let label = if diverged > 0 { format!("{label} ({diverged} diverged)") } else { label.to_string() };
     Series { label, color, points }
