@@ -318,8 +318,8 @@ pub fn bench_with(
     let (mut w, mut wr, mut wr_only) = (None::<LoopTiming>, None::<LoopTiming>, None::<LoopTiming>);
     let rows = recorded_rows(&fmus.plant, &fmus.controller, steps, ts)?;
     for _ in 0..reps.max(1) {
-        if let Some(sig) = crate::hil::safety::SignalGuard::pending() {
-            return Err(crate::cli::Stopped {
+        if let Some(sig) = crate::runtime::safety::SignalGuard::pending() {
+            return Err(crate::util::Stopped {
                 code: 128 + sig,
                 message: format!(
                     "bench: interrupted ({}) between repetitions: nothing measured is reported",

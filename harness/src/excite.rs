@@ -19,9 +19,9 @@ use anyhow::{bail, Result};
 use crate::cosim::{
     ClosedLoopSpec, Component, Connection, Experiment, NativeModel, NativePort, Report, RunSpec, System,
 };
-use crate::hil::safety::SafetyConfig;
 use crate::identify::Record;
 use crate::record::{Columns, RecordSpec};
+use crate::runtime::safety::SafetyConfig;
 
 /// Each sinusoid gets at least this many whole cycles.
 const MIN_CYCLES: f64 = 2.0;
@@ -296,7 +296,7 @@ fn play(
     t0: f64,
     ts: f64,
     safety: SafetyConfig,
-    rt: crate::hil::rt::RtConfig,
+    rt: crate::runtime::rt::RtConfig,
     mut record: RecordSpec,
 ) -> Result<Report> {
     if n < 2 {
@@ -328,7 +328,7 @@ pub fn stream(
     plant: Component,
     cfg: &ExciteConfig,
     safety: SafetyConfig,
-    rt: crate::hil::rt::RtConfig,
+    rt: crate::runtime::rt::RtConfig,
     out: &std::path::Path,
 ) -> Result<Report> {
     let shape = Shape::new(cfg)?;
@@ -346,7 +346,7 @@ pub fn record(
     t0: f64,
     ts: f64,
     safety: SafetyConfig,
-    rt: crate::hil::rt::RtConfig,
+    rt: crate::runtime::rt::RtConfig,
 ) -> Result<Record> {
     if u.is_empty() {
         bail!("the excitation has no samples");

@@ -71,7 +71,7 @@ pub fn read_text(path: &Path, what: &str, max: u64) -> Result<String> {
         anyhow::bail!(
             "{what} {} is larger than {}, the most this command reads: is it the right file?",
             path.display(),
-            crate::record::human_bytes(max)
+            human_bytes(max)
         );
     }
     String::from_utf8(bytes).map_err(|e| {
@@ -125,7 +125,7 @@ pub fn sweep_dead(dir: &Path, owner: impl Fn(&str) -> Option<i32>) {
     let me = std::process::id() as i32;
     for e in entries.flatten() {
         let Some(pid) = e.file_name().to_str().and_then(&owner) else { continue };
-        if pid == me || !crate::fmu::unpack::process_gone(pid) {
+        if pid == me || !process_gone(pid) {
             continue;
         }
         let _ = if e.file_type().is_ok_and(|t| t.is_dir()) {
@@ -460,6 +460,98 @@ pub fn sha256_file(path: &Path) -> Result<String> {
         h.update(&buf[..n]);
     }
     Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// A time for messages: to the nanosecond, without trailing zeros (0.3001, not
+/// 0.30010000000000003).
+pub fn fmt_time(t: f64) -> String {
+    if !t.is_finite() {
+        return t.to_string();
+    }
+    let s = format!("{t:.9}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" {
+        "0".into()
+    } else {
+        s.to_string()
+    }
+}
+
+/// A byte count for messages (kB, MB, GB).
+pub fn human_bytes(b: u64) -> String {
+    let b = b as f64;
+    if b >= 1e9 {
+        format!("{:.1} GB", b / 1e9)
+    } else if b >= 1e6 {
+        format!("{:.1} MB", b / 1e6)
+    } else {
+        format!("{:.0} kB", (b / 1e3).max(1.0))
+    }
+}
+
+/// Whether no process `pid` exists (kill(pid, 0) fails with ESRCH; a process of another user
+/// exists). Also what tells a stale DAQ mailbox of a killed emulator.
+pub fn process_gone(pid: i32) -> bool {
+    if pid <= 0 {
+        return true;
+    }
+    // SAFETY: kill with signal 0 sends nothing; it only checks whether the process exists.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == -1 && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH)
+}
+
+/// The FMUs of this workspace: (modelIdentifier, cargo package, carries the Duhem parameters).
+pub const FMUS: [(&str, &str, bool); 3] = [
+    ("PiezoStage", "fmu-plant", true),
+    ("StageController", "fmu-controller", true),
+    ("TrajectoryGenerator", "fmu-trajectory", false),
+];
+
+pub fn target_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| workspace_root().join("target"))
+}
+
+/// Where `harness package` puts the FMUs by default.
+pub fn default_fmu_dir() -> std::path::PathBuf {
+    target_dir().join("fmu")
+}
+
+/// A command that ran and stopped early (interrupted, a fault): what was kept, and the exit
+/// status (130 for SIGINT, 143 for SIGTERM, 1 for a fault). `main` prints the one line and exits
+/// with the code, after everything was dropped (unpack directories removed).
+#[derive(Debug)]
+pub struct Stopped {
+    pub code: i32,
+    pub message: String,
+}
+
+impl std::fmt::Display for Stopped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for Stopped {}
+
+/// Most worker threads `--jobs` may ask for: 4 per core (more only adds overhead).
+pub fn max_jobs() -> usize {
+    4 * std::thread::available_parallelism().map_or(2, |n| n.get())
+}
+
+/// `--jobs` as every parallel command takes it: 0 is an error, more than [`max_jobs`] is capped
+/// with a one-line warning.
+pub fn cap_jobs(jobs: Option<usize>) -> anyhow::Result<Option<usize>> {
+    match jobs {
+        Some(0) => anyhow::bail!("--jobs must be at least 1"),
+        Some(j) if j > max_jobs() => {
+            let cap = max_jobs();
+            eprintln!("warning: --jobs {j} is more than 4 per core: using {cap}");
+            Ok(Some(cap))
+        }
+        j => Ok(j),
+    }
 }
 
 #[cfg(test)]

@@ -35,7 +35,7 @@ pub fn run(args: Args) -> Result<()> {
     );
     let dir = args.fmu_dir.unwrap_or_else(crate::cli::package::default_fmu_dir);
     // Ctrl-C ends the measurement between repetitions (the FMUs' unpack directories removed).
-    let _signals = crate::hil::safety::SignalGuard::install();
+    let _signals = crate::runtime::safety::SignalGuard::install();
     let r = crate::bench::bench(&dir, args.steps, args.repetitions, !args.no_paper, args.robust_budget)?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&r)?);

@@ -13,9 +13,9 @@ use crate::cosim::native::{ModelController, Reference};
 use crate::cosim::{ClosedLoopSpec, Component, Connection, Experiment, RunSpec, System};
 use crate::endpoint::ClockMode;
 use crate::hil::emulator::{open_plant, serve, EmulatedEndpoint, EmulatorConfig};
-use crate::hil::shm::Shm;
 use crate::hil::{apply_overrides, HilConfig, PlantKind, ProfileSpec};
 use crate::record::{Columns, RecordSpec};
+use crate::runtime::shm::Shm;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -120,13 +120,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let parent = args.parent_pid;
     let _signals = if parent.is_some() {
         // Started by a run: Ctrl-C is for it (it stops at a step boundary, then ends this emulator).
-        crate::hil::safety::ignore_interrupts();
+        crate::runtime::safety::ignore_interrupts();
         None
     } else {
         // By hand: Ctrl-C ends serving, and the mailbox this emulator created is removed.
-        Some(crate::hil::safety::SignalGuard::install())
+        Some(crate::runtime::safety::SignalGuard::install())
     };
-    let interrupted = crate::hil::safety::SignalGuard::pending;
+    let interrupted = crate::runtime::safety::SignalGuard::pending;
     // SAFETY: getppid has no preconditions.
     let alive = move || parent.is_none_or(|p| unsafe { libc::getppid() } as u32 == p) && interrupted().is_none();
     let served = serve(&shm, ecfg, plant.as_mut(), &alive);
@@ -166,7 +166,7 @@ fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
     cfg.clock = ClockMode::Wall;
     cfg.device = None;
     if args.no_rt {
-        cfg.rt = crate::hil::rt::RtConfig::disabled();
+        cfg.rt = crate::runtime::rt::RtConfig::disabled();
     }
     let ts = 1.0 / args.rate;
     let n = (seconds * args.rate).round() as u64;
@@ -223,7 +223,7 @@ fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
     spec.closed_loop = Some(cl);
     spec.rt = cfg.rt.clone();
     spec.interruptible = true;
-    let _signals = crate::hil::safety::SignalGuard::install();
+    let _signals = crate::runtime::safety::SignalGuard::install();
     let report = crate::cosim::run(system, &spec)?;
     outln!(
         "soak: {seconds} s at {} Hz against the emulated DAQ ({} profile)",

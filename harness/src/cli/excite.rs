@@ -149,7 +149,7 @@ pub fn run(args: Args) -> Result<()> {
         let what = ep.describe();
         (Component::endpoint("plant", ep), what)
     };
-    let _signals = crate::hil::safety::SignalGuard::install();
+    let _signals = crate::runtime::safety::SignalGuard::install();
     let report = excite::stream(plant, &cfg, hil_cfg.safety.clone(), hil_cfg.rt.clone(), &args.out)?;
     let file = report.record.file.clone().unwrap_or_else(|| args.out.clone());
     match &report.end {
@@ -157,7 +157,7 @@ pub fn run(args: Args) -> Result<()> {
         End::TerminatedByFmu { component, time, .. } => {
             bail!(
                 "excite: {component} asked to terminate at t = {} s; the record is incomplete ({})",
-                crate::cosim::fmt_time(*time),
+                crate::util::fmt_time(*time),
                 report.kept()
             )
         }

@@ -22,7 +22,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     // Ctrl-C is for the master (it stops at a step boundary and ends this host).
-    crate::hil::safety::ignore_interrupts();
+    crate::runtime::safety::ignore_interrupts();
     crate::fmu::host::serve(&crate::fmu::host::HostArgs {
         shm: a.shm,
         fmu: a.fmu,

@@ -72,7 +72,7 @@ pub fn run(args: Args) -> Result<()> {
     let _lock = crate::util::OutputLock::acquire(&args.out)?;
     let cols = Columns { time: args.time_col.clone(), u: args.u_col.clone(), x: args.x_col.clone() };
     let ropts = ReadOptions { dt_tol: args.dt_tol, assume_uniform: args.assume_uniform };
-    let _signals = crate::hil::safety::SignalGuard::install();
+    let _signals = crate::runtime::safety::SignalGuard::install();
     let rec = identify::read_csv(&args.data, &cols, &ropts)?;
     for w in identify::warnings(&rec) {
         eprintln!("warning: {w}");

@@ -18,9 +18,9 @@ pub fn run(args: Args) -> Result<()> {
     // A Ctrl-C mid-merge must not kill the process between the partial directory and its rename
     // (leaving it behind): the merge stops at its next check and removes its partial directory,
     // or, once complete, the signal is the exit status.
-    let _signals = crate::hil::safety::SignalGuard::install();
+    let _signals = crate::runtime::safety::SignalGuard::install();
     let sum = crate::experiment::study::merge(&args.out, &args.shards)?;
-    if let Some(sig) = crate::hil::safety::SignalGuard::pending() {
+    if let Some(sig) = crate::runtime::safety::SignalGuard::pending() {
         return Err(super::Stopped {
             code: 128 + sig,
             message: format!(

@@ -21,27 +21,13 @@ pub mod identify;
 pub mod merge;
 pub mod package;
 pub mod paper;
+pub mod plant_args;
 pub mod robust;
 pub mod run;
 pub mod simulate;
 pub mod tune;
 
-/// A command that ran and stopped early (interrupted, a fault): what was kept, and the exit
-/// status (130 for SIGINT, 143 for SIGTERM, 1 for a fault). `main` prints the one line and exits
-/// with the code, after everything was dropped (unpack directories removed).
-#[derive(Debug)]
-pub struct Stopped {
-    pub code: i32,
-    pub message: String,
-}
-
-impl std::fmt::Display for Stopped {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.message)
-    }
-}
-
-impl std::error::Error for Stopped {}
+pub use crate::util::Stopped;
 
 /// An error and its causes on one line, each cause once: a context that already quotes its cause
 /// (`cannot open x: No such file or directory (os error 2)`) is not followed by the cause again.

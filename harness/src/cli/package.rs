@@ -7,18 +7,10 @@
 //! and `resources/start_values.txt`, which the FMU applies at fmi2Instantiate. With `--controller-params`,
 //! the `[controller]` table of a TUNED.toml (`harness tune`) becomes the StageController's start values the
 //! same way (enumeration items by name or number).
-use crate::params::StageParams;
-use crate::util::{workspace_root, write_atomic};
-use anyhow::{bail, Context, Result};
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use anyhow::Result;
+use std::path::PathBuf;
 
-/// The FMUs of this workspace: (modelIdentifier, cargo package, carries the Duhem parameters).
-pub const FMUS: [(&str, &str, bool); 3] = [
-    ("PiezoStage", "fmu-plant", true),
-    ("StageController", "fmu-controller", true),
-    ("TrajectoryGenerator", "fmu-trajectory", false),
-];
+pub use crate::util::{default_fmu_dir, target_dir, FMUS};
 
 #[derive(clap::Args, Debug, Default)]
 pub struct Args {
@@ -42,13 +34,17 @@ pub struct Args {
     pub allow_unstable: bool,
 }
 
-pub fn target_dir() -> PathBuf {
-    std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| workspace_root().join("target"))
-}
-
-/// Where `harness package` puts the FMUs by default.
-pub fn default_fmu_dir() -> PathBuf {
-    target_dir().join("fmu")
+impl Args {
+    pub fn options(&self) -> crate::package::Options {
+        crate::package::Options {
+            params: self.params.clone(),
+            controller_params: self.controller_params.clone(),
+            out_dir: self.out_dir.clone(),
+            debug: self.debug,
+            no_build: self.no_build,
+            allow_unstable: self.allow_unstable,
+        }
+    }
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -60,190 +56,5 @@ pub fn run(args: Args) -> Result<()> {
 
 /// Build (unless `no_build`) and package every FMU; returns the written paths.
 pub fn package(args: &Args) -> Result<Vec<PathBuf>> {
-    let overrides = match &args.params {
-        Some(p) => {
-            let sp = StageParams::load(p)?;
-            if !args.allow_unstable {
-                crate::params::check_stable(sp.duhem.a0, &p.display().to_string(), "pass --allow-unstable")?;
-            }
-            sp.duhem.overrides_text()
-        }
-        None => String::new(),
-    };
-    if !args.no_build {
-        build(args.debug)?;
-    }
-    let lib_dir = target_dir().join(if args.debug { "debug" } else { "release" });
-    let out_dir = args.out_dir.clone().unwrap_or_else(default_fmu_dir);
-    let mut written = Vec::new();
-    // Render every description first, so rejected parameters leave no FMU written.
-    let mut parts = Vec::new();
-    for (id, krate, takes_params) in FMUS {
-        let lib = lib_dir.join(format!("lib{id}.so"));
-        let mut ov = if takes_params { overrides.clone() } else { String::new() };
-        if let (Some(cp), "StageController") = (&args.controller_params, id) {
-            let (xml, _) = describe_library(&lib, &ov).with_context(|| format!("packaging {id}"))?;
-            ov += &controller_overrides(cp, &xml)?;
-        }
-        let (xml, doc) =
-            describe_library(&lib, &ov).with_context(|| format!("packaging {id}")).with_context(|| {
-                match (&args.controller_params, id) {
-                    (Some(cp), "StageController") => format!("--controller-params {}", cp.display()),
-                    _ => String::new(),
-                }
-            })?;
-        parts.push((id, krate, lib, ov, xml, doc));
-    }
-    for (id, krate, lib, ov, xml, doc) in parts {
-        let path = out_dir.join(format!("{id}.fmu"));
-        let extra = extra_resources(krate);
-        package_one(id, &lib, &ov, &xml, &doc, &extra, &path).with_context(|| format!("packaging {id}"))?;
-        written.push(path);
-    }
-    Ok(written)
-}
-
-/// `name = value` lines of a TUNED.toml's `[controller]` table, enumeration items by name resolved
-/// with the controller's description `xml`.
-fn controller_overrides(path: &Path, xml: &str) -> Result<String> {
-    let table = crate::experiment::tune::read_controller_params(path)?;
-    let doc = roxmltree::Document::parse(xml).context("the controller's model description")?;
-    let items = |var: &str| -> Vec<(String, i64)> {
-        let declared = doc
-            .descendants()
-            .filter(|n| n.has_tag_name("ScalarVariable") && n.attribute("name") == Some(var))
-            .flat_map(|n| n.children())
-            .find(|c| c.has_tag_name("Enumeration"))
-            .and_then(|c| c.attribute("declaredType"));
-        let Some(declared) = declared else { return Vec::new() };
-        doc.descendants()
-            .filter(|n| n.has_tag_name("SimpleType") && n.attribute("name") == Some(declared))
-            .flat_map(|n| n.descendants())
-            .filter(|n| n.has_tag_name("Item"))
-            .filter_map(|n| Some((n.attribute("name")?.to_string(), n.attribute("value")?.parse().ok()?)))
-            .collect()
-    };
-    let mut s = String::new();
-    for (k, v) in &table {
-        let text = match v {
-            toml::Value::Float(f) => format!("{f:?}"),
-            toml::Value::Integer(i) => i.to_string(),
-            toml::Value::Boolean(b) => b.to_string(),
-            toml::Value::String(name) => {
-                let it = items(k);
-                match it.iter().find(|(n, _)| n.eq_ignore_ascii_case(name)) {
-                    Some((_, i)) => i.to_string(),
-                    None if it.is_empty() => {
-                        bail!("{}: [controller] {k} = \"{name}\": `{k}` is not an enumeration", path.display())
-                    }
-                    None => bail!(
-                        "{}: [controller] {k} = \"{name}\" is not an item ({})",
-                        path.display(),
-                        it.iter().map(|(n, i)| format!("{n} = {i}")).collect::<Vec<_>>().join(", ")
-                    ),
-                }
-            }
-            other => {
-                bail!("{}: [controller] {k} = {other}: expected a number, a boolean or an item name", path.display())
-            }
-        };
-        s += &format!("{k} = {text}\n");
-    }
-    Ok(s)
-}
-
-fn build(debug: bool) -> Result<()> {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let mut cmd = std::process::Command::new(cargo);
-    cmd.current_dir(workspace_root()).arg("build");
-    if !debug {
-        cmd.arg("--release");
-    }
-    for (_, krate, _) in FMUS {
-        cmd.args(["-p", krate]);
-    }
-    let status = cmd.status().context("cannot run cargo to build the FMU libraries")?;
-    if !status.success() {
-        bail!("cargo build of the FMU libraries failed ({status})");
-    }
-    Ok(())
-}
-
-/// Files a crate ships in the FMU's resources/ folder (fmu-<x>/resources/*).
-fn extra_resources(krate: &str) -> Vec<(String, Vec<u8>)> {
-    let dir = workspace_root().join(krate).join("resources");
-    let mut out = Vec::new();
-    if let Ok(entries) = std::fs::read_dir(&dir) {
-        for e in entries.flatten() {
-            if e.path().is_file() {
-                if let Ok(bytes) = std::fs::read(e.path()) {
-                    out.push((e.file_name().to_string_lossy().into_owned(), bytes));
-                }
-            }
-        }
-    }
-    out.sort();
-    out
-}
-
-type DescribeFn = unsafe extern "C" fn(*const std::os::raw::c_char, *mut std::os::raw::c_char, usize) -> isize;
-type DocFn = unsafe extern "C" fn(*mut std::os::raw::c_char, usize) -> isize;
-
-/// Ask the library for its modelDescription.xml (with start-value overrides) and documentation.
-pub fn describe_library(lib_path: &Path, overrides: &str) -> Result<(String, String)> {
-    // SAFETY: loading our own FMU library, whose initialisers do nothing.
-    let lib = unsafe { libloading::Library::new(lib_path) }
-        .with_context(|| format!("cannot load {} (build it first: cargo build --release)", lib_path.display()))?;
-    let ov = std::ffi::CString::new(overrides).context("overrides contain a NUL byte")?;
-    // SAFETY: the two symbols are the export layer's `fmi_export_model_description` and
-    // `fmi_export_documentation` (fmi-export/src/lib.rs), with the signatures of DescribeFn and DocFn; `ov` is
-    // a live C string, and each buffer is either NULL with length 0 (asking for the length) or a Vec of
-    // exactly the length passed. The symbols do not outlive `lib`.
-    unsafe {
-        let describe: libloading::Symbol<DescribeFn> = lib
-            .get(b"fmi_export_model_description")
-            .with_context(|| format!("{} lacks fmi_export_model_description", lib_path.display()))?;
-        let n = describe(ov.as_ptr(), std::ptr::null_mut(), 0);
-        let mut buf = vec![0u8; n.unsigned_abs()];
-        describe(ov.as_ptr(), buf.as_mut_ptr() as *mut _, buf.len());
-        let text = String::from_utf8(buf).context("model description is not UTF-8")?;
-        if n < 0 {
-            bail!("parameters rejected: {text}");
-        }
-        let doc: libloading::Symbol<DocFn> = lib.get(b"fmi_export_documentation")?;
-        let m = doc(std::ptr::null_mut(), 0);
-        let mut dbuf = vec![0u8; m.max(0) as usize];
-        doc(dbuf.as_mut_ptr() as *mut _, dbuf.len());
-        Ok((text, String::from_utf8_lossy(&dbuf).into_owned()))
-    }
-}
-
-fn package_one(
-    id: &str,
-    lib: &Path,
-    overrides: &str,
-    xml: &str,
-    doc: &str,
-    extra: &[(String, Vec<u8>)],
-    out: &Path,
-) -> Result<()> {
-    let binary = std::fs::read(lib).with_context(|| format!("cannot read {}", lib.display()))?;
-    let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
-    let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
-    let mut add = |name: &str, bytes: &[u8]| -> Result<()> {
-        zip.start_file(name, opts)?;
-        zip.write_all(bytes)?;
-        Ok(())
-    };
-    add("modelDescription.xml", xml.as_bytes())?;
-    add(&format!("binaries/linux64/{id}.so"), &binary)?;
-    add("documentation/index.html", doc.as_bytes())?;
-    for (name, bytes) in extra {
-        add(&format!("resources/{name}"), bytes)?;
-    }
-    if !overrides.is_empty() {
-        add("resources/start_values.txt", overrides.as_bytes())?;
-    }
-    let bytes = zip.finish()?.into_inner();
-    write_atomic(out, &bytes)
+    crate::package::package(&args.options())
 }

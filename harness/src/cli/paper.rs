@@ -103,7 +103,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         return Ok(());
     }
-    let _signals = crate::hil::safety::SignalGuard::install();
+    let _signals = crate::runtime::safety::SignalGuard::install();
     let t0 = std::time::Instant::now();
     let r = run_paper(&o)?;
     outln!("Table 2 (RMS µm / MAX %), ours vs the paper, plant: {}", r.endpoint);
@@ -136,7 +136,7 @@ pub fn run(args: Args) -> Result<()> {
     );
     if r.partial() {
         // Interrupted, or (hardware) a run ended on a fault.
-        let (code, why) = match crate::hil::safety::SignalGuard::pending() {
+        let (code, why) = match crate::runtime::safety::SignalGuard::pending() {
             Some(sig) => (128 + sig, format!("interrupted ({})", crate::endpoint::signal_name(sig))),
             None => (1, "a run stopped early".to_string()),
         };

@@ -167,7 +167,7 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let dir = crate::util::ResultDir::create(&args.out)?;
-    let _signals = crate::hil::safety::SignalGuard::install();
+    let _signals = crate::runtime::safety::SignalGuard::install();
     let mut b = rayon::ThreadPoolBuilder::new();
     if let Some(j) = jobs {
         b = b.num_threads(j);
@@ -189,7 +189,7 @@ pub fn run(args: Args) -> Result<()> {
         b.finish_and_clear();
     }
     let sum = w.finish(skipped)?;
-    let sig = crate::hil::safety::SignalGuard::pending();
+    let sig = crate::runtime::safety::SignalGuard::pending();
     let extra = serde_json::json!({
         "command": crate::util::command_line(),
         "stopped": if skipped { format!("interrupted: {rows} of {} runs", in_shard * variants.len() as u64) } else { "completed".into() },

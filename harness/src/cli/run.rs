@@ -69,7 +69,7 @@ pub fn run(args: Args) -> Result<()> {
     let inputs: Vec<&std::path::Path> = files.iter().map(|f| f.as_path()).collect();
     crate::util::refuse_input_as_output(&args.out, &inputs)?;
     let dir = crate::util::ResultDir::create(&args.out)?;
-    let _signals = crate::hil::safety::SignalGuard::install();
+    let _signals = crate::runtime::safety::SignalGuard::install();
     let opts =
         RunOptions { handle_signals: true, trace: Some(dir.file("trace.csv")), keep_trace: false, progress: true };
     let out = run_prepared(&p, &opts)?;

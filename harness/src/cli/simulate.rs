@@ -132,7 +132,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut spec = RunSpec::new(exp, rs);
     spec.scheme = args.scheme;
     spec.interruptible = true;
-    let _signals = crate::hil::safety::SignalGuard::install();
+    let _signals = crate::runtime::safety::SignalGuard::install();
     let report = crate::cosim::run(system, &spec).with_context(|| format!("simulating {}", args.fmu.display()))?;
     for w in &report.warnings {
         eprintln!("warning: {w}");

@@ -190,7 +190,7 @@ pub fn run(args: Args) -> Result<()> {
     crate::paper::ensure_fmus(&o.fmu_dir)?;
     // One lock for the three outputs: they are written together.
     let _lock = crate::util::OutputLock::acquire(&o.out)?;
-    let _signals = crate::hil::safety::SignalGuard::install();
+    let _signals = crate::runtime::safety::SignalGuard::install();
     let t0 = std::time::Instant::now();
     let r = tune::tune(&o)?;
     let written = tune::write_outputs(&r, &o)?;

@@ -4,9 +4,9 @@ use std::collections::HashMap;
 
 use crate::endpoint::{PlantFault, StartInfo};
 use crate::fmu::{Causality, FmuError, VarType, Variable};
-use crate::hil::rt::RtGuard;
-use crate::hil::safety::{SafetyConfig, SignalGuard, StuckMonitor};
 use crate::record::{Column, ColumnKind, Columns, RecordError, RecordOutput, Recorder};
+use crate::runtime::rt::RtGuard;
+use crate::runtime::safety::{SafetyConfig, SignalGuard, StuckMonitor};
 
 use super::hooks::{safe_ramp, LoopMetrics, MetricsAcc, Pacer, SafeStateLog, TimingReport};
 use super::slave::{CallFailure, EndpointSlave, FmuIo, FmuSlave, HostSlave, NativeSlave, Slave};

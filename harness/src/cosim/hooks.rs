@@ -4,8 +4,8 @@
 use serde::Serialize;
 
 use crate::endpoint::PlantEndpoint;
-use crate::hil::rt::{now_ns, sleep_until_ns, LatencyHist, Percentiles};
-use crate::hil::safety::SafetyConfig;
+use crate::runtime::rt::{now_ns, sleep_until_ns, LatencyHist, Percentiles};
+use crate::runtime::safety::SafetyConfig;
 use piezo_models::metrics::Metrics;
 
 use super::VarRef;

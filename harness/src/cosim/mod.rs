@@ -324,8 +324,8 @@ pub struct RunSpec {
     /// system is a plant and its controller.
     pub closed_loop: Option<ClosedLoopSpec>,
     /// Real-time settings for wall-clock runs.
-    pub rt: crate::hil::rt::RtConfig,
-    /// Poll the SIGINT/SIGTERM flag ([`crate::hil::safety::SignalGuard`]) at every step.
+    pub rt: crate::runtime::rt::RtConfig,
+    /// Poll the SIGINT/SIGTERM flag ([`crate::runtime::safety::SignalGuard`]) at every step.
     pub interruptible: bool,
     /// Drawn every few thousand steps when set (and stderr is a terminal).
     pub progress: Option<indicatif::ProgressBar>,
@@ -338,27 +338,14 @@ impl RunSpec {
             scheme: Scheme::default(),
             record,
             closed_loop: None,
-            rt: crate::hil::rt::RtConfig::default(),
+            rt: crate::runtime::rt::RtConfig::default(),
             interruptible: false,
             progress: None,
         }
     }
 }
 
-/// A time for messages: to the nanosecond, without trailing zeros (0.3001, not
-/// 0.30010000000000003).
-pub fn fmt_time(t: f64) -> String {
-    if !t.is_finite() {
-        return t.to_string();
-    }
-    let s = format!("{t:.9}");
-    let s = s.trim_end_matches('0').trim_end_matches('.');
-    if s == "-0" {
-        "0".into()
-    } else {
-        s.to_string()
-    }
-}
+pub use crate::util::fmt_time;
 
 /// How a run ended.
 #[derive(Debug, Clone, PartialEq)]

@@ -43,7 +43,7 @@ use super::prepare::{Part, Prepared};
 use super::run::RunSummary;
 
 /// What the tuning minimises per scenario (`--objective`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Objective {
     /// RMS error over the window (eq. 41).

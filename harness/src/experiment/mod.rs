@@ -15,6 +15,7 @@ pub mod prepare;
 pub mod robust;
 pub mod run;
 pub mod scenario;
+pub mod stage;
 pub mod stats;
 pub mod study;
 pub mod tune;

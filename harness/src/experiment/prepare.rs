@@ -389,7 +389,7 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
             let loaded = match f {
                 Some(f) => f.clone(),
                 None => {
-                    let dir = crate::cli::package::default_fmu_dir();
+                    let dir = crate::util::default_fmu_dir();
                     let p = s.fmu.plant.as_ref().map(|p| s.resolve(p)).unwrap_or_else(|| dir.join("PiezoStage.fmu"));
                     let c = s
                         .fmu

@@ -323,7 +323,7 @@ pub fn run_study(
     let names = draws.names();
     let m = super::study::shard_len(n, shard);
     let one = |g: u64| -> Result<Option<SampleRow>> {
-        if crate::hil::safety::SignalGuard::pending().is_some() {
+        if crate::runtime::safety::SignalGuard::pending().is_some() {
             return Ok(None);
         }
         let (j, i) = ((g / m) as usize, super::study::shard_sample(shard, g % m));
@@ -401,13 +401,13 @@ impl SummaryRow {
 
 /// The RMS's empirical CDF per controller (diverged samples are off the right edge; the legend
 /// gives their share).
-pub fn cdf_svg(path: &Path, title: &str, series: &[crate::paper::plot::Series]) -> Result<()> {
+pub fn cdf_svg(path: &Path, title: &str, series: &[crate::chart::Series]) -> Result<()> {
     use plotters::prelude::*;
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 560)).into_drawing_area();
         root.fill(&WHITE)?;
-        crate::paper::plot::lines(&root, title, "RMS error (µm)", "share of samples <= RMS", series)?;
+        crate::chart::lines(&root, title, "RMS error (µm)", "share of samples <= RMS", series)?;
         root.present()?;
     }
     crate::util::write_atomic(path, svg.as_bytes()).with_context(|| format!("writing {}", path.display()))

@@ -338,14 +338,14 @@ impl StudyWriter {
         let sum = summaries(&spec.controllers, &self.tallies, &mut pass)?;
         crate::util::write_atomic(&self.dir.join("summary.csv"), summary_csv(&sum).as_bytes())?;
         crate::util::write_atomic(&self.dir.join("robust.json"), serde_json::to_string_pretty(&spec)?.as_bytes())?;
-        let series: Vec<crate::paper::plot::Series> = spec
+        let series: Vec<crate::chart::Series> = spec
             .controllers
             .iter()
             .zip(&self.tallies)
             .enumerate()
             .map(|(k, (l, t))| {
-                let c = crate::paper::plot::palette(k);
-                crate::paper::plot::cdf_series_counts(l, &t.rms_buckets(), t.diverged as usize, c)
+                let c = crate::chart::palette(k);
+                crate::chart::cdf_series_counts(l, &t.rms_buckets(), t.diverged as usize, c)
             })
             .collect();
         let title = format!("{}: RMS over {} stages", spec.scenario, spec.samples);
@@ -635,7 +635,7 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Vec<SummaryRow>> {
         let r = held[s].take().expect("a head is held");
         w.push(&r)?;
         if w.rows() % 65536 == 0 {
-            if let Some(sig) = crate::hil::safety::SignalGuard::pending() {
+            if let Some(sig) = crate::runtime::safety::SignalGuard::pending() {
                 bail!(
                     "merge: interrupted ({}) after {} rows: nothing written to {}",
                     crate::endpoint::signal_name(sig),

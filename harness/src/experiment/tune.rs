@@ -374,16 +374,15 @@ impl TrainingWindows {
 }
 
 /// The default training set: the paper's sines at 1, 50 and 100 Hz and the complex triangle on the
-/// paper suite's stage ([`crate::paper::StageOptions`]), over `windows`.
+/// paper suite's stage ([`super::stage::StageOptions`]), over `windows`.
 pub fn default_training(fmu_dir: &Path, windows: TrainingWindows) -> Vec<(String, Scenario)> {
-    let mut o = crate::paper::PaperOptions::new(Path::new("."));
-    o.fmu_dir = fmu_dir.to_path_buf();
+    let stage = super::stage::StageOptions::default();
     let model = piezo_models::duhem::DuhemParams::nominal();
     let mut out = Vec::new();
     for f in [Some(1.0), Some(50.0), Some(100.0), None] {
         let span = windows.span(f);
-        let duration = span.map_or(crate::paper::duration(f, false), |(settle, w)| settle + w);
-        let mut s = crate::paper::stage_scenario(&o, &model, duration, 0.0);
+        let duration = span.map_or(super::stage::duration(f, false), |(settle, w)| settle + w);
+        let mut s = super::stage::scenario(&stage, fmu_dir, None, Path::new("."), &model, duration, 0.0);
         if let Some((settle, _)) = span {
             s.metrics.start = Some(settle);
         }
@@ -920,7 +919,7 @@ impl TuneOptions {
             seeds: DEFAULT_SEEDS.to_vec(),
             jobs: None,
             out: out.to_path_buf(),
-            fmu_dir: crate::cli::package::default_fmu_dir(),
+            fmu_dir: crate::util::default_fmu_dir(),
             progress: false,
             recorded_out: None,
             spread_text: None,
@@ -1206,7 +1205,7 @@ impl Objective<'_> {
 
 impl cmaes::ParallelObjectiveFunction for &Objective<'_> {
     fn evaluate_parallel(&self, x: &cmaes::DVector<f64>) -> f64 {
-        if self.stop.load(Ordering::Relaxed) || crate::hil::safety::SignalGuard::pending().is_some() {
+        if self.stop.load(Ordering::Relaxed) || crate::runtime::safety::SignalGuard::pending().is_some() {
             self.stop.store(true, Ordering::Relaxed);
             return f64::NAN; // ends the generation: CMA-ES stops on an invalid value
         }
@@ -1274,7 +1273,7 @@ fn run_seed(obj: &Objective<'_>, pool: &rayon::ThreadPool, x0: &[f64], seed: u64
     let (mut generations, mut population, mut restarts) = (0, 0, 0);
     let mut last_gen: Vec<f64> = Vec::new();
     'restarts: for r in 0.. {
-        if crate::hil::safety::SignalGuard::pending().is_some() || budget <= 1 {
+        if crate::runtime::safety::SignalGuard::pending().is_some() || budget <= 1 {
             break;
         }
         let mean = if r == 0 {
@@ -1347,7 +1346,7 @@ pub fn tune(o: &TuneOptions) -> Result<TuneResult> {
     let x0: Vec<f64> = problem.initial_values()?;
     let mut b = rayon::ThreadPoolBuilder::new();
     if let Some(j) = o.jobs {
-        b = b.num_threads(j.clamp(1, crate::paper::max_jobs()));
+        b = b.num_threads(j.clamp(1, crate::util::max_jobs()));
     }
     let pool = b.build().context("starting the worker threads")?;
     let bar = if o.progress && std::io::IsTerminal::is_terminal(&std::io::stderr()) {
@@ -1373,7 +1372,7 @@ pub fn tune(o: &TuneOptions) -> Result<TuneResult> {
     };
     let mut runs = Vec::new();
     for &seed in &o.seeds {
-        if !runs.is_empty() && crate::hil::safety::SignalGuard::pending().is_some() {
+        if !runs.is_empty() && crate::runtime::safety::SignalGuard::pending().is_some() {
             break;
         }
         runs.push(run_seed(&obj, &pool, &x0, seed, o.budget)?);
@@ -1381,7 +1380,7 @@ pub fn tune(o: &TuneOptions) -> Result<TuneResult> {
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    let interrupted = crate::hil::safety::SignalGuard::pending();
+    let interrupted = crate::runtime::safety::SignalGuard::pending();
     if let (Some(sig), Some(last)) = (interrupted, runs.last_mut()) {
         last.stopped = format!(
             "interrupted ({}) after {} evaluations: the best so far",
@@ -1741,12 +1740,12 @@ impl TuneResult {
         }
         // Failures (cost >= 100) would flatten the picture: clip them to the top of the range.
         let top = top.min(super::metrics::FAIL_COST);
-        let series: Vec<crate::paper::plot::Series> = series
+        let series: Vec<crate::chart::Series> = series
             .into_iter()
             .enumerate()
-            .map(|(k, (label, pts))| crate::paper::plot::Series {
+            .map(|(k, (label, pts))| crate::chart::Series {
                 label,
-                color: crate::paper::plot::palette(k),
+                color: crate::chart::palette(k),
                 points: pts.into_iter().map(|(x, y)| (x, y.min(top))).collect(),
             })
             .collect();
@@ -1759,7 +1758,7 @@ impl TuneResult {
                 self.problem.controller,
                 self.evaluations()
             );
-            crate::paper::plot::lines(&root, &title, "evaluation", "cost", &series)?;
+            crate::chart::lines(&root, &title, "evaluation", "cost", &series)?;
             root.present()?;
         }
         Ok(svg)

@@ -27,7 +27,7 @@ use super::prepare::Prepared;
 use crate::fmu::{Causality, VarType};
 
 /// Training and test stages never coincide: they are drawn from different splits.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Split {
     /// Stages for tuning.

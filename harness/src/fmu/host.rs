@@ -3,7 +3,7 @@
 //! happened, keeps what it recorded and cleans up.
 //!
 //! The two processes share a mailbox in /dev/shm ([`HostBox`], atomics only, through
-//! [`crate::hil::shm::Shm`] as the emulated DAQ does). The master writes a command and its data,
+//! [`crate::runtime::shm::Shm`] as the emulated DAQ does). The master writes a command and its data,
 //! then `req_seq`; the host executes it on its own in-process [`Instance`] and answers with
 //! `resp_seq`. A co-simulation step is one round trip ([`CMD_STEP`]): the planned inputs go in,
 //! the host sets them, calls fmi2DoStep and reads the planned outputs, which come back. Waiting is
@@ -16,8 +16,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use super::{Fmu, FmuError, Instance, LoadOptions, Status, Value, VarType};
-use crate::hil::rt::now_ns;
-use crate::hil::shm::{unique_shm_path, Backoff, Layout, Shm};
+use crate::runtime::rt::now_ns;
+use crate::runtime::shm::{unique_shm_path, Backoff, Layout, Shm};
 
 const MAGIC: u64 = 0x3154_534f_4855_4d46; // "FMUHOST1" little-endian
 const VERSION: u32 = 3;
@@ -467,7 +467,7 @@ impl HostedInstance {
         });
         let (label, call, own) = busy.unwrap_or_else(|| (self.label.clone(), call, true));
         let at = match t {
-            Some(t) if own => format!(" at t = {} s", crate::cosim::fmt_time(t)),
+            Some(t) if own => format!(" at t = {} s", crate::util::fmt_time(t)),
             _ => String::new(),
         };
         let m = if call.starts_with("while") {
@@ -489,11 +489,11 @@ impl HostedInstance {
             let _ = c.kill();
             let _ = c.wait();
         }
-        let at = t.map(|t| format!(" at t = {} s", crate::cosim::fmt_time(t))).unwrap_or_default();
+        let at = t.map(|t| format!(" at t = {} s", crate::util::fmt_time(t))).unwrap_or_default();
         let m = format!(
             "FMU {} hung in {call}{at}: no return within {} s (--call-timeout); its host process was killed",
             self.label,
-            crate::cosim::fmt_time(self.timeout_ns as f64 * 1e-9)
+            crate::util::fmt_time(self.timeout_ns as f64 * 1e-9)
         );
         p.dead.get_or_insert_with(|| m.clone());
         self.host.gone.store(true, Ordering::Relaxed);

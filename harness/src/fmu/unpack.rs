@@ -35,16 +35,7 @@ impl Default for UnpackLimits {
 
 const DIR_PREFIX: &str = "harness-fmu-";
 
-/// Whether no process `pid` exists (kill(pid, 0) fails with ESRCH; a process of another user
-/// exists). Also what tells a stale DAQ mailbox of a killed emulator.
-pub fn process_gone(pid: i32) -> bool {
-    if pid <= 0 {
-        return true;
-    }
-    // SAFETY: kill with signal 0 sends nothing; it only checks whether the process exists.
-    let r = unsafe { libc::kill(pid, 0) };
-    r == -1 && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH)
-}
+pub use crate::util::process_gone;
 
 /// Remove `harness-fmu-<pid>-*` directories under `parent` whose process no longer exists (left by a
 /// run that crashed inside an FMU). Best effort: errors are ignored.

@@ -29,9 +29,8 @@
 pub mod comedi;
 pub mod convert;
 pub mod emulator;
-pub mod rt;
-pub mod safety;
-pub mod shm;
+// The runtime pieces the HIL endpoints share with the core, at their old paths.
+pub use crate::runtime::{rt, safety, shm};
 
 use std::path::PathBuf;
 
@@ -283,54 +282,39 @@ impl std::str::FromStr for PlantSpec {
     }
 }
 
-/// The plant options of `harness run` and `harness paper` (flatten into their clap Args).
+/// The plant options of `harness run` and `harness paper` (their command-line form is in
+/// `cli::plant_args`).
 /// Each overrides the scenario's `[hil]` table.
-#[derive(clap::Args, Debug, Clone, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct PlantArgs {
     /// Plant endpoint: fmu (default), emulated, emulated:/dev/shm/NAME, comedi:/dev/comedi0
-    #[arg(long, value_name = "KIND")]
     pub plant: Option<PlantSpec>,
     /// Clock of the emulated DAQ: lock-step or wall
-    #[arg(long, value_name = "MODE")]
     pub clock: Option<ClockMode>,
     /// Converter profile of the emulated DAQ: pci1710 (12 bit) or pci1716 / 16bit
-    #[arg(long, value_name = "NAME")]
     pub daq_profile: Option<String>,
     /// Comedi analog-input subdevice (default: first AI subdevice)
-    #[arg(long)]
     pub ai_subdevice: Option<u32>,
-    #[arg(long)]
     pub ai_channel: Option<u32>,
     /// Comedi AI range index (PCI-1710: 4 = +-10 V)
-    #[arg(long)]
     pub ai_range: Option<u32>,
-    #[arg(long)]
     pub ao_subdevice: Option<u32>,
-    #[arg(long)]
     pub ao_channel: Option<u32>,
     /// Comedi AO range index (PCI-1710: 1 = 0-10 V)
-    #[arg(long)]
     pub ao_range: Option<u32>,
     /// Sensor gain, µm per ADC volt
-    #[arg(long, value_name = "UM_PER_V")]
     pub sensor_gain: Option<f64>,
     /// Sensor offset, µm at 0 V
-    #[arg(long, value_name = "UM")]
     pub sensor_offset: Option<f64>,
     /// DAC volts per controller volt
-    #[arg(long)]
     pub dac_gain: Option<f64>,
     /// DAC volts at controller 0 V
-    #[arg(long)]
     pub dac_offset: Option<f64>,
     /// Path of libcomedi (default libcomedi.so.0, env HARNESS_COMEDI_LIB)
-    #[arg(long, value_name = "PATH")]
     pub comedi_lib: Option<PathBuf>,
     /// Emulator fault or option, NAME=VALUE (keys of [hil.faults]; repeatable)
-    #[arg(long = "fault", value_name = "NAME=VALUE")]
     pub faults: Vec<String>,
     /// Do not ask for SCHED_FIFO, mlockall or CPU affinity
-    #[arg(long)]
     pub no_rt: bool,
 }
 

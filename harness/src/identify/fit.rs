@@ -43,7 +43,7 @@ pub struct FitOptions {
     /// Upper bound on LM residual evaluations.
     pub max_evaluations: usize,
     /// Stop at the next stage or Jacobian on SIGINT/SIGTERM (the flag of
-    /// [`crate::hil::safety::SignalGuard`], which the command line installs): [`FitError::Interrupted`].
+    /// [`crate::runtime::safety::SignalGuard`], which the command line installs): [`FitError::Interrupted`].
     pub interruptible: bool,
 }
 
@@ -292,7 +292,7 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
         Some(self.res.clone())
     }
     fn jacobian(&self) -> Option<DMatrix<f64>> {
-        if self.interruptible && crate::hil::safety::SignalGuard::pending().is_some() {
+        if self.interruptible && crate::runtime::safety::SignalGuard::pending().is_some() {
             // LM ends with TerminationReason::User; `identify` reports the interrupt.
             return None;
         }
@@ -413,7 +413,7 @@ pub fn identify(rec: &Record, opts: &FitOptions) -> Result<FitResult, FitError> 
         });
     }
     let interrupted = |stage: &'static str| -> Result<(), FitError> {
-        match crate::hil::safety::SignalGuard::pending().filter(|_| opts.interruptible) {
+        match crate::runtime::safety::SignalGuard::pending().filter(|_| opts.interruptible) {
             Some(signal) => Err(FitError::Interrupted { signal, stage }),
             None => Ok(()),
         }

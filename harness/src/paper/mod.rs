@@ -61,48 +61,14 @@ pub const ROBUST_SAMPLES_QUICK: usize = 50;
 /// The references of the test set: Table 2's sines and the triangle (None).
 pub const TEST_REFERENCES: [Option<f64>; 4] = [Some(1.0), Some(50.0), Some(100.0), None];
 
+pub use crate::experiment::stage::{duration, stage_scenario_plant, StageOptions};
+pub use crate::util::{cap_jobs, max_jobs};
+
 /// A reference's short label (`1hz`, `50hz`, `100hz`, `triangle`).
 pub fn reference_label(f: Option<f64>) -> String {
     match f {
         Some(f) => format!("{f}hz"),
         None => "triangle".into(),
-    }
-}
-
-/// The plant options of the suite (stated in the report).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct StageOptions {
-    pub flexure: bool,
-    pub f_n_hz: f64,
-    pub zeta: f64,
-    pub m_eff_kg: f64,
-    pub noise_rms_nm: f64,
-    pub seed: i32,
-    pub dac_bits: i32,
-    pub adc_bits: i32,
-    pub delay_samples: u32,
-    /// Plant value = factor x the controller's internal model value.
-    pub a1_factor: f64,
-    pub a2_factor: f64,
-    pub alpha_factor: f64,
-}
-
-impl Default for StageOptions {
-    fn default() -> Self {
-        StageOptions {
-            flexure: true,
-            f_n_hz: 1500.0,
-            zeta: 0.3,
-            m_eff_kg: 0.5,
-            noise_rms_nm: 4.0,
-            seed: 1,
-            dac_bits: 16,
-            adc_bits: 16,
-            delay_samples: 1,
-            a1_factor: 0.90,
-            a2_factor: 1.10,
-            alpha_factor: 1.10,
-        }
     }
 }
 
@@ -210,7 +176,7 @@ impl PaperOptions {
             jobs: None,
             plant: PlantArgs::default(),
             params: None,
-            fmu_dir: crate::cli::package::default_fmu_dir(),
+            fmu_dir: crate::util::default_fmu_dir(),
             stage: StageOptions::default(),
             progress: true,
             traces: true,
@@ -316,20 +282,6 @@ pub fn ladder_order() -> Vec<&'static crate::experiment::tune::Rung> {
     base.chain(rungs.iter().filter(|r| !TUNED_CONTROLLERS.contains(&r.name))).collect()
 }
 
-/// Run lengths (s): the first period of the reference is dropped from the metrics (docs/design.md,
-/// "MAX % and the metric window"), so a run is one period plus the window.
-pub fn duration(frequency_hz: Option<f64>, quick: bool) -> f64 {
-    match (frequency_hz, quick) {
-        (Some(f), false) if f <= 1.0 => 2.0,
-        (Some(f), true) if f <= 1.0 => 1.25,
-        (Some(_), false) => 0.5,
-        (Some(_), true) => 0.12,
-        // The triangle's period is 1.6 s.
-        (None, false) => 3.2,
-        (None, true) => 2.0,
-    }
-}
-
 fn base_model(params: Option<&Path>) -> Result<DuhemParams> {
     match params {
         Some(p) => crate::params::StageParams::load(p)?.duhem.to_params(),
@@ -338,33 +290,7 @@ fn base_model(params: Option<&Path>) -> Result<DuhemParams> {
 }
 
 pub fn stage_scenario(o: &PaperOptions, model: &DuhemParams, duration: f64, payload_g: f64) -> Scenario {
-    let st = &o.stage;
-    let mut s = Scenario::new(duration, &o.out);
-    s.fmu.plant = Some(o.fmu_dir.join("PiezoStage.fmu"));
-    s.fmu.controller = Some(o.fmu_dir.join("StageController.fmu"));
-    s.params = o.params.clone();
-    s.delay_samples = st.delay_samples;
-    s.payload_g = payload_g;
-    s.record = Some(["x_ref", "x_meas", "u", "e", "sigma"].iter().map(|c| c.to_string()).collect());
-    s.plant = stage_scenario_plant(st, model);
-    s
-}
-
-/// The plant FMU parameters of the stage options, around the controller's model `model`.
-pub fn stage_scenario_plant(st: &StageOptions, model: &DuhemParams) -> toml::Table {
-    let mut p = toml::Table::new();
-    p.insert("flexure".into(), st.flexure.into());
-    p.insert("f_n".into(), st.f_n_hz.into());
-    p.insert("zeta".into(), st.zeta.into());
-    p.insert("m_eff".into(), st.m_eff_kg.into());
-    p.insert("noise_rms".into(), st.noise_rms_nm.into());
-    p.insert("seed".into(), i64::from(st.seed).into());
-    p.insert("dac_bits".into(), i64::from(st.dac_bits).into());
-    p.insert("adc_bits".into(), i64::from(st.adc_bits).into());
-    p.insert("a1".into(), (model.a1 * st.a1_factor).into());
-    p.insert("a2".into(), (model.a2 * st.a2_factor).into());
-    p.insert("alpha".into(), (model.alpha * st.alpha_factor).into());
-    p
+    crate::experiment::stage::scenario(&o.stage, &o.fmu_dir, o.params.as_deref(), &o.out, model, duration, payload_g)
 }
 
 /// The runs of the suite, in report order (the tuned ones when `tuned` is given).
@@ -739,10 +665,10 @@ impl SuiteResults {
 
 /// Package the FMUs into `dir` when any is missing (a fresh machine runs only `harness paper`).
 pub fn ensure_fmus(dir: &Path) -> Result<()> {
-    let fmus: Vec<PathBuf> = crate::cli::package::FMUS.iter().map(|(id, _, _)| dir.join(format!("{id}.fmu"))).collect();
+    let fmus: Vec<PathBuf> = crate::util::FMUS.iter().map(|(id, _, _)| dir.join(format!("{id}.fmu"))).collect();
     let why = if fmus.iter().any(|f| !f.is_file()) {
         Some(format!("FMUs missing in {}", dir.display()))
-    } else if crate::util::same_file(dir, &crate::cli::package::default_fmu_dir()) {
+    } else if crate::util::same_file(dir, &crate::util::default_fmu_dir()) {
         // The workspace's own FMUs: packaged again when a source changed since (a user's --fmu-dir
         // is theirs and never rewritten).
         let oldest = fmus.iter().filter_map(|f| f.metadata().and_then(|m| m.modified()).ok()).min();
@@ -757,8 +683,8 @@ pub fn ensure_fmus(dir: &Path) -> Result<()> {
     };
     if let Some(why) = why {
         eprintln!("{why}: building and packaging them (harness package)");
-        let args = crate::cli::package::Args { out_dir: Some(dir.to_path_buf()), ..Default::default() };
-        crate::cli::package::package(&args).context("packaging the FMUs")?;
+        let args = crate::package::Options { out_dir: Some(dir.to_path_buf()), ..Default::default() };
+        crate::package::package(&args).context("packaging the FMUs")?;
     }
     Ok(())
 }
@@ -787,25 +713,6 @@ pub fn newest_fmu_source() -> Option<(std::time::SystemTime, PathBuf)> {
         }
     }
     best
-}
-
-/// Most worker threads `--jobs` may ask for: 4 per core (more only adds overhead).
-pub fn max_jobs() -> usize {
-    4 * std::thread::available_parallelism().map_or(2, |n| n.get())
-}
-
-/// `--jobs` as every parallel command takes it: 0 is an error, more than [`max_jobs`] is capped
-/// with a one-line warning.
-pub fn cap_jobs(jobs: Option<usize>) -> Result<Option<usize>> {
-    match jobs {
-        Some(0) => anyhow::bail!("--jobs must be at least 1"),
-        Some(j) if j > max_jobs() => {
-            let cap = max_jobs();
-            eprintln!("warning: --jobs {j} is more than 4 per core: using {cap}");
-            Ok(Some(cap))
-        }
-        j => Ok(j),
-    }
 }
 
 /// Run the suite; with `traces`, each run's trace streams to `traces/<id>.csv` under it.
@@ -859,7 +766,7 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
     }
     let one = |spec: &RunSpec| -> Result<Option<RunOutput>> {
         // After SIGINT/SIGTERM the runs not started yet are skipped; the running ones stop.
-        if crate::hil::safety::SignalGuard::pending().is_some() {
+        if crate::runtime::safety::SignalGuard::pending().is_some() {
             return Ok(None);
         }
         let p = prepare(&spec.scenario, &o.plant, Some(&fmus))?;
