@@ -10,13 +10,9 @@ use crate::experiment::metrics::Objective;
 use crate::experiment::uncertainty::Split;
 use crate::hil::{PlantArgs, PlantSpec};
 
-/// `--NAME VALUE`, optional, with its help line.
-fn opt(id: &'static str, long: &'static str, value_name: Option<&'static str>, help: Option<&'static str>) -> Arg {
-    let a = Arg::new(id).long(long).action(ArgAction::Set).required(false);
-    let a = match value_name {
-        Some(v) => a.value_name(v),
-        None => a,
-    };
+/// `--NAME VALUE`, optional, with its help line (as clap's derive writes them).
+fn opt(id: &'static str, long: &'static str, value_name: &'static str, help: Option<&'static str>) -> Arg {
+    let a = Arg::new(id).long(long).action(ArgAction::Set).required(false).value_name(value_name);
     match help {
         Some(h) => a.help(h),
         None => a,
@@ -30,17 +26,17 @@ impl clap::Args for PlantArgs {
             opt(
                 "plant",
                 "plant",
-                Some("KIND"),
+                "KIND",
                 Some("Plant endpoint: fmu (default), emulated, emulated:/dev/shm/NAME, comedi:/dev/comedi0"),
             )
             .value_parser(value_parser!(PlantSpec)),
         )
-        .arg(opt("clock", "clock", Some("MODE"), Some(CLOCK)).value_parser(value_parser!(ClockMode)))
+        .arg(opt("clock", "clock", "MODE", Some(CLOCK)).value_parser(value_parser!(ClockMode)))
         .arg(
             opt(
                 "daq_profile",
                 "daq-profile",
-                Some("NAME"),
+                "NAME",
                 Some("Converter profile of the emulated DAQ: pci1710 (12 bit) or pci1716 / 16bit"),
             )
             .value_parser(value_parser!(String)),
@@ -49,39 +45,43 @@ impl clap::Args for PlantArgs {
             opt(
                 "ai_subdevice",
                 "ai-subdevice",
-                None,
+                "AI_SUBDEVICE",
                 Some("Comedi analog-input subdevice (default: first AI subdevice)"),
             )
             .value_parser(value_parser!(u32)),
         )
-        .arg(opt("ai_channel", "ai-channel", None, None).value_parser(value_parser!(u32)))
+        .arg(opt("ai_channel", "ai-channel", "AI_CHANNEL", None).value_parser(value_parser!(u32)))
         .arg(
-            opt("ai_range", "ai-range", None, Some("Comedi AI range index (PCI-1710: 4 = +-10 V)"))
+            opt("ai_range", "ai-range", "AI_RANGE", Some("Comedi AI range index (PCI-1710: 4 = +-10 V)"))
                 .value_parser(value_parser!(u32)),
         )
-        .arg(opt("ao_subdevice", "ao-subdevice", None, None).value_parser(value_parser!(u32)))
-        .arg(opt("ao_channel", "ao-channel", None, None).value_parser(value_parser!(u32)))
+        .arg(opt("ao_subdevice", "ao-subdevice", "AO_SUBDEVICE", None).value_parser(value_parser!(u32)))
+        .arg(opt("ao_channel", "ao-channel", "AO_CHANNEL", None).value_parser(value_parser!(u32)))
         .arg(
-            opt("ao_range", "ao-range", None, Some("Comedi AO range index (PCI-1710: 1 = 0-10 V)"))
+            opt("ao_range", "ao-range", "AO_RANGE", Some("Comedi AO range index (PCI-1710: 1 = 0-10 V)"))
                 .value_parser(value_parser!(u32)),
         )
         .arg(
-            opt("sensor_gain", "sensor-gain", Some("UM_PER_V"), Some("Sensor gain, µm per ADC volt"))
+            opt("sensor_gain", "sensor-gain", "UM_PER_V", Some("Sensor gain, µm per ADC volt"))
                 .value_parser(value_parser!(f64)),
         )
         .arg(
-            opt("sensor_offset", "sensor-offset", Some("UM"), Some("Sensor offset, µm at 0 V"))
+            opt("sensor_offset", "sensor-offset", "UM", Some("Sensor offset, µm at 0 V"))
                 .value_parser(value_parser!(f64)),
         )
-        .arg(opt("dac_gain", "dac-gain", None, Some("DAC volts per controller volt")).value_parser(value_parser!(f64)))
         .arg(
-            opt("dac_offset", "dac-offset", None, Some("DAC volts at controller 0 V")).value_parser(value_parser!(f64)),
+            opt("dac_gain", "dac-gain", "DAC_GAIN", Some("DAC volts per controller volt"))
+                .value_parser(value_parser!(f64)),
+        )
+        .arg(
+            opt("dac_offset", "dac-offset", "DAC_OFFSET", Some("DAC volts at controller 0 V"))
+                .value_parser(value_parser!(f64)),
         )
         .arg(
             opt(
                 "comedi_lib",
                 "comedi-lib",
-                Some("PATH"),
+                "PATH",
                 Some("Path of libcomedi (default libcomedi.so.0, env HARNESS_COMEDI_LIB)"),
             )
             .value_parser(value_parser!(PathBuf)),
@@ -90,7 +90,7 @@ impl clap::Args for PlantArgs {
             opt(
                 "faults",
                 "fault",
-                Some("NAME=VALUE"),
+                "NAME=VALUE",
                 Some("Emulator fault or option, NAME=VALUE (keys of [hil.faults]; repeatable)"),
             )
             .action(ArgAction::Append)
