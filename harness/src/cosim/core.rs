@@ -10,7 +10,7 @@ use crate::runtime::safety::{SafetyConfig, SignalGuard, StuckMonitor};
 
 use super::hooks::{safe_ramp, LoopMetrics, MetricsAcc, Pacer, SafeStateLog, TimingReport};
 use super::slave::{CallFailure, EndpointSlave, FmuIo, FmuSlave, HostSlave, NativeSlave, Slave};
-use super::{End, RunSpec, Scheme, System, Unit, VarRef};
+use super::{Component, End, RunSpec, Scheme, System, Unit, VarRef};
 
 /// Why a run could not start (a run that started ends in a [`Report`], faults included).
 #[derive(Debug, thiserror::Error)]
@@ -282,53 +282,91 @@ fn suggest(name: &str, options: &[&str]) -> String {
     }
 }
 
-/// Resolve names, order the components, lay out the buffers and instantiate.
-fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
-    let n = system.components.len();
-    if n == 0 {
-        return Err(cfg("the system has no components".into()));
-    }
-    let mut index = HashMap::new();
-    for (i, c) in system.components.iter().enumerate() {
-        if index.insert(c.name.clone(), i).is_some() {
-            return Err(cfg(format!("two components are named '{}'", c.name)));
+/// The components' names and ports: the lookups of every planning phase, with the error each
+/// gives for a name it does not know.
+struct Lookup {
+    index: HashMap<String, usize>,
+    names: Vec<String>,
+    ports: Vec<Vec<Port>>,
+    /// " (path.fmu)" for FMUs (in error messages), else empty.
+    what: Vec<String>,
+    is_fmu: Vec<bool>,
+    is_endpoint: Vec<bool>,
+}
+
+impl Lookup {
+    fn new(system: &System) -> Result<Lookup, CoreError> {
+        if system.components.is_empty() {
+            return Err(cfg("the system has no components".into()));
         }
+        let mut index = HashMap::new();
+        for (i, c) in system.components.iter().enumerate() {
+            if index.insert(c.name.clone(), i).is_some() {
+                return Err(cfg(format!("two components are named '{}'", c.name)));
+            }
+        }
+        let units = || system.components.iter().map(|c| &c.unit);
+        Ok(Lookup {
+            index,
+            names: system.components.iter().map(|c| c.name.clone()).collect(),
+            ports: units().map(ports_of).collect(),
+            what: units()
+                .map(|u| match u {
+                    Unit::Fmu { fmu, .. } => format!(" ({})", fmu.path().display()),
+                    _ => String::new(),
+                })
+                .collect(),
+            is_fmu: units().map(|u| matches!(u, Unit::Fmu { .. })).collect(),
+            is_endpoint: units().map(|u| matches!(u, Unit::Endpoint(_))).collect(),
+        })
     }
-    let names: Vec<String> = system.components.iter().map(|c| c.name.clone()).collect();
-    let comp = |name: &str| -> Result<usize, CoreError> {
-        index.get(name).copied().ok_or_else(|| {
-            let opts: Vec<&str> = names.iter().map(String::as_str).collect();
+
+    fn comp(&self, name: &str) -> Result<usize, CoreError> {
+        self.index.get(name).copied().ok_or_else(|| {
+            let opts: Vec<&str> = self.names.iter().map(String::as_str).collect();
             cfg(format!("no component named '{name}'{} (components: {})", suggest(name, &opts), opts.join(", ")))
         })
-    };
-    let ports: Vec<Vec<Port>> = system.components.iter().map(|c| ports_of(&c.unit)).collect();
-    let port = |i: usize, name: &str| -> Result<&Port, CoreError> {
-        ports[i].iter().find(|p| p.name == name).ok_or_else(|| {
-            let opts: Vec<&str> = ports[i].iter().map(|p| p.name.as_str()).collect();
-            let what = match &system.components[i].unit {
-                Unit::Fmu { fmu, .. } => format!(" ({})", fmu.path().display()),
-                _ => String::new(),
-            };
-            cfg(format!("component '{}'{what}: no variable named '{name}'{}", names[i], suggest(name, &opts)))
-        })
-    };
-
-    // Connections.
-    struct Conn {
-        a: usize,
-        pa: Port,
-        b: usize,
-        pb: Port,
-        delay: u32,
     }
+
+    fn port(&self, i: usize, name: &str) -> Result<&Port, CoreError> {
+        self.ports[i].iter().find(|p| p.name == name).ok_or_else(|| {
+            let opts: Vec<&str> = self.ports[i].iter().map(|p| p.name.as_str()).collect();
+            cfg(format!(
+                "component '{}'{}: no variable named '{name}'{}",
+                self.names[i],
+                self.what[i],
+                suggest(name, &opts)
+            ))
+        })
+    }
+
+    /// (component, port) of `component.variable`.
+    fn var(&self, v: &VarRef) -> Result<(usize, Port), CoreError> {
+        let i = self.comp(&v.0)?;
+        Ok((i, self.port(i, &v.1)?.clone()))
+    }
+}
+
+/// A checked connection: source component and port, target component and port.
+struct Conn {
+    from: usize,
+    from_port: Port,
+    to: usize,
+    to_port: Port,
+    delay: u32,
+}
+
+/// The connections, checked, and the direct-feedthrough edges that order the components.
+fn connections(lk: &Lookup, system: &System) -> Result<(Vec<Conn>, Vec<Vec<usize>>, Vec<usize>), CoreError> {
+    let n = lk.names.len();
     let mut conns = Vec::new();
     let mut fed: HashMap<(usize, String), String> = HashMap::new();
     let mut edges = vec![Vec::new(); n];
     let mut indeg = vec![0usize; n];
     for c in &system.connections {
         let label = format!("connection {}.{} -> {}.{}", c.from.0, c.from.1, c.to.0, c.to.1);
-        let (a, b) = (comp(&c.from.0)?, comp(&c.to.0)?);
-        let (pa, pb) = (port(a, &c.from.1)?.clone(), port(b, &c.to.1)?.clone());
+        let (a, b) = (lk.comp(&c.from.0)?, lk.comp(&c.to.0)?);
+        let (pa, pb) = (lk.port(a, &c.from.1)?.clone(), lk.port(b, &c.to.1)?.clone());
         let (ba, bb) = (buf_of(pa.ty), buf_of(pb.ty));
         if ba.is_none() || ba != bb {
             return Err(cfg(format!("{label}: cannot connect a {} to a {}", pa.ty, pb.ty)));
@@ -360,53 +398,65 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
             edges[a].push(b);
             indeg[b] += 1;
         }
-        conns.push(Conn { a, pa, b, pb, delay: c.delay });
+        conns.push(Conn { from: a, from_port: pa, to: b, to_port: pb, delay: c.delay });
     }
-    let mut warnings = Vec::new();
-    let order = topological_order(&names, &edges, &mut indeg, &mut warnings);
-    let pos: Vec<usize> = {
-        let mut p = vec![0; n];
-        for (k, &c) in order.iter().enumerate() {
-            p[c] = k;
-        }
-        p
+    Ok((conns, edges, indeg))
+}
+
+/// The closed loop's components and ports (all None without a closed loop).
+#[derive(Default)]
+struct Roles {
+    plant: Option<usize>,
+    controller: Option<usize>,
+    measurement: Option<(usize, Port)>,
+    actuation: Option<(usize, Port)>,
+    /// The metrics' reference, measured, sigma and truth variables.
+    metrics: Option<MetricRefs>,
+}
+
+type MetricRefs = ((usize, Port), (usize, Port), Option<(usize, Port)>, Option<(usize, Port)>);
+
+fn roles(lk: &Lookup, spec: &RunSpec) -> Result<Roles, CoreError> {
+    let Some(cl) = spec.closed_loop.as_ref() else {
+        return Ok(Roles::default());
     };
-
-    // Closed-loop roles.
-    let cl = spec.closed_loop.as_ref();
-    let (mut plant, mut controller) = (None, None);
-    let mut meas_ref: Option<(usize, Port)> = None;
-    let mut act_ref: Option<(usize, Port)> = None;
-    if let Some(cl) = cl {
-        let p = comp(&cl.actuation.0)?;
-        let a = port(p, &cl.actuation.1)?.clone();
-        if a.causality != Causality::Input || a.ty != VarType::Real {
-            return Err(cfg(format!("the actuation {}.{} must be a Real input", cl.actuation.0, cl.actuation.1)));
-        }
-        let m = comp(&cl.measurement.0)?;
-        let x = port(m, &cl.measurement.1)?.clone();
-        if x.causality != Causality::Output || x.ty != VarType::Real {
-            return Err(cfg(format!(
-                "the measurement {}.{} must be a Real output",
-                cl.measurement.0, cl.measurement.1
-            )));
-        }
-        plant = Some(p);
-        controller = Some(comp(&cl.controller)?);
-        act_ref = Some((p, a));
-        meas_ref = Some((m, x));
+    let (p, a) = lk.var(&cl.actuation)?;
+    if a.causality != Causality::Input || a.ty != VarType::Real {
+        return Err(cfg(format!("the actuation {}.{} must be a Real input", cl.actuation.0, cl.actuation.1)));
     }
+    let (m, x) = lk.var(&cl.measurement)?;
+    if x.causality != Causality::Output || x.ty != VarType::Real {
+        return Err(cfg(format!("the measurement {}.{} must be a Real output", cl.measurement.0, cl.measurement.1)));
+    }
+    let metrics = match &cl.metrics {
+        Some(mt) => Some((
+            lk.var(&mt.reference)?,
+            lk.var(&mt.measured)?,
+            mt.sigma.as_ref().map(|v| lk.var(v)).transpose()?,
+            mt.truth.as_ref().map(|v| lk.var(v)).transpose()?,
+        )),
+        None => None,
+    };
+    Ok(Roles {
+        plant: Some(p),
+        controller: Some(lk.comp(&cl.controller)?),
+        measurement: Some((m, x)),
+        actuation: Some((p, a)),
+        metrics,
+    })
+}
 
-    // Requested columns.
-    let single = n == 1;
-    let col_name = |i: usize, v: &str| if single { v.to_owned() } else { format!("{}.{}", names[i], v) };
+/// The recorded columns: (column name, component, port).
+fn requested_columns(lk: &Lookup, spec: &RunSpec) -> Result<Vec<(String, usize, Port)>, CoreError> {
+    let single = lk.names.len() == 1;
+    let col_name = |i: usize, v: &str| if single { v.to_owned() } else { format!("{}.{}", lk.names[i], v) };
     let mut want_cols: Vec<(String, usize, Port)> = Vec::new();
     match &spec.record.columns {
         _ if !spec.record.records() => {}
         Columns::None => {}
         Columns::Outputs | Columns::InputsAndOutputs => {
             let with_inputs = spec.record.columns == Columns::InputsAndOutputs;
-            for (i, ps) in ports.iter().enumerate() {
+            for (i, ps) in lk.ports.iter().enumerate() {
                 for p in ps {
                     let take = p.causality == Causality::Output || (with_inputs && p.causality == Causality::Input);
                     if take && p.ty != VarType::String {
@@ -421,8 +471,8 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
                 if !seen.insert(name.clone()) {
                     return Err(cfg(format!("column '{name}' is recorded twice")));
                 }
-                let i = comp(cn)?;
-                let p = port(i, vn)?.clone();
+                let i = lk.comp(cn)?;
+                let p = lk.port(i, vn)?.clone();
                 if p.ty == VarType::String {
                     return Err(cfg(format!("cannot record String variable {cn}.{vn}")));
                 }
@@ -436,24 +486,27 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
             }
         }
     }
-    let metric_refs = match cl.and_then(|c| c.metrics.as_ref()) {
-        Some(m) => {
-            let r = |v: &VarRef| -> Result<(usize, Port), CoreError> {
-                let i = comp(&v.0)?;
-                Ok((i, port(i, &v.1)?.clone()))
-            };
-            Some((
-                r(&m.reference)?,
-                r(&m.measured)?,
-                m.sigma.as_ref().map(r).transpose()?,
-                m.truth.as_ref().map(r).transpose()?,
-            ))
-        }
-        None => None,
-    };
+    Ok(want_cols)
+}
 
-    // Outputs to read per component: connection sources, recorded outputs, monitored ones; all
-    // ports of natives and endpoints.
+/// The buffers' layout: per component its slice of the output buffers, its inputs and their
+/// sources, and what the FMU slaves get and set.
+#[derive(Default)]
+struct Layout {
+    io: Vec<Io>,
+    fmu_io: Vec<FmuIo>,
+    /// (component, buffer, key) -> index in the output buffer.
+    slot: HashMap<(usize, Buf, u32), usize>,
+    /// (component, buffer, key) -> index in the component's inputs.
+    in_slot: HashMap<(usize, Buf, u32), usize>,
+    sizes: (usize, usize, usize),
+    real_names: Vec<(String, String)>,
+}
+
+/// The outputs to read per component (connection sources, recorded outputs, monitored ones; all
+/// outputs of natives and endpoints), each given its slot.
+fn output_slots(lk: &Lookup, conns: &[Conn], want_cols: &[(String, usize, Port)], roles: &Roles) -> Layout {
+    let n = lk.names.len();
     let mut fetch: Vec<Vec<Port>> = vec![Vec::new(); n];
     let want = |fetch: &mut Vec<Vec<Port>>, i: usize, p: &Port| {
         if p.causality == Causality::Output && !fetch[i].iter().any(|f| f.key == p.key && buf_of(f.ty) == buf_of(p.ty))
@@ -461,33 +514,28 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
             fetch[i].push(p.clone());
         }
     };
-    for (i, c) in system.components.iter().enumerate() {
-        if !matches!(c.unit, Unit::Fmu { .. }) {
-            for p in ports[i].iter().filter(|p| p.causality == Causality::Output) {
-                want(&mut fetch, i, p);
-            }
+    for i in (0..n).filter(|&i| !lk.is_fmu[i]) {
+        for p in lk.ports[i].iter().filter(|p| p.causality == Causality::Output) {
+            want(&mut fetch, i, p);
         }
     }
-    for c in &conns {
-        want(&mut fetch, c.a, &c.pa);
+    for c in conns {
+        want(&mut fetch, c.from, &c.from_port);
     }
-    for (_, i, p) in &want_cols {
+    for (_, i, p) in want_cols {
         want(&mut fetch, *i, p);
     }
-    if let Some((m, x)) = &meas_ref {
+    if let Some((m, x)) = &roles.measurement {
         want(&mut fetch, *m, x);
     }
-    if let Some((_, _, sigma, truth)) = &metric_refs {
+    if let Some((_, _, sigma, truth)) = &roles.metrics {
         for (i, p) in sigma.iter().chain(truth) {
             want(&mut fetch, *i, p);
         }
     }
-
-    let mut io: Vec<Io> = (0..n).map(|_| Io::default()).collect();
-    let mut fmu_io: Vec<FmuIo> = vec![FmuIo::default(); n];
-    let mut slot: HashMap<(usize, Buf, u32), usize> = HashMap::new();
+    let mut l =
+        Layout { io: (0..n).map(|_| Io::default()).collect(), fmu_io: vec![FmuIo::default(); n], ..Layout::default() };
     let (mut nr, mut ni, mut nb) = (0usize, 0usize, 0usize);
-    let mut real_names = Vec::new();
     for (i, vars) in fetch.iter().enumerate() {
         let (r0, i0, b0) = (nr, ni, nb);
         // Natives fill all outputs in port order: keep that order.
@@ -495,73 +543,81 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
             let b = buf_of(p.ty).expect("String ports are not fetched");
             let at = match b {
                 Buf::Real => {
-                    fmu_io[i].out_real.push(p.key);
-                    real_names.push((names[i].clone(), p.name.clone()));
+                    l.fmu_io[i].out_real.push(p.key);
+                    l.real_names.push((lk.names[i].clone(), p.name.clone()));
                     nr += 1;
                     nr - 1
                 }
                 Buf::Int => {
-                    fmu_io[i].out_int.push(p.key);
+                    l.fmu_io[i].out_int.push(p.key);
                     ni += 1;
                     ni - 1
                 }
                 Buf::Bool => {
-                    fmu_io[i].out_bool.push(p.key);
+                    l.fmu_io[i].out_bool.push(p.key);
                     nb += 1;
                     nb - 1
                 }
             };
-            slot.insert((i, b, p.key), at);
+            l.slot.insert((i, b, p.key), at);
         }
-        io[i].out_real = (r0, nr);
-        io[i].out_int = (i0, ni);
-        io[i].out_bool = (b0, nb);
+        l.io[i].out_real = (r0, nr);
+        l.io[i].out_int = (i0, ni);
+        l.io[i].out_bool = (b0, nb);
     }
+    l.sizes = (nr, ni, nb);
+    l
+}
 
-    // Inputs per component: FMUs set their connected inputs; natives all inputs in port order.
-    let mut in_slot: HashMap<(usize, Buf, u32), usize> = HashMap::new();
-    for (i, c) in system.components.iter().enumerate() {
-        if !matches!(c.unit, Unit::Fmu { .. }) {
-            for p in ports[i].iter().filter(|p| p.causality == Causality::Input) {
-                in_slot.insert((i, Buf::Real, p.key), io[i].in_real.len());
-                io[i].in_real.push(p.start);
-                io[i].in_real_src.push(KEEP);
-            }
+/// Inputs per component: FMUs set their connected inputs, natives all inputs in port order; the
+/// delay and actuation hooks; which components are read right after their step. Returns the
+/// actuation (component, input index).
+fn input_slots(
+    lk: &Lookup,
+    conns: &[Conn],
+    spec: &RunSpec,
+    pos: &[usize],
+    roles: &Roles,
+    l: &mut Layout,
+) -> Result<Option<(usize, usize)>, CoreError> {
+    for i in (0..lk.names.len()).filter(|&i| !lk.is_fmu[i]) {
+        for p in lk.ports[i].iter().filter(|p| p.causality == Causality::Input) {
+            l.in_slot.insert((i, Buf::Real, p.key), l.io[i].in_real.len());
+            l.io[i].in_real.push(p.start);
+            l.io[i].in_real_src.push(KEEP);
         }
     }
-    for c in &conns {
-        let bt = buf_of(c.pa.ty).expect("checked");
-        let src = slot[&(c.a, bt, c.pa.key)];
-        let d = &mut io[c.b];
-        let j = match bt {
-            Buf::Real => match in_slot.get(&(c.b, bt, c.pb.key)) {
-                Some(&j) => {
-                    d.in_real_src[j] = src;
-                    j
-                }
-                None => {
-                    fmu_io[c.b].in_real.push(c.pb.key);
-                    d.in_real.push(0.0);
-                    d.in_real_src.push(src);
-                    in_slot.insert((c.b, bt, c.pb.key), d.in_real.len() - 1);
-                    d.in_real.len() - 1
-                }
-            },
-            Buf::Int => {
-                fmu_io[c.b].in_int.push(c.pb.key);
+    for c in conns {
+        let bt = buf_of(c.from_port.ty).expect("checked");
+        let src = l.slot[&(c.from, bt, c.from_port.key)];
+        let d = &mut l.io[c.to];
+        let f = &mut l.fmu_io[c.to];
+        let key = (c.to, bt, c.to_port.key);
+        let j = match (bt, l.in_slot.get(&key)) {
+            (Buf::Real, Some(&j)) => {
+                d.in_real_src[j] = src;
+                j
+            }
+            (Buf::Real, None) => {
+                f.in_real.push(c.to_port.key);
+                d.in_real.push(0.0);
+                d.in_real_src.push(src);
+                d.in_real.len() - 1
+            }
+            (Buf::Int, _) => {
+                f.in_int.push(c.to_port.key);
                 d.in_int.push(0);
                 d.in_int_src.push(src);
-                in_slot.insert((c.b, bt, c.pb.key), d.in_int.len() - 1);
                 d.in_int.len() - 1
             }
-            Buf::Bool => {
-                fmu_io[c.b].in_bool.push(c.pb.key);
+            (Buf::Bool, _) => {
+                f.in_bool.push(c.to_port.key);
                 d.in_bool.push(0);
                 d.in_bool_src.push(src);
-                in_slot.insert((c.b, bt, c.pb.key), d.in_bool.len() - 1);
                 d.in_bool.len() - 1
             }
         };
+        l.in_slot.insert(key, j);
         if c.delay > 0 {
             d.hooks.push(Hook {
                 j,
@@ -572,28 +628,25 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
         }
         // Gauss-Seidel: a component read by a later one in the same step is read after its step
         // (endpoints always at the sample instant).
-        if spec.scheme == Scheme::GaussSeidel
-            && pos[c.b] > pos[c.a]
-            && !matches!(system.components[c.a].unit, Unit::Endpoint(_))
-        {
-            io[c.a].read_after = true;
+        if spec.scheme == Scheme::GaussSeidel && pos[c.to] > pos[c.from] && !lk.is_endpoint[c.from] {
+            l.io[c.from].read_after = true;
         }
     }
     let mut actuation = None;
-    if let (Some(cl), Some((p, a))) = (cl, &act_ref) {
-        let j = match in_slot.get(&(*p, Buf::Real, a.key)) {
+    if let (Some(cl), Some((p, a))) = (spec.closed_loop.as_ref(), &roles.actuation) {
+        let j = match l.in_slot.get(&(*p, Buf::Real, a.key)) {
             Some(&j) => j,
             None => return Err(cfg(format!("the actuation {}.{} is not connected", cl.actuation.0, cl.actuation.1))),
         };
         if cl.limit_actuation {
-            match io[*p].hooks.iter_mut().find(|h| h.j == j) {
+            match l.io[*p].hooks.iter_mut().find(|h| h.j == j) {
                 Some(h) => h.limit = true,
-                None => io[*p].hooks.push(Hook { j, delay: None, limit: true, prev: 0.0 }),
+                None => l.io[*p].hooks.push(Hook { j, delay: None, limit: true, prev: 0.0 }),
             }
         }
         actuation = Some((*p, j));
     }
-    for d in &mut io {
+    for d in &mut l.io {
         d.has_inputs = !d.in_real.is_empty() || !d.in_int.is_empty() || !d.in_bool.is_empty();
         d.plain = d.in_int.is_empty()
             && d.in_bool.is_empty()
@@ -602,37 +655,43 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
             && d.hooks.is_empty()
             && d.in_real_src.iter().all(|&s| s != KEEP);
     }
+    Ok(actuation)
+}
 
-    // Column sources.
-    let mut constants = Vec::new();
-    let src_of = |i: usize, p: &Port, constants: &mut Vec<(usize, usize, Variable)>, k: usize| -> Src {
-        let b = buf_of(p.ty).expect("no String");
-        if p.causality == Causality::Output {
-            let s = slot[&(i, b, p.key)];
-            return match b {
-                Buf::Real => Src::OutReal(s),
-                Buf::Int => Src::OutInt(s),
-                Buf::Bool => Src::OutBool(s),
-            };
-        }
-        match in_slot.get(&(i, b, p.key)) {
-            Some(&j) => match b {
-                Buf::Real => Src::InReal(i, j),
-                Buf::Int => Src::InInt(i, j),
-                Buf::Bool => Src::InBool(i, j),
-            },
-            None => {
-                if let Some(v) = &p.var {
-                    constants.push((k, i, v.clone()));
-                }
-                Src::Const(p.start)
+/// Where a value is read from: an output slot, a component's input, or a constant (an
+/// unconnected parameter: pushed on `constants` with the column index `k`).
+fn source_of(l: &Layout, i: usize, p: &Port, constants: &mut Vec<(usize, usize, Variable)>, k: usize) -> Src {
+    let b = buf_of(p.ty).expect("no String");
+    if p.causality == Causality::Output {
+        let s = l.slot[&(i, b, p.key)];
+        return match b {
+            Buf::Real => Src::OutReal(s),
+            Buf::Int => Src::OutInt(s),
+            Buf::Bool => Src::OutBool(s),
+        };
+    }
+    match l.in_slot.get(&(i, b, p.key)) {
+        Some(&j) => match b {
+            Buf::Real => Src::InReal(i, j),
+            Buf::Int => Src::InInt(i, j),
+            Buf::Bool => Src::InBool(i, j),
+        },
+        None => {
+            if let Some(v) = &p.var {
+                constants.push((k, i, v.clone()));
             }
+            Src::Const(p.start)
         }
-    };
-    let mut columns = Vec::new();
-    let mut col_src = Vec::new();
+    }
+}
+
+/// The recorded columns with their sources and the constants to read once.
+type ColumnPlan = (Vec<Column>, Vec<Src>, Vec<(usize, usize, Variable)>);
+
+fn column_sources(l: &Layout, want_cols: &[(String, usize, Port)]) -> ColumnPlan {
+    let (mut columns, mut col_src, mut constants) = (Vec::new(), Vec::new(), Vec::new());
     for (k, (name, i, p)) in want_cols.iter().enumerate() {
-        col_src.push(src_of(*i, p, &mut constants, k));
+        col_src.push(source_of(l, *i, p, &mut constants, k));
         columns.push(Column {
             name: name.clone(),
             kind: match p.ty {
@@ -642,27 +701,34 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
             },
         });
     }
-    let mut scratch = Vec::new();
-    let measurement = meas_ref.as_ref().map(|(m, x)| slot[&(*m, Buf::Real, x.key)]);
-    let metric_src = match (&metric_refs, actuation) {
-        (Some((r, m, s, x)), Some((p, j))) => {
-            let rs = src_of(r.0, &r.1, &mut scratch, 0);
-            let ms = src_of(m.0, &m.1, &mut scratch, 0);
-            let ss = s.as_ref().map(|s| src_of(s.0, &s.1, &mut scratch, 0));
-            let xs = x.as_ref().map(|x| src_of(x.0, &x.1, &mut scratch, 0));
-            Some(MetricSrc { reference: rs, measured: ms, u: Src::InReal(p, j), sigma: ss, truth: xs })
-        }
-        _ => None,
+    (columns, col_src, constants)
+}
+
+/// The metrics' sources (None without metrics or an actuation).
+fn metric_sources(
+    l: &Layout,
+    roles: &Roles,
+    actuation: Option<(usize, usize)>,
+) -> Result<Option<MetricSrc>, CoreError> {
+    let (Some((r, m, s, x)), Some((p, j))) = (&roles.metrics, actuation) else {
+        return Ok(None);
     };
+    let mut scratch = Vec::new();
+    let mut src = |v: &(usize, Port)| source_of(l, v.0, &v.1, &mut scratch, 0);
+    let (reference, measured) = (src(r), src(m));
+    let (sigma, truth) = (s.as_ref().map(&mut src), x.as_ref().map(&mut src));
     if !scratch.is_empty() {
         return Err(cfg("the metrics' reference and measurement must be connected inputs or outputs".into()));
     }
+    Ok(Some(MetricSrc { reference, measured, u: Src::InReal(p, j), sigma, truth }))
+}
 
-    // Instantiate (on an error the ones made so far are dropped: terminated and freed).
-    let mut slaves = Vec::with_capacity(n);
-    // The run's isolated instances share one host process.
+/// Instantiate every component (on an error the ones made so far are dropped: terminated and
+/// freed). The run's isolated instances share one host process.
+fn instantiate(components: Vec<Component>, names: &[String], fmu_io: &mut [FmuIo]) -> Result<Vec<Slave>, CoreError> {
+    let mut slaves = Vec::with_capacity(components.len());
     let mut hosts = crate::fmu::host::HostGroup::default();
-    for (i, c) in system.components.into_iter().enumerate() {
+    for (i, c) in components.into_iter().enumerate() {
         slaves.push(match c.unit {
             Unit::Fmu { fmu, start_values } => {
                 let list = resolve_start_values(&fmu, &names[i], &start_values)?;
@@ -686,15 +752,35 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
             Unit::Endpoint(ep) => Slave::Endpoint(EndpointSlave { ep, u: 0.0, started: false }),
         });
     }
+    Ok(slaves)
+}
 
-    // Store the components in execution order, so the loop walks them in sequence without
-    // indexing; component indices below are positions in that order from here on.
+/// Resolve names, order the components, lay out the buffers and instantiate: the phases above,
+/// then the components stored in execution order, so the loop walks them in sequence without
+/// indexing (component indices are positions in that order from here on).
+fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
+    let lk = Lookup::new(&system)?;
+    let n = lk.names.len();
+    let (conns, edges, mut indeg) = connections(&lk, &system)?;
+    let mut warnings = Vec::new();
+    let order = topological_order(&lk.names, &edges, &mut indeg, &mut warnings);
+    let mut pos = vec![0; n];
+    for (k, &c) in order.iter().enumerate() {
+        pos[c] = k;
+    }
+    let roles = roles(&lk, spec)?;
+    let want_cols = requested_columns(&lk, spec)?;
+    let mut l = output_slots(&lk, &conns, &want_cols, &roles);
+    let actuation = input_slots(&lk, &conns, spec, &pos, &roles, &mut l)?;
+    let (columns, col_src, constants) = column_sources(&l, &want_cols);
+    let measurement = roles.measurement.as_ref().map(|(m, x)| l.slot[&(*m, Buf::Real, x.key)]);
+    let metric_src = metric_sources(&l, &roles, actuation)?;
+    let slaves = instantiate(system.components, &lk.names, &mut l.fmu_io)?;
+
     let pos_of = |c: usize| pos[c];
     let mut slots: Vec<Option<(String, Slave, Io)>> =
-        names.into_iter().zip(slaves).zip(io).map(|((n, s), i)| Some((n, s, i))).collect();
-    let mut names = Vec::with_capacity(n);
-    let mut slaves = Vec::with_capacity(n);
-    let mut io = Vec::with_capacity(n);
+        lk.names.into_iter().zip(slaves).zip(l.io).map(|((n, s), i)| Some((n, s, i))).collect();
+    let (mut names, mut slaves, mut io) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
     for &c in &order {
         let (nm, sl, i) = slots[c].take().expect("each component once");
         names.push(nm);
@@ -707,37 +793,31 @@ fn plan(system: System, spec: &RunSpec) -> Result<Plan, CoreError> {
         Src::InBool(c, j) => Src::InBool(pos_of(c), j),
         other => other,
     };
-    let col_src = col_src.into_iter().map(remap).collect();
-    let constants = constants.into_iter().map(|(k, c, v)| (k, pos_of(c), v)).collect();
-    let plant = plant.map(pos_of);
-    let controller = controller.map(pos_of);
-    let actuation = actuation.map(|(c, j)| (pos_of(c), j));
-    let metric_src = metric_src.map(|m| MetricSrc {
-        reference: remap(m.reference),
-        measured: remap(m.measured),
-        u: remap(m.u),
-        sigma: m.sigma.map(remap),
-        truth: m.truth.map(remap),
-    });
-    let order = (0..n).collect();
+    let (nr, ni, nb) = l.sizes;
     Ok(Plan {
         names,
         slaves,
         io,
-        order,
+        order: (0..n).collect(),
         real: vec![0.0; nr],
         int: vec![0; ni],
         boolean: vec![0; nb],
         columns,
-        col_src,
-        constants,
-        real_names,
+        col_src: col_src.into_iter().map(remap).collect(),
+        constants: constants.into_iter().map(|(k, c, v)| (k, pos_of(c), v)).collect(),
+        real_names: l.real_names,
         warnings,
-        plant,
-        controller,
+        plant: roles.plant.map(pos_of),
+        controller: roles.controller.map(pos_of),
         measurement,
-        actuation,
-        metric_src,
+        actuation: actuation.map(|(c, j)| (pos_of(c), j)),
+        metric_src: metric_src.map(|m| MetricSrc {
+            reference: remap(m.reference),
+            measured: remap(m.measured),
+            u: remap(m.u),
+            sigma: m.sigma.map(remap),
+            truth: m.truth.map(remap),
+        }),
     })
 }
 

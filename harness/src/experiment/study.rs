@@ -552,14 +552,9 @@ impl ShardStream {
     }
 }
 
-/// `harness merge`: join shard directories into the unsharded result in `out` (a ResultDir),
-/// streaming: one row per shard in memory.
-pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Vec<SummaryRow>> {
-    if shards.is_empty() {
-        bail!("merge: give the shard directories to join");
-    }
-    let inputs: Vec<&Path> = shards.iter().map(PathBuf::as_path).collect();
-    crate::util::refuse_input_as_output(out, &inputs)?;
+/// The study the shards are of, and each shard's (K, N): every shard of one study, each once,
+/// none missing, or an error naming the shard.
+fn shard_specs(shards: &[PathBuf]) -> Result<(RobustSpec, Vec<(u64, u64)>)> {
     let mut first: Option<RobustSpec> = None;
     let mut seen: Vec<(u64, u64)> = Vec::new();
     for d in shards {
@@ -607,6 +602,18 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Vec<SummaryRow>> {
         missing.truncate(8);
         bail!("merge: {} of {n} shards given; missing shard(s) {:?}", seen.len(), missing);
     }
+    Ok((spec, seen))
+}
+
+/// `harness merge`: join shard directories into the unsharded result in `out` (a ResultDir),
+/// streaming: one row per shard in memory.
+pub fn merge(out: &Path, shards: &[PathBuf]) -> Result<Vec<SummaryRow>> {
+    if shards.is_empty() {
+        bail!("merge: give the shard directories to join");
+    }
+    let inputs: Vec<&Path> = shards.iter().map(PathBuf::as_path).collect();
+    crate::util::refuse_input_as_output(out, &inputs)?;
+    let (spec, seen) = shard_specs(shards)?;
     let mut streams = Vec::new();
     for (d, &shard) in shards.iter().zip(&seen) {
         let sspec = RobustSpec { shard: Some(shard), ..spec.clone() };

@@ -673,6 +673,25 @@ impl Problem {
         self.evaluate_raced(values, &plan)
     }
 
+    /// Nominal scoring: the scenarios in parallel on the current rayon pool, the mean term.
+    fn evaluate_nominal(&self, values: &[f64]) -> Evaluation {
+        let n = self.items.len();
+        let results: Vec<(Option<RunSummary>, Term)> = (0..n)
+            .into_par_iter()
+            .map(|j| self.run_one(&self.items[j].prepared, &self.items[j].scale, values))
+            .collect();
+        let cost = results.iter().map(|t| t.1.value).sum::<f64>() / n as f64;
+        Evaluation {
+            cost,
+            nominal_cost: cost,
+            outcomes: self.outcomes(results),
+            sample_costs: Vec::new(),
+            infeasible: None,
+            raced: false,
+            runs: n,
+        }
+    }
+
     /// Evaluate one candidate. Nominal scoring: the scenarios in parallel on the current rayon
     /// pool, the mean term. Robust scoring: the nominal stage, then the stages in the plan's
     /// order, a stage's runs in order, stopping at the first failed run (infeasible) or once the
@@ -681,20 +700,7 @@ impl Problem {
     pub fn evaluate_raced(&self, values: &[f64], plan: &RacePlan) -> Evaluation {
         let n = self.items.len();
         let Some(r) = self.robust() else {
-            let results: Vec<(Option<RunSummary>, Term)> = (0..n)
-                .into_par_iter()
-                .map(|j| self.run_one(&self.items[j].prepared, &self.items[j].scale, values))
-                .collect();
-            let cost = results.iter().map(|t| t.1.value).sum::<f64>() / n as f64;
-            return Evaluation {
-                cost,
-                nominal_cost: cost,
-                outcomes: self.outcomes(results),
-                sample_costs: Vec::new(),
-                infeasible: None,
-                raced: false,
-                runs: n,
-            };
+            return self.evaluate_nominal(values);
         };
         let scored = self.scored();
         let total = n * (scored.len() + usize::from(!r.include_nominal));
