@@ -356,8 +356,11 @@ struct Conn {
     delay: u32,
 }
 
+/// The checked connections, and the direct-feedthrough edges with each component's in-degree.
+type Connections = (Vec<Conn>, Vec<Vec<usize>>, Vec<usize>);
+
 /// The connections, checked, and the direct-feedthrough edges that order the components.
-fn connections(lk: &Lookup, system: &System) -> Result<(Vec<Conn>, Vec<Vec<usize>>, Vec<usize>), CoreError> {
+fn connections(lk: &Lookup, system: &System) -> Result<Connections, CoreError> {
     let n = lk.names.len();
     let mut conns = Vec::new();
     let mut fed: HashMap<(usize, String), String> = HashMap::new();
