@@ -71,10 +71,28 @@ pub fn report(
     robustness: &[crate::experiment::robust::SummaryRow],
     ablation: &[super::ablation::AblationRow],
 ) -> String {
-    let o = &r.options;
-    let st = &o.stage;
     let mut s = String::new();
     let w = &mut s;
+    header_section(w, r);
+    stage_section(w, r);
+    let all_match = table2_section(w, r);
+    improvement_section(w, r);
+    chattering_section(w, r);
+    let bounds = triangle_section(w, r);
+    payload_section(w, r);
+    s += &super::disturbance::section(r);
+    let w = &mut s;
+    if !r.tuned.is_empty() {
+        tuned_sections(w, r, robustness, ablation);
+    }
+    figures_section(w, r);
+    matches_section(w, r, all_match, bounds);
+    s
+}
+
+/// The title, how the run was made, and what it lacks (partial, skipped experiments).
+fn header_section(w: &mut String, r: &SuiteResults) {
+    let o = &r.options;
     let _ = writeln!(w, "# The paper's experiments on the FMUs\n");
     let _ = writeln!(
         w,
@@ -102,7 +120,12 @@ pub fn report(
         }
         let _ = writeln!(w);
     }
+}
 
+/// The simulated stage: the controller's model, the plant's mismatch, flexure, noise, converters, delay.
+fn stage_section(w: &mut String, r: &SuiteResults) {
+    let o = &r.options;
+    let st = &o.stage;
     let _ = writeln!(w, "## The simulated stage\n");
     let model = match &o.params {
         Some(p) => format!("the identified parameters of `{}`", p.display()),
@@ -153,6 +176,10 @@ pub fn report(
             r.endpoint
         );
     }
+}
+
+/// Table 2 and the ranking per frequency; whether every ranking is the paper's.
+fn table2_section(w: &mut String, r: &SuiteResults) -> bool {
     let _ = writeln!(w, "## Table 2: sinusoidal tracking (`table2.csv`, Figs. 7-10)\n");
     let _ = writeln!(
         w,
@@ -198,7 +225,11 @@ pub fn report(
         );
     }
     let _ = writeln!(w);
+    all_match
+}
 
+/// FOSMC's improvement in RMS over PID and SMC, ours beside the paper's.
+fn improvement_section(w: &mut String, r: &SuiteResults) {
     let _ = writeln!(w, "## Improvement of FOSMC in RMS error\n");
     let _ = writeln!(w, "| f (Hz) | vs PID ours | vs SMC ours | paper vs PID | paper vs SMC |");
     let _ = writeln!(w, "|---|---|---|---|---|");
@@ -227,7 +258,10 @@ pub fn report(
         "\nThe abstract's figures are the 100 Hz row of the paper's columns ({:.2} % and {:.2} %).\n",
         PAPER_IMPROVEMENT_100HZ.0, PAPER_IMPROVEMENT_100HZ.1
     );
+}
 
+/// The chattering figure per controller and reference.
+fn chattering_section(w: &mut String, r: &SuiteResults) {
     let _ = writeln!(w, "## Chattering (`chattering.csv`)\n");
     let _ = writeln!(
         w,
@@ -251,7 +285,10 @@ pub fn report(
         );
     }
     let _ = writeln!(w);
+}
 
+/// The complex triangular wave; the sliding surfaces' bounds (SMC, FOSMC).
+fn triangle_section(w: &mut String, r: &SuiteResults) -> (f64, f64) {
     let _ = writeln!(w, "## Complex triangular wave (`triangle.csv`, Fig. 11)\n");
     let _ = writeln!(
         w,
@@ -288,7 +325,13 @@ pub fn report(
          signals, in the paper too.\n",
         improvement(bounds.0, bounds.1)
     );
+    bounds
+}
 
+/// The payloads: RMS and MA per payload, the fluctuation over them.
+fn payload_section(w: &mut String, r: &SuiteResults) {
+    let o = &r.options;
+    let st = &o.stage;
     let _ = writeln!(w, "## Payloads (`loads.csv`, Fig. 12), FOSMC and AFOSMC\n");
     let _ = writeln!(
         w,
@@ -330,12 +373,10 @@ pub fn report(
         }
     }
     let _ = writeln!(w, "\n(Fluctuation = half the spread, (max - min) / 2, over the six payloads.)\n");
+}
 
-    s += &super::disturbance::section(r);
-    let w = &mut s;
-    if !r.tuned.is_empty() {
-        tuned_sections(w, r, robustness, ablation);
-    }
+/// The list of figures written.
+fn figures_section(w: &mut String, r: &SuiteResults) {
     let _ = writeln!(w, "## Figures\n");
     let _ = writeln!(
         w,
@@ -349,7 +390,10 @@ pub fn report(
          - `robustness/rms_cdf.svg`: the Monte Carlo's RMS distribution per controller and gain set.\n"
     );
     tuned_figures(w, r);
+}
 
+/// What matches the paper, what does not, and why.
+fn matches_section(w: &mut String, r: &SuiteResults, all_match: bool, bounds: (f64, f64)) {
     let _ = writeln!(w, "## What matches the paper, what does not, and why\n");
     let fo1 = rms(r, Group::Table2, "FOSMC", Some(1.0), 0.0);
     let fo100 = rms(r, Group::Table2, "FOSMC", Some(100.0), 0.0);
@@ -437,7 +481,6 @@ pub fn report(
              controller's model does not know"
         }
     );
-    s
 }
 
 /// The figures of the tuned gains, the test set and the margins: listed only when written (each
