@@ -328,3 +328,30 @@ fn a_scenario_and_its_exported_ssp_run_alike_sample_for_sample() {
     assert_eq!(a.summary.metrics, b.summary.metrics);
     assert!(a.summary.metrics.rms_um.is_finite() && a.summary.metrics.rms_um > 0.0);
 }
+
+#[test]
+fn the_reference_is_memoised_for_runs_up_to_its_bound_and_gives_the_same_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let prepared = |duration: f64| {
+        let body = format!("duration = {duration}\n[reference]\nkind = \"sine\"\nfrequency_hz = 50.0\n");
+        let s = Scenario::load(&scenario_file(tmp.path(), "m.toml", &body)).unwrap();
+        prepare(&s, &PlantArgs::default(), None).unwrap()
+    };
+    let step = 1e-4;
+    let bound = harness::experiment::prepare::MEMO_MAX_STEPS as f64 * step;
+    let mut long = prepared(bound * 1.5);
+    long.memoise_reference().unwrap();
+    assert!(long.reference_memo.is_none(), "a run beyond the bound keeps eval");
+    let plain = prepared(0.05);
+    let mut memo = plain.clone();
+    memo.memoise_reference().unwrap();
+    assert!(memo.reference_memo.is_some());
+    let keep = RunOptions { keep_trace: true, ..Default::default() };
+    let (a, b) = (run_prepared(&plain, &keep).unwrap(), run_prepared(&memo, &keep).unwrap());
+    let trace = |o: &harness::experiment::RunOutput| o.recording().unwrap().column("x_ref").unwrap();
+    assert_eq!(
+        trace(&a).iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+        trace(&b).iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+    );
+    assert_eq!(a.summary.metrics.rms_um.to_bits(), b.summary.metrics.rms_um.to_bits());
+}

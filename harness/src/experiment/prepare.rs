@@ -141,6 +141,10 @@ pub enum Part {
 /// The component that drives `[plant.inputs]` and `[controller.inputs]`.
 pub const SCHEDULE: &str = "schedule";
 
+/// The longest run whose reference is memoised (24 bytes a step: 48 MB; the tuner's runs are
+/// 1.2-16.5 k steps).
+pub const MEMO_MAX_STEPS: u64 = 2_000_000;
+
 /// A scenario with its FMUs loaded and everything checked: ready to run (more than once).
 #[derive(Clone)]
 pub struct Prepared {
@@ -249,6 +253,11 @@ impl Prepared {
     /// only by the trajectory it was computed for).
     pub fn memoise_reference(&mut self) -> Result<()> {
         let steps = self.experiment.steps().map_err(|e| anyhow!(e))?;
+        if steps > MEMO_MAX_STEPS {
+            // A long run keeps eval: its table would cost more memory than its sin/cos cost time.
+            self.reference_memo = None;
+            return Ok(());
+        }
         self.reference_memo = self.parts.iter().find_map(|(_, part)| match part {
             Part::Reference(t) => Some(Arc::new(ReferenceMemo::new(t, &self.experiment, steps))),
             _ => None,
