@@ -330,7 +330,8 @@ impl Model for PiezoStage {
 
     fn do_step(&mut self, _t: f64, h: f64) -> ModelResult {
         let plant = self.plant.as_mut().ok_or_else(|| ModelError::error("not initialised"))?;
-        self.out = plant.try_step(self.u, self.phi, h).map_err(ModelError::error)?;
+        plant.try_advance(self.u, self.phi, h).map_err(ModelError::error)?;
+        self.out = plant.outputs();
         Ok(())
     }
 }

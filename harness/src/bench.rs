@@ -227,8 +227,11 @@ pub struct BenchReport {
     /// The closed loop through the co-simulation core and the FMUs' C ABI, recording nothing.
     pub fmu_steps_per_s: f64,
     pub direct_steps_per_s: f64,
-    /// direct / FMU: how many times faster the direct loop is (target: at most 1.5).
+    /// direct / FMU: how many times faster the direct loop is, from the best of each (target: at most 1.3).
     pub ratio: f64,
+    /// The median over the pairs (an FMU loop and a direct loop back to back) of their time ratio:
+    /// what a typical stretch of the host gives, where `ratio` is its quietest.
+    pub ratio_median_pair: f64,
     /// The same core loop streaming every row (the paper's 5 columns) to a CSV file.
     pub record_steps_per_s: f64,
     /// Time per step of the loop recording every row over the same loop recording nothing (the
@@ -286,6 +289,9 @@ pub fn bench(fmu_dir: &Path, steps: u64, reps: u32, paper: bool, robust_budget: 
     bench_with(fmu_dir, steps, reps, paper, robust_budget, crate::fmu::host::harness_exe())
 }
 
+/// Pairs of the FMU and the direct loop timed per repetition (the `ratio`'s samples).
+pub const PAIRS: u32 = 3;
+
 /// [`bench`] with the `harness` executable that hosts the isolated FMUs (a test binary is not one).
 pub fn bench_with(
     fmu_dir: &Path,
@@ -317,6 +323,7 @@ pub fn bench_with(
     let (mut f, mut d, mut r, mut i) = (None::<LoopTiming>, None, None, None);
     let (mut w, mut wr, mut wr_only) = (None::<LoopTiming>, None::<LoopTiming>, None::<LoopTiming>);
     let rows = recorded_rows(&fmus.plant, &fmus.controller, steps, ts)?;
+    let mut pair_ratios = Vec::new();
     for _ in 0..reps.max(1) {
         if let Some(sig) = crate::runtime::safety::SignalGuard::pending() {
             return Err(crate::util::Stopped {
@@ -328,8 +335,15 @@ pub fn bench_with(
             }
             .into());
         }
-        keep_best(&mut f, best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts, None), 1, steps)?);
-        keep_best(&mut d, best(|| direct_loop(steps, ts), 1, steps)?);
+        // The ratio's two loops, back to back PAIRS times a repetition: the best of each comes from
+        // the same quiet stretches of a shared host, where one stretch per repetition often misses.
+        for _ in 0..PAIRS {
+            let fp = best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts, None), 1, steps)?;
+            let dp = best(|| direct_loop(steps, ts), 1, steps)?;
+            pair_ratios.push(fp.best_s / dp.best_s);
+            keep_best(&mut f, fp);
+            keep_best(&mut d, dp);
+        }
         keep_best(&mut r, best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts, Some(&csv)), 1, steps)?);
         keep_best(&mut w, best(|| whole_run(&fmus.plant, &fmus.controller, steps, ts, None), 1, steps)?);
         keep_best(&mut wr, best(|| whole_run(&fmus.plant, &fmus.controller, steps, ts, Some(&csv)), 1, steps)?);
@@ -359,6 +373,7 @@ pub fn bench_with(
         fmu_steps_per_s: f.steps_per_s,
         direct_steps_per_s: d.steps_per_s,
         ratio: d.steps_per_s / f.steps_per_s,
+        ratio_median_pair: crate::experiment::metrics::quantile(&pair_ratios, 0.5),
         record_steps_per_s: r.steps_per_s,
         record_overhead: r.best_s / f.best_s,
         record_whole_run_overhead: wr.context("no whole-run timing")?.best_s / w.context("no whole-run timing")?.best_s,

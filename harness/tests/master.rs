@@ -210,6 +210,32 @@ fn discard_with_terminate_ends_the_run_early() {
     assert_eq!(rec.len(), 4, "t = 0, 0.1, 0.2, 0.3");
 }
 
+/// The emulated DAQ card's plant FMU steps through the core's calls, so an FMU that returns
+/// fmi2Discard and then reports fmi2Terminated is named as asking to terminate there too.
+#[test]
+fn the_emulators_plant_fmu_reports_discard_with_terminate_as_the_core_does() {
+    use harness::endpoint::PlantSim;
+    let e = env();
+    // The test FMU as a stage: its output y renamed x (the emulator reads `u` in and `x` out).
+    let built = build_test_fmu(&e.root, "DiscX", &["DISCARD_AT_STEP=4"]);
+    let so = std::fs::read(e.root.join("DiscX.so")).unwrap();
+    let md = test_model_description("DiscX", GUID).replace(r#"name="y""#, r#"name="x""#);
+    std::fs::remove_file(&built).unwrap();
+    write_zip(
+        &built,
+        &[Entry::File("modelDescription.xml", md.into_bytes()), Entry::File("binaries/linux64/DiscX.so", so)],
+    );
+    let mut plant = harness::hil::emulator::FmuPlant::open(&built, &[("k".into(), 2.0)], 0.0).unwrap();
+    for k in 0..3 {
+        plant.step(0.1 * k as f64, 0.1, 1.0).unwrap();
+        // x' = k u with k = 2 (a start value through the core's coercion), u = 1.
+        let x = plant.x().unwrap();
+        assert!((x - 0.2 * (k + 1) as f64).abs() < 1e-12, "step {k}: x = {x}");
+    }
+    let m = plant.step(0.3, 0.1, 1.0).unwrap_err();
+    assert!(m.contains("fmi2Discard") && m.contains("asked to terminate"), "{m}");
+}
+
 #[test]
 fn error_names_component_time_and_log() {
     let e = env();

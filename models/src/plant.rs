@@ -632,6 +632,14 @@ impl Plant {
 
     /// [`Plant::step`] with a clear error for bad input.
     pub fn try_step(&mut self, u: f64, phi: f64, h: f64) -> Result<PlantOutputs, String> {
+        self.try_advance(u, phi, h)?;
+        Ok(self.out)
+    }
+
+    /// [`Plant::try_step`] without returning the outputs ([`Plant::outputs`] has them): an FMU's
+    /// step keeps them in place, and a `Result` of the 32-byte outputs by value costs the step a
+    /// store-forwarding stall when it is copied out.
+    pub fn try_advance(&mut self, u: f64, phi: f64, h: f64) -> Result<(), String> {
         if !u.is_finite() {
             return Err(format!("plant input u must be finite, got {u}"));
         }
@@ -664,7 +672,7 @@ impl Plant {
             return Err(format!("plant state overflowed (u = {u}, phi = {phi}); the step was not taken"));
         }
         self.out = self.measure();
-        Ok(self.out)
+        Ok(())
     }
 
     fn slew_step(&mut self, v_target: f64, u_target: f64, phi: f64, h: f64, slew: f64) {

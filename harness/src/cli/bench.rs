@@ -41,7 +41,13 @@ pub fn run(args: Args) -> Result<()> {
         outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
     }
-    outln!("closed loop, FOSMC + plant, {} steps at {} s (best of {}):", r.steps, r.step_s, r.repetitions);
+    outln!(
+        "closed loop, FOSMC + plant, {} steps at {} s (best of {}; the first two of {}):",
+        r.steps,
+        r.step_s,
+        r.repetitions,
+        r.repetitions * crate::bench::PAIRS
+    );
     outln!(
         "  through the core and the FMUs (FMI C ABI): {:>12.0} steps/s ({:.1} ns/step)",
         r.fmu_steps_per_s,
@@ -93,8 +99,11 @@ pub fn run(args: Args) -> Result<()> {
         }
     );
     outln!(
-        "  ratio direct / FMU: {:.3} (target <= 1.5); same final x: {}",
+        "  ratio FMU / direct time: {:.3} from the best of each (target <= 1.3), median {:.3} over {} back-to-back \
+         pairs; same final x: {}",
         r.ratio,
+        r.ratio_median_pair,
+        r.repetitions * crate::bench::PAIRS,
         if r.same_result { "yes" } else { "NO" }
     );
     if let (Some(all), Some(runs), Some(th)) = (r.paper_suite_s, r.paper_runs_s, r.paper_threads) {

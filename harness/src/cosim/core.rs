@@ -835,7 +835,8 @@ fn resolve_start_values(
     for (name, value) in start_values {
         let v =
             fmu.variable(name).map_err(|e| CoreError::Setup { component: component.into(), source: Box::new(e) })?;
-        let value = coerce(v, *value)
+        let value = v
+            .coerce(*value)
             .ok_or_else(|| cfg(format!("{component}.{name}: a {} variable cannot take the value {value:?}", v.ty)))?;
         if !v.settable_before_init() {
             return Err(cfg(format!(
@@ -850,37 +851,24 @@ fn resolve_start_values(
 }
 
 /// One FMU instance initialised alone by the core's sequence for a component (setup, start
-/// values, enter and exit initialisation), for code that drives an instance itself: the emulated
-/// DAQ card's plant.
-pub fn initialized_instance(
+/// values, enter and exit initialisation), planned to set and read `io`: for code that steps an
+/// FMU itself through the core's calls ([`FmuSlave`]), the emulated DAQ card's plant.
+pub(crate) fn initialized_slave(
     fmu: &crate::fmu::Fmu,
     name: &str,
     start_values: &[(String, crate::fmu::Value)],
     t0: f64,
-) -> Result<crate::fmu::Instance, CoreError> {
+    io: FmuIo,
+) -> Result<FmuSlave, CoreError> {
     let list = resolve_start_values(fmu, name, start_values)?;
     let inst = fmu.instantiate(name).map_err(|e| CoreError::Setup { component: name.into(), source: Box::new(e) })?;
-    let mut s = Slave::Fmu(FmuSlave { inst, io: FmuIo::default(), start_values: list });
+    let mut s = Slave::Fmu(FmuSlave { inst, io, start_values: list });
     let init = |f: Box<CallFailure>| CoreError::Init { component: name.into(), call: f.call, message: f.message };
     s.setup(t0, None).map_err(init)?;
     s.enter_init().map_err(init)?;
     s.exit_init(t0).map_err(init)?;
     let Slave::Fmu(f) = s else { return Err(cfg(format!("{name}: not an FMU component"))) };
-    Ok(f.inst)
-}
-
-fn coerce(v: &Variable, value: crate::fmu::Value) -> Option<crate::fmu::Value> {
-    use crate::fmu::Value;
-    match (v.ty, value) {
-        (VarType::Real, Value::Real(_)) => Some(value),
-        (VarType::Real, Value::Integer(i)) => Some(Value::Real(i as f64)),
-        (VarType::Integer | VarType::Enumeration, Value::Integer(_)) => Some(value),
-        (VarType::Integer | VarType::Enumeration, Value::Real(r)) if r.fract() == 0.0 && r.abs() < 2.2e9 => {
-            Some(Value::Integer(r as i32))
-        }
-        (VarType::Boolean, Value::Boolean(_)) => Some(value),
-        _ => None,
-    }
+    Ok(f)
 }
 
 /// Kahn's algorithm over the feedthrough edges; ready components in declaration order. A cycle
@@ -925,18 +913,10 @@ fn step_plain(sl: &mut Slave, io: &mut Io, real: &mut [f64], k: u64, t: f64, h: 
     }
     let (a, b) = io.out_real;
     if let Slave::Fmu(f) = sl {
-        if !io.in_real.is_empty() {
-            if let Err(e) = f.inst.set_real(&f.io.in_real, &io.in_real) {
-                return Err(super::slave::fail_set(e));
-            }
-        }
-        if let Err(e) = f.inst.do_step(t, h) {
-            return Err(super::slave::fail_step(&mut f.inst, e));
-        }
-        if io.read_after && a < b {
-            if let Err(e) = f.inst.get_real(&f.io.out_real, &mut real[a..b]) {
-                return Err(super::slave::fail_get(e));
-            }
+        f.set_real_inputs(&io.in_real)?;
+        f.do_step(t, h)?;
+        if io.read_after {
+            f.get_real_outputs(&mut real[a..b])?;
         }
         return Ok(());
     }
@@ -1238,242 +1218,310 @@ impl Core {
 pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
     let exp = spec.experiment;
     let planned = exp.steps().map_err(cfg)?;
-    let every = spec.record.every.max(1);
     let safety = spec.closed_loop.as_ref().map(|c| c.safety.clone()).unwrap_or_default();
     safety.validate().map_err(cfg)?;
     let plan = plan(system, spec)?;
     let width = plan.columns.len() + 1;
     let mut core = Core { p: plan, safety, row: vec![0.0; width], gather: RowGather::default() };
     core.initialize(spec)?;
+    let mut watch = Watch::new(&core, spec, planned)?;
 
-    let planned_rows = if spec.record.records() { planned / every + 2 } else { 0 };
-    let mut rec = if spec.record.records() {
-        Some(Recorder::start(core.p.columns.clone(), &spec.record, planned_rows)?)
-    } else {
-        None
-    };
-
-    let n = core.p.slaves.len();
     let wall = core.p.slaves.iter().any(Slave::is_wall_clock);
     let mut pacer = wall.then(|| Pacer::new(exp.step, core.safety.overrun_fraction));
     let rt = wall.then(|| RtGuard::apply(&spec.rt));
-    let signals = spec.interruptible;
-    let info = StartInfo {
-        t0: exp.start_time,
-        ts: exp.step,
-        n_samples: planned,
-        grid_origin_ns: pacer.as_ref().map_or(0, |p| p.origin),
-    };
-    let mut end = None;
-    for c in 0..n {
-        if let Err(f) = core.p.slaves[c].start(&info) {
-            end = Some(End::Fault {
-                fault: f.plant_fault.unwrap_or(PlantFault::Harness { k: 0, message: f.message }),
-                time: exp.start_time,
-            });
-            break;
-        }
-    }
-
-    let order = core.p.order.clone();
-    // The controller's step is timed on wall-clock runs (overruns).
-    let timed = if pacer.is_some() { core.p.controller } else { None };
-    let mut stuck = spec.closed_loop.as_ref().map(|_| StuckMonitor::new(&core.safety));
-    let measurement = core.p.measurement;
-    let actuation = core.p.actuation;
-    let mut metrics = match (&core.p.metric_src, spec.closed_loop.as_ref().and_then(|c| c.metrics.as_ref())) {
-        (Some(_), Some(m)) => {
-            let clamp = spec.closed_loop.as_ref().is_some_and(|c| c.limit_actuation);
-            let limits =
-                if clamp { (core.safety.u_min, core.safety.u_max) } else { (f64::NEG_INFINITY, f64::INFINITY) };
-            Some(MetricsAcc::new(m.window, m.range_um, exp.step, limits, m.band_hz))
-        }
-        _ => None,
-    };
-    let metric_src = core.p.metric_src;
-    let has_hooks = core.p.io.iter().any(|io| !io.hooks.is_empty());
-    let max_misses = core.safety.max_consecutive_misses;
-    let progress = spec.progress.as_ref();
-    let extras = stuck.is_some() || metrics.is_some() || rec.is_some() || signals;
-
-    let mut k: u64 = 0;
-    let mut t = exp.start_time;
     let clock = std::time::Instant::now();
-    let mut t_last = f64::NAN;
-    let mut rec_err: Option<RecordError> = None;
-    let mut pending = false;
-    'run: while end.is_none() {
-        // ---- communication point t_k ----
-        if let Some(p) = &mut pacer {
-            p.wait(k);
-        }
-        if let Err((c, f)) = core.read_deferred(k) {
-            end = Some(fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t));
-            break 'run;
-        }
-        if k == 0 {
-            if let Some(p) = &mut pacer {
-                p.first_sample_read();
-            }
-        }
-        t_last = t;
-        let mut interrupted = None;
-        // The hooks at a communication point, all behind one branch: the bench and the tuner's
-        // runs have none of them.
-        if extras {
-            if let (Some(m), Some(st)) = (measurement, stuck.as_mut()) {
-                let x = core.p.real[m];
-                if x.is_nan() {
-                    end = Some(End::Fault { fault: PlantFault::SensorNan { k }, time: t });
-                    break 'run;
-                }
-                if let Some((a, j)) = actuation {
-                    let u_prev = core.p.io[a].in_real[j];
-                    if let Some((samples, du_v)) = st.check(k, x, u_prev) {
-                        end =
-                            Some(End::Fault { fault: PlantFault::StuckSensor { k, x_um: x, samples, du_v }, time: t });
-                        break 'run;
-                    }
-                }
-            }
-            if let (Some(acc), Some(ms)) = (metrics.as_mut(), metric_src) {
-                let r = core.value(ms.reference);
-                let e = r - core.value(ms.measured);
-                let e_true = ms.truth.map_or(f64::NAN, |x| r - core.value(x));
-                let sg = ms.sigma.map_or(0.0, |s| core.value(s));
-                acc.push(t, e, e_true, core.value(ms.u), sg);
-            }
-            interrupted = signals.then(SignalGuard::pending).flatten();
-            if let Some(r) = rec.as_mut() {
-                let due = every == 1 || k.is_multiple_of(every) || k == planned || interrupted.is_some();
-                let res = if due {
-                    pending = false;
-                    core.fill_into(r.row_slot(), t);
-                    r.commit_row()
-                } else {
-                    // Decimated away: kept aside, so that a run ending before the next recorded
-                    // row can still write its last complete one.
-                    core.fill_row(t);
-                    pending = true;
-                    Ok(())
-                };
-                {
-                    if let Err(e) = res {
-                        rec_err = Some(e);
-                        end = Some(End::Fault {
-                            fault: PlantFault::Harness { k, message: "the recorder failed".into() },
-                            time: t,
-                        });
-                        break 'run;
-                    }
-                }
-            }
-        }
-        if k == planned {
-            end = Some(End::Completed);
-            break;
-        }
-        if let Some(signal) = interrupted {
-            end = Some(End::Interrupted { signal, time: t });
-            break;
-        }
-        // ---- step k: t_k -> t_k+1 ----
-        let (t_next, h) = exp.next(k, t);
-        if let Err((c, f)) = core.step_all(k, t, h, exp.step, has_hooks, timed, pacer.as_mut()) {
-            end = Some(if f.terminate {
-                End::TerminatedByFmu { component: core.p.names[c].clone(), time: t, log: f.log }
-            } else {
-                fault_end(&core.p.names[c], c, core.p.plant, core.p.controller, f, k, t)
-            });
-            break 'run;
-        }
-        if let Some(p) = &mut pacer {
-            let run = p.done(k);
-            if run >= max_misses {
-                end = Some(End::Fault { fault: PlantFault::DeadlineMisses { k, consecutive: run }, time: t });
-                k += 1;
-                break;
-            }
-        }
-        k += 1;
-        t = t_next;
-        if k & 0x3fff == 0 {
-            if let Some(pb) = progress {
-                pb.set_position(k);
-            }
-        }
-    }
+    let (end, steps, t_last) = match core.start(&exp, planned, pacer.as_ref()) {
+        Some(end) => (end, 0, f64::NAN),
+        None => core.step_loop(&mut watch, &exp, pacer.as_mut(), spec.progress.as_ref()),
+    };
     let loop_s = clock.elapsed().as_secs_f64();
-    let end = end.unwrap_or(End::Completed);
-    // A run that ended early writes its last complete row even when decimation skipped it.
-    if let (Some(r), true) = (rec.as_mut(), pending && rec_err.is_none()) {
-        if let Err(e) = r.push(&core.row) {
-            rec_err = Some(e);
-        }
-    }
-
-    // Safe state of a plant endpoint: after a fault or an interrupt, or always when asked.
-    let mut safe_state = None;
-    let mut endpoint = "plant FMU".to_string();
-    let mut endpoint_stats = Vec::new();
-    if let Some(p) = core.p.plant {
-        if let Some(ep) = core.p.slaves[p].endpoint_mut() {
-            endpoint = ep.describe();
-            let ramp = !end.is_completed() || spec.closed_loop.as_ref().is_some_and(|c| c.ramp_at_end);
-            if ramp {
-                safe_state = Some(safe_ramp(ep, &core.safety, exp.step, wall, k));
-            }
-        }
-    }
-    let mut warnings = std::mem::take(&mut core.p.warnings);
-    for c in 0..n {
-        if let Err(f) = core.p.slaves[c].terminate() {
-            if end.is_completed() {
-                warnings.push(format!("component '{}': {} failed at the end: {}", core.p.names[c], f.call, f.message));
-            }
-        }
-        if let Some(ep) = core.p.slaves[c].endpoint_mut() {
-            endpoint_stats.extend(ep.stats());
-        }
-    }
+    watch.keep_pending_row(&core.row);
+    let Teardown { safe_state, endpoint, endpoint_stats, warnings } = core.stop(spec, &end, wall, steps);
     let timing = match (&pacer, &rt) {
         (Some(p), Some(g)) => p.report(g.applied.clone(), g.warnings.clone()),
         _ => TimingReport::default(),
     };
     drop(rt);
-    let record = match rec {
-        Some(r) => {
-            if let Some(e) = rec_err {
-                drop(r);
-                return Err(CoreError::Record(e));
-            }
-            // A run that stopped early (interrupted, a fault) does not replace an earlier result.
-            if matches!(end, End::Interrupted { .. } | End::Fault { .. }) {
-                r.finish_partial()?
-            } else {
-                r.finish()?
-            }
-        }
-        None => RecordOutput::default(),
-    };
-    let has_sigma = metric_src.is_some_and(|m| m.sigma.is_some());
+    let has_sigma = watch.metric_src.is_some_and(|m| m.sigma.is_some());
+    let metrics = watch.metrics.take().map(|m| m.finish(has_sigma));
+    let record = watch.finish_record(&end)?;
     Ok(Report {
         end,
-        steps: k,
+        steps,
         planned_steps: planned,
         t_last,
         columns: core.p.columns.clone(),
         record,
-        metrics: metrics.map(|m| m.finish(has_sigma)),
+        metrics,
         timing,
         safe_state,
         endpoint,
         endpoint_stats,
-        order: order.iter().map(|&c| core.p.names[c].clone()).collect(),
+        order: core.p.order.iter().map(|&c| core.p.names[c].clone()).collect(),
         warnings,
         loop_s,
         final_outputs: core.p.real_names.iter().cloned().zip(core.p.real.iter().copied()).collect(),
     })
+}
+
+/// What a run watches at each communication point: the closed loop's sensor checks and metrics,
+/// the recorder and the signals. The bench's and the tuner's runs watch none of it.
+struct Watch {
+    stuck: Option<StuckMonitor>,
+    measurement: Option<usize>,
+    actuation: Option<(usize, usize)>,
+    metrics: Option<MetricsAcc>,
+    metric_src: Option<MetricSrc>,
+    rec: Option<Recorder>,
+    rec_err: Option<RecordError>,
+    /// Record every n-th row (and the last one).
+    every: u64,
+    planned: u64,
+    /// The last row was decimated away (kept in `Core::row`).
+    pending: bool,
+    signals: bool,
+}
+
+impl Watch {
+    fn new(core: &Core, spec: &RunSpec, planned: u64) -> Result<Watch, CoreError> {
+        let every = spec.record.every.max(1);
+        let rec = if spec.record.records() {
+            Some(Recorder::start(core.p.columns.clone(), &spec.record, planned / every + 2)?)
+        } else {
+            None
+        };
+        let cl = spec.closed_loop.as_ref();
+        let metrics = match (&core.p.metric_src, cl.and_then(|c| c.metrics.as_ref())) {
+            (Some(_), Some(m)) => {
+                let clamp = cl.is_some_and(|c| c.limit_actuation);
+                let limits =
+                    if clamp { (core.safety.u_min, core.safety.u_max) } else { (f64::NEG_INFINITY, f64::INFINITY) };
+                Some(MetricsAcc::new(m.window, m.range_um, spec.experiment.step, limits, m.band_hz))
+            }
+            _ => None,
+        };
+        Ok(Watch {
+            stuck: cl.map(|_| StuckMonitor::new(&core.safety)),
+            measurement: core.p.measurement,
+            actuation: core.p.actuation,
+            metrics,
+            metric_src: core.p.metric_src,
+            rec,
+            rec_err: None,
+            every,
+            planned,
+            pending: false,
+            signals: spec.interruptible,
+        })
+    }
+
+    fn any(&self) -> bool {
+        self.stuck.is_some() || self.metrics.is_some() || self.rec.is_some() || self.signals
+    }
+
+    /// The checks, metrics and row at t_k: `Err` ends the run, `Ok(Some(signal))` interrupts it
+    /// once the row is recorded. Out of line: the loop of a run that watches nothing stays small.
+    #[inline(never)]
+    fn at(&mut self, core: &mut Core, k: u64, t: f64) -> Result<Option<i32>, End> {
+        if let (Some(m), Some(st)) = (self.measurement, self.stuck.as_mut()) {
+            let x = core.p.real[m];
+            if x.is_nan() {
+                return Err(End::Fault { fault: PlantFault::SensorNan { k }, time: t });
+            }
+            if let Some((a, j)) = self.actuation {
+                let u_prev = core.p.io[a].in_real[j];
+                if let Some((samples, du_v)) = st.check(k, x, u_prev) {
+                    return Err(End::Fault { fault: PlantFault::StuckSensor { k, x_um: x, samples, du_v }, time: t });
+                }
+            }
+        }
+        if let (Some(acc), Some(ms)) = (self.metrics.as_mut(), self.metric_src) {
+            let r = core.value(ms.reference);
+            let e = r - core.value(ms.measured);
+            let e_true = ms.truth.map_or(f64::NAN, |x| r - core.value(x));
+            let sg = ms.sigma.map_or(0.0, |s| core.value(s));
+            acc.push(t, e, e_true, core.value(ms.u), sg);
+        }
+        let interrupted = self.signals.then(SignalGuard::pending).flatten();
+        if let Some(r) = self.rec.as_mut() {
+            let due = self.every == 1 || k.is_multiple_of(self.every) || k == self.planned || interrupted.is_some();
+            let res = if due {
+                self.pending = false;
+                core.fill_into(r.row_slot(), t);
+                r.commit_row()
+            } else {
+                // Decimated away: kept aside, so that a run ending before the next recorded
+                // row can still write its last complete one.
+                core.fill_row(t);
+                self.pending = true;
+                Ok(())
+            };
+            if let Err(e) = res {
+                self.rec_err = Some(e);
+                return Err(End::Fault {
+                    fault: PlantFault::Harness { k, message: "the recorder failed".into() },
+                    time: t,
+                });
+            }
+        }
+        Ok(interrupted)
+    }
+
+    /// A run that ended early writes its last complete row even when decimation skipped it.
+    fn keep_pending_row(&mut self, row: &[f64]) {
+        if let (Some(r), true) = (self.rec.as_mut(), self.pending && self.rec_err.is_none()) {
+            if let Err(e) = r.push(row) {
+                self.rec_err = Some(e);
+            }
+        }
+    }
+
+    /// The recording, complete; a run that stopped early (interrupted, a fault) does not replace
+    /// an earlier result.
+    fn finish_record(&mut self, end: &End) -> Result<RecordOutput, CoreError> {
+        let Some(r) = self.rec.take() else { return Ok(RecordOutput::default()) };
+        if let Some(e) = self.rec_err.take() {
+            drop(r);
+            return Err(CoreError::Record(e));
+        }
+        Ok(if matches!(end, End::Interrupted { .. } | End::Fault { .. }) { r.finish_partial()? } else { r.finish()? })
+    }
+}
+
+impl Core {
+    /// Every component's start (endpoints arm their clocks); the fault of the first that fails.
+    fn start(&mut self, exp: &super::Experiment, planned: u64, pacer: Option<&Pacer>) -> Option<End> {
+        let info = StartInfo {
+            t0: exp.start_time,
+            ts: exp.step,
+            n_samples: planned,
+            grid_origin_ns: pacer.map_or(0, |p| p.origin),
+        };
+        for sl in &mut self.p.slaves {
+            if let Err(f) = sl.start(&info) {
+                let fault = f.plant_fault.unwrap_or(PlantFault::Harness { k: 0, message: f.message });
+                return Some(End::Fault { fault, time: exp.start_time });
+            }
+        }
+        None
+    }
+
+    /// The loop of the module documentation: communication point t_k, then step k, until the
+    /// stop time or an ending; (the ending, steps taken, t of the last communication point).
+    fn step_loop(
+        &mut self,
+        w: &mut Watch,
+        exp: &super::Experiment,
+        mut pacer: Option<&mut Pacer>,
+        progress: Option<&indicatif::ProgressBar>,
+    ) -> (End, u64, f64) {
+        let planned = w.planned;
+        // The controller's step is timed on wall-clock runs (overruns).
+        let timed = if pacer.is_some() { self.p.controller } else { None };
+        let has_hooks = self.p.io.iter().any(|io| !io.hooks.is_empty());
+        let max_misses = self.safety.max_consecutive_misses;
+        let watching = w.any();
+        let (mut k, mut t, mut t_last) = (0u64, exp.start_time, f64::NAN);
+        loop {
+            // ---- communication point t_k ----
+            if let Some(p) = pacer.as_deref_mut() {
+                p.wait(k);
+            }
+            if let Err((c, f)) = self.read_deferred(k) {
+                return (self.fault_end(c, f, k, t), k, t_last);
+            }
+            if k == 0 {
+                if let Some(p) = pacer.as_deref_mut() {
+                    p.first_sample_read();
+                }
+            }
+            t_last = t;
+            let mut interrupted = None;
+            if watching {
+                match w.at(self, k, t) {
+                    Ok(s) => interrupted = s,
+                    Err(end) => return (end, k, t_last),
+                }
+            }
+            if k == planned {
+                return (End::Completed, k, t_last);
+            }
+            if let Some(signal) = interrupted {
+                return (End::Interrupted { signal, time: t }, k, t_last);
+            }
+            // ---- step k: t_k -> t_k+1 ----
+            let (t_next, h) = exp.next(k, t);
+            if let Err((c, f)) = self.step_all(k, t, h, exp.step, has_hooks, timed, pacer.as_deref_mut()) {
+                let end = if f.terminate {
+                    End::TerminatedByFmu { component: self.p.names[c].clone(), time: t, log: f.log }
+                } else {
+                    self.fault_end(c, f, k, t)
+                };
+                return (end, k, t_last);
+            }
+            if let Some(p) = pacer.as_deref_mut() {
+                let run = p.done(k);
+                if run >= max_misses {
+                    return (
+                        End::Fault { fault: PlantFault::DeadlineMisses { k, consecutive: run }, time: t },
+                        k + 1,
+                        t_last,
+                    );
+                }
+            }
+            k += 1;
+            t = t_next;
+            if k & 0x3fff == 0 {
+                if let Some(pb) = progress {
+                    pb.set_position(k);
+                }
+            }
+        }
+    }
+
+    #[allow(clippy::boxed_local)] // see `fail_init`
+    fn fault_end(&self, c: usize, f: Box<CallFailure>, k: u64, t: f64) -> End {
+        fault_end(&self.p.names[c], c, self.p.plant, self.p.controller, f, k, t)
+    }
+
+    /// The end of a run that started: a plant endpoint's safe state (after a fault or an
+    /// interrupt, or always when asked), then every component's terminate.
+    fn stop(&mut self, spec: &RunSpec, end: &End, wall: bool, steps: u64) -> Teardown {
+        let mut safe_state = None;
+        let mut endpoint = "plant FMU".to_string();
+        let mut endpoint_stats = Vec::new();
+        if let Some(p) = self.p.plant {
+            if let Some(ep) = self.p.slaves[p].endpoint_mut() {
+                endpoint = ep.describe();
+                let ramp = !end.is_completed() || spec.closed_loop.as_ref().is_some_and(|c| c.ramp_at_end);
+                if ramp {
+                    safe_state = Some(safe_ramp(ep, &self.safety, spec.experiment.step, wall, steps));
+                }
+            }
+        }
+        let mut warnings = std::mem::take(&mut self.p.warnings);
+        for c in 0..self.p.slaves.len() {
+            if let Err(f) = self.p.slaves[c].terminate() {
+                if end.is_completed() {
+                    warnings
+                        .push(format!("component '{}': {} failed at the end: {}", self.p.names[c], f.call, f.message));
+                }
+            }
+            if let Some(ep) = self.p.slaves[c].endpoint_mut() {
+                endpoint_stats.extend(ep.stats());
+            }
+        }
+        Teardown { safe_state, endpoint, endpoint_stats, warnings }
+    }
+}
+
+/// What [`Core::stop`] leaves for the report.
+struct Teardown {
+    safe_state: Option<SafeStateLog>,
+    /// The plant endpoint's description ("plant FMU" when the plant is an FMU).
+    endpoint: String,
+    endpoint_stats: Vec<(String, u64)>,
+    warnings: Vec<String>,
 }
 
 /// The fault for a failed call of component `c` at step k.

@@ -73,8 +73,10 @@ mod hooks;
 pub mod native;
 mod slave;
 
-pub use self::core::{initialized_instance, run, CoreError, Report};
+pub(crate) use self::core::initialized_slave;
+pub use self::core::{run, CoreError, Report};
 pub use hooks::{ClosedLoopSpec, LoopMetrics, MetricSpec, SafeStateLog, TimingReport};
+pub(crate) use slave::{FmuIo, FmuSlave};
 pub use slave::{NativeModel, NativePort};
 
 use crate::endpoint::PlantEndpoint;
@@ -207,7 +209,9 @@ impl Experiment {
     /// t_k on the exact grid.
     #[inline]
     pub fn exact_time(&self, k: u64) -> f64 {
-        self.start_time + k as f64 * self.step
+        // Through i64: one instruction on x86-64 (u64 to f64 is a sequence), the same value for any
+        // k a run can reach (k < 2^63).
+        self.start_time + (k as i64) as f64 * self.step
     }
 
     /// Step k from t_k: (t_k+1, h_k). The one rule of the grid, for the core's loop and for

@@ -60,6 +60,16 @@ pub(crate) struct CallFailure {
 }
 
 impl CallFailure {
+    /// The failure in one line, for code outside the core's loop (the core reports `terminate`
+    /// as an ending of its own).
+    pub fn describe(&self) -> String {
+        if self.terminate {
+            format!("{} (the FMU asked to terminate: fmi2Terminated after fmi2Discard)", self.message)
+        } else {
+            self.message.clone()
+        }
+    }
+
     fn fmu(call: &'static str, e: FmuError) -> Box<Self> {
         let log = match &e {
             FmuError::Call(c) => c.log.iter().map(|m| m.to_string()).collect(),
@@ -137,6 +147,41 @@ pub(crate) struct FmuSlave {
     pub inst: Instance,
     pub io: FmuIo,
     pub start_values: Vec<(Variable, Value)>,
+}
+
+/// The calls of a step, for the core's loop and for whatever else steps an FMU (the DAQ emulator's
+/// plant): their failures come out as the core reports them (fmi2Discard with its request to
+/// terminate included).
+impl FmuSlave {
+    #[inline(always)]
+    pub fn set_real_inputs(&mut self, real: &[f64]) -> R {
+        if self.io.in_real.is_empty() {
+            return Ok(());
+        }
+        match self.inst.set_real(&self.io.in_real, real) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(fail_set(e)),
+        }
+    }
+
+    #[inline(always)]
+    pub fn do_step(&mut self, t: f64, h: f64) -> R {
+        match self.inst.do_step(t, h) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(fail_step(&mut self.inst, e)),
+        }
+    }
+
+    #[inline(always)]
+    pub fn get_real_outputs(&mut self, real: &mut [f64]) -> R {
+        if self.io.out_real.is_empty() {
+            return Ok(());
+        }
+        match self.inst.get_real(&self.io.out_real, real) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(fail_get(e)),
+        }
+    }
 }
 
 /// An FMU instance in a child process (`--isolate`).
@@ -243,9 +288,7 @@ impl Slave {
     pub fn set_inputs(&mut self, real: &[f64], int: &[i32], boolean: &[i32]) -> R {
         match self {
             Slave::Fmu(f) => {
-                if !f.io.in_real.is_empty() {
-                    f.inst.set_real(&f.io.in_real, real).map_err(|e| CallFailure::fmu("fmi2SetReal", e))?;
-                }
+                f.set_real_inputs(real)?;
                 if !f.io.in_int.is_empty() {
                     f.inst.set_integer(&f.io.in_int, int).map_err(|e| CallFailure::fmu("fmi2SetInteger", e))?;
                 }
@@ -273,7 +316,7 @@ impl Slave {
     #[inline(always)]
     pub fn set_real_inputs(&mut self, real: &[f64]) -> R {
         match self {
-            Slave::Fmu(f) => f.inst.set_real(&f.io.in_real, real).map_err(|e| CallFailure::fmu("fmi2SetReal", e)),
+            Slave::Fmu(f) => f.set_real_inputs(real),
             _ => self.set_inputs(real, &[], &[]),
         }
     }
@@ -282,12 +325,7 @@ impl Slave {
     #[inline(always)]
     pub fn get_real_outputs(&mut self, k: u64, real: &mut [f64]) -> R {
         match self {
-            Slave::Fmu(f) => {
-                if f.io.out_real.is_empty() {
-                    return Ok(());
-                }
-                f.inst.get_real(&f.io.out_real, real).map_err(|e| CallFailure::fmu("fmi2GetReal", e))
-            }
+            Slave::Fmu(f) => f.get_real_outputs(real),
             Slave::Native(n) => {
                 n.model.outputs(real);
                 Ok(())
@@ -300,10 +338,7 @@ impl Slave {
     #[inline]
     pub fn do_step(&mut self, k: u64, t: f64, h: f64) -> R {
         match self {
-            Slave::Fmu(f) => match f.inst.do_step(t, h) {
-                Ok(()) => Ok(()),
-                Err(e) => Err(fail_step(&mut f.inst, e)),
-            },
+            Slave::Fmu(f) => f.do_step(t, h),
             Slave::Hosted(s) => s.h.step(t, h).map_err(|e| CallFailure::hosted("fmi2DoStep", e)),
             Slave::Native(n) => n.model.do_step(t, h).map_err(|m| CallFailure::native("do_step", m)),
             Slave::Endpoint(e) => e.ep.actuate(k, e.u).map_err(|f| CallFailure::plant("actuate", f)),
@@ -315,9 +350,7 @@ impl Slave {
     pub fn get_outputs(&mut self, k: u64, real: &mut [f64], int: &mut [i32], boolean: &mut [i32]) -> R {
         match self {
             Slave::Fmu(f) => {
-                if !f.io.out_real.is_empty() {
-                    f.inst.get_real(&f.io.out_real, real).map_err(|e| CallFailure::fmu("fmi2GetReal", e))?;
-                }
+                f.get_real_outputs(real)?;
                 if !f.io.out_int.is_empty() {
                     f.inst.get_integer(&f.io.out_int, int).map_err(|e| CallFailure::fmu("fmi2GetInteger", e))?;
                 }

@@ -276,6 +276,24 @@ pub struct Variable {
 }
 
 impl Variable {
+    /// `value` as this variable's type, where it says the same: an Integer as a Real, an integral
+    /// Real as an Integer or Enumeration, 0/1 as a Boolean; None otherwise. The one rule for start
+    /// values, whether they come from a scenario, a command line or the emulator's parameters.
+    pub fn coerce(&self, value: Value) -> Option<Value> {
+        match (self.ty, value) {
+            (VarType::Real, Value::Real(_)) => Some(value),
+            (VarType::Real, Value::Integer(i)) => Some(Value::Real(i as f64)),
+            (VarType::Integer | VarType::Enumeration, Value::Integer(_)) => Some(value),
+            (VarType::Integer | VarType::Enumeration, Value::Real(r)) if r.fract() == 0.0 && r.abs() < 2.2e9 => {
+                Some(Value::Integer(r as i32))
+            }
+            (VarType::Boolean, Value::Boolean(_)) => Some(value),
+            (VarType::Boolean, Value::Integer(i @ (0 | 1))) => Some(Value::Boolean(i == 1)),
+            (VarType::Boolean, Value::Real(r)) if r == 0.0 || r == 1.0 => Some(Value::Boolean(r == 1.0)),
+            _ => None,
+        }
+    }
+
     /// An output that declares no direct feedthrough (`dependencies=""`).
     pub fn has_no_feedthrough(&self) -> bool {
         matches!(&self.dependencies, Some(d) if d.is_empty())
@@ -711,22 +729,28 @@ impl Fmu {
             actual: format!("'{text}' given for a {} variable", v.ty),
         };
         let t = text.trim();
-        match v.ty {
-            VarType::Real => t.parse::<f64>().map(Value::Real).map_err(|_| bad("Real")),
-            VarType::Integer => t.parse::<i32>().map(Value::Integer).map_err(|_| bad("Integer")),
-            VarType::Enumeration => match t.parse::<i32>() {
-                Ok(i) => Ok(Value::Integer(i)),
-                Err(_) => self.enumeration_value(name, t).map(Value::Integer),
-            },
-            VarType::Boolean => match t {
-                "true" | "1" => Ok(Value::Boolean(true)),
-                "false" | "0" => Ok(Value::Boolean(false)),
-                _ => Err(bad("Boolean (true/false)")),
-            },
-            VarType::String => Err(FmuError::Unsupported {
-                file: self.inner.path.clone(),
-                what: format!("variable '{name}' is a String; String variables are not supported"),
-            }),
+        let expected = match v.ty {
+            VarType::Real => "Real",
+            VarType::Integer => "Integer",
+            VarType::Enumeration => "Enumeration",
+            VarType::Boolean => "Boolean (true/false)",
+            VarType::String => {
+                return Err(FmuError::Unsupported {
+                    file: self.inner.path.clone(),
+                    what: format!("variable '{name}' is a String; String variables are not supported"),
+                })
+            }
+        };
+        // The text as a value, then the one coercion rule to the variable's type.
+        let literal = match t {
+            "true" => Some(Value::Boolean(true)),
+            "false" => Some(Value::Boolean(false)),
+            _ => t.parse::<i32>().map(Value::Integer).ok().or_else(|| t.parse::<f64>().map(Value::Real).ok()),
+        };
+        match literal.and_then(|l| v.coerce(l)) {
+            Some(value) => Ok(value),
+            None if v.ty == VarType::Enumeration => self.enumeration_value(name, t).map(Value::Integer),
+            None => Err(bad(expected)),
         }
     }
 }

@@ -57,52 +57,39 @@ impl PlantSim for ModelPlant {
         Ok(self.0.outputs().x)
     }
     fn step(&mut self, _t: f64, h: f64, u: f64) -> Result<(), String> {
-        self.0.try_step(u, 0.0, h).map(|_| ())
+        self.0.try_advance(u, 0.0, h)
     }
 }
 
 /// The plant FMU (PiezoStage: input `u` V, output `x` µm) as the card's stage, initialised by the
-/// co-simulation core's sequence ([`crate::cosim::initialized_instance`]).
+/// co-simulation core's sequence and stepped through its calls ([`crate::cosim::initialized_slave`]).
 pub struct FmuPlant {
-    inst: crate::fmu::Instance,
-    vr_u: [u32; 1],
-    vr_x: [u32; 1],
+    slave: crate::cosim::FmuSlave,
 }
 
 impl FmuPlant {
     pub fn open(path: &Path, params: &[(String, f64)], t0: f64) -> anyhow::Result<FmuPlant> {
-        use crate::fmu::{Fmu, LoadOptions, Value, VarType};
+        use crate::fmu::{Fmu, LoadOptions, Value};
         let fmu = Fmu::load(path, &LoadOptions::default()).with_context(|| format!("loading {}", path.display()))?;
-        let mut start = Vec::new();
-        for (n, v) in params {
-            let var = fmu.variable(n)?;
-            start.push((
-                n.clone(),
-                match var.ty {
-                    VarType::Integer | VarType::Enumeration => Value::Integer(*v as i32),
-                    VarType::Boolean => Value::Boolean(*v != 0.0),
-                    _ => Value::Real(*v),
-                },
-            ));
-        }
+        // Real values, coerced to each variable's type as every start value is.
+        let start: Vec<(String, Value)> = params.iter().map(|(n, v)| (n.clone(), Value::Real(*v))).collect();
         let vr = |n: &str| -> anyhow::Result<u32> {
             Ok(fmu.variable(n).with_context(|| format!("{}: needs a variable `{n}`", path.display()))?.vr)
         };
-        let (vr_u, vr_x) = (vr("u")?, vr("x")?);
-        let inst = crate::cosim::initialized_instance(&fmu, "plant", &start, t0)?;
-        Ok(FmuPlant { inst, vr_u: [vr_u], vr_x: [vr_x] })
+        let io = crate::cosim::FmuIo { in_real: vec![vr("u")?], out_real: vec![vr("x")?], ..Default::default() };
+        Ok(FmuPlant { slave: crate::cosim::initialized_slave(&fmu, "plant", &start, t0, io)? })
     }
 }
 
 impl PlantSim for FmuPlant {
     fn x(&mut self) -> Result<f64, String> {
         let mut x = [0.0];
-        self.inst.get_real(&self.vr_x, &mut x).map_err(|e| e.to_string())?;
+        self.slave.get_real_outputs(&mut x).map_err(|f| f.describe())?;
         Ok(x[0])
     }
     fn step(&mut self, t: f64, h: f64, u: f64) -> Result<(), String> {
-        self.inst.set_real(&self.vr_u, &[u]).map_err(|e| e.to_string())?;
-        self.inst.do_step(t, h).map_err(|e| e.to_string())
+        self.slave.set_real_inputs(&[u]).map_err(|f| f.describe())?;
+        self.slave.do_step(t, h).map_err(|f| f.describe())
     }
 }
 
