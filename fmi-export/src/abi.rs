@@ -470,70 +470,28 @@ pub unsafe fn instantiate<M: Model>(
     };
     let env = functions.component_environment;
     let result = catch_unwind(AssertUnwindSafe(|| {
-        // FMI 2.0 (section 2.1.5, fmi2Instantiate): instanceName must not be NULL and must hold at least
-        // one character that is not white space.
-        // SAFETY: a non-NULL instanceName is a NUL-terminated C string (the caller's FMI 2.0 contract),
-        // alive for this call.
-        let given = (!instance_name.is_null()).then(|| unsafe { CStr::from_ptr(instance_name) });
-        let problem = match given {
-            None => Some("instanceName is NULL"),
-            Some(n) if n.to_bytes().iter().all(|b| b.is_ascii_whitespace()) => {
-                Some("instanceName is empty or only white space")
-            }
-            Some(_) => None,
-        };
-        let (Some(given), None) = (given, problem) else {
-            let msg = c_string(&format!(
-                "fmi2Instantiate: {}; FMI 2.0 requires a non-empty name for each instance of {}",
-                problem.unwrap_or_default(),
-                M::INFO.model_identifier
-            ));
-            let name = given.unwrap_or(c"");
-            // SAFETY: the logger is the importer's (checked non-NULL above); "%s" consumes exactly the one
-            // C string passed after it, and every pointer is a live NUL-terminated string.
-            unsafe {
-                logger(env, name.as_ptr(), fmi2Status::Error, c"logStatusError".as_ptr(), c"%s".as_ptr(), msg.as_ptr())
-            };
+        // SAFETY: instanceName is NULL or a C string alive for this call (the caller's FMI 2.0 contract);
+        // logger and env are the importer's, from its callbacks above.
+        let Some(name) = (unsafe { checked_instance_name::<M>(instance_name, logger, env) }) else {
             return std::ptr::null_mut();
         };
-        let name = given.to_owned();
         let report = |msg: String| {
-            let msg = c_string(&format!("fmi2Instantiate: {msg}"));
-            // SAFETY: the importer's non-NULL logger, called as FMI 2.0 specifies; "%s" consumes the one
-            // C string after it; all pointers are live NUL-terminated strings.
-            unsafe {
-                logger(env, name.as_ptr(), fmi2Status::Error, c"logStatusError".as_ptr(), c"%s".as_ptr(), msg.as_ptr())
-            };
+            let msg = format!("fmi2Instantiate: {msg}");
+            // SAFETY: the importer's logger and env, from its callbacks above.
+            unsafe { log_to_importer(logger, env, &name, fmi2Status::Error, c"logStatusError", &msg) };
             std::ptr::null_mut()
         };
-        if fmu_type != fmi2Type::CoSimulation as i32 {
-            return report(format!("{} supports Co-Simulation only, not Model Exchange", M::INFO.model_identifier));
-        }
-        // SAFETY: a non-NULL GUID is a C string (fmi2Instantiate's contract).
-        let given = if guid.is_null() { None } else { unsafe { CStr::from_ptr(guid) }.to_str().ok() };
-        if given != Some(M::INFO.guid) {
-            return report(format!("GUID mismatch: got {:?}, this binary is {}", given, M::INFO.guid));
+        // SAFETY: guid is NULL or a C string (fmi2Instantiate's contract).
+        if let Err(msg) = unsafe { check_identity::<M>(fmu_type, guid) } {
+            return report(msg);
         }
         // SAFETY: fmuResourceLocation is NULL or a C string (fmi2Instantiate's contract).
         let resources = unsafe { resource_dir(resource_location) };
-        let model = match M::instantiate(resources.as_deref()) {
-            Ok(m) => m,
+        // SAFETY: logger and env are the importer's, from its callbacks above.
+        let mut inst = match unsafe { new_instance::<M>(resources.as_deref(), name.clone(), logger, env, logging_on) } {
+            Ok(inst) => inst,
             Err(e) => return report(e.message),
         };
-        let (plain_set, plain_get, _) = plain_tables::<M>();
-        let mut inst = Box::new(Instance {
-            magic: MAGIC,
-            pristine: model.clone(),
-            model,
-            clock: Clock { state: st::INSTANTIATED, time: 0.0, start_time: 0.0, stop_time: None },
-            name: name.clone(),
-            logger,
-            env,
-            categories: if logging_on != 0 { CAT_ALL } else { CAT_DEFAULT },
-            index: build_index(M::INFO.variables),
-            plain_set,
-            plain_get,
-        });
         if let Some(text) = resources.and_then(|r| std::fs::read_to_string(r.join("start_values.txt")).ok()) {
             if let Err(e) = inst.apply_start_values(&text) {
                 return report(e.message);
@@ -546,14 +504,106 @@ pub unsafe fn instantiate<M: Model>(
         // A panic in the model's instantiate: NULL, and the importer is told why (never a silent NULL).
         // SAFETY: a non-NULL instanceName is a C string (fmi2Instantiate's contract).
         let name = if instance_name.is_null() { c"?" } else { unsafe { CStr::from_ptr(instance_name) } };
-        let msg = c_string(&format!("fmi2Instantiate: internal error (panic: {})", panic_message(&*payload)));
-        // SAFETY: the importer's non-NULL logger, called as FMI 2.0 specifies; "%s" consumes the one C
-        // string after it; all pointers are live NUL-terminated strings.
-        unsafe {
-            logger(env, name.as_ptr(), fmi2Status::Fatal, c"logStatusFatal".as_ptr(), c"%s".as_ptr(), msg.as_ptr())
-        };
+        let msg = format!("fmi2Instantiate: internal error (panic: {})", panic_message(&*payload));
+        // SAFETY: the importer's logger and env, from its callbacks above.
+        unsafe { log_to_importer(logger, env, name, fmi2Status::Fatal, c"logStatusFatal", &msg) };
         std::ptr::null_mut()
     })
+}
+
+/// Logs `msg` for fmi2Instantiate, which has no instance (nor its log categories) yet: always.
+///
+/// # Safety
+/// `logger` and `env` are the importer's, from the fmi2CallbackFunctions it passed to fmi2Instantiate.
+unsafe fn log_to_importer(
+    logger: Logger,
+    env: fmi2ComponentEnvironment,
+    name: &CStr,
+    status: fmi2Status,
+    category: &CStr,
+    msg: &str,
+) {
+    let msg = c_string(msg);
+    // SAFETY: the importer's logger and env (this function's contract), called as FMI 2.0 specifies; "%s"
+    // consumes exactly the one C string passed after it, and every pointer is a live NUL-terminated string.
+    unsafe { logger(env, name.as_ptr(), status, category.as_ptr(), c"%s".as_ptr(), msg.as_ptr()) };
+}
+
+/// instanceName, if FMI 2.0 (section 2.1.5, fmi2Instantiate) accepts it: not NULL, and at least one
+/// character that is not white space. Otherwise the importer is told why, and None.
+///
+/// # Safety
+/// `instance_name` is NULL or a NUL-terminated C string; `logger` and `env` as for [`log_to_importer`].
+unsafe fn checked_instance_name<M: Model>(
+    instance_name: fmi2String,
+    logger: Logger,
+    env: fmi2ComponentEnvironment,
+) -> Option<CString> {
+    // SAFETY: a non-NULL instanceName is a NUL-terminated C string (this function's contract).
+    let given = (!instance_name.is_null()).then(|| unsafe { CStr::from_ptr(instance_name) });
+    let problem = match given {
+        None => Some("instanceName is NULL"),
+        Some(n) if n.to_bytes().iter().all(|b| b.is_ascii_whitespace()) => {
+            Some("instanceName is empty or only white space")
+        }
+        Some(_) => None,
+    };
+    let (Some(given), None) = (given, problem) else {
+        let msg = format!(
+            "fmi2Instantiate: {}; FMI 2.0 requires a non-empty name for each instance of {}",
+            problem.unwrap_or_default(),
+            M::INFO.model_identifier
+        );
+        // SAFETY: the importer's logger and env (this function's contract).
+        unsafe { log_to_importer(logger, env, given.unwrap_or(c""), fmi2Status::Error, c"logStatusError", &msg) };
+        return None;
+    };
+    Some(given.to_owned())
+}
+
+/// Is this binary the FMU asked for? Co-Simulation (the only interface it implements), and its GUID.
+///
+/// # Safety
+/// `guid` is NULL or a NUL-terminated C string.
+unsafe fn check_identity<M: Model>(fmu_type: std::os::raw::c_int, guid: fmi2String) -> Result<(), String> {
+    if fmu_type != fmi2Type::CoSimulation as i32 {
+        return Err(format!("{} supports Co-Simulation only, not Model Exchange", M::INFO.model_identifier));
+    }
+    // SAFETY: a non-NULL GUID is a C string (this function's contract).
+    let given = if guid.is_null() { None } else { unsafe { CStr::from_ptr(guid) }.to_str().ok() };
+    if given != Some(M::INFO.guid) {
+        return Err(format!("GUID mismatch: got {:?}, this binary is {}", given, M::INFO.guid));
+    }
+    Ok(())
+}
+
+/// The model, instantiated with the FMU's resources directory, in its new Instance (the table's start
+/// values; start_values.txt is the caller's next phase).
+///
+/// # Safety
+/// `logger` and `env` as for [`log_to_importer`]: the Instance logs through them until it is freed.
+unsafe fn new_instance<M: Model>(
+    resources: Option<&std::path::Path>,
+    name: CString,
+    logger: Logger,
+    env: fmi2ComponentEnvironment,
+    logging_on: fmi2Boolean,
+) -> Result<Box<Instance<M>>, ModelError> {
+    let model = M::instantiate(resources)?;
+    let (plain_set, plain_get, _) = plain_tables::<M>();
+    Ok(Box::new(Instance {
+        magic: MAGIC,
+        pristine: model.clone(),
+        model,
+        clock: Clock { state: st::INSTANTIATED, time: 0.0, start_time: 0.0, stop_time: None },
+        name,
+        logger,
+        env,
+        categories: if logging_on != 0 { CAT_ALL } else { CAT_DEFAULT },
+        index: build_index(M::INFO.variables),
+        plain_set,
+        plain_get,
+    }))
 }
 
 /// # Safety

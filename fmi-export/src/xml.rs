@@ -103,21 +103,38 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
     let info = &M::INFO;
     let ov = parse_overrides(info, overrides)?;
     if !ov.is_empty() {
-        let mut m = M::instantiate(None).map_err(|e| e.message)?;
-        for (var, v) in &ov {
-            let r = match var.ty {
-                VarType::Real => m.set_real(var.vr, *v),
-                VarType::Integer | VarType::Enumeration(_) => m.set_integer(var.vr, *v as i32),
-                VarType::Boolean => m.set_boolean(var.vr, *v != 0.0),
-            };
-            r.map_err(|e| format!("'{}' = {v}: {}", var.name, e.message))?;
-        }
-        m.initialize(info.default_experiment.0).map_err(|e| format!("with these values: {}", e.message))?;
+        apply_to_fresh_model::<M>(&ov)?;
     }
-    let start_of = |var: &Variable| ov.iter().rev().find(|(o, _)| o.vr == var.vr).map(|(_, v)| *v).or(var.start);
-
     let mut x = String::new();
     let w = &mut x;
+    write_header(w, info);
+    write_unit_definitions(w, info);
+    write_type_definitions(w, info);
+    write_log_categories(w, info);
+    write_default_experiment(w, info);
+    write_model_variables(w, info, &ov);
+    write_model_structure(w, info);
+    let _ = writeln!(w, "</fmiModelDescription>");
+    Ok(x)
+}
+
+/// Sets the overrides on a fresh model and initialises it: the table's ranges are checked already, this
+/// catches what only the model knows (its own checks, combinations of values).
+fn apply_to_fresh_model<M: Model>(ov: &[(&'static Variable, f64)]) -> Result<(), String> {
+    let mut m = M::instantiate(None).map_err(|e| e.message)?;
+    for (var, v) in ov {
+        let r = match var.ty {
+            VarType::Real => m.set_real(var.vr, *v),
+            VarType::Integer | VarType::Enumeration(_) => m.set_integer(var.vr, *v as i32),
+            VarType::Boolean => m.set_boolean(var.vr, *v != 0.0),
+        };
+        r.map_err(|e| format!("'{}' = {v}: {}", var.name, e.message))?;
+    }
+    m.initialize(M::INFO.default_experiment.0).map_err(|e| format!("with these values: {}", e.message))
+}
+
+/// The XML declaration, the opening tag of the root element, and the CoSimulation capabilities.
+fn write_header(w: &mut String, info: &ModelInfo) {
     let _ = writeln!(w, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
     let _ = writeln!(
         w,
@@ -133,40 +150,56 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
         r#"  <CoSimulation modelIdentifier="{}" needsExecutionTool="false" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="true" providesDirectionalDerivative="false"/>"#,
         esc(info.model_identifier)
     );
-    if !info.units.is_empty() {
-        let _ = writeln!(w, "  <UnitDefinitions>");
-        for u in info.units {
-            let mut base = String::new();
-            for (k, e) in [("kg", u.kg), ("m", u.m), ("s", u.s), ("A", u.a)] {
-                if e != 0 {
-                    let _ = write!(base, r#" {k}="{e}""#);
-                }
-            }
-            if u.factor != 1.0 {
-                let _ = write!(base, r#" factor="{}""#, xsd_double(u.factor));
-            }
-            let _ = writeln!(w, r#"    <Unit name="{}"><BaseUnit{base}/></Unit>"#, esc(u.name));
-        }
-        let _ = writeln!(w, "  </UnitDefinitions>");
+}
+
+fn write_unit_definitions(w: &mut String, info: &ModelInfo) {
+    if info.units.is_empty() {
+        return;
     }
-    if !info.enumerations.is_empty() {
-        let _ = writeln!(w, "  <TypeDefinitions>");
-        for e in info.enumerations {
-            let _ = writeln!(w, r#"    <SimpleType name="{}">"#, esc(e.name));
-            let _ = writeln!(w, "      <Enumeration>");
-            for (name, value, d) in e.items {
-                let _ = writeln!(w, r#"        <Item name="{}" value="{value}" description="{}"/>"#, esc(name), esc(d));
+    let _ = writeln!(w, "  <UnitDefinitions>");
+    for u in info.units {
+        let mut base = String::new();
+        for (k, e) in [("kg", u.kg), ("m", u.m), ("s", u.s), ("A", u.a)] {
+            if e != 0 {
+                let _ = write!(base, r#" {k}="{e}""#);
             }
-            let _ = writeln!(w, "      </Enumeration>");
-            let _ = writeln!(w, "    </SimpleType>");
         }
-        let _ = writeln!(w, "  </TypeDefinitions>");
+        if u.factor != 1.0 {
+            let _ = write!(base, r#" factor="{}""#, xsd_double(u.factor));
+        }
+        let _ = writeln!(w, r#"    <Unit name="{}"><BaseUnit{base}/></Unit>"#, esc(u.name));
     }
+    let _ = writeln!(w, "  </UnitDefinitions>");
+}
+
+/// TypeDefinitions: the enumeration types.
+fn write_type_definitions(w: &mut String, info: &ModelInfo) {
+    if info.enumerations.is_empty() {
+        return;
+    }
+    let _ = writeln!(w, "  <TypeDefinitions>");
+    for e in info.enumerations {
+        let _ = writeln!(w, r#"    <SimpleType name="{}">"#, esc(e.name));
+        let _ = writeln!(w, "      <Enumeration>");
+        for (name, value, d) in e.items {
+            let _ = writeln!(w, r#"        <Item name="{}" value="{value}" description="{}"/>"#, esc(name), esc(d));
+        }
+        let _ = writeln!(w, "      </Enumeration>");
+        let _ = writeln!(w, "    </SimpleType>");
+    }
+    let _ = writeln!(w, "  </TypeDefinitions>");
+}
+
+/// The layer's own log categories, then the model's.
+fn write_log_categories(w: &mut String, info: &ModelInfo) {
     let _ = writeln!(w, "  <LogCategories>");
     for (name, d) in crate::abi::LOG_CATEGORIES.iter().chain(info.log_categories) {
         let _ = writeln!(w, r#"    <Category name="{}" description="{}"/>"#, esc(name), esc(d));
     }
     let _ = writeln!(w, "  </LogCategories>");
+}
+
+fn write_default_experiment(w: &mut String, info: &ModelInfo) {
     let (t0, t1, h) = info.default_experiment;
     let _ = writeln!(
         w,
@@ -175,85 +208,92 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
         xsd_double(t1),
         xsd_double(h)
     );
+}
+
+/// ModelVariables in table order, each after a comment with its 1-based index (ModelStructure's numbering).
+fn write_model_variables(w: &mut String, info: &ModelInfo, ov: &[(&'static Variable, f64)]) {
     let _ = writeln!(w, "  <ModelVariables>");
     for (i, v) in info.variables.iter().enumerate() {
         let _ = writeln!(w, "    <!-- index {} -->", i + 1);
-        // A start on a variable whose default initial is "calculated" needs an explicit initial (FMI 2.0
-        // section 2.2.7, the table of allowed combinations): exact where allowed, else approx.
-        let initial = match (v.causality, v.variability, v.start) {
-            (Causality::Output | Causality::Local, _, None) => r#" initial="calculated""#,
-            (Causality::Output | Causality::Local, Variability::Discrete | Variability::Continuous, Some(_)) => {
-                r#" initial="exact""#
-            }
-            (Causality::Local | Causality::CalculatedParameter, Variability::Fixed | Variability::Tunable, Some(_)) => {
-                r#" initial="approx""#
-            }
-            _ => "",
-        };
-        let _ = writeln!(
-            w,
-            r#"    <ScalarVariable name="{}" valueReference="{}" description="{}" causality="{}" variability="{}"{initial}>"#,
-            esc(v.name),
-            v.vr,
-            esc(v.description),
-            causality(v.causality),
-            variability(v.variability)
-        );
-        let mut attrs = String::new();
-        if let VarType::Enumeration(t) = v.ty {
-            let _ = write!(attrs, r#" declaredType="{}""#, esc(t));
-        }
-        if let Some(u) = v.unit {
-            let _ = write!(attrs, r#" unit="{}""#, esc(u));
-        }
-        // Integer and Enumeration bounds are xs:int: no decimal point.
-        let bound = |m: f64| if v.ty == VarType::Real { xsd_double(m) } else { format!("{}", m as i64) };
-        if let Some(m) = v.min {
-            let _ = write!(attrs, r#" min="{}""#, bound(m));
-        }
-        if let Some(m) = v.max {
-            let _ = write!(attrs, r#" max="{}""#, bound(m));
-        }
-        if let Some(s) = start_of(v) {
-            let s = match v.ty {
-                VarType::Real => xsd_double(s),
-                VarType::Boolean => (if s != 0.0 { "true" } else { "false" }).to_string(),
-                _ => format!("{}", s as i64),
-            };
-            let _ = write!(attrs, r#" start="{s}""#);
-        }
-        let tag = match v.ty {
-            VarType::Real => "Real",
-            VarType::Integer => "Integer",
-            VarType::Boolean => "Boolean",
-            VarType::Enumeration(_) => "Enumeration",
-        };
-        let _ = writeln!(w, "      <{tag}{attrs}/>");
-        let _ = writeln!(w, "    </ScalarVariable>");
+        write_scalar_variable(w, v, start_of(ov, v));
     }
     let _ = writeln!(w, "  </ModelVariables>");
-    let _ = writeln!(w, "  <ModelStructure>");
-    let index_of = |name: &str| info.variables.iter().position(|v| v.name == name).map(|i| i + 1);
-    let unknown = |v: &Variable| -> String {
-        let i = index_of(v.name).unwrap_or(0);
-        match v.dependencies {
-            None => format!(r#"<Unknown index="{i}"/>"#),
-            Some(deps) => {
-                let idx: Vec<String> = deps.iter().filter_map(|d| index_of(d)).map(|d| d.to_string()).collect();
-                let kinds = vec!["dependent"; idx.len()].join(" ");
-                if idx.is_empty() {
-                    format!(r#"<Unknown index="{i}" dependencies=""/>"#)
-                } else {
-                    format!(r#"<Unknown index="{i}" dependencies="{}" dependenciesKind="{kinds}"/>"#, idx.join(" "))
-                }
-            }
+}
+
+/// The start value written for `var`: its last override, else the table's.
+fn start_of(ov: &[(&'static Variable, f64)], var: &Variable) -> Option<f64> {
+    ov.iter().rev().find(|(o, _)| o.vr == var.vr).map(|(_, v)| *v).or(var.start)
+}
+
+/// The `initial` attribute of `v`, decided by the table's start (an override only changes its value).
+fn initial_attribute(v: &Variable) -> &'static str {
+    // A start on a variable whose default initial is "calculated" needs an explicit initial (FMI 2.0
+    // section 2.2.7, the table of allowed combinations): exact where allowed, else approx.
+    match (v.causality, v.variability, v.start) {
+        (Causality::Output | Causality::Local, _, None) => r#" initial="calculated""#,
+        (Causality::Output | Causality::Local, Variability::Discrete | Variability::Continuous, Some(_)) => {
+            r#" initial="exact""#
         }
+        (Causality::Local | Causality::CalculatedParameter, Variability::Fixed | Variability::Tunable, Some(_)) => {
+            r#" initial="approx""#
+        }
+        _ => "",
+    }
+}
+
+/// One ScalarVariable with its typed element (Real, Integer, Boolean or Enumeration) and `start`.
+fn write_scalar_variable(w: &mut String, v: &Variable, start: Option<f64>) {
+    let initial = initial_attribute(v);
+    let _ = writeln!(
+        w,
+        r#"    <ScalarVariable name="{}" valueReference="{}" description="{}" causality="{}" variability="{}"{initial}>"#,
+        esc(v.name),
+        v.vr,
+        esc(v.description),
+        causality(v.causality),
+        variability(v.variability)
+    );
+    let mut attrs = String::new();
+    if let VarType::Enumeration(t) = v.ty {
+        let _ = write!(attrs, r#" declaredType="{}""#, esc(t));
+    }
+    if let Some(u) = v.unit {
+        let _ = write!(attrs, r#" unit="{}""#, esc(u));
+    }
+    // Integer and Enumeration bounds are xs:int: no decimal point.
+    let bound = |m: f64| if v.ty == VarType::Real { xsd_double(m) } else { format!("{}", m as i64) };
+    if let Some(m) = v.min {
+        let _ = write!(attrs, r#" min="{}""#, bound(m));
+    }
+    if let Some(m) = v.max {
+        let _ = write!(attrs, r#" max="{}""#, bound(m));
+    }
+    if let Some(s) = start {
+        let s = match v.ty {
+            VarType::Real => xsd_double(s),
+            VarType::Boolean => (if s != 0.0 { "true" } else { "false" }).to_string(),
+            _ => format!("{}", s as i64),
+        };
+        let _ = write!(attrs, r#" start="{s}""#);
+    }
+    let tag = match v.ty {
+        VarType::Real => "Real",
+        VarType::Integer => "Integer",
+        VarType::Boolean => "Boolean",
+        VarType::Enumeration(_) => "Enumeration",
     };
+    let _ = writeln!(w, "      <{tag}{attrs}/>");
+    let _ = writeln!(w, "    </ScalarVariable>");
+}
+
+/// ModelStructure: Outputs, then InitialUnknowns.
+fn write_model_structure(w: &mut String, info: &ModelInfo) {
+    let _ = writeln!(w, "  <ModelStructure>");
     let outputs: Vec<&Variable> = info.variables.iter().filter(|v| v.causality == Causality::Output).collect();
     if !outputs.is_empty() {
         let _ = writeln!(w, "    <Outputs>");
         for v in &outputs {
-            let _ = writeln!(w, "      {}", unknown(v));
+            let _ = writeln!(w, "      {}", unknown(info, v));
         }
         let _ = writeln!(w, "    </Outputs>");
     }
@@ -271,13 +311,30 @@ pub fn model_description_with<M: Model>(overrides: &str) -> Result<String, Strin
     if !initial_unknowns.is_empty() {
         let _ = writeln!(w, "    <InitialUnknowns>");
         for v in &initial_unknowns {
-            let _ = writeln!(w, "      {}", unknown(v).replace(r#" dependenciesKind="dependent""#, ""));
+            let _ = writeln!(w, "      {}", unknown(info, v).replace(r#" dependenciesKind="dependent""#, ""));
         }
         let _ = writeln!(w, "    </InitialUnknowns>");
     }
     let _ = writeln!(w, "  </ModelStructure>");
-    let _ = writeln!(w, "</fmiModelDescription>");
-    Ok(x)
+}
+
+/// The Unknown element of `v`: its index and, if the table lists them, the indices of the variables it
+/// depends on (`dependencies=""`: on none).
+fn unknown(info: &ModelInfo, v: &Variable) -> String {
+    let index_of = |name: &str| info.variables.iter().position(|v| v.name == name).map(|i| i + 1);
+    let i = index_of(v.name).unwrap_or(0);
+    match v.dependencies {
+        None => format!(r#"<Unknown index="{i}"/>"#),
+        Some(deps) => {
+            let idx: Vec<String> = deps.iter().filter_map(|d| index_of(d)).map(|d| d.to_string()).collect();
+            let kinds = vec!["dependent"; idx.len()].join(" ");
+            if idx.is_empty() {
+                format!(r#"<Unknown index="{i}" dependencies=""/>"#)
+            } else {
+                format!(r#"<Unknown index="{i}" dependencies="{}" dependenciesKind="{kinds}"/>"#, idx.join(" "))
+            }
+        }
+    }
 }
 
 /// Checks the table for mistakes the standard forbids; returns every problem, not the first.

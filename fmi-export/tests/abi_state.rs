@@ -420,7 +420,17 @@ fn op() -> impl Strategy<Value = Op> {
 
 use S::*;
 
+/// fmi2GetDirectionalDerivative of y by u, which the FMU refuses (providesDirectionalDerivative="false").
+fn get_directional_derivative(f: &Fmu) -> fmi2Status {
+    let mut dz = [0.0];
+    // SAFETY: `f.c` is the live component `f` owns; each array holds the one element passed.
+    unsafe {
+        fmi2GetDirectionalDerivative(f.c, [vr::U].as_ptr(), 1, [vr::Y].as_ptr(), 1, [1.0].as_ptr(), dz.as_mut_ptr())
+    }
+}
+
 /// Runs one op on the FMU and on the oracle; returns (expected, got).
+// One table of the oracle's cases, an arm per op: kept whole so that it reads as the list it is.
 fn apply(
     f: &Fmu,
     o: &Op,
@@ -505,22 +515,7 @@ fn apply(
         Op::DebugLogging { bad } => {
             (any, !bad, *s, f.debug_logging(true, if *bad { &["nope"] } else { &["logCalls"] }))
         }
-        Op::Unsupported => {
-            // SAFETY: `f.c` is the live component `f` owns; each array holds the one element passed.
-            let got = unsafe {
-                let mut dz = [0.0];
-                fmi2GetDirectionalDerivative(
-                    f.c,
-                    [vr::U].as_ptr(),
-                    1,
-                    [vr::Y].as_ptr(),
-                    1,
-                    [1.0].as_ptr(),
-                    dz.as_mut_ptr(),
-                )
-            };
-            (gettable, false, *s, got)
-        }
+        Op::Unsupported => (gettable, false, *s, get_directional_derivative(f)),
     };
     let expected = if legal && good { OK } else { Error };
     *s = if expected == OK { next } else { ErrorState };

@@ -19,7 +19,9 @@ fn elements<'a, 'i>(n: Node<'a, 'i>, tag: &str) -> Vec<Node<'a, 'i>> {
 }
 
 /// name -> (1-based index, the ScalarVariable node)
-fn variables<'a, 'i>(root: Node<'a, 'i>) -> HashMap<String, (usize, Node<'a, 'i>)> {
+type Vars<'a, 'i> = HashMap<String, (usize, Node<'a, 'i>)>;
+
+fn variables<'a, 'i>(root: Node<'a, 'i>) -> Vars<'a, 'i> {
     elements(child(root, "ModelVariables"), "ScalarVariable")
         .into_iter()
         .enumerate()
@@ -37,6 +39,22 @@ fn generated_xml_is_well_formed_and_complete() {
     let xml = model_description::<Basic>();
     let doc = Document::parse(&xml).unwrap_or_else(|e| panic!("not well-formed: {e}\n{xml}"));
     let root = doc.root_element();
+    assert_root_and_co_simulation(root);
+
+    let vars = variables(root);
+    assert_eq!(vars.len(), models::BASIC_VARIABLES.len());
+    // The description with markup and '%' survives escaping.
+    assert_eq!(vars["u"].1.attribute("description"), Some("input <with> \"markup\" & 100%"));
+
+    assert_units(root, &vars);
+    assert_enumerations(root, &vars);
+    assert_types_starts_and_initial(&vars);
+    assert_model_structure(root, &vars);
+    assert_log_categories_and_default_experiment(root);
+    assert!(check_table(&<Basic as fmi_export::Model>::INFO).is_empty());
+}
+
+fn assert_root_and_co_simulation(root: Node) {
     assert_eq!(root.tag_name().name(), "fmiModelDescription");
     assert_eq!(root.attribute("fmiVersion"), Some("2.0"));
     assert_eq!(root.attribute("guid"), Some(models::BASIC_GUID));
@@ -46,16 +64,13 @@ fn generated_xml_is_well_formed_and_complete() {
         assert_eq!(cs.attribute(flag), Some("true"), "{flag}");
     }
     assert!(root.children().all(|c| !c.has_tag_name("ModelExchange")));
+}
 
-    let vars = variables(root);
-    assert_eq!(vars.len(), models::BASIC_VARIABLES.len());
-    // The description with markup and '%' survives escaping.
-    assert_eq!(vars["u"].1.attribute("description"), Some("input <with> \"markup\" & 100%"));
-
-    // Units: every unit used is defined.
+/// Every unit used is defined, with its base units and factor.
+fn assert_units(root: Node, vars: &Vars) {
     let units: Vec<&str> =
         elements(child(root, "UnitDefinitions"), "Unit").iter().map(|u| u.attribute("name").unwrap()).collect();
-    for (name, (_, v)) in &vars {
+    for (name, (_, v)) in vars {
         if let Some(u) = typed(*v).attribute("unit") {
             assert!(units.contains(&u), "{name} uses undefined unit {u}");
         }
@@ -69,8 +84,10 @@ fn generated_xml_is_well_formed_and_complete() {
         (base.attribute("m"), base.attribute("factor").map(|f| f.parse::<f64>().unwrap())),
         (Some("1"), Some(1e-6))
     );
+}
 
-    // Enumerations: the declared type exists, with its items.
+/// The declared enumeration type exists, with its items.
+fn assert_enumerations(root: Node, vars: &Vars) {
     let types = elements(child(root, "TypeDefinitions"), "SimpleType");
     let mode = types.iter().find(|t| t.attribute("name") == Some("Mode")).expect("SimpleType Mode");
     let items: Vec<(&str, i32)> = elements(child(*mode, "Enumeration"), "Item")
@@ -83,15 +100,16 @@ fn generated_xml_is_well_formed_and_complete() {
         (m.tag_name().name(), m.attribute("declaredType"), m.attribute("start")),
         ("Enumeration", Some("Mode"), Some("1"))
     );
+}
 
-    // Types, start values and initial.
+fn assert_types_starts_and_initial(vars: &Vars) {
     assert_eq!(typed(vars["count"].1).tag_name().name(), "Integer");
     assert_eq!(typed(vars["enabled"].1).tag_name().name(), "Boolean");
     assert_eq!(typed(vars["enabled"].1).attribute("start"), Some("true"));
     assert_eq!(typed(vars["flag"].1).attribute("start"), Some("false"));
     assert_eq!(typed(vars["n_sub"].1).attribute("start"), Some("1"));
     assert_eq!(typed(vars["gain"].1).attribute("start").map(|s| s.parse::<f64>().unwrap()), Some(2.0));
-    for (name, (_, v)) in &vars {
+    for (name, (_, v)) in vars {
         let start = typed(*v).attribute("start");
         match v.attribute("causality") {
             Some("output") => {
@@ -109,8 +127,10 @@ fn generated_xml_is_well_formed_and_complete() {
     assert!(typed(vars["c"].1).attribute("start").is_some());
     assert_eq!(vars["offset"].1.attribute("variability"), Some("fixed"));
     assert_eq!(vars["gain"].1.attribute("variability"), Some("tunable"));
+}
 
-    // ModelStructure: every output in Outputs (in index order) and InitialUnknowns; dependencies.
+/// Every output in Outputs (in index order) and InitialUnknowns; dependencies.
+fn assert_model_structure(root: Node, vars: &Vars) {
     let ms = child(root, "ModelStructure");
     let outputs: Vec<usize> = {
         let mut o: Vec<usize> =
@@ -138,8 +158,10 @@ fn generated_xml_is_well_formed_and_complete() {
     assert_eq!(deps("Outputs", "x"), (Some(String::new()), None));
     assert_eq!(deps("Outputs", "count"), (Some(String::new()), None));
     assert_eq!(deps("InitialUnknowns", "x").0, Some(String::new()));
+}
 
-    // LogCategories: the layer's own and the model's.
+/// LogCategories: the layer's own and the model's; the DefaultExperiment's step.
+fn assert_log_categories_and_default_experiment(root: Node) {
     let cats: Vec<&str> =
         elements(child(root, "LogCategories"), "Category").iter().map(|c| c.attribute("name").unwrap()).collect();
     for c in ["logStatusWarning", "logStatusError", "logStatusFatal", "logCalls", "logModel"] {
@@ -147,7 +169,6 @@ fn generated_xml_is_well_formed_and_complete() {
     }
     let de = child(root, "DefaultExperiment");
     assert_eq!(de.attribute("stepSize").map(|s| s.parse::<f64>().unwrap()), Some(1e-3));
-    assert!(check_table(&<Basic as fmi_export::Model>::INFO).is_empty());
 }
 
 #[test]
