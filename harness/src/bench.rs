@@ -18,7 +18,7 @@ use piezo_models::plant::{Plant, PlantConfig};
 use piezo_models::trajectory::Trajectory;
 use serde::Serialize;
 
-use crate::cosim::{Component, Connection, Experiment, NativeModel, NativePort, RunSpec, System};
+use crate::cosim::{Component, Experiment, NativeModel, NativePort, RunSpec, System};
 use crate::fmu::Fmu;
 use crate::record::{Columns, RecordSpec, Recorder, Recording};
 
@@ -117,12 +117,7 @@ fn system(plant: &Fmu, ctrl: &Fmu, ts: f64) -> Result<System> {
                 Box::new(SineComponent(SineSamples::new(&Trajectory::paper_sine(1.0), ts)?, (0.0, 0.0))),
             ),
         ],
-        connections: vec![
-            Connection::new("controller", "u", "plant", "u"),
-            Connection::new("plant", "x", "controller", "x_meas"),
-            Connection::new("reference", "x_ref", "controller", "x_ref"),
-            Connection::new("reference", "dx_ref", "controller", "dx_ref"),
-        ],
+        connections: crate::cosim::loop_connections("reference"),
     })
 }
 

@@ -335,6 +335,17 @@ fn quick_suite_serial_equals_parallel_and_writes_every_file() {
         assert!(report.contains(&row), "report.md lacks this run's improvements {row}");
     }
 
+    // results.md (docs/results.md's source) is the report's body, without the header and the list
+    // of figures, then the run's timings.
+    let page = std::fs::read_to_string(out.join("results.md")).unwrap();
+    let body = &report[report.find("\n## ").unwrap() + 1..];
+    let figures = body.find("## Figures\n").unwrap();
+    let after = figures + body[figures..].find("\n## ").unwrap() + 1;
+    let want = format!("{}{}", &body[..figures], &body[after..]);
+    let timings = page.find(harness::paper::report::TIMINGS_HEADING).unwrap();
+    assert_eq!(&page[page.find("\n## ").unwrap() + 1..timings], want);
+    assert!(page[timings..].contains(&format!("{} runs in", b.runs.len())), "{}", &page[timings..]);
+
     // The properties the report states, as this suite obtains them: at every frequency FOSMC
     // tracks best and PID worst (the paper's ranking), and the report says so.
     for f in FREQUENCIES {
@@ -386,5 +397,28 @@ fn a_daq_plant_runs_what_a_daq_can_and_names_what_it_skips() {
     for f in ["fig12_loads_both", "fig14_test_cdf", "fig15_margins"] {
         assert!(!out.join(format!("{f}.svg")).exists(), "{f}.svg on a DAQ");
         assert!(!report.contains(&format!("`{f}.svg`")), "report.md lists {f}.svg on a DAQ");
+    }
+}
+
+/// --bench names a file that is not a bench's output: the run does not start, nothing is written.
+#[test]
+fn a_bad_bench_file_stops_the_paper_before_it_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bad = tmp.path().join("bench.json");
+    std::fs::write(&bad, "{\"steps\": 3}").unwrap();
+    for (file, says) in [(tmp.path().join("missing.json"), "reading the bench file"), (bad, "no `ratio` figure")] {
+        let out = tmp.path().join("paper");
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_harness"))
+            .args(["paper", "--quick", "--bench"])
+            .arg(&file)
+            .arg("--docs")
+            .arg(tmp.path().join("results.md"))
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(says), "{err}");
+        assert!(!out.exists() && !tmp.path().join("results.md").exists());
     }
 }

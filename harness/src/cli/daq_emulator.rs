@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 
 use crate::cosim::native::{ModelController, Reference};
-use crate::cosim::{ClosedLoopSpec, Component, Connection, Experiment, RunSpec, System};
+use crate::cosim::{ClosedLoopSpec, Component, Experiment, RunSpec, System};
 use crate::endpoint::ClockMode;
 use crate::hil::emulator::{open_plant, serve, EmulatedEndpoint, EmulatorConfig};
 use crate::hil::{apply_overrides, HilConfig, PlantKind, ProfileSpec};
@@ -193,12 +193,7 @@ fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
                 Box::new(Reference::new(piezo_models::trajectory::Trajectory::paper_sine(1.0))),
             ),
         ],
-        connections: vec![
-            Connection::new("controller", "u", "plant", "u"),
-            Connection::new("plant", "x", "controller", "x_meas"),
-            Connection::new("reference", "x_ref", "controller", "x_ref"),
-            Connection::new("reference", "dx_ref", "controller", "dx_ref"),
-        ],
+        connections: crate::cosim::loop_connections("reference"),
     };
     let mut safety = cfg.safety.clone();
     // A soak measures the machine: a host stall must not end it.

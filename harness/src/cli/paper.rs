@@ -51,6 +51,13 @@ pub struct Args {
     /// The uncertainty set the test stages are drawn from (default scenarios/uncertainty.toml)
     #[arg(long, value_name = "FILE")]
     pub uncertainty: Option<PathBuf>,
+    /// Also write the run's results.md to FILE (the repository's page: `--docs docs/results.md`); only a
+    /// complete run writes it
+    #[arg(long, value_name = "FILE")]
+    pub docs: Option<PathBuf>,
+    /// A `harness bench --json` file whose figures results.md lists under its timings
+    #[arg(long, value_name = "FILE")]
+    pub bench: Option<PathBuf>,
     /// Write the test set's scenarios (sine_1hz.toml, sine_50hz.toml, sine_100hz.toml, triangle.toml) into
     /// DIR and exit: `harness robust` on them with --uncertainty and --controller-params shards the suite's
     /// test set to any size (docs/tuning.md)
@@ -79,6 +86,8 @@ pub fn run(args: Args) -> Result<()> {
     o.tune_budget = args.tune_budget;
     o.controller_params = args.controller_params;
     o.robust_samples = args.robust_samples;
+    o.bench = args.bench;
+    o.docs = args.docs;
     if let Some(d) = args.tuned_dir {
         o.tuned_dir = d;
     }

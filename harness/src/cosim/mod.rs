@@ -300,6 +300,18 @@ impl Connection {
     }
 }
 
+/// The paper's closed loop: the controller's u drives the plant, the plant's x is the controller's
+/// measurement, and `reference`'s x_ref and dx_ref are its set point. The one wiring of every
+/// closed loop the harness builds (scenarios, the bench, the DAQ emulator's soak).
+pub fn loop_connections(reference: &str) -> Vec<Connection> {
+    vec![
+        Connection::new("controller", "u", "plant", "u"),
+        Connection::new("plant", "x", "controller", "x_meas"),
+        Connection::new(reference, "x_ref", "controller", "x_ref"),
+        Connection::new(reference, "dx_ref", "controller", "dx_ref"),
+    ]
+}
+
 /// Components and connections.
 #[derive(Debug, Default)]
 pub struct System {

@@ -329,122 +329,199 @@ impl Prepared {
 }
 
 /// Check a scenario against its FMUs and the command line, loading the FMUs (or using `fmus`).
+/// The phases, in the order their errors are reported: the components and their wiring, the
+/// parameters, the driven inputs, the plant's stability, the reference, the time grid, the metric
+/// window, the recorded columns, the plant endpoint.
 pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) -> Result<Prepared> {
-    let origin = &s.origin;
-    let ctx = |what: &str| format!("scenario {origin}: {what}");
-    let mut duration = s.duration;
-    let mut step = s.step.unwrap_or(super::scenario::DEFAULT_STEP);
-    let mut start_time = s.start_time;
-    let (mut scheme, mut grid, mut semantics_from) =
-        (Scheme::default(), TimeGrid::default(), "the defaults".to_string());
-    let mut parts: Vec<(String, Part)>;
-    let mut connections: Vec<Connection>;
-    let mut reference_name = "reference".to_string();
-    let mut has_reference = false;
-
-    match (&s.fmu.ssp, fmus) {
+    let ctx = |what: &str| format!("scenario {}: {what}", s.origin);
+    let mut src = match (&s.fmu.ssp, fmus) {
         (Some(_), Some(_)) => bail!("{}", ctx("[fmu] ssp cannot be combined with preloaded FMUs")),
-        (Some(ssp), None) => {
-            if s.fmu.plant.is_some() || s.fmu.controller.is_some() {
-                bail!("{}", ctx("[fmu] gives both `ssp` and FMU paths: use one or the other"));
-            }
-            let path = s.resolve(ssp);
-            // The SSP's errors name it: the scenario is named only when it is another file.
-            let pkg = crate::ssp::SspPackage::open(&path, &LoadOptions::default()).map_err(|e| {
-                let e = anyhow::Error::new(e);
-                if path.display().to_string() == *origin {
-                    e
-                } else {
-                    e.context(ctx("[fmu] ssp"))
-                }
-            })?;
-            for role in ["plant", "controller"] {
-                if !pkg.ssd.components.iter().any(|c| c.name == role) {
-                    bail!(
-                        "{}: the SSP needs components named `plant` and `controller`; it has {}",
-                        path.display(),
-                        pkg.ssd.components.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ")
-                    );
-                }
-            }
-            parts = Vec::new();
-            let o = LoadOptions::default();
-            for c in &pkg.ssd.components {
-                let fmu =
-                    Fmu::load(pkg.fmu_path(c)?, &o).with_context(|| ctx(&format!("loading the SSP's {}", c.name)))?;
-                parts.push((c.name.clone(), Part::Fmu { fmu, params: c.parameters.clone() }));
-            }
-            connections = pkg.ssd.connections.clone();
-            if pkg.ssd.components.iter().any(|c| c.name == "trajectory") {
-                reference_name = "trajectory".into();
-                has_reference = true;
-            }
-            if duration.is_none() {
-                duration = pkg.ssd.stop_time.map(|t1| t1 - pkg.ssd.start_time.unwrap_or(0.0));
-            }
-            if let Some(t0) = pkg.ssd.start_time {
-                if s.start_time == 0.0 {
-                    start_time = t0;
-                }
-            }
-            // As with duration and scheme, the scenario's own step wins over the SSP's.
-            if let (None, Some(h)) = (s.step, pkg.ssd.step_size) {
-                step = h;
-            }
-            let (sc, g, why) = pkg.ssd.run_semantics();
-            (scheme, grid, semantics_from) = (sc, g, why.to_string());
-        }
-        (None, f) => {
-            let loaded = match f {
-                Some(f) => f.clone(),
-                None => {
-                    let dir = crate::util::default_fmu_dir();
-                    let p = s.fmu.plant.as_ref().map(|p| s.resolve(p)).unwrap_or_else(|| dir.join("PiezoStage.fmu"));
-                    let c = s
-                        .fmu
-                        .controller
-                        .as_ref()
-                        .map(|p| s.resolve(p))
-                        .unwrap_or_else(|| dir.join("StageController.fmu"));
-                    LoadedFmus::load(&p, &c).with_context(|| ctx("loading the FMUs"))?
-                }
-            };
-            // Gauss-Seidel order controller, plant, reference: the controller samples x(t_k) and
-            // x_ref(t_k) and the plant gets its u over the same step (crate::cosim).
-            parts = vec![
-                ("controller".into(), Part::Fmu { fmu: loaded.controller, params: Vec::new() }),
-                ("plant".into(), Part::Fmu { fmu: loaded.plant, params: Vec::new() }),
-            ];
-            connections = vec![
-                Connection::new("controller", "u", "plant", "u"),
-                Connection::new("plant", "x", "controller", "x_meas"),
-                Connection::new("reference", "x_ref", "controller", "x_ref"),
-                Connection::new("reference", "dx_ref", "controller", "dx_ref"),
-            ];
-        }
-    }
+        (Some(ssp), None) => from_ssp(s, ssp)?,
+        (None, f) => from_fmus(s, f)?,
+    };
     if let Some(sc) = s.scheme {
-        scheme = sc;
-        semantics_from = "the scenario".into();
+        src.scheme = sc;
+        src.semantics_from = "the scenario".into();
     }
     if let Some(g) = s.time_grid {
-        grid = g;
-        semantics_from = "the scenario".into();
+        src.grid = g;
+        src.semantics_from = "the scenario".into();
     }
     if s.delay_samples > 0 {
-        set_delay(&mut connections, s.delay_samples).map_err(|e| anyhow!("{}", ctx(&e.to_string())))?;
+        set_delay(&mut src.connections, s.delay_samples).map_err(|e| anyhow!("{}", ctx(&e.to_string())))?;
     }
-
-    // Parameters: params file, payload, tables.
-    let part_fmu = |parts: &Vec<(String, Part)>, n: &str| -> Result<Fmu> {
-        match parts.iter().find(|(m, _)| m == n) {
+    let part_fmu = |n: &str| -> Result<Fmu> {
+        match src.parts.iter().find(|(m, _)| m == n) {
             Some((_, Part::Fmu { fmu, .. })) => Ok(fmu.clone()),
             _ => bail!("{}", ctx(&format!("component `{n}` is not an FMU"))),
         }
     };
-    let plant_fmu = part_fmu(&parts, "plant")?;
-    let controller_fmu = part_fmu(&parts, "controller")?;
-    let set = |parts: &mut Vec<(String, Part)>, comp: &str, n: &str, v: Value| {
+    let (plant_fmu, controller_fmu) = (part_fmu("plant")?, part_fmu("controller")?);
+    apply_parameters(s, &mut src.parts, &plant_fmu, &controller_fmu)?;
+    let driven = driven_inputs(s, &mut src, &plant_fmu, &controller_fmu)?;
+    check_plant_stable(s, &src.parts, &plant_fmu)?;
+    let reference_spec = native_reference(s, &mut src)?;
+    let (experiment, t_end, duration) = time_grid(s, &src)?;
+    let step = experiment.step;
+    // The reference as a scenario spells it, or what the SSP's trajectory FMU's parameters describe.
+    let reference_described = reference_spec.clone().or_else(|| {
+        src.parts.iter().find(|(n, _)| *n == src.reference_name).and_then(|(_, p)| match p {
+            Part::Fmu { params, .. } => reference_of_trajectory_params(params),
+            _ => None,
+        })
+    });
+    if let Some(ReferenceSpec::Sine { frequency_hz, .. }) = &reference_described {
+        let nyquist = 0.5 / step;
+        if *frequency_hz >= nyquist {
+            bail!(
+                "{}",
+                ctx(&format!(
+                    "[reference] frequency_hz = {frequency_hz} Hz is not below the Nyquist frequency {nyquist} Hz of \
+                     steps of {step} s: the sampled reference would alias"
+                ))
+            );
+        }
+    }
+    let window = metric_window(s, &experiment, t_end, duration, reference_described.as_ref())?;
+    let record = record_columns(s, &src, &driven)?;
+    let record_every = s.record_every.unwrap_or(1);
+    if record_every == 0 {
+        bail!("{}", ctx("record_every must be at least 1"));
+    }
+    let hil = plant_endpoint(s, plant_args, &src.parts, &plant_fmu, &driven, &record)?;
+    Ok(Prepared {
+        name: s.display_name(),
+        parts: src.parts,
+        connections: src.connections,
+        reference: src.reference_name,
+        reference_spec,
+        experiment,
+        scheme: src.scheme,
+        semantics_from: src.semantics_from,
+        delay_samples: s.delay_samples,
+        window,
+        range_um: s.metrics.range_um,
+        record,
+        record_every,
+        hil,
+        reference_memo: None,
+    })
+}
+
+/// What a scenario's `[fmu]` gives: the components and their wiring, and what an SSP says about
+/// the run (the scenario's own settings win over it).
+struct Sources {
+    parts: Vec<(String, Part)>,
+    connections: Vec<Connection>,
+    reference_name: String,
+    /// An SSP's `trajectory` component generates the reference.
+    has_reference: bool,
+    duration: Option<f64>,
+    step: f64,
+    start_time: f64,
+    scheme: Scheme,
+    grid: TimeGrid,
+    semantics_from: String,
+}
+
+impl Sources {
+    fn of_scenario(s: &Scenario, parts: Vec<(String, Part)>, connections: Vec<Connection>) -> Sources {
+        Sources {
+            parts,
+            connections,
+            reference_name: "reference".into(),
+            has_reference: false,
+            duration: s.duration,
+            step: s.step.unwrap_or(super::scenario::DEFAULT_STEP),
+            start_time: s.start_time,
+            scheme: Scheme::default(),
+            grid: TimeGrid::default(),
+            semantics_from: "the defaults".into(),
+        }
+    }
+}
+
+/// `[fmu] ssp`: the SSP's components (named `plant`, `controller` and optionally `trajectory`),
+/// connections, time and run semantics.
+fn from_ssp(s: &Scenario, ssp: &Path) -> Result<Sources> {
+    let origin = &s.origin;
+    let ctx = |what: &str| format!("scenario {origin}: {what}");
+    if s.fmu.plant.is_some() || s.fmu.controller.is_some() {
+        bail!("{}", ctx("[fmu] gives both `ssp` and FMU paths: use one or the other"));
+    }
+    let path = s.resolve(ssp);
+    // The SSP's errors name it: the scenario is named only when it is another file.
+    let pkg = crate::ssp::SspPackage::open(&path, &LoadOptions::default()).map_err(|e| {
+        let e = anyhow::Error::new(e);
+        if path.display().to_string() == *origin {
+            e
+        } else {
+            e.context(ctx("[fmu] ssp"))
+        }
+    })?;
+    for role in ["plant", "controller"] {
+        if !pkg.ssd.components.iter().any(|c| c.name == role) {
+            bail!(
+                "{}: the SSP needs components named `plant` and `controller`; it has {}",
+                path.display(),
+                pkg.ssd.components.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ")
+            );
+        }
+    }
+    let mut parts = Vec::new();
+    let o = LoadOptions::default();
+    for c in &pkg.ssd.components {
+        let fmu = Fmu::load(pkg.fmu_path(c)?, &o).with_context(|| ctx(&format!("loading the SSP's {}", c.name)))?;
+        parts.push((c.name.clone(), Part::Fmu { fmu, params: c.parameters.clone() }));
+    }
+    let mut src = Sources::of_scenario(s, parts, pkg.ssd.connections.clone());
+    if pkg.ssd.components.iter().any(|c| c.name == "trajectory") {
+        src.reference_name = "trajectory".into();
+        src.has_reference = true;
+    }
+    if src.duration.is_none() {
+        src.duration = pkg.ssd.stop_time.map(|t1| t1 - pkg.ssd.start_time.unwrap_or(0.0));
+    }
+    if let Some(t0) = pkg.ssd.start_time {
+        if s.start_time == 0.0 {
+            src.start_time = t0;
+        }
+    }
+    // As with duration and scheme, the scenario's own step wins over the SSP's.
+    if let (None, Some(h)) = (s.step, pkg.ssd.step_size) {
+        src.step = h;
+    }
+    let (sc, g, why) = pkg.ssd.run_semantics();
+    (src.scheme, src.grid, src.semantics_from) = (sc, g, why.to_string());
+    Ok(src)
+}
+
+/// The plant and controller FMUs (the scenario's, the preloaded ones, or the packaged ones) in the
+/// paper's loop.
+fn from_fmus(s: &Scenario, fmus: Option<&LoadedFmus>) -> Result<Sources> {
+    let loaded = match fmus {
+        Some(f) => f.clone(),
+        None => {
+            let dir = crate::util::default_fmu_dir();
+            let p = s.fmu.plant.as_ref().map(|p| s.resolve(p)).unwrap_or_else(|| dir.join("PiezoStage.fmu"));
+            let c = s.fmu.controller.as_ref().map(|p| s.resolve(p)).unwrap_or_else(|| dir.join("StageController.fmu"));
+            LoadedFmus::load(&p, &c).with_context(|| format!("scenario {}: loading the FMUs", s.origin))?
+        }
+    };
+    // Gauss-Seidel order controller, plant, reference: the controller samples x(t_k) and
+    // x_ref(t_k) and the plant gets its u over the same step (crate::cosim).
+    let parts = vec![
+        ("controller".into(), Part::Fmu { fmu: loaded.controller, params: Vec::new() }),
+        ("plant".into(), Part::Fmu { fmu: loaded.plant, params: Vec::new() }),
+    ];
+    Ok(Sources::of_scenario(s, parts, crate::cosim::loop_connections("reference")))
+}
+
+/// The parameters, in the order later ones override earlier ones: the params file, the payload,
+/// the controller parameters file, the `[plant]` and `[controller]` tables.
+fn apply_parameters(s: &Scenario, parts: &mut [(String, Part)], plant_fmu: &Fmu, controller_fmu: &Fmu) -> Result<()> {
+    let ctx = |what: &str| format!("scenario {}: {what}", s.origin);
+    let set = |parts: &mut [(String, Part)], comp: &str, n: &str, v: Value| {
         if let Some((_, Part::Fmu { params, .. })) = parts.iter_mut().find(|(m, _)| m == comp) {
             set_param(params, n, v);
         }
@@ -453,10 +530,10 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         let path = s.resolve(pf);
         let sp = crate::params::StageParams::load(&path).with_context(|| ctx("params"))?;
         for (n, v) in parse_overrides_text(&sp.duhem.overrides_text()) {
-            for (fmu, table) in [(&plant_fmu, "plant"), (&controller_fmu, "controller")] {
+            for (fmu, table) in [(plant_fmu, "plant"), (controller_fmu, "controller")] {
                 let val = parameter_value(fmu, table, &n, &toml::Value::Float(v))
                     .with_context(|| ctx(&format!("params {} sets `{n}`", path.display())))?;
-                set(&mut parts, table, &n, val);
+                set(parts, table, &n, val);
             }
         }
     }
@@ -467,30 +544,40 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         if s.plant.contains_key("m_load") {
             bail!("{}", ctx("both payload_g and [plant] m_load are given: use one"));
         }
-        let v = parameter_value(&plant_fmu, "plant", "m_load", &toml::Value::Float(s.payload_g * 1e-3))
+        let v = parameter_value(plant_fmu, "plant", "m_load", &toml::Value::Float(s.payload_g * 1e-3))
             .with_context(|| ctx("payload_g"))?;
-        set(&mut parts, "plant", "m_load", v);
+        set(parts, "plant", "m_load", v);
     }
     if let Some(cp) = &s.controller_params {
         let path = s.resolve(cp);
         let t = crate::experiment::tune::read_controller_params(&path).with_context(|| ctx("controller_params"))?;
         for (n, v) in &t {
-            let val = parameter_value(&controller_fmu, "controller", n, v)
+            let val = parameter_value(controller_fmu, "controller", n, v)
                 .with_context(|| ctx(&format!("controller_params {}", path.display())))?;
-            set(&mut parts, "controller", n, val);
+            set(parts, "controller", n, val);
         }
     }
-    for (table, fmu, tab) in [("plant", &plant_fmu, &s.plant), ("controller", &controller_fmu, &s.controller)] {
+    for (table, fmu, tab) in [("plant", plant_fmu, &s.plant), ("controller", controller_fmu, &s.controller)] {
         for (n, v) in tab.iter().filter(|(n, _)| *n != INPUTS_KEY) {
             let val =
                 parameter_value(fmu, table, n, v).with_context(|| ctx(&format!("in {}", fmu.path().display())))?;
-            set(&mut parts, table, n, val);
+            set(parts, table, n, val);
         }
     }
+    Ok(())
+}
 
-    // Driven inputs: one schedule component feeding each named input (or tunable parameter).
+/// Driven inputs: one schedule component feeding each named input (or tunable parameter);
+/// (`component.input`, its trajectory) for each.
+fn driven_inputs(
+    s: &Scenario,
+    src: &mut Sources,
+    plant_fmu: &Fmu,
+    controller_fmu: &Fmu,
+) -> Result<Vec<(String, Trajectory)>> {
+    let ctx = |what: &str| format!("scenario {}: {what}", s.origin);
     let mut driven = Vec::new();
-    for (table, fmu, tab) in [("plant", &plant_fmu, &s.plant), ("controller", &controller_fmu, &s.controller)] {
+    for (table, fmu, tab) in [("plant", plant_fmu, &s.plant), ("controller", controller_fmu, &s.controller)] {
         for (n, traj) in input_schedules(tab, table, &s.base_dir).map_err(|e| anyhow!("{}", ctx(&e.to_string())))? {
             let what = format!("[{table}.{INPUTS_KEY}] {n}");
             let v = fmu.variable(&n).map_err(|e| anyhow!("{}", ctx(&format!("{what}: {e}"))))?;
@@ -507,24 +594,29 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
                     ))
                 );
             }
-            if let Some(c) = connections.iter().find(|c| c.to.0 == table && c.to.1 == n) {
+            if let Some(c) = src.connections.iter().find(|c| c.to.0 == table && c.to.1 == n) {
                 bail!("{}", ctx(&format!("{what}: {table}.{n} is already driven by {}.{}", c.from.0, c.from.1)));
             }
             if table == "plant" && n == "m_load" && (s.payload_g != 0.0 || s.plant.contains_key("m_load")) {
                 bail!("{}", ctx(&format!("{what}: the payload is also given by payload_g or [plant] m_load: use one")));
             }
-            let src = format!("{table}.{n}");
-            connections.push(Connection::new(SCHEDULE, &src, table, &n));
-            driven.push((src, traj));
+            let name = format!("{table}.{n}");
+            src.connections.push(Connection::new(SCHEDULE, &name, table, &n));
+            driven.push((name, traj));
         }
     }
     if !driven.is_empty() {
-        if parts.iter().any(|(m, _)| m == SCHEDULE) {
+        if src.parts.iter().any(|(m, _)| m == SCHEDULE) {
             bail!("{}", ctx(&format!("a component is named `{SCHEDULE}`, the name driven inputs need")));
         }
-        parts.push((SCHEDULE.into(), Part::Inputs(driven.clone())));
+        src.parts.push((SCHEDULE.into(), Part::Inputs(driven.clone())));
     }
-    // Plant sanity: the plant's a0 as it will run (the tables, params, or the FMU's default).
+    Ok(driven)
+}
+
+/// The plant's a0 as it will run (the tables, params, or the FMU's default) must be stable unless
+/// the scenario allows otherwise.
+fn check_plant_stable(s: &Scenario, parts: &[(String, Part)], plant_fmu: &Fmu) -> Result<()> {
     let a0 = parts
         .iter()
         .find(|(n, _)| n == "plant")
@@ -534,24 +626,36 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         })
         .or_else(|| plant_fmu.variable("a0").ok().and_then(|v| v.start).map(|v| v.as_f64()));
     if let (Some(a0), false) = (a0, s.allow_unstable) {
-        crate::params::check_stable(a0, &ctx("the plant"), "set allow_unstable = true in the scenario")?;
+        let what = format!("scenario {}: the plant", s.origin);
+        crate::params::check_stable(a0, &what, "set allow_unstable = true in the scenario")?;
     }
+    Ok(())
+}
 
-    // The reference: the scenario's (native), the SSP's trajectory FMU, or the paper's 1 Hz sine.
-    let reference_spec = match (&s.reference, has_reference) {
+/// The reference: the scenario's (native), the SSP's trajectory FMU, or the paper's 1 Hz sine;
+/// the native one takes the reference component's place.
+fn native_reference(s: &Scenario, src: &mut Sources) -> Result<Option<ReferenceSpec>> {
+    let reference_spec = match (&s.reference, src.has_reference) {
         (Some(r), _) => Some(r.clone()),
         (None, true) => None,
         (None, false) => Some(ReferenceSpec::paper_sine(1.0)),
     };
     if let Some(r) = &reference_spec {
-        let traj = r.to_trajectory(&s.base_dir).with_context(|| ctx("reference"))?;
-        match parts.iter_mut().find(|(n, _)| *n == reference_name) {
+        let traj = r.to_trajectory(&s.base_dir).with_context(|| format!("scenario {}: reference", s.origin))?;
+        match src.parts.iter_mut().find(|(n, _)| *n == src.reference_name) {
             Some(slot) => slot.1 = Part::Reference(traj),
-            None => parts.push((reference_name.clone(), Part::Reference(traj))),
+            None => src.parts.push((src.reference_name.clone(), Part::Reference(traj))),
         }
     }
+    Ok(reference_spec)
+}
 
-    let duration = duration.ok_or_else(|| anyhow!("{}", ctx("`duration` is missing")))?;
+/// The run's time grid, checked: (the experiment, the time of its last communication point, the
+/// duration).
+fn time_grid(s: &Scenario, src: &Sources) -> Result<(Experiment, f64, f64)> {
+    let ctx = |what: &str| format!("scenario {}: {what}", s.origin);
+    let (step, start_time) = (src.step, src.start_time);
+    let duration = src.duration.ok_or_else(|| anyhow!("{}", ctx("`duration` is missing")))?;
     if !(duration.is_finite() && duration > 0.0) {
         bail!("{}", ctx(&format!("duration must be > 0 s, got {duration}")));
     }
@@ -570,7 +674,7 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
         );
     }
     let mut experiment = Experiment::new(start_time, start_time + duration, step);
-    experiment.grid = grid;
+    experiment.grid = src.grid;
     let n_steps = experiment.steps().map_err(|e| anyhow!("{}", ctx(&e)))?;
     if n_steps == 0 {
         bail!("{}", ctx(&format!("duration {duration} s is shorter than one step of {step} s")));
@@ -586,30 +690,24 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
             ))
         );
     }
-    let t_end = match grid {
+    let t_end = match src.grid {
         TimeGrid::Exact => experiment.exact_time(n_steps),
         TimeGrid::Accumulate => experiment.stop_time,
     };
-    // The reference as a scenario spells it, or what the SSP's trajectory FMU's parameters describe.
-    let reference_described = reference_spec.clone().or_else(|| {
-        parts.iter().find(|(n, _)| *n == reference_name).and_then(|(_, p)| match p {
-            Part::Fmu { params, .. } => reference_of_trajectory_params(params),
-            _ => None,
-        })
-    });
-    if let Some(ReferenceSpec::Sine { frequency_hz, .. }) = &reference_described {
-        let nyquist = 0.5 / step;
-        if *frequency_hz >= nyquist {
-            bail!(
-                "{}",
-                ctx(&format!(
-                    "[reference] frequency_hz = {frequency_hz} Hz is not below the Nyquist frequency {nyquist} Hz of \
-                     steps of {step} s: the sampled reference would alias"
-                ))
-            );
-        }
-    }
-    let period = reference_described.as_ref().and_then(|r| r.period());
+    Ok((experiment, t_end, duration))
+}
+
+/// The metric window: the scenario's, or from one period of the reference to the end.
+fn metric_window(
+    s: &Scenario,
+    exp: &Experiment,
+    t_end: f64,
+    duration: f64,
+    reference: Option<&ReferenceSpec>,
+) -> Result<(f64, f64)> {
+    let ctx = |what: &str| format!("scenario {}: {what}", s.origin);
+    let (start_time, step) = (exp.start_time, exp.step);
+    let period = reference.and_then(|r| r.period());
     let start = s.metrics.start.unwrap_or(match period {
         Some(p) if p < duration => start_time + p,
         _ => start_time,
@@ -628,16 +726,22 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
     if !(s.metrics.range_um.is_finite() && s.metrics.range_um > 0.0) {
         bail!("{}", ctx(&format!("[metrics] range_um must be > 0, got {}", s.metrics.range_um)));
     }
+    Ok((start, end))
+}
 
-    // Recorded columns.
-    let record = match &s.record {
-        None if s.fmu.ssp.is_some() && s.reference.is_none() && has_reference => Columns::InputsAndOutputs,
+/// The recorded columns: the scenario's list (loop aliases, `component.variable`, or "*"), or
+/// every loop column the components have and the driven inputs.
+fn record_columns(s: &Scenario, src: &Sources, driven: &[(String, Trajectory)]) -> Result<Columns> {
+    let ctx = |what: &str| format!("scenario {}: {what}", s.origin);
+    let (parts, reference_name) = (&src.parts, &src.reference_name);
+    Ok(match &s.record {
+        None if s.fmu.ssp.is_some() && s.reference.is_none() && src.has_reference => Columns::InputsAndOutputs,
         // Every loop column the components have (a third-party controller may lack sigma or
         // phi_hat), then the driven inputs.
         None => Columns::List(
             LOOP_COLUMNS
                 .iter()
-                .map(|c| (c.to_string(), alias(c, &reference_name).expect("alias")))
+                .map(|c| (c.to_string(), alias(c, reference_name).expect("alias")))
                 .filter(|(_, (c, v))| match parts.iter().find(|(m, _)| m == c) {
                     Some((_, Part::Fmu { fmu, .. })) => fmu.variable(v).is_ok(),
                     _ => true,
@@ -661,46 +765,61 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
                 if !seen.insert(n.clone()) {
                     bail!("{}", ctx(&format!("record: column `{n}` is listed twice")));
                 }
-                let var = match alias(n, &reference_name) {
-                    Some(v) => v,
-                    None => match n.split_once('.') {
-                        Some((c, v)) if parts.iter().any(|(m, _)| m == c) => (c.to_string(), v.to_string()),
-                        _ => bail!(
-                            "{}",
-                            ctx(&format!(
-                                "record: unknown column `{n}` (expected one of {}, component.variable with a component of {}, or \"*\")",
-                                LOOP_COLUMNS.join(", "),
-                                parts.iter().map(|(m, _)| m.as_str()).collect::<Vec<_>>().join(", ")
-                            ))
-                        ),
-                    },
-                };
-                if let Some(fmu) = parts.iter().find(|(m, _)| *m == var.0).and_then(|(_, p)| match p {
-                    Part::Fmu { fmu, .. } => Some(fmu),
-                    _ => None,
-                }) {
-                    let v = fmu.variable(&var.1).map_err(|e| anyhow!("{}", ctx(&format!("record `{n}`: {e}"))))?;
-                    let tunable = v.causality == Causality::Parameter && v.variability == Variability::Tunable;
-                    if !(matches!(v.causality, Causality::Input | Causality::Output) || tunable) {
-                        bail!(
-                            "{}",
-                            ctx(&format!(
-                                "record `{n}`: `{}` is a {:?}, not an input, output or tunable parameter",
-                                v.name, v.causality
-                            ))
-                        );
-                    }
-                }
+                let var = record_column(s, parts, reference_name, n)?;
                 cols.push((n.clone(), var));
             }
             Columns::List(cols)
         }
-    };
-    let record_every = s.record_every.unwrap_or(1);
-    if record_every == 0 {
-        bail!("{}", ctx("record_every must be at least 1"));
-    }
+    })
+}
 
+/// One listed column: what it reads, checked against the component's FMU.
+fn record_column(s: &Scenario, parts: &[(String, Part)], reference_name: &str, n: &str) -> Result<(String, String)> {
+    let ctx = |what: &str| format!("scenario {}: {what}", s.origin);
+    let var = match alias(n, reference_name) {
+        Some(v) => v,
+        None => match n.split_once('.') {
+            Some((c, v)) if parts.iter().any(|(m, _)| m == c) => (c.to_string(), v.to_string()),
+            _ => bail!(
+                "{}",
+                ctx(&format!(
+                    "record: unknown column `{n}` (expected one of {}, component.variable with a component of {}, or \"*\")",
+                    LOOP_COLUMNS.join(", "),
+                    parts.iter().map(|(m, _)| m.as_str()).collect::<Vec<_>>().join(", ")
+                ))
+            ),
+        },
+    };
+    if let Some(fmu) = parts.iter().find(|(m, _)| *m == var.0).and_then(|(_, p)| match p {
+        Part::Fmu { fmu, .. } => Some(fmu),
+        _ => None,
+    }) {
+        let v = fmu.variable(&var.1).map_err(|e| anyhow!("{}", ctx(&format!("record `{n}`: {e}"))))?;
+        let tunable = v.causality == Causality::Parameter && v.variability == Variability::Tunable;
+        if !(matches!(v.causality, Causality::Input | Causality::Output) || tunable) {
+            bail!(
+                "{}",
+                ctx(&format!(
+                    "record `{n}`: `{}` is a {:?}, not an input, output or tunable parameter",
+                    v.name, v.causality
+                ))
+            );
+        }
+    }
+    Ok(var)
+}
+
+/// `[hil]` with the command line applied, checked against what a DAQ plant has (only u and x);
+/// an emulated card runs the scenario's plant FMU with its parameters.
+fn plant_endpoint(
+    s: &Scenario,
+    plant_args: &PlantArgs,
+    parts: &[(String, Part)],
+    plant_fmu: &Fmu,
+    driven: &[(String, Trajectory)],
+    record: &Columns,
+) -> Result<HilConfig> {
+    let ctx = |what: &str| format!("scenario {}: {what}", s.origin);
     let mut hil = plant_args.apply(&s.hil).with_context(|| ctx("[hil] / --plant"))?;
     if hil.plant != PlantKind::Fmu {
         if let Some((src, _)) = driven.iter().find(|(src, _)| src.starts_with("plant.")) {
@@ -712,9 +831,7 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
                 ))
             );
         }
-    }
-    if hil.plant != PlantKind::Fmu {
-        if let Columns::List(cols) = &record {
+        if let Columns::List(cols) = record {
             if let Some((n, _)) = cols.iter().find(|(_, (c, v))| c == "plant" && !matches!(v.as_str(), "u" | "x")) {
                 bail!("{}", ctx(&format!("record `{n}`: only plant.u and plant.x exist with --plant {:?}", hil.plant)));
             }
@@ -723,34 +840,13 @@ pub fn prepare(s: &Scenario, plant_args: &PlantArgs, fmus: Option<&LoadedFmus>) 
     if hil.plant == PlantKind::Emulated && hil.emulator.plant_fmu.is_none() {
         hil.emulator.plant_fmu = Some(plant_fmu.path().to_path_buf());
     }
-    let plant_params: Vec<(String, Value)> = parts
-        .iter()
-        .find(|(n, _)| n == "plant")
-        .map(|(_, p)| match p {
-            Part::Fmu { params, .. } => params.clone(),
-            _ => Vec::new(),
-        })
-        .unwrap_or_default();
     if hil.plant == PlantKind::Emulated && hil.emulator.plant_params.is_empty() {
         // The emulator runs the same stage: the scenario's plant parameters travel with it.
-        hil.emulator.plant_params = plant_params.iter().map(|(n, v)| (n.clone(), v.as_f64())).collect();
+        let params = parts.iter().find(|(n, _)| n == "plant").map(|(_, p)| match p {
+            Part::Fmu { params, .. } => params.clone(),
+            _ => Vec::new(),
+        });
+        hil.emulator.plant_params = params.unwrap_or_default().iter().map(|(n, v)| (n.clone(), v.as_f64())).collect();
     }
-
-    Ok(Prepared {
-        name: s.display_name(),
-        parts,
-        connections,
-        reference: reference_name,
-        reference_spec,
-        experiment,
-        scheme,
-        semantics_from,
-        delay_samples: s.delay_samples,
-        window: (start, end),
-        range_um: s.metrics.range_um,
-        record,
-        record_every,
-        hil,
-        reference_memo: None,
-    })
+    Ok(hil)
 }

@@ -165,6 +165,10 @@ pub struct PaperOptions {
     pub robust_samples: Option<usize>,
     /// The uncertainty set of the test stages.
     pub uncertainty: PathBuf,
+    /// A `harness bench --json` file whose figures go into results.md.
+    pub bench: Option<PathBuf>,
+    /// Also write results.md here (the repository's docs/results.md), once the run completed.
+    pub docs: Option<PathBuf>,
 }
 
 impl PaperOptions {
@@ -187,6 +191,8 @@ impl PaperOptions {
             tune_budget: crate::experiment::tune::DEFAULT_BUDGET,
             robust_samples: None,
             uncertainty: crate::experiment::uncertainty::default_path(),
+            bench: None,
+            docs: None,
         }
     }
 
@@ -1174,7 +1180,7 @@ pub fn paired_csv(rows: &[Paired]) -> String {
 
 /// Write every output file (tables, runs.json, figures, report) into `dir` (the traces were
 /// streamed there by the runs); returns the files written.
-pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
+pub fn write_outputs(r: &SuiteResults, dir: &Path, bench: Option<&serde_json::Value>) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut written = Vec::new();
     let put = |written: &mut Vec<PathBuf>, name: &str, text: &str| -> Result<()> {
@@ -1254,6 +1260,7 @@ pub fn write_outputs(r: &SuiteResults, dir: &Path) -> Result<Vec<PathBuf>> {
         written.extend(plot::write_figures(r, dir, study.as_ref())?);
     }
     put(&mut written, "report.md", &report::report(r, &robustness, &abl))?;
+    put(&mut written, "results.md", &report::results_page(r, &robustness, &abl, bench))?;
     Ok(written)
 }
 
@@ -1263,10 +1270,11 @@ pub fn run_paper(o: &PaperOptions) -> Result<SuiteResults> {
     if o.jobs == Some(0) {
         bail!("--jobs must be at least 1");
     }
+    let bench = o.bench.as_deref().map(read_bench).transpose()?;
     ensure_fmus(&o.fmu_dir)?;
     let dir = crate::util::ResultDir::create(&o.out)?;
     let mut r = run_suite(o, Some(dir.path()))?;
-    write_outputs(&r, dir.path())?;
+    write_outputs(&r, dir.path(), bench.as_ref())?;
     let extra = |stopped: String| {
         serde_json::json!({
             "command": crate::util::command_line(),
@@ -1286,5 +1294,26 @@ pub fn run_paper(o: &PaperOptions) -> Result<SuiteResults> {
         dir.commit(extra("completed".into()))?;
         o.out.clone()
     });
+    if let Some(docs) = &o.docs {
+        // Only a complete run describes the project: an interrupted one leaves the page as it was.
+        if r.partial() {
+            eprintln!("warning: the run is partial, so {} is left as it was", docs.display());
+        } else {
+            let page = o.out.join("results.md");
+            let text = std::fs::read(&page).with_context(|| format!("reading {}", page.display()))?;
+            crate::util::write_atomic(docs, &text)?;
+        }
+    }
     Ok(r)
+}
+
+/// A `harness bench --json` file (for results.md): an object with at least `ratio`.
+fn read_bench(path: &Path) -> Result<serde_json::Value> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading the bench file {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not JSON (`harness bench --json` writes this file)", path.display()))?;
+    if v.get("ratio").and_then(serde_json::Value::as_f64).is_none() {
+        bail!("{}: no `ratio` figure: not the output of `harness bench --json`", path.display());
+    }
+    Ok(v)
 }

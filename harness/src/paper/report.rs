@@ -72,23 +72,114 @@ pub fn report(
     ablation: &[super::ablation::AblationRow],
 ) -> String {
     let mut s = String::new();
-    let w = &mut s;
-    header_section(w, r);
+    header_section(&mut s, r);
+    body(&mut s, r, robustness, ablation, true);
+    s
+}
+
+/// Every section after the header; the list of figures only where the figures are beside it.
+fn body(
+    w: &mut String,
+    r: &SuiteResults,
+    robustness: &[crate::experiment::robust::SummaryRow],
+    ablation: &[super::ablation::AblationRow],
+    figures: bool,
+) {
     stage_section(w, r);
     let all_match = table2_section(w, r);
     improvement_section(w, r);
     chattering_section(w, r);
     let bounds = triangle_section(w, r);
     payload_section(w, r);
-    s += &super::disturbance::section(r);
-    let w = &mut s;
+    *w += &super::disturbance::section(r);
     if !r.tuned.is_empty() {
         tuned_sections(w, r, robustness, ablation);
     }
-    figures_section(w, r);
+    if figures {
+        figures_section(w, r);
+    }
     matches_section(w, r, all_match, bounds);
+}
+
+/// The heading above which a results page is the same on every machine (CI compares it).
+pub const TIMINGS_HEADING: &str = "## Timings of this run";
+
+/// DIR/results.md, the repository's docs/results.md (`harness paper --docs`): the report's
+/// sections, then the timings of the run (the only part that depends on the machine) and, given a
+/// `harness bench --json` file, its figures.
+pub fn results_page(
+    r: &SuiteResults,
+    robustness: &[crate::experiment::robust::SummaryRow],
+    ablation: &[super::ablation::AblationRow],
+    bench: Option<&serde_json::Value>,
+) -> String {
+    let mut s = String::new();
+    let w = &mut s;
+    let _ = writeln!(w, "# Results\n");
+    let _ = writeln!(
+        w,
+        "Written by `harness paper{} --docs docs/results.md`: every figure on this page comes from that run, none is \
+         typed by hand. CI runs the same command and fails when anything above \"{}\" differs from the committed \
+         page. The run's files are in its output directory (`results/paper/` by default): the CSV files named below, \
+         and `report.md`, which also lists the figures. Back to the [README](../README.md).\n",
+        if r.options.quick { " --quick" } else { "" },
+        TIMINGS_HEADING.trim_start_matches("## ")
+    );
+    body(w, r, robustness, ablation, false);
+    timings_section(w, r, bench);
     s
 }
+
+/// How long the run took, on what; the bench's figures when given.
+fn timings_section(w: &mut String, r: &SuiteResults, bench: Option<&serde_json::Value>) {
+    let _ = writeln!(w, "{TIMINGS_HEADING}\n");
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let _ = writeln!(
+        w,
+        "On {} (UTC), a machine with {cores} core(s): {} runs in {:.2} s of simulation wall time on {} worker \
+         thread(s), plant endpoint {}.\n",
+        crate::util::utc_date(),
+        r.runs.len(),
+        r.wall_s,
+        r.threads,
+        r.endpoint
+    );
+    let Some(b) = bench else {
+        let _ = writeln!(w, "No `harness bench` figures (`--bench FILE`, a `harness bench --json` file, adds them).");
+        return;
+    };
+    let f = |k: &str| b.get(k).and_then(serde_json::Value::as_f64);
+    let show = |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |v| format!("{v:.digits$}"));
+    let _ = writeln!(
+        w,
+        "`harness bench --json`, given with `--bench` ({} steps per loop, best of {} repetitions; docs/benchmarks.md \
+         says what each figure measures):\n",
+        show(f("steps"), 0),
+        show(f("repetitions"), 0)
+    );
+    let _ = writeln!(w, "| figure | value | target |\n|---|---|---|");
+    for (key, what, digits, target) in BENCH_ROWS {
+        let _ = writeln!(w, "| {what} (`{key}`) | {} | {target} |", show(f(key), *digits));
+    }
+}
+
+/// The bench figures of a results page: key, what it is, digits, target.
+const BENCH_ROWS: &[(&str, &str, usize, &str)] = &[
+    ("fmu_steps_per_s", "closed loop through the core and the FMUs, steps/s", 0, ""),
+    ("direct_steps_per_s", "the same loop calling the models directly, steps/s", 0, ""),
+    ("ratio", "FMU / direct time per step, best of each", 3, "<= 1.3"),
+    ("ratio_median_pair", "FMU / direct, median over back-to-back pairs", 3, ""),
+    ("record_overhead", "recording every row to CSV, over the loop without", 3, "<= 1.10"),
+    ("record_writer_rows_per_s", "the trace writer alone, rows/s", 0, ""),
+    ("isolated_steps_per_s", "both FMUs isolated in one child process, steps/s", 0, ">= 1 M"),
+    ("isolated_ratio", "isolated over in process", 3, ">= 0.25"),
+    ("tune_evals_per_s", "tuner evaluations per second (nominal training set)", 1, ""),
+    ("tune_speedup", "tuner speed-up over one thread", 2, ">= 1.8"),
+    ("robust_tune_s", "robust tune of FOSMC, s (budget below)", 1, "<= 120 at budget 2000"),
+    ("robust_tune_budget", "the robust tune's budget, evaluations", 0, ""),
+    ("robust_tune_runs_per_eval", "runs per evaluation of 68 (racing)", 1, ""),
+    ("paper_suite_s", "the paper suite inside the bench, s", 2, ""),
+];
 
 /// The title, how the run was made, and what it lacks (partial, skipped experiments).
 fn header_section(w: &mut String, r: &SuiteResults) {
@@ -532,6 +623,21 @@ fn tuned_sections(
     robustness: &[crate::experiment::robust::SummaryRow],
     ablation: &[super::ablation::AblationRow],
 ) {
+    tuned_table2_section(w, r);
+    tuned_improvement_section(w, r);
+    tuned_gains_section(w, r);
+    tuned_triangle_section(w, r);
+    tuned_payload_section(w, r);
+    heldout_section(w, r);
+    test_set_section(w, r, robustness);
+    super::ablation::section(w, r, ablation);
+    let _ = writeln!(w);
+    tuned_conclusions_section(w, r);
+}
+
+/// The tuned Table 2: how the files were tuned, each file, the table beside Table 1's and the paper's,
+/// the ranking per frequency.
+fn tuned_table2_section(w: &mut String, r: &SuiteResults) {
     let _ = writeln!(w, "## Tuned gains: the comparison on equal terms (`table2_tuned.csv`)\n");
     let budget = r.tuned.iter().filter_map(|e| e.file.as_ref().map(|f| f.tune.budget)).collect::<Vec<_>>();
     let _ = writeln!(
@@ -604,6 +710,10 @@ fn tuned_sections(
             rms_g(r, Gains::Tuned, Group::Table2, "AFOSMC", Some(f), 0.0)
         );
     }
+}
+
+/// The improvements of FOSMC with the tuned gains beside Table 1's and the paper's.
+fn tuned_improvement_section(w: &mut String, r: &SuiteResults) {
     let _ = writeln!(w, "\n### Improvement of FOSMC in RMS error, tuned gains\n");
     let _ = writeln!(
         w,
@@ -626,7 +736,10 @@ fn tuned_sections(
         );
     }
     let _ = writeln!(w, "\n(Negative: FOSMC has the larger error.)\n");
+}
 
+/// The tuned parameters against Table 1's, with their bounds (and those the search ended on).
+fn tuned_gains_section(w: &mut String, r: &SuiteResults) {
     let _ = writeln!(w, "### The tuned gains\n");
     let on_bound: Vec<String> = r
         .tuned
@@ -674,7 +787,10 @@ fn tuned_sections(
             }
         }
     }
+}
 
+/// The triangle and the sliding-surface bounds with the tuned gains.
+fn tuned_triangle_section(w: &mut String, r: &SuiteResults) {
     let _ = writeln!(w, "\n### Triangle and sliding-surface bounds, tuned (`triangle_tuned.csv`)\n");
     let _ = writeln!(w, "| controller | tuned RMS (µm) | Table 1 RMS (µm) | tuned max abs(sigma) (µm) | Table 1 max abs(sigma) (µm) | paper bound (µm) |");
     let _ = writeln!(w, "|---|---|---|---|---|---|");
@@ -700,7 +816,10 @@ fn tuned_sections(
         "\nThe tuned surfaces are different signals again (each controller's own lambda and r), so the bounds say how \
          tightly each tuned law holds its own surface, not which tracks better.\n"
     );
+}
 
+/// The payload fluctuation with the tuned gains.
+fn tuned_payload_section(w: &mut String, r: &SuiteResults) {
     let _ = writeln!(w, "### Payloads, tuned (`loads_tuned.csv`)\n");
     let _ =
         writeln!(w, "| controller | f (Hz) | RMS 0 g | RMS 500 g | RMS fluctuation tuned (+- µm) | Table 1 (+- µm) |");
@@ -719,7 +838,10 @@ fn tuned_sections(
             );
         }
     }
+}
 
+/// Held-out noise seeds: Table 1's and the tuned gains' mean RMS.
+fn heldout_section(w: &mut String, r: &SuiteResults) {
     let _ = writeln!(w, "\n## Held-out conditions\n");
     let _ = writeln!(
         w,
@@ -739,9 +861,10 @@ fn tuned_sections(
         };
         let _ = writeln!(w, "| {c} | {} | {} | {} |", cell(1.0), cell(50.0), cell(100.0));
     }
-    test_set_section(w, r, robustness);
-    super::ablation::section(w, r, ablation);
-    let _ = writeln!(w);
+}
+
+/// What the tuned comparison shows, in numbers from this run.
+fn tuned_conclusions_section(w: &mut String, r: &SuiteResults) {
     let _ = writeln!(w, "### What the tuned comparison shows\n");
     let t100 = |c| rms_g(r, Gains::Tuned, Group::Table2, c, Some(100.0), 0.0);
     let best100 = ["PID", "SMC", "FOSMC"].iter().min_by(|a, b| t100(a).total_cmp(&t100(b))).copied().unwrap_or("-");
@@ -786,6 +909,43 @@ fn tuned_sections(
 /// ordering; where the in-sample Table 2 disagrees; the acceptance of the tuned files.
 fn test_set_section(w: &mut String, r: &SuiteResults, robustness: &[crate::experiment::robust::SummaryRow]) {
     let Some(set) = &r.set else { return };
+    test_set_table(w, r, set, robustness);
+    test_set_ordering(w, robustness);
+    test_set_paired(w, r);
+    in_sample_against_test_set(w, r, robustness);
+    margins_table(w, r);
+    acceptance(w, robustness);
+    let _ = writeln!(w);
+}
+
+/// (controller, gains, reference) of a summary row (its `controller` is the three, space-separated).
+fn summary_key(x: &crate::experiment::robust::SummaryRow) -> (String, String, String) {
+    let mut it = x.controller.split(' ');
+    (it.next().unwrap_or("").to_string(), it.next().unwrap_or("").to_string(), it.next().unwrap_or("").to_string())
+}
+
+/// The summary row of one controller, gain set and reference.
+fn find_row<'a>(
+    robustness: &'a [crate::experiment::robust::SummaryRow],
+    c: &str,
+    g: &str,
+    f: &str,
+) -> Option<&'a crate::experiment::robust::SummaryRow> {
+    robustness.iter().find(|x| summary_key(x) == (c.to_string(), g.to_string(), f.to_string()))
+}
+
+/// The test references' labels (1 Hz, 50 Hz, 100 Hz, triangle).
+fn test_references() -> Vec<String> {
+    super::TEST_REFERENCES.iter().map(|f| super::reference_label(*f)).collect()
+}
+
+/// The test set, the verdicts' definitions, and the table of medians, tails and failure rates.
+fn test_set_table(
+    w: &mut String,
+    r: &SuiteResults,
+    set: &crate::experiment::uncertainty::UncertaintySet,
+    robustness: &[crate::experiment::robust::SummaryRow],
+) {
     let _ = writeln!(
         w,
         "\n### Judged on stages the tuning never saw (`robustness.csv`, `paired.csv`, `robustness/`)\n\n\
@@ -813,12 +973,8 @@ fn test_set_section(w: &mut String, r: &SuiteResults, robustness: &[crate::exper
     );
     let _ = writeln!(w, "| controller | gains | reference | median RMS (µm) | p90 | worst | median true RMS | degraded % [95 % CI] | diverged % [95 % CI] |");
     let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|");
-    let parts = |x: &crate::experiment::robust::SummaryRow| {
-        let mut it = x.controller.split(' ');
-        (it.next().unwrap_or("").to_string(), it.next().unwrap_or("").to_string(), it.next().unwrap_or("").to_string())
-    };
     for x in robustness {
-        let (c, g, f) = parts(x);
+        let (c, g, f) = summary_key(x);
         let _ = writeln!(
             w,
             "| {c} | {g} | {f} | {:.4} | {:.4} | {:.4} | {:.4} | {:.1} [{:.1}, {:.1}] | {:.1} [{:.1}, {:.1}] |",
@@ -834,10 +990,12 @@ fn test_set_section(w: &mut String, r: &SuiteResults, robustness: &[crate::exper
             x.diverged_ci_hi_pct
         );
     }
-    let find = |c: &str, g: &str, f: &str| {
-        robustness.iter().find(|x| parts(x) == (c.to_string(), g.to_string(), f.to_string()))
-    };
-    let refs: Vec<String> = super::TEST_REFERENCES.iter().map(|f| super::reference_label(*f)).collect();
+}
+
+/// The controllers ordered by median RMS, per gain set and reference.
+fn test_set_ordering(w: &mut String, robustness: &[crate::experiment::robust::SummaryRow]) {
+    let find = |c: &str, g: &str, f: &str| find_row(robustness, c, g, f);
+    let refs = test_references();
     let _ = writeln!(w, "\n**Ordering on the test set** (by median RMS, best first):\n");
     for g in ["table1", "tuned"] {
         for f in &refs {
@@ -848,6 +1006,10 @@ fn test_set_section(w: &mut String, r: &SuiteResults, robustness: &[crate::exper
             let _ = writeln!(w, "- {g} gains, {f}: {}", order.join(" < "));
         }
     }
+}
+
+/// FOSMC against each controller on the same stages (`paired.csv`).
+fn test_set_paired(w: &mut String, r: &SuiteResults) {
     let paired = super::paired(r);
     let _ = writeln!(
         w,
@@ -873,6 +1035,11 @@ fn test_set_section(w: &mut String, r: &SuiteResults, robustness: &[crate::exper
             imp(p.ci_hi)
         );
     }
+}
+
+/// Where the in-sample tuned Table 2 (the nominal stage) and the test set order differently.
+fn in_sample_against_test_set(w: &mut String, r: &SuiteResults, robustness: &[crate::experiment::robust::SummaryRow]) {
+    let find = |c: &str, g: &str, f: &str| find_row(robustness, c, g, f);
     // Where the in-sample tuned Table 2 (the nominal stage) and the test set order differently.
     let _ = writeln!(w, "\n**In-sample Table 2 against the test set** (tuned gains):\n");
     let mut any = false;
@@ -902,6 +1069,10 @@ fn test_set_section(w: &mut String, r: &SuiteResults, robustness: &[crate::exper
             "- The tuned Table 2 and the test set's medians order the controllers alike at 1, 50 and 100 Hz."
         );
     }
+}
+
+/// The empirical stability margins (`margins.csv`).
+fn margins_table(w: &mut String, r: &SuiteResults) {
     if !r.margins.is_empty() {
         let _ = writeln!(
             w,
@@ -925,6 +1096,12 @@ fn test_set_section(w: &mut String, r: &SuiteResults, robustness: &[crate::exper
             let _ = writeln!(w, "| {} | {} | {} | {d} | {u} | {x} |", m.controller, m.gains.as_str(), m.stage);
         }
     }
+}
+
+/// Whether each tuned file fails on a test stage, and whether its median beats Table 1's.
+fn acceptance(w: &mut String, robustness: &[crate::experiment::robust::SummaryRow]) {
+    let find = |c: &str, g: &str, f: &str| find_row(robustness, c, g, f);
+    let refs = test_references();
     let _ = writeln!(w, "\n**Acceptance of the tuned files on the test set:**\n");
     for c in TUNED_CONTROLLERS {
         let mut fails = Vec::new();
@@ -965,5 +1142,4 @@ fn test_set_section(w: &mut String, r: &SuiteResults, robustness: &[crate::exper
             }
         );
     }
-    let _ = writeln!(w);
 }
