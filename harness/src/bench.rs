@@ -320,16 +320,7 @@ pub fn bench_with(
     let rows = recorded_rows(&fmus.plant, &fmus.controller, steps, ts)?;
     let mut pair_ratios = Vec::new();
     for _ in 0..reps.max(1) {
-        if let Some(sig) = crate::runtime::safety::SignalGuard::pending() {
-            return Err(crate::util::Stopped {
-                code: 128 + sig,
-                message: format!(
-                    "bench: interrupted ({}) between repetitions: nothing measured is reported",
-                    crate::endpoint::signal_name(sig)
-                ),
-            }
-            .into());
-        }
+        stop_if_interrupted()?;
         // The ratio's two loops, back to back PAIRS times a repetition: the best of each comes from
         // the same quiet stretches of a shared host, where one stretch per repetition often misses.
         for _ in 0..PAIRS {
@@ -394,6 +385,21 @@ pub fn bench_with(
         paper_runs_s,
         paper_threads,
     })
+}
+
+/// Ctrl-C between repetitions ends the bench with nothing reported (a partial figure would mislead).
+fn stop_if_interrupted() -> Result<()> {
+    match crate::runtime::safety::SignalGuard::pending() {
+        Some(sig) => Err(crate::util::Stopped {
+            code: 128 + sig,
+            message: format!(
+                "bench: interrupted ({}) between repetitions: nothing measured is reported",
+                crate::endpoint::signal_name(sig)
+            ),
+        }
+        .into()),
+        None => Ok(()),
+    }
 }
 
 /// The tuner's evaluation rate: 16 fixed FOSMC candidates of the default training set evaluated on

@@ -24,6 +24,8 @@ fn csv(text: &str) -> (String, Vec<Vec<String>>) {
     (head, lines.map(|l| l.split(',').map(str::to_string).collect()).collect())
 }
 
+// Long on purpose: one quick suite (two runs of 2771 runs each, the costliest fixture of the tests)
+// serves every check of what the suite writes, so the checks share it instead of each paying for it.
 #[test]
 fn quick_suite_serial_equals_parallel_and_writes_every_file() {
     let tmp = tempfile::tempdir().unwrap();

@@ -1599,39 +1599,8 @@ impl TuneResult {
                 best_evaluation: self.chosen_run().best,
                 history: name(&h),
                 figure: name(&fig),
-                free: p
-                    .free
-                    .iter()
-                    .enumerate()
-                    .map(|(k, f)| FreeRecord {
-                        name: f.name.clone(),
-                        lo: f.lo,
-                        hi: f.hi,
-                        scale: f.scale,
-                        initial: init.values[k],
-                        tuned: best.values[k],
-                        at_bound: f.at_bound(best.values[k]).into(),
-                    })
-                    .collect(),
-                scenario: best
-                    .evaluation
-                    .outcomes
-                    .iter()
-                    .zip(&init.evaluation.outcomes)
-                    .map(|(b, i)| ScenarioRecord {
-                        name: b.label.clone(),
-                        cost_term: b.term.value,
-                        rms_um: metric(b, |s| s.metrics.rms_um),
-                        max_pct: metric(b, |s| s.metrics.max_pct),
-                        ma_um: metric(b, |s| s.metrics.ma_um),
-                        tv_u_v_per_s: metric(b, |s| s.tv_u_v_per_s),
-                        saturated_pct: metric(b, |s| s.saturated_pct),
-                        sigma_max_um: metric(b, |s| s.sigma_max_um),
-                        failed: b.term.failed.clone().unwrap_or_default(),
-                        initial_cost_term: i.term.value,
-                        initial_rms_um: metric(i, |s| s.metrics.rms_um),
-                    })
-                    .collect(),
+                free: self.free_records(),
+                scenario: self.scenario_records(),
                 training_mode: match p.robust() {
                     None => "nominal",
                     Some(r) if r.uncertainty.is_some() => "uncertainty",
@@ -1640,35 +1609,85 @@ impl TuneResult {
                 .into(),
                 uncertainty: p.robust().and_then(|r| r.uncertainty.clone()).unwrap_or_default(),
                 seeds: self.runs.iter().map(|r| r.seed).collect(),
-                seed_run: self
-                    .runs
-                    .iter()
-                    .map(|r| SeedRecord {
-                        seed: r.seed,
-                        evaluations: r.records.len(),
-                        restarts: r.restarts,
-                        final_cost: r.records[r.best].evaluation.cost,
-                        stopped: r.stopped.clone(),
-                        values: r.records[r.best].values.clone(),
-                    })
-                    .collect(),
+                seed_run: self.seed_records(),
                 stage: self.stage_records(),
-                at_bound: p
-                    .free
-                    .iter()
-                    .zip(&best.values)
-                    .filter(|(f, v)| !f.at_bound(**v).is_empty())
-                    .map(|(f, v)| {
-                        format!(
-                            "{} = {v} ({} bound {})",
-                            f.name,
-                            f.at_bound(*v),
-                            if f.at_bound(*v) == "lower" { f.lo } else { f.hi }
-                        )
-                    })
-                    .collect(),
+                at_bound: self.at_bound(),
             },
         }
+    }
+
+    /// Each free parameter: its range, Table 1's value and the tuned one.
+    fn free_records(&self) -> Vec<FreeRecord> {
+        let (p, best, init) = (&self.problem, self.best_record(), self.initial());
+        p.free
+            .iter()
+            .enumerate()
+            .map(|(k, f)| FreeRecord {
+                name: f.name.clone(),
+                lo: f.lo,
+                hi: f.hi,
+                scale: f.scale,
+                initial: init.values[k],
+                tuned: best.values[k],
+                at_bound: f.at_bound(best.values[k]).into(),
+            })
+            .collect()
+    }
+
+    /// Each training scenario at the tuned and at Table 1's values.
+    fn scenario_records(&self) -> Vec<ScenarioRecord> {
+        let (best, init) = (self.best_record(), self.initial());
+        best.evaluation
+            .outcomes
+            .iter()
+            .zip(&init.evaluation.outcomes)
+            .map(|(b, i)| ScenarioRecord {
+                name: b.label.clone(),
+                cost_term: b.term.value,
+                rms_um: metric(b, |s| s.metrics.rms_um),
+                max_pct: metric(b, |s| s.metrics.max_pct),
+                ma_um: metric(b, |s| s.metrics.ma_um),
+                tv_u_v_per_s: metric(b, |s| s.tv_u_v_per_s),
+                saturated_pct: metric(b, |s| s.saturated_pct),
+                sigma_max_um: metric(b, |s| s.sigma_max_um),
+                failed: b.term.failed.clone().unwrap_or_default(),
+                initial_cost_term: i.term.value,
+                initial_rms_um: metric(i, |s| s.metrics.rms_um),
+            })
+            .collect()
+    }
+
+    /// How each seed's run ended.
+    fn seed_records(&self) -> Vec<SeedRecord> {
+        self.runs
+            .iter()
+            .map(|r| SeedRecord {
+                seed: r.seed,
+                evaluations: r.records.len(),
+                restarts: r.restarts,
+                final_cost: r.records[r.best].evaluation.cost,
+                stopped: r.stopped.clone(),
+                values: r.records[r.best].values.clone(),
+            })
+            .collect()
+    }
+
+    /// The tuned values on a bound of their range, with the bound.
+    fn at_bound(&self) -> Vec<String> {
+        let (p, best) = (&self.problem, self.best_record());
+        p.free
+            .iter()
+            .zip(&best.values)
+            .filter(|(f, v)| !f.at_bound(**v).is_empty())
+            .map(|(f, v)| {
+                format!(
+                    "{} = {v} ({} bound {})",
+                    f.name,
+                    f.at_bound(*v),
+                    if f.at_bound(*v) == "lower" { f.lo } else { f.hi }
+                )
+            })
+            .collect()
     }
 
     /// The scored stages with the result's cost on each.

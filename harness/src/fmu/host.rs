@@ -902,55 +902,12 @@ fn execute(s: &mut Served, cmd: u32) {
             }
         }
         CMD_CONFIGURE => {
-            let mut k = 0;
-            let mut lists: [Vec<u32>; 6] = Default::default();
-            for (i, l) in lists.iter_mut().enumerate() {
-                for _ in 0..mb.n[i].load(Ordering::Relaxed) {
-                    l.push(mb.data[k].load(Ordering::Relaxed) as u32);
-                    k += 1;
-                }
-            }
-            let [a0, a1, a2, a3, a4, a5] = lists;
-            *io = HostIo { in_real: a0, in_int: a1, in_bool: a2, out_real: a3, out_int: a4, out_bool: a5 };
-            *bufs = Buffers {
-                in_r: vec![0.0; io.in_real.len()],
-                in_i: vec![0; io.in_int.len()],
-                in_b: vec![0; io.in_bool.len()],
-                out_r: vec![0.0; io.out_real.len()],
-                out_i: vec![0; io.out_int.len()],
-                out_b: vec![0; io.out_bool.len()],
-            };
+            configure(mb, io, bufs);
             Ok(())
         }
         CMD_ENTER => inst.enter_initialization_mode(),
         CMD_EXIT => inst.exit_initialization_mode(),
-        CMD_SET_INPUTS | CMD_STEP => {
-            let mut k = 0;
-            for v in bufs.in_r.iter_mut() {
-                *v = mb.f64_at(k);
-                k += 1;
-            }
-            for v in bufs.in_i.iter_mut().chain(bufs.in_b.iter_mut()) {
-                *v = mb.i32_at(k);
-                k += 1;
-            }
-            let mut r = set_planned(inst, io, &bufs.in_r, &bufs.in_i, &bufs.in_b);
-            if r.is_ok() && cmd == CMD_STEP {
-                let (t, h) =
-                    (f64::from_bits(mb.t.load(Ordering::Relaxed)), f64::from_bits(mb.h.load(Ordering::Relaxed)));
-                r = inst.do_step(t, h);
-                if let Err(e) = &r {
-                    if e.status() == Some(Status::Discard) && inst.wants_to_terminate().unwrap_or(false) {
-                        mb.flags.store(1, Ordering::Relaxed);
-                    }
-                }
-                if r.is_ok() {
-                    r = get_planned(inst, io, &mut bufs.out_r, &mut bufs.out_i, &mut bufs.out_b);
-                    put_outputs(mb, &bufs.out_r, &bufs.out_i, &bufs.out_b);
-                }
-            }
-            r
-        }
+        CMD_SET_INPUTS | CMD_STEP => set_inputs_and_step(mb, inst, io, bufs, cmd == CMD_STEP),
         CMD_GET_OUTPUTS => {
             let r = get_planned(inst, io, &mut bufs.out_r, &mut bufs.out_i, &mut bufs.out_b);
             put_outputs(mb, &bufs.out_r, &bufs.out_i, &bufs.out_b);
@@ -972,6 +929,68 @@ fn execute(s: &mut Served, cmd: u32) {
             return;
         }
     };
+    answer(mb, r);
+}
+
+/// CMD_CONFIGURE: the planned value references (six lists, their lengths in `n`) and buffers for them.
+fn configure(mb: &HostBox, io: &mut HostIo, bufs: &mut Buffers) {
+    let mut k = 0;
+    let mut lists: [Vec<u32>; 6] = Default::default();
+    for (i, l) in lists.iter_mut().enumerate() {
+        for _ in 0..mb.n[i].load(Ordering::Relaxed) {
+            l.push(mb.data[k].load(Ordering::Relaxed) as u32);
+            k += 1;
+        }
+    }
+    let [a0, a1, a2, a3, a4, a5] = lists;
+    *io = HostIo { in_real: a0, in_int: a1, in_bool: a2, out_real: a3, out_int: a4, out_bool: a5 };
+    *bufs = Buffers {
+        in_r: vec![0.0; io.in_real.len()],
+        in_i: vec![0; io.in_int.len()],
+        in_b: vec![0; io.in_bool.len()],
+        out_r: vec![0.0; io.out_real.len()],
+        out_i: vec![0; io.out_int.len()],
+        out_b: vec![0; io.out_bool.len()],
+    };
+}
+
+/// CMD_SET_INPUTS and CMD_STEP: the planned inputs from the mailbox, then (`step`) the step and its
+/// planned outputs into the mailbox; after fmi2Discard, flag 1 says the FMU asks to terminate.
+fn set_inputs_and_step(
+    mb: &HostBox,
+    inst: &mut Instance,
+    io: &HostIo,
+    bufs: &mut Buffers,
+    step: bool,
+) -> Result<(), FmuError> {
+    let mut k = 0;
+    for v in bufs.in_r.iter_mut() {
+        *v = mb.f64_at(k);
+        k += 1;
+    }
+    for v in bufs.in_i.iter_mut().chain(bufs.in_b.iter_mut()) {
+        *v = mb.i32_at(k);
+        k += 1;
+    }
+    let mut r = set_planned(inst, io, &bufs.in_r, &bufs.in_i, &bufs.in_b);
+    if r.is_ok() && step {
+        let (t, h) = (f64::from_bits(mb.t.load(Ordering::Relaxed)), f64::from_bits(mb.h.load(Ordering::Relaxed)));
+        r = inst.do_step(t, h);
+        if let Err(e) = &r {
+            if e.status() == Some(Status::Discard) && inst.wants_to_terminate().unwrap_or(false) {
+                mb.flags.store(1, Ordering::Relaxed);
+            }
+        }
+        if r.is_ok() {
+            r = get_planned(inst, io, &mut bufs.out_r, &mut bufs.out_i, &mut bufs.out_b);
+            put_outputs(mb, &bufs.out_r, &bufs.out_i, &bufs.out_b);
+        }
+    }
+    r
+}
+
+/// The answer of a command: OK, or the FMI status and message of its failure.
+fn answer(mb: &HostBox, r: Result<(), FmuError>) {
     match r {
         Ok(()) => mb.answer.store(R_OK, Ordering::Relaxed),
         Err(e) => {

@@ -302,25 +302,70 @@ pub fn stage_scenario(o: &PaperOptions, model: &DuhemParams, duration: f64, payl
 /// The runs of the suite, in report order (the tuned ones when `tuned` is given).
 pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>, set: Option<&UncertaintySet>) -> Result<Vec<RunSpec>> {
     let model = base_model(o.params.as_deref())?;
-    let mut runs = Vec::new();
-    struct Run {
+    let mut b = SuiteBuilder { o, model: &model, tuned, runs: Vec::new() };
+    b.paper_runs(Gains::Table1, "")?;
+    if tuned.is_some() {
+        b.paper_runs(Gains::Tuned, "tuned_")?;
+        b.heldout_runs()?;
+        if let Some(set) = set {
+            b.test_set_runs(set)?;
+        }
+    }
+    let mut runs = b.runs;
+    runs.extend(disturbance_runs(o, &model));
+    Ok(runs)
+}
+
+/// One run of the suite before its scenario is built.
+struct Run {
+    id: String,
+    group: Group,
+    controller: &'static str,
+    f: Option<f64>,
+    payload_g: f64,
+    gains: Gains,
+    seed: i32,
+    sample: Option<u64>,
+    stage: Option<crate::experiment::uncertainty::Stage>,
+}
+
+/// The suite's runs as they are added, each with its scenario.
+struct SuiteBuilder<'a> {
+    o: &'a PaperOptions,
+    model: &'a DuhemParams,
+    tuned: Option<&'a [TunedEntry]>,
+    runs: Vec<RunSpec>,
+}
+
+impl SuiteBuilder<'_> {
+    /// A run on the suite's stage and noise seed.
+    fn on_stage(
+        &self,
         id: String,
         group: Group,
         controller: &'static str,
         f: Option<f64>,
         payload_g: f64,
         gains: Gains,
-        seed: i32,
-        sample: Option<u64>,
-        stage: Option<crate::experiment::uncertainty::Stage>,
+    ) -> Run {
+        Run { id, group, controller, f, payload_g, gains, seed: self.o.stage.seed, sample: None, stage: None }
     }
-    let mut add = |r: Run, plant: &[(&str, f64)]| -> Result<()> {
-        let mut s = run_scenario(o, &model, &r.id, r.group, r.controller, r.f, r.payload_g, r.gains, r.seed, tuned)?;
-        for (n, v) in plant {
-            s.plant.insert((*n).into(), (*v).into());
-        }
+
+    fn add(&mut self, r: Run) -> Result<()> {
+        let s = run_scenario(
+            self.o,
+            self.model,
+            &r.id,
+            r.group,
+            r.controller,
+            r.f,
+            r.payload_g,
+            r.gains,
+            r.seed,
+            self.tuned,
+        )?;
         let trace = matches!(r.group, Group::Table2 | Group::Triangle | Group::Load);
-        runs.push(RunSpec {
+        self.runs.push(RunSpec {
             id: r.id,
             group: r.group,
             controller: r.controller,
@@ -334,153 +379,107 @@ pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>, set: Option<&Uncert
             scenario: s,
         });
         Ok(())
-    };
-    let seed = o.stage.seed;
-    let run = |id: String, group, controller, f, payload_g, gains| Run {
-        id,
-        group,
-        controller,
-        f,
-        payload_g,
-        gains,
-        seed,
-        sample: None,
-        stage: None,
-    };
-    for f in FREQUENCIES {
-        for c in CONTROLLERS {
-            add(run(format!("table2_{c}_{f}hz"), Group::Table2, c, Some(f), 0.0, Gains::Table1), &[])?;
-        }
     }
-    for c in TRIANGLE_CONTROLLERS {
-        add(run(format!("triangle_{c}"), Group::Triangle, c, None, 0.0, Gains::Table1), &[])?;
-    }
-    for c in LOAD_CONTROLLERS {
+
+    /// The paper's experiments with one gain set: Table 2, the triangle, the payloads (the tuned set
+    /// runs the tuned controllers at Table 2).
+    fn paper_runs(&mut self, gains: Gains, prefix: &str) -> Result<()> {
+        let table2: &[&'static str] = if gains == Gains::Tuned { &TUNED_CONTROLLERS } else { &CONTROLLERS };
         for f in FREQUENCIES {
-            for m in PAYLOADS_G {
-                add(run(format!("load_{c}_{f}hz_{m}g"), Group::Load, c, Some(f), m, Gains::Table1), &[])?;
+            for &c in table2 {
+                self.add(self.on_stage(format!("{prefix}table2_{c}_{f}hz"), Group::Table2, c, Some(f), 0.0, gains))?;
             }
         }
-    }
-    if tuned.is_none() {
-        runs.extend(disturbance_runs(o, &model));
-        return Ok(runs);
-    }
-    for f in FREQUENCIES {
-        for c in TUNED_CONTROLLERS {
-            add(run(format!("tuned_table2_{c}_{f}hz"), Group::Table2, c, Some(f), 0.0, Gains::Tuned), &[])?;
+        for c in TRIANGLE_CONTROLLERS {
+            self.add(self.on_stage(format!("{prefix}triangle_{c}"), Group::Triangle, c, None, 0.0, gains))?;
         }
-    }
-    for c in TRIANGLE_CONTROLLERS {
-        add(run(format!("tuned_triangle_{c}"), Group::Triangle, c, None, 0.0, Gains::Tuned), &[])?;
-    }
-    for c in LOAD_CONTROLLERS {
-        for f in FREQUENCIES {
-            for m in PAYLOADS_G {
-                add(run(format!("tuned_load_{c}_{f}hz_{m}g"), Group::Load, c, Some(f), m, Gains::Tuned), &[])?;
-            }
-        }
-    }
-    for gains in [Gains::Table1, Gains::Tuned] {
-        for c in TUNED_CONTROLLERS {
+        for c in LOAD_CONTROLLERS {
             for f in FREQUENCIES {
-                for sd in HELDOUT_SEEDS {
-                    let id = format!("heldout_{}_{c}_{f}hz_seed{sd}", gains.as_str());
-                    add(
-                        Run {
-                            id,
-                            group: Group::HeldOut,
-                            controller: c,
-                            f: Some(f),
-                            payload_g: 0.0,
-                            gains,
-                            seed: sd,
-                            sample: None,
-                            stage: None,
-                        },
-                        &[],
-                    )?;
+                for m in PAYLOADS_G {
+                    self.add(self.on_stage(format!("{prefix}load_{c}_{f}hz_{m}g"), Group::Load, c, Some(f), m, gains))?;
                 }
             }
         }
+        Ok(())
     }
-    // The test set: every controller with both gain sets at every reference on the same test
-    // stages of the uncertainty set (drawn as `harness robust --uncertainty` draws them).
-    if let Some(set) = set {
+
+    /// Table 2 with both gain sets on noise seeds the tuning never saw.
+    fn heldout_runs(&mut self) -> Result<()> {
         for gains in [Gains::Table1, Gains::Tuned] {
             for c in TUNED_CONTROLLERS {
-                for f in TEST_REFERENCES {
-                    for st in set.stages(Split::Test, o.robust_samples() as u64) {
-                        let i = st.index;
-                        let id = format!("robust_{}_{c}_{}_{i}", gains.as_str(), reference_label(f));
-                        let sample = Some(i);
-                        let stage = Some(st);
-                        let r = Run {
-                            id,
-                            group: Group::Robust,
-                            controller: c,
-                            f,
-                            payload_g: 0.0,
-                            gains,
-                            seed,
-                            sample,
-                            stage,
-                        };
-                        add(r, &[])?;
+                for f in FREQUENCIES {
+                    for sd in HELDOUT_SEEDS {
+                        let id = format!("heldout_{}_{c}_{f}hz_seed{sd}", gains.as_str());
+                        let mut r = self.on_stage(id, Group::HeldOut, c, Some(f), 0.0, gains);
+                        r.seed = sd;
+                        self.add(r)?;
                     }
                 }
             }
         }
-        // The ladder's other rungs, tuned, on the same test stages.
-        for rung in ladder_order().into_iter().filter(|r| !TUNED_CONTROLLERS.contains(&r.name)) {
-            let c = rung.name;
-            for f in TEST_REFERENCES {
-                for st in set.stages(Split::Test, o.robust_samples() as u64) {
-                    let i = st.index;
-                    let id = format!("ablation_{c}_{}_{i}", reference_label(f));
-                    let (sample, stage) = (Some(i), Some(st));
-                    let r = Run {
-                        id,
-                        group: Group::Ablation,
-                        controller: c,
-                        f,
-                        payload_g: 0.0,
-                        gains: Gains::Tuned,
-                        seed,
-                        sample,
-                        stage,
-                    };
-                    add(r, &[])?;
+        Ok(())
+    }
+
+    /// The test set: every controller with both gain sets at every reference on the same test
+    /// stages of the uncertainty set (drawn as `harness robust --uncertainty` draws them); the
+    /// ladder's other rungs, tuned, on the same stages; the frequency sweep.
+    fn test_set_runs(&mut self, set: &UncertaintySet) -> Result<()> {
+        let n = self.o.robust_samples() as u64;
+        for gains in [Gains::Table1, Gains::Tuned] {
+            for c in TUNED_CONTROLLERS {
+                for f in TEST_REFERENCES {
+                    for st in set.stages(Split::Test, n) {
+                        let id = format!("robust_{}_{c}_{}_{}", gains.as_str(), reference_label(f), st.index);
+                        self.add(self.on_test_stage(id, Group::Robust, c, f, gains, st))?;
+                    }
                 }
             }
         }
-        // The sweep: every tuned rung, on the nominal stage and on the test set's central one.
-        let central = sweep::central_stage(set, o.robust_samples() as u64);
+        for rung in ladder_order().into_iter().filter(|r| !TUNED_CONTROLLERS.contains(&r.name)) {
+            let c = rung.name;
+            for f in TEST_REFERENCES {
+                for st in set.stages(Split::Test, n) {
+                    let id = format!("ablation_{c}_{}_{}", reference_label(f), st.index);
+                    self.add(self.on_test_stage(id, Group::Ablation, c, f, Gains::Tuned, st))?;
+                }
+            }
+        }
+        self.sweep_runs(set)
+    }
+
+    fn on_test_stage(
+        &self,
+        id: String,
+        group: Group,
+        controller: &'static str,
+        f: Option<f64>,
+        gains: Gains,
+        st: crate::experiment::uncertainty::Stage,
+    ) -> Run {
+        let mut r = self.on_stage(id, group, controller, f, 0.0, gains);
+        r.sample = Some(st.index);
+        r.stage = Some(st);
+        r
+    }
+
+    /// The sweep: every tuned rung, on the nominal stage and on the test set's central one.
+    fn sweep_runs(&mut self, set: &UncertaintySet) -> Result<()> {
+        let central = sweep::central_stage(set, self.o.robust_samples() as u64);
         for rung in ladder_order() {
             let c = rung.name;
             for f in sweep::frequencies() {
                 for st in [None, central.clone()] {
                     let which = if st.is_some() { "central" } else { "nominal" };
-                    let id = format!("sweep_{c}_{which}_{f}hz");
-                    let sample = st.as_ref().map(|s| s.index);
-                    let r = Run {
-                        id,
-                        group: Group::Sweep,
-                        controller: c,
-                        f: Some(f),
-                        payload_g: 0.0,
-                        gains: Gains::Tuned,
-                        seed,
-                        sample,
-                        stage: st,
-                    };
-                    add(r, &[])?;
+                    let mut r =
+                        self.on_stage(format!("sweep_{c}_{which}_{f}hz"), Group::Sweep, c, Some(f), 0.0, Gains::Tuned);
+                    r.sample = st.as_ref().map(|s| s.index);
+                    r.stage = st;
+                    self.add(r)?;
                 }
             }
         }
+        Ok(())
     }
-    runs.extend(disturbance_runs(o, &model));
-    Ok(runs)
 }
 
 /// The scenario of one suite run (its stage, if any, is applied to the prepared scenario).
@@ -742,31 +741,13 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
     let specs = suite(o, o.tuned.then_some(tuned.as_slice()), set.as_ref())?;
     let (specs, mut skipped_experiments) = if sim { (specs, Vec::new()) } else { daq_runs(specs, hil.plant) };
     if o.tuned && !sim {
-        let daq = format!("(--plant {:?})", hil.plant);
-        skipped_experiments.push((
-            "test set (both gain sets)".into(),
-            format!("the test stages set plant parameters, which a DAQ plant does not take {daq}"),
-        ));
-        skipped_experiments.push((
-            "stability margins".into(),
-            format!("they scale the plant's a1 and a2 and its delay, which a DAQ plant does not take {daq}"),
-        ));
+        skipped_experiments.extend(skipped_on_a_daq(hil.plant));
     }
     if specs.is_empty() {
         bail!("empty suite");
     }
     let serial = o.serial || !sim || o.jobs == Some(1);
-    let bar = if o.progress && std::io::stderr().is_terminal() {
-        let b = indicatif::ProgressBar::new(specs.len() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} runs, {elapsed}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b.set_prefix("paper suite");
-        Some(b)
-    } else {
-        None
-    };
+    let bar = (o.progress && std::io::stderr().is_terminal()).then(|| progress_bar(specs.len()));
     if let Some(t) = traces.filter(|_| o.traces) {
         std::fs::create_dir_all(t.join("traces")).with_context(|| format!("creating {}/traces", t.display()))?;
     }
@@ -795,17 +776,7 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
         Ok(Some(out))
     };
     let t0 = Instant::now();
-    let (outputs, threads): (Vec<Result<Option<RunOutput>>>, usize) = if serial {
-        (specs.iter().map(one).collect(), 1)
-    } else {
-        let mut b = rayon::ThreadPoolBuilder::new();
-        if let Some(j) = o.jobs {
-            b = b.num_threads(j.clamp(1, max_jobs()));
-        }
-        let pool = b.build().context("starting the worker threads")?;
-        let n = pool.current_num_threads();
-        (pool.install(|| specs.par_iter().map(one).collect()), n)
-    };
+    let (outputs, threads) = execute(&specs, &one, serial, o.jobs)?;
     let wall_s = t0.elapsed().as_secs_f64();
     if let Some(b) = bar {
         b.finish_and_clear();
@@ -840,6 +811,54 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
         r.wall_s = t0.elapsed().as_secs_f64();
     }
     Ok(r)
+}
+
+/// The experiments a DAQ plant cannot run, and why.
+fn skipped_on_a_daq(plant: PlantKind) -> Vec<(String, String)> {
+    let daq = format!("(--plant {plant:?})");
+    vec![
+        (
+            "test set (both gain sets)".into(),
+            format!("the test stages set plant parameters, which a DAQ plant does not take {daq}"),
+        ),
+        (
+            "stability margins".into(),
+            format!("they scale the plant's a1 and a2 and its delay, which a DAQ plant does not take {daq}"),
+        ),
+    ]
+}
+
+fn progress_bar(runs: usize) -> indicatif::ProgressBar {
+    let b = indicatif::ProgressBar::new(runs as u64);
+    b.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} runs, {elapsed}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    b.set_prefix("paper suite");
+    b
+}
+
+/// Every run, in order on this thread or on a pool of `jobs` threads (results in the specs'
+/// order either way); (the outputs, the threads used).
+fn execute<F>(
+    specs: &[RunSpec],
+    one: &F,
+    serial: bool,
+    jobs: Option<usize>,
+) -> Result<(Vec<Result<Option<RunOutput>>>, usize)>
+where
+    F: Fn(&RunSpec) -> Result<Option<RunOutput>> + Sync,
+{
+    if serial {
+        return Ok((specs.iter().map(one).collect(), 1));
+    }
+    let mut b = rayon::ThreadPoolBuilder::new();
+    if let Some(j) = jobs {
+        b = b.num_threads(j.clamp(1, max_jobs()));
+    }
+    let pool = b.build().context("starting the worker threads")?;
+    let n = pool.current_num_threads();
+    Ok((pool.install(|| specs.par_iter().map(one).collect()), n))
 }
 
 /// The runs a DAQ plant can run (Table 2 and the triangle, with both gain sets), and each
