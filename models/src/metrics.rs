@@ -19,34 +19,103 @@ pub struct Metrics {
 /// of the reference). An empty slice gives NaN everywhere; a range <= 0 or not
 /// finite gives max_pct = NaN.
 pub fn metrics(err: &[f64], range_um: f64) -> Metrics {
-    if err.is_empty() {
-        return Metrics { rms_um: f64::NAN, max_pct: f64::NAN, ma_um: f64::NAN, max_um: f64::NAN };
-    }
-    let n = err.len() as f64;
-    let (mut sq, mut abs, mut max) = (0.0, 0.0, 0.0f64);
+    let mut s = ErrorSums::default();
     for &e in err {
-        sq += e * e;
-        abs += e.abs();
-        // NaN propagates (f64::max would drop it).
-        max = if e.abs() > max || e.is_nan() { e.abs() } else { max };
+        s.push(e);
     }
-    let max_pct = if range_um.is_finite() && range_um > 0.0 { 100.0 * max / range_um } else { f64::NAN };
-    Metrics { rms_um: (sq / n).sqrt(), max_pct, ma_um: abs / n, max_um: max }
+    s.metrics(range_um)
+}
+
+/// [`metrics`] one sample at a time, for loops that do not keep the sequence: the same sums in the
+/// same order, so the same bits. The one home of eqs. 41-43.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ErrorSums {
+    n: u64,
+    sq: f64,
+    abs: f64,
+    max: f64,
+}
+
+impl ErrorSums {
+    #[inline]
+    pub fn push(&mut self, e: f64) {
+        self.n += 1;
+        self.sq += e * e;
+        self.abs += e.abs();
+        // NaN propagates (f64::max would drop it).
+        self.max = if e.abs() > self.max || e.is_nan() { e.abs() } else { self.max };
+    }
+
+    /// Samples pushed.
+    pub fn count(&self) -> u64 {
+        self.n
+    }
+
+    pub fn metrics(&self, range_um: f64) -> Metrics {
+        if self.n == 0 {
+            return Metrics { rms_um: f64::NAN, max_pct: f64::NAN, ma_um: f64::NAN, max_um: f64::NAN };
+        }
+        let n = self.n as f64;
+        let max_pct = if range_um.is_finite() && range_um > 0.0 { 100.0 * self.max / range_um } else { f64::NAN };
+        Metrics { rms_um: (self.sq / n).sqrt(), max_pct, ma_um: self.abs / n, max_um: self.max }
+    }
 }
 
 /// Total variation of u per second, sum |u[k+1] - u[k]| / ((len - 1) ts): a chattering figure
 /// (V/s for u in V). Fewer than two samples or ts <= 0 give 0.
 pub fn total_variation_per_s(u: &[f64], ts: f64) -> f64 {
-    if u.len() < 2 || !(ts > 0.0) {
-        return 0.0;
+    let mut v = Variation::default();
+    for &x in u {
+        v.push(x);
     }
-    let tv: f64 = u.windows(2).map(|w| (w[1] - w[0]).abs()).sum();
-    tv / ((u.len() - 1) as f64 * ts)
+    v.per_s(ts)
+}
+
+/// [`total_variation_per_s`] one sample at a time (the same sum in the same order).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Variation {
+    n: u64,
+    tv: f64,
+    prev: f64,
+}
+
+impl Variation {
+    #[inline]
+    pub fn push(&mut self, u: f64) {
+        if self.n > 0 {
+            self.tv += (u - self.prev).abs();
+        }
+        self.prev = u;
+        self.n += 1;
+    }
+
+    pub fn per_s(&self, ts: f64) -> f64 {
+        if self.n < 2 || !(ts > 0.0) {
+            return 0.0;
+        }
+        self.tv / ((self.n - 1) as f64 * ts)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_running_sums_give_the_batch_figures_bit_for_bit() {
+        let e: Vec<f64> = (0..997).map(|k| ((k as f64) * 0.37).sin() * 1e-3 + 1e-7 * k as f64).collect();
+        let m = metrics(&e, 36.0);
+        // The same sums written out in the order eqs. 41-43 read.
+        let n = e.len() as f64;
+        let rms = (e.iter().fold(0.0, |a, x| a + x * x) / n).sqrt();
+        let ma = e.iter().fold(0.0, |a, x| a + x.abs()) / n;
+        assert_eq!((m.rms_um.to_bits(), m.ma_um.to_bits()), (rms.to_bits(), ma.to_bits()));
+        let tv = e.windows(2).fold(0.0, |a, w| a + (w[1] - w[0]).abs()) / ((e.len() - 1) as f64 * 1e-4);
+        assert_eq!(total_variation_per_s(&e, 1e-4).to_bits(), tv.to_bits());
+        let mut with_nan = e.clone();
+        with_nan[500] = f64::NAN;
+        assert!(metrics(&with_nan, 36.0).max_um.is_nan(), "a NaN error is not dropped from MAX");
+    }
 
     #[test]
     fn closed_forms() {

@@ -6,7 +6,7 @@ use serde::Serialize;
 use crate::endpoint::PlantEndpoint;
 use crate::runtime::rt::{now_ns, sleep_until_ns, LatencyHist, Percentiles};
 use crate::runtime::safety::SafetyConfig;
-use piezo_models::metrics::Metrics;
+use piezo_models::metrics::{ErrorSums, Metrics, Variation};
 
 use super::VarRef;
 
@@ -171,8 +171,9 @@ impl BandShare {
     }
 }
 
-/// Running sums in the same order as [`piezo_models::metrics::metrics`], so the figures are
-/// the ones the batch functions give on the same rows, bit for bit.
+/// The closed loop's figures over the metric window, row by row: the error's and the true error's
+/// metrics and u's total variation through the models' running sums (the batch functions' figures,
+/// bit for bit), with the surface bound, saturation and the band shares beside them.
 #[derive(Debug, Clone)]
 pub(crate) struct MetricsAcc {
     pub a: f64,
@@ -182,17 +183,12 @@ pub(crate) struct MetricsAcc {
     /// The actuation clamp [u_min, u_max] (infinite without one): saturated rows.
     lim: (f64, f64),
     sat: u64,
-    n: u64,
-    sq: f64,
-    abs: f64,
-    max: f64,
-    tv: f64,
-    u_prev: f64,
+    err: ErrorSums,
+    truth: ErrorSums,
+    tv: Variation,
     sigma_max: f64,
     first: f64,
     last: f64,
-    true_sq: f64,
-    true_max: f64,
     u_band: BandShare,
     e_band: BandShare,
 }
@@ -207,17 +203,12 @@ impl MetricsAcc {
             h,
             lim: limits,
             sat: 0,
-            n: 0,
-            sq: 0.0,
-            abs: 0.0,
-            max: 0.0,
-            tv: 0.0,
-            u_prev: f64::NAN,
+            err: ErrorSums::default(),
+            truth: ErrorSums::default(),
+            tv: Variation::default(),
             sigma_max: 0.0,
             first: f64::NAN,
             last: f64::NAN,
-            true_sq: 0.0,
-            true_max: 0.0,
             u_band: BandShare::new(band_hz, h),
             e_band: BandShare::new(band_hz, h),
         }
@@ -230,45 +221,31 @@ impl MetricsAcc {
         if !(t >= self.a && t <= self.b) {
             return;
         }
-        if self.n == 0 {
+        if self.err.count() == 0 {
             self.first = t;
-        } else {
-            self.tv += (u - self.u_prev).abs();
         }
         self.last = t;
-        self.n += 1;
-        self.sq += e * e;
-        self.abs += e.abs();
-        self.max = if e.abs() > self.max || e.is_nan() { e.abs() } else { self.max };
+        self.err.push(e);
+        self.truth.push(e_true);
+        self.tv.push(u);
         self.sigma_max = self.sigma_max.max(sigma.abs());
         self.sat += u64::from(u <= self.lim.0 || u >= self.lim.1);
-        self.u_prev = u;
-        self.true_sq += e_true * e_true;
-        self.true_max = if e_true.abs() > self.true_max || e_true.is_nan() { e_true.abs() } else { self.true_max };
         self.u_band.push(u);
         self.e_band.push(e);
     }
 
     pub fn finish(&self, has_sigma: bool) -> LoopMetrics {
-        let metrics = if self.n == 0 {
-            Metrics { rms_um: f64::NAN, max_pct: f64::NAN, ma_um: f64::NAN, max_um: f64::NAN }
-        } else {
-            let n = self.n as f64;
-            let max_pct =
-                if self.range.is_finite() && self.range > 0.0 { 100.0 * self.max / self.range } else { f64::NAN };
-            Metrics { rms_um: (self.sq / n).sqrt(), max_pct, ma_um: self.abs / n, max_um: self.max }
-        };
-        let tv_u_v_per_s = if self.n < 2 { 0.0 } else { self.tv / ((self.n - 1) as f64 * self.h) };
+        let truth = self.truth.metrics(self.range);
         LoopMetrics {
-            metrics,
-            tv_u_v_per_s,
+            metrics: self.err.metrics(self.range),
+            tv_u_v_per_s: self.tv.per_s(self.h),
             sigma_max_um: if has_sigma { self.sigma_max } else { f64::NAN },
-            window_samples: self.n,
+            window_samples: self.err.count(),
             saturated_samples: self.sat,
             first_s: self.first,
             last_s: self.last,
-            rms_true_um: if self.n == 0 { f64::NAN } else { (self.true_sq / self.n as f64).sqrt() },
-            max_true_um: if self.n == 0 { f64::NAN } else { self.true_max },
+            rms_true_um: truth.rms_um,
+            max_true_um: truth.max_um,
             u_hf_share: self.u_band.share(),
             e_hf_share: self.e_band.share(),
         }

@@ -37,6 +37,7 @@
 use anyhow::{anyhow, bail, Result};
 use piezo_models::control::solve_observer_loop;
 use piezo_models::duhem::{DuhemParams, MAX_COEFFS};
+use piezo_models::metrics::{ErrorSums, Variation};
 use serde::{Deserialize, Serialize};
 
 use super::prepare::{Part, Prepared};
@@ -159,9 +160,9 @@ impl ReferenceScale {
         let (lo, hi) = (p.hil.safety.u_min, p.hil.safety.u_max);
         // The model inverse, walked from the observer's initial state (the stage at rest).
         let (mut u_prev, mut h_prev) = (param_f64(p, "controller", "u_init")?, param_f64(p, "controller", "h_init")?);
+        // The lag is the error of a controller one sample late: x(t_k) - x(t_k-1) over the window.
         let (mut x_prev, mut first) = (f64::NAN, true);
-        let (mut cnt, mut sq, mut abs, mut max) = (0u64, 0.0, 0.0, 0.0f64);
-        let (mut tv, mut sat, mut u_last) = (0.0, 0u64, f64::NAN);
+        let (mut lag, mut tv, mut sat) = (ErrorSums::default(), Variation::default(), 0u64);
         for k in 0..=n {
             let t = exp.exact_time(k);
             let (x, dx) = traj.eval(t);
@@ -170,29 +171,24 @@ impl ReferenceScale {
             (u_prev, h_prev) = (s.u, s.h);
             if t >= a && t <= b {
                 if !first {
-                    let d = x - x_prev;
-                    cnt += 1;
-                    sq += d * d;
-                    abs += d.abs();
-                    max = max.max(d.abs());
-                    tv += (s.u - u_last).abs();
+                    lag.push(x - x_prev);
                 }
+                tv.push(s.u);
                 sat += u64::from(s.u < lo || s.u > hi);
                 first = false;
-                u_last = s.u;
             }
             x_prev = x;
         }
-        if cnt == 0 {
+        if lag.count() == 0 {
             bail!("{}: the metric window holds fewer than two samples", p.name);
         }
-        let c = cnt as f64;
+        let m = lag.metrics(p.range_um);
         let scale = ReferenceScale {
-            lag_rms_um: (sq / c).sqrt(),
-            lag_ma_um: abs / c,
-            lag_max_um: max,
-            tv_ref_v_per_s: tv / (c * h),
-            sat_ref: sat as f64 / (c + 1.0),
+            lag_rms_um: m.rms_um,
+            lag_ma_um: m.ma_um,
+            lag_max_um: m.max_um,
+            tv_ref_v_per_s: tv.per_s(h),
+            sat_ref: sat as f64 / (lag.count() as f64 + 1.0),
             range_um: p.range_um,
         };
         if !(scale.lag_rms_um > 0.0 && scale.tv_ref_v_per_s > 0.0) {
