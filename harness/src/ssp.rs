@@ -169,6 +169,31 @@ impl Ssd {
     /// Serialize to OMSimulator-compatible SSD text. Errors on names OMSimulator would reject,
     /// on String connectors, and on a missing step size (OMSimulator hangs without one).
     pub fn to_xml(&self) -> Result<String, String> {
+        let step = self.check_writable()?;
+        let mut x = String::new();
+        x.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+        x.push_str(&format!(
+            "<ssd:SystemStructureDescription xmlns:ssc=\"{NS_SSC}\" xmlns:ssd=\"{NS_SSD}\" xmlns:ssv=\"{NS_SSV}\" xmlns:oms=\"{NS_OMS}\" name=\"{}\" version=\"1.0\">\n",
+            esc(&self.name)
+        ));
+        x.push_str(&format!("  <ssd:System name=\"{}\">\n", esc(&self.system_name)));
+        x.push_str("    <ssd:Elements>\n");
+        for c in &self.components {
+            self.write_component(&mut x, c)?;
+        }
+        x.push_str("    </ssd:Elements>\n");
+        self.write_connections(&mut x);
+        self.write_system_annotations(&mut x, step);
+        x.push_str("  </ssd:System>\n");
+        // After the system, before DefaultExperiment (the schema's sequence).
+        self.write_enumerations(&mut x);
+        self.write_default_experiment(&mut x);
+        x.push_str("</ssd:SystemStructureDescription>\n");
+        Ok(x)
+    }
+
+    /// The checks of the whole description, made before any component's: returns the step size.
+    fn check_writable(&self) -> Result<f64, String> {
         let step = self.step_size.ok_or("the SSD needs a step size (OMSimulator's FixedStepMaster stepSize)")?;
         if !(step.is_finite() && step > 0.0) {
             return Err(format!("step size must be positive, got {step}"));
@@ -186,86 +211,72 @@ impl Ssd {
                 return Err(format!("enumeration '{}' has no items (SSP 1.0 requires at least one)", e.name));
             }
         }
-        let mut x = String::new();
-        x.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
-        x.push_str(&format!(
-            "<ssd:SystemStructureDescription xmlns:ssc=\"{NS_SSC}\" xmlns:ssd=\"{NS_SSD}\" xmlns:ssv=\"{NS_SSV}\" xmlns:oms=\"{NS_OMS}\" name=\"{}\" version=\"1.0\">\n",
-            esc(&self.name)
-        ));
-        x.push_str(&format!("  <ssd:System name=\"{}\">\n", esc(&self.system_name)));
-        x.push_str("    <ssd:Elements>\n");
-        for c in &self.components {
-            if !valid_name(&c.name) {
-                return Err(format!("component name '{}' does not match [a-zA-Z][a-zA-Z0-9_]*", c.name));
-            }
-            x.push_str(&format!(
-                "      <ssd:Component name=\"{}\" type=\"application/x-fmu-sharedlibrary\" source=\"{}\">\n",
-                esc(&c.name),
-                esc(&c.source)
-            ));
-            x.push_str("        <ssd:Connectors>\n");
-            for k in &c.connectors {
-                if k.ty == VarType::String {
-                    return Err(format!("{}.{}: OMSimulator rejects String connectors", c.name, k.name));
-                }
-                if k.kind == ConnectorKind::Unspecified {
-                    return Err(format!(
-                        "{}.{}: connector kind 'unspecified' is not SSP 1.0 (input, output, parameter, \
-                         calculatedParameter or inout)",
-                        c.name, k.name
-                    ));
-                }
-                // SSP 1.0: ssc:Enumeration's required `name` refers to an enumeration of the root's
-                // ssd:Enumerations.
-                let type_name = match (k.ty, &k.enumeration) {
-                    (VarType::Enumeration, Some(t)) if self.enumerations.iter().any(|e| &e.name == t) => {
-                        format!(" name=\"{}\"", esc(t))
-                    }
-                    (VarType::Enumeration, Some(t)) => {
-                        return Err(format!(
-                            "{}.{}: enumeration '{t}' is not declared in the SSD's enumerations",
-                            c.name, k.name
-                        ))
-                    }
-                    (VarType::Enumeration, None) => {
-                        return Err(format!(
-                            "{}.{}: an Enumeration connector needs the name of its enumeration type (SSP 1.0)",
-                            c.name, k.name
-                        ))
-                    }
-                    _ => String::new(),
-                };
-                x.push_str(&format!(
-                    "          <ssd:Connector name=\"{}\" kind=\"{}\"><ssc:{}{type_name}/></ssd:Connector>\n",
-                    esc(&k.name),
-                    k.kind.as_str(),
-                    type_tag(k.ty)
-                ));
-            }
-            x.push_str("        </ssd:Connectors>\n");
-            if !c.parameters.is_empty() {
-                x.push_str("        <ssd:ParameterBindings>\n          <ssd:ParameterBinding>\n            <ssd:ParameterValues>\n");
-                x.push_str(&format!(
-                    "              <ssv:ParameterSet version=\"1.0\" name=\"{}_parameters\">\n                <ssv:Parameters>\n",
-                    esc(&c.name)
-                ));
-                for (n, v) in &c.parameters {
-                    let value = match v {
-                        Value::Real(r) => format!("<ssv:Real value=\"{}\"/>", fmt_real(*r)),
-                        Value::Integer(i) => format!("<ssv:Integer value=\"{i}\"/>"),
-                        Value::Boolean(b) => format!("<ssv:Boolean value=\"{b}\"/>"),
-                    };
-                    x.push_str(&format!(
-                        "                  <ssv:Parameter name=\"{}\">{value}</ssv:Parameter>\n",
-                        esc(n)
-                    ));
-                }
-                x.push_str("                </ssv:Parameters>\n              </ssv:ParameterSet>\n");
-                x.push_str("            </ssd:ParameterValues>\n          </ssd:ParameterBinding>\n        </ssd:ParameterBindings>\n");
-            }
-            x.push_str("      </ssd:Component>\n");
+        Ok(step)
+    }
+
+    /// One ssd:Component: its connectors, then its parameter values inline.
+    fn write_component(&self, x: &mut String, c: &SspComponent) -> Result<(), String> {
+        if !valid_name(&c.name) {
+            return Err(format!("component name '{}' does not match [a-zA-Z][a-zA-Z0-9_]*", c.name));
         }
-        x.push_str("    </ssd:Elements>\n");
+        x.push_str(&format!(
+            "      <ssd:Component name=\"{}\" type=\"application/x-fmu-sharedlibrary\" source=\"{}\">\n",
+            esc(&c.name),
+            esc(&c.source)
+        ));
+        x.push_str("        <ssd:Connectors>\n");
+        for k in &c.connectors {
+            x.push_str(&self.connector_xml(c, k)?);
+        }
+        x.push_str("        </ssd:Connectors>\n");
+        if !c.parameters.is_empty() {
+            write_parameter_set(x, c);
+        }
+        x.push_str("      </ssd:Component>\n");
+        Ok(())
+    }
+
+    /// The line of connector `k` of component `c`, or why SSP 1.0 or OMSimulator refuses it.
+    fn connector_xml(&self, c: &SspComponent, k: &Connector) -> Result<String, String> {
+        if k.ty == VarType::String {
+            return Err(format!("{}.{}: OMSimulator rejects String connectors", c.name, k.name));
+        }
+        if k.kind == ConnectorKind::Unspecified {
+            return Err(format!(
+                "{}.{}: connector kind 'unspecified' is not SSP 1.0 (input, output, parameter, \
+                 calculatedParameter or inout)",
+                c.name, k.name
+            ));
+        }
+        // SSP 1.0: ssc:Enumeration's required `name` refers to an enumeration of the root's
+        // ssd:Enumerations.
+        let type_name = match (k.ty, &k.enumeration) {
+            (VarType::Enumeration, Some(t)) if self.enumerations.iter().any(|e| &e.name == t) => {
+                format!(" name=\"{}\"", esc(t))
+            }
+            (VarType::Enumeration, Some(t)) => {
+                return Err(format!(
+                    "{}.{}: enumeration '{t}' is not declared in the SSD's enumerations",
+                    c.name, k.name
+                ))
+            }
+            (VarType::Enumeration, None) => {
+                return Err(format!(
+                    "{}.{}: an Enumeration connector needs the name of its enumeration type (SSP 1.0)",
+                    c.name, k.name
+                ))
+            }
+            _ => String::new(),
+        };
+        Ok(format!(
+            "          <ssd:Connector name=\"{}\" kind=\"{}\"><ssc:{}{type_name}/></ssd:Connector>\n",
+            esc(&k.name),
+            k.kind.as_str(),
+            type_tag(k.ty)
+        ))
+    }
+
+    fn write_connections(&self, x: &mut String) {
         // The schema wants at least one ssd:Connection inside ssd:Connections: none, no element.
         if !self.connections.is_empty() {
             x.push_str("    <ssd:Connections>\n");
@@ -282,6 +293,11 @@ impl Ssd {
         if !self.connections.is_empty() {
             x.push_str("    </ssd:Connections>\n");
         }
+    }
+
+    /// The system's annotations: OMSimulator's fixed-step master, then ours when there is
+    /// anything SSP 1.0 cannot say (scheme, time grid, delays).
+    fn write_system_annotations(&self, x: &mut String, step: f64) {
         // OMSimulator needs this as the first annotation of the system (docs/design.md, "SSP and OMSimulator").
         x.push_str("    <ssd:Annotations>\n      <ssc:Annotation type=\"org.openmodelica\">\n        <oms:Annotations>\n          <oms:SimulationInformation>\n");
         x.push_str(&format!(
@@ -310,8 +326,9 @@ impl Ssd {
             x.push_str("        </pn:CoSimulation>\n      </ssc:Annotation>\n");
         }
         x.push_str("    </ssd:Annotations>\n");
-        x.push_str("  </ssd:System>\n");
-        // After the system, before DefaultExperiment (the schema's sequence).
+    }
+
+    fn write_enumerations(&self, x: &mut String) {
         if !self.enumerations.is_empty() {
             x.push_str("  <ssd:Enumerations>\n");
             for e in &self.enumerations {
@@ -323,6 +340,9 @@ impl Ssd {
             }
             x.push_str("  </ssd:Enumerations>\n");
         }
+    }
+
+    fn write_default_experiment(&self, x: &mut String) {
         if self.start_time.is_some() || self.stop_time.is_some() {
             x.push_str("  <ssd:DefaultExperiment");
             if let Some(t) = self.start_time {
@@ -340,8 +360,6 @@ impl Ssd {
             ));
             x.push_str("        </oms:Annotations>\n      </ssc:Annotation>\n    </ssd:Annotations>\n  </ssd:DefaultExperiment>\n");
         }
-        x.push_str("</ssd:SystemStructureDescription>\n");
-        Ok(x)
     }
 
     /// Parse SSD text. `file` names the source in errors; `read_resource` returns the text of a
@@ -354,182 +372,20 @@ impl Ssd {
         let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
         let doc = roxmltree::Document::parse(xml).map_err(|e| bad(format!("malformed XML ({e})")))?;
         let root = doc.root_element();
-        if !is(root, NS_SSD, "SystemStructureDescription") {
-            return Err(bad(format!(
-                "root element is <{}>, not ssd:SystemStructureDescription",
-                root.tag_name().name()
-            )));
-        }
-        let version = root.attribute("version").unwrap_or("").to_owned();
-        if !matches!(version.as_str(), "1.0" | "2.0") {
-            return Err(bad(format!("SSP version \"{version}\" is not supported (1.0 or 2.0)")));
-        }
+        let version = read_version(root, file)?;
         let system = kid(root, NS_SSD, "System").ok_or_else(|| bad("no ssd:System element".into()))?;
-        let mut components = Vec::new();
         let mut system_params: Vec<(String, Value)> = Vec::new();
         if let Some(pb) = kid(system, NS_SSD, "ParameterBindings") {
             system_params = read_bindings(pb, file, read_resource)?;
         }
-        if let Some(elements) = kid(system, NS_SSD, "Elements") {
-            for el in elements.children().filter(|n| n.is_element()) {
-                if is(el, NS_SSD, "System") {
-                    return Err(bad(format!(
-                        "nested system '{}' is not supported",
-                        el.attribute("name").unwrap_or("?")
-                    )));
-                }
-                if !is(el, NS_SSD, "Component") {
-                    continue; // ssd:SignalDictionaryReference and the like carry no FMU
-                }
-                let name = el.attribute("name").ok_or_else(|| bad("a component without a name".into()))?.to_owned();
-                if let Some(t) = el.attribute("type") {
-                    if t != "application/x-fmu-sharedlibrary" {
-                        return Err(bad(format!("component '{name}': type '{t}' is not an FMU")));
-                    }
-                }
-                let source =
-                    el.attribute("source").ok_or_else(|| bad(format!("component '{name}' has no source")))?.to_owned();
-                let mut connectors = Vec::new();
-                if let Some(cs) = kid(el, NS_SSD, "Connectors") {
-                    for c in cs.children().filter(|n| is(*n, NS_SSD, "Connector")) {
-                        let cname = c.attribute("name").unwrap_or_default().to_owned();
-                        let kind = c
-                            .attribute("kind")
-                            .and_then(ConnectorKind::parse)
-                            .ok_or_else(|| bad(format!("connector {name}.{cname}: missing or unknown kind")))?;
-                        let ty = c.children().filter(|n| n.is_element()).find_map(|t| {
-                            let ty = match t.tag_name().name() {
-                                "Real" => VarType::Real,
-                                "Integer" => VarType::Integer,
-                                "Boolean" => VarType::Boolean,
-                                "Enumeration" => VarType::Enumeration,
-                                "String" => VarType::String,
-                                _ => return None,
-                            };
-                            let enumeration =
-                                (ty == VarType::Enumeration).then(|| t.attribute("name").map(str::to_owned)).flatten();
-                            Some((ty, enumeration))
-                        });
-                        match ty {
-                            Some((VarType::String, _)) => continue, // OMSimulator exports these; we do not use them
-                            Some((ty, enumeration)) => {
-                                connectors.push(Connector { name: cname, kind, ty, enumeration })
-                            }
-                            None => {
-                                connectors.push(Connector { name: cname, kind, ty: VarType::Real, enumeration: None })
-                            }
-                        }
-                    }
-                }
-                let mut parameters = Vec::new();
-                if let Some(pb) = kid(el, NS_SSD, "ParameterBindings") {
-                    parameters = read_bindings(pb, file, read_resource)?;
-                }
-                components.push(SspComponent { name, source, connectors, parameters });
-            }
-        }
-        // System-level bindings name "component.variable".
-        for (n, v) in system_params {
-            let (c, var) = n.split_once('.').ok_or_else(|| {
-                bad(format!("system parameter '{n}' does not name a component ('component.variable')"))
-            })?;
-            let comp = components
-                .iter_mut()
-                .find(|x| x.name == c)
-                .ok_or_else(|| bad(format!("system parameter '{n}': no component '{c}'")))?;
-            comp.parameters.push((var.to_owned(), v));
-        }
-        let mut connections = Vec::new();
-        if let Some(cs) = kid(system, NS_SSD, "Connections") {
-            for c in cs.children().filter(|n| is(*n, NS_SSD, "Connection")) {
-                let get = |a: &str| c.attribute(a).map(str::to_owned);
-                let (Some(sc), Some(ec)) = (get("startConnector"), get("endConnector")) else {
-                    return Err(bad("a connection without startConnector/endConnector".into()));
-                };
-                let (Some(se), Some(ee)) = (get("startElement"), get("endElement")) else {
-                    return Err(bad(format!(
-                        "connection {sc} -> {ec}: connections to the system's own connectors are not supported"
-                    )));
-                };
-                connections.push(Connection { from: (se, sc), to: (ee, ec), delay: 0 });
-            }
-        }
-        // Read leniently (before this section existed the reader ignored it): an enumeration without a
-        // name, or an item without a name or an integer value, is left out.
-        let enumerations = kid(root, NS_SSD, "Enumerations")
-            .map(|es| {
-                es.children()
-                    .filter(|n| is(*n, NS_SSC, "Enumeration"))
-                    .filter_map(|e| {
-                        let items = e
-                            .children()
-                            .filter(|n| is(*n, NS_SSC, "Item"))
-                            .filter_map(|it| {
-                                Some((it.attribute("name")?.to_owned(), it.attribute("value")?.trim().parse().ok()?))
-                            })
-                            .collect();
-                        Some(SspEnumeration { name: e.attribute("name")?.to_owned(), items })
-                    })
-                    .collect()
-            })
-            .unwrap_or_default();
+        let mut components = read_elements(system, file, read_resource)?;
+        bind_system_parameters(&mut components, system_params, file)?;
+        let mut connections = read_connections(system, file)?;
+        let enumerations = read_enumerations(root);
         let de = kid(root, NS_SSD, "DefaultExperiment");
-        let num = |n: Option<roxmltree::Node<'_, '_>>, a: &str| -> Result<Option<f64>, SspError> {
-            match n.and_then(|n| n.attribute(a)) {
-                None => Ok(None),
-                Some(s) => s.trim().parse::<f64>().map(Some).map_err(|_| bad(format!("{a}=\"{s}\" is not a number"))),
-            }
-        };
-        let (start_time, stop_time) = (num(de, "startTime")?, num(de, "stopTime")?);
-        // The step size: OMSimulator's annotation, wherever in the system's annotations it is.
-        let fixed = kid(system, NS_SSD, "Annotations").and_then(|a| {
-            a.children()
-                .filter(|n| is(*n, NS_SSC, "Annotation") && n.attribute("type") == Some("org.openmodelica"))
-                .flat_map(|n| n.descendants())
-                .find(|n| n.tag_name().name() == "FixedStepMaster")
-        });
-        let step_size = num(fixed, "stepSize")?;
-        let oms_master = fixed.is_some_and(|f| f.attribute("description").is_none_or(|d| d == "oms-ma"));
-        // Ours: scheme, grid, delays.
-        let ours = kid(system, NS_SSD, "Annotations").and_then(|a| {
-            a.children()
-                .filter(|n| is(*n, NS_SSC, "Annotation") && n.attribute("type") == Some(HARNESS_ANNOTATION))
-                .flat_map(|n| n.descendants())
-                .find(|n| n.is_element() && n.tag_name().name() == "CoSimulation")
-        });
-        let (mut scheme, mut time_grid) = (None, None);
-        if let Some(cs) = ours {
-            if let Some(v) = cs.attribute("scheme") {
-                scheme = Some(v.parse::<Scheme>().map_err(|e| bad(format!("harness annotation: {e}")))?);
-            }
-            if let Some(v) = cs.attribute("timeGrid") {
-                time_grid = Some(v.parse::<TimeGrid>().map_err(|e| bad(format!("harness annotation: {e}")))?);
-            }
-            for d in cs.children().filter(|n| n.is_element() && n.tag_name().name() == "Delay") {
-                let get = |a: &str| d.attribute(a).unwrap_or_default();
-                let samples: u32 = get("samples").trim().parse().map_err(|_| {
-                    bad(format!("harness annotation: delay samples=\"{}\" is not a count", get("samples")))
-                })?;
-                let c = connections
-                    .iter_mut()
-                    .find(|c| {
-                        c.from.0 == get("startElement")
-                            && c.from.1 == get("startConnector")
-                            && c.to.0 == get("endElement")
-                            && c.to.1 == get("endConnector")
-                    })
-                    .ok_or_else(|| {
-                        bad(format!(
-                            "harness annotation: a delay on {}.{} -> {}.{}, which is not a connection",
-                            get("startElement"),
-                            get("startConnector"),
-                            get("endElement"),
-                            get("endConnector")
-                        ))
-                    })?;
-                c.delay = samples;
-            }
-        }
+        let (start_time, stop_time) = (read_number(de, "startTime", file)?, read_number(de, "stopTime", file)?);
+        let (step_size, oms_master) = read_fixed_step_master(system, file)?;
+        let (scheme, time_grid) = read_harness_annotation(system, &mut connections, file)?;
         Ok(Ssd {
             name: root.attribute("name").unwrap_or_default().to_owned(),
             version,
@@ -545,6 +401,255 @@ impl Ssd {
             time_grid,
         })
     }
+}
+
+/// The inline ssv:ParameterSet of a component with parameter values.
+fn write_parameter_set(x: &mut String, c: &SspComponent) {
+    x.push_str(
+        "        <ssd:ParameterBindings>\n          <ssd:ParameterBinding>\n            <ssd:ParameterValues>\n",
+    );
+    x.push_str(&format!(
+        "              <ssv:ParameterSet version=\"1.0\" name=\"{}_parameters\">\n                <ssv:Parameters>\n",
+        esc(&c.name)
+    ));
+    for (n, v) in &c.parameters {
+        let value = match v {
+            Value::Real(r) => format!("<ssv:Real value=\"{}\"/>", fmt_real(*r)),
+            Value::Integer(i) => format!("<ssv:Integer value=\"{i}\"/>"),
+            Value::Boolean(b) => format!("<ssv:Boolean value=\"{b}\"/>"),
+        };
+        x.push_str(&format!("                  <ssv:Parameter name=\"{}\">{value}</ssv:Parameter>\n", esc(n)));
+    }
+    x.push_str("                </ssv:Parameters>\n              </ssv:ParameterSet>\n");
+    x.push_str(
+        "            </ssd:ParameterValues>\n          </ssd:ParameterBinding>\n        </ssd:ParameterBindings>\n",
+    );
+}
+
+/// The root must be an ssd:SystemStructureDescription of version 1.0 or 2.0: returns the version.
+fn read_version(root: roxmltree::Node<'_, '_>, file: &Path) -> Result<String, SspError> {
+    let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
+    if !is(root, NS_SSD, "SystemStructureDescription") {
+        return Err(bad(format!("root element is <{}>, not ssd:SystemStructureDescription", root.tag_name().name())));
+    }
+    let version = root.attribute("version").unwrap_or("").to_owned();
+    if !matches!(version.as_str(), "1.0" | "2.0") {
+        return Err(bad(format!("SSP version \"{version}\" is not supported (1.0 or 2.0)")));
+    }
+    Ok(version)
+}
+
+/// The components of the system's ssd:Elements, in their order.
+fn read_elements(
+    system: roxmltree::Node<'_, '_>,
+    file: &Path,
+    read_resource: &dyn Fn(&str) -> Result<String, SspError>,
+) -> Result<Vec<SspComponent>, SspError> {
+    let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
+    let mut components = Vec::new();
+    let Some(elements) = kid(system, NS_SSD, "Elements") else {
+        return Ok(components);
+    };
+    for el in elements.children().filter(|n| n.is_element()) {
+        if is(el, NS_SSD, "System") {
+            return Err(bad(format!("nested system '{}' is not supported", el.attribute("name").unwrap_or("?"))));
+        }
+        if !is(el, NS_SSD, "Component") {
+            continue; // ssd:SignalDictionaryReference and the like carry no FMU
+        }
+        components.push(read_component(el, file, read_resource)?);
+    }
+    Ok(components)
+}
+
+fn read_component(
+    el: roxmltree::Node<'_, '_>,
+    file: &Path,
+    read_resource: &dyn Fn(&str) -> Result<String, SspError>,
+) -> Result<SspComponent, SspError> {
+    let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
+    let name = el.attribute("name").ok_or_else(|| bad("a component without a name".into()))?.to_owned();
+    if let Some(t) = el.attribute("type") {
+        if t != "application/x-fmu-sharedlibrary" {
+            return Err(bad(format!("component '{name}': type '{t}' is not an FMU")));
+        }
+    }
+    let source = el.attribute("source").ok_or_else(|| bad(format!("component '{name}' has no source")))?.to_owned();
+    let mut connectors = Vec::new();
+    if let Some(cs) = kid(el, NS_SSD, "Connectors") {
+        for c in cs.children().filter(|n| is(*n, NS_SSD, "Connector")) {
+            connectors.extend(read_connector(c, &name, file)?);
+        }
+    }
+    let mut parameters = Vec::new();
+    if let Some(pb) = kid(el, NS_SSD, "ParameterBindings") {
+        parameters = read_bindings(pb, file, read_resource)?;
+    }
+    Ok(SspComponent { name, source, connectors, parameters })
+}
+
+/// A connector of component `component`; None for a String connector.
+fn read_connector(c: roxmltree::Node<'_, '_>, component: &str, file: &Path) -> Result<Option<Connector>, SspError> {
+    let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
+    let cname = c.attribute("name").unwrap_or_default().to_owned();
+    let kind = c
+        .attribute("kind")
+        .and_then(ConnectorKind::parse)
+        .ok_or_else(|| bad(format!("connector {component}.{cname}: missing or unknown kind")))?;
+    let ty = c.children().filter(|n| n.is_element()).find_map(|t| {
+        let ty = match t.tag_name().name() {
+            "Real" => VarType::Real,
+            "Integer" => VarType::Integer,
+            "Boolean" => VarType::Boolean,
+            "Enumeration" => VarType::Enumeration,
+            "String" => VarType::String,
+            _ => return None,
+        };
+        let enumeration = (ty == VarType::Enumeration).then(|| t.attribute("name").map(str::to_owned)).flatten();
+        Some((ty, enumeration))
+    });
+    Ok(match ty {
+        Some((VarType::String, _)) => None, // OMSimulator exports these; we do not use them
+        Some((ty, enumeration)) => Some(Connector { name: cname, kind, ty, enumeration }),
+        None => Some(Connector { name: cname, kind, ty: VarType::Real, enumeration: None }),
+    })
+}
+
+/// System-level bindings name "component.variable": each goes to its component's parameters.
+fn bind_system_parameters(
+    components: &mut [SspComponent],
+    system_params: Vec<(String, Value)>,
+    file: &Path,
+) -> Result<(), SspError> {
+    let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
+    for (n, v) in system_params {
+        let (c, var) = n
+            .split_once('.')
+            .ok_or_else(|| bad(format!("system parameter '{n}' does not name a component ('component.variable')")))?;
+        let comp = components
+            .iter_mut()
+            .find(|x| x.name == c)
+            .ok_or_else(|| bad(format!("system parameter '{n}': no component '{c}'")))?;
+        comp.parameters.push((var.to_owned(), v));
+    }
+    Ok(())
+}
+
+/// The system's connections, all without delay (the harness annotation sets delays).
+fn read_connections(system: roxmltree::Node<'_, '_>, file: &Path) -> Result<Vec<Connection>, SspError> {
+    let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
+    let mut connections = Vec::new();
+    if let Some(cs) = kid(system, NS_SSD, "Connections") {
+        for c in cs.children().filter(|n| is(*n, NS_SSD, "Connection")) {
+            let get = |a: &str| c.attribute(a).map(str::to_owned);
+            let (Some(sc), Some(ec)) = (get("startConnector"), get("endConnector")) else {
+                return Err(bad("a connection without startConnector/endConnector".into()));
+            };
+            let (Some(se), Some(ee)) = (get("startElement"), get("endElement")) else {
+                return Err(bad(format!(
+                    "connection {sc} -> {ec}: connections to the system's own connectors are not supported"
+                )));
+            };
+            connections.push(Connection { from: (se, sc), to: (ee, ec), delay: 0 });
+        }
+    }
+    Ok(connections)
+}
+
+/// The root's ssd:Enumerations. Read leniently (before this section existed the reader ignored it):
+/// an enumeration without a name, or an item without a name or an integer value, is left out.
+fn read_enumerations(root: roxmltree::Node<'_, '_>) -> Vec<SspEnumeration> {
+    kid(root, NS_SSD, "Enumerations")
+        .map(|es| {
+            es.children()
+                .filter(|n| is(*n, NS_SSC, "Enumeration"))
+                .filter_map(|e| {
+                    let items = e
+                        .children()
+                        .filter(|n| is(*n, NS_SSC, "Item"))
+                        .filter_map(|it| {
+                            Some((it.attribute("name")?.to_owned(), it.attribute("value")?.trim().parse().ok()?))
+                        })
+                        .collect();
+                    Some(SspEnumeration { name: e.attribute("name")?.to_owned(), items })
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Attribute `a` of `n` as a number, None when either is absent.
+fn read_number(n: Option<roxmltree::Node<'_, '_>>, a: &str, file: &Path) -> Result<Option<f64>, SspError> {
+    let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
+    match n.and_then(|n| n.attribute(a)) {
+        None => Ok(None),
+        Some(s) => s.trim().parse::<f64>().map(Some).map_err(|_| bad(format!("{a}=\"{s}\" is not a number"))),
+    }
+}
+
+/// The step size and whether the master is OMSimulator's: its annotation, wherever in the
+/// system's annotations it is.
+fn read_fixed_step_master(system: roxmltree::Node<'_, '_>, file: &Path) -> Result<(Option<f64>, bool), SspError> {
+    let fixed = kid(system, NS_SSD, "Annotations").and_then(|a| {
+        a.children()
+            .filter(|n| is(*n, NS_SSC, "Annotation") && n.attribute("type") == Some("org.openmodelica"))
+            .flat_map(|n| n.descendants())
+            .find(|n| n.tag_name().name() == "FixedStepMaster")
+    });
+    let step_size = read_number(fixed, "stepSize", file)?;
+    let oms_master = fixed.is_some_and(|f| f.attribute("description").is_none_or(|d| d == "oms-ma"));
+    Ok((step_size, oms_master))
+}
+
+/// Ours: the scheme and the time grid, returned, and the delays, set on `connections`.
+fn read_harness_annotation(
+    system: roxmltree::Node<'_, '_>,
+    connections: &mut [Connection],
+    file: &Path,
+) -> Result<(Option<Scheme>, Option<TimeGrid>), SspError> {
+    let bad = |problem: String| SspError::Invalid { file: file.to_owned(), problem };
+    let ours = kid(system, NS_SSD, "Annotations").and_then(|a| {
+        a.children()
+            .filter(|n| is(*n, NS_SSC, "Annotation") && n.attribute("type") == Some(HARNESS_ANNOTATION))
+            .flat_map(|n| n.descendants())
+            .find(|n| n.is_element() && n.tag_name().name() == "CoSimulation")
+    });
+    let (mut scheme, mut time_grid) = (None, None);
+    let Some(cs) = ours else {
+        return Ok((scheme, time_grid));
+    };
+    if let Some(v) = cs.attribute("scheme") {
+        scheme = Some(v.parse::<Scheme>().map_err(|e| bad(format!("harness annotation: {e}")))?);
+    }
+    if let Some(v) = cs.attribute("timeGrid") {
+        time_grid = Some(v.parse::<TimeGrid>().map_err(|e| bad(format!("harness annotation: {e}")))?);
+    }
+    for d in cs.children().filter(|n| n.is_element() && n.tag_name().name() == "Delay") {
+        let get = |a: &str| d.attribute(a).unwrap_or_default();
+        let samples: u32 = get("samples")
+            .trim()
+            .parse()
+            .map_err(|_| bad(format!("harness annotation: delay samples=\"{}\" is not a count", get("samples"))))?;
+        let c = connections
+            .iter_mut()
+            .find(|c| {
+                c.from.0 == get("startElement")
+                    && c.from.1 == get("startConnector")
+                    && c.to.0 == get("endElement")
+                    && c.to.1 == get("endConnector")
+            })
+            .ok_or_else(|| {
+                bad(format!(
+                    "harness annotation: a delay on {}.{} -> {}.{}, which is not a connection",
+                    get("startElement"),
+                    get("startConnector"),
+                    get("endElement"),
+                    get("endConnector")
+                ))
+            })?;
+        c.delay = samples;
+    }
+    Ok((scheme, time_grid))
 }
 
 fn is(n: roxmltree::Node<'_, '_>, ns: &str, local: &str) -> bool {

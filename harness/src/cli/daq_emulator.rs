@@ -170,54 +170,13 @@ fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
     }
     let ts = 1.0 / args.rate;
     let n = (seconds * args.rate).round() as u64;
-    let controller = match args.controller_fmu.clone().or_else(|| default_fmu("StageController.fmu")) {
-        Some(p) => {
-            eprintln!("controller: {}", p.display());
-            let fmu =
-                crate::fmu::Fmu::load(&p, &Default::default()).with_context(|| format!("loading {}", p.display()))?;
-            Component::fmu("controller", fmu, Vec::new())
-        }
-        None => {
-            eprintln!("controller: pure FOSMC model (no StageController.fmu found)");
-            let c = piezo_models::control::Controller::new(Default::default(), ts).map_err(anyhow::Error::msg)?;
-            Component::native("controller", Box::new(ModelController::new(c)))
-        }
-    };
-    let ep = EmulatedEndpoint::connect(&cfg, None)?;
-    let system = System {
-        components: vec![
-            controller,
-            Component::endpoint("plant", Box::new(ep)),
-            Component::native(
-                "reference",
-                Box::new(Reference::new(piezo_models::trajectory::Trajectory::paper_sine(1.0))),
-            ),
-        ],
-        connections: crate::cosim::loop_connections("reference"),
-    };
-    let mut safety = cfg.safety.clone();
-    // A soak measures the machine: a host stall must not end it.
-    safety.max_consecutive_misses = u64::MAX;
-    let mut cl = ClosedLoopSpec::standard(safety);
-    cl.ramp_at_end = true;
-    let columns = Columns::List(
-        [("x_ref", "reference", "x_ref"), ("x_meas", "plant", "x"), ("u", "plant", "u"), ("e", "controller", "e")]
-            .iter()
-            .map(|(n, c, v)| (n.to_string(), (c.to_string(), v.to_string())))
-            .collect(),
-    );
+    let controller = soak_controller(args, ts)?;
+    let system = soak_system(&cfg, controller)?;
     let dir = match &args.out {
         Some(d) => Some(crate::util::ResultDir::create(d)?),
         None => None,
     };
-    let record = match &dir {
-        Some(d) => RecordSpec::to_csv(columns, d.file("soak_trace.csv")),
-        None => RecordSpec::none(),
-    };
-    let mut spec = RunSpec::new(Experiment::new(0.0, n as f64 * ts, ts), record);
-    spec.closed_loop = Some(cl);
-    spec.rt = cfg.rt.clone();
-    spec.interruptible = true;
+    let spec = soak_spec(&cfg, n, ts, dir.as_ref());
     let _signals = crate::runtime::safety::SignalGuard::install();
     let report = crate::cosim::run(system, &spec)?;
     outln!(
@@ -226,20 +185,10 @@ fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
         cfg.profile.resolve().map_err(anyhow::Error::msg)?.name
     );
     out!("{}", crate::experiment::hil_summary(&report));
-    let mut at = None;
-    if let Some(d) = dir {
-        let json = serde_json::to_string_pretty(&crate::experiment::report_json(&report))?;
-        crate::util::write_atomic(&d.file("soak_report.json"), json.as_bytes())?;
-        let extra = serde_json::json!({"command": "daq-emulator --soak", "stopped": report.end.describe()});
-        // A soak that ended early does not replace an earlier one: it goes beside it.
-        at = Some(if report.end.is_completed() {
-            let dest = d.dest().to_path_buf();
-            d.commit(extra)?;
-            dest
-        } else {
-            d.commit_partial(extra)?
-        });
-    }
+    let at = match dir {
+        Some(d) => Some(keep_soak(d, &report)?),
+        None => None,
+    };
     if !report.end.is_completed() {
         return Err(crate::cli::Stopped {
             code: report.end.exit_code(),
@@ -256,4 +205,76 @@ fn soak(args: &Args, seconds: f64) -> anyhow::Result<()> {
         .into());
     }
     Ok(())
+}
+
+/// The soak's controller: the controller FMU when there is one, else the pure FOSMC model.
+fn soak_controller(args: &Args, ts: f64) -> anyhow::Result<Component> {
+    Ok(match args.controller_fmu.clone().or_else(|| default_fmu("StageController.fmu")) {
+        Some(p) => {
+            eprintln!("controller: {}", p.display());
+            let fmu =
+                crate::fmu::Fmu::load(&p, &Default::default()).with_context(|| format!("loading {}", p.display()))?;
+            Component::fmu("controller", fmu, Vec::new())
+        }
+        None => {
+            eprintln!("controller: pure FOSMC model (no StageController.fmu found)");
+            let c = piezo_models::control::Controller::new(Default::default(), ts).map_err(anyhow::Error::msg)?;
+            Component::native("controller", Box::new(ModelController::new(c)))
+        }
+    })
+}
+
+/// The closed loop: `controller`, the child emulator as the plant, the paper's 1 Hz sine.
+fn soak_system(cfg: &HilConfig, controller: Component) -> anyhow::Result<System> {
+    let ep = EmulatedEndpoint::connect(cfg, None)?;
+    Ok(System {
+        components: vec![
+            controller,
+            Component::endpoint("plant", Box::new(ep)),
+            Component::native(
+                "reference",
+                Box::new(Reference::new(piezo_models::trajectory::Trajectory::paper_sine(1.0))),
+            ),
+        ],
+        connections: crate::cosim::loop_connections("reference"),
+    })
+}
+
+/// `n` steps of `ts` on the wall clock, the trace recorded into `dir` when there is one.
+fn soak_spec(cfg: &HilConfig, n: u64, ts: f64, dir: Option<&crate::util::ResultDir>) -> RunSpec {
+    let mut safety = cfg.safety.clone();
+    // A soak measures the machine: a host stall must not end it.
+    safety.max_consecutive_misses = u64::MAX;
+    let mut cl = ClosedLoopSpec::standard(safety);
+    cl.ramp_at_end = true;
+    let columns = Columns::List(
+        [("x_ref", "reference", "x_ref"), ("x_meas", "plant", "x"), ("u", "plant", "u"), ("e", "controller", "e")]
+            .iter()
+            .map(|(n, c, v)| (n.to_string(), (c.to_string(), v.to_string())))
+            .collect(),
+    );
+    let record = match dir {
+        Some(d) => RecordSpec::to_csv(columns, d.file("soak_trace.csv")),
+        None => RecordSpec::none(),
+    };
+    let mut spec = RunSpec::new(Experiment::new(0.0, n as f64 * ts, ts), record);
+    spec.closed_loop = Some(cl);
+    spec.rt = cfg.rt.clone();
+    spec.interruptible = true;
+    spec
+}
+
+/// Write the report beside the trace and commit the directory: returns where it went (beside an
+/// earlier result when the soak ended early, not over it).
+fn keep_soak(d: crate::util::ResultDir, report: &crate::cosim::Report) -> anyhow::Result<PathBuf> {
+    let json = serde_json::to_string_pretty(&crate::experiment::report_json(report))?;
+    crate::util::write_atomic(&d.file("soak_report.json"), json.as_bytes())?;
+    let extra = serde_json::json!({"command": "daq-emulator --soak", "stopped": report.end.describe()});
+    Ok(if report.end.is_completed() {
+        let dest = d.dest().to_path_buf();
+        d.commit(extra)?;
+        dest
+    } else {
+        d.commit_partial(extra)?
+    })
 }

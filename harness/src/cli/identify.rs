@@ -48,6 +48,32 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    check_args(&args)?;
+    let _lock = crate::util::OutputLock::acquire(&args.out)?;
+    let cols = Columns { time: args.time_col.clone(), u: args.u_col.clone(), x: args.x_col.clone() };
+    let ropts = ReadOptions { dt_tol: args.dt_tol, assume_uniform: args.assume_uniform };
+    let _signals = crate::runtime::safety::SignalGuard::install();
+    let rec = identify::read_csv(&args.data, &cols, &ropts)?;
+    for w in identify::warnings(&rec) {
+        eprintln!("warning: {w}");
+    }
+    let fit = fit_record(&args, &rec)?;
+    print_fit(&args, &rec, &fit);
+    let mut sp = identify::stage_params(&fit, args.range_um);
+    if let Some(h) = &args.holdout {
+        holdout(&args, h, (&cols, &ropts), &fit, &mut sp)?;
+    }
+    sp.save(&args.out)?;
+    outln!("  wrote {}", args.out.display());
+    if let Some(fig) = &args.figure {
+        identify::write_figure(fig, &rec, &fit)?;
+        outln!("  wrote {}", fig.display());
+    }
+    Ok(())
+}
+
+/// The checks made before anything is read: the numbers, the figure's format and the outputs.
+fn check_args(args: &Args) -> Result<()> {
     if !(args.range_um.is_finite() && args.range_um > 0.0) {
         bail!("--range-um must be a positive number of µm, got {}", args.range_um);
     }
@@ -69,35 +95,34 @@ pub fn run(args: Args) -> Result<()> {
             bail!("--figure and --out are the same file {}: choose two names", fig.display());
         }
     }
-    let _lock = crate::util::OutputLock::acquire(&args.out)?;
-    let cols = Columns { time: args.time_col.clone(), u: args.u_col.clone(), x: args.x_col.clone() };
-    let ropts = ReadOptions { dt_tol: args.dt_tol, assume_uniform: args.assume_uniform };
-    let _signals = crate::runtime::safety::SignalGuard::install();
-    let rec = identify::read_csv(&args.data, &cols, &ropts)?;
-    for w in identify::warnings(&rec) {
-        eprintln!("warning: {w}");
-    }
+    Ok(())
+}
+
+/// The fit of `rec`; an interrupt ends the command with its signal's status, nothing written.
+fn fit_record(args: &Args, rec: &identify::Record) -> Result<identify::FitResult> {
     let opts =
         FitOptions { p: args.p, q: args.q, range_um: args.range_um, interruptible: true, ..FitOptions::default() };
     // A long fit says that it started (and what stops it), before the first result line.
     outln!("identify: fitting {} samples (Ctrl-C stops the fit; nothing is written before it ends)", rec.len());
-    let fit = match identify::identify(&rec, &opts) {
-        Ok(f) => f,
-        Err(identify::FitError::Interrupted { signal, stage }) => {
-            return Err(crate::cli::Stopped {
-                code: 128 + signal,
-                message: format!(
-                    "identify: interrupted ({}) during the fit {stage}: nothing written ({} is written only \
-                     for a finished fit{})",
-                    crate::endpoint::signal_name(signal),
-                    args.out.display(),
-                    if args.out.exists() { "; the existing file is left as it was" } else { "" }
-                ),
-            }
-            .into())
+    match identify::identify(rec, &opts) {
+        Ok(f) => Ok(f),
+        Err(identify::FitError::Interrupted { signal, stage }) => Err(crate::cli::Stopped {
+            code: 128 + signal,
+            message: format!(
+                "identify: interrupted ({}) during the fit {stage}: nothing written ({} is written only \
+                 for a finished fit{})",
+                crate::endpoint::signal_name(signal),
+                args.out.display(),
+                if args.out.exists() { "; the existing file is left as it was" } else { "" }
+            ),
         }
-        Err(e) => return Err(anyhow::Error::new(e).context(format!("identifying {}", args.data.display()))),
-    };
+        .into()),
+        Err(e) => Err(anyhow::Error::new(e).context(format!("identifying {}", args.data.display()))),
+    }
+}
+
+/// The fit's report: its error, the parameters with their standard deviations, the optimiser.
+fn print_fit(args: &Args, rec: &identify::Record, fit: &identify::FitResult) {
     let m = &fit.metrics;
     let p = &fit.params;
     outln!(
@@ -135,33 +160,35 @@ pub fn run(args: Args) -> Result<()> {
         fit.seconds,
         fit.seconds_initial
     );
-    let mut sp = identify::stage_params(&fit, args.range_um);
-    if let Some(h) = &args.holdout {
-        let hold = identify::read_csv(h, &cols, &ropts)?;
-        for w in identify::warnings(&hold) {
-            eprintln!("warning: {w}");
-        }
-        identify::check_record(&hold, 1)?;
-        // Its initial state was not measured: fit x0 and h0 alone (least squares), the model fixed.
-        let init = identify::fit::initial_state(p, &hold.u, &hold.x, hold.ts);
-        let xm = identify::predict(p, &hold.u, hold.ts, init);
-        let err: Vec<f64> = hold.x.iter().zip(&xm).map(|(x, m)| x - m).collect();
-        let hm = piezo_models::metrics::metrics(&err, args.range_um);
-        outln!("  held-out {}: RMS {:.5} µm, MAX {:.4} %, MA {:.5} µm", h.display(), hm.rms_um, hm.max_pct, hm.ma_um);
-        if let Some(toml::Value::Table(t)) = sp.extra.get_mut("fit") {
-            let mut ht = toml::Table::new();
-            ht.insert("file".into(), toml::Value::String(h.display().to_string()));
-            ht.insert("rms_um".into(), toml::Value::Float(hm.rms_um));
-            ht.insert("max_pct".into(), toml::Value::Float(hm.max_pct));
-            ht.insert("ma_um".into(), toml::Value::Float(hm.ma_um));
-            t.insert("holdout".into(), toml::Value::Table(ht));
-        }
+}
+
+/// The model's prediction error on the held-out record `h`, printed and added to [fit] of `sp`.
+fn holdout(
+    args: &Args,
+    h: &std::path::Path,
+    (cols, ropts): (&Columns, &ReadOptions),
+    fit: &identify::FitResult,
+    sp: &mut crate::params::StageParams,
+) -> Result<()> {
+    let p = &fit.params;
+    let hold = identify::read_csv(h, cols, ropts)?;
+    for w in identify::warnings(&hold) {
+        eprintln!("warning: {w}");
     }
-    sp.save(&args.out)?;
-    outln!("  wrote {}", args.out.display());
-    if let Some(fig) = &args.figure {
-        identify::write_figure(fig, &rec, &fit)?;
-        outln!("  wrote {}", fig.display());
+    identify::check_record(&hold, 1)?;
+    // Its initial state was not measured: fit x0 and h0 alone (least squares), the model fixed.
+    let init = identify::fit::initial_state(p, &hold.u, &hold.x, hold.ts);
+    let xm = identify::predict(p, &hold.u, hold.ts, init);
+    let err: Vec<f64> = hold.x.iter().zip(&xm).map(|(x, m)| x - m).collect();
+    let hm = piezo_models::metrics::metrics(&err, args.range_um);
+    outln!("  held-out {}: RMS {:.5} µm, MAX {:.4} %, MA {:.5} µm", h.display(), hm.rms_um, hm.max_pct, hm.ma_um);
+    if let Some(toml::Value::Table(t)) = sp.extra.get_mut("fit") {
+        let mut ht = toml::Table::new();
+        ht.insert("file".into(), toml::Value::String(h.display().to_string()));
+        ht.insert("rms_um".into(), toml::Value::Float(hm.rms_um));
+        ht.insert("max_pct".into(), toml::Value::Float(hm.max_pct));
+        ht.insert("ma_um".into(), toml::Value::Float(hm.ma_um));
+        t.insert("holdout".into(), toml::Value::Table(ht));
     }
     Ok(())
 }

@@ -51,6 +51,45 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    let Checked { spreads, shard, jobs } = check_args(&args)?;
+    let (base, fmus) = load(&args, &spreads)?;
+    let variants = variants(&args, &base, &fmus)?;
+    let study = plan(&args, &base, &fmus, &variants, spreads, shard)?;
+    let dir = crate::util::ResultDir::create(&args.out)?;
+    // Held until the report is printed: an interrupt stops the study, not the command.
+    let _signals = crate::runtime::safety::SignalGuard::install();
+    let ran = execute(&args, &variants, &study, jobs, dir)?;
+    report(&args, variants.len(), &study, &ran)
+}
+
+/// What the arguments alone give: the spreads and the shard parsed, the worker count capped.
+struct Checked {
+    spreads: Vec<robust::Spread>,
+    shard: Option<(u64, u64)>,
+    jobs: Option<usize>,
+}
+
+/// The study as planned: what its stages are drawn from, how many, and what robust.json records.
+struct Study {
+    draws: robust::Draws,
+    n_samples: u64,
+    shard: Option<(u64, u64)>,
+    in_shard: u64,
+    spec: RobustSpec,
+}
+
+/// What a study run left: its rows, whether it was interrupted (and by which signal), where it went.
+struct Ran {
+    rows: u64,
+    skipped: bool,
+    summary: Vec<robust::SummaryRow>,
+    signal: Option<i32>,
+    at: PathBuf,
+    t0: std::time::Instant,
+}
+
+/// The checks of the arguments alone, made before any file is read.
+fn check_args(args: &Args) -> Result<Checked> {
     if args.samples == Some(0) {
         bail!("--samples must be at least 1");
     }
@@ -70,6 +109,12 @@ pub fn run(args: Args) -> Result<()> {
     for c in &args.controller {
         crate::experiment::tune::check_controller(c)?;
     }
+    Ok(Checked { spreads, shard, jobs })
+}
+
+/// The scenario and its FMUs (an output that is one of the inputs refused first), and the spreads
+/// checked against the plant FMU.
+fn load(args: &Args, spreads: &[robust::Spread]) -> Result<(Scenario, LoadedFmus)> {
     let base = Scenario::load(&args.scenario)?;
     let named = base.files();
     let mut inputs = vec![args.scenario.as_path()];
@@ -88,14 +133,20 @@ pub fn run(args: Args) -> Result<()> {
         bail!("{}: `harness robust` needs a scenario with FMU paths, not an SSP", args.scenario.display());
     }
     if !spreads.is_empty() {
-        robust::check_spreads(&fmus.plant, &spreads)?;
+        robust::check_spreads(&fmus.plant, spreads)?;
     }
+    Ok((base, fmus))
+}
+
+/// The study's controllers: each --controller, then each --controller-params; without either, the
+/// scenario's own.
+fn variants(args: &Args, base: &Scenario, fmus: &LoadedFmus) -> Result<Vec<Variant>> {
     let mut variants = Vec::new();
     let mut add = |label: String, s: &Scenario| -> Result<()> {
         if label.contains(',') {
             bail!("controller label `{label}` contains a comma");
         }
-        let mut p = prepare(s, &PlantArgs::default(), Some(&fmus))?;
+        let mut p = prepare(s, &PlantArgs::default(), Some(fmus))?;
         p.memoise_reference()?;
         let scale = ReferenceScale::of(&p)?;
         variants.push(Variant { label, prepared: p, scale });
@@ -115,14 +166,26 @@ pub fn run(args: Args) -> Result<()> {
         add(format!("{alg} ({name})"), &s)?;
     }
     if args.controller.is_empty() && args.controller_params.is_empty() {
-        let p = prepare(&base, &PlantArgs::default(), Some(&fmus))?;
+        let p = prepare(base, &PlantArgs::default(), Some(fmus))?;
         let alg = match p.params("controller").iter().find(|(n, _)| n == "algorithm") {
             Some((_, v)) => crate::experiment::tune::CONTROLLERS.get((v.as_f64() as usize).wrapping_sub(1)).copied(),
             None => Some("FOSMC"),
         }
         .unwrap_or("scenario");
-        add(alg.to_string(), &base)?;
+        add(alg.to_string(), base)?;
     }
+    Ok(variants)
+}
+
+/// The draws, the sample count and the spec, with the checks that need the controllers.
+fn plan(
+    args: &Args,
+    base: &Scenario,
+    fmus: &LoadedFmus,
+    variants: &[Variant],
+    spreads: Vec<robust::Spread>,
+    shard: Option<(u64, u64)>,
+) -> Result<Study> {
     if let Some(v) = variants.iter().find(|v| v.prepared.hil.plant != crate::hil::PlantKind::Fmu) {
         bail!(
             "{}: the plant is a DAQ ([hil] plant = {:?}): the drawn stages cannot reach it, every sample would be \
@@ -136,7 +199,7 @@ pub fn run(args: Args) -> Result<()> {
             set: crate::experiment::uncertainty::load(u, &variants[0].prepared)?,
             split: args.split,
         },
-        None => robust::Draws::Spread { spreads: spreads.clone(), seed: args.seed },
+        None => robust::Draws::Spread { spreads, seed: args.seed },
     };
     let n_samples = match (&draws, args.samples) {
         (_, Some(n)) => n,
@@ -166,15 +229,24 @@ pub fn run(args: Args) -> Result<()> {
              cut it into at most {n_samples} shards"
         );
     }
-    let dir = crate::util::ResultDir::create(&args.out)?;
-    let _signals = crate::runtime::safety::SignalGuard::install();
+    Ok(Study { draws, n_samples, shard, in_shard, spec })
+}
+
+/// Run the study into `dir` on `jobs` threads and commit it.
+fn execute(
+    args: &Args,
+    variants: &[Variant],
+    study: &Study,
+    jobs: Option<usize>,
+    dir: crate::util::ResultDir,
+) -> Result<Ran> {
     let mut b = rayon::ThreadPoolBuilder::new();
     if let Some(j) = jobs {
         b = b.num_threads(j);
     }
     let pool = b.build().context("starting the worker threads")?;
     let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
-        let b = indicatif::ProgressBar::new(in_shard * variants.len() as u64);
+        let b = indicatif::ProgressBar::new(study.in_shard * variants.len() as u64);
         b.set_style(
             indicatif::ProgressStyle::with_template("robust [{bar:40}] {pos}/{len} runs, {elapsed} (eta {eta})")
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
@@ -182,32 +254,44 @@ pub fn run(args: Args) -> Result<()> {
         b
     });
     let t0 = std::time::Instant::now();
-    let mut w = crate::experiment::study::StudyWriter::create(dir.path(), &spec)?;
-    let (rows, skipped) =
-        robust::run_study(&variants, &draws, (n_samples, shard), Some(&pool), bar.as_ref(), &mut |r| w.push(r))?;
+    let mut w = crate::experiment::study::StudyWriter::create(dir.path(), &study.spec)?;
+    let (rows, skipped) = robust::run_study(
+        variants,
+        &study.draws,
+        (study.n_samples, study.shard),
+        Some(&pool),
+        bar.as_ref(),
+        &mut |r| w.push(r),
+    )?;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    let sum = w.finish(skipped)?;
-    let sig = crate::runtime::safety::SignalGuard::pending();
+    let summary = w.finish(skipped)?;
+    let signal = crate::runtime::safety::SignalGuard::pending();
     let extra = serde_json::json!({
         "command": crate::util::command_line(),
-        "stopped": if skipped { format!("interrupted: {rows} of {} runs", in_shard * variants.len() as u64) } else { "completed".into() },
+        "stopped": if skipped { format!("interrupted: {rows} of {} runs", study.in_shard * variants.len() as u64) } else { "completed".into() },
     });
     // An interrupted study does not replace an earlier one: it goes beside it.
     let at = if skipped { dir.commit_partial(extra)? } else { dir.commit(extra).map(|_| args.out.clone())? };
+    Ok(Ran { rows, skipped, summary, signal, at, t0 })
+}
+
+/// The lines of the result, and for an interrupted study the exit status of its signal.
+fn report(args: &Args, n_controllers: usize, study: &Study, ran: &Ran) -> Result<()> {
+    let (shard, in_shard, rows, at) = (study.shard, study.in_shard, ran.rows, &ran.at);
     outln!(
         "{rows} runs ({in_shard} samples{} x {} controllers) in {:.2} s",
         shard.map(|(k, n)| format!(" of shard {k}/{n}")).unwrap_or_default(),
-        variants.len(),
-        t0.elapsed().as_secs_f64()
+        n_controllers,
+        ran.t0.elapsed().as_secs_f64()
     );
-    for s in &sum {
+    for s in &ran.summary {
         outln!("  {}", s.line());
     }
     outln!("wrote {}/samples.csv, summary.csv, rms_cdf.svg, robust.json", at.display());
-    if skipped {
-        let sig = sig.unwrap_or(libc::SIGINT);
+    if ran.skipped {
+        let sig = ran.signal.unwrap_or(libc::SIGINT);
         return Err(crate::cli::Stopped {
             code: 128 + sig,
             message: format!(
@@ -215,7 +299,7 @@ pub fn run(args: Args) -> Result<()> {
                 crate::endpoint::signal_name(sig),
                 rows,
                 at.display(),
-                if at != args.out {
+                if *at != args.out {
                     format!("; {} holds an earlier result, left as it was", args.out.display())
                 } else {
                     String::new()

@@ -72,31 +72,9 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let call_timeout = args.call_timeout.map(crate::cli::call_timeout_of).transpose()?;
-    crate::cli::IsolateArgs { isolate: args.isolate, call_timeout: args.call_timeout }.apply()?;
-    let options = LoadOptions {
-        temp_parent: args.temp_dir.clone(),
-        call_timeout: if args.isolate { None } else { call_timeout },
-        logging_on: args.debug_logging,
-        echo_log: args.log,
-        ..Default::default()
-    };
-    let fmu = Fmu::load(&args.fmu, &options)?;
-    let de = fmu.default_experiment();
-    let start_time = args.start_time.or(de.start_time).unwrap_or(0.0);
-    let stop_time = args.stop_time.or(de.stop_time).unwrap_or(1.0);
-    let Some(step) = args.step.or(de.step_size) else {
-        bail!("{}: no --step given and the FMU's DefaultExperiment has no stepSize", args.fmu.display());
-    };
-
-    let mut start_values = Vec::new();
-    for s in &args.start {
-        let Some((name, value)) = s.split_once('=') else {
-            bail!("--start {s:?}: expected NAME=VALUE");
-        };
-        let name = name.trim();
-        start_values.push((name.to_owned(), fmu.parse_value(name, value)?));
-    }
+    let fmu = load(&args)?;
+    let (start_time, stop_time, step) = times(&args, &fmu)?;
+    let start_values = start_values(&args, &fmu)?;
     let component = fmu.model_identifier().to_owned();
     let record: Vec<(String, String)> = args.record.iter().map(|v| (component.clone(), v.clone())).collect();
     let output = args.output.clone().unwrap_or_else(|| PathBuf::from(format!("{component}_out.csv")));
@@ -107,6 +85,62 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     crate::util::refuse_input_as_output(&output, &[&args.fmu])?;
     let _lock = crate::util::OutputLock::acquire(&output)?;
     let system = System::single(&component, fmu.clone(), start_values);
+    let exp = experiment(&args, start_time, stop_time, step)?;
+    let columns = if record.is_empty() {
+        Columns::Outputs
+    } else {
+        Columns::List(record.iter().map(|(c, v)| (v.clone(), (c.clone(), v.clone()))).collect())
+    };
+    let mut rs = RecordSpec::to_csv(columns, &output);
+    rs.every = args.record_every;
+    let mut spec = RunSpec::new(exp, rs);
+    spec.scheme = args.scheme;
+    spec.interruptible = true;
+    let _signals = crate::runtime::safety::SignalGuard::install();
+    let report = crate::cosim::run(system, &spec).with_context(|| format!("simulating {}", args.fmu.display()))?;
+    finish(&args, &report, &output)
+}
+
+/// The FMU, loaded in process or (with --isolate) for a host process.
+fn load(args: &Args) -> anyhow::Result<Fmu> {
+    let call_timeout = args.call_timeout.map(crate::cli::call_timeout_of).transpose()?;
+    crate::cli::IsolateArgs { isolate: args.isolate, call_timeout: args.call_timeout }.apply()?;
+    let options = LoadOptions {
+        temp_parent: args.temp_dir.clone(),
+        call_timeout: if args.isolate { None } else { call_timeout },
+        logging_on: args.debug_logging,
+        echo_log: args.log,
+        ..Default::default()
+    };
+    Ok(Fmu::load(&args.fmu, &options)?)
+}
+
+/// (start, stop, step): the options, else the FMU's DefaultExperiment, else 0 and 1 (no default step).
+fn times(args: &Args, fmu: &Fmu) -> anyhow::Result<(f64, f64, f64)> {
+    let de = fmu.default_experiment();
+    let start_time = args.start_time.or(de.start_time).unwrap_or(0.0);
+    let stop_time = args.stop_time.or(de.stop_time).unwrap_or(1.0);
+    let Some(step) = args.step.or(de.step_size) else {
+        bail!("{}: no --step given and the FMU's DefaultExperiment has no stepSize", args.fmu.display());
+    };
+    Ok((start_time, stop_time, step))
+}
+
+/// The --start values, each parsed as its variable's type.
+fn start_values(args: &Args, fmu: &Fmu) -> anyhow::Result<Vec<(String, crate::fmu::Value)>> {
+    let mut start_values = Vec::new();
+    for s in &args.start {
+        let Some((name, value)) = s.split_once('=') else {
+            bail!("--start {s:?}: expected NAME=VALUE");
+        };
+        let name = name.trim();
+        start_values.push((name.to_owned(), fmu.parse_value(name, value)?));
+    }
+    Ok(start_values)
+}
+
+/// The experiment, refused unless its steps reach the stop time (or the grid accumulates).
+fn experiment(args: &Args, start_time: f64, stop_time: f64, step: f64) -> anyhow::Result<Experiment> {
     let mut exp = Experiment::new(start_time, stop_time, step);
     exp.tolerance = args.tolerance;
     exp.grid = args.time_grid;
@@ -122,18 +156,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             (stop_time - start_time) / step
         );
     }
-    let columns = if record.is_empty() {
-        Columns::Outputs
-    } else {
-        Columns::List(record.iter().map(|(c, v)| (v.clone(), (c.clone(), v.clone()))).collect())
-    };
-    let mut rs = RecordSpec::to_csv(columns, &output);
-    rs.every = args.record_every;
-    let mut spec = RunSpec::new(exp, rs);
-    spec.scheme = args.scheme;
-    spec.interruptible = true;
-    let _signals = crate::runtime::safety::SignalGuard::install();
-    let report = crate::cosim::run(system, &spec).with_context(|| format!("simulating {}", args.fmu.display()))?;
+    Ok(exp)
+}
+
+/// The warnings and how the run ended: a run that stopped early exits with its status.
+fn finish(args: &Args, report: &crate::cosim::Report, output: &std::path::Path) -> anyhow::Result<()> {
     for w in &report.warnings {
         eprintln!("warning: {w}");
     }
@@ -154,7 +181,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     other.describe(),
                     report.kept(),
                     match &report.record.file {
-                        Some(f) if f != &output =>
+                        Some(f) if f != output =>
                             format!(" ({} holds an earlier result, left as it was)", output.display()),
                         _ => String::new(),
                     }
