@@ -7,7 +7,7 @@ mod data;
 mod figure;
 pub mod fit;
 
-pub use data::{check_record, read_csv, warnings, Columns, DataError, ReadOptions, Record};
+pub use data::{check_record, read_csv, warnings, DataColumns, DataError, ReadOptions, Record};
 pub use figure::write_figure;
 pub use fit::{canonical, identify, n_fit_params, predict, FitError, FitOptions, FitResult, Sigmas};
 

@@ -247,7 +247,7 @@ fn noise_is_seeded_and_has_the_injected_rms() {
 fn thread_host_gives_the_same_run_as_the_process() {
     let cfg = emu_cfg("16bit", FaultConfig::default());
     let proc_rep = run_emulated(&cfg);
-    let plant = harness::hil::emulator::ModelPlant(piezo_models::plant::Plant::new(Default::default()).unwrap());
+    let plant = harness::hil::emulator::NominalPlant(piezo_models::plant::Plant::new(Default::default()).unwrap());
     let ep = EmulatedEndpoint::spawn_thread(&cfg, Box::new(plant)).unwrap();
     assert!(ep.describe().contains("16-bit"));
     let mut spec = loop_spec(TS, N, cfg.safety.clone());

@@ -3,7 +3,7 @@
 use harness::cosim::native::ModelPlant;
 use harness::cosim::Component;
 use harness::excite::{self, ExciteConfig};
-use harness::identify::{self, canonical, Columns, DataError, FitError, FitOptions, ReadOptions, Record};
+use harness::identify::{self, canonical, DataColumns, DataError, FitError, FitOptions, ReadOptions, Record};
 use piezo_models::duhem::{simulate_zoh, DuhemParams, DuhemState};
 use piezo_models::plant::{Plant, PlantConfig};
 
@@ -189,7 +189,7 @@ fn csv_rows(n: usize, f: impl Fn(usize) -> (f64, f64, f64)) -> String {
 #[test]
 fn bad_data_get_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
-    let cols = Columns::default();
+    let cols = DataColumns::default();
     let ro = ReadOptions::default();
     let good = |k: usize| {
         let t = k as f64 * 1e-3;
@@ -231,7 +231,7 @@ fn bad_data_get_clear_errors() {
     let p = write(dir.path(), "names.csv", &csv_rows(1000, good).replacen("time,u,x", "t,volts,x", 1));
     let msg = identify::read_csv(&p, &cols, &ro).unwrap_err().to_string();
     assert!(msg.contains("no column `time`") && msg.contains("--time-col") && msg.contains("`volts`"), "{msg}");
-    let mapped = Columns { time: "t".into(), u: "volts".into(), x: "x".into() };
+    let mapped = DataColumns { time: "t".into(), u: "volts".into(), x: "x".into() };
     assert_eq!(identify::read_csv(&p, &mapped, &ro).unwrap().len(), 1000);
 
     // Not a number.

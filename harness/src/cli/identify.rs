@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 
-use crate::identify::{self, Columns, FitOptions, ReadOptions};
+use crate::identify::{self, DataColumns, FitOptions, ReadOptions};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -50,7 +50,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     check_args(&args)?;
     let _lock = crate::util::OutputLock::acquire(&args.out)?;
-    let cols = Columns { time: args.time_col.clone(), u: args.u_col.clone(), x: args.x_col.clone() };
+    let cols = DataColumns { time: args.time_col.clone(), u: args.u_col.clone(), x: args.x_col.clone() };
     let ropts = ReadOptions { dt_tol: args.dt_tol, assume_uniform: args.assume_uniform };
     let _signals = crate::runtime::safety::SignalGuard::install();
     let rec = identify::read_csv(&args.data, &cols, &ropts)?;
@@ -166,7 +166,7 @@ fn print_fit(args: &Args, rec: &identify::Record, fit: &identify::FitResult) {
 fn holdout(
     args: &Args,
     h: &std::path::Path,
-    (cols, ropts): (&Columns, &ReadOptions),
+    (cols, ropts): (&DataColumns, &ReadOptions),
     fit: &identify::FitResult,
     sp: &mut crate::params::StageParams,
 ) -> Result<()> {

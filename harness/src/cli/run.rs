@@ -103,7 +103,7 @@ pub fn run(args: Args) -> Result<()> {
     for w in &out.report.warnings {
         eprintln!("warning: {w}");
     }
-    if out.report.endpoint != "plant FMU" || early {
+    if out.report.hardware_plant || early {
         out!("{}", crate::experiment::hil_summary(&out.report));
     }
     if early {

@@ -43,6 +43,8 @@ pub struct Report {
     pub safe_state: Option<SafeStateLog>,
     /// The plant endpoint ("plant FMU" when the plant is a simulation).
     pub endpoint: String,
+    /// The plant is an endpoint (a DAQ card, emulated or real), not a simulation.
+    pub hardware_plant: bool,
     pub endpoint_stats: Vec<(String, u64)>,
     /// Component names in execution order.
     pub order: Vec<String>,
@@ -212,7 +214,7 @@ struct MetricSrc {
     truth: Option<Src>,
 }
 
-fn cfg(msg: String) -> CoreError {
+fn config_error(msg: String) -> CoreError {
     CoreError::Config(msg)
 }
 
@@ -297,12 +299,12 @@ struct Lookup {
 impl Lookup {
     fn new(system: &System) -> Result<Lookup, CoreError> {
         if system.components.is_empty() {
-            return Err(cfg("the system has no components".into()));
+            return Err(config_error("the system has no components".into()));
         }
         let mut index = HashMap::new();
         for (i, c) in system.components.iter().enumerate() {
             if index.insert(c.name.clone(), i).is_some() {
-                return Err(cfg(format!("two components are named '{}'", c.name)));
+                return Err(config_error(format!("two components are named '{}'", c.name)));
             }
         }
         let units = || system.components.iter().map(|c| &c.unit);
@@ -324,14 +326,18 @@ impl Lookup {
     fn comp(&self, name: &str) -> Result<usize, CoreError> {
         self.index.get(name).copied().ok_or_else(|| {
             let opts: Vec<&str> = self.names.iter().map(String::as_str).collect();
-            cfg(format!("no component named '{name}'{} (components: {})", suggest(name, &opts), opts.join(", ")))
+            config_error(format!(
+                "no component named '{name}'{} (components: {})",
+                suggest(name, &opts),
+                opts.join(", ")
+            ))
         })
     }
 
     fn port(&self, i: usize, name: &str) -> Result<&Port, CoreError> {
         self.ports[i].iter().find(|p| p.name == name).ok_or_else(|| {
             let opts: Vec<&str> = self.ports[i].iter().map(|p| p.name.as_str()).collect();
-            cfg(format!(
+            config_error(format!(
                 "component '{}'{}: no variable named '{name}'{}",
                 self.names[i],
                 self.what[i],
@@ -372,26 +378,26 @@ fn connections(lk: &Lookup, system: &System) -> Result<Connections, CoreError> {
         let (pa, pb) = (lk.port(a, &c.from.1)?.clone(), lk.port(b, &c.to.1)?.clone());
         let (ba, bb) = (buf_of(pa.ty), buf_of(pb.ty));
         if ba.is_none() || ba != bb {
-            return Err(cfg(format!("{label}: cannot connect a {} to a {}", pa.ty, pb.ty)));
+            return Err(config_error(format!("{label}: cannot connect a {} to a {}", pa.ty, pb.ty)));
         }
         if !matches!(pa.causality, Causality::Output) {
-            return Err(cfg(format!("{label}: the source is not an output (causality {:?})", pa.causality)));
+            return Err(config_error(format!("{label}: the source is not an output (causality {:?})", pa.causality)));
         }
         // A tunable parameter may be driven too (FMI 2.0 lets it change between steps: a payload step).
         if pb.causality != Causality::Input && !is_tunable(&pb) {
-            return Err(cfg(format!(
+            return Err(config_error(format!(
                 "{label}: the target is neither an input nor a tunable parameter (causality {:?})",
                 pb.causality
             )));
         }
         if c.delay > 0 && bb != Some(Buf::Real) {
-            return Err(cfg(format!("{label}: only Real connections can be delayed")));
+            return Err(config_error(format!("{label}: only Real connections can be delayed")));
         }
         if c.delay > 100_000 {
-            return Err(cfg(format!("{label}: a delay of {} steps is more than 100000", c.delay)));
+            return Err(config_error(format!("{label}: a delay of {} steps is more than 100000", c.delay)));
         }
         if let Some(prev) = fed.insert((b, pb.name.clone()), format!("{}.{}", c.from.0, c.from.1)) {
-            return Err(cfg(format!(
+            return Err(config_error(format!(
                 "input {}.{} is connected twice (from {prev} and {}.{})",
                 c.to.0, c.to.1, c.from.0, c.from.1
             )));
@@ -425,11 +431,14 @@ fn roles(lk: &Lookup, spec: &RunSpec) -> Result<Roles, CoreError> {
     };
     let (p, a) = lk.var(&cl.actuation)?;
     if a.causality != Causality::Input || a.ty != VarType::Real {
-        return Err(cfg(format!("the actuation {}.{} must be a Real input", cl.actuation.0, cl.actuation.1)));
+        return Err(config_error(format!("the actuation {}.{} must be a Real input", cl.actuation.0, cl.actuation.1)));
     }
     let (m, x) = lk.var(&cl.measurement)?;
     if x.causality != Causality::Output || x.ty != VarType::Real {
-        return Err(cfg(format!("the measurement {}.{} must be a Real output", cl.measurement.0, cl.measurement.1)));
+        return Err(config_error(format!(
+            "the measurement {}.{} must be a Real output",
+            cl.measurement.0, cl.measurement.1
+        )));
     }
     let metrics = match &cl.metrics {
         Some(mt) => Some((
@@ -472,15 +481,15 @@ fn requested_columns(lk: &Lookup, spec: &RunSpec) -> Result<Vec<(String, usize, 
             let mut seen = std::collections::HashSet::new();
             for (name, (cn, vn)) in list {
                 if !seen.insert(name.clone()) {
-                    return Err(cfg(format!("column '{name}' is recorded twice")));
+                    return Err(config_error(format!("column '{name}' is recorded twice")));
                 }
                 let i = lk.comp(cn)?;
                 let p = lk.port(i, vn)?.clone();
                 if p.ty == VarType::String {
-                    return Err(cfg(format!("cannot record String variable {cn}.{vn}")));
+                    return Err(config_error(format!("cannot record String variable {cn}.{vn}")));
                 }
                 if !(matches!(p.causality, Causality::Input | Causality::Output) || is_tunable(&p)) {
-                    return Err(cfg(format!(
+                    return Err(config_error(format!(
                         "{cn}.{vn} is a {:?}, not an input, output or tunable parameter: only those change during a run",
                         p.causality
                     )));
@@ -639,7 +648,12 @@ fn input_slots(
     if let (Some(cl), Some((p, a))) = (spec.closed_loop.as_ref(), &roles.actuation) {
         let j = match l.in_slot.get(&(*p, Buf::Real, a.key)) {
             Some(&j) => j,
-            None => return Err(cfg(format!("the actuation {}.{} is not connected", cl.actuation.0, cl.actuation.1))),
+            None => {
+                return Err(config_error(format!(
+                    "the actuation {}.{} is not connected",
+                    cl.actuation.0, cl.actuation.1
+                )))
+            }
         };
         if cl.limit_actuation {
             match l.io[*p].hooks.iter_mut().find(|h| h.j == j) {
@@ -721,7 +735,7 @@ fn metric_sources(
     let (reference, measured) = (src(r), src(m));
     let (sigma, truth) = (s.as_ref().map(&mut src), x.as_ref().map(&mut src));
     if !scratch.is_empty() {
-        return Err(cfg("the metrics' reference and measurement must be connected inputs or outputs".into()));
+        return Err(config_error("the metrics' reference and measurement must be connected inputs or outputs".into()));
     }
     Ok(Some(MetricSrc { reference, measured, u: Src::InReal(p, j), sigma, truth }))
 }
@@ -835,11 +849,11 @@ fn resolve_start_values(
     for (name, value) in start_values {
         let v =
             fmu.variable(name).map_err(|e| CoreError::Setup { component: component.into(), source: Box::new(e) })?;
-        let value = v
-            .coerce(*value)
-            .ok_or_else(|| cfg(format!("{component}.{name}: a {} variable cannot take the value {value:?}", v.ty)))?;
+        let value = v.coerce(*value).ok_or_else(|| {
+            config_error(format!("{component}.{name}: a {} variable cannot take the value {value:?}", v.ty))
+        })?;
         if !v.settable_before_init() {
-            return Err(cfg(format!(
+            return Err(config_error(format!(
                 "{component}.{name} cannot be given a start value (causality {:?}, initial {:?})",
                 v.causality,
                 v.effective_initial()
@@ -867,7 +881,7 @@ pub(crate) fn initialized_slave(
     s.setup(t0, None).map_err(init)?;
     s.enter_init().map_err(init)?;
     s.exit_init(t0).map_err(init)?;
-    let Slave::Fmu(f) = s else { return Err(cfg(format!("{name}: not an FMU component"))) };
+    let Slave::Fmu(f) = s else { return Err(config_error(format!("{name}: not an FMU component"))) };
     Ok(f)
 }
 
@@ -1217,9 +1231,9 @@ impl Core {
 /// written out.
 pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
     let exp = spec.experiment;
-    let planned = exp.steps().map_err(cfg)?;
+    let planned = exp.steps().map_err(config_error)?;
     let safety = spec.closed_loop.as_ref().map(|c| c.safety.clone()).unwrap_or_default();
-    safety.validate().map_err(cfg)?;
+    safety.validate().map_err(config_error)?;
     let plan = plan(system, spec)?;
     let width = plan.columns.len() + 1;
     let mut core = Core { p: plan, safety, row: vec![0.0; width], gather: RowGather::default() };
@@ -1236,6 +1250,7 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
     };
     let loop_s = clock.elapsed().as_secs_f64();
     watch.keep_pending_row(&core.row);
+    let hardware_plant = core.p.plant.is_some_and(|p| core.p.slaves[p].endpoint_mut().is_some());
     let Teardown { safe_state, endpoint, endpoint_stats, warnings } = core.stop(spec, &end, wall, steps);
     let timing = match (&pacer, &rt) {
         (Some(p), Some(g)) => p.report(g.applied.clone(), g.warnings.clone()),
@@ -1256,6 +1271,7 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
         timing,
         safe_state,
         endpoint,
+        hardware_plant,
         endpoint_stats,
         order: core.p.order.iter().map(|&c| core.p.names[c].clone()).collect(),
         warnings,

@@ -213,7 +213,7 @@ pub fn report_json(r: &Report) -> serde_json::Value {
 pub fn write_run_files(out: &RunOutput, dir: &Path) -> Result<()> {
     let json = serde_json::to_string_pretty(&out.summary)?;
     crate::util::write_atomic(&dir.join("metrics.json"), json.as_bytes())?;
-    if out.report.endpoint != "plant FMU" || out.report.safe_state.is_some() {
+    if out.report.hardware_plant || out.report.safe_state.is_some() {
         let rep = serde_json::to_string_pretty(&report_json(&out.report))?;
         crate::util::write_atomic(&dir.join("report.json"), rep.as_bytes())?;
         if let Some(ss) = &out.report.safe_state {

@@ -50,9 +50,9 @@ impl EmulatorConfig {
 }
 
 /// The pure plant model as the card's stage (used until/unless a plant FMU is given).
-pub struct ModelPlant(pub piezo_models::plant::Plant);
+pub struct NominalPlant(pub piezo_models::plant::Plant);
 
-impl PlantSim for ModelPlant {
+impl PlantSim for NominalPlant {
     fn x(&mut self) -> Result<f64, String> {
         Ok(self.0.outputs().x)
     }
@@ -100,7 +100,7 @@ pub fn open_plant(fmu: Option<&Path>, params: &[(String, f64)], t0: f64) -> anyh
         None if !params.is_empty() => {
             anyhow::bail!("plant parameters ({} ...) need a plant FMU; the pure model has none", params[0].0)
         }
-        None => Ok(Box::new(ModelPlant(
+        None => Ok(Box::new(NominalPlant(
             piezo_models::plant::Plant::new(piezo_models::plant::PlantConfig::default()).map_err(anyhow::Error::msg)?,
         ))),
     }

@@ -36,15 +36,15 @@ impl Record {
 
 /// Column names in the CSV header.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Columns {
+pub struct DataColumns {
     pub time: String,
     pub u: String,
     pub x: String,
 }
 
-impl Default for Columns {
+impl Default for DataColumns {
     fn default() -> Self {
-        Columns { time: "time".into(), u: "u".into(), x: "x".into() }
+        DataColumns { time: "time".into(), u: "u".into(), x: "x".into() }
     }
 }
 
@@ -140,7 +140,7 @@ pub fn warnings(rec: &Record) -> Vec<String> {
 }
 
 /// Read `path` (CSV with a header; lines starting with `#` are comments) into a uniform record.
-pub fn read_csv(path: &Path, cols: &Columns, opts: &ReadOptions) -> Result<Record, DataError> {
+pub fn read_csv(path: &Path, cols: &DataColumns, opts: &ReadOptions) -> Result<Record, DataError> {
     let file = path.display().to_string();
     let io = |message: String| DataError::Io { file: file.clone(), message };
     let f = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;

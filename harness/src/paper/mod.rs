@@ -114,7 +114,7 @@ impl Gains {
 
 /// One run of the suite.
 #[derive(Debug, Clone)]
-pub struct RunSpec {
+pub struct SuiteRunSpec {
     /// File stem of its trace (traces/<id>.csv).
     pub id: String,
     pub group: Group,
@@ -300,7 +300,11 @@ pub fn stage_scenario(o: &PaperOptions, model: &DuhemParams, duration: f64, payl
 }
 
 /// The runs of the suite, in report order (the tuned ones when `tuned` is given).
-pub fn suite(o: &PaperOptions, tuned: Option<&[TunedEntry]>, set: Option<&UncertaintySet>) -> Result<Vec<RunSpec>> {
+pub fn suite(
+    o: &PaperOptions,
+    tuned: Option<&[TunedEntry]>,
+    set: Option<&UncertaintySet>,
+) -> Result<Vec<SuiteRunSpec>> {
     let model = base_model(o.params.as_deref())?;
     let mut b = SuiteBuilder { o, model: &model, tuned, runs: Vec::new() };
     b.paper_runs(Gains::Table1, "")?;
@@ -334,7 +338,7 @@ struct SuiteBuilder<'a> {
     o: &'a PaperOptions,
     model: &'a DuhemParams,
     tuned: Option<&'a [TunedEntry]>,
-    runs: Vec<RunSpec>,
+    runs: Vec<SuiteRunSpec>,
 }
 
 impl SuiteBuilder<'_> {
@@ -365,7 +369,7 @@ impl SuiteBuilder<'_> {
             self.tuned,
         )?;
         let trace = matches!(r.group, Group::Table2 | Group::Triangle | Group::Load);
-        self.runs.push(RunSpec {
+        self.runs.push(SuiteRunSpec {
             id: r.id,
             group: r.group,
             controller: r.controller,
@@ -558,7 +562,7 @@ pub fn write_test_scenarios(o: &PaperOptions, dir: &Path) -> Result<Vec<PathBuf>
 }
 
 /// The disturbance experiments ([`disturbance`]), with Table 1's gains.
-fn disturbance_runs(o: &PaperOptions, model: &DuhemParams) -> Vec<RunSpec> {
+fn disturbance_runs(o: &PaperOptions, model: &DuhemParams) -> Vec<SuiteRunSpec> {
     let mut runs = Vec::new();
     let seed = o.stage.seed;
     for g in disturbance::GROUPS {
@@ -573,7 +577,7 @@ fn disturbance_runs(o: &PaperOptions, model: &DuhemParams) -> Vec<RunSpec> {
             s.controller.insert("algorithm".into(), (*c).into());
             s.reference = Some(ReferenceSpec::paper_sine(1.0));
             disturbance::configure(&mut s, g);
-            runs.push(RunSpec {
+            runs.push(SuiteRunSpec {
                 id,
                 group: g,
                 controller: c,
@@ -604,7 +608,7 @@ pub fn test_set(o: &PaperOptions, fmus: &LoadedFmus) -> Result<UncertaintySet> {
 
 /// A finished run of the suite.
 pub struct SuiteRun {
-    pub spec: RunSpec,
+    pub spec: SuiteRunSpec,
     pub output: RunOutput,
 }
 
@@ -751,7 +755,7 @@ pub fn run_suite(o: &PaperOptions, traces: Option<&Path>) -> Result<SuiteResults
     if let Some(t) = traces.filter(|_| o.traces) {
         std::fs::create_dir_all(t.join("traces")).with_context(|| format!("creating {}/traces", t.display()))?;
     }
-    let one = |spec: &RunSpec| -> Result<Option<RunOutput>> {
+    let one = |spec: &SuiteRunSpec| -> Result<Option<RunOutput>> {
         // After SIGINT/SIGTERM the runs not started yet are skipped; the running ones stop.
         if crate::runtime::safety::SignalGuard::pending().is_some() {
             return Ok(None);
@@ -841,13 +845,13 @@ fn progress_bar(runs: usize) -> indicatif::ProgressBar {
 /// Every run, in order on this thread or on a pool of `jobs` threads (results in the specs'
 /// order either way); (the outputs, the threads used).
 fn execute<F>(
-    specs: &[RunSpec],
+    specs: &[SuiteRunSpec],
     one: &F,
     serial: bool,
     jobs: Option<usize>,
 ) -> Result<(Vec<Result<Option<RunOutput>>>, usize)>
 where
-    F: Fn(&RunSpec) -> Result<Option<RunOutput>> + Sync,
+    F: Fn(&SuiteRunSpec) -> Result<Option<RunOutput>> + Sync,
 {
     if serial {
         return Ok((specs.iter().map(one).collect(), 1));
@@ -864,7 +868,7 @@ where
 /// The runs a DAQ plant can run (Table 2 and the triangle, with both gain sets), and each
 /// experiment it cannot with the reason: a DAQ has only u and x, so nothing reaches the stage's
 /// parameters (payloads, noise seeds, the test stages) or its other inputs (phi, the payload step).
-pub fn daq_runs(specs: Vec<RunSpec>, plant: PlantKind) -> (Vec<RunSpec>, Vec<(String, String)>) {
+pub fn daq_runs(specs: Vec<SuiteRunSpec>, plant: PlantKind) -> (Vec<SuiteRunSpec>, Vec<(String, String)>) {
     let why = |g: Group| -> Option<&'static str> {
         match g {
             Group::Table2 | Group::Triangle => None,

@@ -867,7 +867,7 @@ fn heldout_section(w: &mut String, r: &SuiteResults) {
 fn tuned_conclusions_section(w: &mut String, r: &SuiteResults) {
     let _ = writeln!(w, "### What the tuned comparison shows\n");
     let t100 = |c| rms_g(r, Gains::Tuned, Group::Table2, c, Some(100.0), 0.0);
-    let best100 = ["PID", "SMC", "FOSMC"].iter().min_by(|a, b| t100(a).total_cmp(&t100(b))).copied().unwrap_or("-");
+    let best100 = PAPER_CONTROLLERS.iter().min_by(|a, b| t100(a).total_cmp(&t100(b))).copied().unwrap_or("-");
     let _ = writeln!(
         w,
         "- On equal terms the paper's ordering {} at 100 Hz: tuned FOSMC {:.4} µm, SMC {:.4} µm, PID {:.4} µm (best: {best100}). \
