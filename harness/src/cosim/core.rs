@@ -1243,8 +1243,10 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
     let wall = core.p.slaves.iter().any(Slave::is_wall_clock);
     let mut pacer = wall.then(|| Pacer::new(exp.step, core.safety.overrun_fraction));
     let rt = wall.then(|| RtGuard::apply(&spec.rt));
+    let refused = core.start(&exp, planned, pacer.as_ref());
+    // loop_s is the stepping loop's time alone (the endpoints' start is not in it).
     let clock = std::time::Instant::now();
-    let (end, steps, t_last) = match core.start(&exp, planned, pacer.as_ref()) {
+    let (end, steps, t_last) = match refused {
         Some(end) => (end, 0, f64::NAN),
         None => core.step_loop(&mut watch, &exp, pacer.as_mut(), spec.progress.as_ref()),
     };
