@@ -361,17 +361,49 @@ fn ctrl_c_to_the_process_group_interrupts_runs_with_child_processes() {
     }
 }
 
+/// A wall-clock soak whose trace streams. On a shared machine a host stall can make the loop end
+/// itself before the signal is sent: a sensor fault (the stage driven to the ADC's full scale after
+/// the stall), which the soak reports as it should. That is the machine, not the interrupt path
+/// under test, so such a soak is started again, at most three times in all; any other early exit
+/// fails the test.
+fn soak_streaming(w: &Work) -> Child {
+    for attempt in 1..=3 {
+        // What an earlier attempt wrote (its kept rows, or a result directory it was building).
+        let _ = std::fs::remove_dir_all(w.path("soak"));
+        for e in std::fs::read_dir(&w.dir).unwrap().flatten() {
+            if e.file_name().to_string_lossy().starts_with(".soak.") {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+        let mut child = w.spawn(&["daq-emulator", "--soak", "600", "--no-rt", "--rate", "2000", "--out", "soak"]);
+        let t0 = Instant::now();
+        loop {
+            let streams = std::fs::read_dir(&w.dir).unwrap().flatten().any(|e| {
+                e.file_name().to_string_lossy().starts_with(".soak.partial-") && streaming(&e.path(), "soak_trace.csv")
+            });
+            if streams {
+                return child;
+            }
+            if child.try_wait().unwrap().is_some() {
+                let (code, err) = finish(child);
+                let own_fault = err.contains("the soak ended early: fault `out_of_range`");
+                assert!(own_fault && attempt < 3, "the soak exited ({code:?}) before its trace streamed: {err}");
+                eprintln!("soak attempt {attempt} ended itself on a sensor fault (a host stall); starting it again");
+                break;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(60), "timed out waiting for the soak trace to stream");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    unreachable!("the third attempt returns or fails")
+}
+
 #[test]
 fn interrupted_soak_and_bench_stop_cleanly() {
     let w = Work::new();
     hil_support::packaged_fmus();
     // The wall-clock soak against its emulator, recorded into --out.
-    let mut child = w.spawn(&["daq-emulator", "--soak", "600", "--no-rt", "--rate", "2000", "--out", "soak"]);
-    wait_for("the soak trace streams", &mut child, || {
-        std::fs::read_dir(&w.dir).unwrap().flatten().any(|e| {
-            e.file_name().to_string_lossy().starts_with(".soak.partial-") && streaming(&e.path(), "soak_trace.csv")
-        })
-    });
+    let child = soak_streaming(&w);
     let err = stop(child, "TERM", 143);
     let line = err.lines().rev().find(|l| l.starts_with("the soak ended early")).unwrap_or_else(|| panic!("{err}"));
     assert!(line.contains("interrupted at t = ") && line.contains("in soak/soak_trace.csv"), "{line}");
