@@ -189,6 +189,38 @@ fn whole_run(plant: &Fmu, ctrl: &Fmu, steps: u64, ts: f64, record: Option<&Path>
     Ok((t0.elapsed().as_secs_f64(), x))
 }
 
+/// The floor of [`fmu_loop`]: the same six FMI calls per step on the same FMUs, straight through
+/// [`crate::fmu::Instance`] with no core (no plan, no exchange, no watch, no dispatch); (seconds in
+/// the stepping loop, final x). What any master that loads our FMUs pays for the FMI calls alone, so
+/// `fmu_loop` over this is the core's own share.
+pub fn floor_loop(plant: &Fmu, ctrl: &Fmu, steps: u64, ts: f64) -> Result<(f64, f64)> {
+    let vr = |f: &Fmu, n: &str| f.variable(n).map(|v| v.vr);
+    let c_in = [vr(ctrl, "x_ref")?, vr(ctrl, "dx_ref")?, vr(ctrl, "x_meas")?];
+    let (c_u, p_u, p_x) = ([vr(ctrl, "u")?], [vr(plant, "u")?], [vr(plant, "x")?]);
+    let (mut c, mut p) = (ctrl.instantiate("controller")?, plant.instantiate("plant")?);
+    for i in [&mut c, &mut p] {
+        i.setup_experiment(None, 0.0, Some(steps as f64 * ts))?;
+        i.enter_initialization_mode()?;
+        i.exit_initialization_mode()?;
+    }
+    let mut reference = SineSamples::new(&Trajectory::paper_sine(1.0), ts)?;
+    let (mut u, mut x) = ([0.0], [0.0]);
+    p.get_real(&p_x, &mut x)?;
+    let start = Instant::now();
+    for k in 0..steps {
+        let t = k as i64 as f64 * ts;
+        let (x_ref, dx_ref) = reference.next();
+        c.set_real(&c_in, &[x_ref, dx_ref, x[0]])?;
+        c.do_step(t, ts)?;
+        c.get_real(&c_u, &mut u)?;
+        p.set_real(&p_u, &u)?;
+        p.do_step(t, ts)?;
+        p.get_real(&p_x, &mut x)?;
+    }
+    let dt = start.elapsed().as_secs_f64();
+    Ok((std::hint::black_box(dt), x[0]))
+}
+
 /// One run of the direct loop (piezo_models, no FMI): (seconds, final x).
 pub fn direct_loop(steps: u64, ts: f64) -> Result<(f64, f64)> {
     let mut c = Controller::new(ControllerConfig::default(), ts).map_err(anyhow::Error::msg)?;
@@ -227,6 +259,14 @@ pub struct BenchReport {
     /// The median over the pairs (an FMU loop and a direct loop back to back) of their time ratio:
     /// what a typical stretch of the host gives, where `ratio` is its quietest.
     pub ratio_median_pair: f64,
+    /// The floor of the FMU loop: the same six FMI calls per step on the same FMUs with no core
+    /// ([`floor_loop`]), timed in the same repetitions.
+    pub floor_steps_per_s: f64,
+    /// direct / floor: what the FMI calls into our FMUs cost by themselves (the part of `ratio` no
+    /// master can remove).
+    pub floor_ratio: f64,
+    /// The FMU loop's time over the floor's: the core's own share of `ratio`.
+    pub core_over_floor: f64,
     /// The same core loop streaming every row (the paper's 5 columns) to a CSV file.
     pub record_steps_per_s: f64,
     /// Time per step of the loop recording every row over the same loop recording nothing (the
@@ -313,9 +353,10 @@ pub fn bench_with(
     fmu_loop(&fmus.plant, &fmus.controller, steps.min(10_000), ts, None)?;
     fmu_loop(&fmus.plant, &fmus.controller, steps.min(10_000), ts, Some(&csv))?;
     direct_loop(steps.min(10_000), ts)?;
+    floor_loop(&fmus.plant, &fmus.controller, steps.min(10_000), ts)?;
     let iso_steps = steps.min(100_000);
     fmu_loop(&iso_plant, &iso_ctrl, iso_steps.min(10_000), ts, None)?;
-    let (mut f, mut d, mut r, mut i) = (None::<LoopTiming>, None, None, None);
+    let (mut f, mut d, mut r, mut i, mut fl) = (None::<LoopTiming>, None, None, None, None);
     let (mut w, mut wr, mut wr_only) = (None::<LoopTiming>, None::<LoopTiming>, None::<LoopTiming>);
     let rows = recorded_rows(&fmus.plant, &fmus.controller, steps, ts)?;
     let mut pair_ratios = Vec::new();
@@ -329,6 +370,7 @@ pub fn bench_with(
             pair_ratios.push(fp.best_s / dp.best_s);
             keep_best(&mut f, fp);
             keep_best(&mut d, dp);
+            keep_best(&mut fl, best(|| floor_loop(&fmus.plant, &fmus.controller, steps, ts), 1, steps)?);
         }
         keep_best(&mut r, best(|| fmu_loop(&fmus.plant, &fmus.controller, steps, ts, Some(&csv)), 1, steps)?);
         keep_best(&mut w, best(|| whole_run(&fmus.plant, &fmus.controller, steps, ts, None), 1, steps)?);
@@ -338,6 +380,7 @@ pub fn bench_with(
     }
     let (f, d, r) = (f.context("no FMU timing")?, d.context("no direct timing")?, r.context("no record timing")?);
     let i = i.context("no isolated timing")?;
+    let fl = fl.context("no floor timing")?;
     // The verdict on equality from a short run (the timed runs record nothing).
     let (_, xf) = fmu_loop(&fmus.plant, &fmus.controller, steps.min(5000), ts, None)?;
     let (_, xd) = direct_loop(steps.min(5000), ts)?;
@@ -360,6 +403,9 @@ pub fn bench_with(
         direct_steps_per_s: d.steps_per_s,
         ratio: d.steps_per_s / f.steps_per_s,
         ratio_median_pair: crate::experiment::metrics::quantile(&pair_ratios, 0.5),
+        floor_steps_per_s: fl.steps_per_s,
+        floor_ratio: d.steps_per_s / fl.steps_per_s,
+        core_over_floor: f.best_s / fl.best_s,
         record_steps_per_s: r.steps_per_s,
         record_overhead: r.best_s / f.best_s,
         record_whole_run_overhead: wr.context("no whole-run timing")?.best_s / w.context("no whole-run timing")?.best_s,
@@ -380,6 +426,7 @@ pub fn bench_with(
         direct_ns_per_step: 1e9 * d.best_s / steps as f64,
         same_result: xf.to_bits() == xd.to_bits()
             && f.final_x.to_bits() == d.final_x.to_bits()
+            && fl.final_x.to_bits() == d.final_x.to_bits()
             && (steps != iso_steps || i.final_x.to_bits() == f.final_x.to_bits()),
         paper_suite_s,
         paper_runs_s,

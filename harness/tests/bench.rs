@@ -29,6 +29,17 @@ fn fmu_and_direct_loops_agree_bit_for_bit_and_recording_changes_nothing() {
 }
 
 #[test]
+fn the_floor_loop_computes_the_same_closed_loop() {
+    // The floor is the same six FMI calls per step without the core: the same numbers, bit for bit,
+    // or its time would not be the floor of the same work.
+    let d = fmu_dir();
+    let f = LoadedFmus::load(&d.join("PiezoStage.fmu"), &d.join("StageController.fmu")).unwrap();
+    let (_, xl) = harness::bench::floor_loop(&f.plant, &f.controller, 3000, 1e-4).unwrap();
+    let (_, xd) = direct_loop(3000, 1e-4).unwrap();
+    assert_eq!(xl.to_bits(), xd.to_bits(), "{xl} vs {xd}");
+}
+
+#[test]
 fn json_report_has_the_documented_keys() {
     // The isolated loop's FMU hosts are the harness binary (this test binary cannot serve them).
     let r = bench_with(fmu_dir(), 2000, 1, false, 21, env!("CARGO_BIN_EXE_harness").into()).unwrap();
@@ -37,6 +48,9 @@ fn json_report_has_the_documented_keys() {
         "fmu_steps_per_s",
         "direct_steps_per_s",
         "ratio",
+        "floor_steps_per_s",
+        "floor_ratio",
+        "core_over_floor",
         "record_steps_per_s",
         "record_overhead",
         "record_whole_run_overhead",

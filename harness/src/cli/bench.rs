@@ -106,6 +106,13 @@ pub fn run(args: Args) -> Result<()> {
         r.repetitions * crate::bench::PAIRS,
         if r.same_result { "yes" } else { "NO" }
     );
+    outln!(
+        "  floor (the same six FMI calls per step, no core): {:.0} steps/s, x{:.3} the direct loop's time; the core \
+         adds x{:.3} on top",
+        r.floor_steps_per_s,
+        r.floor_ratio,
+        r.core_over_floor
+    );
     if let (Some(all), Some(runs), Some(th)) = (r.paper_suite_s, r.paper_runs_s, r.paper_threads) {
         outln!("paper suite: {all:.2} s in total ({runs:.2} s of runs on {th} thread(s))");
     }

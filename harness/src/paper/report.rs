@@ -169,6 +169,8 @@ const BENCH_ROWS: &[(&str, &str, usize, &str)] = &[
     ("direct_steps_per_s", "the same loop calling the models directly, steps/s", 0, ""),
     ("ratio", "FMU / direct time per step, best of each", 3, "<= 1.3"),
     ("ratio_median_pair", "FMU / direct, median over back-to-back pairs", 3, ""),
+    ("floor_ratio", "the six FMI calls alone (no core) / direct", 3, ""),
+    ("core_over_floor", "FMU loop / the calls alone: the core's share", 3, ""),
     ("record_overhead", "recording every row to CSV, over the loop without", 3, "<= 1.10"),
     ("record_writer_rows_per_s", "the trace writer alone, rows/s", 0, ""),
     ("isolated_steps_per_s", "both FMUs isolated in one child process, steps/s", 0, ">= 1 M"),
