@@ -1248,7 +1248,7 @@ pub fn run(system: System, spec: &RunSpec) -> Result<Report, CoreError> {
     let clock = std::time::Instant::now();
     let (end, steps, t_last) = match refused {
         Some(end) => (end, 0, f64::NAN),
-        None => core.step_loop(&mut watch, &exp, pacer.as_mut(), spec.progress.as_ref()),
+        None => core.step_loop_for(&mut watch, &exp, pacer.as_mut(), spec.progress.as_ref()),
     };
     let loop_s = clock.elapsed().as_secs_f64();
     watch.keep_pending_row(&core.row);
@@ -1424,9 +1424,29 @@ impl Core {
         None
     }
 
+    /// [`Self::step_loop`] instantiated for the run's kind: with or without a wall clock, with or
+    /// without anything to watch at a communication point. The checks a run never needs are not in
+    /// its loop at all, so a plain simulation pays for neither (nor for the registers they hold).
+    fn step_loop_for(
+        &mut self,
+        w: &mut Watch,
+        exp: &super::Experiment,
+        pacer: Option<&mut Pacer>,
+        progress: Option<&indicatif::ProgressBar>,
+    ) -> (End, u64, f64) {
+        match (pacer.is_some(), w.any()) {
+            (false, false) => self.step_loop::<false, false>(w, exp, None, progress),
+            (false, true) => self.step_loop::<false, true>(w, exp, None, progress),
+            (true, false) => self.step_loop::<true, false>(w, exp, pacer, progress),
+            (true, true) => self.step_loop::<true, true>(w, exp, pacer, progress),
+        }
+    }
+
     /// The loop of the module documentation: communication point t_k, then step k, until the
     /// stop time or an ending; (the ending, steps taken, t of the last communication point).
-    fn step_loop(
+    /// `PACED`: a wall-clock run (`pacer` is Some); `WATCH`: something to do at a communication
+    /// point ([`Watch::any`]).
+    fn step_loop<const PACED: bool, const WATCH: bool>(
         &mut self,
         w: &mut Watch,
         exp: &super::Experiment,
@@ -1435,27 +1455,28 @@ impl Core {
     ) -> (End, u64, f64) {
         let planned = w.planned;
         // The controller's step is timed on wall-clock runs (overruns).
-        let timed = if pacer.is_some() { self.p.controller } else { None };
+        let timed = if PACED { self.p.controller } else { None };
         let has_hooks = self.p.io.iter().any(|io| !io.hooks.is_empty());
         let max_misses = self.safety.max_consecutive_misses;
-        let watching = w.any();
         let (mut k, mut t, mut t_last) = (0u64, exp.start_time, f64::NAN);
         loop {
             // ---- communication point t_k ----
-            if let Some(p) = pacer.as_deref_mut() {
-                p.wait(k);
+            if PACED {
+                if let Some(p) = pacer.as_deref_mut() {
+                    p.wait(k);
+                }
             }
             if let Err((c, f)) = self.read_deferred(k) {
                 return (self.fault_end(c, f, k, t), k, t_last);
             }
-            if k == 0 {
+            if PACED && k == 0 {
                 if let Some(p) = pacer.as_deref_mut() {
                     p.first_sample_read();
                 }
             }
             t_last = t;
             let mut interrupted = None;
-            if watching {
+            if WATCH {
                 match w.at(self, k, t) {
                     Ok(s) => interrupted = s,
                     Err(end) => return (end, k, t_last),
@@ -1469,7 +1490,8 @@ impl Core {
             }
             // ---- step k: t_k -> t_k+1 ----
             let (t_next, h) = exp.next(k, t);
-            if let Err((c, f)) = self.step_all(k, t, h, exp.step, has_hooks, timed, pacer.as_deref_mut()) {
+            let paced = if PACED { pacer.as_deref_mut() } else { None };
+            if let Err((c, f)) = self.step_all(k, t, h, exp.step, has_hooks, timed, paced) {
                 let end = if f.terminate {
                     End::TerminatedByFmu { component: self.p.names[c].clone(), time: t, log: f.log }
                 } else {
@@ -1477,14 +1499,16 @@ impl Core {
                 };
                 return (end, k, t_last);
             }
-            if let Some(p) = pacer.as_deref_mut() {
-                let run = p.done(k);
-                if run >= max_misses {
-                    return (
-                        End::Fault { fault: PlantFault::DeadlineMisses { k, consecutive: run }, time: t },
-                        k + 1,
-                        t_last,
-                    );
+            if PACED {
+                if let Some(p) = pacer.as_deref_mut() {
+                    let run = p.done(k);
+                    if run >= max_misses {
+                        return (
+                            End::Fault { fault: PlantFault::DeadlineMisses { k, consecutive: run }, time: t },
+                            k + 1,
+                            t_last,
+                        );
+                    }
                 }
             }
             k += 1;
