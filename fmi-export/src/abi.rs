@@ -47,6 +47,75 @@ const CAT_DEFAULT: u32 = CAT_WARNING | CAT_ERROR | CAT_FATAL;
 
 type Logger = unsafe extern "C" fn(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
 
+/// Which API an instance was made through: the same Instance serves FMI 2.0 and FMI 3.0 (crate::abi3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Api {
+    Fmi2,
+    /// FMI 3.0 Co-Simulation (eventModeUsed = false).
+    Fmi3Cs,
+    /// FMI 3.0 Scheduled Execution.
+    Fmi3Se,
+}
+
+impl Api {
+    pub(crate) fn is_fmi3(self) -> bool {
+        self != Api::Fmi2
+    }
+    fn describe(self, set: StateSet) -> String {
+        match self {
+            Api::Fmi2 => st::describe(set),
+            _ => st::v3::describe(set),
+        }
+    }
+    /// Every state an instance of this API can be in, but Fatal (which no saved state can hold).
+    fn live_states(self) -> StateSet {
+        match self {
+            Api::Fmi2 => st::FATAL - 1,
+            Api::Fmi3Cs => st::FATAL - 1 - st::STEP_IN_PROGRESS - st::STEP_CANCELED,
+            Api::Fmi3Se => {
+                st::INSTANTIATED | st::INITIALIZATION_MODE | st::CLOCK_ACTIVATION_MODE | st::TERMINATED | st::ERROR
+            }
+        }
+    }
+    /// May a variable of type `has` be read or written by a call for `asked`? FMI 2.0 passes
+    /// Enumerations through the Integer functions; FMI 3.0 has Int32 for Integer and Int64 for
+    /// Enumeration (asked as any Enumeration).
+    fn kind_matches(self, has: VarType, asked: VarType) -> bool {
+        match self {
+            Api::Fmi2 => crate::model::same_kind(has, asked),
+            _ => matches!((has, asked), (VarType::Enumeration(_), VarType::Enumeration(_))) || has == asked,
+        }
+    }
+}
+
+/// Where an instance's log messages go: the importer's FMI 2.0 logger (variadic, never NULL) or its
+/// FMI 3.0 logMessage (NULL: no logging).
+#[derive(Clone, Copy)]
+pub(crate) enum Sink {
+    Fmi2(Logger, fmi2ComponentEnvironment),
+    Fmi3(fmi3LogMessageCallback, fmi3InstanceEnvironment),
+}
+
+impl Sink {
+    /// # Safety
+    /// The callback and environment are the importer's, as it passed them to the instantiate function.
+    pub(crate) unsafe fn emit(&self, name: &CStr, status: fmi2Status, category: &CStr, msg: &str) {
+        let msg = c_string(msg);
+        match *self {
+            // SAFETY: the importer's logger and env (this function's contract), called as FMI 2.0
+            // specifies; "%s" consumes exactly the one C string passed after it, and every pointer is a
+            // live NUL-terminated string.
+            Sink::Fmi2(logger, env) => unsafe {
+                logger(env, name.as_ptr(), status, category.as_ptr(), c"%s".as_ptr(), msg.as_ptr())
+            },
+            // SAFETY: the importer's logMessage and environment (this function's contract), called with
+            // live NUL-terminated strings as FMI 3.0 specifies.
+            Sink::Fmi3(Some(log), env) => unsafe { log(env, status.into(), category.as_ptr(), msg.as_ptr()) },
+            Sink::Fmi3(None, _) => {}
+        }
+    }
+}
+
 /// Everything the FMU keeps between calls besides the model itself.
 #[derive(Clone, Copy, serde::Serialize, serde::Deserialize)]
 struct Clock {
@@ -54,17 +123,27 @@ struct Clock {
     time: f64,
     start_time: f64,
     stop_time: Option<f64>,
+    /// FMI 3.0 Scheduled Execution: the time of the last fmi3ActivateModelPartition. Absent from FMI 2.0
+    /// states, whose serialized form is unchanged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    last_activation: Option<f64>,
+}
+
+impl Clock {
+    fn new() -> Self {
+        Clock { state: st::INSTANTIATED, time: 0.0, start_time: 0.0, stop_time: None, last_activation: None }
+    }
 }
 
 pub struct Instance<M: Model> {
     magic: u64,
-    model: M,
+    pub(crate) model: M,
     /// The just-instantiated model (start values applied): fmi2Reset restores it.
     pristine: M,
     clock: Clock,
     name: CString,
-    logger: Logger,
-    env: fmi2ComponentEnvironment,
+    sink: Sink,
+    pub(crate) api: Api,
     categories: u32,
     /// value reference -> index into `M::INFO.variables` (vrs are small, dense integers).
     index: Vec<u32>,
@@ -173,11 +252,8 @@ impl<M: Model> Instance<M> {
             return;
         }
         let cat = c_string(LOG_CATEGORIES[category].0);
-        let msg = c_string(msg);
-        // SAFETY: the logger is the importer's non-NULL callback (checked at instantiation), called as FMI
-        // 2.0 specifies; "%s" consumes exactly the one C string after it, and every pointer is a live
-        // NUL-terminated string (CStrings owned here).
-        unsafe { (self.logger)(self.env, self.name.as_ptr(), status, cat.as_ptr(), c"%s".as_ptr(), msg.as_ptr()) };
+        // SAFETY: the sink holds the importer's callbacks from instantiation (Instance's invariant).
+        unsafe { self.sink.emit(&self.name, status, &cat, msg) };
     }
 
     fn fail(&mut self, status: fmi2Status, msg: &str) -> fmi2Status {
@@ -198,14 +274,14 @@ impl<M: Model> Instance<M> {
 
     #[cold]
     #[inline(never)]
-    fn error(&mut self, func: Func, msg: impl AsRef<str>) -> fmi2Status {
+    pub(crate) fn error(&mut self, func: Func, msg: impl AsRef<str>) -> fmi2Status {
         let msg = format!("{}: {}", func.name, msg.as_ref());
         self.fail(fmi2Status::Error, &msg)
     }
 
     #[cold]
     #[inline(never)]
-    fn model_error(&mut self, func: Func, e: ModelError) -> fmi2Status {
+    pub(crate) fn model_error(&mut self, func: Func, e: ModelError) -> fmi2Status {
         let msg = format!("{}: {}", func.name, e.message);
         self.fail(status_of(e.status), &msg)
     }
@@ -214,7 +290,12 @@ impl<M: Model> Instance<M> {
         let i = *self.index.get(vr as usize)?;
         let vars: &'static [Variable] = M::INFO.variables;
         let v = vars.get(i as usize)?;
-        crate::model::same_kind(v.ty, ty).then_some(v)
+        self.api.kind_matches(v.ty, ty).then_some(v)
+    }
+
+    /// A variable a get call may read: one of the table, or FMI 3.0's independent variable `time`.
+    fn readable(&self, vr: fmi2ValueReference, ty: VarType) -> bool {
+        self.lookup(vr, ty).is_some() || (self.api.is_fmi3() && vr == crate::xml3::TIME_VR && ty == VarType::Real)
     }
 
     /// May `v` be set in the current state? (FMI 2.0 section 2.2.7, the variability/causality table.)
@@ -235,7 +316,7 @@ impl<M: Model> Instance<M> {
                 v.name,
                 v.variability,
                 v.causality,
-                st::describe(state)
+                self.api.describe(state)
             ))
         } else {
             Err(format!("variable '{}' is {:?} {:?}: it cannot be set", v.name, v.variability, v.causality))
@@ -324,7 +405,7 @@ fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
 /// `c` is NULL or a live component of this library (the module's contract), so non-NULL it points to
 /// the `Instance<M>` that fmi2Instantiate boxed (each library exports one model type `M`).
 #[inline(always)]
-unsafe fn guard<M: Model>(
+pub(crate) unsafe fn guard<M: Model>(
     c: fmi2Component,
     func: Func,
     body: impl FnOnce(&mut Instance<M>) -> fmi2Status,
@@ -363,8 +444,8 @@ fn illegal_state<M: Model>(inst: &mut Instance<M>, func: Func) -> fmi2Status {
     let msg = format!(
         "{}: illegal call in state {} (allowed in {})",
         func.name,
-        st::describe(inst.clock.state),
-        st::describe(func.allowed)
+        inst.api.describe(inst.clock.state),
+        inst.api.describe(func.allowed)
     );
     if inst.clock.state == st::FATAL {
         inst.log(fmi2Status::Error, 1, &msg);
@@ -404,7 +485,7 @@ unsafe fn slices<'a, T>(vr: *const fmi2ValueReference, nvr: usize, values: *cons
 ///
 /// # Safety
 /// `location` is NULL or a NUL-terminated C string (fmi2Instantiate's contract).
-unsafe fn resource_dir(location: fmi2String) -> Option<PathBuf> {
+pub(crate) unsafe fn resource_dir(location: fmi2String) -> Option<PathBuf> {
     if location.is_null() {
         return None;
     }
@@ -468,27 +549,58 @@ pub unsafe fn instantiate<M: Model>(
     let Some(logger) = functions.logger else {
         return std::ptr::null_mut();
     };
-    let env = functions.component_environment;
+    let sink = Sink::Fmi2(logger, functions.component_environment);
+    let request = Request { api: Api::Fmi2, func: "fmi2Instantiate", standard: "FMI 2.0", logging_on: logging_on != 0 };
+    // SAFETY: instanceName, guid and fmuResourceLocation are NULL or C strings alive for this call (the
+    // caller's FMI 2.0 contract); the sink holds the importer's callbacks.
+    unsafe {
+        instantiate_with::<M>(request, instance_name, sink, || {
+            check_identity::<M>(fmu_type, guid)?;
+            Ok(resource_dir(resource_location))
+        })
+    }
+}
+
+/// What an instantiate function asks for, besides the importer's strings.
+pub(crate) struct Request {
+    pub api: Api,
+    /// Its C name, for messages.
+    pub func: &'static str,
+    /// "FMI 2.0" or "FMI 3.0", for messages.
+    pub standard: &'static str,
+    pub logging_on: bool,
+}
+
+/// The common part of fmi2Instantiate and the fmi3Instantiate* functions, inside the panic boundary:
+/// the instance name, then `check` (the importer's identity token and arguments, giving the resources
+/// directory), the model, resources/start_values.txt. NULL with a message on any failure.
+///
+/// # Safety
+/// `instance_name` is NULL or a C string alive for this call; `sink` holds the importer's callbacks;
+/// `check` is safe to call given the caller's FMI arguments.
+pub(crate) unsafe fn instantiate_with<M: Model>(
+    req: Request,
+    instance_name: fmi2String,
+    sink: Sink,
+    check: impl FnOnce() -> Result<Option<PathBuf>, String>,
+) -> *mut c_void {
     let result = catch_unwind(AssertUnwindSafe(|| {
-        // SAFETY: instanceName is NULL or a C string alive for this call (the caller's FMI 2.0 contract);
-        // logger and env are the importer's, from its callbacks above.
-        let Some(name) = (unsafe { checked_instance_name::<M>(instance_name, logger, env) }) else {
+        // SAFETY: instanceName is NULL or a C string alive for this call, the sink the importer's (this
+        // function's contract).
+        let Some(name) = (unsafe { checked_instance_name::<M>(&req, instance_name, sink) }) else {
             return std::ptr::null_mut();
         };
         let report = |msg: String| {
-            let msg = format!("fmi2Instantiate: {msg}");
-            // SAFETY: the importer's logger and env, from its callbacks above.
-            unsafe { log_to_importer(logger, env, &name, fmi2Status::Error, c"logStatusError", &msg) };
+            let msg = format!("{}: {msg}", req.func);
+            // SAFETY: the importer's callbacks (this function's contract).
+            unsafe { sink.emit(&name, fmi2Status::Error, c"logStatusError", &msg) };
             std::ptr::null_mut()
         };
-        // SAFETY: guid is NULL or a C string (fmi2Instantiate's contract).
-        if let Err(msg) = unsafe { check_identity::<M>(fmu_type, guid) } {
-            return report(msg);
-        }
-        // SAFETY: fmuResourceLocation is NULL or a C string (fmi2Instantiate's contract).
-        let resources = unsafe { resource_dir(resource_location) };
-        // SAFETY: logger and env are the importer's, from its callbacks above.
-        let mut inst = match unsafe { new_instance::<M>(resources.as_deref(), name.clone(), logger, env, logging_on) } {
+        let resources = match check() {
+            Ok(r) => r,
+            Err(msg) => return report(msg),
+        };
+        let mut inst = match new_instance::<M>(resources.as_deref(), name.clone(), sink, req.api, req.logging_on) {
             Ok(inst) => inst,
             Err(e) => return report(e.message),
         };
@@ -498,47 +610,25 @@ pub unsafe fn instantiate<M: Model>(
             }
             inst.pristine = inst.model.clone();
         }
-        Box::into_raw(inst) as fmi2Component
+        Box::into_raw(inst) as *mut c_void
     }));
     result.unwrap_or_else(|payload| {
         // A panic in the model's instantiate: NULL, and the importer is told why (never a silent NULL).
-        // SAFETY: a non-NULL instanceName is a C string (fmi2Instantiate's contract).
+        // SAFETY: a non-NULL instanceName is a C string (this function's contract).
         let name = if instance_name.is_null() { c"?" } else { unsafe { CStr::from_ptr(instance_name) } };
-        let msg = format!("fmi2Instantiate: internal error (panic: {})", panic_message(&*payload));
-        // SAFETY: the importer's logger and env, from its callbacks above.
-        unsafe { log_to_importer(logger, env, name, fmi2Status::Fatal, c"logStatusFatal", &msg) };
+        let msg = format!("{}: internal error (panic: {})", req.func, panic_message(&*payload));
+        // SAFETY: the importer's callbacks (this function's contract).
+        unsafe { sink.emit(name, fmi2Status::Fatal, c"logStatusFatal", &msg) };
         std::ptr::null_mut()
     })
 }
 
-/// Logs `msg` for fmi2Instantiate, which has no instance (nor its log categories) yet: always.
+/// instanceName, if the standard (FMI 2.0 section 2.1.5, FMI 3.0 section 2.3.1) accepts it: not NULL,
+/// and at least one character that is not white space. Otherwise the importer is told why, and None.
 ///
 /// # Safety
-/// `logger` and `env` are the importer's, from the fmi2CallbackFunctions it passed to fmi2Instantiate.
-unsafe fn log_to_importer(
-    logger: Logger,
-    env: fmi2ComponentEnvironment,
-    name: &CStr,
-    status: fmi2Status,
-    category: &CStr,
-    msg: &str,
-) {
-    let msg = c_string(msg);
-    // SAFETY: the importer's logger and env (this function's contract), called as FMI 2.0 specifies; "%s"
-    // consumes exactly the one C string passed after it, and every pointer is a live NUL-terminated string.
-    unsafe { logger(env, name.as_ptr(), status, category.as_ptr(), c"%s".as_ptr(), msg.as_ptr()) };
-}
-
-/// instanceName, if FMI 2.0 (section 2.1.5, fmi2Instantiate) accepts it: not NULL, and at least one
-/// character that is not white space. Otherwise the importer is told why, and None.
-///
-/// # Safety
-/// `instance_name` is NULL or a NUL-terminated C string; `logger` and `env` as for [`log_to_importer`].
-unsafe fn checked_instance_name<M: Model>(
-    instance_name: fmi2String,
-    logger: Logger,
-    env: fmi2ComponentEnvironment,
-) -> Option<CString> {
+/// `instance_name` is NULL or a NUL-terminated C string; `sink` holds the importer's callbacks.
+unsafe fn checked_instance_name<M: Model>(req: &Request, instance_name: fmi2String, sink: Sink) -> Option<CString> {
     // SAFETY: a non-NULL instanceName is a NUL-terminated C string (this function's contract).
     let given = (!instance_name.is_null()).then(|| unsafe { CStr::from_ptr(instance_name) });
     let problem = match given {
@@ -550,12 +640,14 @@ unsafe fn checked_instance_name<M: Model>(
     };
     let (Some(given), None) = (given, problem) else {
         let msg = format!(
-            "fmi2Instantiate: {}; FMI 2.0 requires a non-empty name for each instance of {}",
+            "{}: {}; {} requires a non-empty name for each instance of {}",
+            req.func,
             problem.unwrap_or_default(),
+            req.standard,
             M::INFO.model_identifier
         );
-        // SAFETY: the importer's logger and env (this function's contract).
-        unsafe { log_to_importer(logger, env, given.unwrap_or(c""), fmi2Status::Error, c"logStatusError", &msg) };
+        // SAFETY: the importer's callbacks (this function's contract).
+        unsafe { sink.emit(given.unwrap_or(c""), fmi2Status::Error, c"logStatusError", &msg) };
         return None;
     };
     Some(given.to_owned())
@@ -578,16 +670,14 @@ unsafe fn check_identity<M: Model>(fmu_type: std::os::raw::c_int, guid: fmi2Stri
 }
 
 /// The model, instantiated with the FMU's resources directory, in its new Instance (the table's start
-/// values; start_values.txt is the caller's next phase).
-///
-/// # Safety
-/// `logger` and `env` as for [`log_to_importer`]: the Instance logs through them until it is freed.
-unsafe fn new_instance<M: Model>(
+/// values; start_values.txt is the caller's next phase). The Instance logs through `sink` until it is
+/// freed.
+fn new_instance<M: Model>(
     resources: Option<&std::path::Path>,
     name: CString,
-    logger: Logger,
-    env: fmi2ComponentEnvironment,
-    logging_on: fmi2Boolean,
+    sink: Sink,
+    api: Api,
+    logging_on: bool,
 ) -> Result<Box<Instance<M>>, ModelError> {
     let model = M::instantiate(resources)?;
     let (plain_set, plain_get, _) = plain_tables::<M>();
@@ -595,11 +685,11 @@ unsafe fn new_instance<M: Model>(
         magic: MAGIC,
         pristine: model.clone(),
         model,
-        clock: Clock { state: st::INSTANTIATED, time: 0.0, start_time: 0.0, stop_time: None },
+        clock: Clock::new(),
         name,
-        logger,
-        env,
-        categories: if logging_on != 0 { CAT_ALL } else { CAT_DEFAULT },
+        sink,
+        api,
+        categories: if logging_on { CAT_ALL } else { CAT_DEFAULT },
         index: build_index(M::INFO.variables),
         plain_set,
         plain_get,
@@ -630,35 +720,47 @@ pub unsafe fn set_debug_logging<M: Model>(
     n: usize,
     categories: *const fmi2String,
 ) -> fmi2Status {
-    // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires;
+    // SAFETY: the arguments of fmi2SetDebugLogging, as set_debug_logging_as requires.
+    unsafe { set_debug_logging_as::<M>(c, st::SET_DEBUG_LOGGING, logging_on != 0, n, categories) }
+}
+
+/// fmi2SetDebugLogging and fmi3SetDebugLogging (`func`).
+///
+/// # Safety
+/// The arguments of fmi2SetDebugLogging or fmi3SetDebugLogging (the same contract).
+pub(crate) unsafe fn set_debug_logging_as<M: Model>(
+    c: fmi2Component,
+    func: Func,
+    logging_on: bool,
+    n: usize,
+    categories: *const fmi2String,
+) -> fmi2Status {
+    // SAFETY: `c` is NULL or a live component (this function's contract), as guard requires;
     // `categories` is non-NULL where it is read and then points to `n` pointers, each NULL (refused) or a
     // C string (fmi2SetDebugLogging's contract).
     unsafe {
-        guard::<M>(c, st::SET_DEBUG_LOGGING, |inst| {
+        guard::<M>(c, func, |inst| {
             if n == 0 {
-                inst.categories = if logging_on != 0 { CAT_ALL } else { 0 };
+                inst.categories = if logging_on { CAT_ALL } else { 0 };
                 return fmi2Status::OK;
             }
             if categories.is_null() {
-                return inst.error(st::SET_DEBUG_LOGGING, format!("nCategories = {n} but categories is NULL"));
+                return inst.error(func, format!("nCategories = {n} but categories is NULL"));
             }
             let cats = std::slice::from_raw_parts(categories, n);
             for &cat in cats {
                 if cat.is_null() {
-                    return inst.error(st::SET_DEBUG_LOGGING, "a category is NULL");
+                    return inst.error(func, "a category is NULL");
                 }
                 let name = CStr::from_ptr(cat).to_string_lossy();
                 // The layer's own categories, then the model's (both are in LogCategories of the XML).
                 let mut all = LOG_CATEGORIES.iter().chain(M::INFO.log_categories);
                 let Some(i) = all.position(|(c, _)| *c == name) else {
                     let known: Vec<&str> = LOG_CATEGORIES.iter().chain(M::INFO.log_categories).map(|c| c.0).collect();
-                    return inst.error(
-                        st::SET_DEBUG_LOGGING,
-                        format!("unknown log category '{name}' (known: {})", known.join(", ")),
-                    );
+                    return inst.error(func, format!("unknown log category '{name}' (known: {})", known.join(", ")));
                 };
                 let bit = 1u32.checked_shl(i as u32).unwrap_or(0);
-                if logging_on != 0 {
+                if logging_on {
                     inst.categories |= bit;
                 } else {
                     inst.categories &= !bit;
@@ -679,23 +781,48 @@ pub unsafe fn setup_experiment<M: Model>(
     stop_time_defined: fmi2Boolean,
     stop_time: fmi2Real,
 ) -> fmi2Status {
+    let stop = (stop_time_defined != 0).then_some(stop_time);
     // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires.
-    unsafe {
-        guard::<M>(c, st::SETUP_EXPERIMENT, |inst| {
-            if !start_time.is_finite() {
-                return inst.error(st::SETUP_EXPERIMENT, format!("startTime {start_time} is not finite"));
+    unsafe { guard::<M>(c, st::SETUP_EXPERIMENT, |inst| inst.setup(st::SETUP_EXPERIMENT, start_time, stop)) }
+}
+
+impl<M: Model> Instance<M> {
+    /// The experiment (fmi2SetupExperiment, the arguments of fmi3EnterInitializationMode).
+    pub(crate) fn setup(&mut self, func: Func, start_time: f64, stop_time: Option<f64>) -> fmi2Status {
+        if !start_time.is_finite() {
+            return self.error(func, format!("startTime {start_time} is not finite"));
+        }
+        if let Some(stop) = stop_time.filter(|s| !(s.is_finite() && *s >= start_time)) {
+            return self.error(func, format!("stopTime {stop} must be finite and >= startTime {start_time}"));
+        }
+        self.clock.start_time = start_time;
+        self.clock.time = start_time;
+        self.clock.stop_time = stop_time;
+        fmi2Status::OK
+    }
+
+    /// fmi2ExitInitializationMode and fmi3ExitInitializationMode: initialise the model, then `next`.
+    pub(crate) fn exit_initialization(&mut self, func: Func, next: StateSet) -> fmi2Status {
+        match self.model.initialize(self.clock.start_time) {
+            Ok(()) => {
+                self.clock.state = next;
+                fmi2Status::OK
             }
-            if stop_time_defined != 0 && !(stop_time.is_finite() && stop_time >= start_time) {
-                return inst.error(
-                    st::SETUP_EXPERIMENT,
-                    format!("stopTime {stop_time} must be finite and >= startTime {start_time}"),
-                );
+            Err(e) => {
+                // A warning: initialised, with a remark.
+                if matches!(e.status, Status::Ok | Status::Warning) {
+                    self.clock.state = next;
+                }
+                self.model_error(func, e)
             }
-            inst.clock.start_time = start_time;
-            inst.clock.time = start_time;
-            inst.clock.stop_time = (stop_time_defined != 0).then_some(stop_time);
-            fmi2Status::OK
-        })
+        }
+    }
+
+    /// fmi2Reset and fmi3Reset: the model as instantiated, the clock as new.
+    pub(crate) fn reset(&mut self) -> fmi2Status {
+        self.model = self.pristine.clone();
+        self.clock = Clock::new();
+        fmi2Status::OK
     }
 }
 
@@ -717,19 +844,7 @@ pub unsafe fn exit_initialization_mode<M: Model>(c: fmi2Component) -> fmi2Status
     // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires.
     unsafe {
         guard::<M>(c, st::EXIT_INITIALIZATION_MODE, |inst| {
-            match inst.model.initialize(inst.clock.start_time) {
-                Ok(()) => {
-                    inst.clock.state = st::STEP_COMPLETE;
-                    fmi2Status::OK
-                }
-                Err(e) => {
-                    // fmi2Warning: initialised, with a remark.
-                    if matches!(e.status, Status::Ok | Status::Warning) {
-                        inst.clock.state = st::STEP_COMPLETE;
-                    }
-                    inst.model_error(st::EXIT_INITIALIZATION_MODE, e)
-                }
-            }
+            inst.exit_initialization(st::EXIT_INITIALIZATION_MODE, st::STEP_COMPLETE)
         })
     }
 }
@@ -750,42 +865,40 @@ pub unsafe fn terminate<M: Model>(c: fmi2Component) -> fmi2Status {
 /// FMI 2.0 arguments.
 pub unsafe fn reset<M: Model>(c: fmi2Component) -> fmi2Status {
     // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires.
-    unsafe {
-        guard::<M>(c, st::RESET, |inst| {
-            inst.model = inst.pristine.clone();
-            inst.clock = Clock { state: st::INSTANTIATED, time: 0.0, start_time: 0.0, stop_time: None };
-            fmi2Status::OK
-        })
-    }
+    unsafe { guard::<M>(c, st::RESET, |inst| inst.reset()) }
 }
 
-/// Get values of one type: `read` maps a variable to the C value.
+/// Get values of one type: `read` maps a variable to the C value. `n_values` is FMI 3.0's nValues
+/// (FMI 2.0 passes `nvr`): with scalar variables only, it must equal `nvr`.
 ///
 /// # Safety
-/// FMI 2.0 arguments of an fmi2Get* call (the module's contract).
-unsafe fn get_values<M: Model, T>(
+/// FMI 2.0 arguments of an fmi2Get* call, or FMI 3.0 ones of an fmi3Get* call (the module's contract).
+pub(crate) unsafe fn get_values<M: Model, T>(
     c: fmi2Component,
     func: Func,
     ty: VarType,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
+    (vr, nvr, n_values): (*const fmi2ValueReference, usize, usize),
     values: *mut T,
-    read: impl Fn(&M, u32) -> Result<T, String>,
+    read: impl Fn(&Instance<M>, u32) -> Result<T, String>,
 ) -> fmi2Status {
-    // SAFETY: `c` is NULL or a live component (the caller's FMI 2.0 contract), as guard requires; once
-    // arrays_ok holds, `vr` and `values` point to `nvr` elements each (the contract of fmi2Get*), so the
-    // slice and the writes `values.add(i)`, i < nvr, are in bounds.
+    // SAFETY: `c` is NULL or a live component (the caller's FMI contract), as guard requires; once
+    // arrays_ok holds, `vr` and `values` point to `nvr` elements each (the contract of fmi2Get*, and of
+    // fmi3Get* with nValues = nvr, checked), so the slice and the writes `values.add(i)`, i < nvr, are in
+    // bounds.
     unsafe {
         guard::<M>(c, func, |inst| {
             if !arrays_ok(vr, nvr, values) {
                 return inst.error(func, format!("nvr = {nvr} but vr or value is NULL"));
             }
+            if n_values != nvr {
+                return inst.error(func, scalar_message(nvr, n_values));
+            }
             let (vrs, _) = slices(vr, nvr, values as *const T);
             for (i, &r) in vrs.iter().enumerate() {
-                if inst.lookup(r, ty).is_none() {
+                if !inst.readable(r, ty) {
                     return inst.error(func, format!("unknown value reference {r} (no {ty:?} variable)"));
                 }
-                match read(&inst.model, r) {
+                match read(inst, r) {
                     Ok(v) => *values.add(i) = v,
                     Err(msg) => return inst.error(func, msg),
                 }
@@ -795,26 +908,34 @@ unsafe fn get_values<M: Model, T>(
     }
 }
 
-/// Set values of one type, converted to f64 for the common checks.
+/// The message for an FMI 3.0 get/set whose nValues is not nValueReferences.
+fn scalar_message(nvr: usize, n_values: usize) -> String {
+    format!("nValues = {n_values} but nValueReferences = {nvr}: every variable of this FMU is a scalar")
+}
+
+/// Set values of one type, converted to f64 for the common checks; `n_values` as in [`get_values`].
 ///
 /// # Safety
-/// FMI 2.0 arguments of an fmi2Set* call (the module's contract).
-unsafe fn set_values<M: Model, T: Copy>(
+/// FMI 2.0 arguments of an fmi2Set* call, or FMI 3.0 ones of an fmi3Set* call (the module's contract).
+pub(crate) unsafe fn set_values<M: Model, T: Copy>(
     c: fmi2Component,
     func: Func,
     ty: VarType,
-    vr: *const fmi2ValueReference,
-    nvr: usize,
+    (vr, nvr, n_values): (*const fmi2ValueReference, usize, usize),
     values: *const T,
     to_f64: impl Fn(T) -> f64,
 ) -> fmi2Status {
-    // SAFETY: `c` is NULL or a live component (the caller's FMI 2.0 contract), as guard requires; once
-    // arrays_ok holds, `vr` and `values` point to `nvr` elements each (the contract of fmi2Set*), so the
-    // slice and the reads `values.add(i)`, i < nvr, are in bounds.
+    // SAFETY: `c` is NULL or a live component (the caller's FMI contract), as guard requires; once
+    // arrays_ok holds, `vr` and `values` point to `nvr` elements each (the contract of fmi2Set*, and of
+    // fmi3Set* with nValues = nvr, checked), so the slice and the reads `values.add(i)`, i < nvr, are in
+    // bounds.
     unsafe {
         guard::<M>(c, func, |inst| {
             if !arrays_ok(vr, nvr, values) {
                 return inst.error(func, format!("nvr = {nvr} but vr or value is NULL"));
+            }
+            if n_values != nvr {
+                return inst.error(func, scalar_message(nvr, n_values));
             }
             let (vrs, values) = slices(vr, nvr, values);
             for (i, &r) in vrs.iter().enumerate() {
@@ -860,7 +981,12 @@ unsafe fn hot<'a, M: Model>(c: fmi2Component) -> Option<&'a mut Instance<M>> {
 /// # Safety
 /// FMI 2.0 arguments of fmi2GetReal (the module's contract).
 #[inline(always)]
-unsafe fn hot_get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut f64) -> Option<()> {
+pub(crate) unsafe fn hot_get_real<M: Model>(
+    c: fmi2Component,
+    vr: *const u32,
+    nvr: usize,
+    value: *mut f64,
+) -> Option<()> {
     // SAFETY: this function's contract is hot's; the reference lives for this call only.
     let inst = unsafe { hot::<M>(c)? };
     if vr.is_null() || value.is_null() {
@@ -890,7 +1016,12 @@ unsafe fn hot_get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, v
 /// # Safety
 /// FMI 2.0 arguments of fmi2SetReal (the module's contract).
 #[inline(always)]
-unsafe fn hot_set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const f64) -> Option<()> {
+pub(crate) unsafe fn hot_set_real<M: Model>(
+    c: fmi2Component,
+    vr: *const u32,
+    nvr: usize,
+    value: *const f64,
+) -> Option<()> {
     // SAFETY: this function's contract is hot's; the reference lives for this call only.
     let inst = unsafe { hot::<M>(c)? };
     if vr.is_null() || value.is_null() {
@@ -934,15 +1065,18 @@ pub unsafe fn get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, v
 unsafe fn checked_get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut f64) -> fmi2Status {
     // SAFETY: the arguments of fmi2GetReal, as get_values requires.
     unsafe {
-        get_values::<M, f64>(c, st::GET_REAL, VarType::Real, vr, nvr, value, |m, r| {
-            let v = m.get_real(r);
-            // Outputs are never NaN: a non-finite value is a model bug, reported rather than passed on.
-            if v.is_finite() {
-                Ok(v)
-            } else {
-                Err(format!("value reference {r} evaluates to {v}"))
-            }
-        })
+        get_values::<M, f64>(c, st::GET_REAL, VarType::Real, (vr, nvr, nvr), value, |inst, r| real_of(&inst.model, r))
+    }
+}
+
+/// A Real of the model for a get call. Outputs are never NaN: a non-finite value is a model bug,
+/// reported rather than passed on.
+pub(crate) fn real_of<M: Model>(m: &M, r: u32) -> Result<f64, String> {
+    let v = m.get_real(r);
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("value reference {r} evaluates to {v}"))
     }
 }
 
@@ -950,7 +1084,11 @@ unsafe fn checked_get_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usiz
 /// FMI 2.0 arguments.
 pub unsafe fn get_integer<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut i32) -> fmi2Status {
     // SAFETY: the arguments of fmi2GetInteger, as get_values requires.
-    unsafe { get_values::<M, i32>(c, st::GET_INTEGER, VarType::Integer, vr, nvr, value, |m, r| Ok(m.get_integer(r))) }
+    unsafe {
+        get_values::<M, i32>(c, st::GET_INTEGER, VarType::Integer, (vr, nvr, nvr), value, |inst, r| {
+            Ok(inst.model.get_integer(r))
+        })
+    }
 }
 
 /// # Safety
@@ -958,7 +1096,9 @@ pub unsafe fn get_integer<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize
 pub unsafe fn get_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut i32) -> fmi2Status {
     // SAFETY: the arguments of fmi2GetBoolean, as get_values requires.
     unsafe {
-        get_values::<M, i32>(c, st::GET_BOOLEAN, VarType::Boolean, vr, nvr, value, |m, r| Ok(m.get_boolean(r) as i32))
+        get_values::<M, i32>(c, st::GET_BOOLEAN, VarType::Boolean, (vr, nvr, nvr), value, |inst, r| {
+            Ok(inst.model.get_boolean(r) as i32)
+        })
     }
 }
 
@@ -968,7 +1108,7 @@ pub unsafe fn get_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize
 /// FMI 2.0 arguments.
 pub unsafe fn get_string<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *mut fmi2String) -> fmi2Status {
     // SAFETY: the arguments of fmi2GetString, as strings requires (it only reads the vr array).
-    unsafe { strings::<M>(c, st::GET_STRING, vr, nvr, value as *const fmi2String) }
+    unsafe { no_variables::<M>(c, st::GET_STRING, "String", (vr, nvr, nvr), !value.is_null()) }
 }
 
 /// # Safety
@@ -980,32 +1120,37 @@ pub unsafe fn set_string<M: Model>(
     value: *const fmi2String,
 ) -> fmi2Status {
     // SAFETY: the arguments of fmi2SetString, as strings requires.
-    unsafe { strings::<M>(c, st::SET_STRING, vr, nvr, value) }
+    unsafe { no_variables::<M>(c, st::SET_STRING, "String", (vr, nvr, nvr), !value.is_null()) }
 }
 
-/// fmi2GetString / fmi2SetString of a model without String variables.
+/// A get or set of a type the model has no variables of (FMI 2.0 String; FMI 3.0 String, Float32,
+/// the small and unsigned integers, Binary): only the empty call succeeds. `has_values`: the values
+/// pointer is not NULL (it is not read).
 ///
 /// # Safety
-/// `c` NULL or a live component; `vr` NULL or `nvr` value references (the module's contract). `value`
-/// is only compared with NULL.
-unsafe fn strings<M: Model>(
+/// `c` NULL or a live component; `vr` NULL or `nvr` value references (the module's contract).
+pub(crate) unsafe fn no_variables<M: Model>(
     c: fmi2Component,
     func: Func,
-    vr: *const u32,
-    nvr: usize,
-    value: *const fmi2String,
+    type_name: &str,
+    (vr, nvr, n_values): (*const u32, usize, usize),
+    has_values: bool,
 ) -> fmi2Status {
     // SAFETY: `c` as guard requires; once arrays_ok holds, `vr` points to `nvr` value references, as
     // slices requires (this function's contract).
     unsafe {
         guard::<M>(c, func, |inst| {
-            if !arrays_ok(vr, nvr, value) {
+            let values: *const u8 = if has_values { std::ptr::NonNull::dangling().as_ptr() } else { std::ptr::null() };
+            if !arrays_ok(vr, nvr, values) {
                 return inst.error(func, format!("nvr = {nvr} but vr or value is NULL"));
             }
-            match slices(vr, nvr, value).0.first() {
+            if n_values != nvr {
+                return inst.error(func, scalar_message(nvr, n_values));
+            }
+            match slices(vr, nvr, values).0.first() {
                 None => fmi2Status::OK,
                 Some(r) => {
-                    inst.error(func, format!("unknown value reference {r} (this model has no String variables)"))
+                    inst.error(func, format!("unknown value reference {r} (this model has no {type_name} variables)"))
                 }
             }
         })
@@ -1030,21 +1175,23 @@ pub unsafe fn set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, v
 #[inline(never)]
 unsafe fn checked_set_real<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const f64) -> fmi2Status {
     // SAFETY: the arguments of fmi2SetReal, as set_values requires.
-    unsafe { set_values::<M, f64>(c, st::SET_REAL, VarType::Real, vr, nvr, value, |v| v) }
+    unsafe { set_values::<M, f64>(c, st::SET_REAL, VarType::Real, (vr, nvr, nvr), value, |v| v) }
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn set_integer<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const i32) -> fmi2Status {
     // SAFETY: the arguments of fmi2SetInteger, as set_values requires.
-    unsafe { set_values::<M, i32>(c, st::SET_INTEGER, VarType::Integer, vr, nvr, value, |v| v as f64) }
+    unsafe { set_values::<M, i32>(c, st::SET_INTEGER, VarType::Integer, (vr, nvr, nvr), value, |v| v as f64) }
 }
 
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn set_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize, value: *const i32) -> fmi2Status {
     // SAFETY: the arguments of fmi2SetBoolean, as set_values requires.
-    unsafe { set_values::<M, i32>(c, st::SET_BOOLEAN, VarType::Boolean, vr, nvr, value, |v| (v != 0) as i32 as f64) }
+    unsafe {
+        set_values::<M, i32>(c, st::SET_BOOLEAN, VarType::Boolean, (vr, nvr, nvr), value, |v| (v != 0) as i32 as f64)
+    }
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -1053,13 +1200,22 @@ pub unsafe fn set_boolean<M: Model>(c: fmi2Component, vr: *const u32, nvr: usize
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate) -> fmi2Status {
+    // SAFETY: the arguments of fmi2GetFMUstate, as get_fmu_state_as requires.
+    unsafe { get_fmu_state_as::<M>(c, st::GET_FMU_STATE, state) }
+}
+
+/// fmi2GetFMUstate and its FMI 3.0 twin (`func`).
+///
+/// # Safety
+/// The arguments of fmi2GetFMUstate (FMI 3.0's twin has the same contract).
+pub(crate) unsafe fn get_fmu_state_as<M: Model>(c: fmi2Component, func: Func, state: *mut fmi2FMUstate) -> fmi2Status {
     // SAFETY: `c` as guard requires. `state` is non-NULL where it is used, so it points to the caller's
     // fmi2FMUstate, which is NULL or a Box<Snapshot<M>> this library handed out and has not freed
     // (fmi2GetFMUstate's contract): overwriting that snapshot in place drops the old one and keeps it valid.
     unsafe {
-        guard::<M>(c, st::GET_FMU_STATE, |inst| {
+        guard::<M>(c, func, |inst| {
             if state.is_null() {
-                return inst.error(st::GET_FMU_STATE, "FMUstate pointer is NULL");
+                return inst.error(func, "FMUstate pointer is NULL");
             }
             let snap = Snapshot { guid: M::INFO.guid.to_string(), clock: inst.clock, model: inst.model.clone() };
             if (*state).is_null() {
@@ -1076,12 +1232,21 @@ pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn set_fmu_state<M: Model>(c: fmi2Component, state: fmi2FMUstate) -> fmi2Status {
+    // SAFETY: the arguments of fmi2SetFMUstate, as set_fmu_state_as requires.
+    unsafe { set_fmu_state_as::<M>(c, st::SET_FMU_STATE, state) }
+}
+
+/// fmi2SetFMUstate and its FMI 3.0 twin (`func`).
+///
+/// # Safety
+/// The arguments of fmi2SetFMUstate (FMI 3.0's twin has the same contract).
+pub(crate) unsafe fn set_fmu_state_as<M: Model>(c: fmi2Component, func: Func, state: fmi2FMUstate) -> fmi2Status {
     // SAFETY: `c` as guard requires; a non-NULL `state` is a live Snapshot<M> this library made
     // (fmi2SetFMUstate's contract), only read here.
     unsafe {
-        guard::<M>(c, st::SET_FMU_STATE, |inst| {
+        guard::<M>(c, func, |inst| {
             if state.is_null() {
-                return inst.error(st::SET_FMU_STATE, "FMUstate is NULL");
+                return inst.error(func, "FMUstate is NULL");
             }
             let snap = &*(state as *const Snapshot<M>);
             inst.model = snap.model.clone();
@@ -1094,13 +1259,22 @@ pub unsafe fn set_fmu_state<M: Model>(c: fmi2Component, state: fmi2FMUstate) -> 
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn free_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate) -> fmi2Status {
+    // SAFETY: the arguments of fmi2FreeFMUstate, as free_fmu_state_as requires.
+    unsafe { free_fmu_state_as::<M>(c, st::FREE_FMU_STATE, state) }
+}
+
+/// fmi2FreeFMUstate and its FMI 3.0 twin (`func`).
+///
+/// # Safety
+/// The arguments of fmi2FreeFMUstate (FMI 3.0's twin has the same contract).
+pub(crate) unsafe fn free_fmu_state_as<M: Model>(c: fmi2Component, func: Func, state: *mut fmi2FMUstate) -> fmi2Status {
     // SAFETY: `c` as guard requires; a non-NULL `state` points to the caller's fmi2FMUstate, NULL or a
     // Box<Snapshot<M>> from fmi2GetFMUstate/fmi2DeSerializeFMUstate not yet freed: reclaimed once, and
     // the caller's pointer set to NULL so that it cannot be freed twice.
     unsafe {
-        guard::<M>(c, st::FREE_FMU_STATE, |inst| {
+        guard::<M>(c, func, |inst| {
             if state.is_null() {
-                return inst.error(st::FREE_FMU_STATE, "FMUstate pointer is NULL");
+                return inst.error(func, "FMUstate pointer is NULL");
             }
             if !(*state).is_null() {
                 drop(Box::from_raw(*state as *mut Snapshot<M>));
@@ -1127,7 +1301,8 @@ fn serialize_snapshot<M: Model>(snap: &Snapshot<M>) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
-fn deserialize_snapshot<M: Model>(bytes: &[u8]) -> Result<Snapshot<M>, String> {
+/// `live`: the states an instance of the deserializing API can be in (the snapshot must hold one).
+fn deserialize_snapshot<M: Model>(bytes: &[u8], live: StateSet) -> Result<Snapshot<M>, String> {
     if bytes.len() < 24 || &bytes[..8] != SNAPSHOT_MAGIC {
         return Err("not a serialized state of this FMU (bad header)".into());
     }
@@ -1148,7 +1323,7 @@ fn deserialize_snapshot<M: Model>(bytes: &[u8]) -> Result<Snapshot<M>, String> {
         return Err(format!("serialized state belongs to GUID {}, not {}", snap.guid, M::INFO.guid));
     }
     // One state of the machine, and not Fatal (which no fmi2GetFMUstate can have recorded).
-    if !snap.clock.state.is_power_of_two() || snap.clock.state >= st::FATAL || !snap.clock.time.is_finite() {
+    if !snap.clock.state.is_power_of_two() || snap.clock.state & live == 0 || !snap.clock.time.is_finite() {
         return Err(format!("serialized state has an impossible clock (state {:#x})", snap.clock.state));
     }
     Ok(snap)
@@ -1165,19 +1340,33 @@ pub unsafe fn serialized_fmu_state_size<M: Model>(
     state: fmi2FMUstate,
     size: *mut usize,
 ) -> fmi2Status {
+    // SAFETY: the arguments of fmi2SerializedFMUstateSize, as serialized_fmu_state_size_as requires.
+    unsafe { serialized_fmu_state_size_as::<M>(c, st::SERIALIZED_FMU_STATE_SIZE, state, size) }
+}
+
+/// fmi2SerializedFMUstateSize and its FMI 3.0 twin (`func`).
+///
+/// # Safety
+/// The arguments of fmi2SerializedFMUstateSize (FMI 3.0's twin has the same contract).
+pub(crate) unsafe fn serialized_fmu_state_size_as<M: Model>(
+    c: fmi2Component,
+    func: Func,
+    state: fmi2FMUstate,
+    size: *mut usize,
+) -> fmi2Status {
     // SAFETY: `c` as guard requires; non-NULL, `state` is a live Snapshot<M> of this library and `size`
     // a writable usize (fmi2SerializedFMUstateSize's contract).
     unsafe {
-        guard::<M>(c, st::SERIALIZED_FMU_STATE_SIZE, |inst| {
+        guard::<M>(c, func, |inst| {
             if state.is_null() || size.is_null() {
-                return inst.error(st::SERIALIZED_FMU_STATE_SIZE, "FMUstate or size is NULL");
+                return inst.error(func, "FMUstate or size is NULL");
             }
             match serialize_snapshot(&*(state as *const Snapshot<M>)) {
                 Ok(b) => {
                     *size = b.len();
                     fmi2Status::OK
                 }
-                Err(e) => inst.error(st::SERIALIZED_FMU_STATE_SIZE, e),
+                Err(e) => inst.error(func, e),
             }
         })
     }
@@ -1191,23 +1380,36 @@ pub unsafe fn serialize_fmu_state<M: Model>(
     buf: *mut fmi2Byte,
     size: usize,
 ) -> fmi2Status {
+    // SAFETY: the arguments of fmi2SerializeFMUstate, as serialize_fmu_state_as requires.
+    unsafe { serialize_fmu_state_as::<M>(c, st::SERIALIZE_FMU_STATE, state, buf, size) }
+}
+
+/// fmi2SerializeFMUstate and its FMI 3.0 twin (`func`).
+///
+/// # Safety
+/// The arguments of fmi2SerializeFMUstate (FMI 3.0's twin has the same contract).
+pub(crate) unsafe fn serialize_fmu_state_as<M: Model>(
+    c: fmi2Component,
+    func: Func,
+    state: fmi2FMUstate,
+    buf: *mut fmi2Byte,
+    size: usize,
+) -> fmi2Status {
     // SAFETY: `c` as guard requires; non-NULL, `state` is a live Snapshot<M> of this library, and `buf`
     // has `size` writable bytes (fmi2SerializeFMUstate's contract), of which b.len() <= size are copied
     // from a Vec that cannot overlap them.
     unsafe {
-        guard::<M>(c, st::SERIALIZE_FMU_STATE, |inst| {
+        guard::<M>(c, func, |inst| {
             if state.is_null() || (buf.is_null() && size > 0) {
-                return inst.error(st::SERIALIZE_FMU_STATE, "FMUstate or buffer is NULL");
+                return inst.error(func, "FMUstate or buffer is NULL");
             }
             match serialize_snapshot(&*(state as *const Snapshot<M>)) {
                 Ok(b) if b.len() <= size => {
                     std::ptr::copy_nonoverlapping(b.as_ptr(), buf as *mut u8, b.len());
                     fmi2Status::OK
                 }
-                Ok(b) => {
-                    inst.error(st::SERIALIZE_FMU_STATE, format!("buffer of {size} bytes too small, {} needed", b.len()))
-                }
-                Err(e) => inst.error(st::SERIALIZE_FMU_STATE, e),
+                Ok(b) => inst.error(func, format!("buffer of {size} bytes too small, {} needed", b.len())),
+                Err(e) => inst.error(func, e),
             }
         })
     }
@@ -1221,16 +1423,31 @@ pub unsafe fn deserialize_fmu_state<M: Model>(
     size: usize,
     state: *mut fmi2FMUstate,
 ) -> fmi2Status {
+    // SAFETY: the arguments of fmi2DeSerializeFMUstate, as deserialize_fmu_state_as requires.
+    unsafe { deserialize_fmu_state_as::<M>(c, st::DESERIALIZE_FMU_STATE, buf, size, state) }
+}
+
+/// fmi2DeSerializeFMUstate and its FMI 3.0 twin (`func`).
+///
+/// # Safety
+/// The arguments of fmi2DeSerializeFMUstate (FMI 3.0's twin has the same contract).
+pub(crate) unsafe fn deserialize_fmu_state_as<M: Model>(
+    c: fmi2Component,
+    func: Func,
+    buf: *const fmi2Byte,
+    size: usize,
+    state: *mut fmi2FMUstate,
+) -> fmi2Status {
     // SAFETY: `c` as guard requires; `buf` has `size` readable bytes when size > 0 (then non-NULL,
     // checked), and a non-NULL `state` points to the caller's fmi2FMUstate, NULL or a live
     // Box<Snapshot<M>> of this library (fmi2DeSerializeFMUstate's contract), overwritten in place.
     unsafe {
-        guard::<M>(c, st::DESERIALIZE_FMU_STATE, |inst| {
+        guard::<M>(c, func, |inst| {
             if state.is_null() || (buf.is_null() && size > 0) {
-                return inst.error(st::DESERIALIZE_FMU_STATE, "buffer or FMUstate pointer is NULL");
+                return inst.error(func, "buffer or FMUstate pointer is NULL");
             }
             let bytes = if size == 0 { &[][..] } else { std::slice::from_raw_parts(buf as *const u8, size) };
-            match deserialize_snapshot::<M>(bytes) {
+            match deserialize_snapshot::<M>(bytes, inst.api.live_states()) {
                 Ok(snap) => {
                     if (*state).is_null() {
                         *state = Box::into_raw(Box::new(snap)) as fmi2FMUstate;
@@ -1239,7 +1456,7 @@ pub unsafe fn deserialize_fmu_state<M: Model>(
                     }
                     fmi2Status::OK
                 }
-                Err(e) => inst.error(st::DESERIALIZE_FMU_STATE, e),
+                Err(e) => inst.error(func, e),
             }
         })
     }
@@ -1262,38 +1479,72 @@ pub unsafe fn unsupported<M: Model>(c: fmi2Component, func: Func) -> fmi2Status 
 /// FMI 2.0 arguments.
 pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_set_prior: fmi2Boolean) -> fmi2Status {
     // SAFETY: `c` is NULL or a live component (this function's FMI 2.0 contract), as guard requires.
-    unsafe {
-        guard::<M>(c, st::DO_STEP, |inst| {
-            if !(h.is_finite() && h > 0.0) {
-                return inst.error(st::DO_STEP, format!("communicationStepSize {h} must be positive and finite"));
+    unsafe { guard::<M>(c, st::DO_STEP, |inst| inst.step(st::DO_STEP, t, h)) }
+}
+
+impl<M: Model> Instance<M> {
+    /// fmi2DoStep and fmi3DoStep: check the communication point and step size, then step the model.
+    pub(crate) fn step(&mut self, func: Func, t: f64, h: f64) -> fmi2Status {
+        if !(h.is_finite() && h > 0.0) {
+            return self.error(func, format!("communicationStepSize {h} must be positive and finite"));
+        }
+        // Masters compute t_k = t0 + k*h and pass e.g. 0.10000000000000003: compare with a tolerance.
+        let now = self.clock.time;
+        if !t.is_finite() || (t - now).abs() > 1e-9 * now.abs().max(h) {
+            return self.error(func, format!("currentCommunicationPoint {t} does not match the FMU's time {now}"));
+        }
+        if let Some(stop) = self.clock.stop_time {
+            if t + h > stop + 1e-9 * stop.abs().max(h) {
+                return self.error(func, format!("step to {} goes past stopTime {stop}", t + h));
             }
-            // Masters compute t_k = t0 + k*h and pass e.g. 0.10000000000000003: compare with a tolerance.
-            let now = inst.clock.time;
-            if !t.is_finite() || (t - now).abs() > 1e-9 * now.abs().max(h) {
-                return inst
-                    .error(st::DO_STEP, format!("currentCommunicationPoint {t} does not match the FMU's time {now}"));
+        }
+        match self.model.do_step(t, h) {
+            Ok(()) => {
+                self.clock.time = t + h;
+                fmi2Status::OK
             }
-            if let Some(stop) = inst.clock.stop_time {
-                if t + h > stop + 1e-9 * stop.abs().max(h) {
-                    return inst.error(st::DO_STEP, format!("step to {} goes past stopTime {stop}", t + h));
+            Err(e) => {
+                match e.status {
+                    Status::Discard => self.clock.state = st::STEP_FAILED,
+                    // A warning (or OK) means the step was taken: the model has advanced.
+                    Status::Ok | Status::Warning => self.clock.time = t + h,
+                    Status::Error | Status::Fatal => {}
                 }
+                self.model_error(func, e)
             }
-            match inst.model.do_step(t, h) {
-                Ok(()) => {
-                    inst.clock.time = t + h;
-                    fmi2Status::OK
-                }
-                Err(e) => {
-                    match e.status {
-                        Status::Discard => inst.clock.state = st::STEP_FAILED,
-                        // fmi2Warning (or OK) means the step was taken: the model has advanced.
-                        Status::Ok | Status::Warning => inst.clock.time = t + h,
-                        Status::Error | Status::Fatal => {}
-                    }
-                    inst.model_error(st::DO_STEP, e)
-                }
-            }
-        })
+        }
+    }
+
+    /// The FMU's time: the end of the last step (FMI 3.0's lastSuccessfulTime), or the last activation.
+    pub(crate) fn time(&self) -> f64 {
+        self.clock.time
+    }
+
+    /// One model partition at `t` of length `interval` (fmi3ActivateModelPartition): activation times
+    /// must increase; the first may be the start time.
+    pub(crate) fn activate(&mut self, func: Func, t: f64, interval: f64) -> fmi2Status {
+        let last = self.clock.last_activation;
+        let ok = t.is_finite() && last.map_or(t >= self.clock.start_time, |l| t > l);
+        if !ok {
+            let after = match last {
+                Some(l) => format!("after the last activation at {l}"),
+                None => format!("at or after the start time {}", self.clock.start_time),
+            };
+            return self.error(func, format!("activationTime {t} must be finite and {after}"));
+        }
+        let r = self.model.do_step(t, interval);
+        if r.as_ref().map_or_else(|e| matches!(e.status, Status::Ok | Status::Warning), |_| true) {
+            self.clock.time = t;
+            self.clock.last_activation = Some(t);
+        }
+        match r {
+            Ok(()) => fmi2Status::OK,
+            Err(e) => self.model_error(func, e),
+        }
+    }
+
+    pub(crate) fn set_state(&mut self, state: StateSet) {
+        self.clock.state = state;
     }
 }
 
@@ -1354,6 +1605,21 @@ pub unsafe fn get_boolean_status<M: Model>(c: fmi2Component, kind: std::os::raw:
 /// # Safety
 /// `overrides` a C string or null; `buf` writable for `len` bytes or null with `len` 0.
 pub unsafe fn model_description_into<M: Model>(overrides: *const c_char, buf: *mut c_char, len: usize) -> isize {
+    // SAFETY: this function's contract is render_into's.
+    unsafe { render_into(overrides, buf, len, |text| crate::xml::model_description_with::<M>(text)) }
+}
+
+/// Renders a model description with `render(overrides)` inside the panic boundary and copies it out
+/// (the convention of [`model_description_into`]).
+///
+/// # Safety
+/// `overrides` a C string or null; `buf` writable for `len` bytes or null with `len` 0.
+pub(crate) unsafe fn render_into(
+    overrides: *const c_char,
+    buf: *mut c_char,
+    len: usize,
+    render: impl FnOnce(&str) -> Result<String, String>,
+) -> isize {
     let result = catch_unwind(AssertUnwindSafe(|| {
         let text = if overrides.is_null() {
             String::new()
@@ -1361,23 +1627,32 @@ pub unsafe fn model_description_into<M: Model>(overrides: *const c_char, buf: *m
             // SAFETY: non-NULL, so a C string (this function's contract).
             unsafe { CStr::from_ptr(overrides) }.to_string_lossy().into_owned()
         };
-        crate::xml::model_description_with::<M>(&text)
+        render(&text)
     }));
     let (out, ok) = match result {
         Ok(Ok(xml)) => (xml, true),
         Ok(Err(e)) => (e, false),
         Err(_) => ("panic while generating modelDescription.xml".to_string(), false),
     };
-    if !buf.is_null() {
-        let n = out.len().min(len);
-        // SAFETY: n <= len writable bytes at the non-NULL `buf` (this function's contract), copied from
-        // our own String, which cannot overlap them.
-        unsafe { std::ptr::copy_nonoverlapping(out.as_ptr(), buf as *mut u8, n) };
-    }
+    // SAFETY: `buf` and `len` as this function's contract says.
+    unsafe { copy_out(&out, buf, len) };
     if ok {
         out.len() as isize
     } else {
         -(out.len() as isize)
+    }
+}
+
+/// Copies at most `len` bytes of `out` to `buf` (if not NULL).
+///
+/// # Safety
+/// `buf` writable for `len` bytes or null.
+pub(crate) unsafe fn copy_out(out: &str, buf: *mut c_char, len: usize) {
+    if !buf.is_null() {
+        let n = out.len().min(len);
+        // SAFETY: n <= len writable bytes at the non-NULL `buf` (this function's contract), copied from
+        // a String, which cannot overlap them.
+        unsafe { std::ptr::copy_nonoverlapping(out.as_ptr(), buf as *mut u8, n) };
     }
 }
 
@@ -1387,11 +1662,8 @@ pub unsafe fn model_description_into<M: Model>(overrides: *const c_char, buf: *m
 /// `buf` writable for `len` bytes or null with `len` 0.
 pub unsafe fn documentation_into<M: Model>(buf: *mut c_char, len: usize) -> isize {
     let out = catch_unwind(crate::xml::documentation_html::<M>).unwrap_or_default();
-    if !buf.is_null() {
-        let n = out.len().min(len);
-        // SAFETY: as in model_description_into.
-        unsafe { std::ptr::copy_nonoverlapping(out.as_ptr(), buf as *mut u8, n) };
-    }
+    // SAFETY: as this function's contract says.
+    unsafe { copy_out(&out, buf, len) };
     out.len() as isize
 }
 

@@ -5,14 +5,17 @@
 //! Unsafe code lives in [`abi`] and the macro's shims, plus [`model::PlainReals::new_unchecked`] (called
 //! by [`plain_reals!`] only) and [`check_plain_reals`]'s field reads: a model needs none.
 pub mod abi;
+pub mod abi3;
+mod exports3;
 pub mod model;
 pub mod state;
 pub mod types;
 pub mod xml;
+pub mod xml3;
 
 pub use model::{
-    apply_table_starts, Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, PlainReals, Unit, VarType,
-    Variability, Variable,
+    apply_table_starts, Causality, EnumType, InputClock, Model, ModelError, ModelInfo, ModelResult, PlainReals, Unit,
+    VarType, Variability, Variable,
 };
 
 /// The status a model returns with an error (subset of fmi2Status a model may choose).
@@ -42,8 +45,6 @@ pub mod units {
     pub const RAD_PER_S: Unit = Unit::new("rad/s", 0, 0, -1, 0, 1.0);
 }
 
-/// Emits the 34 FMI 2.0 functions (25 common, 9 co-simulation) for one model type, plus
-/// `fmi_export_model_description` and `fmi_export_documentation` used by `harness package`.
 /// Checks a model's [`Model::PLAIN_REALS`] against its `get_real`/`set_real`, as the hot path relies
 /// on: every entry is accepted (a plain input or output of the table), and after initialisation and
 /// after a step, for each of them the field holds exactly what `get_real` returns, and for each input
@@ -89,6 +90,10 @@ pub fn check_plain_reals<M: Model>(step: f64) -> Vec<String> {
     problems
 }
 
+/// Emits the 34 FMI 2.0 functions (25 common, 9 co-simulation) for one model type, plus
+/// `fmi_export_model_description` and `fmi_export_documentation` used by `harness package`, and the 79
+/// FMI 3.0 functions ([`export_fmi3!`]): FMI 2.0 and 3.0 name every function differently, so one library
+/// is the binary of both FMUs.
 #[macro_export]
 macro_rules! export_fmu {
     ($model:ty) => {
@@ -437,5 +442,6 @@ macro_rules! export_fmu {
                 unsafe { abi::documentation_into::<M>(buf, len) }
             }
         }
+        $crate::export_fmi3!($model);
     };
 }

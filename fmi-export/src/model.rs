@@ -251,6 +251,22 @@ pub trait Model: Clone + Serialize + DeserializeOwned + 'static {
     /// one: [`plain_reals!`] builds it after checking every field, and the only other way is the
     /// `unsafe` [`PlainReals::new_unchecked`].
     const PLAIN_REALS: PlainReals<Self> = PlainReals::NONE;
+
+    /// FMI 3.0 Scheduled Execution: the periodic input clock whose every tick is one model partition, a
+    /// `do_step(t, interval)` (so one activation computes what one co-simulation step of that length
+    /// does). None: the model is exported for Co-Simulation only.
+    const SCHEDULED: Option<InputClock> = None;
+}
+
+/// The input clock of a Scheduled Execution FMU (FMI 3.0 section 5): constant interval, one model
+/// partition. It is an interface variable of the export layer, not of the table (FMI 2.0 has no clocks).
+#[derive(Clone, Copy, Debug)]
+pub struct InputClock {
+    pub name: &'static str,
+    pub vr: u32,
+    /// The clock's interval (`intervalDecimal`), in seconds.
+    pub interval: f64,
+    pub description: &'static str,
 }
 
 /// The table of [`Model::PLAIN_REALS`]: (value reference, byte offset of an `f64` field in `M`).

@@ -6,7 +6,9 @@
 //! and held over the step; the sample time is the communication step size.
 #![forbid(unsafe_code)] // the C ABI is fmi_export's; only its macro's shims are unsafe
 #![allow(non_snake_case)] // the library is named after its modelIdentifier, as FMI requires
-use fmi_export::{units, EnumType, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability, Variable};
+use fmi_export::{
+    units, EnumType, InputClock, Model, ModelError, ModelInfo, ModelResult, Unit, VarType, Variability, Variable,
+};
 use piezo_models::control::{
     Algorithm, Controller, ControllerConfig, ControllerInputs, ControllerOutputs, PidForm, ReachingLaw, SurfaceForm,
 };
@@ -66,6 +68,8 @@ pub mod vr {
     pub const PHI_MAX: u32 = 114;
     pub const PHI_HAT0: u32 = 115;
     pub const KAPPA: u32 = 116;
+    /// FMI 3.0 Scheduled Execution's input clock (not in the table: FMI 2.0 has no clocks).
+    pub const SAMPLE_CLOCK: u32 = 200;
 }
 
 macro_rules! par {
@@ -399,6 +403,14 @@ impl Model for StageController {
         vr::PHI_HAT => phi_hat,
     }
 
+    /// One tick of the sample clock is one control update, the one fmi3DoStep of a sample computes.
+    const SCHEDULED: Option<InputClock> = Some(InputClock {
+        name: "sample_clock",
+        vr: vr::SAMPLE_CLOCK,
+        interval: INFO.default_experiment.2,
+        description: "Sample clock: each tick computes one control update from the inputs at the tick",
+    });
+
     fn instantiate(_resources: Option<&Path>) -> ModelResult<Self> {
         let mut m = StageController {
             cfg: ControllerConfig::default(),
@@ -504,6 +516,15 @@ mod tests {
             env!("CARGO_MANIFEST_DIR"),
             "/../modelDescription/StageController.xml"
         ));
+    }
+
+    #[test]
+    fn fmi3_model_descriptions_are_up_to_date() {
+        use fmi_export::xml3::{assert_committed3, check_table3, Interface};
+        assert_eq!(check_table3(&INFO, StageController::SCHEDULED.as_ref()), Vec::<String>::new());
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../modelDescription/fmi3");
+        assert_committed3::<StageController>(&format!("{dir}/StageController.xml"), Interface::CoSimulation);
+        assert_committed3::<StageController>(&format!("{dir}/StageControllerSE.xml"), Interface::ScheduledExecution);
     }
 
     #[test]

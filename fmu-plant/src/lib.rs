@@ -352,6 +352,14 @@ mod tests {
     }
 
     #[test]
+    fn fmi3_model_description_is_up_to_date() {
+        use fmi_export::xml3::{assert_committed3, check_table3, Interface};
+        assert_eq!(check_table3(&INFO, None), Vec::<String>::new());
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../modelDescription/fmi3/PiezoStage.xml");
+        assert_committed3::<PiezoStage>(path, Interface::CoSimulation);
+    }
+
+    #[test]
     fn plain_reals_are_plain() {
         assert_eq!(fmi_export::check_plain_reals::<PiezoStage>(1e-4), Vec::<String>::new());
         assert_eq!(PiezoStage::PLAIN_REALS.len(), 6);

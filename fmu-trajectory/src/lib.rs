@@ -238,6 +238,14 @@ mod tests {
     }
 
     #[test]
+    fn fmi3_model_description_is_up_to_date() {
+        use fmi_export::xml3::{assert_committed3, check_table3, Interface};
+        assert_eq!(check_table3(&INFO, None), Vec::<String>::new());
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../modelDescription/fmi3/TrajectoryGenerator.xml");
+        assert_committed3::<TrajectoryGenerator>(path, Interface::CoSimulation);
+    }
+
+    #[test]
     fn table_is_valid() {
         assert_eq!(fmi_export::xml::check_table(&INFO), Vec::<String>::new());
     }
