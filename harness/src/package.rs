@@ -1,4 +1,7 @@
-//! Packaging the FMUs: build the cdylibs and write target/fmu/<id>.fmu (`harness package`).
+//! Packaging the FMUs: build the cdylibs and write target/fmu/<id>.fmu (`harness package`), and the
+//! FMI 3.0 FMUs target/fmu3/<id>.fmu (Co-Simulation) and target/fmu3/StageControllerSE.fmu (Scheduled
+//! Execution). Each library exports the FMI 2.0 and the FMI 3.0 functions, so both versions of an FMU
+//! carry the same binary (FMI 2.0 at binaries/linux64/, FMI 3.0 at binaries/x86_64-linux/).
 //!
 //! modelDescription.xml and documentation/index.html come from the very binary being packaged (its
 //! `fmi_export_model_description` symbol renders the variable table), so an FMU cannot ship a description
@@ -21,6 +24,9 @@ pub struct Options {
     pub controller_params: Option<PathBuf>,
     /// Output directory (default: <target>/fmu).
     pub out_dir: Option<PathBuf>,
+    /// Output directory of the FMI 3.0 FMUs. Default: <target>/fmu3 when `out_dir` is the default too;
+    /// with an `out_dir` of its own and no `fmi3_out_dir`, no FMI 3.0 FMUs are written.
+    pub fmi3_out_dir: Option<PathBuf>,
     /// Build in debug mode instead of release.
     pub debug: bool,
     /// Do not run cargo; package the libraries already built.
@@ -46,7 +52,7 @@ pub fn package(args: &Options) -> Result<Vec<PathBuf>> {
     }
     let lib_dir = target_dir().join(if args.debug { "debug" } else { "release" });
     let out_dir = args.out_dir.clone().unwrap_or_else(default_fmu_dir);
-    let mut written = Vec::new();
+    let fmi3_dir = args.fmi3_out_dir.clone().or_else(|| args.out_dir.is_none().then(default_fmu3_dir));
     // Render every description first, so rejected parameters leave no FMU written.
     let mut parts = Vec::new();
     for (id, krate, takes_params) in FMUS {
@@ -56,23 +62,69 @@ pub fn package(args: &Options) -> Result<Vec<PathBuf>> {
             let (xml, _) = describe_library(&lib, &ov).with_context(|| format!("packaging {id}"))?;
             ov += &controller_overrides(cp, &xml)?;
         }
-        let (xml, doc) =
-            describe_library(&lib, &ov).with_context(|| format!("packaging {id}")).with_context(|| {
-                match (&args.controller_params, id) {
-                    (Some(cp), "StageController") => format!("--controller-params {}", cp.display()),
-                    _ => String::new(),
-                }
-            })?;
-        parts.push((id, krate, lib, ov, xml, doc));
-    }
-    for (id, krate, lib, ov, xml, doc) in parts {
-        let path = out_dir.join(format!("{id}.fmu"));
+        let context = || match (&args.controller_params, id) {
+            (Some(cp), "StageController") => format!("packaging {id} (--controller-params {})", cp.display()),
+            _ => format!("packaging {id}"),
+        };
+        let (xml, doc) = describe_library(&lib, &ov).with_context(context)?;
         let extra = extra_resources(krate);
-        package_one(id, &lib, &ov, &xml, &doc, &extra, &path).with_context(|| format!("packaging {id}"))?;
-        written.push(path);
+        let part = |path: PathBuf, fmi3: bool, (xml, doc): (String, String)| Part {
+            id,
+            path,
+            fmi3,
+            lib: lib.clone(),
+            overrides: ov.clone(),
+            xml,
+            doc,
+            extra: extra.clone(),
+        };
+        parts.push(part(out_dir.join(format!("{id}.fmu")), false, (xml, doc)));
+        if let Some(dir) = &fmi3_dir {
+            for (interface, file) in fmi3_interfaces(id) {
+                let described = describe_library3(&lib, interface, &ov).with_context(context)?;
+                parts.push(part(dir.join(format!("{file}.fmu")), true, described));
+            }
+        }
+    }
+    let mut written = Vec::new();
+    for p in parts {
+        package_one(&p).with_context(|| format!("packaging {}", p.path.display()))?;
+        written.push(p.path);
     }
     Ok(written)
 }
+
+/// One FMU to write: its archive path, FMI version, binary and rendered contents.
+struct Part {
+    id: &'static str,
+    path: PathBuf,
+    fmi3: bool,
+    lib: PathBuf,
+    overrides: String,
+    xml: String,
+    doc: String,
+    extra: Vec<(String, Vec<u8>)>,
+}
+
+/// Where `harness package` puts the FMI 3.0 FMUs by default.
+pub fn default_fmu3_dir() -> PathBuf {
+    target_dir().join("fmu3")
+}
+
+/// The FMI 3.0 FMUs of a model: (interface of `fmi_export_model_description3`, file name). The
+/// controller is also a Scheduled Execution FMU, a file of its own: an FMU for both interfaces would need
+/// its clock in Co-Simulation too, where without Event Mode nothing could tick it.
+pub fn fmi3_interfaces(id: &str) -> Vec<(i32, String)> {
+    let mut out = vec![(FMI3_CO_SIMULATION, id.to_string())];
+    if id == "StageController" {
+        out.push((FMI3_SCHEDULED_EXECUTION, format!("{id}SE")));
+    }
+    out
+}
+
+/// The `interface` argument of `fmi_export_model_description3` (fmi_export::xml3::Interface::from_c).
+pub const FMI3_CO_SIMULATION: i32 = 0;
+pub const FMI3_SCHEDULED_EXECUTION: i32 = 1;
 
 /// `name = value` lines of a TUNED.toml's `[controller]` table, enumeration items by name resolved
 /// with the controller's description `xml`.
@@ -189,16 +241,44 @@ pub fn describe_library(lib_path: &Path, overrides: &str) -> Result<(String, Str
     }
 }
 
-fn package_one(
-    id: &str,
-    lib: &Path,
-    overrides: &str,
-    xml: &str,
-    doc: &str,
-    extra: &[(String, Vec<u8>)],
-    out: &Path,
-) -> Result<()> {
+type Describe3Fn = unsafe extern "C" fn(i32, *const std::os::raw::c_char, *mut std::os::raw::c_char, usize) -> isize;
+type Doc3Fn = unsafe extern "C" fn(i32, *mut std::os::raw::c_char, usize) -> isize;
+
+/// The FMI 3.0 modelDescription.xml of `interface` (with start-value overrides) and documentation,
+/// from the library's `fmi_export_model_description3` and `fmi_export_documentation3`.
+pub fn describe_library3(lib_path: &Path, interface: i32, overrides: &str) -> Result<(String, String)> {
+    // SAFETY: loading our own FMU library, whose initialisers do nothing.
+    let lib = unsafe { libloading::Library::new(lib_path) }
+        .with_context(|| format!("cannot load {} (build it first: cargo build --release)", lib_path.display()))?;
+    let ov = std::ffi::CString::new(overrides).context("overrides contain a NUL byte")?;
+    // SAFETY: the two symbols are the export layer's `fmi_export_model_description3` and
+    // `fmi_export_documentation3` (fmi-export/src/exports3.rs), with the signatures of Describe3Fn and
+    // Doc3Fn; `ov` is a live C string, and each buffer is NULL with length 0 or a Vec of exactly the
+    // length passed. The symbols do not outlive `lib`.
+    unsafe {
+        let describe: libloading::Symbol<Describe3Fn> = lib
+            .get(b"fmi_export_model_description3")
+            .with_context(|| format!("{} lacks fmi_export_model_description3", lib_path.display()))?;
+        let n = describe(interface, ov.as_ptr(), std::ptr::null_mut(), 0);
+        let mut buf = vec![0u8; n.unsigned_abs()];
+        describe(interface, ov.as_ptr(), buf.as_mut_ptr() as *mut _, buf.len());
+        let text = String::from_utf8(buf).context("model description is not UTF-8")?;
+        if n < 0 {
+            bail!("FMI 3.0 description rejected: {text}");
+        }
+        let doc: libloading::Symbol<Doc3Fn> = lib.get(b"fmi_export_documentation3")?;
+        let m = doc(interface, std::ptr::null_mut(), 0);
+        let mut dbuf = vec![0u8; m.max(0) as usize];
+        doc(interface, dbuf.as_mut_ptr() as *mut _, dbuf.len());
+        Ok((text, String::from_utf8_lossy(&dbuf).into_owned()))
+    }
+}
+
+fn package_one(part: &Part) -> Result<()> {
+    let Part { id, path: out, fmi3, lib, overrides, xml, doc, extra } = part;
     let binary = std::fs::read(lib).with_context(|| format!("cannot read {}", lib.display()))?;
+    // The platform folder: FMI 2.0's "linux64", FMI 3.0's platform tuple.
+    let platform = if *fmi3 { "x86_64-linux" } else { "linux64" };
     let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
     let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
     let mut add = |name: &str, bytes: &[u8]| -> Result<()> {
@@ -207,7 +287,7 @@ fn package_one(
         Ok(())
     };
     add("modelDescription.xml", xml.as_bytes())?;
-    add(&format!("binaries/linux64/{id}.so"), &binary)?;
+    add(&format!("binaries/{platform}/{id}.so"), &binary)?;
     add("documentation/index.html", doc.as_bytes())?;
     for (name, bytes) in extra {
         add(&format!("resources/{name}"), bytes)?;

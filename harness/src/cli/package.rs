@@ -1,5 +1,6 @@
 //! `harness package [--params PARAMS.toml] [--controller-params TUNED.toml]`: build the FMU cdylibs and
-//! write target/fmu/<id>.fmu.
+//! write target/fmu/<id>.fmu (FMI 2.0) and target/fmu3/<id>.fmu, target/fmu3/StageControllerSE.fmu
+//! (FMI 3.0 Co-Simulation and Scheduled Execution, from the same binaries).
 //!
 //! modelDescription.xml and documentation/index.html come from the very binary being packaged (its
 //! `fmi_export_model_description` symbol renders the variable table), so an FMU cannot ship a description
@@ -10,6 +11,7 @@
 use anyhow::Result;
 use std::path::PathBuf;
 
+pub use crate::package::{default_fmu3_dir, fmi3_interfaces};
 pub use crate::util::{default_fmu_dir, target_dir, FMUS};
 
 #[derive(clap::Args, Debug, Default)]
@@ -23,6 +25,10 @@ pub struct Args {
     /// Output directory (default: <target>/fmu)
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
+    /// Output directory of the FMI 3.0 FMUs (default: <target>/fmu3 without --out-dir; with --out-dir
+    /// and without this option, no FMI 3.0 FMUs are written)
+    #[arg(long, value_name = "DIR")]
+    pub fmi3_out_dir: Option<PathBuf>,
     /// Build in debug mode instead of release
     #[arg(long)]
     pub debug: bool,
@@ -40,6 +46,7 @@ impl Args {
             params: self.params.clone(),
             controller_params: self.controller_params.clone(),
             out_dir: self.out_dir.clone(),
+            fmi3_out_dir: self.fmi3_out_dir.clone(),
             debug: self.debug,
             no_build: self.no_build,
             allow_unstable: self.allow_unstable,
