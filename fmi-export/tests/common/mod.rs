@@ -18,6 +18,21 @@ extern "C" {
     );
 }
 
+/// A status of either standard (the same codes).
+pub trait Code: std::fmt::Debug + Copy {
+    fn code(self) -> i32;
+}
+impl Code for fmi2Status {
+    fn code(self) -> i32 {
+        self as i32
+    }
+}
+impl Code for fmi3Status {
+    fn code(self) -> i32 {
+        self as i32
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct Entry {
     pub instance: String,
@@ -45,13 +60,17 @@ impl Log {
     }
     /// Asserts that one message with `status` contains every one of `parts`, and returns it.
     #[track_caller]
-    pub fn expect(&self, status: fmi2Status, parts: &[&str]) -> Entry {
+    pub fn expect(&self, status: impl Code, parts: &[&str]) -> Entry {
         let entries = self.entries();
         entries
             .iter()
-            .find(|e| e.status == status as i32 && parts.iter().all(|p| e.message.contains(p)))
+            .find(|e| e.status == status.code() && parts.iter().all(|p| e.message.contains(p)))
             .cloned()
             .unwrap_or_else(|| panic!("no {status:?} message containing {parts:?}; log: {entries:#?}"))
+    }
+    /// Records one message (the FMI 3.0 logger is not variadic: tests/common/fmu3.rs defines it in Rust).
+    pub fn push(&self, e: Entry) {
+        self.entries.lock().unwrap().push(e);
     }
     /// The number of messages containing `part`.
     pub fn count(&self, part: &str) -> usize {

@@ -2,7 +2,8 @@
 //! handles, and models that panic, discard, fail or warn on demand.
 #![allow(dead_code)]
 use fmi_export::{
-    units, Causality, EnumType, Model, ModelError, ModelInfo, ModelResult, Status, Unit, VarType, Variability, Variable,
+    units, Causality, EnumType, InputClock, Model, ModelError, ModelInfo, ModelResult, Status, Unit, VarType,
+    Variability, Variable,
 };
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -24,6 +25,7 @@ pub mod vr {
     pub const C: u32 = 9; // Real constant (local)
     pub const SQRT_U: u32 = 20; // Real output, after a gap in the value references
     pub const FLAG: u32 = 21; // Boolean tunable parameter
+    pub const TICK: u32 = 100; // FMI 3.0 Scheduled Execution's input clock (not in the table)
 }
 
 pub const BASIC_GUID: &str = "{8c4e810f-3df3-4a00-8276-176fa3c9f000}";
@@ -84,6 +86,9 @@ impl Model for Basic {
     };
     // u and x are plain fields; y and sqrt_u are computed, so they stay on the checked path.
     fmi_export::plain_reals! { Basic; vr::U => u, vr::X => x }
+    // FMI 3.0 Scheduled Execution: each tick of `tick` is one step of 0.1.
+    const SCHEDULED: Option<InputClock> =
+        Some(InputClock { name: "tick", vr: vr::TICK, interval: 0.1, description: "test clock" });
 
     fn instantiate(_resources: Option<&Path>) -> ModelResult<Self> {
         Ok(Basic {
