@@ -91,7 +91,7 @@ pub fn check_plain_reals<M: Model>(step: f64) -> Vec<String> {
 }
 
 /// Emits the 34 FMI 2.0 functions (25 common, 9 co-simulation) for one model type, plus
-/// `fmi_export_model_description` and `fmi_export_documentation` used by `harness package`, and the 79
+/// `fmi_export_model_description` and `fmi_export_documentation` used by `harness package`, and the 75
 /// FMI 3.0 functions ([`export_fmi3!`]): FMI 2.0 and 3.0 name every function differently, so one library
 /// is the binary of both FMUs.
 #[macro_export]

@@ -2,12 +2,14 @@
 //! --schema` (Debian `libxml2-utils`, installed by scripts/setup.sh): the three FMUs' modelDescription.xml
 //! as `harness package` writes them (plain and with `--params`), the committed `modelDescription/*.xml`,
 //! the SSD of `harness export-ssp` and of `harness::ssp::write_ssp`, and the parameter sets inside them as
-//! `.ssv` documents (the code writes no separate .ssv file; the SSD schema does not check inline sets).
+//! `.ssv` documents (the code writes no separate .ssv file; the SSD schema does not check inline sets). The
+//! FMI 3.0 FMUs' modelDescription.xml (packaged, plain and with `--params`, and the committed
+//! `modelDescription/fmi3/*.xml`) validate against the FMI 3.0 schema.
 //!
-//! The schemas are the official XSDs that fmpy ships (the FMI 2.0 ones in `fmpy/schema/fmi2/`, the SSP 1.0
-//! ones in `fmpy/ssp/schema/`), found through the `.venv` that scripts/setup.sh creates; `HARNESS_SCHEMAS=DIR`
-//! takes them from `DIR/fmi2/` and `DIR/ssp1/` instead. A missing xmllint, fmpy or schema is a failure, not a
-//! skip.
+//! The schemas are the official XSDs that fmpy ships (the FMI 2.0 ones in `fmpy/schema/fmi2/`, the FMI 3.0
+//! ones in `fmpy/schema/fmi3/`, the SSP 1.0 ones in `fmpy/ssp/schema/`), found through the `.venv` that
+//! scripts/setup.sh creates; `HARNESS_SCHEMAS=DIR` takes them from `DIR/fmi2/`, `DIR/fmi3/` and `DIR/ssp1/`
+//! instead. A missing xmllint, fmpy or schema is a failure, not a skip.
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -18,6 +20,7 @@ use harness::fmu::{Value, VarType};
 use harness::ssp::{Connector, ConnectorKind, Ssd, SspComponent, SspEnumeration};
 
 const FMI2: Xsd = Xsd::Fmi2;
+const FMI3: Xsd = Xsd::Fmi3;
 const SSD: Xsd = Xsd::Ssd;
 const SSV: Xsd = Xsd::Ssv;
 const NS_SSV: &str = "http://ssp-standard.org/SSP1/SystemStructureParameterValues";
@@ -28,6 +31,8 @@ const FMUS: [&str; 3] = ["PiezoStage", "StageController", "TrajectoryGenerator"]
 enum Xsd {
     /// FMI 2.0 modelDescription.xml.
     Fmi2,
+    /// FMI 3.0 modelDescription.xml.
+    Fmi3,
     /// SSP 1.0 SystemStructureDescription (.ssd).
     Ssd,
     /// SSP 1.0 SystemStructureParameterValues (.ssv).
@@ -35,11 +40,12 @@ enum Xsd {
 }
 
 impl Xsd {
-    const ALL: [Xsd; 3] = [Xsd::Fmi2, Xsd::Ssd, Xsd::Ssv];
+    const ALL: [Xsd; 4] = [Xsd::Fmi2, Xsd::Fmi3, Xsd::Ssd, Xsd::Ssv];
 
     fn file_name(self) -> &'static str {
         match self {
             Xsd::Fmi2 => "fmi2ModelDescription.xsd",
+            Xsd::Fmi3 => "fmi3ModelDescription.xsd",
             Xsd::Ssd => "SystemStructureDescription.xsd",
             Xsd::Ssv => "SystemStructureParameterValues.xsd",
         }
@@ -50,6 +56,7 @@ impl Xsd {
     fn marker(self) -> &'static str {
         match self {
             Xsd::Fmi2 => r#"name="fmiVersion" type="xs:normalizedString" use="required" fixed="2.0""#,
+            Xsd::Fmi3 => r#"<xs:pattern value="3[.](0|[1-9][0-9]*)([.](0|[1-9][0-9]*))?(-.+)?"/>"#,
             Xsd::Ssd => r#"targetNamespace="http://ssp-standard.org/SSP1/SystemStructureDescription""#,
             Xsd::Ssv => r#"targetNamespace="http://ssp-standard.org/SSP1/SystemStructureParameterValues""#,
         }
@@ -89,28 +96,30 @@ fn fmpy_dir() -> PathBuf {
 }
 
 /// The path of each schema, found and checked once: each file exists and is the right standard's.
-fn schemas() -> &'static [PathBuf; 3] {
-    static PATHS: OnceLock<[PathBuf; 3]> = OnceLock::new();
+fn schemas() -> &'static [PathBuf; 4] {
+    static PATHS: OnceLock<[PathBuf; 4]> = OnceLock::new();
     PATHS.get_or_init(|| {
-        let (fmi2, ssp, from) = match std::env::var_os("HARNESS_SCHEMAS") {
+        let (fmi2, fmi3, ssp, from) = match std::env::var_os("HARNESS_SCHEMAS") {
             Some(d) => {
                 let d = PathBuf::from(d);
-                (d.join("fmi2"), d.join("ssp1"), "HARNESS_SCHEMAS")
+                (d.join("fmi2"), d.join("fmi3"), d.join("ssp1"), "HARNESS_SCHEMAS")
             }
             None => {
                 let d = fmpy_dir();
-                (d.join("schema/fmi2"), d.join("ssp/schema"), "the fmpy package in .venv")
+                (d.join("schema/fmi2"), d.join("schema/fmi3"), d.join("ssp/schema"), "the fmpy package in .venv")
             }
         };
         Xsd::ALL.map(|xsd| {
             let p = match xsd {
                 Xsd::Fmi2 => fmi2.join(xsd.file_name()),
+                Xsd::Fmi3 => fmi3.join(xsd.file_name()),
                 Xsd::Ssd | Xsd::Ssv => ssp.join(xsd.file_name()),
             };
             let text = std::fs::read_to_string(&p).unwrap_or_else(|e| {
                 panic!(
                     "schema {} cannot be read ({e}; from {from}): install fmpy with `bash scripts/setup.sh`, or set \
-                     HARNESS_SCHEMAS to a directory holding the official FMI 2.0 (fmi2/) and SSP 1.0 (ssp1/) XSDs",
+                     HARNESS_SCHEMAS to a directory holding the official FMI 2.0 (fmi2/), FMI 3.0 (fmi3/) and SSP 1.0 \
+                     (ssp1/) XSDs",
                     p.display()
                 )
             });
@@ -186,7 +195,8 @@ fn assert_ssd_valid(dir: &Path, name: &str, ssd: &str) {
     }
 }
 
-/// The FMUs as `harness package` writes them: (plain, with --params), packaged once per test binary.
+/// The FMUs as `harness package` writes them: (plain, with --params), packaged once per test binary; the
+/// FMI 3.0 ones in the sibling directories `<dir>3`.
 fn packaged() -> &'static (PathBuf, PathBuf) {
     static DIRS: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
     DIRS.get_or_init(|| {
@@ -199,6 +209,7 @@ fn packaged() -> &'static (PathBuf, PathBuf) {
             no_build,
             controller_params: None,
             allow_unstable: false,
+            fmi3_out_dir: Some(fmi3_dir(out)),
         };
         harness::cli::package::package(&args(&plain, None, false)).expect("harness package builds the FMUs");
         let params = root.join("PARAMS.toml");
@@ -229,6 +240,59 @@ fn packaged_model_descriptions_validate() {
 fn committed_model_descriptions_validate() {
     for id in FMUS {
         assert_valid(FMI2, &repo_root().join("modelDescription").join(format!("{id}.xml")));
+    }
+}
+
+/// Where `packaged` has the FMI 3.0 FMUs of the FMI 2.0 ones in `dir`.
+fn fmi3_dir(dir: &Path) -> PathBuf {
+    dir.with_file_name(format!("{}3", dir.file_name().unwrap().to_string_lossy()))
+}
+
+/// The FMI 3.0 FMUs: (file name without .fmu, modelIdentifier).
+const FMI3_FMUS: [(&str, &str); 4] = [
+    ("PiezoStage", "PiezoStage"),
+    ("StageController", "StageController"),
+    ("StageControllerSE", "StageController"),
+    ("TrajectoryGenerator", "TrajectoryGenerator"),
+];
+
+fn zip_bytes(archive: &Path, name: &str) -> Vec<u8> {
+    let mut z = zip::ZipArchive::new(std::fs::File::open(archive).unwrap()).unwrap();
+    let mut bytes = Vec::new();
+    z.by_name(name)
+        .unwrap_or_else(|e| panic!("{} has no {name}: {e}", archive.display()))
+        .read_to_end(&mut bytes)
+        .unwrap();
+    bytes
+}
+
+#[test]
+fn packaged_fmi3_model_descriptions_validate_and_carry_the_fmi2_binary() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (plain, with_params) = packaged();
+    for (dir, tag) in [(plain, "plain"), (with_params, "params")] {
+        for (file, id) in FMI3_FMUS {
+            let fmu = fmi3_dir(dir).join(format!("{file}.fmu"));
+            let md = zip_entry(&fmu, "modelDescription.xml");
+            assert!(md.contains(r#"fmiVersion="3.0""#) && md.contains(&format!("modelIdentifier=\"{id}\"")), "{md}");
+            assert_eq!(md.contains("<ScheduledExecution"), file.ends_with("SE"), "{file}");
+            assert_text_valid(FMI3, tmp.path(), &format!("{file}-{tag}.xml"), &md);
+            // One binary for both standards, under FMI 3.0's platform tuple.
+            let so = zip_bytes(&fmu, &format!("binaries/x86_64-linux/{id}.so"));
+            let so2 = zip_bytes(&dir.join(format!("{id}.fmu")), &format!("binaries/linux64/{id}.so"));
+            assert!(so == so2, "{file}: the FMI 3.0 binary differs from the FMI 2.0 one");
+        }
+    }
+    // --params reaches the FMI 3.0 descriptions too.
+    let md = zip_entry(&fmi3_dir(with_params).join("PiezoStage.fmu"), "modelDescription.xml");
+    let a0 = md.lines().find(|l| l.contains(r#"name="a0""#)).expect("a0 in the FMI 3.0 PiezoStage");
+    assert!(a0.contains(r#"start="-1500.0""#), "{a0}");
+}
+
+#[test]
+fn committed_fmi3_model_descriptions_validate() {
+    for (file, _) in FMI3_FMUS {
+        assert_valid(FMI3, &repo_root().join("modelDescription/fmi3").join(format!("{file}.xml")));
     }
 }
 

@@ -39,6 +39,17 @@ pub fn fmu(name: &str) -> PathBuf {
     p
 }
 
+/// target/fmu3/<file>.fmu, an FMI 3.0 FMU `harness package` writes (StageControllerSE: Scheduled Execution).
+pub fn fmu3(file: &str) -> PathBuf {
+    let p = target_dir().join("fmu3").join(format!("{file}.fmu"));
+    assert!(p.is_file(), "{} is missing: {SETUP_HINT}", p.display());
+    assert_current(&p, &ALL_FMU_CRATES);
+    p
+}
+
+/// The FMI 3.0 FMUs (file names): the three Co-Simulation ones and the controller in Scheduled Execution.
+pub const FMUS3: [&str; 4] = ["PiezoStage", "StageController", "StageControllerSE", "TrajectoryGenerator"];
+
 /// The crates an FMU library is built from: the export layer, the models, its own crate.
 const ALL_FMU_CRATES: [&str; 5] = ["fmi-export", "models", "fmu-plant", "fmu-controller", "fmu-trajectory"];
 
@@ -69,6 +80,7 @@ pub fn run_python(script: &str, args: &[&str]) -> serde_json::Value {
         .arg(&script_path)
         .args(args)
         .env("PIEZO_FMU_DIR", target_dir().join("fmu"))
+        .env("PIEZO_FMU3_DIR", target_dir().join("fmu3"))
         .output()
         .unwrap_or_else(|e| panic!("cannot run {}: {e}; {SETUP_HINT}", script_path.display()));
     let stdout = String::from_utf8_lossy(&out.stdout);
