@@ -1,6 +1,7 @@
 //! The FMI 3.0 FMUs (target/fmu3, written by `harness package`) as importers see them: `fmpy validate`, every
-//! function the standard declares exported by each binary, and the fmpy closed loop through them equal,
-//! bit for bit, to the FMI 2.0 loop: with the controller in Co-Simulation and in Scheduled Execution
+//! function the standard declares exported by each binary, each FMU alone in `fmpy.simulate_fmu` equal to
+//! its FMI 2.0 twin (tests/python/simulate3.py), and the fmpy closed loop through them equal, bit for bit,
+//! to the FMI 2.0 loop: with the controller in Co-Simulation and in Scheduled Execution
 //! (tests/python/closed_loop3.py).
 mod common;
 
@@ -107,4 +108,21 @@ fn fmi3_loops_equal_the_fmi2_loop_bit_for_bit() {
     println!("{report}");
     let msgs = v["fmpy_messages"].as_str().unwrap_or("");
     assert!(!msgs.contains("[ERROR]"), "fmpy reported errors:\n{msgs}");
+}
+
+/// fmpy's own master runs each FMI 3.0 Co-Simulation FMU as it runs the FMI 2.0 one: the same samples.
+#[test]
+fn fmpy_simulate_of_each_fmi3_fmu_equals_its_fmi2_twin() {
+    let v = run_python("simulate3.py", &[]);
+    for name in FMUS {
+        let r = &v["fmus"][name];
+        assert_eq!(r["rows"][0], r["rows"][1], "{name}: row counts");
+        assert!(r["rows"][0].as_u64().unwrap() > 400, "{name}: {r}");
+        for (out, o) in r["outputs"].as_object().unwrap_or_else(|| panic!("{name}: no outputs")) {
+            assert_eq!(o["identical"], true, "{name}.{out}: FMI 3.0 differs from FMI 2.0: {o}");
+            assert!(o["range"].as_f64().unwrap() > 0.0, "{name}.{out} is constant: nothing compared");
+        }
+    }
+    let msgs = v["fmpy_messages"].as_str().unwrap_or("");
+    assert!(msgs.trim().is_empty(), "fmpy printed:\n{msgs}");
 }
