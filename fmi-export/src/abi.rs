@@ -11,12 +11,17 @@
 //! value reference, a NaN, a parameter, another state -- falls through to the checked path, which
 //! refuses it with its message; tests/abi_hot.rs holds the two paths to the same results.
 //!
-//! This module and `export_fmu!` hold the `unsafe` code of an FMU (besides the one `unsafe` constructor
+//! The [`Instance`] and the `pub(crate)` functions here serve FMI 3.0 too ([`crate::abi3`]): an instance
+//! knows its `Api` (for state names, type mapping and the logger), and the work both standards do alike
+//! takes the calling function's [`Func`] (its name and allowed states).
+//!
+//! This module, [`crate::abi3`] and `export_fmu!` hold the `unsafe` code of an FMU (besides the one `unsafe` constructor
 //! of [`crate::model::PlainReals`], which only `plain_reals!` calls). Every `pub unsafe fn` here has the
 //! same contract, "FMI 2.0 arguments": `c` is NULL or a component this library's fmi2Instantiate returned
 //! and fmi2FreeInstance has not freed, used by one thread at a time and not re-entered from the logger;
 //! every other pointer is NULL or valid as the FMI 2.0 function of that name defines it (arrays of the
-//! given length, C strings, an FMU state this library made).
+//! given length, C strings, an FMU state this library made). An instance of this library's
+//! fmi3Instantiate* is such a component too, and FMI 3.0 arguments of the same meaning keep the contract.
 use crate::model::{Causality, Model, ModelError, VarType, Variability, Variable};
 use crate::state::{self as st, Func, StateSet};
 use crate::types::*;
