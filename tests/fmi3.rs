@@ -20,6 +20,15 @@ fn fmpy_validate_reports_no_problem_on_the_fmi3_fmus() {
         let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
         assert!(out.status.success(), "fmpy validate {name}.fmu failed ({}):\n{text}", out.status);
         assert_eq!(text.trim(), "No problems found.", "fmpy validate {name}.fmu:\n{text}");
+        // fmpy's stricter checks, which `fmpy validate` leaves off: variable names and ModelStructure.
+        let code = "import sys\nfrom fmpy.model_description import read_model_description\n\
+                    from fmpy.validation import validate_model_description\n\
+                    md = read_model_description(sys.argv[1], validate=False)\n\
+                    print(validate_model_description(md, validate_variable_names=True, validate_model_structure=True))";
+        let out = Command::new(venv_python()).args(["-c", code]).arg(&path).output().expect("run python");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(text.trim(), "[]", "{name}.fmu: fmpy's model structure check:\n{text}");
     }
 }
 

@@ -185,12 +185,21 @@ fn write_variable(w: &mut String, v: &Variable, start: Option<f64>, clock: Optio
     let _ = writeln!(w, "    <{tag}{a}/>");
 }
 
-/// ModelStructure: Outputs, then InitialUnknowns, by value reference (FMI 3.0 has no indices). A
-/// clocked output has no initial value to compute, so Scheduled Execution lists no InitialUnknown for it.
+/// ModelStructure: Outputs, then InitialUnknowns, by value reference (FMI 3.0 has no indices). In
+/// Scheduled Execution an activation computes the outputs from the inputs set before it, so every clocked
+/// output depends on every input (the table's `dependencies` say what a co-simulation step's outputs
+/// depend on at its end); and a clocked output has no initial value to compute, so no InitialUnknown.
 fn write_model_structure(w: &mut String, info: &ModelInfo, scheduled: bool) {
     let _ = writeln!(w, "  <ModelStructure>");
+    let inputs: Vec<&'static str> =
+        info.variables.iter().filter(|v| v.causality == Causality::Input).map(|v| v.name).collect();
     for v in info.variables.iter().filter(|v| v.causality == Causality::Output) {
-        let _ = writeln!(w, "    <Output{}/>", unknown(info, v));
+        let attrs = if scheduled && v.variability != Variability::Constant {
+            unknown_on(info, v, &inputs)
+        } else {
+            unknown(info, v)
+        };
+        let _ = writeln!(w, "    <Output{attrs}/>");
     }
     let initial = info.variables.iter().filter(|v| {
         let output = v.causality == Causality::Output && v.variability != Variability::Constant;
@@ -207,15 +216,18 @@ fn write_model_structure(w: &mut String, info: &ModelInfo, scheduled: bool) {
 fn unknown(info: &ModelInfo, v: &Variable) -> String {
     match v.dependencies {
         None => format!(r#" valueReference="{}""#, v.vr),
-        Some(deps) => {
-            let vrs: Vec<String> = deps.iter().filter_map(|d| info.by_name(d)).map(|d| d.vr.to_string()).collect();
-            if vrs.is_empty() {
-                format!(r#" valueReference="{}" dependencies="""#, v.vr)
-            } else {
-                let kinds = vec!["dependent"; vrs.len()].join(" ");
-                format!(r#" valueReference="{}" dependencies="{}" dependenciesKind="{kinds}""#, v.vr, vrs.join(" "))
-            }
-        }
+        Some(deps) => unknown_on(info, v, deps),
+    }
+}
+
+/// The attributes of an unknown that depends on the inputs named `deps`.
+fn unknown_on(info: &ModelInfo, v: &Variable, deps: &[&str]) -> String {
+    let vrs: Vec<String> = deps.iter().filter_map(|d| info.by_name(d)).map(|d| d.vr.to_string()).collect();
+    if vrs.is_empty() {
+        format!(r#" valueReference="{}" dependencies="""#, v.vr)
+    } else {
+        let kinds = vec!["dependent"; vrs.len()].join(" ");
+        format!(r#" valueReference="{}" dependencies="{}" dependenciesKind="{kinds}""#, v.vr, vrs.join(" "))
     }
 }
 

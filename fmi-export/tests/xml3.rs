@@ -72,9 +72,15 @@ fn scheduled_execution_description_has_the_clock_and_clocked_io() {
         assert_eq!((v.attribute("clocks"), v.attribute("variability")), (Some("100"), Some("discrete")), "{name}");
     }
     assert_eq!(var(root, "gain").attribute("clocks"), None);
-    // A clocked output has no initial value to compute.
+    // A clocked output has no initial value to compute; within a tick, every output depends on every
+    // input (u = 2, enabled = 6), whatever the table says of a co-simulation step.
     assert!(structure(root, "InitialUnknown").is_empty());
-    assert!(!structure(root, "Output").is_empty());
+    let outputs = structure(root, "Output");
+    assert_eq!(outputs.len(), 4);
+    for o in outputs {
+        let deps = (o.attribute("dependencies"), o.attribute("dependenciesKind"));
+        assert_eq!(deps, (Some("2 6"), Some("dependent dependent")), "{:?}", o.attribute("valueReference"));
+    }
 }
 
 #[test]

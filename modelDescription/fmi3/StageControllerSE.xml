@@ -120,12 +120,12 @@
     <Boolean name="pid_feedforward" valueReference="34" description="PID plus the inverse-model feedforward: u = u_ff + PID(e), u_ff solving a1 u + a2 h(u) = dx_ref - a0 x_ref along the reference (u1 then carries u_ff + P + I)" causality="parameter" variability="fixed" start="false"/>
   </ModelVariables>
   <ModelStructure>
-    <Output valueReference="10" dependencies=""/>
-    <Output valueReference="11" dependencies=""/>
-    <Output valueReference="12" dependencies=""/>
-    <Output valueReference="13" dependencies=""/>
-    <Output valueReference="14" dependencies=""/>
-    <Output valueReference="15" dependencies=""/>
-    <Output valueReference="16" dependencies=""/>
+    <Output valueReference="10" dependencies="1 2 3" dependenciesKind="dependent dependent dependent"/>
+    <Output valueReference="11" dependencies="1 2 3" dependenciesKind="dependent dependent dependent"/>
+    <Output valueReference="12" dependencies="1 2 3" dependenciesKind="dependent dependent dependent"/>
+    <Output valueReference="13" dependencies="1 2 3" dependenciesKind="dependent dependent dependent"/>
+    <Output valueReference="14" dependencies="1 2 3" dependenciesKind="dependent dependent dependent"/>
+    <Output valueReference="15" dependencies="1 2 3" dependenciesKind="dependent dependent dependent"/>
+    <Output valueReference="16" dependencies="1 2 3" dependenciesKind="dependent dependent dependent"/>
   </ModelStructure>
 </fmiModelDescription>
