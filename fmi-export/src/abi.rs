@@ -1489,6 +1489,8 @@ pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_
 
 impl<M: Model> Instance<M> {
     /// fmi2DoStep and fmi3DoStep: check the communication point and step size, then step the model.
+    // Inlined into each DoStep: the hot path of both standards stays one call deep, as it was for FMI 2.0.
+    #[inline(always)]
     pub(crate) fn step(&mut self, func: Func, t: f64, h: f64) -> fmi2Status {
         if !(h.is_finite() && h > 0.0) {
             return self.error(func, format!("communicationStepSize {h} must be positive and finite"));
