@@ -331,13 +331,13 @@ macro_rules! export_fmi3 {
                 // SAFETY: the caller keeps the FMI 3.0 contract, which is abi3::get_interval_decimal's.
                 unsafe { abi3::get_interval_decimal::<M>(c, vr, nvr, intervals, qualifiers) }
             }
-            $crate::__fmi3_unsupported!(fmi3GetIntervalFraction, GET_INTERVAL_FRACTION, (_vr: Vr, _n: usize, _c: *mut u64, _r: *mut u64, _q: *mut fmi3IntervalQualifier));
+            $crate::__fmi3_unsupported!(fmi3GetIntervalFraction, GET_INTERVAL_FRACTION, (_vr: Vr, _n: usize, _counter: *mut u64, _r: *mut u64, _q: *mut fmi3IntervalQualifier));
             $crate::__fmi3_unsupported!(fmi3GetShiftDecimal, GET_SHIFT_DECIMAL, (_vr: Vr, _n: usize, _s: *mut f64));
-            $crate::__fmi3_unsupported!(fmi3GetShiftFraction, GET_SHIFT_FRACTION, (_vr: Vr, _n: usize, _c: *mut u64, _r: *mut u64));
+            $crate::__fmi3_unsupported!(fmi3GetShiftFraction, GET_SHIFT_FRACTION, (_vr: Vr, _n: usize, _counter: *mut u64, _r: *mut u64));
             $crate::__fmi3_unsupported!(fmi3SetIntervalDecimal, SET_INTERVAL_DECIMAL, (_vr: Vr, _n: usize, _i: *const f64));
-            $crate::__fmi3_unsupported!(fmi3SetIntervalFraction, SET_INTERVAL_FRACTION, (_vr: Vr, _n: usize, _c: *const u64, _r: *const u64));
+            $crate::__fmi3_unsupported!(fmi3SetIntervalFraction, SET_INTERVAL_FRACTION, (_vr: Vr, _n: usize, _counter: *const u64, _r: *const u64));
             $crate::__fmi3_unsupported!(fmi3SetShiftDecimal, SET_SHIFT_DECIMAL, (_vr: Vr, _n: usize, _s: *const f64));
-            $crate::__fmi3_unsupported!(fmi3SetShiftFraction, SET_SHIFT_FRACTION, (_vr: Vr, _n: usize, _c: *const u64, _r: *const u64));
+            $crate::__fmi3_unsupported!(fmi3SetShiftFraction, SET_SHIFT_FRACTION, (_vr: Vr, _n: usize, _counter: *const u64, _r: *const u64));
             $crate::__fmi3_unsupported!(fmi3EvaluateDiscreteStates, EVALUATE_DISCRETE_STATES, ());
             $crate::__fmi3_unsupported!(fmi3UpdateDiscreteStates, UPDATE_DISCRETE_STATES, (_a: *mut fmi3Boolean, _b: *mut fmi3Boolean, _d: *mut fmi3Boolean, _e: *mut fmi3Boolean, _f: *mut fmi3Boolean, _t: *mut f64));
             $crate::__fmi3_unsupported!(fmi3EnterContinuousTimeMode, ENTER_CONTINUOUS_TIME_MODE, ());

@@ -245,41 +245,49 @@ fn unsupported_functions_return_error_naming_the_function() {
                 fmi3GetOutputDerivatives(c, [vr::Y].as_ptr(), 1, [1].as_ptr(), out.as_mut_ptr(), 1)
             }),
         ),
-        // SAFETY: called with a live instance; every out-pointer is an element of a live local array.
         (
             "fmi3UpdateDiscreteStates",
             "not supported",
-            Box::new(move |c| unsafe {
-                fmi3UpdateDiscreteStates(c, bp, bp.add(1), bp.add(2), bp.add(3), bp.add(4), &mut 0.0)
+            Box::new(move |c| {
+                // SAFETY: called with a live instance; every out-pointer is an element of a live local array.
+                unsafe { fmi3UpdateDiscreteStates(c, bp, bp.add(1), bp.add(2), bp.add(3), bp.add(4), &mut 0.0) }
             }),
         ),
         // SAFETY: called with a live instance.
         ("fmi3SetTime", "not supported", Box::new(|c| unsafe { fmi3SetTime(c, 0.0) })),
-        // SAFETY: called with a live instance; `n` a writable local.
         (
             "fmi3GetNumberOfContinuousStates",
             "not supported",
-            Box::new(|c| unsafe { fmi3GetNumberOfContinuousStates(c, &mut 0) }),
+            Box::new(|c| {
+                // SAFETY: called with a live instance; `n` a writable local.
+                unsafe { fmi3GetNumberOfContinuousStates(c, &mut 0) }
+            }),
         ),
         // SAFETY: called with a live instance.
         ("fmi3EnterConfigurationMode", "not supported", Box::new(|c| unsafe { fmi3EnterConfigurationMode(c) })),
-        // SAFETY: called with a live instance; the arrays hold the lengths passed.
         (
             "fmi3SetIntervalDecimal",
             "not supported",
-            Box::new(|c| unsafe { fmi3SetIntervalDecimal(c, [vr::TICK].as_ptr(), 1, [0.2].as_ptr()) }),
+            Box::new(|c| {
+                // SAFETY: called with a live instance; the arrays hold the lengths passed.
+                unsafe { fmi3SetIntervalDecimal(c, [vr::TICK].as_ptr(), 1, [0.2].as_ptr()) }
+            }),
         ),
-        // SAFETY: called with a live instance; the arrays hold the lengths passed.
         (
             "fmi3GetClock",
             "no output clocks",
-            Box::new(|c| unsafe { fmi3GetClock(c, [vr::TICK].as_ptr(), 1, [0u8].as_mut_ptr()) }),
+            Box::new(|c| {
+                // SAFETY: called with a live instance; the arrays hold the lengths passed.
+                unsafe { fmi3GetClock(c, [vr::TICK].as_ptr(), 1, [0u8].as_mut_ptr()) }
+            }),
         ),
-        // SAFETY: called with a live instance; the arrays hold the lengths passed.
         (
             "fmi3SetClock",
             "fmi3ActivateModelPartition",
-            Box::new(|c| unsafe { fmi3SetClock(c, [vr::TICK].as_ptr(), 1, [1u8].as_ptr()) }),
+            Box::new(|c| {
+                // SAFETY: called with a live instance; the arrays hold the lengths passed.
+                unsafe { fmi3SetClock(c, [vr::TICK].as_ptr(), 1, [1u8].as_ptr()) }
+            }),
         ),
     ];
     for (name, why, call) in calls {
@@ -338,18 +346,20 @@ fn types_without_variables_accept_only_the_empty_call() {
     }
     type Call = Box<dyn Fn(fmi3Instance) -> fmi3Status>;
     let calls: [(&str, Call); 3] = [
-        // SAFETY: called with a live instance; the arrays hold the lengths passed.
         (
             "no Float32 variables",
-            Box::new(|c| unsafe { fmi3GetFloat32(c, [vr::U].as_ptr(), 1, [0f32].as_mut_ptr(), 1) }),
+            Box::new(|c| {
+                // SAFETY: called with a live instance; the arrays hold the lengths passed.
+                unsafe { fmi3GetFloat32(c, [vr::U].as_ptr(), 1, [0f32].as_mut_ptr(), 1) }
+            }),
         ),
         // SAFETY: as above.
         ("no UInt16 variables", Box::new(|c| unsafe { fmi3SetUInt16(c, [vr::COUNT].as_ptr(), 1, [3u16].as_ptr(), 1) })),
-        // SAFETY: as above.
         (
             "no Binary variables",
-            Box::new(|c| unsafe {
-                fmi3GetBinary(c, [vr::U].as_ptr(), 1, [0usize].as_mut_ptr(), [null::<u8>()].as_mut_ptr(), 1)
+            Box::new(|c| {
+                // SAFETY: called with a live instance; the arrays hold the lengths passed.
+                unsafe { fmi3GetBinary(c, [vr::U].as_ptr(), 1, [0usize].as_mut_ptr(), [null::<u8>()].as_mut_ptr(), 1) }
             }),
         ),
     ];
@@ -379,7 +389,8 @@ fn what_may_be_set_when() {
 
 #[test]
 fn out_of_range_non_items_and_non_finite_are_rejected() {
-    let cases: [(&str, Box<dyn Fn(&Fmu3) -> fmi3Status>); 4] = [
+    type Set = Box<dyn Fn(&Fmu3) -> fmi3Status>;
+    let cases: [(&str, Set); 4] = [
         ("outside [-100, 100]", Box::new(|f| f.set_float64(&[vr::OFFSET], &[101.0]))),
         ("not finite", Box::new(|f| f.set_float64(&[vr::U], &[f64::NAN]))),
         ("is not an item of Mode", Box::new(|f| f.set_int64(&[vr::MODE], &[3]))),

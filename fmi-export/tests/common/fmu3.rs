@@ -155,11 +155,11 @@ pub unsafe extern "C" fn fmi3_test_log(
     cat: fmi3String,
     msg: fmi3String,
 ) {
-    // SAFETY: NULL or C strings (this function's contract).
     let text = |p: *const c_char| {
         if p.is_null() {
             "<NULL>".into()
         } else {
+            // SAFETY: a non-NULL string is a C string (this function's contract).
             unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
         }
     };
