@@ -133,12 +133,12 @@ fn malformed_xml_is_rejected() {
 }
 
 #[test]
-fn fmi3_description_is_rejected() {
+fn unknown_fmi_version_is_rejected() {
     let s = setup();
-    let f = s.root.join("fmi3.fmu");
-    let xml = r#"<?xml version="1.0"?><fmiModelDescription fmiVersion="3.0" modelName="M" instantiationToken="{x}"><CoSimulation modelIdentifier="M"/><ModelVariables/><ModelStructure/></fmiModelDescription>"#;
+    let f = s.root.join("fmi4.fmu");
+    let xml = r#"<?xml version="1.0"?><fmiModelDescription fmiVersion="4.0" modelName="M" instantiationToken="{x}"><CoSimulation modelIdentifier="M"/><ModelVariables/><ModelStructure/></fmiModelDescription>"#;
     write_zip(&f, &[Entry::File("modelDescription.xml", xml.as_bytes().to_vec())]);
-    let e = expect_error(&f, &s.tmp, &["\"3.0\"", "not supported"]);
+    let e = expect_error(&f, &s.tmp, &["\"4.0\"", "not supported"]);
     assert!(matches!(e, FmuError::UnsupportedVersion { .. }));
 }
 
@@ -406,4 +406,96 @@ fn two_loads_of_one_fmu_are_independent() {
     ia.get_real(&[3], &mut ya).unwrap();
     ib.get_real(&[3], &mut yb).unwrap();
     assert_eq!((ya[0], yb[0]), (1.0, 0.0));
+}
+
+/// An FMI 3.0 description of model "M" with these variables and ModelStructure, Co-Simulation unless
+/// `interface` says otherwise.
+fn md3(interface: &str, variables: &str, structure: &str) -> Vec<u8> {
+    format!(
+        r#"<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="3.0" modelName="M" instantiationToken="{GUID}">
+  <{interface} modelIdentifier="M"/>
+  <ModelVariables>
+    <Float64 name="time" valueReference="0" causality="independent" variability="continuous"/>
+    {variables}
+  </ModelVariables>
+  <ModelStructure>{structure}</ModelStructure>
+</fmiModelDescription>"#
+    )
+    .into_bytes()
+}
+
+const Y: &str =
+    r#"<Float64 name="y" valueReference="3" causality="output" variability="continuous" initial="calculated"/>"#;
+
+fn fmi3_zip(s: &Setup, name: &str, xml: Vec<u8>) -> std::path::PathBuf {
+    let f = s.root.join(format!("{name}.fmu"));
+    write_zip(&f, &[Entry::File("modelDescription.xml", xml)]);
+    f
+}
+
+#[test]
+fn fmi3_description_without_a_binary_names_the_fmi3_platform_folder() {
+    let s = setup();
+    let f = fmi3_zip(&s, "nobin3", md3("CoSimulation", Y, r#"<Output valueReference="3"/>"#));
+    let e = expect_error(&f, &s.tmp, &["binaries/x86_64-linux/M.so", "no binary for this platform"]);
+    assert!(matches!(e, FmuError::MissingBinary { .. }));
+}
+
+#[test]
+fn fmi3_malformed_descriptions_are_named() {
+    let s = setup();
+    let no_token =
+        String::from_utf8(md3("CoSimulation", Y, "")).unwrap().replace(&format!(" instantiationToken=\"{GUID}\""), "");
+    let cases: [(&str, Vec<u8>, &[&str]); 7] = [
+        ("notoken", no_token.into_bytes(), &["modelDescription.xml", "no instantiationToken"]),
+        (
+            "float32",
+            md3("CoSimulation", r#"<Float32 name="f" valueReference="1" causality="output"/>"#, ""),
+            &["variable 'f'", "type Float32 is not supported", "Float64, Int32, Boolean and Enumeration"],
+        ),
+        (
+            "dupvr",
+            md3("CoSimulation", &format!("{Y}{}", Y.replace("name=\"y\"", "name=\"z\"")), ""),
+            &["<Float64> 'z'", "valueReference 3 is not unique"],
+        ),
+        ("badvr", md3("CoSimulation", r#"<Float64 name="p" valueReference="-1"/>"#, ""), &["'p'", "valueReference"]),
+        (
+            "structure",
+            md3("CoSimulation", Y, r#"<Output valueReference="99"/>"#),
+            &["ModelStructure/Output refers to valueReference 99"],
+        ),
+        (
+            "cs_clock",
+            md3(
+                "CoSimulation",
+                r#"<Clock name="c" valueReference="5" causality="input" intervalVariability="constant" intervalDecimal="0.1"/>"#,
+                "",
+            ),
+            &["variable 'c'", "Clock variables are supported only as the input clock of Scheduled Execution"],
+        ),
+        ("se_without_clock", md3("ScheduledExecution", Y, ""), &["Scheduled Execution without an input <Clock>"]),
+    ];
+    for (name, xml, needles) in cases {
+        let f = fmi3_zip(&s, name, xml);
+        let e = expect_error(&f, &s.tmp, needles);
+        assert!(matches!(e, FmuError::Description { .. } | FmuError::Unsupported { .. }), "{name}: {e:?}");
+    }
+}
+
+#[test]
+fn fmi3_binary_without_fmi3_functions_names_every_missing_one() {
+    let s = setup();
+    // test_fmu.c exports the FMI 2.0 functions only.
+    let so = std::fs::read(compile_test_library(&s.root.join("M.so"), &[])).unwrap();
+    let f = s.root.join("fmi2bin.fmu");
+    let xml = md3("CoSimulation", Y, r#"<Output valueReference="3" dependencies=""/>"#);
+    write_zip(&f, &[Entry::File("modelDescription.xml", xml), Entry::File("binaries/x86_64-linux/M.so", so)]);
+    let e = expect_error(&f, &s.tmp, &["required FMI 3.0 function(s)", "fmi3GetVersion", "fmi3DoStep", "fmi3GetInt64"]);
+    // Co-Simulation: every common and Co-Simulation function the harness calls, not the Scheduled
+    // Execution ones.
+    let FmuError::MissingFunctions { missing, version, .. } = e else { panic!("{e:?}") };
+    assert_eq!(version, "3.0");
+    assert_eq!(missing.len(), 19, "{missing:?}");
+    assert!(!missing.contains(&"fmi3ActivateModelPartition"), "{missing:?}");
 }

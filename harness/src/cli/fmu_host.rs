@@ -18,6 +18,8 @@ pub struct Args {
     pub echo_log: bool,
     #[arg(long)]
     pub parent_pid: Option<u32>,
+    #[arg(long)]
+    pub interface: Option<crate::fmu::Interface>,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -31,5 +33,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         logging_on: a.logging_on,
         echo_log: a.echo_log,
         parent_pid: a.parent_pid,
+        interface: a.interface,
     })
 }

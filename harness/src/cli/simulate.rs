@@ -16,8 +16,13 @@ use crate::record::{Columns, RecordSpec};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The FMI 2.0 Co-Simulation FMU
+    /// The FMI 2.0 Co-Simulation or FMI 3.0 Co-Simulation / Scheduled Execution FMU
     pub fmu: PathBuf,
+    /// FMI 3.0 interface: cs (Co-Simulation) or se (Scheduled Execution: each step activates the input
+    /// clock's model partition; the step must be the clock's interval). Default: cs when the FMU has
+    /// it, else se
+    #[arg(long, value_name = "INTERFACE")]
+    pub interface: Option<crate::fmu::Interface>,
     /// Stop time in s (default: the FMU's DefaultExperiment stopTime, else 1)
     #[arg(long)]
     pub stop_time: Option<f64>,
@@ -57,7 +62,7 @@ pub struct Args {
     /// the rows recorded so far are kept
     #[arg(long)]
     pub isolate: bool,
-    /// Relative tolerance passed to fmi2SetupExperiment
+    /// Relative tolerance passed to fmi2SetupExperiment / fmi3EnterInitializationMode
     #[arg(long)]
     pub tolerance: Option<f64>,
     /// Show the FMU's log messages as they arrive
@@ -110,6 +115,7 @@ fn load(args: &Args) -> anyhow::Result<Fmu> {
         call_timeout: if args.isolate { None } else { call_timeout },
         logging_on: args.debug_logging,
         echo_log: args.log,
+        interface: args.interface,
         ..Default::default()
     };
     Ok(Fmu::load(&args.fmu, &options)?)

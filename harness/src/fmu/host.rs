@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use super::{Fmu, FmuError, Instance, LoadOptions, Status, Value, VarType};
+use super::{Fmu, FmuError, Instance, Interface, LoadOptions, Status, Value, VarType};
 use crate::runtime::rt::now_ns;
 use crate::runtime::shm::{unique_shm_path, Backoff, Layout, Shm};
 
@@ -399,7 +399,8 @@ impl HostedInstance {
             // The host loads the FMU in its own process, with the options this one was loaded with.
             let opts = fmu.load_options();
             door.mb().put_msg(&format!("{}\n{}\n{}", path.display(), fmu.path().display(), name));
-            door.mb().flags.store(opts.logging_on as u32 | (opts.echo_log as u32) << 1, Ordering::Relaxed);
+            let flags = opts.logging_on as u32 | (opts.echo_log as u32) << 1 | interface_bits(fmu.interface());
+            door.mb().flags.store(flags, Ordering::Relaxed);
             h.call_via(&door, CMD_ADD, LOADING).map_err(|f| unsupported(f.message))?;
         }
         match h.shm.mb().state.load(Ordering::Acquire) {
@@ -742,6 +743,12 @@ fn start_host(
     if opts.echo_log {
         cmd.arg("--echo-log");
     }
+    // The host instantiates the interface this process loaded.
+    match fmu.interface() {
+        Some(Interface::CoSimulation) => cmd.args(["--interface", "cs"]),
+        Some(Interface::ScheduledExecution) => cmd.args(["--interface", "se"]),
+        None => &mut cmd,
+    };
     let child = cmd.spawn().map_err(|e| FmuError::Unsupported {
         file: fmu.path().to_path_buf(),
         what: format!("cannot start the FMU host `{} fmu-host`: {e}", iso.exe.display()),
@@ -760,6 +767,25 @@ pub struct HostArgs {
     pub logging_on: bool,
     pub echo_log: bool,
     pub parent_pid: Option<u32>,
+    /// The FMI 3.0 interface to instantiate (None: FMI 2.0, or the FMU's default).
+    pub interface: Option<Interface>,
+}
+
+/// The FMI 3.0 interface in a load request's flags (bits 2 and 3; neither: the default).
+fn interface_bits(i: Option<Interface>) -> u32 {
+    match i {
+        None => 0,
+        Some(Interface::CoSimulation) => 4,
+        Some(Interface::ScheduledExecution) => 8,
+    }
+}
+
+fn interface_of(flags: u32) -> Option<Interface> {
+    match flags & 12 {
+        4 => Some(Interface::CoSimulation),
+        8 => Some(Interface::ScheduledExecution),
+        _ => None,
+    }
 }
 
 /// One instance the host serves: its mailbox, its FMU, its plan and buffers.
@@ -793,6 +819,7 @@ fn load_served(shm: Shm<HostBox>, fmu: &Path, instance: &str, a: &HostArgs, flag
         logging_on: flags & 1 == 1,
         echo_log: flags & 2 == 2,
         isolate: None,
+        interface: interface_of(flags),
         ..LoadOptions::default()
     };
     match Fmu::load(fmu, &opts).and_then(|f| f.instantiate(instance).map(|i| (f, i))) {
@@ -812,7 +839,7 @@ fn load_served(shm: Shm<HostBox>, fmu: &Path, instance: &str, a: &HostArgs, flag
 /// serve the master's commands to it and to the instances that join, until each has quit or the
 /// master goes away.
 pub fn serve(a: &HostArgs) -> anyhow::Result<()> {
-    let flags = a.logging_on as u32 | (a.echo_log as u32) << 1;
+    let flags = a.logging_on as u32 | (a.echo_log as u32) << 1 | interface_bits(a.interface);
     let Some(first) = load_served(Shm::<HostBox>::open(&a.shm)?, &a.fmu, &a.instance, a, flags) else {
         return Ok(());
     };

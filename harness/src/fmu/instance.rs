@@ -1,25 +1,32 @@
-//! One FMI 2.0 Co-Simulation instance.
+//! One Co-Simulation instance: FMI 2.0, or FMI 3.0 Co-Simulation or Scheduled Execution.
+//!
+//! The version is the FMU's: every call matches on the instance's function table ([`Fns`]), one
+//! predictable branch, and the core, recorder and scenarios see one API. An FMI 3.0 Scheduled Execution
+//! instance steps by activating its input clock's model partition at the step's start
+//! ([`Instance::do_step`]).
 //!
 //! Every `unsafe` block here is a call through one of the FMU's function pointers, and they share one
-//! argument (called "the FFI contract" below): `fns` holds the library's fmi2* symbols with their FMI 2.0
-//! C signatures (checked present by `bind_all`, typed by the `fmi` crate's bindings) and the library stays
-//! loaded while any instance lives (`fmu` keeps it); `comp` is the non-NULL component fmi2Instantiate
-//! returned, used through `&mut self` only (so by one thread at a time) and freed exactly once, in Drop;
-//! no call follows an fmi2Fatal ([`Instance::live`]); every pointer passed is valid for what the function
-//! reads or writes. What the FMU itself does with them is its side of FMI 2.0, which no importer can check.
-use std::ffi::CString;
+//! argument (called "the FFI contract" below): `fns` holds the library's fmi2* or fmi3* symbols with their
+//! C signatures (checked present at load: `bind_all`, typed by the `fmi` crate's bindings, or
+//! `fmi3::bind`) and the library stays loaded while any instance lives (`fmu` keeps it); `comp` is the
+//! non-NULL component or instance the instantiate function returned, used through `&mut self` only (so
+//! by one thread at a time) and freed exactly once, in Drop; no call follows a Fatal status
+//! ([`Instance::live`]); every pointer passed is valid for what the function reads or writes. What the
+//! FMU itself does with them is its side of the standard, which no importer can check.
+use std::ffi::{c_void, CString};
 
 use fmi::fmi2::binding as b;
 
+use super::fmi3::{Fns3, Interface};
 use super::guard::{self, Call, CallSlot};
 use super::logger::{self, LogMessage, LogSink};
-use super::{CallError, Fmu, FmuError, Status};
+use super::{CallError, Fmu, FmuError, Fns, Status};
 
 /// A saved FMU state (fmi2GetFMUstate); freed by [`Instance::free_fmu_state`] or when the
 /// instance is dropped.
 #[derive(Debug)]
 pub struct FmuState {
-    ptr: b::fmi2FMUstate,
+    ptr: *mut c_void,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -37,19 +44,34 @@ enum Phase {
 /// (the crash marker); no allocation, no lookup, no lock unless the call fails. Dropping it
 /// terminates (if needed) and frees the instance.
 pub struct Instance {
-    fns: super::Fns,
-    comp: b::fmi2Component,
+    fns: Fns,
+    comp: *mut c_void,
     slot: &'static CallSlot,
     seq: u64,
     phase: Phase,
-    states: Vec<b::fmi2FMUstate>,
-    // Must outlive the component: the FMU holds pointers to both.
+    states: Vec<*mut c_void>,
+    // Must outlive the component: the FMU holds pointers to both (FMI 3.0 has no callback struct).
     sink: Box<LogSink>,
-    _callbacks: Box<b::fmi2CallbackFunctions>,
+    _callbacks: Option<Box<b::fmi2CallbackFunctions>>,
     name: String,
     fmu: Fmu,
     /// The call that put the instance in [`Phase::Fatal`] and what it returned (for the refusals).
     fatal: Option<(Call, Status)>,
+    v3: V3State,
+}
+
+/// What FMI 3.0 moves between calls: fmi3EnterInitializationMode takes the experiment that FMI 2.0
+/// sets up separately, and fmi3DoStep returns what FMI 2.0 asks with the status functions.
+#[derive(Debug, Default, Clone, Copy)]
+struct V3State {
+    /// (tolerance, start time, stop time) of [`Instance::setup_experiment`].
+    experiment: (Option<f64>, f64, Option<f64>),
+    /// terminateSimulation of the last fmi3DoStep.
+    terminate: bool,
+    /// lastSuccessfulTime of the last fmi3DoStep.
+    last_time: f64,
+    /// Scheduled Execution: (clock value reference, interval).
+    clock: Option<(u32, f64)>,
 }
 
 // SAFETY: the raw component and state pointers are only used through `&mut self` (and in Drop), so an
@@ -76,38 +98,22 @@ impl Instance {
         let c_res = CString::new(inner.resource_uri.as_str()).map_err(|_| bad_string("the resource path"))?;
         let label = format!("'{}' (instance '{}')", inner.model_identifier, name);
         let sink = Box::new(LogSink::new(label.clone(), inner.options.echo_log));
-        let callbacks = Box::new(b::fmi2CallbackFunctions {
-            logger: Some(logger::harness_fmu_logger),
-            allocateMemory: Some(libc::calloc),
-            freeMemory: Some(libc::free),
-            stepFinished: None,
-            componentEnvironment: &*sink as *const LogSink as *mut std::ffi::c_void,
-        });
+        let env = &*sink as *const LogSink as *mut c_void;
         let slot = guard::acquire(&label, inner.options.call_timeout);
-        slot.enter(1, Call::Instantiate);
-        // SAFETY: the library's fmi2Instantiate (FMI 2.0 signature); live C strings, and callbacks that
-        // outlive the component (boxed and owned by the Instance, or dropped here if it returns NULL).
-        let comp = unsafe {
-            (fns.instantiate)(
-                c_name.as_ptr(),
-                b::fmi2Type_fmi2CoSimulation,
-                c_guid.as_ptr(),
-                c_res.as_ptr(),
-                &*callbacks,
-                0,
-                inner.options.logging_on as b::fmi2Boolean,
-            )
-        };
+        let names = [c_name.as_ptr(), c_guid.as_ptr(), c_res.as_ptr()];
+        let (comp, callbacks, call) = instantiate(fns, inner.interface, names, env, inner.options.logging_on, slot);
         slot.leave();
         if comp.is_null() {
             guard::release(slot);
             return Err(FmuError::Instantiate {
                 file,
+                call: call.name(),
                 instance: name.to_owned(),
                 guid: inner.guid.clone(),
                 log: sink.take(),
             });
         }
+        let v3 = V3State { clock: inner.clock.as_ref().map(|c| (c.vr, c.interval)), ..V3State::default() };
         Ok(Instance {
             fns,
             comp,
@@ -120,6 +126,7 @@ impl Instance {
             name: name.to_owned(),
             fmu: fmu.clone(),
             fatal: None,
+            v3,
         })
     }
 
@@ -212,170 +219,345 @@ impl Instance {
         FmuError::Refused { label: self.sink.label.clone(), call: call.name(), reason }
     }
 
-    /// fmi2SetupExperiment.
+    /// One call on arrays of `n` value references and `m` values (checked equal) that returns a status.
+    #[inline(always)]
+    fn array_call(
+        &mut self,
+        call: Call,
+        n: usize,
+        m: usize,
+        f: impl FnOnce(*mut c_void) -> u32,
+    ) -> Result<(), FmuError> {
+        self.live(call)?;
+        if n != m {
+            return Err(self.precondition(call, "value references and values differ in length"));
+        }
+        self.enter(call);
+        let s = f(self.comp);
+        self.check(call, s)
+    }
+
+    /// A call with no argument but the instance.
+    fn plain_call(&mut self, call: Call, f: unsafe extern "C" fn(*mut c_void) -> u32) -> Result<(), FmuError> {
+        // SAFETY: the FFI contract (module documentation); no other argument.
+        self.array_call(call, 0, 0, |c| unsafe { f(c) })
+    }
+
+    /// fmi2SetupExperiment; FMI 3.0 keeps the experiment for fmi3EnterInitializationMode, which takes it.
     pub fn setup_experiment(
         &mut self,
         tolerance: Option<f64>,
         start_time: f64,
         stop_time: Option<f64>,
     ) -> Result<(), FmuError> {
-        self.live(Call::SetupExperiment)?;
-        self.enter(Call::SetupExperiment);
+        let Fns::V2(f) = self.fns else {
+            self.live(Call::EnterInitializationMode3)?;
+            self.v3.experiment = (tolerance, start_time, stop_time);
+            return Ok(());
+        };
         // SAFETY: the FFI contract (module documentation); plain value arguments.
-        let s = unsafe {
-            (self.fns.setup_experiment)(
-                self.comp,
+        self.array_call(Call::SetupExperiment, 0, 0, |c| unsafe {
+            (f.setup_experiment)(
+                c,
                 tolerance.is_some() as b::fmi2Boolean,
                 tolerance.unwrap_or(0.0),
                 start_time,
                 stop_time.is_some() as b::fmi2Boolean,
                 stop_time.unwrap_or(0.0),
             )
-        };
-        self.check(Call::SetupExperiment, s)
+        })
     }
 
-    /// fmi2EnterInitializationMode.
+    /// fmi2EnterInitializationMode, or fmi3EnterInitializationMode with the experiment of
+    /// [`Self::setup_experiment`].
     pub fn enter_initialization_mode(&mut self) -> Result<(), FmuError> {
-        self.live(Call::EnterInitializationMode)?;
-        self.enter(Call::EnterInitializationMode);
-        // SAFETY: the FFI contract (module documentation); no other argument.
-        let s = unsafe { (self.fns.enter_initialization_mode)(self.comp) };
-        // From here on fmi2Terminate is due before freeing, even if this call failed.
-        self.phase = Phase::Running;
-        self.check(Call::EnterInitializationMode, s)
+        let r = match self.fns {
+            Fns::V2(f) => self.plain_call(Call::EnterInitializationMode, f.enter_initialization_mode),
+            Fns::V3(f) => {
+                let (tol, start, stop) = self.v3.experiment;
+                // SAFETY: the FFI contract (module documentation); plain value arguments.
+                self.array_call(Call::EnterInitializationMode3, 0, 0, |c| unsafe {
+                    (f.enter_initialization_mode)(
+                        c,
+                        tol.is_some(),
+                        tol.unwrap_or(0.0),
+                        start,
+                        stop.is_some(),
+                        stop.unwrap_or(0.0),
+                    )
+                })
+            }
+        };
+        // From here on terminate is due before freeing, even if this call failed.
+        if self.phase != Phase::Fatal {
+            self.phase = Phase::Running;
+        }
+        r
     }
 
-    /// fmi2ExitInitializationMode.
+    /// fmi2ExitInitializationMode / fmi3ExitInitializationMode (into Step Mode, or Clock Activation
+    /// Mode for Scheduled Execution).
     pub fn exit_initialization_mode(&mut self) -> Result<(), FmuError> {
-        self.live(Call::ExitInitializationMode)?;
-        self.enter(Call::ExitInitializationMode);
-        // SAFETY: the FFI contract (module documentation); no other argument.
-        let s = unsafe { (self.fns.exit_initialization_mode)(self.comp) };
-        self.check(Call::ExitInitializationMode, s)
+        match self.fns {
+            Fns::V2(f) => self.plain_call(Call::ExitInitializationMode, f.exit_initialization_mode),
+            Fns::V3(f) => self.plain_call(Call::ExitInitializationMode3, f.exit_initialization_mode),
+        }
     }
 
-    /// fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = true).
+    /// fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = true); FMI 3.0: fmi3DoStep, or for Scheduled
+    /// Execution fmi3ActivateModelPartition(input clock, t), whose interval must be `h`.
     #[inline]
     pub fn do_step(&mut self, t: f64, h: f64) -> Result<(), FmuError> {
-        self.live(Call::DoStep)?;
-        self.enter(Call::DoStep);
-        // SAFETY: the FFI contract (module documentation); plain value arguments.
-        let s = unsafe { (self.fns.do_step)(self.comp, t, h, 1) };
-        self.check(Call::DoStep, s)
+        match self.fns {
+            Fns::V2(f) => {
+                // SAFETY: the FFI contract (module documentation); plain value arguments.
+                self.array_call(Call::DoStep, 0, 0, |c| unsafe { (f.do_step)(c, t, h, 1) })
+            }
+            Fns::V3(f) => match self.v3.clock {
+                None => self.do_step3(f, t, h),
+                Some((clock, interval)) => self.activate(f, clock, interval, t, h),
+            },
+        }
     }
 
-    /// fmi2CancelStep (only meaningful after fmi2Pending).
+    #[inline]
+    fn do_step3(&mut self, f: Fns3, t: f64, h: f64) -> Result<(), FmuError> {
+        let (mut event, mut terminate, mut early, mut last) = (0u8, 0u8, 0u8, f64::NAN);
+        // SAFETY: the FFI contract; the four outputs are writable locals (bytes for the fmi3Booleans, read
+        // as != 0 below).
+        let r = self.array_call(Call::DoStep3, 0, 0, |c| unsafe {
+            (f.do_step)(c, t, h, true, &mut event, &mut terminate, &mut early, &mut last)
+        });
+        self.v3.terminate = terminate != 0;
+        self.v3.last_time = last;
+        match r {
+            Ok(()) if (event | terminate | early) == 0 => Ok(()),
+            Ok(()) => Err(self.step_flags(event != 0, terminate != 0)),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// fmi3DoStep returned OK with a flag raised: the request to terminate comes out as a Discard with
+    /// [`Self::wants_to_terminate`] true (what FMI 2.0 says with fmi2Discard and fmi2Terminated), the
+    /// others as errors (this importer enables neither Event Mode nor early return).
+    #[cold]
+    #[inline(never)]
+    fn step_flags(&mut self, event: bool, terminate: bool) -> FmuError {
+        let (status, message) = if terminate {
+            (Status::Discard, "fmi3DoStep returned terminateSimulation = true".to_owned())
+        } else if event {
+            (
+                Status::Error,
+                "eventHandlingNeeded = true, but the instance has no Event Mode (eventModeUsed = false)".into(),
+            )
+        } else {
+            (Status::Error, format!("earlyReturn = true at {}, but earlyReturnAllowed = false", self.v3.last_time))
+        };
+        let mut log = self.sink.take();
+        log.push(LogMessage { status: "Error", category: "harness".into(), message });
+        FmuError::Call(Box::new(CallError { label: self.sink.label.clone(), call: Call::DoStep3.name(), status, log }))
+    }
+
+    /// Scheduled Execution's step: the input clock ticks at `t`; its partition computes one interval.
+    #[inline]
+    fn activate(&mut self, f: Fns3, clock: u32, interval: f64, t: f64, h: f64) -> Result<(), FmuError> {
+        // The clock's interval is the step the FMU computes: another communication step would run it at
+        // the wrong rate. 1e-9 relative allows for the decimal rendering of the interval.
+        if (h - interval).abs() > 1e-9 * interval {
+            return Err(self.precondition(
+                Call::ActivateModelPartition,
+                &format!("the communication step {h} s is not the input clock's interval {interval} s"),
+            ));
+        }
+        // SAFETY: the FFI contract; plain value arguments.
+        let r = self
+            .array_call(Call::ActivateModelPartition, 0, 0, |c| unsafe { (f.activate_model_partition)(c, clock, t) });
+        self.v3.last_time = t + h;
+        r
+    }
+
+    /// fmi2CancelStep (only meaningful after fmi2Pending, which FMI 3.0 does not have: a no-op there).
     pub fn cancel_step(&mut self) -> Result<(), FmuError> {
-        self.live(Call::CancelStep)?;
-        self.enter(Call::CancelStep);
-        // SAFETY: the FFI contract (module documentation); no other argument.
-        let s = unsafe { (self.fns.cancel_step)(self.comp) };
-        self.check(Call::CancelStep, s)
+        match self.fns {
+            Fns::V2(f) => self.plain_call(Call::CancelStep, f.cancel_step),
+            Fns::V3(_) => self.live(Call::DoStep3),
+        }
     }
 
-    /// fmi2Terminate.
+    /// fmi2Terminate / fmi3Terminate.
     pub fn terminate(&mut self) -> Result<(), FmuError> {
-        self.live(Call::Terminate)?;
-        self.enter(Call::Terminate);
-        // SAFETY: the FFI contract (module documentation); no other argument.
-        let s = unsafe { (self.fns.terminate)(self.comp) };
-        self.phase = Phase::Terminated;
-        self.check(Call::Terminate, s)
+        let r = match self.fns {
+            Fns::V2(f) => self.plain_call(Call::Terminate, f.terminate),
+            Fns::V3(f) => self.plain_call(Call::Terminate3, f.terminate),
+        };
+        if self.phase != Phase::Fatal {
+            self.phase = Phase::Terminated;
+        }
+        r
     }
 
-    /// fmi2Reset: back to the instantiated state with default values.
+    /// fmi2Reset / fmi3Reset: back to the instantiated state with default values.
     pub fn reset(&mut self) -> Result<(), FmuError> {
-        self.live(Call::Reset)?;
-        self.enter(Call::Reset);
-        // SAFETY: the FFI contract (module documentation); no other argument.
-        let s = unsafe { (self.fns.reset)(self.comp) };
-        self.phase = Phase::Instantiated;
-        self.check(Call::Reset, s)
+        let r = match self.fns {
+            Fns::V2(f) => self.plain_call(Call::Reset, f.reset),
+            Fns::V3(f) => self.plain_call(Call::Reset3, f.reset),
+        };
+        if self.phase != Phase::Fatal {
+            self.phase = Phase::Instantiated;
+        }
+        r
     }
 
-    /// fmi2GetReal. `vrs` and `values` must have the same length.
+    /// fmi2GetReal / fmi3GetFloat64. `vrs` and `values` must have the same length.
     #[inline]
     pub fn get_real(&mut self, vrs: &[u32], values: &mut [f64]) -> Result<(), FmuError> {
-        self.live(Call::GetReal)?;
-        if vrs.len() != values.len() {
-            return Err(self.precondition(Call::GetReal, "value references and values differ in length"));
+        let (n, m, p, v) = (vrs.len(), values.len(), vrs.as_ptr(), values.as_mut_ptr());
+        match self.fns {
+            Fns::V2(f) => self.array_call(Call::GetReal, n, m, |c| {
+                // SAFETY: the FFI contract; `vrs` and `values` both hold n elements (array_call checks n == m
+                // before calling), the FMU reads the one and writes the other.
+                unsafe { (f.get_real)(c, p, n, v) }
+            }),
+            Fns::V3(f) => self.array_call(Call::GetFloat64, n, m, |c| {
+                // SAFETY: as for FMI 2.0.
+                unsafe { (f.get_float64)(c, p, n, v, n) }
+            }),
         }
-        self.enter(Call::GetReal);
-        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), the
-        // FMU reads the one and writes the other.
-        let s = unsafe { (self.fns.get_real)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()) };
-        self.check(Call::GetReal, s)
     }
 
-    /// fmi2SetReal.
+    /// fmi2SetReal / fmi3SetFloat64.
     #[inline]
     pub fn set_real(&mut self, vrs: &[u32], values: &[f64]) -> Result<(), FmuError> {
-        self.live(Call::SetReal)?;
-        if vrs.len() != values.len() {
-            return Err(self.precondition(Call::SetReal, "value references and values differ in length"));
+        let (n, m, p, v) = (vrs.len(), values.len(), vrs.as_ptr(), values.as_ptr());
+        match self.fns {
+            Fns::V2(f) => self.array_call(Call::SetReal, n, m, |c| {
+                // SAFETY: the FFI contract; `vrs` and `values` both hold n elements (checked by array_call
+                // before calling), both only read.
+                unsafe { (f.set_real)(c, p, n, v) }
+            }),
+            Fns::V3(f) => self.array_call(Call::SetFloat64, n, m, |c| {
+                // SAFETY: as for FMI 2.0.
+                unsafe { (f.set_float64)(c, p, n, v, n) }
+            }),
         }
-        self.enter(Call::SetReal);
-        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), both
-        // only read.
-        let s = unsafe { (self.fns.set_real)(self.comp, vrs.as_ptr(), vrs.len(), values.as_ptr()) };
-        self.check(Call::SetReal, s)
     }
 
-    /// fmi2GetInteger (also for Enumeration variables).
+    /// Whether any of `vrs` is an Enumeration (FMI 3.0 reads and writes those with the Int64 functions).
+    fn any_enumeration(&self, vrs: &[u32]) -> bool {
+        let e = &self.fmu.inner.enum_vrs;
+        !e.is_empty() && vrs.iter().any(|v| e.binary_search(v).is_ok())
+    }
+
+    /// fmi2GetInteger (also for Enumeration variables); FMI 3.0: fmi3GetInt32, and fmi3GetInt64 for
+    /// the Enumerations among `vrs`.
     #[inline]
     pub fn get_integer(&mut self, vrs: &[u32], values: &mut [i32]) -> Result<(), FmuError> {
-        self.live(Call::GetInteger)?;
-        if vrs.len() != values.len() {
-            return Err(self.precondition(Call::GetInteger, "value references and values differ in length"));
+        let (n, m, p, v) = (vrs.len(), values.len(), vrs.as_ptr(), values.as_mut_ptr());
+        match self.fns {
+            // SAFETY: the FFI contract; both arrays hold n elements (checked by array_call), the FMU reads
+            // the one and writes the other.
+            Fns::V2(f) => self.array_call(Call::GetInteger, n, m, |c| unsafe { (f.get_integer)(c, p, n, v) }),
+            Fns::V3(f) if !self.any_enumeration(vrs) => self.array_call(Call::GetInt32, n, m, |c| {
+                // SAFETY: as for FMI 2.0.
+                unsafe { (f.get_int32)(c, p, n, v, n) }
+            }),
+            Fns::V3(f) => {
+                if n != m {
+                    return Err(self.precondition(Call::GetInt64, "value references and values differ in length"));
+                }
+                for (vr, out) in vrs.iter().zip(values.iter_mut()) {
+                    if self.any_enumeration(std::slice::from_ref(vr)) {
+                        let mut x = 0i64;
+                        // SAFETY: the FFI contract; one value reference and one writable i64.
+                        self.array_call(Call::GetInt64, 1, 1, |c| unsafe { (f.get_int64)(c, vr, 1, &mut x, 1) })?;
+                        *out = i32::try_from(x).map_err(|_| {
+                            self.precondition(Call::GetInt64, &format!("Enumeration value {x} does not fit an i32"))
+                        })?;
+                    } else {
+                        // SAFETY: the FFI contract; one value reference and one writable i32.
+                        self.array_call(Call::GetInt32, 1, 1, |c| unsafe { (f.get_int32)(c, vr, 1, out, 1) })?;
+                    }
+                }
+                Ok(())
+            }
         }
-        self.enter(Call::GetInteger);
-        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), the
-        // FMU reads the one and writes the other.
-        let s = unsafe { (self.fns.get_integer)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()) };
-        self.check(Call::GetInteger, s)
     }
 
-    /// fmi2SetInteger (also for Enumeration variables).
+    /// fmi2SetInteger (also for Enumeration variables); FMI 3.0: fmi3SetInt32, and fmi3SetInt64 for
+    /// the Enumerations among `vrs`.
     #[inline]
     pub fn set_integer(&mut self, vrs: &[u32], values: &[i32]) -> Result<(), FmuError> {
-        self.live(Call::SetInteger)?;
-        if vrs.len() != values.len() {
-            return Err(self.precondition(Call::SetInteger, "value references and values differ in length"));
+        let (n, m, p, v) = (vrs.len(), values.len(), vrs.as_ptr(), values.as_ptr());
+        match self.fns {
+            // SAFETY: the FFI contract; both arrays hold n elements (checked by array_call), both only read.
+            Fns::V2(f) => self.array_call(Call::SetInteger, n, m, |c| unsafe { (f.set_integer)(c, p, n, v) }),
+            Fns::V3(f) if !self.any_enumeration(vrs) => self.array_call(Call::SetInt32, n, m, |c| {
+                // SAFETY: as for FMI 2.0.
+                unsafe { (f.set_int32)(c, p, n, v, n) }
+            }),
+            Fns::V3(f) => {
+                if n != m {
+                    return Err(self.precondition(Call::SetInt64, "value references and values differ in length"));
+                }
+                for (vr, x) in vrs.iter().zip(values) {
+                    if self.any_enumeration(std::slice::from_ref(vr)) {
+                        let wide = *x as i64;
+                        // SAFETY: the FFI contract; one value reference and one i64, both only read.
+                        self.array_call(Call::SetInt64, 1, 1, |c| unsafe { (f.set_int64)(c, vr, 1, &wide, 1) })?;
+                    } else {
+                        // SAFETY: the FFI contract; one value reference and one i32, both only read.
+                        self.array_call(Call::SetInt32, 1, 1, |c| unsafe { (f.set_int32)(c, vr, 1, x, 1) })?;
+                    }
+                }
+                Ok(())
+            }
         }
-        self.enter(Call::SetInteger);
-        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), both
-        // only read.
-        let s = unsafe { (self.fns.set_integer)(self.comp, vrs.as_ptr(), vrs.len(), values.as_ptr()) };
-        self.check(Call::SetInteger, s)
     }
 
-    /// fmi2GetBoolean; values are fmi2Boolean (0 = false, anything else = true).
+    /// fmi2GetBoolean / fmi3GetBoolean; values as fmi2Boolean (0 = false, 1 = true).
     #[inline]
     pub fn get_boolean(&mut self, vrs: &[u32], values: &mut [i32]) -> Result<(), FmuError> {
-        self.live(Call::GetBoolean)?;
-        if vrs.len() != values.len() {
-            return Err(self.precondition(Call::GetBoolean, "value references and values differ in length"));
+        let (n, m, p) = (vrs.len(), values.len(), vrs.as_ptr());
+        match self.fns {
+            Fns::V2(f) => {
+                let v = values.as_mut_ptr();
+                // SAFETY: the FFI contract; both arrays hold n elements (checked by array_call), the FMU
+                // reads the one and writes the other.
+                self.array_call(Call::GetBoolean, n, m, |c| unsafe { (f.get_boolean)(c, p, n, v) })
+            }
+            Fns::V3(f) => {
+                // fmi3Boolean is one byte: read into bytes, then widen.
+                let mut bytes = vec![0u8; n];
+                let b = bytes.as_mut_ptr();
+                // SAFETY: the FFI contract; `vrs` and `bytes` both hold n elements, `bytes` writable.
+                self.array_call(Call::GetBoolean3, n, m, |c| unsafe { (f.get_boolean)(c, p, n, b, n) })?;
+                for (o, x) in values.iter_mut().zip(&bytes) {
+                    *o = (*x != 0) as i32;
+                }
+                Ok(())
+            }
         }
-        self.enter(Call::GetBoolean);
-        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), the
-        // FMU reads the one and writes the other.
-        let s = unsafe { (self.fns.get_boolean)(self.comp, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()) };
-        self.check(Call::GetBoolean, s)
     }
 
-    /// fmi2SetBoolean; values are fmi2Boolean (0 or 1).
+    /// fmi2SetBoolean / fmi3SetBoolean; values as fmi2Boolean (0 or 1).
     #[inline]
     pub fn set_boolean(&mut self, vrs: &[u32], values: &[i32]) -> Result<(), FmuError> {
-        self.live(Call::SetBoolean)?;
-        if vrs.len() != values.len() {
-            return Err(self.precondition(Call::SetBoolean, "value references and values differ in length"));
+        let (n, m, p) = (vrs.len(), values.len(), vrs.as_ptr());
+        match self.fns {
+            Fns::V2(f) => {
+                let v = values.as_ptr();
+                // SAFETY: the FFI contract; both arrays hold n elements (checked by array_call), both only
+                // read.
+                self.array_call(Call::SetBoolean, n, m, |c| unsafe { (f.set_boolean)(c, p, n, v) })
+            }
+            Fns::V3(f) => {
+                let bytes: Vec<u8> = values.iter().map(|x| (*x != 0) as u8).collect();
+                let b = bytes.as_ptr();
+                // SAFETY: the FFI contract; `vrs` holds n elements and `bytes` m, equal (checked by
+                // array_call); both only read.
+                self.array_call(Call::SetBoolean3, n, m, |c| unsafe { (f.set_boolean)(c, p, n, b, n) })
+            }
         }
-        self.enter(Call::SetBoolean);
-        // SAFETY: the FFI contract; `vrs` and `values` both hold vrs.len() elements (checked above), both
-        // only read.
-        let s = unsafe { (self.fns.set_boolean)(self.comp, vrs.as_ptr(), vrs.len(), values.as_ptr()) };
-        self.check(Call::SetBoolean, s)
     }
 
     /// Set one value of any supported type.
@@ -407,24 +589,33 @@ impl Instance {
         }
     }
 
-    /// fmi2GetRealStatus(fmi2LastSuccessfulTime), after fmi2DoStep returned fmi2Discard.
+    /// fmi2GetRealStatus(fmi2LastSuccessfulTime), after fmi2DoStep returned fmi2Discard; FMI 3.0: the
+    /// lastSuccessfulTime of the last step.
     pub fn last_successful_time(&mut self) -> Result<f64, FmuError> {
-        self.live(Call::GetRealStatus)?;
+        let Fns::V2(f) = self.fns else {
+            self.live(Call::DoStep3)?;
+            return Ok(self.v3.last_time);
+        };
         let mut t = f64::NAN;
-        self.enter(Call::GetRealStatus);
         // SAFETY: the FFI contract; `t` is a writable f64 for the one value.
-        let s = unsafe { (self.fns.get_real_status)(self.comp, b::fmi2StatusKind_fmi2LastSuccessfulTime, &mut t) };
-        self.check(Call::GetRealStatus, s).map(|_| t)
+        self.array_call(Call::GetRealStatus, 0, 0, |c| unsafe {
+            (f.get_real_status)(c, b::fmi2StatusKind_fmi2LastSuccessfulTime, &mut t)
+        })
+        .map(|_| t)
     }
 
-    /// fmi2GetBooleanStatus(fmi2Terminated): the slave asks to end the simulation (after Discard).
+    /// fmi2GetBooleanStatus(fmi2Terminated): the slave asks to end the simulation (after Discard);
+    /// FMI 3.0: the terminateSimulation of the last step.
     pub fn wants_to_terminate(&mut self) -> Result<bool, FmuError> {
-        self.live(Call::GetBooleanStatus)?;
+        let Fns::V2(f) = self.fns else {
+            return Ok(self.v3.terminate);
+        };
         let mut v: b::fmi2Boolean = 0;
-        self.enter(Call::GetBooleanStatus);
         // SAFETY: the FFI contract; `v` is a writable fmi2Boolean for the one value.
-        let s = unsafe { (self.fns.get_boolean_status)(self.comp, b::fmi2StatusKind_fmi2Terminated, &mut v) };
-        self.check(Call::GetBooleanStatus, s).map(|_| v != 0)
+        self.array_call(Call::GetBooleanStatus, 0, 0, |c| unsafe {
+            (f.get_boolean_status)(c, b::fmi2StatusKind_fmi2Terminated, &mut v)
+        })
+        .map(|_| v != 0)
     }
 
     fn require_state_capability(&self, call: Call) -> Result<(), FmuError> {
@@ -436,46 +627,154 @@ impl Instance {
         }
     }
 
-    /// fmi2GetFMUstate into a new state.
+    /// The state functions of this instance's version: (get, set, free) and their calls.
+    #[allow(clippy::type_complexity)]
+    fn state_fns(
+        &self,
+    ) -> (
+        (Call, unsafe extern "C" fn(*mut c_void, *mut *mut c_void) -> u32),
+        (Call, unsafe extern "C" fn(*mut c_void, *mut c_void) -> u32),
+        (Call, unsafe extern "C" fn(*mut c_void, *mut *mut c_void) -> u32),
+    ) {
+        match self.fns {
+            Fns::V2(f) => (
+                (Call::GetFmuState, f.get_fmu_state),
+                (Call::SetFmuState, f.set_fmu_state),
+                (Call::FreeFmuState, f.free_fmu_state),
+            ),
+            Fns::V3(f) => (
+                (Call::GetFmuState3, f.get_fmu_state),
+                (Call::SetFmuState3, f.set_fmu_state),
+                (Call::FreeFmuState3, f.free_fmu_state),
+            ),
+        }
+    }
+
+    /// fmi2GetFMUstate / fmi3GetFMUState into a new state.
     pub fn get_fmu_state(&mut self) -> Result<FmuState, FmuError> {
-        self.require_state_capability(Call::GetFmuState)?;
-        let mut p: b::fmi2FMUstate = std::ptr::null_mut();
-        self.enter(Call::GetFmuState);
-        // SAFETY: the FFI contract; `p` is a writable fmi2FMUstate, NULL so that the FMU allocates a new state.
-        let s = unsafe { (self.fns.get_fmu_state)(self.comp, &mut p) };
-        self.check(Call::GetFmuState, s)?;
+        let ((call, get), _, _) = self.state_fns();
+        self.require_state_capability(call)?;
+        let mut p: *mut c_void = std::ptr::null_mut();
+        // SAFETY: the FFI contract; `p` is a writable state pointer, NULL so that the FMU allocates a new
+        // state.
+        self.array_call(call, 0, 0, |c| unsafe { get(c, &mut p) })?;
         if p.is_null() {
-            return Err(self.precondition(Call::GetFmuState, "the FMU returned a NULL state"));
+            return Err(self.precondition(call, "the FMU returned a NULL state"));
         }
         self.states.push(p);
         Ok(FmuState { ptr: p })
     }
 
-    /// fmi2SetFMUstate from a state taken from this instance.
+    /// fmi2SetFMUstate / fmi3SetFMUState from a state taken from this instance.
     pub fn set_fmu_state(&mut self, state: &FmuState) -> Result<(), FmuError> {
-        self.require_state_capability(Call::SetFmuState)?;
+        let (_, (call, set), _) = self.state_fns();
+        self.require_state_capability(call)?;
         if !self.states.contains(&state.ptr) {
-            return Err(self.precondition(Call::SetFmuState, "the state does not belong to this instance"));
+            return Err(self.precondition(call, "the state does not belong to this instance"));
         }
-        self.enter(Call::SetFmuState);
-        // SAFETY: the FFI contract; `state.ptr` is a state this instance's FMU made and has not freed
-        // (it is in `self.states`, checked above).
-        let s = unsafe { (self.fns.set_fmu_state)(self.comp, state.ptr) };
-        self.check(Call::SetFmuState, s)
+        let p = state.ptr;
+        // SAFETY: the FFI contract; `p` is a state this instance's FMU made and has not freed (it is in
+        // `self.states`, checked above).
+        self.array_call(call, 0, 0, |c| unsafe { set(c, p) })
     }
 
-    /// fmi2FreeFMUstate.
+    /// fmi2FreeFMUstate / fmi3FreeFMUState.
     pub fn free_fmu_state(&mut self, state: FmuState) -> Result<(), FmuError> {
+        let (_, _, (call, free)) = self.state_fns();
         let Some(i) = self.states.iter().position(|p| *p == state.ptr) else {
-            return Err(self.precondition(Call::FreeFmuState, "the state does not belong to this instance"));
+            return Err(self.precondition(call, "the state does not belong to this instance"));
         };
         let mut p = self.states.swap_remove(i);
-        self.live(Call::FreeFmuState)?;
-        self.enter(Call::FreeFmuState);
         // SAFETY: the FFI contract; `p` is a state of this instance, taken out of `self.states` above so
         // that it is freed once.
-        let s = unsafe { (self.fns.free_fmu_state)(self.comp, &mut p) };
-        self.check(Call::FreeFmuState, s)
+        self.array_call(call, 0, 0, |c| unsafe { free(c, &mut p) })
+    }
+}
+
+/// The instantiate call of the FMU's version and interface, under the crash guard: (instance or NULL,
+/// the FMI 2.0 callbacks it holds, the call made). `names` are the instance name, GUID or
+/// instantiationToken and resource location, live C strings; `env` the instance's boxed [`LogSink`].
+fn instantiate(
+    fns: Fns,
+    interface: Option<Interface>,
+    names: [*const std::ffi::c_char; 3],
+    env: *mut c_void,
+    logging_on: bool,
+    slot: &CallSlot,
+) -> (*mut c_void, Option<Box<b::fmi2CallbackFunctions>>, Call) {
+    let [c_name, c_guid, c_res] = names;
+    match fns {
+        Fns::V2(f) => {
+            let callbacks = Box::new(b::fmi2CallbackFunctions {
+                logger: Some(logger::harness_fmu_logger),
+                allocateMemory: Some(libc::calloc),
+                freeMemory: Some(libc::free),
+                stepFinished: None,
+                componentEnvironment: env,
+            });
+            slot.enter(1, Call::Instantiate);
+            // SAFETY: the library's fmi2Instantiate (FMI 2.0 signature); live C strings, and callbacks
+            // that outlive the component (boxed and owned by the Instance, or dropped here if it
+            // returns NULL).
+            let comp = unsafe {
+                (f.instantiate)(
+                    c_name,
+                    b::fmi2Type_fmi2CoSimulation,
+                    c_guid,
+                    c_res,
+                    &*callbacks,
+                    0,
+                    logging_on as b::fmi2Boolean,
+                )
+            };
+            (comp, Some(callbacks), Call::Instantiate)
+        }
+        Fns::V3(f) if interface == Some(Interface::ScheduledExecution) => {
+            let call = Call::InstantiateScheduledExecution;
+            slot.enter(1, call);
+            // SAFETY: the library's fmi3InstantiateScheduledExecution (FMI 3.0 signature); live C
+            // strings, the boxed sink as instanceEnvironment (it outlives the instance), a logger that
+            // never unwinds, and no preemption callbacks (NULL: the harness never preempts).
+            let comp = unsafe {
+                (f.instantiate_scheduled_execution)(
+                    c_name,
+                    c_guid,
+                    c_res,
+                    false,
+                    logging_on,
+                    env,
+                    Some(logger::fmi3_log_message),
+                    std::ptr::null(),
+                    std::ptr::null(),
+                    std::ptr::null(),
+                )
+            };
+            (comp, None, call)
+        }
+        Fns::V3(f) => {
+            let call = Call::InstantiateCoSimulation;
+            slot.enter(1, call);
+            // SAFETY: the library's fmi3InstantiateCoSimulation (FMI 3.0 signature); live C strings,
+            // the boxed sink as instanceEnvironment, a logger that never unwinds; no Event Mode, no
+            // early return, no intermediate variables (so no intermediate-update callback).
+            let comp = unsafe {
+                (f.instantiate_co_simulation)(
+                    c_name,
+                    c_guid,
+                    c_res,
+                    false,
+                    logging_on,
+                    false,
+                    false,
+                    std::ptr::null(),
+                    0,
+                    env,
+                    Some(logger::fmi3_log_message),
+                    std::ptr::null(),
+                )
+            };
+            (comp, None, call)
+        }
     }
 }
 
@@ -487,25 +786,30 @@ impl std::fmt::Debug for Instance {
 
 impl Drop for Instance {
     fn drop(&mut self) {
+        let (terminate, terminate_fn, free_instance, free_instance_fn) = match self.fns {
+            Fns::V2(f) => (Call::Terminate, f.terminate, Call::FreeInstance, f.free_instance),
+            Fns::V3(f) => (Call::Terminate3, f.terminate, Call::FreeInstance3, f.free_instance),
+        };
+        let (_, _, (free_state, free_state_fn)) = self.state_fns();
         if self.phase != Phase::Fatal {
             if self.phase == Phase::Running {
-                self.enter(Call::Terminate);
+                self.enter(terminate);
                 // SAFETY: the FFI contract (not Fatal: checked above); no other argument.
-                let _ = unsafe { (self.fns.terminate)(self.comp) };
+                let _ = unsafe { terminate_fn(self.comp) };
                 self.slot.leave();
             }
             for mut p in std::mem::take(&mut self.states) {
-                self.enter(Call::FreeFmuState);
+                self.enter(free_state);
                 // SAFETY: the FFI contract (not Fatal); `p` is a live state of this instance, each freed once
                 // (taken out of `self.states`).
-                let _ = unsafe { (self.fns.free_fmu_state)(self.comp, &mut p) };
+                let _ = unsafe { free_state_fn(self.comp, &mut p) };
                 self.slot.leave();
             }
         }
-        self.enter(Call::FreeInstance);
-        // SAFETY: the FFI contract: the component is live and freed exactly once, here (also after
-        // fmi2Fatal, the one call FMI 2.0 still allows); sink and callbacks are dropped after it.
-        unsafe { (self.fns.free_instance)(self.comp) };
+        self.enter(free_instance);
+        // SAFETY: the FFI contract: the component is live and freed exactly once, here (also after a Fatal
+        // status, the one call the standards still allow); sink and callbacks are dropped after it.
+        unsafe { free_instance_fn(self.comp) };
         self.slot.leave();
         guard::release(self.slot);
     }

@@ -1,7 +1,8 @@
-//! Per-instance capture of the FMU's log messages (fmi2CallbackLogger).
+//! Per-instance capture of the FMU's log messages (fmi2CallbackLogger, fmi3LogMessageCallback).
 //!
-//! The variadic callback is `harness_fmu_logger` (logger_shim.c); it formats the message and calls
-//! [`harness_fmu_log_sink`] with the instance's [`LogSink`] as the component environment. The sink
+//! The variadic FMI 2.0 callback is `harness_fmu_logger` (logger_shim.c); it formats the message and
+//! calls [`harness_fmu_log_sink`] with the instance's [`LogSink`] as the component environment. FMI 3.0's
+//! callback takes the finished message, so it is [`fmi3_log_message`], a plain Rust function. The sink
 //! keeps the most recent messages so that a failing call can be reported with them.
 use std::collections::VecDeque;
 use std::ffi::{c_char, c_int, c_void, CStr};
@@ -112,6 +113,16 @@ extern "C" fn harness_fmu_log_sink(
         let sink = unsafe { &*(env as *const LogSink) };
         sink.push(m);
     });
+}
+
+/// fmi3LogMessageCallback: `env` is the instance's [`LogSink`] (its instanceEnvironment). Never unwinds.
+pub(crate) extern "C" fn fmi3_log_message(
+    env: *mut c_void,
+    status: u32,
+    category: *const c_char,
+    message: *const c_char,
+) {
+    harness_fmu_log_sink(env, std::ptr::null(), status as c_int, category, message);
 }
 
 extern "C" {

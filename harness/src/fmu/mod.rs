@@ -11,6 +11,7 @@
 //! cannot be replaced, and its status conversion panics on an out-of-range return value. We use
 //! its import (`Fmi2Import`: schema parse, library path, `Fmi2Binding`) and call the bound function
 //! pointers directly with our own logger (docs/design.md, "FMI pitfalls").
+mod fmi3;
 pub mod guard;
 pub mod host;
 mod instance;
@@ -26,6 +27,7 @@ use fmi::fmi2::import::Fmi2Import;
 use fmi::schema::fmi2 as schema;
 use fmi::traits::FmiImport;
 
+pub use fmi3::{InputClock, Interface};
 pub use guard::{Call, TIMEOUT_EXIT_CODE};
 pub use instance::{FmuState, Instance};
 pub use logger::LogMessage;
@@ -71,6 +73,9 @@ pub struct LoadOptions {
     pub echo_log: bool,
     /// Isolated: only the description is read here; instances run in child processes.
     pub isolate: Option<Isolation>,
+    /// The FMI 3.0 interface to instantiate (None: Co-Simulation when offered, else Scheduled
+    /// Execution). FMI 2.0 FMUs are Co-Simulation only.
+    pub interface: Option<Interface>,
 }
 
 impl Default for LoadOptions {
@@ -83,6 +88,7 @@ impl Default for LoadOptions {
             logging_on: false,
             echo_log: false,
             isolate: process_isolation(),
+            interface: None,
         }
     }
 }
@@ -96,7 +102,7 @@ pub enum FmuError {
     Archive { file: PathBuf, problem: String },
     #[error("{}: modelDescription.xml: {problem}", file.display())]
     Description { file: PathBuf, problem: String },
-    #[error("{}: FMI version \"{version}\" is not supported (only FMI 2.0 Co-Simulation)", file.display())]
+    #[error("{}: FMI version \"{version}\" is not supported (only FMI 2.0 Co-Simulation and FMI 3.0 Co-Simulation or Scheduled Execution)", file.display())]
     UnsupportedVersion { file: PathBuf, version: String },
     #[error("{}: not a Co-Simulation FMU (modelDescription.xml has no <CoSimulation> element{})", file.display(), if *me_only { "; it is Model Exchange only" } else { "" })]
     NotCoSimulation { file: PathBuf, me_only: bool },
@@ -104,12 +110,13 @@ pub enum FmuError {
     MissingBinary { file: PathBuf, expected: PathBuf },
     #[error("{}: cannot load {}: {message}", file.display(), library.display())]
     Dlopen { file: PathBuf, library: PathBuf, message: String },
-    #[error("{}: {} does not export {} required FMI 2.0 function(s): {}", file.display(), library.display(), missing.len(), missing.join(", "))]
-    MissingFunctions { file: PathBuf, library: PathBuf, missing: Vec<&'static str> },
+    #[error("{}: {} does not export {} required FMI {version} function(s): {}", file.display(), library.display(), missing.len(), missing.join(", "))]
+    MissingFunctions { file: PathBuf, library: PathBuf, version: &'static str, missing: Vec<&'static str> },
     #[error("{}: {call} returned \"{got}\", expected \"{expected}\"", file.display())]
     BadPlatform { file: PathBuf, call: &'static str, got: String, expected: &'static str },
-    #[error("{}: fmi2Instantiate returned NULL for instance '{instance}' (GUID {guid} not accepted, or the FMU failed to start){}", file.display(), fmt_log(log))]
-    Instantiate { file: PathBuf, instance: String, guid: String, log: Vec<LogMessage> },
+    /// `guid` is the FMI 2.0 GUID or the FMI 3.0 instantiationToken (an fmi3 `call`).
+    #[error("{}: {call} returned NULL for instance '{instance}' ({} {guid} not accepted, or the FMU failed to start){}", file.display(), if call.starts_with("fmi3") { "instantiationToken" } else { "GUID" }, fmt_log(log))]
+    Instantiate { file: PathBuf, call: &'static str, instance: String, guid: String, log: Vec<LogMessage> },
     #[error("{}: no variable named '{name}'{}", file.display(), fmt_suggestions(suggestions))]
     UnknownVariable { file: PathBuf, name: String, suggestions: Vec<String> },
     #[error("{}: variable '{name}' is {actual}, not {expected}", file.display())]
@@ -358,10 +365,17 @@ type FnSetReal = unsafe extern "C" fn(b::fmi2Component, *const u32, usize, *cons
 type FnGetInt = unsafe extern "C" fn(b::fmi2Component, *const u32, usize, *mut i32) -> b::fmi2Status;
 type FnSetInt = unsafe extern "C" fn(b::fmi2Component, *const u32, usize, *const i32) -> b::fmi2Status;
 
-/// The raw function pointers an instance calls (copied out of the `fmi` crate's binding, whose
+/// The functions an instance calls: one table per FMI version, chosen once at load.
+#[derive(Clone, Copy)]
+pub(crate) enum Fns {
+    V2(Fns2),
+    V3(fmi3::Fns3),
+}
+
+/// The raw FMI 2.0 function pointers an instance calls (copied out of the `fmi` crate's binding, whose
 /// accessors would check a `Result` and panic on a missing symbol).
 #[derive(Clone, Copy)]
-pub(crate) struct Fns {
+pub(crate) struct Fns2 {
     pub get_types_platform: unsafe extern "C" fn() -> *const std::ffi::c_char,
     pub get_version: unsafe extern "C" fn() -> *const std::ffi::c_char,
     pub instantiate: unsafe extern "C" fn(
@@ -402,8 +416,18 @@ pub(crate) struct FmuInner {
     pub path: PathBuf,
     pub model_name: String,
     pub model_identifier: String,
+    /// The FMI 2.0 GUID or the FMI 3.0 instantiationToken.
     pub guid: String,
+    /// fmuResourceLocation (FMI 2.0: a file:// URI) or resourcePath (FMI 3.0: a native path ending in
+    /// a separator).
     pub resource_uri: String,
+    /// None for FMI 2.0.
+    pub interface: Option<Interface>,
+    /// The input clock of a Scheduled Execution FMU.
+    pub clock: Option<InputClock>,
+    /// The value references of Enumeration variables, sorted: FMI 3.0 gets and sets them with the Int64
+    /// functions, Integers with Int32.
+    pub enum_vrs: Vec<u32>,
     pub variables: Vec<Variable>,
     /// TypeDefinitions' enumeration types, and per variable (0-based ModelVariables index) the
     /// `declaredType` of an Enumeration variable.
@@ -414,8 +438,31 @@ pub(crate) struct FmuInner {
     pub default_experiment: DefaultExperiment,
     pub options: LoadOptions,
     // Field order is drop order: the library is closed before the directory is removed.
-    _binding: Option<b::Fmi2Binding>,
-    _import: Fmi2Import,
+    _binding: Option<Library>,
+    _import: Archive,
+}
+
+/// The loaded library, kept open while the FMU lives.
+#[allow(clippy::large_enum_variant)] // one per loaded FMU, never moved after load
+enum Library {
+    V2(#[allow(dead_code)] b::Fmi2Binding),
+    V3(#[allow(dead_code)] libloading::Library),
+}
+
+/// The unpacked archive (its directory is removed on drop).
+#[allow(clippy::large_enum_variant)] // one per loaded FMU, never moved after load
+enum Archive {
+    V2(Fmi2Import),
+    V3(tempfile::TempDir),
+}
+
+impl Archive {
+    fn path(&self) -> &Path {
+        match self {
+            Archive::V2(i) => i.archive_path(),
+            Archive::V3(d) => d.path(),
+        }
+    }
 }
 
 /// Unpack directories of live FMUs, removed by the call watchdog before it ends the process.
@@ -432,7 +479,7 @@ pub(crate) fn remove_live_dirs() {
 impl Drop for FmuInner {
     fn drop(&mut self) {
         let mut dirs = LIVE_DIRS.lock().unwrap_or_else(|p| p.into_inner());
-        let me = self._import.archive_path();
+        let me = self._import.path();
         dirs.retain(|d| d != me);
     }
 }
@@ -465,7 +512,8 @@ fn catch<T>(file: &Path, what: &str, f: impl FnOnce() -> Result<T, FmuError>) ->
 }
 
 impl Fmu {
-    /// Load an FMI 2.0 Co-Simulation FMU (see the module documentation for what is checked).
+    /// Load an FMI 2.0 Co-Simulation or FMI 3.0 Co-Simulation / Scheduled Execution FMU (see the
+    /// module documentation for what is checked).
     pub fn load(path: impl AsRef<Path>, options: &LoadOptions) -> Result<Fmu, FmuError> {
         let path = path.as_ref();
         let file = path.to_path_buf();
@@ -478,86 +526,13 @@ impl Fmu {
         }
         let xml =
             std::fs::read_to_string(&xml_path).map_err(|e| desc_err(format!("cannot be read as UTF-8 text ({e})")))?;
-
-        // Our own pre-check gives clear messages for what the schema parse would only call a
-        // mismatch, and reads what fmi-schema drops (absent vs. empty `dependencies`,
-        // Enumeration start values).
-        let extra = catch(path, "parsing", || description_extras(&file, &xml))?;
-
-        let import: Fmi2Import = catch(path, "parsing", || {
-            Fmi2Import::new(dir, &xml).map_err(|e| desc_err(format!("does not match the FMI 2.0 schema: {e}")))
-        })?;
-        let md = import.model_description();
-        let cs = md
-            .co_simulation
-            .as_ref()
-            .ok_or_else(|| FmuError::NotCoSimulation { file: file.clone(), me_only: md.model_exchange.is_some() })?;
-        let model_identifier = cs.model_identifier.clone();
-        if model_identifier.is_empty() || !model_identifier.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
-            return Err(desc_err(format!("modelIdentifier '{model_identifier}' is not a valid C identifier")));
-        }
-
-        let rel = import.shared_lib_path(&model_identifier).map_err(|e| FmuError::Unsupported {
-            file: file.clone(),
-            what: format!("this platform has no FMI 2.0 binary folder ({e})"),
-        })?;
-        let library = import.archive_path().join(&rel);
-        if !library.is_file() {
-            return Err(FmuError::MissingBinary { file: file.clone(), expected: rel });
-        }
-
-        let variables = build_variables(&file, md, &extra)?;
-        let resource_uri = file_uri(&import.archive_path().join("resources"));
-
-        // Isolated, the binary is loaded by the child process only (an ELF constructor that
-        // aborts kills the child, not this process).
-        let (binding, fns) = if options.isolate.is_some() {
-            (None, None)
+        let inner = if fmi_version(&file, &xml)?.starts_with("3.") {
+            catch(path, "parsing", || load3(&file, dir, &xml, options))?
         } else {
-            // The crash guard is armed before dlopen: a library that aborts while it loads is
-            // named like one that crashes in a call.
-            let label = format!("'{model_identifier}' (loading {})", rel.display());
-            let slot = guard::acquire(&label, options.call_timeout);
-            slot.enter(1, Call::Load);
-            let binding = import.binding(&model_identifier);
-            slot.leave();
-            guard::release(slot);
-            let binding = binding.map_err(|e| FmuError::Dlopen {
-                file: file.clone(),
-                library: rel.clone(),
-                // With its sources: the dlerror text is one (libloading says only "dlopen failed").
-                message: crate::util::error_text(&e),
-            })?;
-            let fns = bind_all(&binding).map_err(|missing| FmuError::MissingFunctions {
-                file: file.clone(),
-                library: rel.clone(),
-                missing,
-            })?;
-            (Some(binding), Some(fns))
-        };
-
-        let de = md.default_experiment.as_ref();
-        let inner = FmuInner {
-            fns,
-            path: file.clone(),
-            model_name: md.model_name.clone(),
-            guid: md.guid.clone(),
-            can_get_set_state: cs.can_get_and_set_fmu_state.unwrap_or(false),
-            can_handle_variable_step: cs.can_handle_variable_communication_step_size.unwrap_or(false),
-            default_experiment: DefaultExperiment {
-                start_time: de.and_then(|d| d.start_time),
-                stop_time: de.and_then(|d| d.stop_time),
-                tolerance: de.and_then(|d| d.tolerance),
-                step_size: de.and_then(|d| d.step_size),
-            },
-            model_identifier,
-            resource_uri,
-            variables,
-            enumeration_types: extra.enumeration_types,
-            declared_types: extra.declared_types,
-            options: options.clone(),
-            _binding: binding,
-            _import: import,
+            if let Some(i @ Interface::ScheduledExecution) = options.interface {
+                return Err(FmuError::Unsupported { file, what: format!("FMI 2.0 has no {i} interface") });
+            }
+            load2(&file, dir, &xml, options)?
         };
         let fmu = Fmu { inner: Arc::new(inner) };
         LIVE_DIRS.lock().unwrap_or_else(|p| p.into_inner()).push(fmu.unpacked_dir().to_path_buf());
@@ -583,15 +558,28 @@ impl Fmu {
         let slot = guard::acquire(&label, self.inner.options.call_timeout);
         let read = |call: Call, f: unsafe extern "C" fn() -> *const std::ffi::c_char| {
             slot.enter(1, call);
-            // SAFETY: a symbol of the right name from an FMI 2.0 library; it returns a static string.
+            // SAFETY: a symbol of the right name from an FMI library of its version; it returns a static
+            // string.
             let p = unsafe { f() };
             slot.leave();
             if p.is_null() {
                 "(null)".to_owned()
             } else {
-                // SAFETY: non-NULL, so the NUL-terminated string FMI 2.0 says these functions return (static
+                // SAFETY: non-NULL, so the NUL-terminated string FMI says these functions return (static
                 // in the library, which stays loaded while `self` lives).
                 unsafe { std::ffi::CStr::from_ptr(p) }.to_string_lossy().into_owned()
+            }
+        };
+        let fns = match fns {
+            Fns::V2(f) => f,
+            Fns::V3(f) => {
+                let version = read(Call::GetVersion3, f.get_version);
+                guard::release(slot);
+                if !version.starts_with("3.") {
+                    let file = self.inner.path.clone();
+                    return Err(FmuError::BadPlatform { file, call: "fmi3GetVersion", got: version, expected: "3.x" });
+                }
+                return Ok(());
             }
         };
         let version = read(Call::GetVersion, fns.get_version);
@@ -612,7 +600,27 @@ impl Fmu {
         Ok(())
     }
 
-    /// Create a Co-Simulation instance (fmi2Instantiate with the description's GUID).
+    /// The FMI 3.0 interface it was loaded for (None: an FMI 2.0 FMU, Co-Simulation).
+    pub fn interface(&self) -> Option<Interface> {
+        self.inner.interface
+    }
+
+    /// "2.0" or "3.0".
+    pub fn fmi_version(&self) -> &'static str {
+        if self.inner.interface.is_some() {
+            "3.0"
+        } else {
+            "2.0"
+        }
+    }
+
+    /// The input clock a Scheduled Execution instance activates at each communication step.
+    pub fn input_clock(&self) -> Option<&InputClock> {
+        self.inner.clock.as_ref()
+    }
+
+    /// Create an instance: FMI 2.0 Co-Simulation (fmi2Instantiate with the description's GUID) or
+    /// FMI 3.0 Co-Simulation / Scheduled Execution, as loaded (with its instantiationToken).
     pub fn instantiate(&self, instance_name: &str) -> Result<Instance, FmuError> {
         Instance::new(self.clone(), instance_name)
     }
@@ -632,7 +640,7 @@ impl Fmu {
     }
     /// The private directory the archive was unpacked into.
     pub fn unpacked_dir(&self) -> &Path {
-        self.inner._import.archive_path()
+        self.inner._import.path()
     }
     /// All variables, in ModelVariables order.
     pub fn variables(&self) -> &[Variable] {
@@ -753,6 +761,178 @@ impl Fmu {
             None => Err(bad(expected)),
         }
     }
+}
+
+/// The fmiVersion of a description (root element checked), before any version's parse.
+fn fmi_version(file: &Path, xml: &str) -> Result<String, FmuError> {
+    let err = |problem: String| FmuError::Description { file: file.to_owned(), problem };
+    let doc = roxmltree::Document::parse(xml).map_err(|e| err(format!("malformed XML ({e})")))?;
+    let root = doc.root_element();
+    if root.tag_name().name() != "fmiModelDescription" {
+        return Err(err(format!("root element is <{}>, not <fmiModelDescription>", root.tag_name().name())));
+    }
+    let version = root.attribute("fmiVersion").unwrap_or("").to_owned();
+    let known = version == "2.0" || version.starts_with("2.0.") || version == "3.0" || version.starts_with("3.0.");
+    if !known {
+        return Err(FmuError::UnsupportedVersion { file: file.to_owned(), version });
+    }
+    Ok(version)
+}
+
+fn check_model_identifier(file: &Path, id: &str) -> Result<(), FmuError> {
+    if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+        return Err(FmuError::Description {
+            file: file.to_owned(),
+            problem: format!("modelIdentifier '{id}' is not a valid C identifier"),
+        });
+    }
+    Ok(())
+}
+
+/// dlopen `rel` under the crash guard, armed before the library's constructors run: a library that
+/// aborts while it loads is named like one that crashes in a call.
+fn open_guarded<T>(id: &str, rel: &Path, options: &LoadOptions, open: impl FnOnce() -> T) -> T {
+    let label = format!("'{id}' (loading {})", rel.display());
+    let slot = guard::acquire(&label, options.call_timeout);
+    slot.enter(1, Call::Load);
+    let r = open();
+    slot.leave();
+    guard::release(slot);
+    r
+}
+
+fn load2(file: &Path, dir: tempfile::TempDir, xml: &str, options: &LoadOptions) -> Result<FmuInner, FmuError> {
+    let desc_err = |problem: String| FmuError::Description { file: file.to_owned(), problem };
+    // Our own pre-check gives clear messages for what the schema parse would only call a
+    // mismatch, and reads what fmi-schema drops (absent vs. empty `dependencies`,
+    // Enumeration start values).
+    let extra = catch(file, "parsing", || description_extras(file, xml))?;
+
+    let import: Fmi2Import = catch(file, "parsing", || {
+        Fmi2Import::new(dir, xml).map_err(|e| desc_err(format!("does not match the FMI 2.0 schema: {e}")))
+    })?;
+    let md = import.model_description();
+    let cs = md
+        .co_simulation
+        .as_ref()
+        .ok_or_else(|| FmuError::NotCoSimulation { file: file.to_owned(), me_only: md.model_exchange.is_some() })?;
+    let model_identifier = cs.model_identifier.clone();
+    check_model_identifier(file, &model_identifier)?;
+
+    let rel = import.shared_lib_path(&model_identifier).map_err(|e| FmuError::Unsupported {
+        file: file.to_owned(),
+        what: format!("this platform has no FMI 2.0 binary folder ({e})"),
+    })?;
+    if !import.archive_path().join(&rel).is_file() {
+        return Err(FmuError::MissingBinary { file: file.to_owned(), expected: rel });
+    }
+
+    let variables = build_variables(file, md, &extra)?;
+    let resource_uri = file_uri(&import.archive_path().join("resources"));
+
+    // Isolated, the binary is loaded by the child process only (an ELF constructor that
+    // aborts kills the child, not this process).
+    let (binding, fns) = if options.isolate.is_some() {
+        (None, None)
+    } else {
+        let binding = open_guarded(&model_identifier, &rel, options, || import.binding(&model_identifier));
+        let binding = binding.map_err(|e| FmuError::Dlopen {
+            file: file.to_owned(),
+            library: rel.clone(),
+            // With its sources: the dlerror text is one (libloading says only "dlopen failed").
+            message: crate::util::error_text(&e),
+        })?;
+        let fns = bind_all(&binding).map_err(|missing| FmuError::MissingFunctions {
+            file: file.to_owned(),
+            library: rel.clone(),
+            version: "2.0",
+            missing,
+        })?;
+        (Some(Library::V2(binding)), Some(Fns::V2(fns)))
+    };
+
+    let de = md.default_experiment.as_ref();
+    Ok(FmuInner {
+        fns,
+        path: file.to_owned(),
+        model_name: md.model_name.clone(),
+        guid: md.guid.clone(),
+        can_get_set_state: cs.can_get_and_set_fmu_state.unwrap_or(false),
+        can_handle_variable_step: cs.can_handle_variable_communication_step_size.unwrap_or(false),
+        default_experiment: DefaultExperiment {
+            start_time: de.and_then(|d| d.start_time),
+            stop_time: de.and_then(|d| d.stop_time),
+            tolerance: de.and_then(|d| d.tolerance),
+            step_size: de.and_then(|d| d.step_size),
+        },
+        model_identifier,
+        resource_uri,
+        interface: None,
+        clock: None,
+        enum_vrs: Vec::new(),
+        variables,
+        enumeration_types: extra.enumeration_types,
+        declared_types: extra.declared_types,
+        options: options.clone(),
+        _binding: binding,
+        _import: Archive::V2(import),
+    })
+}
+
+fn load3(file: &Path, dir: tempfile::TempDir, xml: &str, options: &LoadOptions) -> Result<FmuInner, FmuError> {
+    let doc = roxmltree::Document::parse(xml)
+        .map_err(|e| FmuError::Description { file: file.to_owned(), problem: format!("malformed XML ({e})") })?;
+    let d = fmi3::parse(file, doc.root_element(), options.interface)?;
+    check_model_identifier(file, &d.model_identifier)?;
+    // FMI 3.0 platform tuple (section 2.5.1.1): <arch>-<os>.
+    let rel = PathBuf::from(format!("binaries/x86_64-linux/{}.so", d.model_identifier));
+    let library = dir.path().join(&rel);
+    if !library.is_file() {
+        return Err(FmuError::MissingBinary { file: file.to_owned(), expected: rel });
+    }
+    // FMI 3.0 resourcePath: an absolute native path with a trailing separator.
+    let resource_uri = format!("{}/", dir.path().join("resources").display());
+    let (binding, fns) = if options.isolate.is_some() {
+        (None, None)
+    } else {
+        // SAFETY: loading runs the library's initialisers: an FMU's binary is trusted to be an FMI 3.0
+        // library (that is what importing it means); a crash in them is caught by the guard.
+        let lib = open_guarded(&d.model_identifier, &rel, options, || unsafe { libloading::Library::new(&library) })
+            .map_err(|e| FmuError::Dlopen {
+                file: file.to_owned(),
+                library: rel.clone(),
+                message: crate::util::error_text(&e),
+            })?;
+        let fns = fmi3::bind(&lib, d.interface).map_err(|missing| FmuError::MissingFunctions {
+            file: file.to_owned(),
+            library: rel.clone(),
+            version: "3.0",
+            missing,
+        })?;
+        (Some(Library::V3(lib)), Some(Fns::V3(fns)))
+    };
+    let mut enum_vrs: Vec<u32> = d.variables.iter().filter(|v| v.ty == VarType::Enumeration).map(|v| v.vr).collect();
+    enum_vrs.sort_unstable();
+    Ok(FmuInner {
+        fns,
+        path: file.to_owned(),
+        model_name: d.model_name,
+        model_identifier: d.model_identifier,
+        guid: d.token,
+        resource_uri,
+        interface: Some(d.interface),
+        clock: d.clock,
+        enum_vrs,
+        variables: d.variables,
+        enumeration_types: d.enumeration_types,
+        declared_types: d.declared_types,
+        can_get_set_state: d.can_get_set_state,
+        can_handle_variable_step: d.can_handle_variable_step,
+        default_experiment: d.default_experiment,
+        options: options.clone(),
+        _binding: binding,
+        _import: Archive::V3(dir),
+    })
 }
 
 /// The names among `options` close to `name`, nearest first: a case-insensitive edit distance of at
@@ -959,7 +1139,7 @@ fn build_variables(file: &Path, md: &schema::Fmi2ModelDescription, extra: &Extra
 }
 
 /// Check every FMI 2.0 CS function and copy the ones we call; `Err` lists every missing name.
-fn bind_all(bd: &b::Fmi2Binding) -> Result<Fns, Vec<&'static str>> {
+fn bind_all(bd: &b::Fmi2Binding) -> Result<Fns2, Vec<&'static str>> {
     let mut missing = Vec::new();
     macro_rules! check {
         ($($f:ident),* $(,)?) => { $( if bd.$f.is_err() { missing.push(stringify!($f)); } )* };
@@ -1012,7 +1192,7 @@ fn bind_all(bd: &b::Fmi2Binding) -> Result<Fns, Vec<&'static str>> {
             }
         };
     }
-    Ok(Fns {
+    Ok(Fns2 {
         get_types_platform: get!(fmi2GetTypesPlatform),
         get_version: get!(fmi2GetVersion),
         instantiate: get!(fmi2Instantiate),
