@@ -499,3 +499,64 @@ fn fmi3_binary_without_fmi3_functions_names_every_missing_one() {
     assert_eq!(missing.len(), 19, "{missing:?}");
     assert!(!missing.contains(&"fmi3ActivateModelPartition"), "{missing:?}");
 }
+
+/// A third-party FMI 3.0 FMU (test_fmu3.c) in the core: with behaviour 0 it runs to the end and its
+/// Boolean, written as the byte 2, reads as true; behaviour 1 (terminateSimulation from t = 0.5) ends the
+/// run there as a request to terminate, with the FMU's log; behaviour 2 (eventHandlingNeeded without Event
+/// Mode) fails naming the flag.
+#[test]
+fn fmi3_step_flags_and_booleans_of_a_third_party_fmu() {
+    use harness::cosim::{End, Experiment, RunSpec, System};
+    use harness::record::{Columns, RecordSpec};
+    let s = setup();
+    let f = build_test_fmu3(&s.root, "Flags3");
+    let fmu = Fmu::load(&f, &opts(&s.tmp)).unwrap();
+    assert_eq!(fmu.variable("positive").unwrap().ty, VarType::Boolean);
+    let run = |behaviour: i32| {
+        let system = System::single("m", fmu.clone(), vec![("behaviour".into(), Value::Integer(behaviour))]);
+        let spec = RunSpec::new(Experiment::new(0.0, 1.0, 0.125), RecordSpec::in_memory(Columns::Outputs));
+        harness::cosim::run(system, &spec)
+    };
+    let r = run(0).unwrap();
+    assert!(r.end.is_completed(), "{}", r.end.describe());
+    let rec = r.record.recording.unwrap();
+    assert_eq!(rec.column("y").unwrap().last(), Some(&1.0), "y integrates u = 1 over 1 s");
+    assert_eq!(rec.column("positive").unwrap()[1..], [1.0; 8], "the byte 2 is true, read as 1");
+
+    let r = run(1).unwrap();
+    let End::TerminatedByFmu { component, time, log } = &r.end else { panic!("{:?}", r.end.describe()) };
+    assert_eq!((component.as_str(), *time), ("m", 0.375), "ends at the last step before the request");
+    assert!(log.iter().any(|l| l.contains("done at t >= 0.5")), "{log:?}");
+
+    let r = run(2).unwrap();
+    let e = r.end.describe();
+    assert!(matches!(r.end, End::Fault { time: 0.375, .. }), "{e}");
+    assert!(e.contains("fmi3DoStep failed") && e.contains("eventHandlingNeeded = true"), "{e}");
+}
+
+#[test]
+fn fmi3_wrong_token_is_refused_at_instantiate_with_the_fmu_log() {
+    let s = setup();
+    let f = build_test_fmu3(&s.root, "Token3");
+    let fmu = Fmu::load(&f, &opts(&s.tmp)).unwrap();
+    // The FMU checks the token; a clone with another one is what an importer passing a wrong token sees.
+    assert_eq!(fmu.guid(), GUID3);
+    let inst = fmu.instantiate("ok").unwrap();
+    drop(inst);
+    let other = s.root.join("other3.fmu");
+    let md = test_model_description3("Token3").replace(GUID3, "{someone-else}");
+    let so = std::fs::read(s.root.join("Token3.so")).unwrap();
+    write_zip(
+        &other,
+        &[Entry::File("modelDescription.xml", md.into_bytes()), Entry::File("binaries/x86_64-linux/Token3.so", so)],
+    );
+    let e = Fmu::load(&other, &opts(&s.tmp)).unwrap().instantiate("bad").unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, FmuError::Instantiate { .. }), "{e:?}");
+    assert!(
+        msg.contains("fmi3InstantiateCoSimulation returned NULL")
+            && msg.contains("instantiationToken {someone-else}")
+            && msg.contains("unexpected instantiation arguments"),
+        "{msg}"
+    );
+}

@@ -172,7 +172,7 @@ fn finish(args: &Args, report: &crate::cosim::Report, output: &std::path::Path) 
     }
     match &report.end {
         End::TerminatedByFmu { component, time, log } => {
-            eprintln!("warning: {component} asked to terminate at t = {time} (fmi2Discard); results end there");
+            eprintln!("warning: {component} asked to terminate at t = {time} (fmi2Discard, or fmi3 terminateSimulation); results end there");
             for l in log {
                 eprintln!("  {l}");
             }

@@ -64,16 +64,17 @@ impl CallFailure {
     /// as an ending of its own).
     pub fn describe(&self) -> String {
         if self.terminate {
-            format!("{} (the FMU asked to terminate: fmi2Terminated after fmi2Discard)", self.message)
+            format!("{} (the FMU asked to terminate: fmi2Terminated after fmi2Discard, or fmi3DoStep's terminateSimulation)", self.message)
         } else {
             self.message.clone()
         }
     }
 
     fn fmu(call: &'static str, e: FmuError) -> Box<Self> {
-        let log = match &e {
-            FmuError::Call(c) => c.log.iter().map(|m| m.to_string()).collect(),
-            _ => Vec::new(),
+        // The call the instance made (an fmi3 function for an FMI 3.0 FMU), else the one planned.
+        let (call, log) = match &e {
+            FmuError::Call(c) => (c.call, c.log.iter().map(|m| m.to_string()).collect()),
+            _ => (call, Vec::new()),
         };
         Box::new(CallFailure {
             call,

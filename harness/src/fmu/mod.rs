@@ -1,16 +1,19 @@
-//! Generic FMI 2.0 Co-Simulation import.
+//! Generic FMI 2.0 and FMI 3.0 Co-Simulation import (FMI 3.0 Scheduled Execution too).
 //!
 //! [`Fmu::load`] unpacks the archive into a private temporary directory (see [`unpack`]: no path
-//! escapes, no links, bounded size), checks the model description (FMI 2.0, CoSimulation, a
-//! `binaries/linux64/<modelIdentifier>.so`), parses it with the `fmi` crate's schema, loads the
-//! library through the `fmi` crate's bindings and checks that all 25 common and 9 co-simulation
-//! functions are exported, naming every missing one. [`Fmu::instantiate`] gives an [`Instance`]
-//! whose calls cost one FFI call plus two relaxed atomic stores (the crash marker, [`guard`]).
+//! escapes, no links, bounded size) and reads `fmiVersion`. FMI 2.0: checks the model description
+//! (CoSimulation, a `binaries/linux64/<modelIdentifier>.so`), parses it with the `fmi` crate's schema,
+//! loads the library through the `fmi` crate's bindings and checks that all 25 common and 9
+//! co-simulation functions are exported, naming every missing one. FMI 3.0 (`fmi3.rs`): the
+//! description's scalar subset, `binaries/x86_64-linux/<modelIdentifier>.so` and the fmi3* functions
+//! of the chosen interface. [`Fmu::instantiate`] gives an [`Instance`] whose calls cost one FFI call
+//! plus two relaxed atomic stores (the crash marker, [`guard`]), whichever the version.
 //!
 //! The `fmi` crate's own `Instance` is not used: its logger shim panics on an unknown status and
 //! cannot be replaced, and its status conversion panics on an out-of-range return value. We use
-//! its import (`Fmi2Import`: schema parse, library path, `Fmi2Binding`) and call the bound function
-//! pointers directly with our own logger (docs/design.md, "FMI pitfalls").
+//! its FMI 2.0 import (`Fmi2Import`: schema parse, library path, `Fmi2Binding`) and call the bound
+//! function pointers directly with our own logger (docs/design.md, "FMI pitfalls"); docs/fmi3.md has
+//! how FMI 3.0 maps onto the same API.
 mod fmi3;
 pub mod guard;
 pub mod host;
@@ -133,7 +136,7 @@ pub enum FmuError {
 
 /// A failed FMI call: the status and the messages the FMU logged.
 #[derive(Debug, Clone, thiserror::Error)]
-#[error("FMU {label}: {call} returned {status}{}", fmt_log(log))]
+#[error("FMU {label}: {call} returned {}{}", status_of(call, *status), fmt_log(log))]
 pub struct CallError {
     /// "'<modelIdentifier>' (instance '<name>')"
     pub label: String,
@@ -172,6 +175,16 @@ impl std::fmt::Display for Status {
             Status::Pending => f.write_str("fmi2Pending (asynchronous doStep is not supported)"),
             Status::Unknown(v) => write!(f, "an invalid status code {v}"),
         }
+    }
+}
+
+/// The status in the words of the call's standard (fmi3Discard for an fmi3 call).
+fn status_of(call: &str, status: Status) -> String {
+    let s = status.to_string();
+    if call.starts_with("fmi3") {
+        s.replacen("fmi2", "fmi3", 1)
+    } else {
+        s
     }
 }
 

@@ -116,3 +116,51 @@ pub fn list_dir(dir: &Path) -> Vec<String> {
     v.sort();
     v
 }
+
+pub const GUID3: &str = "{harness-test-fmu3}";
+
+/// The modelDescription.xml of test_fmu3.c.
+pub fn test_model_description3(model_identifier: &str) -> String {
+    format!(
+        r#"<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="3.0" modelName="{model_identifier}" instantiationToken="{GUID3}">
+  <CoSimulation modelIdentifier="{model_identifier}" canHandleVariableCommunicationStepSize="true"/>
+  <DefaultExperiment startTime="0" stopTime="1" stepSize="0.1"/>
+  <ModelVariables>
+    <Float64 name="time" valueReference="0" causality="independent" variability="continuous"/>
+    <Float64 name="u" valueReference="1" causality="input" start="1"/>
+    <Float64 name="y" valueReference="2" causality="output" initial="calculated"/>
+    <Boolean name="positive" valueReference="4" causality="output" initial="calculated"/>
+    <Int32 name="behaviour" valueReference="5" causality="parameter" variability="fixed" start="0"/>
+  </ModelVariables>
+  <ModelStructure>
+    <Output valueReference="2"/>
+    <Output valueReference="4"/>
+  </ModelStructure>
+</fmiModelDescription>
+"#
+    )
+}
+
+/// Build an FMI 3.0 test FMU (`<dir>/<name>.fmu`) from test_fmu3.c.
+pub fn build_test_fmu3(dir: &Path, model_identifier: &str) -> PathBuf {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/common/test_fmu3.c");
+    let lib = dir.join(format!("{model_identifier}.so"));
+    let status = Command::new("gcc")
+        .args(["-shared", "-fPIC", "-O1", "-Wall", "-Werror", "-fvisibility=hidden", "-o"])
+        .arg(&lib)
+        .arg(&src)
+        .status()
+        .expect("gcc runs (the machine has gcc)");
+    assert!(status.success(), "gcc failed for test_fmu3.c");
+    let fmu = dir.join(format!("{model_identifier}.fmu"));
+    let bin = format!("binaries/x86_64-linux/{model_identifier}.so");
+    write_zip(
+        &fmu,
+        &[
+            Entry::File("modelDescription.xml", test_model_description3(model_identifier).into_bytes()),
+            Entry::File(&bin, std::fs::read(&lib).unwrap()),
+        ],
+    );
+    fmu
+}
