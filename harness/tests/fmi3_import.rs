@@ -264,3 +264,37 @@ np.savetxt(out, np.column_stack([r[n] for n in r.dtype.names]).astype(float), de
         assert!(first.iter().any(|v| *v != first[0]), "{name}: {} is constant", names(&a)[0]);
     }
 }
+
+/// The scenario machinery (`harness run`: native reference, actuation limit, the paper's columns) with the
+/// FMI 3.0 plant and the Scheduled Execution controller writes the FMI 2.0 run's trace.csv byte for byte
+/// (the CSV holds every double's shortest round-trip text, so equal bytes are equal bits).
+#[test]
+fn scenario_run_with_fmi3_fmus_writes_the_fmi2_trace() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (v2, v3) = packaged();
+    let run = |name: &str, plant: PathBuf, controller: PathBuf| {
+        let scenario = tmp.path().join(format!("{name}.toml"));
+        let text = format!(
+            "name = \"{name}\"\nduration = 0.5\n[controller]\nalgorithm = \"FOSMC\"\n[fmu]\nplant = {:?}\ncontroller = {:?}\n",
+            plant.display().to_string(),
+            controller.display().to_string()
+        );
+        std::fs::write(&scenario, text).unwrap();
+        let out = tmp.path().join(name);
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_harness"))
+            .arg("run")
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "harness run {name}: {stderr}");
+        assert!(!stderr.contains("warning"), "{name}: {stderr}");
+        std::fs::read(out.join("trace.csv")).unwrap()
+    };
+    let want = run("fmi2", v2.join("PiezoStage.fmu"), v2.join("StageController.fmu"));
+    let got = run("fmi3", v3.join("PiezoStage.fmu"), v3.join("StageControllerSE.fmu"));
+    assert!(want.len() > 100_000, "a 0.5 s trace at 1e-4 s");
+    assert!(got == want, "trace.csv of the FMI 3.0 run differs from the FMI 2.0 run's");
+}
