@@ -65,7 +65,10 @@ fn fmi2_loop() -> &'static Recording {
 
 /// Every sample of `got` is the FMI 2.0 loop's, bit for bit (the largest difference in the message).
 fn assert_same_trace(what: &str, got: &Recording) {
-    let want = fmi2_loop();
+    assert_same(what, fmi2_loop(), got);
+}
+
+fn assert_same(what: &str, want: &Recording, got: &Recording) {
     let names = |r: &Recording| r.columns().iter().map(|c| c.name.clone()).collect::<Vec<_>>();
     assert_eq!(names(got), names(want), "{what}: the recorded columns");
     assert_eq!(got.len(), want.len(), "{what}: rows");
@@ -297,4 +300,24 @@ fn scenario_run_with_fmi3_fmus_writes_the_fmi2_trace() {
     let got = run("fmi3", v3.join("PiezoStage.fmu"), v3.join("StageControllerSE.fmu"));
     assert!(want.len() > 100_000, "a 0.5 s trace at 1e-4 s");
     assert!(got == want, "trace.csv of the FMI 3.0 run differs from the FMI 2.0 run's");
+}
+
+/// `--isolate`: the FMI 3.0 plant and the Scheduled Execution controller each in a `harness fmu-host`
+/// child process (which instantiates the interface this process loaded) give the trace of the FMI 2.0
+/// FMUs isolated the same way (an isolated FMU's unconnected inputs are recorded as NaN, so the
+/// in-process trace is not the reference here).
+#[test]
+fn isolated_fmi3_fmus_give_the_isolated_fmi2_trace() {
+    let iso = harness::fmu::Isolation {
+        call_timeout: harness::fmu::ISOLATED_CALL_TIMEOUT,
+        exe: PathBuf::from(env!("CARGO_BIN_EXE_harness")),
+    };
+    let opts = LoadOptions { isolate: Some(iso), ..Default::default() };
+    let load = |dir: &Path, file: &str| Fmu::load(dir.join(format!("{file}.fmu")), &opts).unwrap();
+    let (v2, v3) = packaged();
+    let (controller, plant) = (load(v3, "StageControllerSE"), load(v3, "PiezoStage"));
+    assert!(controller.isolation().is_some() && controller.interface() == Some(Interface::ScheduledExecution));
+    let got = closed_loop(controller, plant, fmi2("TrajectoryGenerator"));
+    let want = closed_loop(load(v2, "StageController"), load(v2, "PiezoStage"), fmi2("TrajectoryGenerator"));
+    assert_same("isolated FMI 3.0 plant and SE controller", &want, &got);
 }
