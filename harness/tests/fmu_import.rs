@@ -133,12 +133,12 @@ fn malformed_xml_is_rejected() {
 }
 
 #[test]
-fn fmi3_description_is_rejected() {
+fn unknown_fmi_version_is_rejected() {
     let s = setup();
-    let f = s.root.join("fmi3.fmu");
-    let xml = r#"<?xml version="1.0"?><fmiModelDescription fmiVersion="3.0" modelName="M" instantiationToken="{x}"><CoSimulation modelIdentifier="M"/><ModelVariables/><ModelStructure/></fmiModelDescription>"#;
+    let f = s.root.join("fmi4.fmu");
+    let xml = r#"<?xml version="1.0"?><fmiModelDescription fmiVersion="4.0" modelName="M" instantiationToken="{x}"><CoSimulation modelIdentifier="M"/><ModelVariables/><ModelStructure/></fmiModelDescription>"#;
     write_zip(&f, &[Entry::File("modelDescription.xml", xml.as_bytes().to_vec())]);
-    let e = expect_error(&f, &s.tmp, &["\"3.0\"", "not supported"]);
+    let e = expect_error(&f, &s.tmp, &["\"4.0\"", "not supported"]);
     assert!(matches!(e, FmuError::UnsupportedVersion { .. }));
 }
 
@@ -406,4 +406,157 @@ fn two_loads_of_one_fmu_are_independent() {
     ia.get_real(&[3], &mut ya).unwrap();
     ib.get_real(&[3], &mut yb).unwrap();
     assert_eq!((ya[0], yb[0]), (1.0, 0.0));
+}
+
+/// An FMI 3.0 description of model "M" with these variables and ModelStructure, Co-Simulation unless
+/// `interface` says otherwise.
+fn md3(interface: &str, variables: &str, structure: &str) -> Vec<u8> {
+    format!(
+        r#"<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="3.0" modelName="M" instantiationToken="{GUID}">
+  <{interface} modelIdentifier="M"/>
+  <ModelVariables>
+    <Float64 name="time" valueReference="0" causality="independent" variability="continuous"/>
+    {variables}
+  </ModelVariables>
+  <ModelStructure>{structure}</ModelStructure>
+</fmiModelDescription>"#
+    )
+    .into_bytes()
+}
+
+const Y: &str =
+    r#"<Float64 name="y" valueReference="3" causality="output" variability="continuous" initial="calculated"/>"#;
+
+fn fmi3_zip(s: &Setup, name: &str, xml: Vec<u8>) -> std::path::PathBuf {
+    let f = s.root.join(format!("{name}.fmu"));
+    write_zip(&f, &[Entry::File("modelDescription.xml", xml)]);
+    f
+}
+
+#[test]
+fn fmi3_description_without_a_binary_names_the_fmi3_platform_folder() {
+    let s = setup();
+    let f = fmi3_zip(&s, "nobin3", md3("CoSimulation", Y, r#"<Output valueReference="3"/>"#));
+    let e = expect_error(&f, &s.tmp, &["binaries/x86_64-linux/M.so", "no binary for this platform"]);
+    assert!(matches!(e, FmuError::MissingBinary { .. }));
+}
+
+#[test]
+fn fmi3_malformed_descriptions_are_named() {
+    let s = setup();
+    let no_token =
+        String::from_utf8(md3("CoSimulation", Y, "")).unwrap().replace(&format!(" instantiationToken=\"{GUID}\""), "");
+    let cases: [(&str, Vec<u8>, &[&str]); 7] = [
+        ("notoken", no_token.into_bytes(), &["modelDescription.xml", "no instantiationToken"]),
+        (
+            "float32",
+            md3("CoSimulation", r#"<Float32 name="f" valueReference="1" causality="output"/>"#, ""),
+            &["variable 'f'", "type Float32 is not supported", "Float64, Int32, Boolean and Enumeration"],
+        ),
+        (
+            "dupvr",
+            md3("CoSimulation", &format!("{Y}{}", Y.replace("name=\"y\"", "name=\"z\"")), ""),
+            &["<Float64> 'z'", "valueReference 3 is not unique"],
+        ),
+        ("badvr", md3("CoSimulation", r#"<Float64 name="p" valueReference="-1"/>"#, ""), &["'p'", "valueReference"]),
+        (
+            "structure",
+            md3("CoSimulation", Y, r#"<Output valueReference="99"/>"#),
+            &["ModelStructure/Output refers to valueReference 99"],
+        ),
+        (
+            "cs_clock",
+            md3(
+                "CoSimulation",
+                r#"<Clock name="c" valueReference="5" causality="input" intervalVariability="constant" intervalDecimal="0.1"/>"#,
+                "",
+            ),
+            &["variable 'c'", "Clock variables are supported only as the input clock of Scheduled Execution"],
+        ),
+        ("se_without_clock", md3("ScheduledExecution", Y, ""), &["Scheduled Execution without an input <Clock>"]),
+    ];
+    for (name, xml, needles) in cases {
+        let f = fmi3_zip(&s, name, xml);
+        let e = expect_error(&f, &s.tmp, needles);
+        assert!(matches!(e, FmuError::Description { .. } | FmuError::Unsupported { .. }), "{name}: {e:?}");
+    }
+}
+
+#[test]
+fn fmi3_binary_without_fmi3_functions_names_every_missing_one() {
+    let s = setup();
+    // test_fmu.c exports the FMI 2.0 functions only.
+    let so = std::fs::read(compile_test_library(&s.root.join("M.so"), &[])).unwrap();
+    let f = s.root.join("fmi2bin.fmu");
+    let xml = md3("CoSimulation", Y, r#"<Output valueReference="3" dependencies=""/>"#);
+    write_zip(&f, &[Entry::File("modelDescription.xml", xml), Entry::File("binaries/x86_64-linux/M.so", so)]);
+    let e = expect_error(&f, &s.tmp, &["required FMI 3.0 function(s)", "fmi3GetVersion", "fmi3DoStep", "fmi3GetInt64"]);
+    // Co-Simulation: every common and Co-Simulation function the harness calls, not the Scheduled
+    // Execution ones.
+    let FmuError::MissingFunctions { missing, version, .. } = e else { panic!("{e:?}") };
+    assert_eq!(version, "3.0");
+    assert_eq!(missing.len(), 19, "{missing:?}");
+    assert!(!missing.contains(&"fmi3ActivateModelPartition"), "{missing:?}");
+}
+
+/// A third-party FMI 3.0 FMU (test_fmu3.c) in the core: with behaviour 0 it runs to the end and its
+/// Boolean, written as the byte 2, reads as true; behaviour 1 (terminateSimulation from t = 0.5) ends the
+/// run there as a request to terminate, with the FMU's log; behaviour 2 (eventHandlingNeeded without Event
+/// Mode) fails naming the flag.
+#[test]
+fn fmi3_step_flags_and_booleans_of_a_third_party_fmu() {
+    use harness::cosim::{End, Experiment, RunSpec, System};
+    use harness::record::{Columns, RecordSpec};
+    let s = setup();
+    let f = build_test_fmu3(&s.root, "Flags3");
+    let fmu = Fmu::load(&f, &opts(&s.tmp)).unwrap();
+    assert_eq!(fmu.variable("positive").unwrap().ty, VarType::Boolean);
+    let run = |behaviour: i32| {
+        let system = System::single("m", fmu.clone(), vec![("behaviour".into(), Value::Integer(behaviour))]);
+        let spec = RunSpec::new(Experiment::new(0.0, 1.0, 0.125), RecordSpec::in_memory(Columns::Outputs));
+        harness::cosim::run(system, &spec)
+    };
+    let r = run(0).unwrap();
+    assert!(r.end.is_completed(), "{}", r.end.describe());
+    let rec = r.record.recording.unwrap();
+    assert_eq!(rec.column("y").unwrap().last(), Some(&1.0), "y integrates u = 1 over 1 s");
+    assert_eq!(rec.column("positive").unwrap()[1..], [1.0; 8], "the byte 2 is true, read as 1");
+
+    let r = run(1).unwrap();
+    let End::TerminatedByFmu { component, time, log } = &r.end else { panic!("{:?}", r.end.describe()) };
+    assert_eq!((component.as_str(), *time), ("m", 0.375), "ends at the last step before the request");
+    assert!(log.iter().any(|l| l.contains("done at t >= 0.5")), "{log:?}");
+
+    let r = run(2).unwrap();
+    let e = r.end.describe();
+    assert!(matches!(r.end, End::Fault { time: 0.375, .. }), "{e}");
+    assert!(e.contains("fmi3DoStep failed") && e.contains("eventHandlingNeeded = true"), "{e}");
+}
+
+#[test]
+fn fmi3_wrong_token_is_refused_at_instantiate_with_the_fmu_log() {
+    let s = setup();
+    let f = build_test_fmu3(&s.root, "Token3");
+    let fmu = Fmu::load(&f, &opts(&s.tmp)).unwrap();
+    // The FMU checks the token; a clone with another one is what an importer passing a wrong token sees.
+    assert_eq!(fmu.guid(), GUID3);
+    let inst = fmu.instantiate("ok").unwrap();
+    drop(inst);
+    let other = s.root.join("other3.fmu");
+    let md = test_model_description3("Token3").replace(GUID3, "{someone-else}");
+    let so = std::fs::read(s.root.join("Token3.so")).unwrap();
+    write_zip(
+        &other,
+        &[Entry::File("modelDescription.xml", md.into_bytes()), Entry::File("binaries/x86_64-linux/Token3.so", so)],
+    );
+    let e = Fmu::load(&other, &opts(&s.tmp)).unwrap().instantiate("bad").unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, FmuError::Instantiate { .. }), "{e:?}");
+    assert!(
+        msg.contains("fmi3InstantiateCoSimulation returned NULL")
+            && msg.contains("instantiationToken {someone-else}")
+            && msg.contains("unexpected instantiation arguments"),
+        "{msg}"
+    );
 }
