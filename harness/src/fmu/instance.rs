@@ -306,17 +306,24 @@ impl Instance {
 
     /// fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = true); FMI 3.0: fmi3DoStep, or for Scheduled
     /// Execution fmi3ActivateModelPartition(input clock, t), whose interval must be `h`.
-    #[inline]
+    // The FMI 2.0 call inline and FMI 3.0 out of line: the core's hot path stays a few instructions per
+    // call around the FFI call, as before FMI 3.0.
+    #[inline(always)]
     pub fn do_step(&mut self, t: f64, h: f64) -> Result<(), FmuError> {
-        match self.fns {
-            Fns::V2(f) => {
-                // SAFETY: the FFI contract (module documentation); plain value arguments.
-                self.array_call(Call::DoStep, 0, 0, |c| unsafe { (f.do_step)(c, t, h, 1) })
-            }
-            Fns::V3(f) => match self.v3.clock {
-                None => self.do_step3(f, t, h),
-                Some((clock, interval)) => self.activate(f, clock, interval, t, h),
-            },
+        if let Fns::V2(f) = &self.fns {
+            let do_step = f.do_step;
+            // SAFETY: the FFI contract (module documentation); plain value arguments.
+            return self.array_call(Call::DoStep, 0, 0, |c| unsafe { do_step(c, t, h, 1) });
+        }
+        self.do_step_v3(t, h)
+    }
+
+    #[inline(never)]
+    fn do_step_v3(&mut self, t: f64, h: f64) -> Result<(), FmuError> {
+        let Fns::V3(f) = self.fns else { return Err(self.precondition(Call::DoStep3, "not an FMI 3.0 instance")) };
+        match self.v3.clock {
+            None => self.do_step3(f, t, h),
+            Some((clock, interval)) => self.activate(f, clock, interval, t, h),
         }
     }
 
@@ -409,37 +416,51 @@ impl Instance {
     }
 
     /// fmi2GetReal / fmi3GetFloat64. `vrs` and `values` must have the same length.
-    #[inline]
+    #[inline(always)]
     pub fn get_real(&mut self, vrs: &[u32], values: &mut [f64]) -> Result<(), FmuError> {
         let (n, m, p, v) = (vrs.len(), values.len(), vrs.as_ptr(), values.as_mut_ptr());
-        match self.fns {
-            Fns::V2(f) => self.array_call(Call::GetReal, n, m, |c| {
-                // SAFETY: the FFI contract; `vrs` and `values` both hold n elements (array_call checks n == m
-                // before calling), the FMU reads the one and writes the other.
-                unsafe { (f.get_real)(c, p, n, v) }
-            }),
-            Fns::V3(f) => self.array_call(Call::GetFloat64, n, m, |c| {
-                // SAFETY: as for FMI 2.0.
-                unsafe { (f.get_float64)(c, p, n, v, n) }
-            }),
+        if let Fns::V2(f) = &self.fns {
+            let get = f.get_real;
+            // SAFETY: the FFI contract; `vrs` and `values` both hold n elements (array_call checks n == m
+            // before calling), the FMU reads the one and writes the other.
+            return self.array_call(Call::GetReal, n, m, |c| unsafe { get(c, p, n, v) });
         }
+        self.get_float64(vrs, values)
+    }
+
+    #[inline(never)]
+    fn get_float64(&mut self, vrs: &[u32], values: &mut [f64]) -> Result<(), FmuError> {
+        let (n, m, p, v) = (vrs.len(), values.len(), vrs.as_ptr(), values.as_mut_ptr());
+        let Fns::V3(f) = &self.fns else {
+            return Err(self.precondition(Call::GetFloat64, "not an FMI 3.0 instance"));
+        };
+        let get = f.get_float64;
+        // SAFETY: as for FMI 2.0; fmi3GetFloat64 also takes the number of values (one per scalar).
+        self.array_call(Call::GetFloat64, n, m, |c| unsafe { get(c, p, n, v, n) })
     }
 
     /// fmi2SetReal / fmi3SetFloat64.
-    #[inline]
+    #[inline(always)]
     pub fn set_real(&mut self, vrs: &[u32], values: &[f64]) -> Result<(), FmuError> {
         let (n, m, p, v) = (vrs.len(), values.len(), vrs.as_ptr(), values.as_ptr());
-        match self.fns {
-            Fns::V2(f) => self.array_call(Call::SetReal, n, m, |c| {
-                // SAFETY: the FFI contract; `vrs` and `values` both hold n elements (checked by array_call
-                // before calling), both only read.
-                unsafe { (f.set_real)(c, p, n, v) }
-            }),
-            Fns::V3(f) => self.array_call(Call::SetFloat64, n, m, |c| {
-                // SAFETY: as for FMI 2.0.
-                unsafe { (f.set_float64)(c, p, n, v, n) }
-            }),
+        if let Fns::V2(f) = &self.fns {
+            let set = f.set_real;
+            // SAFETY: the FFI contract; `vrs` and `values` both hold n elements (checked by array_call
+            // before calling), both only read.
+            return self.array_call(Call::SetReal, n, m, |c| unsafe { set(c, p, n, v) });
         }
+        self.set_float64(vrs, values)
+    }
+
+    #[inline(never)]
+    fn set_float64(&mut self, vrs: &[u32], values: &[f64]) -> Result<(), FmuError> {
+        let (n, m, p, v) = (vrs.len(), values.len(), vrs.as_ptr(), values.as_ptr());
+        let Fns::V3(f) = &self.fns else {
+            return Err(self.precondition(Call::SetFloat64, "not an FMI 3.0 instance"));
+        };
+        let set = f.set_float64;
+        // SAFETY: as for FMI 2.0; fmi3SetFloat64 also takes the number of values (one per scalar).
+        self.array_call(Call::SetFloat64, n, m, |c| unsafe { set(c, p, n, v, n) })
     }
 
     /// Whether any of `vrs` is an Enumeration (FMI 3.0 reads and writes those with the Int64 functions).
