@@ -205,7 +205,6 @@ fn packaged() -> &'static (PathBuf, PathBuf) {
         let args = |out: &Path, params: Option<PathBuf>, no_build: bool| harness::cli::package::Args {
             params,
             out_dir: Some(out.to_path_buf()),
-            fmi3_out_dir: None,
             debug: cfg!(debug_assertions),
             no_build,
             controller_params: None,
