@@ -280,14 +280,14 @@ impl<M: Model> Instance<M> {
     #[cold]
     #[inline(never)]
     pub(crate) fn error(&mut self, func: Func, msg: impl AsRef<str>) -> fmi2Status {
-        let msg = format!("{}: {}", func.name, msg.as_ref());
+        let msg = format!("{}: {}", func.name(), msg.as_ref());
         self.fail(fmi2Status::Error, &msg)
     }
 
     #[cold]
     #[inline(never)]
     pub(crate) fn model_error(&mut self, func: Func, e: ModelError) -> fmi2Status {
-        let msg = format!("{}: {}", func.name, e.message);
+        let msg = format!("{}: {}", func.name(), e.message);
         self.fail(status_of(e.status), &msg)
     }
 
@@ -431,7 +431,7 @@ pub(crate) unsafe fn guard<M: Model>(
         return illegal_state(inst, func);
     }
     if inst.categories & CAT_CALLS != 0 {
-        inst.log(fmi2Status::OK, 3, func.name);
+        log_call(inst, func);
     }
     // `inst` is not used below: each branch makes the only live reference afresh.
     // SAFETY: as for `inst`; the closure's reference ends with the closure.
@@ -443,12 +443,21 @@ pub(crate) unsafe fn guard<M: Model>(
 }
 
 // The failure paths stay out of line, so the hot path of every call is a few compares.
+
+/// The call trace (category logCalls), out of line: inlined, its calls made every FMI function save
+/// its arguments on the stack.
+#[cold]
+#[inline(never)]
+fn log_call<M: Model>(inst: &Instance<M>, func: Func) {
+    inst.log(fmi2Status::OK, 3, func.name());
+}
+
 #[cold]
 #[inline(never)]
 fn illegal_state<M: Model>(inst: &mut Instance<M>, func: Func) -> fmi2Status {
     let msg = format!(
         "{}: illegal call in state {} (allowed in {})",
-        func.name,
+        func.name(),
         inst.api.describe(inst.clock.state),
         inst.api.describe(func.allowed)
     );
@@ -462,7 +471,7 @@ fn illegal_state<M: Model>(inst: &mut Instance<M>, func: Func) -> fmi2Status {
 #[cold]
 #[inline(never)]
 fn panicked<M: Model>(inst: &mut Instance<M>, func: Func, payload: Box<dyn std::any::Any + Send>) -> fmi2Status {
-    let msg = format!("{}: internal error (panic: {})", func.name, panic_message(&*payload));
+    let msg = format!("{}: internal error (panic: {})", func.name(), panic_message(&*payload));
     inst.fail(fmi2Status::Fatal, &msg)
 }
 
@@ -1480,6 +1489,24 @@ pub unsafe fn unsupported<M: Model>(c: fmi2Component, func: Func) -> fmi2Status 
 // ---------------------------------------------------------------------------------------------------------
 // Co-simulation
 
+/// 0 < h < infinity in two float compares. LLVM rewrites `h > 0.0 && h.is_finite()` (and the same
+/// test on the bits) into a class test that it expands into a dozen integer instructions; the
+/// subtraction keeps it float: h - MAX is <= 0 for every finite h and +inf or NaN otherwise.
+#[inline(always)]
+fn positive_finite(h: f64) -> bool {
+    h > 0.0 && h - f64::MAX <= 0.0
+}
+
+/// max(a, b) for operands that are not NaN: one instruction, where `f64::max` adds NaN handling.
+#[inline(always)]
+fn max_finite(a: f64, b: f64) -> f64 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
 /// # Safety
 /// FMI 2.0 arguments.
 pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_set_prior: fmi2Boolean) -> fmi2Status {
@@ -1492,18 +1519,19 @@ impl<M: Model> Instance<M> {
     // Inlined into each DoStep: the hot path of both standards stays one call deep, as it was for FMI 2.0.
     #[inline(always)]
     pub(crate) fn step(&mut self, func: Func, t: f64, h: f64) -> fmi2Status {
-        if !(h.is_finite() && h > 0.0) {
-            return self.error(func, format!("communicationStepSize {h} must be positive and finite"));
-        }
-        // Masters compute t_k = t0 + k*h and pass e.g. 0.10000000000000003: compare with a tolerance.
+        // The three checks as plain compares, so that a step that passes them pays a few instructions
+        // (the FMU's time and stopTime are finite by construction, and a NaN fails every `<=`); a step
+        // that fails one is diagnosed out of line, in the checks' order.
         let now = self.clock.time;
-        if !t.is_finite() || (t - now).abs() > 1e-9 * now.abs().max(h) {
-            return self.error(func, format!("currentCommunicationPoint {t} does not match the FMU's time {now}"));
-        }
-        if let Some(stop) = self.clock.stop_time {
-            if t + h > stop + 1e-9 * stop.abs().max(h) {
-                return self.error(func, format!("step to {} goes past stopTime {stop}", t + h));
-            }
+        let h_ok = positive_finite(h);
+        // Masters compute t_k = t0 + k*h and pass e.g. 0.10000000000000003: compare with a tolerance.
+        let t_ok = (t - now).abs() <= 1e-9 * max_finite(now.abs(), h);
+        let stop_ok = match self.clock.stop_time {
+            Some(stop) => t + h <= stop + 1e-9 * max_finite(stop.abs(), h),
+            None => true,
+        };
+        if !(h_ok && t_ok && stop_ok) {
+            return self.refuse_step(func, t, h);
         }
         match self.model.do_step(t, h) {
             Ok(()) => {
@@ -1520,6 +1548,21 @@ impl<M: Model> Instance<M> {
                 self.model_error(func, e)
             }
         }
+    }
+
+    /// Why [`Self::step`] refuses a step: the first of its checks that fails, with its message.
+    #[cold]
+    #[inline(never)]
+    fn refuse_step(&mut self, func: Func, t: f64, h: f64) -> fmi2Status {
+        let now = self.clock.time;
+        if !(h.is_finite() && h > 0.0) {
+            return self.error(func, format!("communicationStepSize {h} must be positive and finite"));
+        }
+        if !t.is_finite() || (t - now).abs() > 1e-9 * now.abs().max(h) {
+            return self.error(func, format!("currentCommunicationPoint {t} does not match the FMU's time {now}"));
+        }
+        let stop = self.clock.stop_time.unwrap_or(f64::INFINITY);
+        self.error(func, format!("step to {} goes past stopTime {stop}", t + h))
     }
 
     /// The FMU's time: the end of the last step (FMI 3.0's lastSuccessfulTime), or the last activation.
@@ -1676,3 +1719,35 @@ pub unsafe fn documentation_into<M: Model>(buf: *mut c_char, len: usize) -> isiz
 
 #[doc(hidden)]
 pub fn _unused(_: *mut c_void) {}
+
+#[cfg(test)]
+mod tests {
+    use super::{max_finite, positive_finite};
+    use proptest::prelude::*;
+
+    /// The one-compare form against its definition, at the edges and over all bit patterns.
+    #[test]
+    fn positive_finite_at_the_edges() {
+        let yes = [f64::MIN_POSITIVE, 5e-324, 1e-4, 1.0, f64::MAX];
+        let no = [0.0, -0.0, -5e-324, -1.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, -f64::NAN, f64::MIN];
+        for h in yes {
+            assert!(positive_finite(h), "{h:e}");
+        }
+        for h in no {
+            assert!(!positive_finite(h), "{h:e}");
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn positive_finite_is_its_definition(bits in any::<u64>()) {
+            let h = f64::from_bits(bits);
+            prop_assert_eq!(positive_finite(h), h > 0.0 && h.is_finite());
+        }
+
+        #[test]
+        fn max_finite_is_max_without_nan(a in -1e300f64..1e300, b in -1e300f64..1e300) {
+            prop_assert_eq!(max_finite(a, b), a.max(b));
+        }
+    }
+}

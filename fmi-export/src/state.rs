@@ -24,15 +24,23 @@ const ANY_BUT_FATAL: StateSet = INSTANTIATED
 const GETTABLE: StateSet = INITIALIZATION_MODE | STEP_COMPLETE | STEP_FAILED | STEP_CANCELED | TERMINATED | ERROR;
 
 /// An FMI function: its name (for messages) and the states that allow it (FMI 2.0 section 4.2.4).
+// 16 bytes, so that it travels in two registers: a 24-byte Func (a `&str` inline) was copied to the
+// stack at the top of every call, for the panic boundary's and the error paths' sake.
 #[derive(Clone, Copy, Debug)]
 pub struct Func {
-    pub name: &'static str,
+    name: &'static &'static str,
     pub allowed: StateSet,
+}
+
+impl Func {
+    pub fn name(&self) -> &'static str {
+        self.name
+    }
 }
 
 macro_rules! funcs {
     ($($id:ident = $name:literal : $mask:expr;)*) => {
-        $(pub const $id: Func = Func { name: $name, allowed: $mask };)*
+        $(pub const $id: Func = Func { name: &$name, allowed: $mask };)*
     };
 }
 

@@ -488,7 +488,7 @@ fn communication_point_must_match_within_rounding() {
     assert_eq!(f.step(0.1 * 7.0, 0.1), OK);
     assert!(f.log.entries().is_empty(), "{:?}", f.log.entries());
     // A real mismatch is refused: ahead, behind, repeated, NaN.
-    for t in [0.9, 0.7, 0.8 + 1e-6, f64::NAN] {
+    for t in [0.9, 0.7, 0.8 + 1e-6, f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
         let f = stepped(8, 0.1);
         assert_eq!(f.step(t, 0.1), Error, "t = {t}");
         f.log.expect(Error, &["fmi2DoStep", "currentCommunicationPoint", "does not match"]);
@@ -515,6 +515,17 @@ fn start_time_and_stop_time() {
     assert_eq!(f.step(2.25, 0.25), OK);
     assert_eq!(f.step(2.5, 0.25), Error);
     f.log.expect(Error, &["fmi2DoStep", "stopTime"]);
+    // The last step may pass stopTime by rounding (0.2 + 0.1 > 0.3), not by a step.
+    let f = Fmu::new(BASIC_GUID);
+    assert_eq!(f.setup(0.0, Some(0.3)), OK);
+    assert_eq!(f.enter(), OK);
+    assert_eq!(f.exit(), OK);
+    for k in 0..3 {
+        assert_eq!(f.step(k as f64 * 0.1, 0.1), OK, "step {k}");
+    }
+    assert!(f.log.entries().is_empty(), "{:?}", f.log.entries());
+    assert_eq!(f.step(0.3, 1e-3), Error);
+    f.log.expect(Error, &["fmi2DoStep", "goes past stopTime 0.3"]);
     for (t0, stop) in [(f64::NAN, None), (1.0, Some(0.5)), (0.0, Some(f64::INFINITY))] {
         let f = Fmu::new(BASIC_GUID);
         assert_eq!(f.setup(t0, stop), Error, "{t0} {stop:?}");

@@ -498,7 +498,7 @@ impl Model for StageController {
         if h != ctl.sample_time() {
             ctl.set_sample_time(h).map_err(ModelError::error)?;
         }
-        self.out = ctl.step(&self.inp);
+        ctl.step_into(&self.inp, &mut self.out);
         self.phi_hat = ctl.phi_hat();
         Ok(())
     }

@@ -330,9 +330,7 @@ impl Model for PiezoStage {
 
     fn do_step(&mut self, _t: f64, h: f64) -> ModelResult {
         let plant = self.plant.as_mut().ok_or_else(|| ModelError::error("not initialised"))?;
-        plant.try_advance(self.u, self.phi, h).map_err(ModelError::error)?;
-        self.out = plant.outputs();
-        Ok(())
+        plant.try_advance(self.u, self.phi, h, &mut self.out).map_err(ModelError::error)
     }
 }
 

@@ -615,19 +615,29 @@ impl Controller {
 
     /// One control update from the inputs at the sample's start; the output is held over the sample.
     pub fn step(&mut self, inp: &ControllerInputs) -> ControllerOutputs {
+        let mut out = self.st.last;
+        self.step_into(inp, &mut out);
+        out
+    }
+
+    /// [`Controller::step`] with the outputs stored in `out` instead of returned. An FMU's step passes
+    /// the fields its getters read, so that u goes from the control law to the getter through one
+    /// store (copying a returned value there is one more store-to-load forward on the closed loop's
+    /// critical path).
+    pub fn step_into(&mut self, inp: &ControllerInputs, out: &mut ControllerOutputs) {
         let ok = |v: f64| v.is_finite() && v.abs() <= INPUT_LIMIT;
         if !(ok(inp.x_ref) && ok(inp.dx_ref) && ok(inp.x_meas)) {
             self.st.rejected += 1;
-            return self.st.last;
+            *out = self.st.last;
+            return;
         }
-        let out = match self.cfg.algorithm {
+        *out = match self.cfg.algorithm {
             Algorithm::Pid => self.step_pid(inp),
             Algorithm::Smc => self.step_smc(inp),
             Algorithm::Fosmc => self.step_fosmc(inp, false),
             Algorithm::Afosmc => self.step_fosmc(inp, true),
         };
-        self.st.last = out;
-        out
+        self.st.last = *out;
     }
 
     fn solve(&mut self, v: f64) -> (f64, f64) {
@@ -641,6 +651,7 @@ impl Controller {
 
     /// Eq. 44 with conditional-integration anti-windup: the integrator does not accumulate on a
     /// sample whose unclamped output lies beyond a limit and whose error pushes further out.
+    #[inline(always)]
     fn step_pid(&mut self, inp: &ControllerInputs) -> ControllerOutputs {
         let c = &self.cfg;
         let e = inp.x_ref - inp.x_meas;
@@ -680,6 +691,7 @@ impl Controller {
     /// Eq. 45 with sigma = e + lambda int e (docs/design.md, "SMC's surface and eta"): a1 u + a2 h_hat(u) =
     /// dx_d - a0 x + lambda e + a1 eta sgn(sigma), sgn(0) = 0. The integral (rectangle rule) is frozen
     /// while the output is clamped and e pushes further into the limit.
+    #[inline(always)]
     fn step_smc(&mut self, inp: &ControllerInputs) -> ControllerOutputs {
         let e = inp.x_ref - inp.x_meas;
         let integ = self.st.integ + self.ts * e;
@@ -714,6 +726,7 @@ impl Controller {
     /// like the fractional operators while the output is clamped and e pushes further (adaptive
     /// windup: the estimate must not grow for want of authority). With phi_hat = 0 nothing is added,
     /// so the arithmetic is FOSMC's bit for bit.
+    #[inline(always)]
     fn step_fosmc(&mut self, inp: &ControllerInputs, adaptive: bool) -> ControllerOutputs {
         let e = inp.x_ref - inp.x_meas;
         let lambda = self.cfg.fosmc_lambda;
@@ -830,6 +843,24 @@ mod tests {
     use std::f64::consts::PI;
 
     const TS: f64 = 1e-4;
+
+    /// `step_into` (the FMU's step) is `step` for every algorithm, a rejected input included.
+    #[test]
+    fn step_into_is_step() {
+        for algorithm in [Algorithm::Pid, Algorithm::Smc, Algorithm::Fosmc, Algorithm::Afosmc] {
+            let cfg = ControllerConfig { algorithm, ..Default::default() };
+            let (mut a, mut b) = (Controller::new(cfg.clone(), TS).unwrap(), Controller::new(cfg, TS).unwrap());
+            let mut out = ControllerOutputs::default();
+            for k in 0..3000 {
+                let t = k as f64 * TS;
+                let x_meas = if k == 1500 { f64::NAN } else { 9.0 * (1.0 - (2.0 * PI * t).cos()) };
+                let inp = ControllerInputs { x_ref: 10.0 * (1.0 - (2.0 * PI * t).cos()), dx_ref: 0.0, x_meas };
+                a.step_into(&inp, &mut out);
+                assert_eq!(out, b.step(&inp), "{algorithm:?} step {k}");
+            }
+            assert_eq!(a, b);
+        }
+    }
 
     /// Brute-force clamped root of a1 u + a2 h(u) = v by bisection on [u_min, u_max].
     fn bisect(p: &DuhemParams, u_prev: f64, h_prev: f64, v: f64, lo: f64, hi: f64) -> (f64, f64) {

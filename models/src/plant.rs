@@ -632,14 +632,16 @@ impl Plant {
 
     /// [`Plant::step`] with a clear error for bad input.
     pub fn try_step(&mut self, u: f64, phi: f64, h: f64) -> Result<PlantOutputs, String> {
-        self.try_advance(u, phi, h)?;
-        Ok(self.out)
+        let mut out = self.out;
+        self.try_advance(u, phi, h, &mut out)?;
+        Ok(out)
     }
 
-    /// [`Plant::try_step`] without returning the outputs ([`Plant::outputs`] has them): an FMU's
-    /// step keeps them in place, and a `Result` of the 32-byte outputs by value costs the step a
-    /// store-forwarding stall when it is copied out.
-    pub fn try_advance(&mut self, u: f64, phi: f64, h: f64) -> Result<(), String> {
+    /// [`Plant::try_step`] with the outputs stored in `out` (and kept for [`Plant::outputs`]) instead
+    /// of returned; `out` is left alone on an error. An FMU's step passes the fields its getters read:
+    /// copying the outputs there after the step, or returning the 32-byte outputs by value, puts one
+    /// more store-to-load forward on the closed loop's critical path (x to the next controller step).
+    pub fn try_advance(&mut self, u: f64, phi: f64, h: f64, out: &mut PlantOutputs) -> Result<(), String> {
         if !u.is_finite() {
             return Err(format!("plant input u must be finite, got {u}"));
         }
@@ -671,7 +673,8 @@ impl Plant {
             (self.z, self.h, self.u_eff, self.v_amp) = saved;
             return Err(format!("plant state overflowed (u = {u}, phi = {phi}); the step was not taken"));
         }
-        self.out = self.measure();
+        let o = self.measure();
+        (self.out, *out) = (o, o);
         Ok(())
     }
 
@@ -738,6 +741,27 @@ mod tests {
 
     fn sine_u(k: usize, ts: f64, f: f64) -> f64 {
         4.5 - 4.5 * (2.0 * std::f64::consts::PI * f * k as f64 * ts).cos()
+    }
+
+    /// The FMU's step (outputs stored where the caller says) is `step`, and leaves them alone when it
+    /// refuses a step.
+    #[test]
+    fn try_advance_stores_what_step_returns() {
+        let mut cfg = PlantConfig::default();
+        cfg.flexure.m_load_kg = 0.2;
+        let (mut a, mut b) = (Plant::new(cfg.clone()).unwrap(), Plant::new(cfg).unwrap());
+        let mut out = PlantOutputs::default();
+        for k in 0..2000 {
+            let u = sine_u(k, 1e-4, 50.0);
+            a.try_advance(u, 0.3, 1e-4, &mut out).unwrap();
+            let o = b.step(u, 0.3, 1e-4);
+            assert_eq!((out, a.outputs()), (o, o), "step {k}");
+        }
+        let kept = out;
+        for (u, phi, h) in [(f64::NAN, 0.0, 1e-4), (1.0, f64::INFINITY, 1e-4), (1.0, 0.0, 0.0)] {
+            assert!(a.try_advance(u, phi, h, &mut out).is_err());
+            assert_eq!((out, a.outputs()), (kept, kept));
+        }
     }
 
     #[test]

@@ -177,6 +177,9 @@ struct Io {
     has_inputs: bool,
     /// Only Real inputs and outputs, every input connected, no hooks: the fast path.
     plain: bool,
+    /// The plain path's inputs are the output slots s, s+1, ... in order: set straight from the
+    /// buffer, with no gather (a single input always is).
+    in_real_run: Option<usize>,
 }
 
 const KEEP: usize = usize::MAX;
@@ -671,6 +674,8 @@ fn input_slots(
             && d.out_bool.0 == d.out_bool.1
             && d.hooks.is_empty()
             && d.in_real_src.iter().all(|&s| s != KEEP);
+        let first = d.in_real_src.first().copied();
+        d.in_real_run = first.filter(|&s| d.plain && d.in_real_src.iter().enumerate().all(|(j, &x)| x == s + j));
     }
     Ok(actuation)
 }
@@ -921,19 +926,22 @@ fn topological_order(
 /// One component's step on the fast path: Real inputs only, all connected, no hooks.
 #[inline(always)]
 fn step_plain(sl: &mut Slave, io: &mut Io, real: &mut [f64], k: u64, t: f64, h: f64) -> Result<(), Box<CallFailure>> {
-    let n = io.in_real.len().min(io.in_real_src.len());
-    for j in 0..n {
-        io.in_real[j] = real[io.in_real_src[j]];
-    }
     let (a, b) = io.out_real;
     if let Slave::Fmu(f) = sl {
-        f.set_real_inputs(&io.in_real)?;
+        match io.in_real_run {
+            Some(s) => f.set_real_inputs(&real[s..s + io.in_real.len()])?,
+            None => {
+                gather_plain(io, real);
+                f.set_real_inputs(&io.in_real)?;
+            }
+        }
         f.do_step(t, h)?;
         if io.read_after {
             f.get_real_outputs(&mut real[a..b])?;
         }
         return Ok(());
     }
+    gather_plain(io, real);
     if let Slave::Native(n) = sl {
         if io.has_inputs {
             n.model.set_inputs(&io.in_real);
@@ -954,6 +962,15 @@ fn step_plain(sl: &mut Slave, io: &mut Io, real: &mut [f64], k: u64, t: f64, h: 
         sl.get_real_outputs(k + 1, &mut real[a..b])?;
     }
     Ok(())
+}
+
+/// The plain path's inputs from the buffer.
+#[inline(always)]
+fn gather_plain(io: &mut Io, real: &[f64]) {
+    let n = io.in_real.len().min(io.in_real_src.len());
+    for j in 0..n {
+        io.in_real[j] = real[io.in_real_src[j]];
+    }
 }
 
 /// One component's step in general: Integer and Boolean values, unconnected native inputs, hooks.

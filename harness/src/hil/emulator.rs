@@ -57,7 +57,7 @@ impl PlantSim for NominalPlant {
         Ok(self.0.outputs().x)
     }
     fn step(&mut self, _t: f64, h: f64, u: f64) -> Result<(), String> {
-        self.0.try_advance(u, 0.0, h)
+        self.0.try_step(u, 0.0, h).map(|_| ())
     }
 }
 
