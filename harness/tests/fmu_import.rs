@@ -527,6 +527,8 @@ fn fmi3_step_flags_and_booleans_of_a_third_party_fmu() {
     let End::TerminatedByFmu { component, time, log } = &r.end else { panic!("{:?}", r.end.describe()) };
     assert_eq!((component.as_str(), *time), ("m", 0.375), "ends at the last step before the request");
     assert!(log.iter().any(|l| l.contains("done at t >= 0.5")), "{log:?}");
+    let said = r.end.describe();
+    assert!(said.contains("the FMU asked to end the simulation") && !said.contains("fmi2"), "{said}");
 
     let r = run(2).unwrap();
     let e = r.end.describe();

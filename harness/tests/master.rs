@@ -199,6 +199,8 @@ fn discard_with_terminate_ends_the_run_early() {
     let e = env();
     let fmu = load(&e, &build_test_fmu(&e.root, "Disc", &["DISCARD_AT_STEP=4"]));
     let (rec, outcome) = simulate(System::single("d", fmu, vec![]), &Experiment::new(0.0, 1.0, 0.1), &[]).unwrap();
+    let said = outcome.describe();
+    assert!(said.starts_with("terminated by d at t = 0.3 s (the FMU asked to end the simulation)"), "{said}");
     match outcome {
         End::TerminatedByFmu { component, time, log } => {
             assert_eq!(component, "d");

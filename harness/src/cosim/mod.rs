@@ -387,7 +387,8 @@ impl End {
         match self {
             End::Completed => "completed".into(),
             End::TerminatedByFmu { component, time, .. } => {
-                format!("terminated by {component} at t = {} s (fmi2Discard with fmi2Terminated)", fmt_time(*time))
+                // Either standard's request: fmi2Discard then fmi2Terminated, or fmi3DoStep's terminateSimulation.
+                format!("terminated by {component} at t = {} s (the FMU asked to end the simulation)", fmt_time(*time))
             }
             End::Fault { fault, time } => {
                 format!("fault `{}` at sample {} (t = {} s): {fault}", fault.name(), fault.sample(), fmt_time(*time))
