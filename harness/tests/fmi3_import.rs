@@ -2,6 +2,8 @@
 //! FMUs in the paper's closed loop (FOSMC, 1 Hz sine, h = 1e-4 s), against the same loop of FMI 2.0
 //! FMUs. Both versions of an FMU carry the same binary and the FMI 3.0 functions run the same code, so
 //! every recorded sample must be the same double, bit for bit.
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -209,62 +211,22 @@ fn interface_choice_is_checked() {
 #[test]
 fn simulate_agrees_with_fmpy_bit_for_bit() {
     let tmp = tempfile::tempdir().unwrap();
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    let python = root.join(".venv/bin/python");
-    assert!(python.is_file(), "{} is missing: run scripts/setup.sh (it installs fmpy)", python.display());
-    let script = r#"
-import sys, numpy as np
-from fmpy import simulate_fmu, read_model_description
-fmu, out, stop, h = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
-assert read_model_description(fmu).fmiVersion == '3.0'
-starts = dict((kv.split('=')[0], float(kv.split('=')[1])) for kv in sys.argv[5:])
-r = simulate_fmu(fmu, fmi_type='CoSimulation', stop_time=stop, output_interval=h, start_values=starts, validate=False)
-np.savetxt(out, np.column_stack([r[n] for n in r.dtype.names]).astype(float), delimiter=',',
-           header=','.join('"%s"' % n for n in r.dtype.names), comments='', fmt='%.17g')
-"#;
-    let cases: [(&str, &[&str]); 3] = [
-        ("PiezoStage", &["u=5"]),
-        ("StageController", &["x_ref=10", "x_meas=2", "dx_ref=3"]),
-        ("TrajectoryGenerator", &[]),
-    ];
     // h = 2^-13 s, 512 steps.
-    const H: &str = "0.0001220703125";
-    const STOP: &str = "0.0625";
-    for (name, starts) in cases {
+    let grid = ("0.0625", "0.0001220703125");
+    for (name, starts) in common::SIMULATE_CASES {
         let fmu = packaged().1.join(format!("{name}.fmu"));
-        let ours = tmp.path().join(format!("{name}_harness.csv"));
-        let theirs = tmp.path().join(format!("{name}_fmpy.csv"));
-        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_harness"));
-        cmd.arg("simulate").arg(&fmu).args(["--stop-time", STOP, "--step", H, "--output"]).arg(&ours);
-        for s in starts {
-            cmd.args(["--start", s]);
-        }
-        let o = cmd.output().unwrap();
-        assert!(o.status.success(), "harness simulate {name}: {}", String::from_utf8_lossy(&o.stderr));
-        let o = std::process::Command::new(&python)
-            .args(["-c", script])
-            .arg(&fmu)
-            .arg(&theirs)
-            .args([STOP, H])
-            .args(starts)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "fmpy on {name}: {}", String::from_utf8_lossy(&o.stderr));
-        let a = Recording::read_csv(&ours).unwrap();
-        let b = Recording::read_csv(&theirs).unwrap();
-        let names = |r: &Recording| r.columns().iter().map(|c| c.name.clone()).collect::<Vec<_>>();
-        assert_eq!(names(&a), names(&b), "{name}: same columns in the same order");
+        let (a, b) = common::simulate_with_harness_and_fmpy(&fmu, tmp.path(), "3.0", grid, starts);
         assert_eq!(a.len(), 513, "{name}: t0 and 512 steps");
-        assert_eq!(a.len(), b.len(), "{name}: same number of rows");
-        for col in std::iter::once("time".to_string()).chain(names(&a)) {
+        let names: Vec<String> = a.columns().iter().map(|c| c.name.clone()).collect();
+        for col in std::iter::once("time".to_string()).chain(names.iter().cloned()) {
             let (x, y) = (a.column(&col).unwrap(), b.column(&col).unwrap());
             let differing = x.iter().zip(&y).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
             let worst = x.iter().zip(&y).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
             assert_eq!(differing, 0, "{name}.{col}: {differing} samples differ from fmpy's, by up to {worst}");
         }
         // Not a constant run: the first output moves.
-        let first = a.column(&names(&a)[0]).unwrap();
-        assert!(first.iter().any(|v| *v != first[0]), "{name}: {} is constant", names(&a)[0]);
+        let first = a.column(&names[0]).unwrap();
+        assert!(first.iter().any(|v| *v != first[0]), "{name}: {} is constant", names[0]);
     }
 }
 

@@ -175,50 +175,11 @@ fn a_guid_mismatch_in_a_real_fmu_is_refused() {
 #[test]
 fn simulate_agrees_with_fmpy_to_1e_9() {
     let tmp = tempfile::tempdir().unwrap();
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    let python = root.join(".venv/bin/python");
-    assert!(python.is_file(), "{} is missing: run scripts/setup.sh (it installs fmpy)", python.display());
-    // fmpy's own CSV has 6 digits (%g): write its result with 17.
-    let script = r#"
-import sys, numpy as np
-from fmpy import simulate_fmu
-fmu, out, stop, h = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
-starts = dict((kv.split('=')[0], float(kv.split('=')[1])) for kv in sys.argv[5:])
-r = simulate_fmu(fmu, fmi_type='CoSimulation', stop_time=stop, output_interval=h, start_values=starts, validate=False)
-np.savetxt(out, np.column_stack([r[n] for n in r.dtype.names]).astype(float), delimiter=',',
-           header=','.join('"%s"' % n for n in r.dtype.names), comments='', fmt='%.17g')
-"#;
-    let cases: [(&str, &[&str]); 3] = [
-        ("PiezoStage", &["u=5"]),
-        ("StageController", &["x_ref=10", "x_meas=2", "dx_ref=3"]),
-        ("TrajectoryGenerator", &[]),
-    ];
-    for (name, starts) in cases {
+    for (name, starts) in common::SIMULATE_CASES {
         let fmu = fmu_dir().join(format!("{name}.fmu"));
-        let ours = tmp.path().join(format!("{name}_harness.csv"));
-        let theirs = tmp.path().join(format!("{name}_fmpy.csv"));
-        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_harness"));
-        cmd.arg("simulate").arg(&fmu).args(["--stop-time", "0.05", "--step", "1e-4", "--output"]).arg(&ours);
-        for s in starts {
-            cmd.args(["--start", s]);
-        }
-        let o = cmd.output().unwrap();
-        assert!(o.status.success(), "harness simulate {name}: {}", String::from_utf8_lossy(&o.stderr));
-        let o = std::process::Command::new(&python)
-            .args(["-c", script])
-            .arg(&fmu)
-            .arg(&theirs)
-            .args(["0.05", "1e-4"])
-            .args(starts)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "fmpy on {name}: {}", String::from_utf8_lossy(&o.stderr));
-        let a = harness::record::Recording::read_csv(&ours).unwrap();
-        let b = harness::record::Recording::read_csv(&theirs).unwrap();
-        let names = |r: &harness::record::Recording| r.columns().iter().map(|c| c.name.clone()).collect::<Vec<_>>();
-        assert_eq!(names(&a), names(&b), "{name}: same columns in the same order");
-        assert_eq!(a.len(), b.len(), "{name}: same number of rows");
-        for col in std::iter::once("time".to_string()).chain(names(&a)) {
+        let (a, b) = common::simulate_with_harness_and_fmpy(&fmu, tmp.path(), "2.0", ("0.05", "1e-4"), starts);
+        assert_eq!(a.len(), 501, "{name}: t0 and 500 steps");
+        for col in std::iter::once("time".to_string()).chain(a.columns().iter().map(|c| c.name.clone())) {
             let (x, y) = (a.column(&col).unwrap(), b.column(&col).unwrap());
             let scale = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             let worst = x.iter().zip(&y).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));

@@ -164,3 +164,56 @@ pub fn build_test_fmu3(dir: &Path, model_identifier: &str) -> PathBuf {
     );
     fmu
 }
+
+/// `harness simulate` and fmpy's `simulate_fmu` on the same FMU, stop time, step and start values
+/// (`name=value`): the two recordings (fmpy's written with 17 significant digits, which round-trips every
+/// double; its own CSV has 6). fmpy must read the description as `fmi_version`.
+pub fn simulate_with_harness_and_fmpy(
+    fmu: &Path,
+    dir: &Path,
+    fmi_version: &str,
+    (stop, h): (&str, &str),
+    starts: &[&str],
+) -> (harness::record::Recording, harness::record::Recording) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let python = root.join(".venv/bin/python");
+    assert!(python.is_file(), "{} is missing: run scripts/setup.sh (it installs fmpy)", python.display());
+    let script = r#"
+import sys, numpy as np
+from fmpy import simulate_fmu, read_model_description
+fmu, out, version, stop, h = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4]), float(sys.argv[5])
+assert read_model_description(fmu).fmiVersion == version, read_model_description(fmu).fmiVersion
+starts = dict((kv.split('=')[0], float(kv.split('=')[1])) for kv in sys.argv[6:])
+r = simulate_fmu(fmu, fmi_type='CoSimulation', stop_time=stop, output_interval=h, start_values=starts, validate=False)
+np.savetxt(out, np.column_stack([r[n] for n in r.dtype.names]).astype(float), delimiter=',',
+           header=','.join('"%s"' % n for n in r.dtype.names), comments='', fmt='%.17g')
+"#;
+    let name = fmu.file_stem().unwrap().to_string_lossy();
+    let ours = dir.join(format!("{name}_harness.csv"));
+    let theirs = dir.join(format!("{name}_fmpy.csv"));
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_harness"));
+    cmd.arg("simulate").arg(fmu).args(["--stop-time", stop, "--step", h, "--output"]).arg(&ours);
+    for s in starts {
+        cmd.args(["--start", s]);
+    }
+    let o = cmd.output().unwrap();
+    assert!(o.status.success(), "harness simulate {name}: {}", String::from_utf8_lossy(&o.stderr));
+    let mut fmpy = Command::new(&python);
+    fmpy.args(["-c", script]).arg(fmu).arg(&theirs).args([fmi_version, stop, h]).args(starts);
+    let o = fmpy.output().unwrap();
+    assert!(o.status.success(), "fmpy on {name}: {}", String::from_utf8_lossy(&o.stderr));
+    let read = |p: &Path| harness::record::Recording::read_csv(p).unwrap();
+    let (a, b) = (read(&ours), read(&theirs));
+    let names = |r: &harness::record::Recording| r.columns().iter().map(|c| c.name.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&a), names(&b), "{name}: same columns in the same order");
+    assert_eq!(a.len(), b.len(), "{name}: same number of rows");
+    (a, b)
+}
+
+/// The start values of [`simulate_with_harness_and_fmpy`]'s cases: each of our FMUs, with inputs that move
+/// its outputs.
+pub const SIMULATE_CASES: [(&str, &[&str]); 3] = [
+    ("PiezoStage", &["u=5"]),
+    ("StageController", &["x_ref=10", "x_meas=2", "dx_ref=3"]),
+    ("TrajectoryGenerator", &[]),
+];
