@@ -442,7 +442,7 @@ pub(crate) unsafe fn guard<M: Model>(
     }
 }
 
-// The failure paths stay out of line, so the hot path of every call is a few compares.
+// The call trace and the failure paths stay out of line, so the hot path of every call is a few compares.
 
 /// The call trace (category logCalls), out of line: inlined, its calls made every FMI function save
 /// its arguments on the stack.

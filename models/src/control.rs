@@ -623,7 +623,8 @@ impl Controller {
     /// [`Controller::step`] with the outputs stored in `out` instead of returned. An FMU's step passes
     /// the fields its getters read, so that u goes from the control law to the getter through one
     /// store (copying a returned value there is one more store-to-load forward on the closed loop's
-    /// critical path).
+    /// critical path). The control laws are `#[inline(always)]` for that: called, each returns through a
+    /// temporary, which the compiler may not write to `out` directly because the law could unwind.
     pub fn step_into(&mut self, inp: &ControllerInputs, out: &mut ControllerOutputs) {
         let ok = |v: f64| v.is_finite() && v.abs() <= INPUT_LIMIT;
         if !(ok(inp.x_ref) && ok(inp.dx_ref) && ok(inp.x_meas)) {
